@@ -1,0 +1,60 @@
+# One command per job: `make report` (the study), `make test` (the suite).
+# Both create or update the project's own virtual environment first.
+SHELL := bash
+.DELETE_ON_ERROR:
+.SUFFIXES:
+
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+VENV_OK := $(VENV)/.installed
+CONFIG ?= configs/paper.toml
+REPORTS ?= reports
+STAMPS := $(REPORTS)/.stamps
+SRC := $(shell find design verify -name '*.py' 2>/dev/null | sort)
+
+.PHONY: all report test verify bench lint venv clean-report help
+all: report
+
+help:
+	@echo "make report   build the study report in \$$(REPORTS) from \$$(CONFIG)"
+	@echo "make test     run the test suite (includes the certificate gate)"
+	@echo "make verify   exit non-zero if a required certificate does not hold"
+	@echo "make bench    run the benchmarks"
+	@echo "variables: CONFIG=$(CONFIG) REPORTS=$(REPORTS)"
+
+venv: $(VENV_OK)
+$(VENV_OK): pyproject.toml
+	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --disable-pip-version-check --upgrade pip
+	$(PY) -m pip install -q --disable-pip-version-check -e '.[test]'
+	@touch $@
+
+# Pipeline stages: each target is the stage's stamp; the stage itself skips
+# its work when the hash of what it reads is unchanged (verify/pipeline.py).
+# $(1) = stage, $(2) = upstream stages.
+define stage_rule
+$(STAMPS)/$(1).json: $(VENV_OK) $(CONFIG) $(SRC) $(foreach u,$(2),$(STAMPS)/$(u).json)
+	$(PY) -m verify run $(1) --config $(CONFIG) --out $(REPORTS)
+endef
+# STAGES-BEGIN (kept equal to verify.pipeline.STAGES by a test)
+$(eval $(call stage_rule,model,))
+# STAGES-END
+
+REPORT_TARGET := $(STAMPS)/model.json
+report: $(REPORT_TARGET)
+
+verify: $(VENV_OK)
+	$(PY) -m verify check --config $(CONFIG) --out $(REPORTS)
+
+test: $(VENV_OK)
+	$(PY) -m pytest -q
+
+bench: $(VENV_OK)
+	$(PY) bench/run.py
+
+lint: $(VENV_OK)
+	$(VENV)/bin/ruff check .
+
+clean-report:
+	rm -rf $(STAMPS) $(REPORTS)/tables $(REPORTS)/figures $(REPORTS)/README.md $(REPORTS)/report.html

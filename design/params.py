@@ -1,0 +1,548 @@
+"""Parameters of the study as frozen, validated dataclasses.
+
+Every default is the paper's value (Kharabian & Mirinejad, IEEE Access 2020,
+eq. 27-31) unless its comment says the paper is silent and names our choice.
+A whole study is a :class:`Study`; :func:`load_config` builds one from TOML,
+rejecting unknown sections and keys.
+
+All quantities are SI: kg, m, s, rad, N m.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any
+
+__all__ = [
+    "ConfigError",
+    "PlantParams",
+    "DisturbanceParams",
+    "DiscretisationParams",
+    "FuzzyParams",
+    "WeightingParams",
+    "ControllerParams",
+    "SimulationParams",
+    "SweepParams",
+    "CertificateParams",
+    "Study",
+    "load_config",
+    "study_from_dict",
+]
+
+
+class ConfigError(ValueError):
+    """A parameter is missing, unknown, of the wrong type or out of range."""
+
+
+# --------------------------------------------------------------------------- checks
+def _finite(name: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(f"{name} must be a real number, got {value!r}")
+    v = float(value)
+    if not math.isfinite(v):
+        raise ConfigError(f"{name} must be finite, got {value!r}")
+    return v
+
+
+def check_range(
+    name: str,
+    value: Any,
+    lo: float = -math.inf,
+    hi: float = math.inf,
+    *,
+    lo_open: bool = False,
+    hi_open: bool = False,
+    unit: str = "",
+) -> float:
+    """Return ``value`` as float, or raise :class:`ConfigError` naming the range.
+
+    Parameters
+    ----------
+    name : str
+        Dotted parameter name used in the message (``plant.I_h``).
+    value : Any
+        The value to check; bool, NaN and infinities are rejected.
+    lo, hi : float
+        Bounds of the allowed interval.
+    lo_open, hi_open : bool
+        Whether the corresponding bound is excluded.
+    unit : str
+        Unit printed after the range.
+    """
+    v = _finite(name, value)
+    below = v <= lo if lo_open else v < lo
+    above = v >= hi if hi_open else v > hi
+    if below or above:
+        lb = "(" if lo_open else "["
+        rb = ")" if hi_open else "]"
+        u = f" {unit}" if unit else ""
+        raise ConfigError(f"{name} must be in {lb}{lo:g}, {hi:g}{rb}{u}, got {value!r}")
+    return v
+
+
+def check_int(name: str, value: Any, lo: int, hi: int | None = None) -> int:
+    """Return ``value`` as int in ``[lo, hi]`` or raise :class:`ConfigError`."""
+    if isinstance(value, bool) or not isinstance(value, int):
+        if isinstance(value, float) and value.is_integer():
+            value = int(value)
+        else:
+            raise ConfigError(f"{name} must be an integer, got {value!r}")
+    if value < lo or (hi is not None and value > hi):
+        rng = f"[{lo}, {hi}]" if hi is not None else f">= {lo}"
+        raise ConfigError(f"{name} must be an integer in {rng}, got {value!r}")
+    return int(value)
+
+
+def check_choice(name: str, value: Any, choices: tuple[str, ...]) -> str:
+    """Return ``value`` if it is one of ``choices``, else raise :class:`ConfigError`."""
+    if value not in choices:
+        raise ConfigError(f"{name} must be one of {', '.join(map(repr, choices))}, got {value!r}")
+    return value
+
+
+# --------------------------------------------------------------------------- sections
+@dataclass(frozen=True)
+class PlantParams:
+    """Single-link flexible manipulator (paper eq. 27, Table 1).
+
+    Attributes
+    ----------
+    I_h : float
+        Hub inertia [kg m^2].
+    EI : float
+        Bending stiffness of the link [N m^2].
+    rho : float
+        Mass per unit length of the link [kg/m].
+    m : float
+        Tip (payload) mass [kg]; point mass, no rotary inertia.
+    L : float
+        Link length [m].
+    zeta : float
+        Modal damping ratio of every clamped flexible mode [-]. The paper gives
+        none; 0 keeps its undamped Euler-Bernoulli beam.
+    """
+
+    I_h: float = 0.5
+    EI: float = 2.0
+    rho: float = 0.2
+    m: float = 0.6
+    L: float = 1.0
+    zeta: float = 0.0
+
+    def __post_init__(self) -> None:
+        check_range("plant.I_h", self.I_h, 0, lo_open=True, unit="kg m^2")
+        check_range("plant.EI", self.EI, 0, lo_open=True, unit="N m^2")
+        check_range("plant.rho", self.rho, 0, lo_open=True, unit="kg/m")
+        check_range("plant.m", self.m, 0, unit="kg")
+        check_range("plant.L", self.L, 0, lo_open=True, unit="m")
+        check_range("plant.zeta", self.zeta, 0, 1, hi_open=True)
+
+    @property
+    def J_rigid(self) -> float:
+        """Inertia of hub + rigid link + tip mass about the joint [kg m^2]."""
+        return self.I_h + self.rho * self.L**3 / 3.0 + self.m * self.L**2
+
+
+@dataclass(frozen=True)
+class DisturbanceParams:
+    """Disturbance torque d = a + b exp(-alpha theta_dot) + c theta_dot (eq. 4, 28).
+
+    Attributes
+    ----------
+    a, b, c : float
+        Positive constants: a [N m], b [N m], c [N m s/rad].
+    alpha_min, alpha_max : float
+        The uncertainty interval of alpha [s/rad]. Eq. 4 says [0, 1]; eq. 28,
+        the numerical example, says [-1, 1], which is the default.
+    """
+
+    a: float = 0.2
+    b: float = 0.2
+    c: float = 0.02
+    alpha_min: float = -1.0
+    alpha_max: float = 1.0
+
+    def __post_init__(self) -> None:
+        check_range("disturbance.a", self.a, 0)
+        check_range("disturbance.b", self.b, 0)
+        check_range("disturbance.c", self.c, 0)
+        lo = check_range("disturbance.alpha_min", self.alpha_min)
+        check_range("disturbance.alpha_max", self.alpha_max, lo, lo_open=True)
+
+    def check_alpha(self, alpha: Any, name: str = "alpha") -> float:
+        """Return ``alpha`` if it lies in ``[alpha_min, alpha_max]``, else raise."""
+        return check_range(name, alpha, self.alpha_min, self.alpha_max, unit="s/rad")
+
+    @property
+    def alpha_antidamped(self) -> float:
+        """alpha below which the linearised theta_dot coefficient c - b alpha is > 0."""
+        return self.c / self.b if self.b > 0 else math.inf
+
+
+@dataclass(frozen=True)
+class DiscretisationParams:
+    """Finite-element mesh and modal truncation of the link.
+
+    Attributes
+    ----------
+    n_elements : int
+        Hermite-cubic Euler-Bernoulli elements along the link (>= 1).
+    n_modes : int
+        Clamped flexible modes kept in the reduced model (0 = rigid link).
+    """
+
+    n_elements: int = 24
+    n_modes: int = 4
+
+    def __post_init__(self) -> None:
+        n = check_int("discretisation.n_elements", self.n_elements, 1, 2000)
+        check_int("discretisation.n_modes", self.n_modes, 0, 2 * n)
+
+
+@dataclass(frozen=True)
+class FuzzyParams:
+    """Fuzzy disturbance estimator (eq. 11, 29; Table 2 is missing from the paper).
+
+    Attributes
+    ----------
+    theta_dot_min, theta_dot_max : float
+        Input universe [rad/s]; inputs outside it are clamped to it.
+    n_sets : int
+        Gaussian input sets NB..PB, centres evenly spread over the universe.
+    variance : float
+        The paper's "membership function variance" for theta_dot (0.02).
+    variance_reading : str
+        ``"sigma2"`` (variance = sigma^2, default) or ``"sigma"`` (the number is
+        the standard deviation).
+    d_min, d_max : float
+        Output universe [N m]; ``n_out`` output centres spread evenly over it.
+    n_out : int
+        Number of output sets (3).
+    output_variance : float
+        The paper's output variance (0.1); it does not enter the centre-average
+        defuzzifier and is kept only to draw Fig. 2b.
+    rules : tuple of int
+        Output-set index (0 = lowest) of each input set's rule, length ``n_sets``.
+        Our reconstruction of the missing Table 2 (see design/fuzzy.py).
+    grid_theta_dot, grid_alpha : int
+        Points of the uniform design / evaluation grid theta_dot x alpha over the
+        input universe x [alpha_min, alpha_max] on which the consequents are
+        optimised and the errors tabulated. Our choice; the paper has no grid.
+    sigma_bounds : tuple of float
+        ``(lo, hi)`` bounds on the input standard deviations [rad/s] when the
+        widths are optimised too. Our choice: 0.02 (the narrowest reading of
+        the paper's 0.02) to 1.0 (half the default universe).
+    """
+
+    theta_dot_min: float = -1.0
+    theta_dot_max: float = 1.0
+    n_sets: int = 7
+    variance: float = 0.02
+    variance_reading: str = "sigma2"
+    d_min: float = 0.3
+    d_max: float = 0.7
+    n_out: int = 3
+    output_variance: float = 0.1
+    rules: tuple[int, ...] = (2, 2, 1, 1, 1, 0, 0)
+    grid_theta_dot: int = 201
+    grid_alpha: int = 101
+    sigma_bounds: tuple[float, float] = (0.02, 1.0)
+
+    def __post_init__(self) -> None:
+        lo = check_range("fuzzy.theta_dot_min", self.theta_dot_min, unit="rad/s")
+        check_range("fuzzy.theta_dot_max", self.theta_dot_max, lo, lo_open=True, unit="rad/s")
+        n = check_int("fuzzy.n_sets", self.n_sets, 1, 101)
+        check_range("fuzzy.variance", self.variance, 0, lo_open=True)
+        check_choice("fuzzy.variance_reading", self.variance_reading, ("sigma2", "sigma"))
+        dlo = check_range("fuzzy.d_min", self.d_min)
+        check_range("fuzzy.d_max", self.d_max, dlo)
+        n_out = check_int("fuzzy.n_out", self.n_out, 1, 101)
+        check_range("fuzzy.output_variance", self.output_variance, 0, lo_open=True)
+        rules = tuple(self.rules)
+        if len(rules) != n:
+            raise ConfigError(
+                f"fuzzy.rules must have one entry per input set (n_sets = {n}), got {len(rules)}"
+            )
+        for i, r in enumerate(rules):
+            check_int(f"fuzzy.rules[{i}]", r, 0, n_out - 1)
+        object.__setattr__(self, "rules", tuple(int(r) for r in rules))
+        check_int("fuzzy.grid_theta_dot", self.grid_theta_dot, 2, 100001)
+        check_int("fuzzy.grid_alpha", self.grid_alpha, 2, 100001)
+        bounds = tuple(self.sigma_bounds)
+        if len(bounds) != 2:
+            raise ConfigError(f"fuzzy.sigma_bounds must be (lo, hi), got {self.sigma_bounds!r}")
+        s_lo = check_range("fuzzy.sigma_bounds[0]", bounds[0], 0, lo_open=True, unit="rad/s")
+        s_hi = check_range("fuzzy.sigma_bounds[1]", bounds[1], s_lo, lo_open=True, unit="rad/s")
+        object.__setattr__(self, "sigma_bounds", (s_lo, s_hi))
+
+
+@dataclass(frozen=True)
+class WeightingParams:
+    """Neuro-fuzzy weighting of the two controllers (eq. 20-22, 31, Table 3).
+
+    Attributes
+    ----------
+    variance : float
+        Variance of the theta_dot memberships (0.02, read as ``variance_reading``).
+    variance_reading : str
+        ``"sigma2"`` or ``"sigma"``, as for the estimator.
+    omega_min, omega_max : float
+        Universe of the synaptic weights omega_sf, omega_if (0, 20).
+    omega_variance : float
+        Variance of the omega output sets (10); unused by the defuzzifier.
+    rules_s, rules_i : str
+        Table 3 rows for omega_sf and omega_if: one letter (S or B) per input set.
+    normalise : bool
+        False: the paper's k_s = f_s, k_i = f_i. True: k_s + k_i = 1.
+    """
+
+    variance: float = 0.02
+    variance_reading: str = "sigma2"
+    omega_min: float = 0.0
+    omega_max: float = 20.0
+    omega_variance: float = 10.0
+    rules_s: str = "BBBSBBB"
+    rules_i: str = "SSSBSSS"
+    normalise: bool = False
+
+    def __post_init__(self) -> None:
+        check_range("weighting.variance", self.variance, 0, lo_open=True)
+        check_choice("weighting.variance_reading", self.variance_reading, ("sigma2", "sigma"))
+        lo = check_range("weighting.omega_min", self.omega_min)
+        check_range("weighting.omega_max", self.omega_max, lo, lo_open=True)
+        check_range("weighting.omega_variance", self.omega_variance, 0, lo_open=True)
+        for name in ("rules_s", "rules_i"):
+            v = getattr(self, name)
+            if not isinstance(v, str) or not v or set(v) - {"S", "B"}:
+                raise ConfigError(f"weighting.{name} must be a string of 'S'/'B' letters, got {v!r}")
+        if len(self.rules_s) != len(self.rules_i):
+            raise ConfigError(
+                "weighting.rules_s and weighting.rules_i must have one letter per input set each, "
+                f"got {len(self.rules_s)} and {len(self.rules_i)}"
+            )
+        if not isinstance(self.normalise, bool):
+            raise ConfigError(f"weighting.normalise must be true or false, got {self.normalise!r}")
+
+
+@dataclass(frozen=True)
+class ControllerParams:
+    """Sliding-mode, H-infinity and hybrid controllers (eq. 12-22, Section V).
+
+    Attributes
+    ----------
+    lam : float
+        Sliding-surface slope lambda [1/s] (20).
+    k : float
+        Switching gain k [N m] (k_min = 0.4).
+    boundary_layer : float
+        Width phi of sat(S / phi) [rad/s]; the paper writes sat(S): phi = 1.
+    K_hinf : float
+        The paper's "H-infinity gain" ||K|| (0.22; 2 for Fig. 6c).
+    K_multiplies : str
+        What K multiplies in tau_inf: ``"e"`` (default), ``"-theta"``, ``"S"``, ``"e_dot"``.
+    """
+
+    lam: float = 20.0
+    k: float = 0.4
+    boundary_layer: float = 1.0
+    K_hinf: float = 0.22
+    K_multiplies: str = "e"
+
+    def __post_init__(self) -> None:
+        check_range("controller.lam", self.lam, 0, lo_open=True, unit="1/s")
+        check_range("controller.k", self.k, 0)
+        check_range("controller.boundary_layer", self.boundary_layer, 0, lo_open=True)
+        check_range("controller.K_hinf", self.K_hinf)
+        check_choice("controller.K_multiplies", self.K_multiplies, ("e", "-theta", "S", "e_dot"))
+
+
+@dataclass(frozen=True)
+class SimulationParams:
+    """Closed-loop simulation settings; the paper states none of them.
+
+    Attributes
+    ----------
+    sample_rate_hz : float
+        Controller sampling rate with zero-order hold [Hz].
+    horizon_s : float
+        Simulated time [s]; 20 s is one period of the 0.05 Hz square pulse.
+    noise_power : float
+        "White noise with the power of 0.001", as Simulink's band-limited white
+        noise block: variance = power / noise_sample_time.
+    noise_sample_time : float
+        Sample time of the noise [s]; 0.1 s is the default of Simulink's
+        band-limited white noise block, so variance = 0.001 / 0.1 = 0.01 rad^2.
+    noise_on : str
+        ``"theta"`` (measured angle, default) or ``"torque"``.
+    derivative_tau : float
+        Time constant of the filtered derivative giving theta_dot [s].
+    seed : int
+        Seed of the noise generator.
+    """
+
+    sample_rate_hz: float = 1000.0
+    horizon_s: float = 20.0
+    noise_power: float = 0.001
+    noise_sample_time: float = 0.1
+    noise_on: str = "theta"
+    derivative_tau: float = 0.01
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        check_range("simulation.sample_rate_hz", self.sample_rate_hz, 0, 1e6, lo_open=True, unit="Hz")
+        check_range("simulation.horizon_s", self.horizon_s, 0, 1e4, lo_open=True, unit="s")
+        check_range("simulation.noise_power", self.noise_power, 0)
+        check_range("simulation.noise_sample_time", self.noise_sample_time, 0, lo_open=True, unit="s")
+        check_choice("simulation.noise_on", self.noise_on, ("theta", "torque"))
+        check_range("simulation.derivative_tau", self.derivative_tau, 0, unit="s")
+        check_int("simulation.seed", self.seed, 0)
+
+
+@dataclass(frozen=True)
+class SweepParams:
+    """The alpha sweep: ``n_alpha`` evenly spaced values over [alpha_min, alpha_max]."""
+
+    n_alpha: int = 201
+    alpha_min: float = -1.0
+    alpha_max: float = 1.0
+
+    def __post_init__(self) -> None:
+        check_int("sweep.n_alpha", self.n_alpha, 1, 100000)
+        lo = check_range("sweep.alpha_min", self.alpha_min)
+        check_range("sweep.alpha_max", self.alpha_max, lo, lo_open=True)
+
+
+@dataclass(frozen=True)
+class CertificateParams:
+    """Margins and regions of the stability, gain and dissipativity certificates.
+
+    Attributes
+    ----------
+    eps : float
+        Strictness margin of every LMI: P >= eps I, LMI <= -eps I.
+    theta_dot_region : float
+        Half-width of the theta_dot interval [rad/s] on which the sector
+        (circle-criterion) certificate for the exponential term is regional.
+    """
+
+    eps: float = 1e-6
+    theta_dot_region: float = 1.0
+
+    def __post_init__(self) -> None:
+        check_range("certificates.eps", self.eps, 0, 1, lo_open=True)
+        check_range("certificates.theta_dot_region", self.theta_dot_region, 0, 100, lo_open=True,
+                    unit="rad/s")
+
+
+@dataclass(frozen=True)
+class Study:
+    """A whole study: one section per stage family; each defaults to the paper."""
+
+    plant: PlantParams = field(default_factory=PlantParams)
+    disturbance: DisturbanceParams = field(default_factory=DisturbanceParams)
+    discretisation: DiscretisationParams = field(default_factory=DiscretisationParams)
+    fuzzy: FuzzyParams = field(default_factory=FuzzyParams)
+    weighting: WeightingParams = field(default_factory=WeightingParams)
+    controller: ControllerParams = field(default_factory=ControllerParams)
+    simulation: SimulationParams = field(default_factory=SimulationParams)
+    sweep: SweepParams = field(default_factory=SweepParams)
+    certificates: CertificateParams = field(default_factory=CertificateParams)
+    name: str = "paper"
+
+    def __post_init__(self) -> None:
+        d, s = self.disturbance, self.sweep
+        if s.alpha_min < d.alpha_min or s.alpha_max > d.alpha_max:
+            raise ConfigError(
+                f"sweep alpha range [{s.alpha_min:g}, {s.alpha_max:g}] must lie inside "
+                f"disturbance alpha range [{d.alpha_min:g}, {d.alpha_max:g}]"
+            )
+
+    def section(self, name: str) -> Any:
+        """Return the section called ``name`` (``"plant"``, ``"fuzzy"``, ...)."""
+        if name not in _SECTIONS:
+            raise ConfigError(f"unknown section {name!r}; known: {', '.join(_SECTIONS)}")
+        return getattr(self, name)
+
+    def replace(self, **sections: Any) -> Study:
+        """Copy with some sections replaced (each a dataclass instance)."""
+        return replace(self, **sections)
+
+
+_SECTIONS: dict[str, type] = {
+    "plant": PlantParams,
+    "disturbance": DisturbanceParams,
+    "discretisation": DiscretisationParams,
+    "fuzzy": FuzzyParams,
+    "weighting": WeightingParams,
+    "controller": ControllerParams,
+    "simulation": SimulationParams,
+    "sweep": SweepParams,
+    "certificates": CertificateParams,
+}
+
+
+def _section_from_dict(name: str, cls: type, raw: Any) -> Any:
+    if not isinstance(raw, dict):
+        raise ConfigError(f"[{name}] must be a table of keys, got {raw!r}")
+    allowed = {f.name for f in fields(cls)}
+    unknown = sorted(set(raw) - allowed)
+    if unknown:
+        raise ConfigError(
+            f"unknown key(s) {', '.join(f'{name}.{k}' for k in unknown)}; "
+            f"allowed in [{name}]: {', '.join(sorted(allowed))}"
+        )
+    kwargs = {k: (tuple(v) if isinstance(v, list) else v) for k, v in raw.items()}
+    return cls(**kwargs)
+
+
+def study_from_dict(raw: dict[str, Any]) -> Study:
+    """Build a :class:`Study` from a nested dict (a parsed TOML document).
+
+    Raises
+    ------
+    ConfigError
+        On an unknown section or key, a wrong type or an out-of-range value.
+    """
+    if not isinstance(raw, dict):
+        raise ConfigError(f"config must be a table, got {type(raw).__name__}")
+    unknown = sorted(set(raw) - set(_SECTIONS) - {"name"})
+    if unknown:
+        raise ConfigError(
+            f"unknown section(s) {', '.join(map(repr, unknown))}; known: {', '.join(_SECTIONS)}"
+        )
+    name = raw.get("name", "study")
+    if not isinstance(name, str) or not name:
+        raise ConfigError(f"name must be a non-empty string, got {name!r}")
+    kwargs = {
+        key: _section_from_dict(key, cls, raw[key]) for key, cls in _SECTIONS.items() if key in raw
+    }
+    return Study(name=name, **kwargs)
+
+
+def load_config(path: str | Path) -> Study:
+    """Load a study configuration from a TOML file.
+
+    Parameters
+    ----------
+    path : str or Path
+        TOML file with optional sections ``[plant]``, ``[disturbance]``, ...;
+        a missing section or key takes the paper's default.
+
+    Raises
+    ------
+    ConfigError
+        If the file cannot be read or parsed, or a key is unknown or invalid.
+    """
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"cannot read config {str(p)!r}: {exc.strerror}") from exc
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"config {p.name!r} is not valid TOML: {exc}") from exc
+    return study_from_dict(raw)

@@ -1,0 +1,194 @@
+"""The hub-beam model against independent references (issue 2)."""
+
+from __future__ import annotations
+
+import math
+
+import control
+import numpy as np
+import pytest
+from scipy.optimize import brentq
+
+from design.params import DiscretisationParams, DisturbanceParams, PlantParams, load_config
+from design.plant import (
+    build_model,
+    clamped_frequencies,
+    fe_matrices,
+    paper_eq30_tf,
+    pinned_frequencies,
+    rigid_tf,
+)
+from verify.beam_exact import clamped_exact, pinned_exact
+
+PAPER = PlantParams()
+DIST = DisturbanceParams()
+
+
+def _char_roots_clamped_tip_mass(p: PlantParams, k: int) -> np.ndarray:
+    """Roots of 1 + cos x cosh x + (m/rho L) x (cos x sinh x - sin x cosh x) = 0.
+
+    Solved here, written in the form of the issue (not verify.beam_exact's
+    scaled form), bracketing on a fine grid and refining with brentq.
+    """
+    mu = p.m / (p.rho * p.L)
+
+    def f(x):
+        return (1 + np.cos(x) * np.cosh(x)
+                + mu * x * (np.cos(x) * np.sinh(x) - np.sin(x) * np.cosh(x))) / np.cosh(x)
+
+    grid = np.linspace(0.05, 20.0, 40001)
+    v = f(grid)
+    idx = np.nonzero(np.sign(v[:-1]) != np.sign(v[1:]))[0][:k]
+    x = np.array([brentq(f, grid[i], grid[i + 1], xtol=1e-14) for i in idx])
+    return x**2 * math.sqrt(p.EI / p.rho) / p.L**2
+
+
+@pytest.mark.parametrize("plant", [PAPER, PlantParams(m=0.0), PlantParams(m=3.0, L=0.5)])
+def test_clamped_frequencies_match_characteristic_equation(plant):
+    exact = _char_roots_clamped_tip_mass(plant, 5)
+    fe = clamped_frequencies(plant, 100, 5)
+    np.testing.assert_allclose(fe, exact, rtol=1e-6)
+
+
+def test_characteristic_equation_textbook_values():
+    # Clamped-free uniform beam: beta L = 1.875104, 4.694091, 7.854757
+    # (Blevins, Formulas for Natural Frequency and Mode Shape, Table 8-1).
+    p = PlantParams(m=0.0, EI=1.0, rho=1.0, L=1.0)
+    np.testing.assert_allclose(np.sqrt(clamped_exact(p, 3)), [1.875104, 4.694091, 7.854757], atol=2e-6)
+    # Pinned-free (hub of vanishing inertia): tan x = tanh x, x = 3.926602, 7.068583.
+    q = PlantParams(m=0.0, EI=1.0, rho=1.0, L=1.0, I_h=1e-12)
+    np.testing.assert_allclose(np.sqrt(pinned_exact(q, 2)), [3.926602, 7.068583], atol=2e-6)
+    # A very heavy hub clamps the root.
+    r = PlantParams(I_h=1e6)
+    np.testing.assert_allclose(pinned_exact(r, 3), clamped_exact(r, 3), rtol=1e-5)
+
+
+def test_pinned_frequencies_match_boundary_determinant():
+    np.testing.assert_allclose(pinned_frequencies(PAPER, 100, 5), pinned_exact(PAPER, 5), rtol=1e-6)
+
+
+@pytest.mark.parametrize("kind", ["clamped", "pinned"])
+def test_frequencies_converge_at_fourth_order(kind):
+    # Hermite cubics: eigenvalue error O(h^{2(p+1-m)}) = O(h^4) for p = 3, m = 2.
+    f = {"clamped": clamped_frequencies, "pinned": pinned_frequencies}[kind]
+    exact = {"clamped": clamped_exact, "pinned": pinned_exact}[kind](PAPER, 5)
+    e8, e16, e32 = (np.abs(f(PAPER, n, 5) / exact - 1) for n in (8, 16, 32))
+    # modes 2-5: mode 1 is already at round-off on these meshes
+    for a, b in ((e8, e16), (e16, e32)):
+        order = np.log2(a[1:] / b[1:])
+        assert np.all((order > 3.8) & (order < 4.3)), order
+    assert np.all(e32 < e16)
+
+
+def test_fe_matrices_integrate_a_quadratic_exactly():
+    # w = x^2 satisfies the clamped root (w = w' = 0) and is reproduced exactly
+    # by Hermite cubics, so every FE integral must equal its closed form.
+    p = PAPER
+    fe = fe_matrices(p, 10)
+    x = np.linspace(0.1, 1.0, 10)
+    w = np.zeros(fe.M.shape[0])
+    w[0::2], w[1::2] = x**2, 2 * x
+    assert fe.coupling @ w == pytest.approx(p.rho / 4 + p.m, rel=1e-12)  # rho int x^3 + m L^3
+    assert w @ fe.M @ w == pytest.approx(p.rho / 5 + p.m, rel=1e-12)  # rho int x^4 + m L^4
+    assert w @ fe.K @ w == pytest.approx(4 * p.EI, rel=1e-12)  # EI int (w'')^2
+    assert fe.root_curvature @ w == pytest.approx(2.0, rel=1e-12)
+    assert fe.tip @ w == pytest.approx(1.0)
+    assert fe.J == pytest.approx(0.5 + 0.2 / 3 + 0.6)
+
+
+@pytest.mark.parametrize("alpha", [-1.0, 0.0, 0.1, 1.0])
+def test_rigid_transfer_function_hand_derivation(alpha):
+    m = build_model(PAPER, DIST, DiscretisationParams(n_modes=0))
+    tf = control.ss2tf(m.linearise(alpha)[0, 0])
+    # J s^2 theta = tau + (c - b alpha) s theta  =>  theta/tau = 1/(J s^2 + (b alpha - c) s)
+    J = 0.5 + 0.2 / 3 + 0.6
+    num, den = np.array(tf.num[0][0], float), np.array(tf.den[0][0], float)
+    num, den = np.trim_zeros(num, "f"), np.trim_zeros(den, "f")
+    np.testing.assert_allclose(num / den[0], [1 / J], rtol=1e-12)
+    np.testing.assert_allclose(den / den[0], [1, (0.2 * alpha - 0.02) / J, 0], atol=1e-14)
+    ref = rigid_tf(PAPER, DIST, alpha)
+    assert np.allclose(np.sort_complex(ref.poles()), np.sort_complex(tf.poles()), atol=1e-12)
+    # sign of the theta_dot coefficient and the anti-damped range alpha < c/b
+    coeff = m.damping_coefficient(alpha)
+    assert coeff == pytest.approx(0.02 - 0.2 * alpha)
+    assert (coeff > 1e-15) == (alpha < 0.1 - 1e-12)
+    assert (np.max(tf.poles().real) > 1e-12) == (alpha < 0.1 - 1e-12)
+
+
+def test_paper_eq30_as_printed():
+    for alpha in (-1.0, 0.1, 1.0):
+        tf = paper_eq30_tf(alpha)
+        np.testing.assert_allclose(tf.num[0][0], [1, 0])
+        np.testing.assert_allclose(tf.den[0][0], [1, 0, 0.2 * alpha - 0.02])
+        # s/(s^2 + 0.2 alpha - 0.02): poles +-sqrt(0.02 - 0.2 alpha): a real pair
+        # of opposite sign (alpha < 0.1) or an undamped imaginary pair: never
+        # asymptotically stable on [-1, 1].
+        assert np.max(tf.poles().real) >= -1e-12
+    np.testing.assert_allclose(np.sort(paper_eq30_tf(-1.0).poles().real), [-math.sqrt(0.22), math.sqrt(0.22)])
+
+
+@pytest.mark.parametrize("alpha", [-1.0, 0.3])
+def test_linearisation_is_jacobian_of_rhs(alpha):
+    # second method: central finite differences of the nonlinear rhs at theta_dot = 0
+    m = build_model(PAPER, DIST, DiscretisationParams(n_elements=12, n_modes=3))
+    x0 = np.zeros(m.n_states)
+    h = 1e-6
+    J = np.column_stack([
+        (m.rhs(x0 + h * e, 0.0, alpha) - m.rhs(x0 - h * e, 0.0, alpha)) / (2 * h)
+        for e in np.eye(m.n_states)
+    ])
+    np.testing.assert_allclose(J, m.A(alpha), atol=1e-6 * np.abs(m.A(alpha)).max())
+    A0, A1 = m.A_affine()
+    np.testing.assert_allclose(A0 + alpha * A1, m.A(alpha), atol=1e-12)
+    # the constant part of d is the offset a + b
+    assert m.rhs(x0, 0.0, alpha)[m.theta_dot_index] * 1 == pytest.approx(
+        (m.G * m.offset_torque)[m.theta_dot_index])
+
+
+def test_reduced_model_converges_to_pinned_frequencies():
+    # At alpha = c/b the linearised plant is undamped: its oscillatory poles are
+    # the pinned frequencies of the modal model, converging as N grows.
+    wp = pinned_frequencies(PAPER, 80, 3)
+    errs = []
+    for N in (1, 2, 4):
+        m = build_model(PAPER, DIST, DiscretisationParams(n_elements=40, n_modes=N))
+        ev = np.linalg.eigvals(m.A(0.1))
+        w = np.sort(np.abs(ev.imag[ev.imag > 1e-6]))
+        errs.append(abs(w[0] / wp[0] - 1))
+    assert errs[0] > errs[1] > errs[2]
+    assert errs[2] < 1e-7
+
+
+def test_root_moment_output_satisfies_hub_equation():
+    # eq. 10: I_h theta_ddot = tau + d + EI w_xx(0, t); the model's root-moment
+    # output comes from FE curvature, theta_ddot from the coupled mass matrix.
+    m = build_model(PAPER, DIST, DiscretisationParams(n_elements=40, n_modes=8))
+    x = np.zeros(m.n_states)
+    x[1], x[m.theta_dot_index + 1] = 0.01, 0.3
+    tau, alpha = 0.1, 0.1
+    thdd = m.rhs(x, tau, alpha)[m.theta_dot_index]
+    lhs = PAPER.I_h * thdd - tau - m.disturbance_torque(x[m.theta_dot_index], alpha)
+    assert (m.C @ x)[3] == pytest.approx(lhs, rel=1e-3)
+
+
+def test_rigid_model_is_same_code_path():
+    m = build_model(PAPER, DIST, DiscretisationParams(n_modes=0))
+    assert m.n_states == 2 and m.M.shape == (1, 1)
+    sys = m.linearise(0.5)
+    assert sys.noutputs == 4 and sys.ninputs == 1
+    assert m.linearise(0.5, disturbance_input=True).ninputs == 2
+
+
+def test_quanser_config_reproduces_its_published_frequency():
+    s = load_config("configs/quanser_rfl.toml")
+    # the config derives EI from a 3 Hz clamped first mode
+    assert clamped_frequencies(s.plant, 60, 1)[0] / (2 * math.pi) == pytest.approx(3.0, rel=1e-6)
+    assert s.plant.rho * s.plant.L == pytest.approx(0.065, rel=1e-6)
+
+
+def test_linearise_rejects_alpha_outside_range():
+    m = build_model()
+    with pytest.raises(ValueError, match=r"alpha must be in \[-1, 1\]"):
+        m.linearise(1.5)
+    with pytest.raises(ValueError, match="alpha must be finite"):
+        m.linearise(float("nan"))

@@ -1,0 +1,255 @@
+"""A small stage runner: pure stages, atomic outputs, input-hash stamps.
+
+A stage is a function ``run(ctx: StageContext) -> dict[str, artefact]`` that
+maps relative output paths (under the report directory) to artefacts: a
+``pandas.DataFrame`` (written as canonical CSV), a matplotlib ``Figure``
+(PNG), ``str`` or ``bytes``. The runner
+
+* computes the stage key: a hash of the config sections the stage declares,
+  the output hashes of its upstream stages, the source of every project module
+  loaded to run it, and the library versions;
+* skips the stage when its stamp holds the same key and every output on disk
+  still has its recorded hash (it then only refreshes the stamp's mtime, so
+  ``make`` sees it up to date);
+* otherwise runs it and writes each output atomically, then the stamp last,
+  so an interrupted stage leaves no stamp and is re-run next time.
+
+Stamps live in ``<out>/.stamps/<stage>.json`` and carry no timestamps or paths.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import importlib
+import json
+import os
+import sys
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from design.params import Study
+from verify.io import canonical_csv, figure_png, write_atomic
+
+__all__ = ["StageSpec", "StageContext", "STAGES", "run_stage", "run_all", "stage_order", "versions"]
+
+_PROJECT_ROOT = Path(__file__).resolve().parent.parent
+_PACKAGES = ("design", "verify")
+_VERSIONED = (
+    "numpy", "scipy", "pandas", "matplotlib", "control", "slycot", "cvxpy", "clarabel", "scs",
+    "casadi", "python-flint",
+)
+
+
+@dataclass(frozen=True)
+class StageSpec:
+    """What a stage reads and where its code lives.
+
+    Attributes
+    ----------
+    name : str
+        Stage name (the ``make`` target and CLI word).
+    target : str
+        ``"module:function"`` of the stage function.
+    sections : tuple of str
+        Config sections whose values the stage depends on.
+    upstream : tuple of str
+        Stages whose outputs it reads.
+    doc : str
+        One line for ``python -m verify --help``.
+    """
+
+    name: str
+    target: str
+    sections: tuple[str, ...]
+    upstream: tuple[str, ...] = ()
+    doc: str = ""
+
+
+#: All stages, in an order compatible with their dependencies.
+STAGES: dict[str, StageSpec] = {
+    s.name: s
+    for s in [
+        StageSpec(
+            "model",
+            "verify.stage_model:run",
+            ("plant", "disturbance", "discretisation"),
+            doc="modal frequencies, FE convergence, linearisation tables",
+        ),
+    ]
+}
+
+
+@dataclass
+class StageContext:
+    """What a stage sees: the study, the report directory, upstream tables."""
+
+    study: Study
+    out: Path
+    progress: bool = False
+    _cache: dict[str, Any] = field(default_factory=dict)
+
+    def table(self, relpath: str) -> pd.DataFrame:
+        """Read an upstream table (relative to the report directory)."""
+        if relpath not in self._cache:
+            self._cache[relpath] = pd.read_csv(self.out / relpath)
+        return self._cache[relpath]
+
+
+def versions() -> dict[str, str]:
+    """Installed versions of the libraries whose results enter the report."""
+    out = {"python": ".".join(map(str, sys.version_info[:3]))}
+    for dist in _VERSIONED:
+        try:
+            out[dist] = metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            out[dist] = "missing"
+    return out
+
+
+def _load(target: str) -> Callable[[StageContext], Mapping[str, Any]]:
+    mod, fn = target.split(":")
+    return getattr(importlib.import_module(mod), fn)
+
+
+def _code_hash() -> str:
+    """Hash of the source of every loaded project module (sorted by name)."""
+    h = hashlib.sha256()
+    for name in sorted(sys.modules):
+        if name.split(".")[0] not in _PACKAGES:
+            continue
+        f = getattr(sys.modules[name], "__file__", None)
+        if f and Path(f).suffix == ".py":
+            h.update(name.encode())
+            h.update(Path(f).read_bytes())
+    return h.hexdigest()
+
+
+def _section_json(study: Study, names: tuple[str, ...]) -> dict[str, Any]:
+    return {n: dataclasses.asdict(study.section(n)) for n in names}
+
+
+def _stamp_path(out: Path, name: str) -> Path:
+    return out / ".stamps" / f"{name}.json"
+
+
+def read_stamp(out: Path, name: str) -> dict[str, Any] | None:
+    """The stamp of stage ``name`` in ``out``, or None if absent or unreadable."""
+    p = _stamp_path(out, name)
+    try:
+        return json.loads(p.read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def _serialise(obj: Any) -> bytes:
+    if isinstance(obj, pd.DataFrame):
+        return canonical_csv(obj)
+    if isinstance(obj, bytes):
+        return obj
+    if isinstance(obj, str):
+        return obj.encode("utf-8")
+    if hasattr(obj, "savefig"):
+        return figure_png(obj)
+    raise TypeError(f"cannot write artefact of type {type(obj).__name__}")
+
+
+def _sha_file(p: Path) -> str | None:
+    try:
+        return hashlib.sha256(p.read_bytes()).hexdigest()
+    except OSError:
+        return None
+
+
+def stage_key(spec: StageSpec, study: Study, out: Path) -> str:
+    """The hash that decides whether ``spec`` must run again."""
+    ups = {}
+    for u in spec.upstream:
+        st = read_stamp(out, u)
+        if st is None:
+            raise RuntimeError(f"stage {spec.name!r} needs stage {u!r}, which has not run in {out}")
+        ups[u] = st["outputs"]
+    _load(spec.target)  # import so that its modules enter the code hash
+    payload = {
+        "stage": spec.name,
+        "config": _section_json(study, spec.sections),
+        "upstream": ups,
+        "code": _code_hash(),
+        "versions": versions(),
+    }
+    return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
+
+
+def run_stage(
+    name: str, study: Study, out: str | Path, *, force: bool = False, progress: bool = False,
+    log: Callable[[str], None] = lambda s: print(s, file=sys.stderr),
+) -> bool:
+    """Run stage ``name`` unless it is up to date; return True if it ran.
+
+    Raises
+    ------
+    KeyError
+        For an unknown stage name.
+    OSError
+        If the report directory cannot be written (nothing is left half-written).
+    """
+    if name not in STAGES:
+        raise KeyError(f"unknown stage {name!r}; known: {', '.join(STAGES)}")
+    spec = STAGES[name]
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    if not os.access(out, os.W_OK):
+        raise OSError(f"report directory {str(out)!r} is not writable")
+    key = stage_key(spec, study, out)
+    old = read_stamp(out, name)
+    if (
+        not force
+        and old is not None
+        and old.get("key") == key
+        and all(_sha_file(out / rel) == sha for rel, sha in old["outputs"].items())
+    ):
+        os.utime(_stamp_path(out, name))
+        log(f"[{name}] up to date")
+        return False
+    log(f"[{name}] running")
+    artefacts = _load(spec.target)(StageContext(study=study, out=out, progress=progress))
+    hashes = {}
+    for rel in sorted(artefacts):
+        hashes[rel] = write_atomic(out / rel, _serialise(artefacts[rel]))
+    stamp = {"stage": name, "key": key, "outputs": hashes, "versions": versions()}
+    write_atomic(_stamp_path(out, name), (json.dumps(stamp, indent=1, sort_keys=True) + "\n").encode())
+    log(f"[{name}] wrote {len(hashes)} file(s)")
+    return True
+
+
+def stage_order(names: list[str] | None = None) -> list[str]:
+    """Stages (all, or those needed for ``names``) in dependency order."""
+    want = list(STAGES) if names is None else list(names)
+    order: list[str] = []
+
+    def visit(n: str) -> None:
+        if n in order:
+            return
+        for u in STAGES[n].upstream:
+            visit(u)
+        order.append(n)
+
+    for n in want:
+        if n not in STAGES:
+            raise KeyError(f"unknown stage {n!r}; known: {', '.join(STAGES)}")
+        visit(n)
+    return order
+
+
+def run_all(study: Study, out: str | Path, *, force: bool = False, progress: bool = False,
+            stages: list[str] | None = None) -> list[str]:
+    """Run every stage (or those needed for ``stages``); return those that ran."""
+    return [
+        n for n in stage_order(stages)
+        if run_stage(n, study, out, force=force, progress=progress)
+    ]
