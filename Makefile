@@ -39,9 +39,10 @@ $(STAMPS)/$(1).json: $(VENV_OK) $(CONFIG) $(SRC) $(foreach u,$(2),$(STAMPS)/$(u)
 endef
 # STAGES-BEGIN (kept equal to verify.pipeline.STAGES by a test)
 $(eval $(call stage_rule,model,))
+$(eval $(call stage_rule,report,model))
 # STAGES-END
 
-REPORT_TARGET := $(STAMPS)/model.json
+REPORT_TARGET := $(STAMPS)/report.json
 report: $(REPORT_TARGET)
 
 verify: $(VENV_OK)

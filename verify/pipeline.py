@@ -81,6 +81,14 @@ STAGES: dict[str, StageSpec] = {
             ("plant", "disturbance", "discretisation"),
             doc="modal frequencies, FE convergence, linearisation tables",
         ),
+        # STAGES-INSERT (helpers add fuzzy, simulate, certificates above this line)
+        StageSpec(
+            "report",
+            "verify.report:run",
+            ("plant", "disturbance", "discretisation", "sweep"),
+            upstream=("model",),
+            doc="assemble reports/README.md and report.html from the tables",
+        ),
     ]
 }
 
@@ -117,16 +125,47 @@ def _load(target: str) -> Callable[[StageContext], Mapping[str, Any]]:
     return getattr(importlib.import_module(mod), fn)
 
 
-def _code_hash() -> str:
-    """Hash of the source of every loaded project module (sorted by name)."""
-    h = hashlib.sha256()
-    for name in sorted(sys.modules):
-        if name.split(".")[0] not in _PACKAGES:
+def _module_file(name: str) -> Path | None:
+    """Source file of project module ``name``, or None if it is not one."""
+    if name.split(".")[0] not in _PACKAGES:
+        return None
+    base = _PROJECT_ROOT.joinpath(*name.split("."))
+    for p in (base.with_suffix(".py"), base / "__init__.py"):
+        if p.is_file():
+            return p
+    return None
+
+
+def _project_imports(modname: str) -> dict[str, Path]:
+    """Project modules that ``modname`` imports, transitively (static, by AST).
+
+    Static, so the closure does not depend on what else happens to be imported
+    in the process (a key computed after another stage ran is the same).
+    """
+    import ast
+
+    seen: dict[str, Path] = {}
+    todo = [modname]
+    while todo:
+        name = todo.pop()
+        f = _module_file(name)
+        if name in seen or f is None:
             continue
-        f = getattr(sys.modules[name], "__file__", None)
-        if f and Path(f).suffix == ".py":
-            h.update(name.encode())
-            h.update(Path(f).read_bytes())
+        seen[name] = f
+        for node in ast.walk(ast.parse(f.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.Import):
+                todo += [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                todo += [node.module] + [f"{node.module}.{a.name}" for a in node.names]
+    return seen
+
+
+def _code_hash(modname: str) -> str:
+    """Hash of the source of ``modname`` and every project module it imports."""
+    h = hashlib.sha256()
+    for name, f in sorted(_project_imports(modname).items()):
+        h.update(name.encode())
+        h.update(f.read_bytes())
     return h.hexdigest()
 
 
@@ -174,12 +213,11 @@ def stage_key(spec: StageSpec, study: Study, out: Path) -> str:
         if st is None:
             raise RuntimeError(f"stage {spec.name!r} needs stage {u!r}, which has not run in {out}")
         ups[u] = st["outputs"]
-    _load(spec.target)  # import so that its modules enter the code hash
     payload = {
         "stage": spec.name,
         "config": _section_json(study, spec.sections),
         "upstream": ups,
-        "code": _code_hash(),
+        "code": _code_hash(spec.target.split(":")[0]),
         "versions": versions(),
     }
     return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
