@@ -25,6 +25,7 @@ import importlib
 import json
 import os
 import sys
+import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from importlib import metadata
@@ -255,13 +256,14 @@ def run_stage(
         log(f"[{name}] up to date")
         return False
     log(f"[{name}] running")
+    t0 = time.perf_counter()
     artefacts = _load(spec.target)(StageContext(study=study, out=out, progress=progress))
     hashes = {}
     for rel in sorted(artefacts):
         hashes[rel] = write_atomic(out / rel, _serialise(artefacts[rel]))
     stamp = {"stage": name, "key": key, "outputs": hashes, "versions": versions()}
     write_atomic(_stamp_path(out, name), (json.dumps(stamp, indent=1, sort_keys=True) + "\n").encode())
-    log(f"[{name}] wrote {len(hashes)} file(s)")
+    log(f"[{name}] wrote {len(hashes)} file(s) in {time.perf_counter() - t0:.2f} s")
     return True
 
 

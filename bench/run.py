@@ -1,0 +1,76 @@
+"""All benchmarks: ``make bench``. Prints tables and ends with one key=value line.
+
+1. ``bench/bench_simulate.py``: the batched simulator against
+   ``control.input_output_response`` and ``solve_ivp`` on the same closed loop.
+2. The whole job: wall time of a cold ``make report`` (outputs removed, .venv in
+   place) and of a warm one (nothing changed), with the per-stage breakdown
+   taken from the stage runner's log, and the time per sweep point.
+"""
+
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _kv(line: str) -> dict[str, str]:
+    return dict(tok.split("=", 1) for tok in line.split() if "=" in tok)
+
+
+def bench_simulator() -> dict[str, str]:
+    script = ROOT / "bench" / "bench_simulate.py"
+    if not script.exists():
+        print("bench_simulate.py missing: simulator benchmark skipped")
+        return {}
+    out = subprocess.run([sys.executable, str(script)], cwd=ROOT, capture_output=True, text=True, check=True)
+    print(out.stdout, end="")
+    last = [ln for ln in out.stdout.splitlines() if "=" in ln]
+    return _kv(last[-1]) if last else {}
+
+
+def bench_report(config: str = "configs/paper.toml") -> dict[str, str]:
+    tmp = Path(tempfile.mkdtemp(prefix="bench_report_"))
+    try:
+        cmd = ["make", "--no-print-directory", "report", f"CONFIG={config}", f"REPORTS={tmp}"]
+        t0 = time.perf_counter()
+        cold = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, check=True)
+        t_cold = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, check=True)
+        t_warm = time.perf_counter() - t0
+        stages = re.findall(r"\[(\w+)\] wrote \d+ file\(s\) in ([\d.]+) s", cold.stderr)
+        print(f"\nmake report, {config}: cold {t_cold:.2f} s, warm {t_warm:.3f} s")
+        print(f"{'stage':<14}{'seconds':>9}{'share':>8}")
+        for name, sec in stages:
+            print(f"{name:<14}{float(sec):>9.2f}{float(sec) / t_cold:>8.1%}")
+        overhead = t_cold - sum(float(s) for _, s in stages)
+        print(f"{'(imports etc.)':<14}{overhead:>9.2f}{overhead / t_cold:>8.1%}")
+        kv = {"cold_report_s": f"{t_cold:.2f}", "warm_report_s": f"{t_warm:.3f}"}
+        sweep = dict(stages).get("sweep")
+        csv = tmp / "tables" / "sweep.csv"
+        if sweep and csv.exists():
+            n_rows = sum(1 for _ in csv.open()) - 1
+            # a row is one alpha x reading x controller x reference point
+            kv["ms_per_sweep_point"] = f"{1e3 * float(sweep) / n_rows:.2f}"
+        return kv
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def main() -> int:
+    kv: dict[str, str] = {}
+    kv.update(bench_simulator())
+    kv.update(bench_report())
+    print("\n" + " ".join(f"{k}={v}" for k, v in kv.items()))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
