@@ -39,7 +39,8 @@ $(STAMPS)/$(1).json: $(VENV_OK) $(CONFIG) $(SRC) $(foreach u,$(2),$(STAMPS)/$(u)
 endef
 # STAGES-BEGIN (kept equal to verify.pipeline.STAGES by a test)
 $(eval $(call stage_rule,model,))
-$(eval $(call stage_rule,report,model))
+$(eval $(call stage_rule,fuzzy,))
+$(eval $(call stage_rule,report,model fuzzy))
 # STAGES-END
 
 REPORT_TARGET := $(STAMPS)/report.json

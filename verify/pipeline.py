@@ -82,16 +82,19 @@ STAGES: dict[str, StageSpec] = {
             ("plant", "disturbance", "discretisation"),
             doc="modal frequencies, FE convergence, linearisation tables",
         ),
+        StageSpec("fuzzy", "verify.stage_fuzzy:run", ("fuzzy", "weighting", "disturbance"),
+                  doc="fuzzy estimator variants, optimised consequents, eq. 17, weighting"),
         # STAGES-INSERT (helpers add fuzzy, simulate, certificates above this line)
-        StageSpec(
-            "report",
-            "verify.report:run",
-            ("plant", "disturbance", "discretisation", "sweep"),
-            upstream=("model",),
-            doc="assemble reports/README.md and report.html from the tables",
-        ),
     ]
 }
+# The report reads every table and prints values of every config section.
+STAGES["report"] = StageSpec(
+    "report",
+    "verify.report:run",
+    tuple(f.name for f in dataclasses.fields(Study) if f.name != "name"),
+    upstream=tuple(STAGES),
+    doc="assemble reports/README.md and report.html from the tables",
+)
 
 
 @dataclass
