@@ -40,7 +40,10 @@ endef
 # STAGES-BEGIN (kept equal to verify.pipeline.STAGES by a test)
 $(eval $(call stage_rule,model,))
 $(eval $(call stage_rule,fuzzy,))
-$(eval $(call stage_rule,report,model fuzzy))
+$(eval $(call stage_rule,simulate,))
+$(eval $(call stage_rule,certificates,))
+$(eval $(call stage_rule,sweep,certificates))
+$(eval $(call stage_rule,report,model fuzzy simulate certificates sweep))
 # STAGES-END
 
 REPORT_TARGET := $(STAMPS)/report.json

@@ -381,6 +381,13 @@ class SimulationParams:
         Time constant of the filtered derivative giving theta_dot [s].
     seed : int
         Seed of the noise generator.
+    max_step_s : float
+        Largest integration step between samples [s]; a sample period longer
+        than this is split into equal sub-steps (design/simulate.py).
+    theta_max : float
+        A run counts as diverged once |theta| exceeds this [rad].
+    theta_dot_max : float
+        A run counts as diverged once |theta_dot| exceeds this [rad/s].
     """
 
     sample_rate_hz: float = 1000.0
@@ -390,6 +397,9 @@ class SimulationParams:
     noise_on: str = "theta"
     derivative_tau: float = 0.01
     seed: int = 0
+    max_step_s: float = 1e-3
+    theta_max: float = 1e4
+    theta_dot_max: float = 1e3
 
     def __post_init__(self) -> None:
         check_range("simulation.sample_rate_hz", self.sample_rate_hz, 0, 1e6, lo_open=True, unit="Hz")
@@ -399,6 +409,9 @@ class SimulationParams:
         check_choice("simulation.noise_on", self.noise_on, ("theta", "torque"))
         check_range("simulation.derivative_tau", self.derivative_tau, 0, unit="s")
         check_int("simulation.seed", self.seed, 0)
+        check_range("simulation.max_step_s", self.max_step_s, 0, 1, lo_open=True, unit="s")
+        check_range("simulation.theta_max", self.theta_max, 0, lo_open=True, unit="rad")
+        check_range("simulation.theta_dot_max", self.theta_dot_max, 0, lo_open=True, unit="rad/s")
 
 
 @dataclass(frozen=True)
@@ -426,15 +439,22 @@ class CertificateParams:
     theta_dot_region : float
         Half-width of the theta_dot interval [rad/s] on which the sector
         (circle-criterion) certificate for the exponential term is regional.
+    qsr_nu : float
+        Input shortage nu of the passivity-type supply theta_dot w - rho theta_dot^2
+        + nu w^2 [rad/s per N m]. The strict KYP LMI needs nu > 0 when the
+        closed loop has no feedthrough; 1e-3 keeps the implied L2 gain within
+        0.1 % of the pure output-strict-passivity value 1 / rho for rho < 1.
     """
 
     eps: float = 1e-6
     theta_dot_region: float = 1.0
+    qsr_nu: float = 1e-3
 
     def __post_init__(self) -> None:
         check_range("certificates.eps", self.eps, 0, 1, lo_open=True)
         check_range("certificates.theta_dot_region", self.theta_dot_region, 0, 100, lo_open=True,
                     unit="rad/s")
+        check_range("certificates.qsr_nu", self.qsr_nu, 0, 1, lo_open=True)
 
 
 @dataclass(frozen=True)

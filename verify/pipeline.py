@@ -84,7 +84,19 @@ STAGES: dict[str, StageSpec] = {
         ),
         StageSpec("fuzzy", "verify.stage_fuzzy:run", ("fuzzy", "weighting", "disturbance"),
                   doc="fuzzy estimator variants, optimised consequents, eq. 17, weighting"),
-        # STAGES-INSERT (helpers add fuzzy, simulate, certificates above this line)
+        StageSpec("simulate", "verify.stage_simulate:run",
+                  ("plant", "disturbance", "discretisation", "fuzzy", "weighting", "controller",
+                   "simulation"),
+                  doc="controllers of both readings: Fig. 6b-g, 7a-f, tracking and claims tables"),
+        StageSpec("certificates", "verify.stage_certificates:run",
+                  ("plant", "disturbance", "discretisation", "fuzzy", "weighting", "controller",
+                   "simulation", "certificates"),
+                  doc="LMI certificates with exact re-check, eq. 30 gain bound, eq. 26 counter-example"),
+        StageSpec("sweep", "verify.sweep:run",
+                  ("plant", "disturbance", "discretisation", "fuzzy", "weighting", "controller",
+                   "simulation", "sweep"),
+                  upstream=("certificates",),
+                  doc="alpha sweep: poles, closed-loop H-inf norm, tracking, divergence"),
     ]
 }
 # The report reads every table and prints values of every config section.

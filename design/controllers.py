@@ -1,0 +1,585 @@
+"""Sliding-mode, H-infinity and hybrid controllers (paper Section IV, eq. 12-22).
+
+:func:`make_controller` builds a batched discrete-time policy (the
+:class:`design.simulate.Policy` protocol) for one reading
+(:mod:`design.readings`) and one kind:
+
+``"smc"``
+    tau = tau_s. Reading ``paper``: tau_s = S - k sat(S / phi) (eq. 16);
+    ``corrected``: tau_s = J_hat (theta_d_ddot + lam e_dot) - d_hat(theta_dot_m)
+    + k sat(S / phi). In both S = e_dot + lam e, e = theta_d - theta_m,
+    e_dot = theta_d_dot - theta_dot_m (eq. 12).
+``"hinf"``
+    tau = tau_inf. ``paper``: K times e, -theta, S or e_dot
+    (``controller.K_multiplies``). ``corrected``: the synthesised controller of
+    :mod:`design.hinf`, v_dot = k_e e + k_ed e_dot + k_v v, tau_inf =
+    [J_hat theta_d_ddot - d_hat(theta_dot_m)] + hinf_scale v; v is the policy's
+    state, advanced by the exact discretisation for inputs held over a sample.
+``"hybrid"``
+    tau = k_s tau_s + k_i tau_inf (eq. 20) with (k_s, k_i) =
+    weights(theta_dot_m, d_hat(theta_dot_m)) (eq. 21-22, Table 3), normalised
+    in ``corrected``.
+
+:func:`closed_loop_linear` linearises the loop (plant, derivative filter,
+controller) about theta = theta_d = 0, theta_dot = 0. Every controller carries
+its linearisation about that point (:class:`LinearController`) and the
+DC-equivalent PD gains ``kp``, ``kd`` (tau = -(kp theta + kd theta_dot_m) + ...).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field, fields, replace
+from types import MappingProxyType
+from typing import Any
+
+import control
+import numpy as np
+
+from design.fuzzy import (
+    FuzzyEstimator,
+    NeuroFuzzyWeights,
+    intuitive_estimator,
+    optimal_estimator,
+    paper_weights,
+    sup_abs_error,
+)
+from design.hinf import HinfDesign, HinfSpec, synthesise
+from design.params import ControllerParams, Study
+from design.plant import FlexibleLink
+from design.readings import READINGS, Reading, controller_fields_used
+
+__all__ = [
+    "KINDS",
+    "CL_OUTPUTS",
+    "LinearController",
+    "Controller",
+    "FusedFuzzy",
+    "make_controller",
+    "closed_loop_linear",
+    "closed_loop_affine",
+    "hinf_design",
+]
+
+#: Controller kinds accepted by :func:`make_controller`.
+KINDS = ("smc", "hinf", "hybrid")
+#: Outputs of :func:`closed_loop_linear`, in order.
+CL_OUTPUTS = ("e", "tau", "theta", "theta_dot", "tip_deflection")
+
+_FD_STEP = 1e-6  # central-difference step for d_hat'(0) and the weights' slope [rad/s]
+
+
+@dataclass(frozen=True)
+class LinearController:
+    """Linearisation of a controller about theta = theta_d = 0, theta_dot = 0.
+
+    ``x_k_dot = Ak x_k + Bk y``, ``tau = tau0 + Ck x_k + Dk y`` with
+    ``y = [theta_m, theta_dot_m]`` (rad, rad/s) and tau in N m.
+
+    Attributes
+    ----------
+    Ak : ndarray, (nk, nk)
+    Bk : ndarray, (nk, 2)
+    Ck : ndarray, (1, nk)
+    Dk : ndarray, (1, 2)
+    tau0 : float
+        Torque at the linearisation point [N m] (not part of the LTI model).
+    """
+
+    Ak: np.ndarray
+    Bk: np.ndarray
+    Ck: np.ndarray
+    Dk: np.ndarray
+    tau0: float = 0.0
+
+    @property
+    def n_states(self) -> int:
+        """Controller order nk."""
+        return self.Ak.shape[0]
+
+    def dc_gain(self) -> np.ndarray:
+        """DC gain y -> tau, (2,): Dk - Ck Ak^-1 Bk."""
+        if self.n_states == 0:
+            return self.Dk.ravel().copy()
+        return (self.Dk - self.Ck @ np.linalg.solve(self.Ak, self.Bk)).ravel()
+
+
+def _static(d_theta: float, d_theta_dot: float, tau0: float = 0.0) -> LinearController:
+    return LinearController(np.zeros((0, 0)), np.zeros((0, 2)), np.zeros((1, 0)),
+                            np.array([[d_theta, d_theta_dot]]), tau0)
+
+
+@dataclass(frozen=True, eq=False)
+class Controller:
+    """A batched controller satisfying :class:`design.simulate.Policy`.
+
+    Build with :func:`make_controller`. Calling it does no validation (hot path).
+
+    Attributes
+    ----------
+    reading : Reading
+    kind : str
+    params : ControllerParams
+        The controller section actually used (with overrides).
+    n_states : int
+        Internal states per run (1 for the synthesised H-infinity branch, else 0).
+    kp, kd : float
+        DC-equivalent PD gains about the origin: tau ~ -(kp theta + kd theta_dot_m)
+        [N m/rad, N m s/rad].
+    linear : LinearController
+        Linearisation about the origin.
+    derivative_tau : float
+        Time constant of the simulator's derivative filter the controller was built for [s].
+    sample_period : float
+        1 / sample rate [s].
+    gains : Mapping
+        Read-only named constants for reports (k, phi, K, J_hat, k_s0, k_i0, d_hat0, ...).
+    hinf : HinfDesign or None
+        The synthesis, for the synthesised H-infinity branch.
+    estimator : FuzzyEstimator or None
+    weights : NeuroFuzzyWeights or None
+    """
+
+    reading: Reading
+    kind: str
+    params: ControllerParams
+    n_states: int
+    kp: float
+    kd: float
+    linear: LinearController
+    derivative_tau: float
+    sample_period: float
+    gains: Mapping[str, float]
+    hinf: HinfDesign | None
+    estimator: FuzzyEstimator | None
+    weights: NeuroFuzzyWeights | None
+    _step: Callable = field(repr=False)
+
+    @property
+    def name(self) -> str:
+        """``"<reading>/<kind>"``."""
+        return f"{self.reading.name}/{self.kind}"
+
+    def initial_state(self, nb: int) -> np.ndarray:
+        """Zero controller states, (nb, n_states)."""
+        return np.zeros((int(nb), self.n_states))
+
+    def __call__(self, t: float, theta_m: np.ndarray, theta_dot_m: np.ndarray, ref: Any,
+                 z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Torque (nb,) [N m] for this sample and the next state (nb, n_states)."""
+        return self._step(theta_m, theta_dot_m, ref, z)
+
+
+# --------------------------------------------------------------------------- helpers
+def _slope(f: Callable[[np.ndarray], np.ndarray]) -> float:
+    """d f / d theta_dot at 0 by a central difference (f smooth there)."""
+    h = _FD_STEP
+    v = np.asarray(f(np.array([-h, h])), dtype=float)
+    return float((v[1] - v[0]) / (2.0 * h))
+
+
+@functools.lru_cache(maxsize=16)
+def _cached_synthesis(spec: HinfSpec) -> HinfDesign:
+    return synthesise(spec)
+
+
+def hinf_design(study: Study, reading: Reading, d_hat_slope: float) -> HinfDesign:
+    """The synthesised H-infinity design for ``study`` under ``reading`` (cached).
+
+    The damping vertices are c - b alpha - d_hat'(0) at alpha_max and alpha_min
+    (without the d_hat'(0) term when ``reading.hinf_feedforward`` is False).
+    """
+    dist = study.disturbance
+    s = d_hat_slope if reading.hinf_feedforward else 0.0
+    a_lo = dist.c - dist.b * dist.alpha_max - s
+    a_hi = dist.c - dist.b * dist.alpha_min - s
+    spec = HinfSpec(
+        J=study.plant.J_rigid, damping=(a_lo, a_hi), error_scale=reading.error_scale,
+        torque_scale=reading.torque_scale, torque_rate_scale=reading.torque_rate_scale,
+        disturbance_scale=reading.disturbance_scale, pole_radius=reading.pole_radius,
+        eps=reading.lmi_eps,
+    )
+    return _cached_synthesis(spec)
+
+
+def _split_overrides(reading: Reading, overrides: dict[str, Any]
+                     ) -> tuple[dict[str, Any], dict[str, Any]]:
+    ctrl_fields = {f.name for f in fields(ControllerParams)}
+    read_fields = {f.name for f in fields(Reading)} - {"name"}
+    unknown = sorted(set(overrides) - ctrl_fields - read_fields)
+    if unknown:
+        raise ValueError(f"unknown override(s) {', '.join(map(repr, unknown))}; allowed: "
+                         f"{', '.join(sorted(ctrl_fields | read_fields))}")
+    ctrl = {k: v for k, v in overrides.items() if k in ctrl_fields}
+    read = {k: v for k, v in overrides.items() if k in read_fields}
+    return ctrl, read
+
+
+@dataclass(frozen=True, eq=False)
+class FusedFuzzy:
+    """d_hat (eq. 11) and (k_s, k_i) (eq. 20-22) from one membership evaluation.
+
+    Valid when the estimator and the weighting use the same input sets (centres,
+    widths, universe), as in the paper (eq. 29, 31). The Gaussian memberships
+    mu_l(clip(theta_dot)) are evaluated once and one product with
+    ``[y, p_s, p_i, 1]`` gives the three centre averages (eq. 11, 22); eq. 21 is
+    then f = tanh(omega d_hat / 2), as in :class:`NeuroFuzzyWeights`. The
+    memberships are used unshifted (the centre average is invariant to a common
+    factor) only if :meth:`build` proves that the largest membership on the
+    universe never falls below 1e-200 (no 0/0); otherwise
+    :meth:`FuzzyEstimator.memberships` with its max-shift is used. A unit test
+    checks the result against the two separate calls. Hot path: no validation.
+    """
+
+    estimator: FuzzyEstimator
+    P: np.ndarray  # (n, 4): consequents of d_hat, omega_sf, omega_if, and ones
+    normalise: bool
+    shift_free: bool
+    _c: np.ndarray = field(repr=False)
+    _nhp: np.ndarray = field(repr=False)
+
+    @staticmethod
+    def build(est: FuzzyEstimator, wts: NeuroFuzzyWeights) -> FusedFuzzy | None:
+        """The fused evaluator, or None if the two systems' input sets differ."""
+        same = (est.centres.shape == wts.centres.shape and np.array_equal(est.centres, wts.centres)
+                and np.array_equal(est.sigmas, wts.sigmas) and est.x_min == wts.x_min
+                and est.x_max == wts.x_max)
+        if not same:
+            return None
+        P = np.column_stack([est.consequents, wts.omega_s, wts.omega_i, np.ones(est.n_rules)])
+        nhp = -0.5 / est.sigmas**2
+        # worst point of the universe for the largest membership: the ends and the
+        # midpoints of adjacent centres (max_l mu_l is piecewise unimodal between them)
+        c = np.sort(est.centres)
+        pts = np.concatenate([[est.x_min, est.x_max], 0.5 * (c[1:] + c[:-1])])
+        pts = np.clip(pts, est.x_min, est.x_max)
+        dense = np.linspace(est.x_min, est.x_max, 2001)
+        pts = np.concatenate([pts, dense])
+        log_max = np.max((pts[:, None] - est.centres) ** 2 * nhp, axis=1)
+        shift_free = bool(np.min(log_max) > math.log(1e-200))
+        return FusedFuzzy(est, P, wts.normalise, shift_free, est.centres.copy(), nhp)
+
+    def __call__(self, theta_dot: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(d_hat [N m], k_s, k_i) at theta_dot [rad/s] (1-D), each of theta_dot's shape."""
+        if self.shift_free:
+            est = self.estimator
+            z = np.minimum(np.maximum(theta_dot, est.x_min), est.x_max)[:, None] - self._c
+            z *= z
+            z *= self._nhp
+            v = np.exp(z, out=z) @ self.P
+        else:
+            v = self.estimator.memberships(theta_dot, normalised=True) @ self.P
+        v = v[:, :3] / v[:, 3:]
+        dh = v[:, 0]
+        f = np.tanh(0.5 * v[:, 1:] * dh[:, None])
+        fs, fi = f[:, 0], f[:, 1]
+        if not self.normalise:
+            return dh, fs, fi
+        tot = fs + fi
+        ok = tot != 0
+        ks = np.where(ok, fs, v[:, 1]) / np.where(ok, tot, v[:, 1] + v[:, 2])
+        return dh, ks, 1.0 - ks
+
+
+# --------------------------------------------------------------------------- branches
+def _sat(x: np.ndarray) -> np.ndarray:
+    return np.minimum(np.maximum(x, -1.0), 1.0)
+
+
+def make_controller(study: Study, reading: str, kind: str, **overrides: Any) -> Controller:
+    """Build the controller ``kind`` of the named ``reading`` for ``study``.
+
+    Parameters
+    ----------
+    study : Study
+        Uses plant (J_hat), disturbance (alpha interval, eq. 17), fuzzy,
+        weighting, controller and simulation (sample rate, derivative filter).
+    reading : {"paper", "corrected"}
+    kind : {"smc", "hinf", "hybrid"}
+    **overrides
+        Fields of :class:`~design.params.ControllerParams` (e.g. ``K_hinf=2.0``,
+        ``K_multiplies="S"``) or of :class:`~design.readings.Reading` (e.g.
+        ``hinf_scale=9.09``, ``normalise_weights=True``).
+
+    Returns
+    -------
+    Controller
+
+    Raises
+    ------
+    ValueError
+        For an unknown reading, kind or override (the message names it), an
+        invalid override value, or a ControllerParams override the reading does
+        not use (e.g. ``K_hinf`` under ``corrected``, whose gain is synthesised).
+    RuntimeError
+        If the optimal estimator or the H-infinity synthesis fails.
+    """
+    if not isinstance(study, Study):
+        raise TypeError(f"study must be a Study, got {type(study).__name__}")
+    if reading not in READINGS:
+        raise ValueError(f"unknown reading {reading!r}; known: {', '.join(map(repr, READINGS))}")
+    if kind not in KINDS:
+        raise ValueError(f"unknown controller kind {kind!r}; known: {', '.join(map(repr, KINDS))}")
+    rd = READINGS[reading]
+    ctrl_over, read_over = _split_overrides(rd, overrides)
+    if read_over:
+        rd = replace(rd, **read_over)
+    used = controller_fields_used(rd)
+    unused = sorted(set(ctrl_over) - set(used))
+    if unused:
+        raise ValueError(f"override(s) {', '.join(map(repr, unused))} not used by reading "
+                         f"{rd.name!r} (it uses {', '.join(used)})")
+    cp_ = replace(study.controller, **ctrl_over) if ctrl_over else study.controller
+    h = 1.0 / study.simulation.sample_rate_hz
+    lam = float(cp_.lam)
+    J = float(study.plant.J_rigid)
+    use_s, use_i = kind != "hinf", kind != "smc"
+    need_est = kind == "hybrid" or (use_s and rd.smc_law == "equivalent") or (
+        use_i and rd.hinf == "synthesised" and rd.hinf_feedforward)
+    gains: dict[str, float] = {"lam": lam}
+
+    # ---- estimator (eq. 11)
+    est: FuzzyEstimator | None = None
+    if need_est:
+        if rd.estimator == "intuitive":
+            est = intuitive_estimator(study.fuzzy)
+        else:
+            res = optimal_estimator(study.fuzzy, study.disturbance, "minimax")
+            if not res.success:
+                raise RuntimeError(f"minimax estimator not found: {res.status}")
+            est = res.estimator
+    d0 = float(est(0.0)) if est is not None else 0.0
+    d1 = _slope(est) if est is not None else 0.0
+    if est is not None:
+        gains.update(d_hat0=d0, d_hat_slope0=d1)
+
+    # ---- sliding-mode branch: step function and linearisation
+    tau_s: Callable | None = None
+    lin_s = _static(0.0, 0.0)
+    if not use_s:
+        pass
+    elif rd.smc_law == "printed":
+        k = float(cp_.k)
+        phi = float(cp_.boundary_layer)
+        inv_phi = 1.0 / phi
+
+        def tau_s(thm, tdm, ref, dh):
+            e = ref.r - thm
+            ed = ref.r_dot - tdm
+            S = ed + lam * e
+            return S - k * _sat(S * inv_phi), e, ed, S
+
+        g = 1.0 - k / phi  # linear zone |S| < phi
+        lin_s = _static(-g * lam, -g, 0.0)
+    else:
+        assert est is not None
+        if rd.switching_gain == "eq17":
+            bound = sup_abs_error(est, study.disturbance, study.disturbance.alpha_min,
+                                  study.disturbance.alpha_max)
+            k = (1.0 + rd.switching_margin) * bound
+            gains["sup_estimation_error"] = bound
+        else:
+            k = float(cp_.k)
+        phi = k / (lam * J) if rd.boundary_layer == "balance" else float(cp_.boundary_layer)
+        if not phi > 0:
+            raise ValueError(f"boundary layer phi = {phi!r} rad/s must be > 0 (k = {k!r})")
+        inv_phi = 1.0 / phi
+        Jl = J * lam
+
+        def tau_s(thm, tdm, ref, dh):
+            e = ref.r - thm
+            ed = ref.r_dot - tdm
+            S = ed + lam * e
+            return J * ref.r_ddot + Jl * ed - dh + k * _sat(S * inv_phi), e, ed, S
+
+        lin_s = _static(-(k / phi) * lam, -(Jl + d1 + k / phi), -d0)
+        gains["J_hat"] = J
+    if use_s:
+        gains.update(k=k, phi=phi)
+
+    # ---- H-infinity branch
+    design: HinfDesign | None = None
+    n_states = 0
+    tau_inf: Callable | None = None
+    lin_inf = _static(0.0, 0.0)
+    if not use_i:
+        pass
+    elif rd.hinf == "static":
+        K = float(cp_.K_hinf)
+        which = cp_.K_multiplies
+        gains["K"] = K
+
+        def tau_inf(thm, e, ed, S, ref, dh, z):
+            if which == "e":
+                return K * e, z
+            if which == "-theta":
+                return -K * thm, z
+            if which == "S":
+                return K * S, z
+            return K * ed, z
+
+        lin_inf = _static(*{"e": (-K, 0.0), "-theta": (-K, 0.0), "S": (-K * lam, -K),
+                            "e_dot": (0.0, -K)}[which])
+    else:
+        design = hinf_design(study, rd, d1 if est is not None else 0.0)
+        if not design.certified:
+            raise RuntimeError(f"H-infinity synthesis not certified: status {design.status!r}, "
+                               f"max LMI eigenvalue {design.max_lmi_eig:.3g}")
+        ke, ked, kv = (float(v) for v in design.K)
+        ad = math.exp(kv * h)
+        bd = math.expm1(kv * h) / kv
+        scale = float(rd.hinf_scale)
+        ff = rd.hinf_feedforward
+        n_states = 1
+
+        def tau_inf(thm, e, ed, S, ref, dh, z):
+            v = z[:, 0]
+            z_next = (ad * v + bd * (ke * e + ked * ed))[:, None]
+            out = scale * v
+            if ff:
+                out = out + (J * ref.r_ddot - dh)
+            return out, z_next
+
+        lin_inf = LinearController(
+            np.array([[kv]]), np.array([[-ke, -ked]]), np.array([[scale]]),
+            np.array([[0.0, -d1 if ff else 0.0]]), -d0 if ff else 0.0,
+        )
+        gains.update(k_e=ke, k_ed=ked, k_v=kv, hinf_scale=scale, gamma=design.gamma,
+                     gamma_vertex_lo=design.vertex_gamma[0], gamma_vertex_hi=design.vertex_gamma[1],
+                     hinf_kp=design.kp, hinf_kd=design.kd)
+
+    # ---- combine
+    wts: NeuroFuzzyWeights | None = None
+    if kind == "smc":
+        def step(thm, tdm, ref, z):
+            dh = est(tdm) if est is not None else None
+            return tau_s(thm, tdm, ref, dh)[0], z
+        lin = lin_s
+    elif kind == "hinf":
+        def step(thm, tdm, ref, z):
+            e = ref.r - thm
+            ed = ref.r_dot - tdm
+            S = ed + lam * e
+            dh = est(tdm) if (est is not None and rd.hinf_feedforward) else None
+            return tau_inf(thm, e, ed, S, ref, dh, z)
+        lin = lin_inf
+    else:
+        wcfg = replace(study.weighting, normalise=rd.normalise_weights)
+        wts = paper_weights(wcfg, study.fuzzy)
+        assert est is not None
+        fused = FusedFuzzy.build(est, wts)
+        if fused is not None:
+            def step(thm, tdm, ref, z):
+                dh, ks, ki = fused(tdm)
+                ts, e, ed, S = tau_s(thm, tdm, ref, dh)
+                ti, z_next = tau_inf(thm, e, ed, S, ref, dh, z)
+                return ks * ts + ki * ti, z_next
+        else:
+            def step(thm, tdm, ref, z):
+                dh = est(tdm)
+                ts, e, ed, S = tau_s(thm, tdm, ref, dh)
+                ti, z_next = tau_inf(thm, e, ed, S, ref, dh, z)
+                ks, ki = wts(tdm, dh)
+                return ks * ts + ki * ti, z_next
+
+        ks0, ki0 = (float(v) for v in wts(0.0, d0))
+        dks = _slope(lambda x: wts(x, est(x))[0])
+        dki = _slope(lambda x: wts(x, est(x))[1])
+        gains.update(k_s0=ks0, k_i0=ki0, dk_s0=dks, dk_i0=dki)
+        Dk = ks0 * lin_s.Dk + ki0 * lin_inf.Dk
+        Dk = Dk + np.array([[0.0, lin_s.tau0 * dks + lin_inf.tau0 * dki]])
+        lin = LinearController(lin_inf.Ak, lin_inf.Bk, ki0 * lin_inf.Ck, Dk,
+                               ks0 * lin_s.tau0 + ki0 * lin_inf.tau0)
+    if n_states != lin.n_states:  # pragma: no cover - internal consistency
+        raise AssertionError("controller state count and linearisation disagree")
+    dc = lin.dc_gain()
+    return Controller(
+        reading=rd, kind=kind, params=cp_, n_states=n_states, kp=float(-dc[0]), kd=float(-dc[1]),
+        linear=lin, derivative_tau=float(study.simulation.derivative_tau), sample_period=h,
+        gains=MappingProxyType(dict(gains)), hinf=design, estimator=est, weights=wts, _step=step,
+    )
+
+
+# --------------------------------------------------------------------------- linear closed loop
+def closed_loop_linear(model: FlexibleLink, controller: Controller, alpha: float) -> control.StateSpace:
+    """Continuous-time closed loop linearised about theta = theta_d = 0, theta_dot = 0.
+
+    Plant ``model.linearise(alpha)`` (eq. 18), the derivative filter
+    ``theta_dot_m = s / (tau_f s + 1) theta`` with tau_f =
+    ``controller.derivative_tau`` (tau_f = 0: theta_dot_m = theta_dot), and
+    the controller's :class:`LinearController`. ZOH and sampling are ignored,
+    and so is the constant torque a + b + tau0 (it shifts the equilibrium; for
+    the ``paper`` reading that shift can leave the linear zone of sat).
+
+    Parameters
+    ----------
+    model : FlexibleLink
+    controller : Controller
+    alpha : float
+        In the model's alpha range [s/rad].
+
+    Returns
+    -------
+    control.StateSpace
+        Input ``w`` (hub torque entering like tau) [N m]; outputs :data:`CL_OUTPUTS`
+        (e = theta_d - theta = -theta [rad], tau [N m] (controller output, without
+        w), theta [rad], theta_dot [rad/s], tip deflection [m]). The state matrix
+        is affine in alpha (see :func:`closed_loop_affine`).
+    """
+    A, B, C = _closed_loop_matrices(model, controller, alpha)
+    n_p = model.n_states
+    names = [f"x{i}" for i in range(n_p)]
+    if controller.derivative_tau > 0:
+        names.append("theta_dot_m")
+    names += [f"ctrl{i}" for i in range(controller.linear.n_states)]
+    return control.ss(A, B, C, np.zeros((len(CL_OUTPUTS), 1)), inputs=["w"],
+                      outputs=list(CL_OUTPUTS), states=names, name=f"cl_{controller.name}")
+
+
+def closed_loop_affine(model: FlexibleLink, controller: Controller) -> tuple[np.ndarray, np.ndarray]:
+    """``(A0, A1)`` with closed-loop state matrix ``A(alpha) = A0 + alpha A1``."""
+    lo, hi = model.disturbance.alpha_min, model.disturbance.alpha_max
+    A_lo = _closed_loop_matrices(model, controller, lo)[0]
+    A_hi = _closed_loop_matrices(model, controller, hi)[0]
+    A1 = (A_hi - A_lo) / (hi - lo)
+    return A_lo - lo * A1, A1
+
+
+def _closed_loop_matrices(model: FlexibleLink, controller: Controller, alpha: float
+                          ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    alpha = model.disturbance.check_alpha(alpha)
+    lin = controller.linear
+    Ap, G, Cp = model.A(alpha), model.G, model.C
+    n_p, nk = model.n_states, lin.n_states
+    tau_f = controller.derivative_tau
+    nf = 1 if tau_f > 0 else 0
+    n = n_p + nf + nk
+    # measured y = [theta_m, theta_dot_m] as rows over the full state
+    My = np.zeros((2, n))
+    My[0, :n_p] = Cp[0]
+    if nf:
+        My[1, n_p] = 1.0
+    else:
+        My[1, :n_p] = Cp[1]
+    T = lin.Dk @ My  # tau row (1, n)
+    T[0, n_p + nf:] += lin.Ck[0]
+    A = np.zeros((n, n))
+    A[:n_p, :n_p] = Ap
+    A[:n_p] += np.outer(G, T[0])
+    if nf:
+        A[n_p, :n_p] = Cp[1] / tau_f
+        A[n_p, n_p] = -1.0 / tau_f
+    if nk:
+        A[n_p + nf:, n_p + nf:] += lin.Ak
+        A[n_p + nf:] += lin.Bk @ My
+    B = np.zeros((n, 1))
+    B[:n_p, 0] = G
+    C = np.zeros((len(CL_OUTPUTS), n))
+    C[0, :n_p] = -Cp[0]
+    C[1] = T[0]
+    C[2, :n_p] = Cp[0]
+    C[3, :n_p] = Cp[1]
+    C[4, :n_p] = Cp[2]
+    return A, B, C

@@ -1,0 +1,218 @@
+"""Exponential Runge-Kutta integrator for a linear system with scalar nonlinear forcing.
+
+The closed loop of the simulator, between two controller samples, is
+
+    x_dot = L x + g f(s^T x),
+
+with a constant matrix ``L`` (n, n), a constant column ``g`` (n,), a selector
+row ``s`` (here: theta_dot) and a scalar forcing ``f`` that differs per run
+(it carries the held torque and the run's alpha). Because ``L``, ``g`` and
+``s`` are shared by the whole batch, every matrix function below is computed
+once, and a step costs one (n + m, n) @ (n, nb) product plus scalar work per
+run: the stage values of an exponential Runge-Kutta scheme are only needed
+through ``s^T x``, so they are scalars.
+
+The scheme is ETDRK4 of Cox & Matthews (J. Comput. Phys. 176, 430-455, 2002,
+eq. 26-29). It integrates the linear part, including the fast flexible modes,
+exactly, and the forcing to fourth order. The phi-functions are evaluated
+without inverting ``L`` (which is singular: the hub angle is a pure
+integrator) through one exponential of an augmented matrix (Higham,
+Functions of Matrices, SIAM 2008, Thm. 10.3 / Al-Mohy & Higham 2011):
+
+    expm([[h L, g, 0, ...], [0, J]]) = [[exp(h L), phi_1(h L) g, phi_2(h L) g, ...], [0, exp(J)]],
+
+with ``J`` the nilpotent shift and ``phi_k(z) = sum_j z^j / (j + k)!``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+
+__all__ = ["phi_vectors", "Etdrk4"]
+
+
+def phi_vectors(A: np.ndarray, b: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """``exp(A)`` and the vectors ``phi_j(A) b`` for j = 1..k.
+
+    Parameters
+    ----------
+    A : ndarray, (n, n)
+        Matrix argument (already multiplied by the step, e.g. ``h L``).
+    b : ndarray, (n,)
+        Vector the phi-functions act on.
+    k : int
+        Highest phi-function (>= 1).
+
+    Returns
+    -------
+    E : ndarray, (n, n)
+        ``exp(A)``.
+    P : ndarray, (k, n)
+        Row ``j - 1`` is ``phi_j(A) b``.
+
+    Notes
+    -----
+    One call of :func:`scipy.linalg.expm` on the (n + k, n + k) matrix
+    ``[[A, b e_1^T], [0, J_k]]`` with ``J_k`` the k x k upper shift; no
+    inverse of ``A`` is formed, so ``A`` may be singular.
+    """
+    A = np.asarray(A, dtype=float)
+    b = np.asarray(b, dtype=float)
+    n = A.shape[0]
+    if A.shape != (n, n) or b.shape != (n,) or int(k) < 1:
+        raise ValueError(f"phi_vectors: expected A (n, n), b (n,), k >= 1; got {A.shape}, "
+                         f"{b.shape}, {k!r}")
+    k = int(k)
+    M = np.zeros((n + k, n + k))
+    M[:n, :n] = A
+    M[:n, n] = b
+    for j in range(k - 1):
+        M[n + j, n + j + 1] = 1.0
+    X = scipy.linalg.expm(M)
+    return X[:n, :n], X[:n, n:n + k].T.copy()
+
+
+@dataclass(frozen=True)
+class Etdrk4:
+    """Cox-Matthews ETDRK4 step for ``x_dot = L x + g f(x[sel])``, batched over columns.
+
+    Build with :meth:`build`. States are stored as columns, ``X`` of shape
+    (n, nb), so that the selected component ``X[sel]`` and every output row
+    are contiguous.
+
+    Attributes
+    ----------
+    h : float
+        Step [s].
+    sel : int
+        Index of the state the forcing depends on.
+    P : ndarray, (n + 1 + m, n)
+        Stacked rows ``exp(h L)``, ``s^T exp(h L / 2)`` and the ``m`` output
+        rows ``C``: ``P @ X`` gives all linear work of a step in one product.
+    W : ndarray, (n, 3)
+        Columns ``h (phi1 - 3 phi2 + 4 phi3) g``, ``2 h (phi2 - 2 phi3) g`` and
+        ``h (4 phi3 - phi2) g``, all at ``h L``; they multiply
+        ``f(x)``, ``f(a) + f(b)`` and ``f(c)``.
+    s_half : float
+        ``s^T (h/2) phi1(h L / 2) g``: a stage's selected state per unit forcing.
+    q_half : float
+        ``s^T exp(h L / 2) (h/2) phi1(h L / 2) g``.
+    """
+
+    h: float
+    sel: int
+    P: np.ndarray
+    W: np.ndarray
+    s_half: float
+    q_half: float
+
+    @classmethod
+    def build(cls, L: np.ndarray, g: np.ndarray, sel: int, h: float,
+              C: np.ndarray | None = None) -> Etdrk4:
+        """Precompute the step matrices.
+
+        Parameters
+        ----------
+        L : ndarray, (n, n)
+            Linear part [1/s].
+        g : ndarray, (n,)
+            Direction of the scalar forcing.
+        sel : int
+            Index of the state the forcing depends on.
+        h : float
+            Step [s], > 0.
+        C : ndarray, (m, n), optional
+            Output rows evaluated on the state at the start of each step.
+        """
+        L = np.asarray(L, dtype=float)
+        g = np.asarray(g, dtype=float)
+        n = L.shape[0]
+        if not (h > 0 and np.isfinite(h)):
+            raise ValueError(f"step h must be finite and > 0 s, got {h!r}")
+        if not 0 <= sel < n:
+            raise ValueError(f"sel must index a state in [0, {n}), got {sel!r}")
+        C = np.zeros((0, n)) if C is None else np.atleast_2d(np.asarray(C, dtype=float))
+        E, (p1, p2, p3) = phi_vectors(h * L, g, 3)
+        E2, (q1,) = phi_vectors(0.5 * h * L, g, 1)
+        half = 0.5 * h * q1
+        P = np.vstack([E, E2[sel][None, :], C])
+        W = np.stack([h * (p1 - 3 * p2 + 4 * p3), 2 * h * (p2 - 2 * p3), h * (4 * p3 - p2)], axis=1)
+        return cls(h=float(h), sel=int(sel), P=P, W=W, s_half=float(half[sel]),
+                   q_half=float((E2 @ half)[sel]))
+
+    @property
+    def n_states(self) -> int:
+        """State dimension n."""
+        return self.W.shape[0]
+
+    def linear(self, X: np.ndarray) -> np.ndarray:
+        """``P @ X``: rows ``exp(h L) X``, ``s^T exp(h L / 2) X`` and ``C X``, (n + 1 + m, nb)."""
+        return self.P @ X
+
+    def advance(self, X: np.ndarray, Y: np.ndarray, f: Callable[[np.ndarray, np.ndarray], None],
+                work: np.ndarray) -> np.ndarray:
+        """Advance every column of ``X`` by one step, given ``Y = self.linear(X)``.
+
+        Parameters
+        ----------
+        X : ndarray, (n, nb)
+            States at the start of the step, one run per column.
+        Y : ndarray, (n + 1 + m, nb)
+            ``self.linear(X)``.
+        f : callable
+            ``f(y, out)`` writes the scalar forcing of each run, a function of
+            its selected state ``y`` (nb,), into ``out`` (nb,). Held inputs are
+            folded into ``f``.
+        work : ndarray, (4, nb)
+            Scratch space, overwritten.
+
+        Returns
+        -------
+        ndarray, (n, nb)
+            States after the step.
+        """
+        n, sel, sh = self.W.shape[0], self.sel, self.s_half
+        f(X[sel], work[0])                      # N(x_n)
+        y = Y[n] + sh * work[0]
+        f(y, work[1])                           # N(a)
+        np.multiply(work[1], sh, out=y)
+        y += Y[n]
+        f(y, work[3])                           # N(b)
+        y = Y[sel] + (self.q_half - sh) * work[0]
+        y += (2.0 * sh) * work[3]
+        f(y, work[2])                           # N(c)
+        work[1] += work[3]                      # N(a) + N(b)
+        X_next = self.W @ work[:3]
+        X_next += Y[:n]
+        return X_next
+
+    def step(self, X: np.ndarray, f: Callable[[np.ndarray], np.ndarray]
+             ) -> tuple[np.ndarray, np.ndarray]:
+        """Advance every column of ``X`` by one step ``h`` (convenience form).
+
+        Parameters
+        ----------
+        X : ndarray, (n, nb)
+            States at the start of the step.
+        f : callable
+            ``f(y) -> (nb,)``, the scalar forcing as a function of the selected state.
+
+        Returns
+        -------
+        X_next : ndarray, (n, nb)
+            States after the step.
+        Y_out : ndarray, (m, nb)
+            The output rows ``C`` applied to ``X`` (the start of the step).
+        """
+        X = np.asarray(X, dtype=float)
+        Y = self.linear(X)
+
+        def f_out(y: np.ndarray, out: np.ndarray) -> None:
+            out[...] = f(y)
+
+        X_next = self.advance(X, Y, f_out, np.empty((4, X.shape[1])))
+        return X_next, Y[self.W.shape[0] + 1:]

@@ -1,0 +1,569 @@
+"""Batched closed-loop simulation of the flexible link under a sampled controller (issue 4).
+
+One call simulates a batch of ``nb`` runs (different alpha, controller
+parameters inside the policy, noise seeds) of
+
+    x_dot = F x + G (tau_k + d(theta_dot; alpha)),   t in [t_k, t_k+1),
+
+the model of :mod:`design.plant` with the controller's torque ``tau_k`` held
+(zero-order hold) between the samples ``t_k = k / f_s``, ``k = 0..K``,
+``K = horizon f_s``. The paper states no solver, rate, noise model,
+differentiator or initial state; our choices, each a parameter of
+:class:`~design.params.SimulationParams`:
+
+Sensor
+    ``theta_m = theta + n_k`` with band-limited white noise ``n`` (held over
+    ``noise_sample_time``, variance ``noise_power / noise_sample_time``) when
+    ``noise=True`` and ``noise_on == "theta"``; with ``noise_on == "torque"`` the
+    noise is added to the held torque instead. ``theta_dot_m`` is the filtered
+    derivative ``s / (tau_f s + 1)`` of ``theta_m`` (:mod:`design.sensor`), the
+    same sensor with and without noise, so switching the noise on changes
+    nothing else; ``derivative_tau = 0`` measures the true theta_dot. The
+    filter starts at the true initial theta_dot (as if it had been running).
+Integrator
+    ETDRK4 (:mod:`design.expint`) on ``L = F + c G e_td^T``, the part of the
+    dynamics that is linear and the same for every alpha, with the scalar
+    forcing ``tau_k + a + b exp(-alpha theta_dot)``; one step per sample
+    period (sub-steps if the period exceeds ``max_step_s``). It agrees with
+    DOP853 at rtol = atol = 1e-12 to ~1e-11 in the 20 s final state, N = 4,
+    alpha in {-1, 0.1, 1} (tests/unit/test_simulate.py, with a PD law; measured
+    1e-12 to 2e-11 with the paper's hybrid and sliding-mode controllers too).
+Divergence
+    ``d`` can make theta_dot escape in finite time for alpha < 0. A run is
+    *diverged* at the first sample where a state is not finite (or the
+    states sum beyond 1e100), ``|theta| > theta_max`` or ``|theta_dot| > theta_dot_max``, or at which the
+    policy returns a non-finite torque for it. From then on the run is parked
+    at the zero state with zero torque (so it can neither overflow nor warn),
+    its recorded samples are NaN, ``t_diverged`` holds the sample time and
+    ``x_final`` its last state that passed the check. For a finite-time
+    escape ``t_diverged`` is up to two samples after the true escape time: the
+    step that contains the blow-up can still return a finite (meaningless)
+    state. Runs are columns of one matrix product, so a diverged run cannot
+    change the others.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from design.expint import Etdrk4
+from design.params import SimulationParams
+from design.plant import FlexibleLink
+from design.sensor import band_limited_white_noise, derivative_filter_coefficients, noise_index
+
+__all__ = [
+    "Policy",
+    "RefSample",
+    "SimResult",
+    "REFERENCES",
+    "SQUARE_FREQUENCY_HZ",
+    "reference",
+    "simulate",
+    "closed_loop_integrator",
+]
+
+#: Names accepted by :func:`reference`.
+REFERENCES = ("sine", "square", "square_wave", "step", "zero")
+#: Frequency of the square references [Hz] (paper Section V: 0.05 1/s).
+SQUARE_FREQUENCY_HZ = 0.05
+
+
+@runtime_checkable
+class Policy(Protocol):
+    """Batched discrete-time controller, called once per sample (ZOH between samples).
+
+    Attributes
+    ----------
+    n_states : int
+        Internal controller states per run (may be 0).
+    """
+
+    n_states: int
+
+    def initial_state(self, nb: int) -> np.ndarray:
+        """Controller states at t = 0, shape (nb, n_states)."""
+        ...
+
+    def __call__(
+        self, t: float, theta_m: np.ndarray, theta_dot_m: np.ndarray, ref: RefSample,
+        z: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Torque (nb,) [N m] to hold until the next sample, and the next state (nb, n_states).
+
+        ``theta_m`` [rad] and ``theta_dot_m`` [rad/s] (nb,) are read-only.
+        """
+        ...
+
+
+@dataclass(frozen=True, slots=True)
+class RefSample:
+    """Reference theta_d and its derivatives at one time (floats) or many (arrays).
+
+    Attributes
+    ----------
+    r : float or ndarray
+        theta_d [rad].
+    r_dot : float or ndarray
+        d theta_d / dt [rad/s].
+    r_ddot : float or ndarray
+        d^2 theta_d / dt^2 [rad/s^2].
+    """
+
+    r: float
+    r_dot: float
+    r_ddot: float
+
+
+def reference(name: str, t: ArrayLike) -> RefSample:
+    """Reference trajectory of Section V at time(s) ``t`` [s].
+
+    Parameters
+    ----------
+    name : str
+        ``"sine"``: ``sin t`` (amplitude 1 rad, 1 rad/s; Fig. 6b-d, 7).
+        ``"square"``: square pulse of amplitude 1 rad at 0.05 Hz, read as
+        Simulink's Pulse Generator (the block a "square pulse" names): 1 on
+        ``[0, 10) s`` and 0 on ``[10, 20) s`` of each 20 s period. It starts
+        high because the block's phase delay defaults to 0 and a pulse that
+        started low would leave the first half-period with nothing to track.
+        ``"square_wave"``: the symmetric alternative, +1 then -1 rad.
+        ``"step"``: 1 rad for t >= 0. ``"zero"``: 0.
+        Square and step references have ``r_dot = r_ddot = 0`` (their jumps are
+        not differentiated).
+    t : float or array_like
+        Time(s) [s], finite.
+
+    Returns
+    -------
+    RefSample
+        Floats for scalar ``t``, arrays of ``t``'s shape otherwise.
+
+    Raises
+    ------
+    ValueError
+        For an unknown name or a non-finite time.
+    """
+    if not isinstance(name, str) or name not in REFERENCES:
+        raise ValueError(f"reference must be one of {', '.join(map(repr, REFERENCES))}, got {name!r}")
+    tt = np.asarray(t, dtype=float)
+    if not np.all(np.isfinite(tt)):
+        raise ValueError(f"reference time t must be finite, got {t!r}")
+    if name == "sine":
+        r, rd, rdd = np.sin(tt), np.cos(tt), -np.sin(tt)
+    else:
+        zero = np.zeros_like(tt)
+        if name in ("square", "square_wave"):
+            high = np.mod(tt * SQUARE_FREQUENCY_HZ, 1.0) < 0.5
+            r = np.where(high, 1.0, 0.0 if name == "square" else -1.0)
+        elif name == "step":
+            r = np.where(tt >= 0.0, 1.0, 0.0)
+        else:
+            r = zero
+        rd, rdd = zero, zero
+    if tt.ndim == 0:
+        return RefSample(float(r), float(rd), float(rdd))
+    return RefSample(r, rd, rdd)
+
+
+_reference = reference  # simulate() has a parameter of the same name
+
+
+@dataclass(frozen=True)
+class SimResult:
+    """Recorded closed-loop runs; row ``i`` of every (nb, nt) array is run ``i``.
+
+    Samples at and after a run's divergence are NaN in every recorded array.
+
+    Attributes
+    ----------
+    t : ndarray, (nt,)
+        Sample times [s]: ``k / f_s`` for ``k = 0, m, 2m, ...`` (``m = record_every``).
+    theta : ndarray, (nb, nt)
+        True hub angle [rad].
+    theta_ref : ndarray, (nt,)
+        Reference theta_d [rad].
+    theta_m : ndarray, (nb, nt)
+        Measured (noisy) hub angle given to the policy [rad]; without angle
+        noise this is the very array ``theta``.
+    tau : ndarray, (nb, nt)
+        Applied torque held from this sample to the next [N m] (with torque
+        noise when ``noise_on == "torque"``).
+    tip : ndarray, (nb, nt)
+        Tip deflection w(L, t) [m].
+    diverged : ndarray, (nb,) of bool
+    t_diverged : ndarray, (nb,)
+        First sample time at which the run failed the divergence check [s];
+        NaN if it never did.
+    x_final : ndarray, (nb, n_states)
+        Plant state at the end; for a diverged run its last state that passed
+        the check.
+    theta_dot : ndarray, (nb, nt)
+        True hub rate [rad/s].
+    theta_dot_m : ndarray, (nb, nt)
+        Measured hub rate given to the policy [rad/s].
+    noise : ndarray, (nb, nt)
+        Injected noise sample [rad or N m]; zero without noise.
+    alpha : ndarray, (nb,)
+        Disturbance parameter of each run [s/rad].
+    """
+
+    t: np.ndarray
+    theta: np.ndarray
+    theta_ref: np.ndarray
+    theta_m: np.ndarray
+    tau: np.ndarray
+    tip: np.ndarray
+    diverged: np.ndarray
+    t_diverged: np.ndarray
+    x_final: np.ndarray
+    theta_dot: np.ndarray | None = None
+    theta_dot_m: np.ndarray | None = None
+    noise: np.ndarray | None = None
+    alpha: np.ndarray | None = None
+
+
+# --------------------------------------------------------------------------- validation
+def _alphas(alphas: ArrayLike, model: FlexibleLink) -> np.ndarray:
+    try:
+        a = np.asarray(alphas, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"alphas must be an array of real numbers, got {alphas!r}") from exc
+    a = np.atleast_1d(a)
+    if a.ndim != 1 or a.size == 0:
+        raise ValueError(f"alphas must be a non-empty 1-D array, got shape {np.shape(alphas)}")
+    lo, hi = model.disturbance.alpha_min, model.disturbance.alpha_max
+    bad = np.nonzero(~(np.isfinite(a) & (a >= lo) & (a <= hi)))[0]
+    if bad.size:
+        i = int(bad[0])
+        raise ValueError(f"alphas[{i}] must be finite and in [{lo:g}, {hi:g}] s/rad "
+                         f"(the model's alpha range), got {a[i]!r}")
+    return a
+
+
+def _seeds(seeds: ArrayLike | None, nb: int, sim: SimulationParams) -> list:
+    if seeds is None:
+        return list(np.random.SeedSequence(sim.seed).spawn(nb))
+    s = np.asarray(seeds)
+    if s.shape != (nb,):
+        raise ValueError(f"seeds must have shape ({nb},), one per alpha, got {s.shape}")
+    if s.dtype.kind not in "iu":
+        raise ValueError(f"seeds must be integers, got dtype {s.dtype}")
+    if np.any(s < 0):
+        raise ValueError(f"seeds must be >= 0, got {s[s < 0][0]!r}")
+    return [int(v) for v in s]
+
+
+def _x0(x0: ArrayLike | None, nb: int, n: int) -> np.ndarray:
+    if x0 is None:
+        return np.zeros((n, nb))
+    x = np.asarray(x0, dtype=float)
+    if x.shape == (n,):
+        x = np.broadcast_to(x, (nb, n))
+    if x.shape != (nb, n):
+        raise ValueError(f"x0 must have shape ({n},) or ({nb}, {n}), got {x.shape}")
+    if not np.all(np.isfinite(x)):
+        raise ValueError("x0 must be finite")
+    return np.array(x.T, dtype=float, order="C")
+
+
+def _n_steps(sim: SimulationParams) -> int:
+    ratio = sim.horizon_s * sim.sample_rate_hz
+    k = round(ratio)
+    if k < 1 or abs(ratio - k) > 1e-9 * max(ratio, 1.0):
+        raise ValueError(
+            f"simulation.horizon_s must be a positive whole number of sample periods: "
+            f"{sim.horizon_s!r} s x {sim.sample_rate_hz!r} Hz = {ratio!r} samples"
+        )
+    return int(k)
+
+
+def closed_loop_integrator(model: FlexibleLink, h: float, C: np.ndarray | None = None) -> Etdrk4:
+    """ETDRK4 stepper of the plant over one interval with held torque.
+
+    The linear part is ``L = F + c G e_td^T`` (the alpha-free part of d), the
+    scalar forcing along ``G`` is ``tau + a + b exp(-alpha theta_dot)``.
+
+    Parameters
+    ----------
+    model : FlexibleLink
+    h : float
+        Step [s].
+    C : ndarray, (m, n_states), optional
+        Output rows evaluated at the start of each step (see
+        :meth:`Etdrk4.linear`).
+    """
+    F, G, tdi = model.F, model.G, model.theta_dot_index
+    L = F + model.disturbance.c * np.outer(G, np.eye(model.n_states)[tdi])
+    return Etdrk4.build(L, G, tdi, h, C=C)
+
+
+def _output_rows(model: FlexibleLink, sim: SimulationParams) -> np.ndarray:
+    """Rows theta, theta_dot, tip, then the divergence check rows (|row x| <= 1 when healthy).
+
+    The last check row, ``1e-100 * sum(x)``, is non-finite exactly when a state
+    is (or when the states sum beyond 1e100, far past any other bound).
+    """
+    n, tdi = model.n_states, model.theta_dot_index
+    C = np.zeros((6, n))
+    C[0, 0] = 1.0
+    C[1, tdi] = 1.0
+    C[2, : model.n_modes + 1] = model.tip_row
+    C[3, 0] = 1.0 / sim.theta_max
+    C[4, tdi] = 1.0 / sim.theta_dot_max
+    C[5, :] = 1e-100
+    return C
+
+
+# --------------------------------------------------------------------------- simulate
+def simulate(
+    model: FlexibleLink,
+    policy: Policy,
+    alphas: ArrayLike,
+    reference: str,
+    sim: SimulationParams,
+    *,
+    noise: bool = False,
+    seeds: ArrayLike | None = None,
+    x0: ArrayLike | None = None,
+    record_every: int = 1,
+    progress: bool = False,
+) -> SimResult:
+    """Simulate a batch of closed-loop runs, one per alpha.
+
+    Parameters
+    ----------
+    model : FlexibleLink
+        Plant from :func:`design.plant.build_model`.
+    policy : Policy
+        Batched controller; it sees ``nb = len(alphas)`` runs at every call.
+    alphas : array_like, (nb,)
+        Disturbance parameter of each run [s/rad], inside the model's range.
+    reference : str
+        One of :data:`REFERENCES` (see :func:`reference`).
+    sim : SimulationParams
+        Rate, horizon, noise, derivative filter, divergence bounds.
+    noise : bool
+        Inject the band-limited white noise of ``sim``.
+    seeds : array_like of int, (nb,), optional
+        Noise seed of each run (``np.random.default_rng(seeds[i])``). Default:
+        ``np.random.SeedSequence(sim.seed).spawn(nb)``, so run ``i``'s noise
+        depends only on ``sim.seed`` and ``i``.
+    x0 : array_like, (n_states,) or (nb, n_states), optional
+        Initial plant state; default zero.
+    record_every : int
+        Record every ``record_every``-th sample (the final state is always in
+        ``x_final``).
+    progress : bool
+        Show a tqdm progress bar.
+
+    Returns
+    -------
+    SimResult
+
+    Raises
+    ------
+    ValueError
+        On an invalid argument (the message names it), or when the policy
+        returns arrays of the wrong shape.
+    TypeError
+        If ``model``, ``sim`` or ``policy`` is not of the expected kind.
+    """
+    if not isinstance(model, FlexibleLink):
+        raise TypeError(f"model must be a FlexibleLink, got {type(model).__name__}")
+    if not isinstance(sim, SimulationParams):
+        raise TypeError(f"sim must be a SimulationParams, got {type(sim).__name__}")
+    if not callable(policy) or not hasattr(policy, "initial_state"):
+        raise TypeError("policy must be callable and have initial_state(nb) and n_states")
+    a_run = _alphas(alphas, model)
+    nb = a_run.size
+    n, tdi = model.n_states, model.theta_dot_index
+    fs = float(sim.sample_rate_hz)
+    h = 1.0 / fs
+    n_steps = _n_steps(sim)
+    if isinstance(record_every, bool) or not isinstance(record_every, (int, np.integer)) \
+            or record_every < 1:
+        raise ValueError(f"record_every must be an integer >= 1, got {record_every!r}")
+    rec = int(record_every)
+    X = _x0(x0, nb, n)
+    if np.any(np.abs(X[0]) > sim.theta_max) or np.any(np.abs(X[tdi]) > sim.theta_dot_max):
+        raise ValueError("x0 must lie inside the divergence bounds |theta| <= simulation.theta_max"
+                         " and |theta_dot| <= simulation.theta_dot_max")
+    t_grid = np.arange(n_steps + 1) / fs
+    ref = _reference(reference, t_grid)
+    ref_r, ref_rd, ref_rdd = ref.r.tolist(), ref.r_dot.tolist(), ref.r_ddot.tolist()
+
+    # ---- sensor
+    noise_theta = noise_torque = None
+    if noise:
+        if sim.noise_sample_time < h * (1.0 - 1e-9):
+            raise ValueError(f"simulation.noise_sample_time ({sim.noise_sample_time!r} s) must "
+                             f"not be shorter than the sample period ({h!r} s)")
+        jidx = noise_index(n_steps, fs, sim.noise_sample_time)
+        vals = band_limited_white_noise(_seeds(seeds, nb, sim), int(jidx[-1]) + 1,
+                                        sim.noise_power, sim.noise_sample_time)
+        if sim.noise_on == "theta":
+            noise_theta = vals
+        else:
+            noise_torque = vals
+    elif seeds is not None:
+        _seeds(seeds, nb, sim)
+    tau_f = float(sim.derivative_tau)
+    fa, fb = derivative_filter_coefficients(h, tau_f) if tau_f > 0 else (0.0, 0.0)
+
+    # ---- integrator and forcing
+    n_sub = max(1, math.ceil(h / sim.max_step_s - 1e-9))
+    integ = closed_loop_integrator(model, h / n_sub, _output_rows(model, sim))
+    OUT = slice(n + 1, n + 4)  # theta, theta_dot, tip rows of integ.linear(X)
+    CHK = slice(n + 4, n + 7)
+    dist = model.disturbance
+    neg_alpha = -a_run
+    b_d = float(dist.b)
+    tpa = np.zeros(nb)  # tau_k + a, updated every sample
+    work = np.empty((4, nb))
+
+    if b_d != 0.0:
+        def forcing(y: np.ndarray, out: np.ndarray) -> None:
+            np.multiply(y, neg_alpha, out=out)
+            np.exp(out, out=out)
+            out *= b_d
+            out += tpa
+    else:
+        def forcing(y: np.ndarray, out: np.ndarray) -> None:
+            out[...] = tpa
+
+    # ---- policy
+    z = policy.initial_state(nb)
+    z_shape = (nb, int(policy.n_states))
+    if getattr(z, "shape", None) != z_shape:
+        raise ValueError(f"policy.initial_state({nb}) must have shape {z_shape}, "
+                         f"got {getattr(z, 'shape', type(z))}")
+
+    # ---- records, (nt, ..., nb) buffers returned transposed
+    nt = n_steps // rec + 1
+    # np.full touches every page now: first-touch page faults inside the loop
+    # cost more than the integrator itself (measured ~14 us per array per step).
+    # theta_m and the noise are rebuilt after the loop from theta and the noise table.
+    R_out = np.full((nt, 3, nb), np.nan)  # theta, theta_dot, tip
+    R_m = np.full((nt, 2, nb), np.nan)  # theta_dot_m, tau
+    k_div = np.full(nb, -1, dtype=np.int64)
+    x_final = np.empty((nb, n))
+    active = np.ones(nb, dtype=bool)
+    parked = np.zeros(0, dtype=np.int64)
+
+    def fail(bad: np.ndarray, k: int, X_ok: np.ndarray) -> None:
+        nonlocal parked
+        idx = np.nonzero(bad & active)[0]
+        k_div[idx] = k
+        x_final[idx] = X_ok[:, idx].T
+        active[idx] = False
+        parked = np.nonzero(~active)[0]
+
+    bar = None
+    if progress:
+        from tqdm import tqdm
+        bar = tqdm(total=n_steps, unit="step", desc=f"simulate nb={nb}")
+
+    thm_prev = None
+    X_ok = X  # last state of each run that passed the check
+    y_f = X[tdi].copy()
+    with np.errstate(over="ignore", invalid="ignore"):
+        Y = integ.linear(X)
+    for k in range(n_steps + 1):
+        if parked.size:
+            X[:, parked] = 0.0
+            Y[:, parked] = 0.0
+        if not np.abs(Y[CHK]).max() <= 1.0:  # NaN-safe: False on NaN
+            ok = np.all(np.abs(Y[CHK]) <= 1.0, axis=0)
+            fail(~ok, k, X_ok)
+            X[:, parked] = 0.0
+            Y[:, parked] = 0.0
+        X_ok = X
+        th = X[0]
+        if noise_theta is not None:
+            thm = th + noise_theta[jidx[k]]
+        else:
+            thm = th.copy()
+        if tau_f > 0.0:
+            if k > 0:
+                y_f = fa * y_f + fb * (thm - thm_prev)
+            tdm = y_f
+        else:
+            tdm = X[tdi].copy()
+        thm_prev = thm
+        thm.flags.writeable = False
+        tdm.flags.writeable = False
+
+        tau, z = policy(k / fs, thm, tdm, RefSample(ref_r[k], ref_rd[k], ref_rdd[k]), z)
+        tau = np.asarray(tau, dtype=float)
+        if tau.shape != (nb,):
+            raise ValueError(f"policy returned tau of shape {tau.shape} at t = {k / fs:g} s, "
+                             f"expected ({nb},)")
+        if getattr(z, "shape", None) != z_shape:
+            raise ValueError(f"policy returned a state of shape {getattr(z, 'shape', type(z))} "
+                             f"at t = {k / fs:g} s, expected {z_shape}")
+        if noise_torque is not None:
+            tau = tau + noise_torque[jidx[k]]
+        if parked.size:
+            tau = np.where(active, tau, 0.0)
+        if not math.isfinite(tau.sum()):
+            bad = ~np.isfinite(tau)
+            fail(bad, k, X)
+            tau = np.where(bad, 0.0, tau)
+
+        if k % rec == 0:
+            j = k // rec
+            R_out[j] = Y[OUT]
+            R_m[j, 0] = tdm
+            R_m[j, 1] = tau
+        if k == n_steps:
+            break
+
+        np.add(tau, dist.a, out=tpa)
+        # Only the integrator runs with over/invalid ignored: a diverging run may
+        # overflow here; it is caught by the check on Y before anything sees it.
+        with np.errstate(over="ignore", invalid="ignore"):
+            X = integ.advance(X, Y, forcing, work)
+            for _ in range(n_sub - 1):
+                X = integ.advance(X, integ.linear(X), forcing, work)
+            Y = integ.linear(X)
+        if bar is not None and (k + 1) % 1000 == 0:
+            bar.update(1000)
+    if bar is not None:
+        bar.update(n_steps - bar.n)
+        bar.close()
+
+    x_final[active] = X.T[active]
+    diverged = k_div >= 0
+    t_div = np.where(diverged, k_div / fs, np.nan)
+    theta = R_out[:, 0]
+    if noise_theta is not None or noise_torque is not None:
+        R_noise = (noise_theta if noise_theta is not None else noise_torque)[jidx[::rec]]
+    else:
+        R_noise = np.zeros((nt, nb))
+    # the same float operation as in the loop, so theta_m is bit-identical to what the policy saw;
+    # without angle noise theta_m is theta itself (one array, not a copy)
+    theta_m = theta + R_noise if noise_theta is not None else theta
+    for i in np.nonzero(diverged)[0]:
+        j0 = -(-int(k_div[i]) // rec)  # first record index with sample k >= k_div
+        for arr in (R_out[:, :, i], R_m[:, :, i], R_noise[:, i], theta_m[:, i]):
+            arr[j0:] = np.nan
+    return SimResult(
+        t=t_grid[::rec].copy(),
+        theta=theta.T,
+        theta_ref=np.asarray(ref.r)[::rec].copy(),
+        theta_m=theta_m.T,
+        tau=R_m[:, 1].T,
+        tip=R_out[:, 2].T,
+        diverged=diverged,
+        t_diverged=t_div,
+        x_final=x_final,
+        theta_dot=R_out[:, 1].T,
+        theta_dot_m=R_m[:, 0].T,
+        noise=R_noise.T,
+        alpha=a_run.copy(),
+    )

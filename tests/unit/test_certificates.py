@@ -1,0 +1,454 @@
+"""Norms, LMI certificates, exact re-check and the CI gate (issue 5).
+
+Every reference value is independent of the code under test: closed forms
+(||1/(s+a)||_inf = 1/a, the resonance peak of a second-order system, the
+passivity index beta + nu beta^2 of a damped oscillator, the Routh-Hurwitz
+boundary), a second or third method (python-control's two H-inf methods, an
+LMI bisection, the Shorten-Narendra condition for common quadratic Lyapunov
+functions, Sylvester's minors vs LDL^T, a dense alpha grid of eigenvalues).
+"""
+
+from __future__ import annotations
+
+import io
+import math
+import warnings
+from dataclasses import replace
+
+import control
+import numpy as np
+import pandas as pd
+import pytest
+from flint import fmpq_mat
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from design.params import load_config
+from design.plant import build_model, paper_eq30_tf
+from verify import exact, gate, lmi, robust
+from verify.norms import (
+    NotAsymptoticallyStableError,
+    SystemDimensionError,
+    hinf_norm,
+    is_asymptotically_stable,
+    linf_norm,
+)
+
+warnings.filterwarnings("ignore", message="Solution may be inaccurate")
+STUDY = load_config("configs/paper.toml")
+CLARABEL = ("CLARABEL",)
+
+
+# --------------------------------------------------------------------------- helpers
+def _second_order(wn: float, zeta: float) -> control.TransferFunction:
+    return control.tf([wn**2], [1.0, 2 * zeta * wn, wn**2])
+
+
+def _rigid_pd(kp: float, kd: float, alpha: float, output: str = "theta_dot") -> control.StateSpace:
+    """Our own PD loop on the rigid link: model.linearise + control.feedback, ideal theta_dot.
+
+    Independent of design.controllers. Input w (external hub torque).
+    """
+    m = build_model(STUDY.plant, STUDY.disturbance, replace(STUDY.discretisation, n_modes=0))
+    P = m.linearise(alpha, disturbance_input=True)  # inputs tau, w; outputs theta, theta_dot, ...
+    K = control.ss([], [], [], [[kp, kd, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0]])
+    cl = control.feedback(P, K, sign=-1)
+    o = list(P.output_labels).index(output)
+    return control.ss(cl.A, cl.B[:, [1]], cl.C[[o], :], cl.D[[o], [1]])
+
+
+def _rigid_pd_poly(kp: float, kd: float, output: str = "theta_dot") -> lmi.Polytope:
+    d = STUDY.disturbance
+    lo, hi = _rigid_pd(kp, kd, d.alpha_min, output), _rigid_pd(kp, kd, d.alpha_max, output)
+    return lmi.polytope(lo.A, hi.A, lo.B, lo.C, lo.D, d.alpha_min, d.alpha_max)
+
+
+@pytest.fixture(scope="module")
+def corrected_flex():
+    """The recommended design's linearised closed loop on the 4-mode link (w -> e, w -> theta_dot)."""
+    from design.controllers import closed_loop_linear, make_controller
+
+    flex = build_model(STUDY.plant, STUDY.disturbance, STUDY.discretisation)
+    ctrl = make_controller(STUDY, "corrected", "hybrid")
+    d = STUDY.disturbance
+
+    def f(a):
+        return closed_loop_linear(flex, ctrl, a)
+
+    return (lmi.polytope_from_function(f, d.alpha_min, d.alpha_max, inputs="w", outputs="e"),
+            lmi.polytope_from_function(f, d.alpha_min, d.alpha_max, inputs="w",
+                                       outputs="theta_dot"))
+
+
+# --------------------------------------------------------------------------- norms
+KNOWN_NORMS = [
+    (control.tf([1], [1, 0.5]), 2.0),                      # 1/(s+a): 1/a
+    (control.tf([1], [1, 10]), 0.1),
+    (_second_order(3.0, 0.1), 1 / (2 * 0.1 * math.sqrt(1 - 0.1**2))),  # resonance peak
+    (_second_order(1.0, 0.05), 1 / (2 * 0.05 * math.sqrt(1 - 0.05**2))),
+    (control.tf([1, 2], [1, 1]), 2.0),                     # (s+2)/(s+1): |G(0)| = 2, feedthrough
+    (control.ss(np.diag([-1.0, -2.0]), np.eye(2), np.diag([1.0, 3.0]), np.zeros((2, 2))), 1.5),
+]
+
+
+@pytest.mark.parametrize(("G", "ref"), KNOWN_NORMS)
+def test_hinf_norm_three_ways_agree_with_closed_form(G, ref):
+    """python-control scipy, python-control slycot and the BRL bisection all give the closed form."""
+    v_scipy = hinf_norm(G, method="scipy")
+    v_slycot = hinf_norm(G, method="slycot")
+    v_lmi = lmi.hinf_norm_lmi(G, rtol=1e-6)
+    for v in (v_scipy, v_slycot, v_lmi):
+        assert v == pytest.approx(ref, rel=1e-4)
+
+
+@pytest.mark.parametrize("G", [control.tf([1], [1, -1]), control.tf([1], [1, 0]),
+                               control.tf([1, 0], [1, 0, 1]), paper_eq30_tf(-1.0), paper_eq30_tf(0.0),
+                               paper_eq30_tf(0.1), paper_eq30_tf(1.0)])
+def test_hinf_norm_refuses_systems_that_are_not_asymptotically_stable(G):
+    with pytest.raises(NotAsymptoticallyStableError, match="not asymptotically stable"):
+        hinf_norm(G)
+    assert hinf_norm(G, on_unstable="inf") == math.inf
+    assert not is_asymptotically_stable(G)
+
+
+def test_linf_norm_is_what_control_norm_returns_for_unstable_systems():
+    # The hazard: control.norm(1/(s-1), 'inf') = 1.0 although the system is unstable.
+    assert linf_norm(control.tf([1], [1, -1])) == pytest.approx(1.0, rel=1e-9)
+    # eq. 30 plant: L-inf closed form 1/(2 sqrt(0.02 - 0.2 alpha)) for alpha < 0.1, else inf
+    for a in (-1.0, -0.5, 0.0, 0.05):
+        assert linf_norm(paper_eq30_tf(a)) == pytest.approx(1 / (2 * math.sqrt(0.02 - 0.2 * a)),
+                                                            rel=1e-8)
+    for a in (0.1, 0.5, 1.0):
+        assert linf_norm(paper_eq30_tf(a)) == math.inf
+
+
+def test_hinf_norm_is_decided_on_the_minimal_realisation():
+    # unobservable unstable mode: the transfer function is 1/(s+1)
+    sys = control.ss([[-1.0, 0.0], [0.0, 1.0]], [[1.0], [1.0]], [[1.0, 0.0]], [[0.0]])
+    assert hinf_norm(sys) == pytest.approx(1.0, rel=1e-8)
+    # ... but the realisation is not internally stable, which the Lyapunov LMI refuses
+    cert = lmi.quadratic_stability(lmi.single_system(sys), solvers=CLARABEL)
+    assert not exact.check_certificate(cert).holds
+
+
+@pytest.mark.parametrize(("args", "exc", "match"), [
+    (([[1.0, 2.0]], [[1.0]], [[1.0]], [[0.0]]), SystemDimensionError, "square"),
+    (([[np.nan]], [[1.0]], [[1.0]], [[0.0]]), SystemDimensionError, "non-finite"),
+    (([[-1.0, 0.0], [0.0, -2.0]], [[1.0]], [[1.0, 1.0]], [[0.0]]), SystemDimensionError, "rows"),
+    (([[-1.0]], [[1.0]], [[1.0, 1.0]], [[0.0]]), SystemDimensionError, "columns"),
+])
+def test_bad_matrices_are_refused_with_a_clear_error(args, exc, match):
+    with pytest.raises(exc, match=match):
+        lmi.polytope(args[0], args[0], args[1], args[2], args[3], 0.0, 0.0)
+    if match != "square":  # control.ss itself rejects the non-square A
+        with pytest.raises((exc, ValueError)):
+            hinf_norm(control.ss(*args))
+
+
+def test_bad_arguments_of_the_norms():
+    G = control.tf([1], [1, 1])
+    with pytest.raises(ValueError, match="method"):
+        hinf_norm(G, method="matlab")
+    with pytest.raises(ValueError, match="continuous-time"):
+        hinf_norm(control.tf([1], [1, 0.5], dt=0.1))
+    with pytest.raises(TypeError, match="StateSpace"):
+        hinf_norm(np.eye(2))
+
+
+# --------------------------------------------------------------------------- LMIs: tightness
+def test_quadratic_stability_is_tight_and_exact():
+    poly = _rigid_pd_poly(12.0, 0.6)
+    c = lmi.quadratic_stability(poly, solvers=CLARABEL)
+    chk = exact.check_certificate(c)
+    assert chk.holds and c.bound > 0
+    at = lmi.quadratic_stability(poly, margin=c.bound * (1 - 1e-3), solvers=CLARABEL)
+    beyond = lmi.quadratic_stability(poly, margin=c.bound * (1 + 1e-3), solvers=CLARABEL)
+    assert exact.check_certificate(at).holds
+    assert not exact.check_certificate(beyond).holds
+
+
+def test_bounded_real_matches_the_norm_and_is_tight():
+    sys = _rigid_pd(12.0, 0.6, -1.0, output="theta")
+    ref = hinf_norm(sys, method="scipy")
+    poly = lmi.single_system(sys)
+    c = lmi.bounded_real(poly, solvers=CLARABEL)
+    assert exact.check_certificate(c).holds
+    assert c.bound == pytest.approx(ref, rel=1e-4) and c.bound >= ref
+    assert not exact.check_certificate(
+        lmi.bounded_real(poly, gamma=c.bound * (1 - 1e-3), solvers=CLARABEL)).holds
+
+
+def test_bounded_real_over_the_interval_bounds_every_member():
+    poly = _rigid_pd_poly(12.0, 0.6, output="theta")
+    c = lmi.bounded_real(poly, solvers=CLARABEL)
+    assert exact.check_certificate(c).holds
+    grid = [hinf_norm(poly.ss(a)) for a in np.linspace(-1, 1, 41)]
+    assert c.bound >= max(grid)
+
+
+def test_qsr_passivity_index_matches_closed_form_and_is_tight():
+    # rigid PD, ideal derivative: theta_dot/w = s/(J s^2 + beta s + kp), beta = kd - c + b alpha.
+    # Re(1/G) = beta, |G| <= 1/beta, so the largest rho for s = yw - rho y^2 + nu w^2 is beta + nu beta^2.
+    kp, kd, nu, a = 12.0, 0.6, 1e-2, -1.0
+    beta = kd - STUDY.disturbance.c + STUDY.disturbance.b * a
+    poly = lmi.single_system(_rigid_pd(kp, kd, a))
+    c = lmi.passivity_indices(poly, nu=nu, solvers=CLARABEL)
+    assert exact.check_certificate(c).holds
+    assert c.bound == pytest.approx(beta + nu * beta**2, rel=1e-3)
+    assert not exact.check_certificate(
+        lmi.passivity_indices(poly, nu=nu, rho=c.bound * (1 + 1e-3), solvers=CLARABEL)).holds
+
+
+def test_generic_qsr_with_a_passivity_supply():
+    # 1/(s+1) is strictly passive: s = y w (Q = 0, S = 1/2) with a small input excess R = 1e-3
+    poly = lmi.single_system(control.tf([1], [1, 1]))
+    ok = lmi.qsr_dissipativity(poly, Q=[[0.0]], S=[[0.5]], R=[[1e-3]], solvers=CLARABEL)
+    assert exact.check_certificate(ok).holds
+    # the same system is not dissipative w.r.t. s = -y^2 + 0.5 w^2 (gain 1 > sqrt(0.5))
+    bad = lmi.qsr_dissipativity(poly, Q=[[-1.0]], S=[[0.0]], R=[[0.5]], solvers=CLARABEL)
+    assert not exact.check_certificate(bad).holds
+    with pytest.raises(SystemDimensionError, match="shape"):
+        lmi.qsr_dissipativity(poly, Q=np.eye(2), S=[[0.5]], R=[[1.0]])
+
+
+def test_symmetric_sector_is_the_inverse_norm_and_is_tight():
+    sys = _rigid_pd(12.0, 0.6, -1.0)
+    kappa_ref = 1.0 / hinf_norm(sys)  # = beta = 0.38 for this loop
+    poly = lmi.single_system(sys)
+    c = lmi.max_symmetric_sector(poly, solvers=CLARABEL)
+    assert exact.check_certificate(c).holds
+    assert math.sqrt(c.bound) == pytest.approx(kappa_ref, rel=1e-3)
+    k = math.sqrt(c.bound) * (1 + 1e-3)
+    assert not exact.check_certificate(lmi.sector_certificate(poly, -k, k, solvers=CLARABEL)).holds
+
+
+def test_exp_term_sector_closed_form_and_sampling():
+    b, r = 0.2, 1.0
+    k1, k2 = lmi.exp_term_sector(b, r, -1.0, 1.0)
+    assert k2 == pytest.approx(b * (math.e - 2), rel=1e-12)
+    assert k1 == pytest.approx(-b * (math.e - 2), rel=1e-12)
+    v = np.linspace(-r, r, 2001)
+    v = v[v != 0]
+    ratios = [b * (np.exp(-a * v) - 1 + a * v) / v for a in np.linspace(-1, 1, 201)]
+    ratios = np.concatenate(ratios)
+    assert ratios.max() <= k2 + 1e-12 and ratios.min() >= k1 - 1e-12
+    assert ratios.max() == pytest.approx(k2, rel=1e-9)
+
+
+def test_pdlf_when_no_common_quadratic_lyapunov_function_exists():
+    # x'' + 0.2 x' + k x, k in [1, 100]: A1 A2 has negative real eigenvalues, so by
+    # Shorten & Narendra (2x2) no common quadratic Lyapunov function exists.
+    A1, A2 = np.array([[0, 1], [-1, -0.2]]), np.array([[0, 1], [-100, -0.2]])
+    assert np.any((np.abs(np.linalg.eigvals(A1 @ A2).imag) < 1e-12)
+                  & (np.linalg.eigvals(A1 @ A2).real < 0))
+    poly = lmi.polytope(A1, A2, np.zeros((2, 1)), np.zeros((1, 2)), np.zeros((1, 1)), 0.0, 1.0)
+    assert not exact.check_certificate(lmi.quadratic_stability(poly, solvers=CLARABEL)).holds
+    c = lmi.robust_stability(poly, solvers=CLARABEL)
+    assert c.kind == "pdlf_stability" and exact.check_certificate(c).holds
+    beyond = lmi.pdlf_stability(poly, margin=c.bound * (1 + 1e-3), solvers=CLARABEL)
+    assert not exact.check_certificate(beyond).holds
+    # a family satisfying Shorten-Narendra gets a common one
+    B1, B2 = np.array([[0, 1], [-1, -1.0]]), np.array([[0, 1], [-2, -1.0]])
+    ok = lmi.polytope(B1, B2, np.zeros((2, 1)), np.zeros((1, 2)), np.zeros((1, 1)), 0.0, 1.0)
+    q = lmi.robust_stability(ok, solvers=CLARABEL)
+    assert q.kind == "quadratic_stability" and exact.check_certificate(q).holds
+
+
+def test_flexible_recommended_design_stability_margin_is_tight(corrected_flex):
+    pe, _ = corrected_flex
+    c = lmi.quadratic_stability(pe, solvers=CLARABEL)
+    assert exact.check_certificate(c).holds
+    assert not exact.check_certificate(
+        lmi.quadratic_stability(pe, margin=c.bound * (1 + 1e-3), solvers=CLARABEL)).holds
+    # and the guardian map agrees: every alpha in [-1, 1] is Hurwitz
+    assert robust.robustly_hurwitz(pe.A_lo, pe.A_hi, -1.0, 1.0).stable
+
+
+def test_flexible_bounded_real_is_an_upper_bound_and_tight(corrected_flex):
+    pe, _ = corrected_flex
+    c = lmi.bounded_real(pe, solvers=CLARABEL, start=0.02)
+    assert exact.check_certificate(c).holds
+    assert c.bound >= max(hinf_norm(pe.ss(a)) for a in np.linspace(-1, 1, 21))
+    assert not exact.check_certificate(
+        lmi.bounded_real(pe, gamma=c.bound * (1 - 1e-3), solvers=CLARABEL)).holds
+
+
+# --------------------------------------------------------------------------- LMIs: bad input
+def test_unstable_system_gives_no_certificate():
+    poly = lmi.single_system(control.tf([1], [1, -1]))
+    for c in (lmi.robust_stability(poly, solvers=CLARABEL), lmi.bounded_real(poly, solvers=CLARABEL),
+              lmi.max_symmetric_sector(poly, solvers=CLARABEL)):
+        assert not exact.check_certificate(c).holds
+
+
+def test_infeasible_lmi_is_a_row_that_does_not_hold():
+    poly = lmi.single_system(control.tf([1], [1, 1]))
+    c = lmi.bounded_real(poly, gamma=0.5, solvers=CLARABEL)  # the norm is 1
+    assert c.status == "infeasible" and not c.solver_ok
+    chk = exact.check_certificate(c)
+    assert not chk.holds and "infeasible" in chk.reason
+
+
+def test_missing_solver_is_a_clear_error():
+    poly = lmi.single_system(control.tf([1], [1, 1]))
+    with pytest.raises(lmi.SolverUnavailableError, match="not installed"):
+        lmi.quadratic_stability(poly, solvers=("NO_SUCH_SOLVER",))
+    with pytest.raises(lmi.SolverUnavailableError, match="no solver"):
+        lmi.bounded_real(poly, solvers=())
+
+
+def test_non_affine_family_is_refused():
+    def f(a):
+        return control.ss([[-1.0 - a**2]], [[1.0]], [[1.0]], [[0.0]])
+
+    with pytest.raises(lmi.NotAffineError, match="not affine"):
+        lmi.polytope_from_function(f, -1.0, 1.0)
+
+
+def test_bad_polytope_arguments():
+    A = -np.eye(2)
+    with pytest.raises(SystemDimensionError, match="B must have 3 rows"):
+        lmi.polytope(A, -np.eye(3), np.ones((2, 1)), np.ones((1, 2)), np.zeros((1, 1)), 0, 1)
+    with pytest.raises(ValueError, match="lo <= hi"):
+        lmi.polytope(A, A, np.ones((2, 1)), np.ones((1, 2)), np.zeros((1, 1)), 1, 0)
+    with pytest.raises(ValueError, match="eps"):
+        lmi.quadratic_stability(lmi.single_system(control.tf([1], [1, 1])), eps=0.0)
+
+
+# --------------------------------------------------------------------------- exact re-check
+def test_exact_check_passes_on_a_holding_certificate_and_fails_when_perturbed():
+    poly = _rigid_pd_poly(12.0, 0.6, output="theta")
+    c = lmi.bounded_real(poly, solvers=CLARABEL)
+    assert exact.exact_check(c).passed
+    # perturbation 1: claim a gamma 1 % below the certified one
+    tighter = lmi.Certificate(**{**c.__dict__, "variables": {**c.variables,
+                                                              "gamma": c.bound * 0.99}})
+    assert not exact.exact_check(tighter).passed
+    # perturbation 2: make P indefinite along its weakest direction
+    P = np.asarray(c.variables["P"])
+    w, V = np.linalg.eigh(P)
+    Pbad = P - 1.01 * w[0] * np.outer(V[:, 0], V[:, 0]) * 2
+    bad = lmi.Certificate(**{**c.__dict__, "variables": {**c.variables, "P": Pbad}})
+    res = exact.exact_check(bad)
+    assert not res.passed and "pivot" in res.reason
+    # perturbation 3: the system the certificate is about, made unstable by one entry
+    A_lo = np.array(c.data["A_lo"], dtype=float)
+    A_lo[-1, -1] += 10.0
+    moved = lmi.Certificate(**{**c.__dict__, "data": {**c.data, "A_lo": A_lo}})
+    assert not exact.exact_check(moved).passed
+
+
+def test_exact_check_of_a_certificate_without_solution():
+    poly = lmi.single_system(control.tf([1], [1, 1]))
+    c = lmi.bounded_real(poly, gamma=0.5, solvers=CLARABEL)
+    r = exact.exact_check(c)
+    assert not r.passed and "no solution" in r.reason
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.integers(-20, 20), min_size=9, max_size=9), st.integers(1, 5))
+def test_ldl_and_sylvester_agree_on_integer_matrices(entries, shift):
+    L = np.array(entries, dtype=float).reshape(3, 3)
+    spd = L @ L.T + shift * np.eye(3)              # positive definite by construction
+    ind = L @ L.T - (np.trace(L @ L.T) + shift) * np.eye(3)  # negative definite by construction
+    for M, want in ((spd, True), (ind, False)):
+        Q = exact.rational_matrix(M)
+        ok, _ = exact.is_positive_definite(Q)
+        minors = exact.leading_minors(Q)
+        assert ok is want
+        assert all(m > 0 for m in minors) is want
+
+
+def test_is_positive_definite_rejects_an_asymmetric_matrix():
+    Q = fmpq_mat([[2, 1], [0, 2]])
+    ok, why = exact.is_positive_definite(Q)
+    assert not ok and "symmetric" in why
+
+
+def test_rationalisation_is_exact_or_rounded_as_stated():
+    x = np.array([[0.1, 1 / 3], [1 / 3, 2.0]])
+    Q = exact.rational_matrix(x)
+    assert float(Q[0, 0]) == 0.1 and Q[0, 0] == exact.to_fmpq(0.1)
+    R = exact.rational_matrix(x, bits=10, symmetric=True)
+    assert R[0, 1] == R[1, 0]
+    assert abs(float(R[0, 1]) - 1 / 3) <= 2.0 ** (math.floor(math.log2(2.0)) - 10)
+    with pytest.raises(ValueError, match="non-finite"):
+        exact.rational_matrix(np.array([[np.inf]]))
+
+
+# --------------------------------------------------------------------------- robust stability
+def test_guardian_map_agrees_with_a_dense_grid():
+    d = STUDY.disturbance
+    for kp, kd in ((12.0, 0.6), (1.0, 0.21), (1.0, 0.23)):
+        lo, hi = _rigid_pd(kp, kd, d.alpha_min), _rigid_pd(kp, kd, d.alpha_max)
+        v = robust.robustly_hurwitz(lo.A, hi.A, d.alpha_min, d.alpha_max)
+        grid = [np.max(np.linalg.eigvals(lo.A + s * (hi.A - lo.A)).real) < 0
+                for s in np.linspace(0, 1, 401)]
+        assert v.stable == all(grid)
+    # the boundary of the rigid ideal-derivative PD loop is kd = b + c = 0.22 (Routh)
+    assert not robust.robustly_hurwitz(_rigid_pd(1.0, 0.2199, -1).A, _rigid_pd(1.0, 0.2199, 1).A,
+                                       -1, 1).stable
+    assert robust.robustly_hurwitz(_rigid_pd(1.0, 0.2201, -1).A, _rigid_pd(1.0, 0.2201, 1).A,
+                                   -1, 1).stable
+
+
+def test_routh_gain_set_against_eigenvalues_with_derivative_filter():
+    # J s^3 tau + ... closed form boundary vs eigenvalues just inside and outside it
+    J, b, c, tau = STUDY.plant.J_rigid, 0.2, 0.02, 0.01
+    iv, _ = robust.rigid_pd_gain_set(J, b, c, -1.0, 1.0, tau, kp=(0.0, 20.0), kd=(0.0, 1.0))
+    assert iv.lo > 0.22 and iv.hi == math.inf  # K S reading: kp = 20 K, kd = K
+
+    def poles(K, alpha):
+        beta = c - b * alpha
+        return np.roots([J * tau, J - beta * tau, K - beta + 20 * K * tau, 20 * K])
+
+    for K, want in ((iv.lo * (1 - 1e-6), False), (iv.lo * (1 + 1e-6), True)):
+        worst = max(np.max(poles(K, a).real) for a in np.linspace(-1, 1, 201))
+        assert bool(worst < 0) == want
+
+
+def test_gain_set_locates_a_known_interval():
+    ivs, tol = robust.gain_set(lambda k: 0.3 < k < 2.5, np.linspace(-5, 5, 21), rtol=1e-10)
+    assert len(ivs) == 1 and tol < 1e-8
+    assert ivs[0].lo == pytest.approx(0.3, abs=1e-8) and ivs[0].hi == pytest.approx(2.5, abs=1e-8)
+    assert robust.format_set([]) == "empty"
+
+
+# --------------------------------------------------------------------------- gate
+def test_gate_on_the_default_configuration(tmp_path):
+    """`python -m verify check` on configs/paper.toml: every required certificate holds."""
+    from verify.__main__ import main
+
+    assert main(["check", "--config", "configs/paper.toml", "--out", str(tmp_path)]) == 0
+    df = pd.read_csv(tmp_path / gate.TABLE, dtype=str, keep_default_na=False)
+    from verify.stage_certificates import COLUMNS
+
+    assert list(df.columns) == COLUMNS
+    assert (df["required"] == "yes").sum() == 4
+    # the paper's own certificates are rows that do not hold
+    paper = df[df["certificate"].str.startswith("paper eq.")]
+    assert len(paper) == 2 and (paper["holds"] == "no").all()
+    # and the gate fails when a required row is made not to hold, or disappears
+    buf = io.StringIO()
+    assert gate.evaluate(df, stream=buf) == 0
+    broken = df.copy()
+    broken.loc[broken.index[broken["required"] == "yes"][0], "holds"] = "no"
+    buf = io.StringIO()
+    assert gate.evaluate(broken, stream=buf) == 1 and "FAIL" in buf.getvalue()
+    assert gate.evaluate(df[df["required"] == "no"], stream=io.StringIO()) == 1
+    assert gate.evaluate(df.drop(columns=["margin"]), stream=io.StringIO()) == 1
+    eq26 = pd.read_csv(tmp_path / "tables" / "eq26.csv")
+    assert eq26["counter_example"].any()
+
+
+def test_stage_turns_a_missing_solver_into_rows_that_do_not_hold(monkeypatch):
+    from design.controllers import make_controller
+    from verify import stage_certificates as sc
+
+    monkeypatch.setattr(lmi, "SOLVERS", ("NO_SUCH_SOLVER", "SCS"))
+    rigid = build_model(STUDY.plant, STUDY.disturbance, replace(STUDY.discretisation, n_modes=0))
+    ctrl = make_controller(STUDY, "paper", "smc")
+    rows = sc._certs_for(STUDY, rigid, "rigid", "rigid", "paper/smc", ctrl, full=True)
+    assert len(rows) == 4
+    assert all(r["holds"] == "no" and "not installed" in r["certificate"] for r in rows)
+    assert list(rows[0]) == sc.COLUMNS

@@ -1,0 +1,428 @@
+"""Exact-arithmetic re-check of an LMI certificate (python-flint rationals).
+
+A solver's answer is a floating-point matrix that satisfies the LMI up to
+the solver's tolerances. This module turns it into a proof:
+
+1. every decision matrix is symmetrised and rounded to a short dyadic
+   rational (entries on the grid 2^-bits max|X|, ``bits = 40``), scalars
+   likewise; fixed parameters and the system matrices are converted exactly
+   (a binary float *is* a dyadic rational);
+2. the condition matrices are built **exactly** by the very same builder that
+   posed the cvxpy problem (:data:`verify.lmi.CONDITIONS`), with an exact
+   backend (:class:`ExactOps`: ``flint.fmpq_mat``; the coordinate change
+   T^-1 is the exact rational inverse);
+3. each matrix is checked to be exactly symmetric and positive definite by an
+   LDL^T factorisation without pivoting in rationals: M > 0 iff every pivot
+   d_k = det(M_k) / det(M_{k-1}) is > 0 (Sylvester's criterion).
+
+The proof is for the system matrices as stored in floating point (the FE
+model is itself a float approximation). A certificate *holds* only when this
+exact check passes, the solver status is ``optimal`` and the float re-check
+passes (:func:`check_certificate`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from fractions import Fraction
+from typing import Any
+
+import numpy as np
+from flint import fmpq, fmpq_mat
+
+from verify.lmi import CONDITIONS, Certificate, float_check
+
+__all__ = [
+    "to_fmpq",
+    "rational_matrix",
+    "round_dyadic",
+    "QMat",
+    "ExactOps",
+    "ldl_pivots",
+    "is_positive_definite",
+    "leading_minors",
+    "ExactCheck",
+    "exact_check",
+    "CheckedCertificate",
+    "check_certificate",
+    "ROUND_BITS",
+]
+
+#: Bits kept when rounding the solver's decision variables.
+ROUND_BITS = 40
+
+
+def to_fmpq(x: Any) -> fmpq:
+    """Exact rational value of a finite float, int, Fraction or fmpq.
+
+    Raises
+    ------
+    ValueError
+        For NaN or infinity.
+    """
+    if isinstance(x, fmpq):
+        return x
+    if isinstance(x, (int, np.integer)) and not isinstance(x, bool):
+        return fmpq(int(x))
+    if isinstance(x, Fraction):
+        return fmpq(x.numerator, x.denominator)
+    xf = float(x)
+    if not math.isfinite(xf):
+        raise ValueError(f"cannot convert non-finite value {x!r} to a rational")
+    num, den = xf.as_integer_ratio()
+    return fmpq(num, den)
+
+
+def round_dyadic(x: float, quantum_exp: int) -> fmpq:
+    """``x`` rounded to the nearest multiple of 2^quantum_exp, as an exact rational."""
+    xf = float(x)
+    if not math.isfinite(xf):
+        raise ValueError(f"cannot round non-finite value {x!r}")
+    k = round(math.ldexp(xf, -quantum_exp))
+    return fmpq(k) * (fmpq(2) ** quantum_exp if quantum_exp >= 0 else fmpq(1, 2 ** (-quantum_exp)))
+
+
+def _quantum(X: np.ndarray, bits: int) -> int:
+    m = float(np.max(np.abs(X))) if X.size else 0.0
+    if m == 0.0:
+        return 0
+    return math.floor(math.log2(m)) - bits
+
+
+def rational_matrix(X, *, bits: int | None = None, symmetric: bool = False) -> fmpq_mat:
+    """An ``fmpq_mat`` from a float matrix: exact (``bits=None``) or rounded.
+
+    Parameters
+    ----------
+    X : array_like, (r, c)
+    bits : int or None
+        None converts every float exactly; an int rounds every entry to the
+        grid 2^(floor(log2 max|X|) - bits).
+    symmetric : bool
+        Symmetrise (X + X')/2 first and fill the lower triangle from the upper
+        one, so the result is exactly symmetric.
+
+    Raises
+    ------
+    ValueError
+        If ``X`` is not 2-D or not finite, or ``symmetric`` and not square.
+    """
+    X = np.asarray(X, dtype=float)
+    if X.ndim != 2:
+        raise ValueError(f"expected a 2-D matrix, found shape {X.shape}")
+    if not np.all(np.isfinite(X)):
+        raise ValueError("matrix has non-finite entries")
+    r, c = X.shape
+    if symmetric:
+        if r != c:
+            raise ValueError(f"a symmetric matrix must be square, found {X.shape}")
+        X = 0.5 * (X + X.T)
+    q = _quantum(X, bits) if bits is not None else None
+    M = fmpq_mat(r, c)
+    for i in range(r):
+        for j in range(c):
+            if symmetric and j < i:
+                M[i, j] = M[j, i]
+                continue
+            M[i, j] = to_fmpq(X[i, j]) if q is None else round_dyadic(X[i, j], q)
+    return M
+
+
+class QMat:
+    """Thin wrapper of ``fmpq_mat`` with numpy-like operators (@, +, -, .T, scalar *)."""
+
+    __slots__ = ("m",)
+
+    def __init__(self, m: fmpq_mat):
+        self.m = m
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return (self.m.nrows(), self.m.ncols())
+
+    @property
+    def T(self) -> QMat:
+        return QMat(self.m.transpose())
+
+    def __matmul__(self, other: QMat) -> QMat:
+        return QMat(self.m * _as_mat(other).m)
+
+    def __add__(self, other: QMat) -> QMat:
+        return QMat(self.m + _as_mat(other).m)
+
+    def __sub__(self, other: QMat) -> QMat:
+        return QMat(self.m - _as_mat(other).m)
+
+    def __neg__(self) -> QMat:
+        return QMat(-self.m)
+
+    def __mul__(self, s: Any) -> QMat:
+        if isinstance(s, QMat):
+            raise TypeError("use @ for matrix products")
+        return QMat(self.m * to_fmpq(s))
+
+    __rmul__ = __mul__
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, QMat) and self.m == other.m
+
+    __hash__ = None  # type: ignore[assignment]
+
+
+def _as_mat(x: Any) -> QMat:
+    if isinstance(x, QMat):
+        return x
+    raise TypeError(f"expected an exact matrix, found {type(x).__name__}")
+
+
+def _scalar_or_mat(x: Any) -> Any:
+    """Values for the builders: matrices as QMat, scalars as fmpq."""
+    if isinstance(x, (QMat, fmpq)):
+        return x
+    arr = np.asarray(x, dtype=float)
+    if arr.ndim == 0:
+        return to_fmpq(float(arr))
+    return QMat(rational_matrix(np.atleast_2d(arr)))
+
+
+class ExactOps:
+    """Exact rational backend of :data:`verify.lmi.CONDITIONS`."""
+
+    @staticmethod
+    def const(x: Any) -> QMat:
+        if isinstance(x, QMat):
+            return x
+        return QMat(rational_matrix(np.atleast_2d(np.asarray(x, dtype=float))))
+
+    @staticmethod
+    def eye(n: int) -> QMat:
+        M = fmpq_mat(n, n)
+        for i in range(n):
+            M[i, i] = 1
+        return QMat(M)
+
+    @staticmethod
+    def zeros(r: int, c: int) -> QMat:
+        return QMat(fmpq_mat(r, c))
+
+    @staticmethod
+    def bmat(rows: Sequence[Sequence[QMat]]) -> QMat:
+        heights = [row[0].shape[0] for row in rows]
+        widths = [b.shape[1] for b in rows[0]]
+        M = fmpq_mat(sum(heights), sum(widths))
+        r0 = 0
+        for row, h in zip(rows, heights, strict=True):
+            c0 = 0
+            for b, w in zip(row, widths, strict=True):
+                if b.shape != (h, w):
+                    raise ValueError(f"block of shape {b.shape} where ({h}, {w}) was expected")
+                for i in range(h):
+                    for j in range(w):
+                        M[r0 + i, c0 + j] = b.m[i, j]
+                c0 += w
+            r0 += h
+        return QMat(M)
+
+    @staticmethod
+    def inv(x: Any) -> QMat:
+        m = ExactOps.const(x).m
+        if m.nrows() == 0:
+            return QMat(m)
+        return QMat(m.inv())
+
+
+def ldl_pivots(M: fmpq_mat, *, stop_at_nonpositive: bool = True) -> list[fmpq]:
+    """Pivots of the LDL^T factorisation (Gaussian elimination, no pivoting) of ``M``.
+
+    For a symmetric M, M is positive definite iff all n pivots are > 0. With
+    ``stop_at_nonpositive`` the elimination stops at (and includes) the first
+    pivot <= 0.
+
+    Raises
+    ------
+    ValueError
+        If ``M`` is not square.
+    """
+    n = M.nrows()
+    if M.ncols() != n:
+        raise ValueError(f"expected a square matrix, found {n}x{M.ncols()}")
+    A = [[M[i, j] for j in range(n)] for i in range(n)]
+    piv: list[fmpq] = []
+    for k in range(n):
+        d = A[k][k]
+        piv.append(d)
+        if d <= 0:
+            if stop_at_nonpositive:
+                return piv
+            if d == 0:
+                return piv
+        rk = A[k]
+        for i in range(k + 1, n):
+            f = A[i][k] / d
+            if f == 0:
+                continue
+            ri = A[i]
+            for j in range(k + 1, n):
+                ri[j] -= f * rk[j]
+    return piv
+
+
+def leading_minors(M: fmpq_mat) -> list[fmpq]:
+    """Leading principal minors det(M[:k, :k]), k = 1..n (flint exact determinants)."""
+    n = M.nrows()
+    out = []
+    for k in range(1, n + 1):
+        sub = fmpq_mat(k, k)
+        for i in range(k):
+            for j in range(k):
+                sub[i, j] = M[i, j]
+        out.append(sub.det())
+    return out
+
+
+def is_positive_definite(M: fmpq_mat) -> tuple[bool, str]:
+    """Exact test of symmetry and positive definiteness.
+
+    Returns
+    -------
+    (bool, str)
+        The verdict and, if negative, which test failed (asymmetric entry or
+        the index and sign of the first non-positive pivot).
+    """
+    n = M.nrows()
+    if M.ncols() != n:
+        return False, f"not square ({n}x{M.ncols()})"
+    if n == 0:
+        return True, ""
+    if M != M.transpose():
+        for i in range(n):
+            for j in range(i + 1, n):
+                if M[i, j] != M[j, i]:
+                    return False, f"not exactly symmetric at ({i}, {j})"
+    piv = ldl_pivots(M)
+    if len(piv) < n or piv[-1] <= 0:
+        k = len(piv) - 1
+        return False, f"LDL' pivot {k + 1} of {n} is {float(piv[-1]):.3g} <= 0"
+    return True, ""
+
+
+@dataclass(frozen=True)
+class ExactCheck:
+    """Result of the exact re-check.
+
+    Attributes
+    ----------
+    passed : bool
+    reason : str
+        Empty when passed; else the failing matrix and test.
+    n_matrices : int
+        Number of matrices proved positive definite.
+    """
+
+    passed: bool
+    reason: str
+    n_matrices: int = 0
+
+
+def _rational_values(cert: Certificate, bits: int) -> dict[str, Any]:
+    vals: dict[str, Any] = {}
+    for k, v in cert.params.items():
+        vals[k] = _scalar_or_mat(v)
+    for k, v in cert.variables.items():
+        arr = np.asarray(v, dtype=float)
+        if arr.ndim == 0:
+            f = float(arr)
+            q = math.floor(math.log2(abs(f))) - bits if f != 0 else 0
+            vals[k] = round_dyadic(f, q)
+        else:
+            vals[k] = QMat(rational_matrix(arr, bits=bits, symmetric=arr.shape[0] == arr.shape[1]))
+    return vals
+
+
+def exact_check(cert: Certificate, *, bits: int = ROUND_BITS) -> ExactCheck:
+    """Prove (or refute) the certificate's conditions in exact rational arithmetic.
+
+    Parameters
+    ----------
+    cert : Certificate
+        From :mod:`verify.lmi`; needs the solver's variables.
+    bits : int
+        Bits kept when rounding the decision variables.
+
+    Returns
+    -------
+    ExactCheck
+        ``passed`` iff every condition matrix is exactly symmetric and
+        positive definite.
+    """
+    if not cert.variables:
+        return ExactCheck(False, f"no solution to check (solver status {cert.status!r})")
+    try:
+        vals = _rational_values(cert, bits)
+        conds = CONDITIONS[cert.kind](ExactOps, cert.data, vals)
+    except (ValueError, ZeroDivisionError) as exc:
+        return ExactCheck(False, f"cannot build the exact matrices: {exc}")
+    for k, (label, M, _) in enumerate(conds):
+        ok, why = is_positive_definite(M.m)
+        if not ok:
+            return ExactCheck(False, f"{label}: {why}", k)
+    return ExactCheck(True, "", len(conds))
+
+
+@dataclass(frozen=True)
+class CheckedCertificate:
+    """A certificate with both re-checks and the verdict.
+
+    Attributes
+    ----------
+    cert : Certificate
+    float_passed : bool
+    margin : float
+        Smallest eigenvalue over the matrices that must be positive definite
+        (float re-check; the solver was asked for >= eps).
+    float_reason : str
+    exact : ExactCheck
+    holds : bool
+        Solver status optimal, float re-check and exact check passed, and the
+        bound (if the caller gave a requirement) met.
+    reason : str
+        Why it does not hold ('' if it does).
+    """
+
+    cert: Certificate
+    float_passed: bool
+    margin: float
+    float_reason: str
+    exact: ExactCheck
+    holds: bool
+    reason: str
+
+
+def check_certificate(cert: Certificate, *, bits: int = ROUND_BITS,
+                      require: str = "") -> CheckedCertificate:
+    """Float and exact re-check of ``cert``; ``holds`` only if both pass.
+
+    Parameters
+    ----------
+    cert : Certificate
+    bits : int
+        Rounding of the decision variables for the exact check.
+    require : str
+        Optional extra requirement already evaluated by the caller and failed
+        (e.g. ``"rho > 0"``); non-empty makes ``holds`` False with that reason.
+    """
+    fc = float_check(cert)
+    ex = exact_check(cert, bits=bits)
+    reasons = []
+    if not cert.solver_ok:
+        reasons.append(cert.reason or f"solver status {cert.status!r}")
+    if not fc.passed:
+        reasons.append(f"float check: {fc.reason}")
+    if not ex.passed:
+        reasons.append(f"exact check: {ex.reason}")
+    if require:
+        reasons.append(require)
+    return CheckedCertificate(cert, fc.passed, fc.margin, fc.reason, ex, not reasons,
+                              "; ".join(reasons))
