@@ -12,6 +12,8 @@ CONFIG ?= configs/paper.toml
 REPORTS ?= reports
 STAMPS := $(REPORTS)/.stamps
 SRC := $(shell find design verify -name '*.py' 2>/dev/null | sort)
+export OPENBLAS_NUM_THREADS ?= 1
+export OMP_NUM_THREADS ?= 1
 
 .PHONY: all report test verify bench lint venv clean-report help
 all: report
@@ -47,7 +49,10 @@ $(eval $(call stage_rule,report,model fuzzy simulate certificates sweep))
 # STAGES-END
 
 REPORT_TARGET := $(STAMPS)/report.json
-report: $(REPORT_TARGET)
+# Independent stages run two at a time (this is a 2-core machine); each
+# stage then keeps BLAS to one thread so the two do not oversubscribe.
+report:
+	@$(MAKE) --no-print-directory -j2 $(REPORT_TARGET)
 
 verify: $(VENV_OK)
 	$(PY) -m verify check --config $(CONFIG) --out $(REPORTS)

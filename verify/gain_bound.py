@@ -205,7 +205,8 @@ def true_set_rows(study: Study, flex: FlexibleLink, rigid: FlexibleLink) -> list
             rows.append(_row(part="true_set", step="guardian map + bisection", model=mname,
                              controller=label, gain="K", quantity="K with robust stability",
                              value=ivs[0].lo if ivs else math.nan, text=txt, tolerance=tol,
-                             note=f"scanned |K| <= {K_GRID[-1]:g}; contains 0.22: {in22}, 2: {in2}"))
+                             note=f"scanned |K| <= {K_GRID[-1]:g}; Hurwitz: Re < -1e-15 ||A||_F; "
+                                  f"contains 0.22: {in22}, 2: {in2}"))
     for kind in ("hinf", "hybrid"):
         label = f"corrected/{kind} hinf_scale"
         for mname, model in (("rigid", rigid), (f"flexible N={n}", flex)):
@@ -220,7 +221,8 @@ def true_set_rows(study: Study, flex: FlexibleLink, rigid: FlexibleLink) -> list
                              controller=label, gain="hinf_scale",
                              quantity="hinf_scale with robust stability",
                              value=ivs[0].lo if ivs else math.nan, text=txt, tolerance=tol,
-                             note=f"scanned [0, {SCALE_GRID[-1]:g}]; contains 1 (design): {in1}, "
+                             note=f"scanned [0, {SCALE_GRID[-1]:g}]; Hurwitz: Re < -1e-15 ||A||_F; "
+                                  f"contains 1 (design): {in1}, "
                                   f"2/0.22 (Fig. 6c analogue): {in9}"))
     for reading in ("paper", "corrected"):
         c = make_controller(study, reading, "smc")

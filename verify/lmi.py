@@ -132,7 +132,7 @@ class NotAffineError(ValueError):
 
 
 # --------------------------------------------------------------------------- polytope
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Polytope:
     """Affine family of systems over an alpha interval, given by its two vertices.
 

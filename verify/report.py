@@ -72,19 +72,130 @@ def _model_section(doc: Document, ctx: StageContext) -> None:
     )
 
 
-def _generic_section(doc: Document, ctx: StageContext, stage: str, title: str, max_rows: int = 40) -> None:
-    st = read_stamp(ctx.out, stage)
-    if st is None:
-        return
-    doc.h(1, title)
-    for rel in sorted(p for p in st["outputs"] if p.endswith(".csv")):
-        df = ctx.table(rel)
-        if len(df) <= max_rows:
-            doc.table(df, f"`{rel}`")
-        else:
-            doc.p(f"`{rel}`: {len(df)} rows (not shown in full).")
+def _figs(doc: Document, ctx: StageContext, stage: str, captions: dict[str, str]) -> None:
     for fig in _figures_of(ctx, stage):
-        doc.figure(fig, fig.split("/")[-1].removesuffix(".png").replace("_", " "))
+        name = fig.split("/")[-1].removesuffix(".png")
+        doc.figure(fig, captions.get(name, name.replace("_", " ")))
+
+
+def _fuzzy_section(doc: Document, ctx: StageContext) -> None:
+    est = ctx.table("tables/fuzzy_estimator.csv")
+    doc.h(1, "Fuzzy disturbance estimator (eq. 11, 17, 29) and neuro-fuzzy weighting (eq. 20-22, 31)")
+    full = est[est.alpha_range == est.alpha_range.iloc[0]]
+    intu = full[full.variant == "intuitive_sigma2"].iloc[0]
+    best = full.loc[full.max_abs_error.idxmin()]
+    doc.p(
+        f"The paper's intuitive estimator (7 Gaussian sets, σ² = 0.02, our reconstruction of the missing "
+        f"Table 2) misses d by up to {fmt(intu.max_abs_error)} N m over θ̇ ∈ [−1, 1] and α ∈ [−1, 1], so the "
+        f"paper's k = 0.4 does {'not ' if not bool(intu.paper_k_0p4_ok) else ''}satisfy eq. 17 there. No "
+        f"estimator that sees θ̇ alone can do better than {fmt(intu.lower_bound_max)} N m (worst case) or "
+        f"{fmt(intu.lower_bound_rms)} N m (RMS): at each θ̇ the disturbance spans an interval over α. The "
+        f"casadi/IPOPT-optimised consequents reach {fmt(best.max_abs_error)} N m ({best.variant}), i.e. the "
+        "bound; each optimum is confirmed by a linear least-squares or linear-programming solve "
+        "(`tables/fuzzy_optimisation.csv`)."
+    )
+    doc.table(est, "`tables/fuzzy_estimator.csv`: one row per estimator variant and α range.")
+    _figs(doc, ctx, "fuzzy", {
+        "fuzzy_memberships": "Input memberships under both readings of “variance 0.02” (σ² and σ).",
+        "fuzzy_estimates": "d (over the α range) and d̂ against θ̇ for each estimator variant.",
+        "fuzzy_error": "Estimation error d − d̂ (the paper's Fig. 6a) for α ∈ {−1, 0, 1}.",
+        "fuzzy_weights": "Neuro-fuzzy weights k_s and k_i against θ̇ (Table 3 rules).",
+    })
+
+
+def _controllers_section(doc: Document, ctx: StageContext) -> None:
+    doc.h(1, "Readings of the controller and every assumption where the paper is silent")
+    rd = ctx.table("tables/readings.csv")
+    doc.p("**paper** implements the equations as printed; **corrected** is what a control engineer would "
+          "accept. Each choice, its value, its source and why:")
+    doc.table(rd[["reading", "parameter", "value", "source", "justification"]])
+    ctl = ctx.table("tables/controllers.csv")
+    cols = [c for c in ("reading", "controller", "kp", "kd", "max_re_rigid", "max_re_flex", "gamma") if c in ctl]
+    doc.p("Each controller linearised at the origin as τ ≈ −(kp θ + kd θ̇): gains and the largest real part "
+          "of the closed-loop poles over α ∈ [−1, 1] for the rigid and the flexible model.")
+    doc.table(ctl[cols], "`tables/controllers.csv` (excerpt)")
+    if _has(ctx, "tables/hinf_design.csv"):
+        doc.table(ctx.table("tables/hinf_design.csv"),
+                  "`tables/hinf_design.csv`: the synthesised H∞ controller of the corrected reading at the "
+                  "α vertices (LMI bound and python-control's norm).")
+
+
+def _claims_section(doc: Document, ctx: StageContext) -> None:
+    cl = ctx.table("tables/claims.csv")
+    doc.h(1, "The paper's claims, tested")
+    counts = {r: cl[f"holds_{r}"].value_counts().to_dict() for r in ("paper", "corrected")
+              if f"holds_{r}" in cl}
+    doc.p("Each claim of Section V with the rule that decides it (fixed in code before any result was "
+          "seen) and what our model gives under each reading. Verdict counts: " + "; ".join(
+              f"{r}: " + ", ".join(f"{k} {v}" for k, v in sorted(c.items())) for r, c in counts.items()) + ".")
+    doc.table(cl.drop(columns=[c for c in ("rule",) if c in cl]), "`tables/claims.csv` (rules below)")
+    if "rule" in cl:
+        doc.ul([f"**{r.claim_id}**: {r.rule}" for r in cl.itertuples()])
+    trk = ctx.table("tables/tracking.csv")
+    piv = trk.pivot_table(index=["reading", "controller", "reference", "noise"], columns="alpha",
+                          values="mean_abs_error", aggfunc="first").reset_index()
+    piv.columns = [c if isinstance(c, str) else f"α = {fmt(float(c))}" for c in piv.columns]
+    doc.table(piv, "Mean |e| [rad] over the 20 s horizon (blank: diverged); all metrics in "
+              "`tables/tracking.csv`.")
+    _figs(doc, ctx, "simulate", {
+        "fig6_paper": "Fig. 6b-g equivalents, paper reading.",
+        "fig6_corrected": "Fig. 6b-g equivalents, corrected reading.",
+        "fig7_paper": "Fig. 7a-f equivalents (with noise), paper reading.",
+        "fig7_corrected": "Fig. 7a-f equivalents (with noise), corrected reading.",
+        "tip_paper": "Tip deflection w(L, t), which the paper never shows: paper reading.",
+        "tip_corrected": "Tip deflection w(L, t): corrected reading.",
+    })
+
+
+def _certificates_section(doc: Document, ctx: StageContext) -> None:
+    cert = ctx.table("tables/certificates.csv")
+    doc.h(1, "Certificates")
+    req = cert[cert.required.astype(str).isin(["yes", "True"])]
+    ok = req[req.holds.astype(str).isin(["yes", "True"])]
+    doc.p(
+        f"{len(cert)} certificates; {len(req)} are required for the study's recommended design and "
+        f"{len(ok)} of those hold. A certificate holds only when the solver reported `optimal` and the "
+        "solution passed a float re-check with margins and an exact rational-arithmetic re-check "
+        "(`verify/exact.py`). `python -m verify check` (run by the test suite) fails if a required one does not."
+    )
+    short = cert.copy()
+    short["certificate"] = short.certificate.str.split(" -- ").str[0].str.slice(0, 90)
+    doc.table(short[["certificate", "model", "controller", "reading", "solver_status", "margin",
+                     "exact_check", "holds", "required"]], "`tables/certificates.csv` (certificate text "
+              "shortened; the full text gives the reason for every failure)")
+    gb = ctx.table("tables/gain_bound.csv")
+    ts = gb[gb.part == "true_set"] if "part" in gb else gb
+    if len(ts):
+        cols = [c for c in ("step", "model", "controller", "gain", "value", "text", "note") if c in ts]
+        doc.table(ts[cols], "The true set of gains for which the linearised closed loop is asymptotically "
+                  "stable for every α ∈ [−1, 1] (`tables/gain_bound.csv`, part `true_set`).")
+    lit = gb[gb.part == "eq30_literal"] if "part" in gb else gb.iloc[:0]
+    if len(lit):
+        cols = [c for c in ("step", "quantity", "value", "text", "note") if c in lit]
+        doc.table(lit[cols], "Eq. 30 evaluated literally, step by step.")
+    _figs(doc, ctx, "certificates", {"eq26": "The paper's eq. 26 “stability substantiation curve” along "
+                                     "simulated runs, beside a run that diverges while the curve stays positive."})
+
+
+def _sweep_section(doc: Document, ctx: StageContext) -> None:
+    sw = ctx.table("tables/sweep.csv")
+    doc.h(1, "The α sweep")
+    n = sw.alpha.nunique()
+    g = (sw.groupby(["reading", "controller", "reference"], sort=True)
+         .agg(stable_fraction=("cl_stable", "mean"), diverged_fraction=("diverged", "mean"),
+              worst_max_real=("cl_max_real", "max"), median_mse=("mse", "median"),
+              max_hinf_w_to_e=("hinf_w_to_e", "max"))
+         .reset_index())
+    doc.p(f"{n} values of α over [{fmt(sw.alpha.min())}, {fmt(sw.alpha.max())}] for every reading, controller "
+          f"and reference ({len(sw)} rows in `tables/sweep.csv`). Summary per combination: the fraction of α "
+          "with an asymptotically stable linearised loop, the fraction of diverged nonlinear runs, the worst "
+          "spectral abscissa, the median tracking MSE and the largest closed-loop H∞ norm w → e.")
+    doc.table(g)
+    _figs(doc, ctx, "sweep", {
+        "sweep_stability": "Largest real part of the closed-loop poles and closed-loop H∞ norm against α "
+                           "(shaded: α < c/b, where the linearised disturbance is anti-damping).",
+        "sweep_tracking": "Tracking MSE of the nonlinear closed loop against α, both references.",
+    })
 
 
 def build(ctx: StageContext) -> Document:
@@ -95,19 +206,45 @@ def build(ctx: StageContext) -> Document:
         "A reproducible re-examination of Kharabian & Mirinejad (IEEE Access 2020). Every table and "
         "figure below is regenerated by `make report`; every number in the text is read from those tables."
     )
+    _abstract(doc, ctx)
     _model_section(doc, ctx)
-    for stage, title in (("fuzzy", "Fuzzy disturbance estimator and weighting"),
-                         ("simulate", "Controllers and the paper's figures"),
-                         ("certificates", "Certificates"),
-                         ("sweep", "The α sweep")):
-        if stage in STAGES:
-            _generic_section(doc, ctx, stage, title)
+    _fuzzy_section(doc, ctx)
+    _controllers_section(doc, ctx)
+    _claims_section(doc, ctx)
+    _certificates_section(doc, ctx)
+    _sweep_section(doc, ctx)
     doc.h(1, "Where the paper is inconsistent")
     doc.table(pd.DataFrame(INCONSISTENCIES, columns=["where", "the paper", "issue / our reading"]))
     doc.h(1, "Reproducibility")
     vers = (read_stamp(ctx.out, "model") or {}).get("versions", {})
     doc.p("Library versions of this run: " + ", ".join(f"{k} {v}" for k, v in sorted(vers.items())) + ".")
     return doc
+
+
+def _abstract(doc: Document, ctx: StageContext) -> None:
+    doc.h(1, "Findings")
+    cl = ctx.table("tables/claims.csv")
+    est = ctx.table("tables/fuzzy_estimator.csv")
+    cert = ctx.table("tables/certificates.csv")
+    intu = est[(est.variant == "intuitive_sigma2")].iloc[0]
+    items = []
+    for r in ("paper", "corrected"):
+        col = f"holds_{r}"
+        if col in cl:
+            c = cl[col].value_counts()
+            items.append(f"Of the paper's {len(cl)} Section V claims, under the **{r}** reading "
+                         f"{int(c.get('yes', 0))} hold, {int(c.get('partly', 0))} partly and "
+                         f"{int(c.get('no', 0))} do not (`tables/claims.csv`).")
+    items.append(f"The intuitive fuzzy estimator's worst error over α ∈ [−1, 1] is {fmt(intu.max_abs_error)} N m, "
+                 f"against the paper's switching gain k = 0.4 (eq. 17); the best any θ̇-only estimator can do is "
+                 f"{fmt(intu.lower_bound_max)} N m, which the optimised estimators reach.")
+    req = cert[cert.required.astype(str).isin(["yes", "True"])]
+    held = req.holds.astype(str).isin(["yes", "True"]).sum()
+    paper_rows = cert[cert.reading == "paper"]
+    items.append(f"{int(held)} of {len(req)} required certificates hold (exactly re-checked); of the "
+                 f"{len(paper_rows)} certificates attempted for the paper reading, "
+                 f"{int(paper_rows.holds.astype(str).isin(['yes', 'True']).sum())} hold.")
+    doc.ul(items)
 
 
 def run(ctx: StageContext) -> dict:

@@ -13,8 +13,11 @@ s in [0, 1], is Hurwitz for **every** alpha of the interval (not a grid):
   A candidate root is confirmed as a crossing if A(s*) or A(s* +- 1e-7) is
   not Hurwitz, or min |lambda_i + lambda_j| <= 1e-9 max|lambda| at s*, so a
   numerically spurious root is not taken for a crossing; real roots are those
-  with |Im s| <= 1e-8 (1 + |s|). "Hurwitz" means Re lambda < -1e-11 max(1,
-  |lambda|) (eigenvalue rounding is ~1e-16 ||A||, ~1e-11 here).
+  with |Im s| <= 1e-8 (1 + |s|). "Hurwitz" means Re lambda < -1e-15 max(1,
+  ||A||_F), about five times the rounding error eps ||A|| of a well-conditioned
+  eigenvalue (1.1e-10 1/s for the 4-mode closed loop, whose stiffest entries
+  are ~1e5). A gain boundary is therefore where the least stable pole reaches
+  that margin; the bisection bracket is reported as the tolerance.
 * :func:`rigid_pd_gain_set` -- Routh-Hurwitz in closed form for the rigid link
   under a PD law on the filtered derivative (the linearisation of the
   ``paper`` controllers), giving the exact set of gains.
@@ -45,14 +48,15 @@ __all__ = [
 
 _REAL_TOL = 1e-8
 _PAIR_TOL = 1e-9
-_HURWITZ_TOL = 1e-11
+_HURWITZ_TOL = 1e-15
 _NEIGHBOUR = 1e-7
 
 
 def hurwitz(A: np.ndarray, *, tol: float = _HURWITZ_TOL) -> bool:
-    """True if every eigenvalue has Re < -tol max(1, |lambda|) (default tol 1e-11)."""
-    lam = np.linalg.eigvals(np.asarray(A, dtype=float))
-    return bool(np.all(lam.real < -tol * np.maximum(1.0, np.abs(lam))))
+    """True if every eigenvalue has Re < -tol max(1, ||A||_F) (default tol 1e-15)."""
+    A = np.asarray(A, dtype=float)
+    lam = np.linalg.eigvals(A)
+    return bool(np.all(lam.real < -tol * max(1.0, float(np.linalg.norm(A)))))
 
 
 def _kron_sum(A: np.ndarray) -> np.ndarray:
