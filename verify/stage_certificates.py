@@ -255,9 +255,22 @@ def certificate_rows(study: Study, *, progress: bool = False) -> list[dict]:
               (f"rigid, tau_f={tau_f:g}", "rigid", rigid)]
     rows = []
     for label, (reading, kind, over) in CONTROLLERS.items():
-        ctrl = make_controller(study, reading, kind, **over)
+        try:
+            ctrl = make_controller(study, reading, kind, **over)
+        except (ValueError, RuntimeError, ArithmeticError, np.linalg.LinAlgError) as exc:
+            # e.g. the corrected H-inf synthesis is not certified for this plant:
+            # every certificate of this controller is a failed row, never a crash
+            ctrl, ctrl_exc = None, exc
         for mlabel, mkey, model in models:
             if mkey == "rigid" and label not in FULL_SET:
+                continue
+            if ctrl is None:
+                full = label in FULL_SET and mkey == "flexible"
+                kinds = ("robust_stability", "bounded_real", "qsr_passivity", "circle_sector") if full \
+                    else ("robust_stability",)
+                rows += [_error_row(f"{k}: the controller could not be built", k, mlabel, mkey, label,
+                                    ctrl_exc, f"[{study.disturbance.alpha_min:g}, {study.disturbance.alpha_max:g}]")
+                         for k in kinds]
                 continue
             t0 = time.perf_counter()
             rows += _certs_for(study, model, mlabel, mkey, label, ctrl,

@@ -34,7 +34,7 @@ CONTROLLERS = ("smc", "hinf", "hybrid")
 REFERENCES = ("sine", "square")
 COLUMNS = [
     "reading", "controller", "reference", "alpha", "ol_max_real", "cl_max_real", "cl_stable",
-    "hinf_w_to_e", "mse", "mean_abs_error", "max_abs_error", "rms_torque", "diverged", "t_diverged",
+    "hinf_w_to_e", "mse", "mean_abs_error", "max_abs_error", "rms_torque", "diverged", "t_diverged", "status",
 ]
 
 
@@ -82,7 +82,18 @@ def sweep_table(study, progress: bool = False) -> pd.DataFrame:
     frames = []
     bar = tqdm(total=len(combos) * (len(REFERENCES) + 1), desc="sweep", disable=not progress, unit="batch")
     for reading, kind in combos:
-        ctrl = make_controller(study, reading, kind)
+        try:
+            ctrl = make_controller(study, reading, kind)
+        except (ValueError, RuntimeError) as exc:  # e.g. an uncertified synthesis: rows, not a crash
+            nan = np.full(len(grid), np.nan)
+            for ref in REFERENCES:
+                frames.append(pd.DataFrame({
+                    "reading": reading, "controller": kind, "reference": ref, "alpha": grid,
+                    **{c: nan for c in COLUMNS[4:-1]}, "cl_stable": False, "diverged": False,
+                    "status": f"controller not built: {type(exc).__name__}: {exc}".splitlines()[0],
+                }))
+            bar.update(len(REFERENCES) + 1)
+            continue
         lin = _linear_rows(model, ctrl, grid)
         bar.update()
         for ref in REFERENCES:
@@ -91,7 +102,7 @@ def sweep_table(study, progress: bool = False) -> pd.DataFrame:
             frames.append(pd.DataFrame({
                 "reading": reading, "controller": kind, "reference": ref, "alpha": grid,
                 **lin, "cl_stable": lin["cl_max_real"] < -1e-9, **trk,
-                "diverged": res.diverged, "t_diverged": res.t_diverged,
+                "diverged": res.diverged, "t_diverged": res.t_diverged, "status": "ok",
             }))
             bar.update()
     bar.close()

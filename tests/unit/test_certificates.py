@@ -452,3 +452,31 @@ def test_stage_turns_a_missing_solver_into_rows_that_do_not_hold(monkeypatch):
     assert len(rows) == 4
     assert all(r["holds"] == "no" and "not installed" in r["certificate"] for r in rows)
     assert list(rows[0]) == sc.COLUMNS
+
+
+def test_unbuildable_controller_gives_failed_rows_and_a_failing_gate(monkeypatch):
+    # A synthesis that is not certified (as for a plant it was not scaled for)
+    # must surface as rows with holds = no, never as a crash, and fail the gate.
+    import io
+
+    import verify.stage_certificates as sc
+    from design.params import Study, study_from_dict
+    from verify.gate import evaluate
+
+    real = sc.make_controller
+
+    def fake(study, reading, kind, **kw):
+        if reading == "corrected":
+            raise RuntimeError("H-infinity synthesis not certified: status 'solver error'")
+        return real(study, reading, kind, **kw)
+
+    monkeypatch.setattr(sc, "make_controller", fake)
+    study = study_from_dict({"discretisation": {"n_elements": 6, "n_modes": 1}})
+    assert isinstance(study, Study)
+    rows = pd.DataFrame(sc.certificate_rows(study))
+    corr = rows[rows.reading == "corrected"]
+    assert len(corr) > 0 and (corr.holds == "no").all()
+    assert corr.certificate.str.contains("could not be built").all()
+    req = rows[rows.required == "yes"]
+    assert len(req) == len(sc.REQUIRED)
+    assert evaluate(rows[sc.COLUMNS].astype(str), stream=io.StringIO()) == 1
