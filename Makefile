@@ -51,7 +51,8 @@ $(eval $(call stage_rule,report,model fuzzy simulate certificates sweep))
 REPORT_TARGET := $(STAMPS)/report.json
 # Independent stages run two at a time (this is a 2-core machine); each
 # stage then keeps BLAS to one thread so the two do not oversubscribe.
-report:
+report: $(VENV_OK)
+	@$(PY) -m verify.stampcheck $(REPORTS)
 	@$(MAKE) --no-print-directory -j2 $(REPORT_TARGET)
 
 verify: $(VENV_OK)

@@ -224,5 +224,6 @@ def synthesise(spec: HinfSpec) -> HinfDesign:
         cl = vertex_closed_loop(spec, K, a)
         v_poles.append(np.sort_complex(cl.poles()))
         v_gamma.append(_hinf_norm(cl))
-    certified = status == "optimal" and worst < 0.0
+    # the solver was asked for LMI <= -eps; accept the point only with half that margin left
+    certified = status == "optimal" and worst < -0.5 * spec.eps
     return HinfDesign(spec, K, gv, status, certified, worst, tuple(v_gamma), tuple(v_poles))

@@ -16,7 +16,7 @@ with its value and a one-sentence justification (the report prints them).
     What a control engineer would accept: an equivalent-control sliding mode
     tau_s = J_hat (theta_d_ddot + lam e_dot) - d_hat(theta_dot) + k sat(S / phi)
     with d_hat from the minimax-optimal estimator, k from eq. 17 on the
-    estimator's certified error bound, phi from the boundary-layer balance
+    estimator's estimated error bound, phi from the boundary-layer balance
     condition; an H-infinity controller synthesised for the linearised plant
     over the alpha polytope (:mod:`design.hinf`); normalised weights.
 
@@ -48,7 +48,7 @@ class Reading:
         ``"config"``: k = ``controller.k``. ``"eq17"``: k = (1 + switching_margin)
         sup |d - d_hat| over the estimator's universe and the alpha interval.
     switching_margin : float
-        Relative margin on the certified bound for ``"eq17"`` [-].
+        Relative margin on the estimated bound for ``"eq17"`` [-].
     boundary_layer : str
         ``"config"``: phi = ``controller.boundary_layer`` [rad/s]. ``"balance"``:
         phi = k / (lam J_hat), the boundary layer whose linear gain k / phi
@@ -216,11 +216,13 @@ def choices(reading: Reading, controller: ControllerParams | None = None) -> tup
                    "The rigid-body inertia is the inertia the hub sees at low frequency, the only "
                    "one a rigid-model sliding law can use."),
             Choice("switching_gain", "eq17", "paper eq. 17",
-                   "k > |d - d_hat| is the paper's own rule, evaluated on the certified sup of the "
-                   "estimator error over |theta_dot| <= 1 rad/s and the alpha interval."),
+                   "k > |d - d_hat| is the paper's own rule, evaluated on the sup of the "
+                   "estimator error over |theta_dot| <= 1 rad/s and the alpha interval (a 4001-point "
+                   "grid refined by Brent's method: an estimate, not a proven bound)."),
             Choice("switching_margin", _fmt(r.switching_margin), "ours",
-                   "Eq. 17 is strict and certified only on the rigid model and the estimator's "
-                   "universe, so k exceeds the bound by this relative margin (eta of eq. 13)."),
+                   "Eq. 17 is strict, its sup is estimated numerically and it holds only on the rigid "
+                   "model and the estimator's universe, so k exceeds it by this relative margin "
+                   "(eta of eq. 13)."),
             Choice("boundary_layer", "balance: phi = k / (lam J_hat)", "ours (Slotine & Li 1991)",
                    "The balance condition k / (J_hat phi) = lam gives the boundary-layer dynamics "
                    "of S the same bandwidth lam as the sliding surface, so the layer adds no "

@@ -72,6 +72,10 @@ def main(argv: list[str] | None = None) -> int:
     except (OSError, RuntimeError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except Exception as exc:  # a bug or an unexpected library error: still one clear line, exit 2
+        print(f"error: unexpected {type(exc).__name__}: {exc} (nothing half-written: outputs are atomic)",
+              file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print("interrupted: completed stages are kept; re-run to resume", file=sys.stderr)
         return 130

@@ -106,7 +106,7 @@ def eq30_rows(study: Study) -> list[dict]:
                      text="||T||_H-inf = inf for every alpha", note="K <= 0: no gain at all"))
     rows.append(_row(part="eq30_literal", step="2 K <= inf_alpha ||T||^-1", model="eq. 30 plant",
                      quantity="L-inf reading", value=0.0 if math.isinf(worst_linf) else 1 / worst_linf,
-                     text=f"sup_alpha ||T||_L-inf = inf (alpha -> {c / b:g} from below)",
+                     text=("sup_alpha ||T||_L-inf = inf" + (f" (alpha -> {c / b:g} from below)" if b > 0 else "")),
                      note="K <= 0 again"))
     G0 = paper_eq30_tf(0.0, d)
     l0 = linf_norm(G0)
@@ -117,10 +117,10 @@ def eq30_rows(study: Study) -> list[dict]:
     rows.append(_row(part="eq30_literal", step="3 ||s/(s^2-0.02)||^-1 + ||0.2 alpha||",
                      model="eq. 30 plant", quantity="L-inf reading", value=1.0 / l0 + b * amax,
                      text=f"1/{l0:.10g} + {b * amax:g} = 2 sqrt({c:g}) + {b * amax:g}",
-                     note="0.4828, not 0.22"))
+                     note=f"{1.0 / l0 + b * amax:.4g}, not {c + b * amax:.4g}"))
     rows.append(_row(part="eq30_literal", step="4 K <= 0.22", model="eq. 30 plant",
                      quantity="the printed result", value=c + b * amax,
-                     text=f"0.22 = {c:g} + {b * amax:g} = c + b max|alpha| = b + c",
+                     text=f"{c + b * amax:g} = {c:g} + {b * amax:g} = c + b max|alpha| = b + c",
                      note="follows only by reading ||s/(s^2-0.02)||^-1 as the constant 0.02; "
                           "b + c = max_alpha (c - b alpha) is the largest anti-damping of eq. 18"))
     rows.append(_row(part="eq30_literal", step="eq. 19 small gain", model="eq. 30 plant",

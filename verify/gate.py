@@ -87,6 +87,9 @@ def evaluate(df: pd.DataFrame, *, stream: TextIO | None = None) -> int:
     if len(bad_flags):
         return _fail(f"{len(bad_flags)} row(s) with holds/required not yes/no", stream)
     code = 0
+    dup = req.duplicated(subset=["certificate", "model", "controller", "reading"], keep=False)
+    if dup.any():
+        code = _fail(f"{int(dup.sum())} duplicated required row(s) in {TABLE}", stream)
     if len(req) != len(REQUIRED):
         code = _fail(f"{len(req)} required certificate row(s) in {TABLE}, expected {len(REQUIRED)}",
                      stream)

@@ -42,8 +42,8 @@ def _model_section(doc: Document, ctx: StageContext) -> None:
         f"{s.discretisation.n_elements} Hermite-cubic elements and reduced to its first "
         f"{s.discretisation.n_modes} clamped modes; modal damping ζ = {fmt(s.plant.zeta)}."
     )
-    doc.table(modes, "First five flexible natural frequencies [rad/s] (160 elements): clamped hub, and "
-              "hub free to rotate with inertia I_h (pinned).", digits=8)
+    doc.table(modes, f"First five flexible natural frequencies [rad/s] ({int(modes.n_elements.iloc[0])} "
+              "elements): clamped hub, and hub free to rotate with inertia I_h (pinned).", digits=8)
     fine = conv[conv.n_elements == conv.n_elements.max()]
     # above the round-off floor (~1e-9) the error ratio measures the discretisation alone
     orders = conv[conv.observed_order.notna() & (conv.rel_error > 1e-8) & (conv.n_elements >= 8)]
@@ -135,8 +135,8 @@ def _claims_section(doc: Document, ctx: StageContext) -> None:
     piv = trk.pivot_table(index=["reading", "controller", "reference", "noise"], columns="alpha",
                           values="mean_abs_error", aggfunc="first").reset_index()
     piv.columns = [c if isinstance(c, str) else f"α = {fmt(float(c))}" for c in piv.columns]
-    doc.table(piv, "Mean |e| [rad] over the 20 s horizon (blank: diverged); all metrics in "
-              "`tables/tracking.csv`.")
+    doc.table(piv, f"Mean |e| [rad] over the {fmt(ctx.study.simulation.horizon_s)} s horizon (blank: "
+              "diverged); all metrics in `tables/tracking.csv`.")
     _figs(doc, ctx, "simulate", {
         "fig6_paper": "Fig. 6b-g equivalents, paper reading.",
         "fig6_corrected": "Fig. 6b-g equivalents, corrected reading.",

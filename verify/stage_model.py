@@ -47,7 +47,8 @@ def modes_table(study) -> pd.DataFrame:
     wc = clamped_frequencies(study.plant, N_CONVERGED, N_MODES_TABLE)
     wp = pinned_frequencies(study.plant, N_CONVERGED, N_MODES_TABLE)
     return pd.DataFrame(
-        {"mode": np.arange(1, N_MODES_TABLE + 1), "omega_clamped_rad_s": wc, "omega_pinned_rad_s": wp}
+        {"mode": np.arange(1, N_MODES_TABLE + 1), "omega_clamped_rad_s": wc, "omega_pinned_rad_s": wp,
+         "n_elements": N_CONVERGED}
     )
 
 

@@ -26,7 +26,7 @@ from tqdm import tqdm  # noqa: E402
 from design.controllers import closed_loop_linear, make_controller  # noqa: E402
 from design.plant import build_model  # noqa: E402
 from design.simulate import simulate  # noqa: E402
-from verify.norms import hinf_norm  # noqa: E402
+from verify.norms import hinf_norm, is_asymptotically_stable  # noqa: E402
 from verify.pipeline import StageContext  # noqa: E402
 
 READINGS = ("paper", "corrected")
@@ -47,16 +47,17 @@ def alphas(study) -> np.ndarray:
 
 
 def _linear_rows(model, ctrl, grid) -> dict[str, np.ndarray]:
-    ol, cl, hinf = [], [], []
+    ol, cl, stable, hinf = [], [], [], []
     for a in grid:
         ol.append(np.max(np.linalg.eigvals(model.A(a)).real))
         sys = closed_loop_linear(model, ctrl, float(a))
         cl.append(np.max(np.linalg.eigvals(sys.A).real))
-        try:
-            hinf.append(hinf_norm(sys[sys.output_labels.index("e"), sys.input_labels.index("w")]))
-        except ValueError:  # not asymptotically stable: the H-inf norm does not exist
-            hinf.append(np.inf)
-    return {"ol_max_real": np.array(ol), "cl_max_real": np.array(cl), "hinf_w_to_e": np.array(hinf)}
+        # one stability test for both columns: the H-inf norm's own (verify.norms)
+        T = sys[sys.output_labels.index("e"), sys.input_labels.index("w")]
+        stable.append(is_asymptotically_stable(sys))
+        hinf.append(hinf_norm(T, on_unstable="inf") if stable[-1] else np.inf)
+    return {"ol_max_real": np.array(ol), "cl_max_real": np.array(cl), "cl_stable": np.array(stable),
+            "hinf_w_to_e": np.array(hinf)}
 
 
 def _tracking(res) -> dict[str, np.ndarray]:
@@ -101,7 +102,7 @@ def sweep_table(study, progress: bool = False) -> pd.DataFrame:
             trk = _tracking(res)
             frames.append(pd.DataFrame({
                 "reading": reading, "controller": kind, "reference": ref, "alpha": grid,
-                **lin, "cl_stable": lin["cl_max_real"] < -1e-9, **trk,
+                **lin, **trk,
                 "diverged": res.diverged, "t_diverged": res.t_diverged, "status": "ok",
             }))
             bar.update()
@@ -117,17 +118,17 @@ def _shade(ax, study, grid):
         ax.axvspan(lo, hi, color="tab:red", alpha=0.08, lw=0)
 
 
-def _certified(ctx: StageContext) -> dict[tuple[str, str], bool]:
-    """(reading, controller) -> robust stability over the whole interval holds."""
+def _certified(ctx: StageContext) -> dict[tuple[str, str], str]:
+    """(reading, controller) -> the alpha interval on which robust stability is certified."""
     try:
         cert = ctx.table("tables/certificates.csv")
     except (FileNotFoundError, OSError):
         return {}
-    rs = cert[cert.certificate.str.startswith("robust_stability")]
-    out = {}
-    for (reading, ctrl), g in rs.groupby(["reading", "controller"]):
-        out[(reading, ctrl)] = bool((g.holds.astype(str) == "yes").any() | (g.holds.astype(str) == "True").any())
-    return out
+    # the whole-interval LMI certificate on the flexible model (verify/stage_certificates.py)
+    rs = cert[cert.certificate.str.startswith("robust stability for every alpha")
+              & cert.model.str.startswith("flexible")
+              & (cert.holds.astype(str) == "yes")]
+    return {(r, c): str(g.alpha_range.iloc[0]) for (r, c), g in rs.groupby(["reading", "controller"])}
 
 
 def figures(df: pd.DataFrame, study, certified: dict) -> dict:
@@ -139,7 +140,7 @@ def figures(df: pd.DataFrame, study, certified: dict) -> dict:
         sub = df[(df.reading == reading) & (df.reference == REFERENCES[0])]
         for kind, g in sub.groupby("controller", sort=True):
             cert = certified.get((reading, kind))
-            tag = " (certified on [-1,1])" if cert else ""
+            tag = f" (LMI-certified on α ∈ {cert})" if cert else ""
             axes[0, j].plot(g.alpha, g.cl_max_real, label=f"{kind}{tag}")
             h = g.hinf_w_to_e.where(np.isfinite(g.hinf_w_to_e))
             axes[1, j].semilogy(g.alpha, h, label=kind)

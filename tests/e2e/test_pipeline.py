@@ -59,8 +59,9 @@ def test_second_run_does_nothing_and_a_section_change_reruns_only_its_dependants
     ran = pipeline.run_all(changed, a)
     expect = [n for n in pipeline.stage_order() if "sweep" in pipeline.STAGES[n].sections
               or any(u in ("sweep",) for u in pipeline.STAGES[n].upstream)]
-    assert "model" not in ran
-    assert set(ran) <= set(expect) | {"report"} and "report" in ran
+    assert "model" not in ran and "fuzzy" not in ran and "simulate" not in ran
+    assert "sweep" in ran and "report" in ran
+    assert set(ran) <= set(expect) | {"report"}
 
 
 def test_reports_carry_no_paths_or_timestamps(two_runs):
@@ -123,3 +124,18 @@ def test_design_never_imports_verify():
                 mods = [node.module]
             for m in mods:
                 assert not m.startswith("verify"), f"{path.name} imports {m}"
+
+
+def test_stampcheck_drops_stamps_of_lost_or_edited_outputs(two_runs, tmp_path):
+    import shutil
+
+    from verify.stampcheck import stale_stamps
+
+    a, _ = two_runs
+    c = tmp_path / "copy"
+    shutil.copytree(a, c)
+    assert stale_stamps(c) == []
+    (c / "tables" / "modes.csv").unlink()
+    with (c / "tables" / "claims.csv").open("a") as f:
+        f.write("edited\n")
+    assert sorted(p.stem for p in stale_stamps(c)) == ["model", "simulate"]

@@ -104,7 +104,7 @@ def test_sigma_reading_is_a_nearest_centre_staircase():
 
 # --------------------------------------------------------------------------- simpful
 def _simpful_model(est: FuzzyEstimator):
-    simpful = pytest.importorskip("simpful")
+    import simpful  # a test dependency (pyproject [test]); a missing one must fail, not skip
     fs = simpful.FuzzySystem(show_banner=False, verbose=False)
     labels = [f"R{i}" for i in range(est.n_rules)]
     sets = [simpful.GaussianFuzzySet(mu=float(c), sigma=float(s), term=t)
@@ -436,7 +436,12 @@ def test_stage_table_shape(tmp_path):
     tab = estimator_table(variants, SMALL, DIST)
     assert list(tab.columns) == COLUMNS
     assert len(tab) == 12 and set(tab.alpha_range) == {"-1..1", "0..1"}
-    assert (tab.paper_k_0p4_ok == (tab.k_min_eq17 < 0.4)).all()
+    # closed forms of the theta_dot-only lower bound (half the spread of d over alpha):
+    # alpha in [-1, 1]: max_td b sinh|td| = b sinh 1; alpha in [0, 1]: b (e - 1) / 2 at td = -1
+    b = DIST.b
+    lb = tab.groupby("alpha_range").lower_bound_max.first()
+    assert lb["-1..1"] == pytest.approx(b * np.sinh(1.0), rel=1e-9)
+    assert lb["0..1"] == pytest.approx(b * (np.e - 1) / 2, rel=1e-9)
     assert Study(fuzzy=SMALL)  # the small grid is a valid study section
 
 
