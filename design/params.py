@@ -37,6 +37,9 @@ class ConfigError(ValueError):
     """A parameter is missing, unknown, of the wrong type or out of range."""
 
 
+#: Largest number of controller samples in one simulated run (memory guard).
+MAX_SAMPLES = 2e6
+
 # --------------------------------------------------------------------------- checks
 def _finite(name: str, value: Any) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
@@ -412,6 +415,13 @@ class SimulationParams:
         check_range("simulation.max_step_s", self.max_step_s, 0, 1, lo_open=True, unit="s")
         check_range("simulation.theta_max", self.theta_max, 0, lo_open=True, unit="rad")
         check_range("simulation.theta_dot_max", self.theta_dot_max, 0, lo_open=True, unit="rad/s")
+        n = self.horizon_s * self.sample_rate_hz
+        if n > MAX_SAMPLES:
+            # every run records a few arrays per sample: bound the memory up front
+            raise ConfigError(
+                f"simulation.horizon_s * simulation.sample_rate_hz = {n:.3g} samples per run; "
+                f"allowed at most {MAX_SAMPLES:.0e} (lower the rate or the horizon)"
+            )
 
 
 @dataclass(frozen=True)

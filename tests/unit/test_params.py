@@ -41,6 +41,14 @@ def test_bad_parameters_raise_naming_the_parameter(cls, kwargs, match):
         cls(**kwargs)
 
 
+def test_simulation_length_is_bounded():
+    from design.params import SimulationParams
+
+    with pytest.raises(ConfigError, match=r"simulation\.horizon_s \* simulation\.sample_rate_hz = 1e\+10 samples"):
+        SimulationParams(sample_rate_hz=1e6, horizon_s=1e4)
+    assert SimulationParams(sample_rate_hz=1e4, horizon_s=200.0)
+
+
 def test_alpha_range_check():
     d = DisturbanceParams()
     assert d.check_alpha(-1) == -1.0

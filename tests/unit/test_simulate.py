@@ -401,3 +401,22 @@ def test_bad_simulation_params(field, value):
 def test_reference_rejects_nan_time():
     with pytest.raises(ValueError, match="reference time t must be finite"):
         reference("sine", [0.0, np.nan])
+
+
+@pytest.mark.parametrize(("reading", "kind", "alpha"), [
+    ("paper", "hybrid", -1.0), ("paper", "smc", 1.0), ("corrected", "hybrid", -1.0),
+])
+def test_study_controllers_match_dop853(reading, kind, alpha):
+    # The same 1e-6 requirement with the controllers the study actually runs
+    # (saturation, fuzzy weights, the synthesised H-inf state), not only a PD law.
+    from design.controllers import make_controller
+    from design.params import Study
+
+    study = Study()
+    model = build_model(study.plant, study.disturbance, study.discretisation)
+    ctrl = make_controller(study, reading, kind)
+    sim = SimulationParams(horizon_s=20.0)
+    ours = simulate(model, ctrl, [alpha], "sine", sim)
+    ref = _dop853_closed_loop(model, ctrl, [alpha], sim, "sine")
+    assert not ours.diverged.any()
+    assert np.abs(ours.x_final - ref).max() < REQUIRED_TOL
