@@ -173,8 +173,32 @@ def _certificates_section(doc: Document, ctx: StageContext) -> None:
     if len(lit):
         cols = [c for c in ("step", "quantity", "value", "text", "note") if c in lit]
         doc.table(lit[cols], "Eq. 30 evaluated literally, step by step.")
+    if _has(ctx, "tables/sampled.csv"):
+        sd = _sampled_summary(ctx)
+        doc.p("The LMIs certify the continuous-time linearised loop. The simulated loop is sampled "
+              f"({fmt(ctx.study.simulation.sample_rate_hz)} Hz, zero-order hold, discrete derivative "
+              "filter); its exact one-sample linear map, checked on a grid of α (numerical, not a proof), "
+              "gives the growth rates below (negative: stable).")
+        doc.table(sd, "`tables/sampled.csv` summarised: largest growth rate ln|λ|·f_s of the sampled-data "
+                  "loop and of the continuous-time loop over the α grid, and the α where the sampled loop "
+                  "is not stable.")
     _figs(doc, ctx, "certificates", {"eq26": "The paper's eq. 26 “stability substantiation curve” along "
                                      "simulated runs, beside a run that diverges while the curve stays positive."})
+
+
+def _sampled_summary(ctx: StageContext) -> pd.DataFrame:
+    sd = ctx.table("tables/sampled.csv")
+    rows = []
+    for (reading, ctrl), g in sd.groupby(["reading", "controller"], sort=True):
+        bad = g[g.growth_rate_1_s >= -1e-9]
+        rows.append({
+            "reading": reading, "controller": ctrl,
+            "max_growth_sampled_1_s": g.growth_rate_1_s.max(),
+            "max_growth_continuous_1_s": g.continuous_abscissa_1_s.max(),
+            "unstable_alphas": len(bad), "of": len(g),
+            "unstable_range": f"[{fmt(bad.alpha.min())}, {fmt(bad.alpha.max())}]" if len(bad) else "none",
+        })
+    return pd.DataFrame(rows)
 
 
 def _sweep_section(doc: Document, ctx: StageContext) -> None:
@@ -244,6 +268,17 @@ def _abstract(doc: Document, ctx: StageContext) -> None:
     items.append(f"{int(held)} of {len(req)} required certificates hold (exactly re-checked); of the "
                  f"{len(paper_rows)} certificates attempted for the paper reading, "
                  f"{int(paper_rows.holds.astype(str).isin(['yes', 'True']).sum())} hold.")
+    if _has(ctx, "tables/sampled.csv"):
+        sd = _sampled_summary(ctx)
+        rec = sd[(sd.reading == "corrected") & (sd.controller == "hybrid")]
+        if len(rec):
+            r = rec.iloc[0]
+            items.append(
+                "These certificates are for the continuous-time loop. Sampled at "
+                f"{fmt(ctx.study.simulation.sample_rate_hz)} Hz the recommended corrected hybrid is not "
+                f"stable at {int(r.unstable_alphas)} of {int(r['of'])} α grid points ({r.unstable_range}; "
+                f"largest growth rate {fmt(r.max_growth_sampled_1_s, 3)} 1/s): with no structural damping "
+                "the ZOH lag destabilises an undamped flexible mode (`tables/sampled.csv`).")
     doc.ul(items)
 
 

@@ -20,6 +20,9 @@ about the ``paper`` reading is required: the study does not claim it; its
 rows show what can and cannot be certified (its eq. 26 and eq. 30 arguments
 are rows with holds = no). The list :data:`REQUIRED` is fixed here, before any
 result is seen; the gate (:mod:`verify.gate`) fails if one of them does not hold.
+The LMIs ignore the sampling; the sampled-data rows (below) check the loop as
+simulated (ZOH at the sample rate, discrete derivative filter) and are reported
+next to them, never required.
 
 Outputs
 -------
@@ -30,6 +33,22 @@ tables/certificates.csv
     (P, the negated LMI, multipliers) at the solver's solution; the solver was
     asked for >= eps. Eq. 26 / eq. 30 rows: ``margin`` is the minimum of the
     eq. 26 curve on the counter-example / the printed bound.
+    Sampled-data rows (``sampled-data stability at <f_s> Hz ...``, one per
+    controller of :data:`CONTROLLERS` on the flexible model) are not LMIs: the
+    spectral radius of the exact one-sample map of the simulated loop
+    (:mod:`verify.sampled`: ZOH at ``simulation.sample_rate_hz``, the discrete
+    derivative filter, the policy's Jacobian at the origin) on a grid of
+    :data:`SAMPLED_N_ALPHA` alphas over [alpha_min, alpha_max] (the points of
+    :func:`verify.sweep.alphas` under configs/paper.toml; not read from the
+    ``sweep`` section, which this stage's stamp does not hash). ``margin`` is
+    minus the largest growth rate [1/s]; the row holds iff the growth rate is
+    below ``-SAMPLED_TOL`` at every grid point. A grid check, not a proof.
+    None is required.
+tables/sampled.csv
+    ``controller, reading, alpha, growth_rate_1_s, continuous_abscissa_1_s``:
+    the sampled-data growth rate ``max ln|lambda(T)| f_s`` and the largest real
+    part of the continuous-time linearisation's poles, per controller and grid
+    alpha, rounded to 1e-10 1/s (their accuracy is ~1e-12 1/s).
 tables/gain_bound.csv
     :mod:`verify.gain_bound`.
 tables/eq26.csv
@@ -63,9 +82,11 @@ from verify.exact import CheckedCertificate, check_certificate  # noqa: E402
 from verify.gain_bound import gain_bound_table  # noqa: E402
 from verify.norms import hinf_norm  # noqa: E402
 from verify.pipeline import StageContext  # noqa: E402
+from verify.sampled import sampled_growth  # noqa: E402
 from verify.stage_simulate import substantiation_curve  # noqa: E402
 
-__all__ = ["COLUMNS", "REQUIRED", "CONTROLLERS", "certificate_rows", "eq26_runs", "run"]
+__all__ = ["COLUMNS", "REQUIRED", "CONTROLLERS", "SAMPLED_COLUMNS", "certificate_rows",
+           "sampled_data_rows", "eq26_runs", "run"]
 
 COLUMNS = ["certificate", "model", "controller", "reading", "alpha_range", "solver",
            "solver_status", "margin", "float_check", "exact_check", "holds", "required"]
@@ -90,6 +111,12 @@ REQUIRED = frozenset({
 FULL_SET = ("paper/hybrid", "corrected/hybrid")
 EQ26_ALPHAS = (-1.0, 0.0, 1.0)
 NORM_GRID = 201
+#: Grid of the sampled-data rows: this many evenly spaced alphas, endpoints included.
+SAMPLED_N_ALPHA = 201
+#: A grid point is stable when the sampled-data growth rate is below -SAMPLED_TOL [1/s].
+SAMPLED_TOL = 1e-9
+#: Columns of tables/sampled.csv.
+SAMPLED_COLUMNS = ["controller", "reading", "alpha", "growth_rate_1_s", "continuous_abscissa_1_s"]
 
 
 def _g(x: float | None, d: int = 6) -> str:
@@ -280,6 +307,81 @@ def certificate_rows(study: Study, *, progress: bool = False) -> list[dict]:
     return rows
 
 
+def _grid_runs(grid: np.ndarray, bad: np.ndarray) -> str:
+    """Contiguous runs of grid points where ``bad`` is True, e.g. ``[-1, -0.37]; [0.5]``."""
+    out, i = [], 0
+    while i < len(grid):
+        if not bad[i]:
+            i += 1
+            continue
+        j = i
+        while j + 1 < len(grid) and bad[j + 1]:
+            j += 1
+        out.append(f"[{grid[i]:.6g}, {grid[j]:.6g}]" if j > i else f"[{grid[i]:.6g}]")
+        i = j + 1
+    return "; ".join(out)
+
+
+def sampled_data_rows(study: Study) -> tuple[list[dict], pd.DataFrame]:
+    """Sampled-data stability rows (one per controller, flexible model) and tables/sampled.csv.
+
+    See the module docstring. Deterministic: no randomness, fixed grid, values
+    rounded to 1e-10 1/s.
+
+    Returns
+    -------
+    rows : list of dict
+        Rows with :data:`COLUMNS`; ``required`` from :data:`REQUIRED` (kind
+        ``"sampled_data"``: none is required).
+    table : DataFrame
+        :data:`SAMPLED_COLUMNS`, one row per controller and grid alpha (NaN for a
+        controller that could not be built).
+    """
+    d, sim = study.disturbance, study.simulation
+    flex = build_model(study.plant, study.disturbance, study.discretisation)
+    mlabel = f"flexible N={flex.n_modes}, tau_f={sim.derivative_tau:g}"
+    grid = np.linspace(d.alpha_min, d.alpha_max, SAMPLED_N_ALPHA)
+    rng = f"[{d.alpha_min:g}, {d.alpha_max:g}] ({SAMPLED_N_ALPHA}-point grid)"
+    title = (f"sampled-data stability at {sim.sample_rate_hz:g} Hz (ZOH, discrete derivative "
+             f"filter)")
+    na = "n/a: not an LMI"
+    rows, tables = [], []
+    for label, (reading, kind, over) in CONTROLLERS.items():
+        ctrl_name = label.split("/", 1)[1]
+        required = "yes" if ("sampled_data", label, "flexible") in REQUIRED else "no"
+        growth = ct = np.full(grid.size, np.nan)
+        try:
+            ctrl = make_controller(study, reading, kind, **over)
+            growth = np.round(sampled_growth(flex, ctrl, grid, sim), 10)
+            ct = np.round([float(np.max(np.linalg.eigvals(closed_loop_linear(flex, ctrl, a).A).real))
+                           for a in grid], 10)
+        except (ValueError, RuntimeError, ArithmeticError, np.linalg.LinAlgError) as exc:
+            msg = f"{type(exc).__name__}: {exc}"
+            rows.append({"certificate": f"{title} -- does not hold: {msg}", "model": mlabel,
+                         "controller": ctrl_name, "reading": reading, "alpha_range": rng,
+                         "solver": "n/a", "solver_status": "n/a", "margin": math.nan,
+                         "float_check": "not run", "exact_check": na, "holds": "no",
+                         "required": required})
+        else:
+            gmax = float(np.max(growth))
+            bad = ~(growth < -SAMPLED_TOL)
+            holds = not bad.any()
+            text = (f"{title}: max growth rate over {grid.size} alphas = {_g(gmax)} 1/s -- grid "
+                    f"check, numerical, not a proof")
+            if not holds:
+                text += (f" -- does not hold: growth rate >= -{SAMPLED_TOL:g} 1/s at {int(bad.sum())} "
+                         f"of {grid.size} alphas, alpha in {_grid_runs(grid, bad)} (continuous-time "
+                         f"spectral abscissa there: max {_g(float(np.max(ct[bad])))} 1/s)")
+            rows.append({"certificate": text, "model": mlabel, "controller": ctrl_name,
+                         "reading": reading, "alpha_range": rng, "solver": "n/a",
+                         "solver_status": "n/a", "margin": -gmax,
+                         "float_check": "pass" if holds else "fail", "exact_check": na,
+                         "holds": "yes" if holds else "no", "required": required})
+        tables.append(pd.DataFrame({"controller": ctrl_name, "reading": reading, "alpha": grid,
+                                    "growth_rate_1_s": growth, "continuous_abscissa_1_s": ct}))
+    return rows, pd.concat(tables, ignore_index=True)[SAMPLED_COLUMNS]
+
+
 def eq26_runs(study: Study) -> tuple[pd.DataFrame, dict]:
     """The paper's eq. 26 (M = 1) along simulated runs of the paper hybrid controller."""
     flex = build_model(study.plant, study.disturbance, study.discretisation)
@@ -372,6 +474,11 @@ def run(ctx: StageContext) -> dict:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)  # cvxpy "solution may be inaccurate"
         rows = certificate_rows(study, progress=ctx.progress)
+    t1 = time.perf_counter()
+    srows, sampled = sampled_data_rows(study)
+    rows += srows
+    if ctx.progress:
+        print(f"  certificates sampled-data rows: {time.perf_counter() - t1:.1f} s")
     eq26, curves = eq26_runs(study)
     rows += _paper_rows(study, eq26)
     certs = pd.DataFrame(rows, columns=COLUMNS)
@@ -383,5 +490,6 @@ def run(ctx: StageContext) -> dict:
         "tables/certificates.csv": certs,
         "tables/gain_bound.csv": gb,
         "tables/eq26.csv": eq26,
+        "tables/sampled.csv": sampled,
         "figures/eq26.png": _eq26_figure(eq26, curves),
     }
