@@ -41,6 +41,9 @@ import numpy as np
 from design.fuzzy import (
     FuzzyEstimator,
     NeuroFuzzyWeights,
+    _log_memberships_rows,
+    _rows_constants,
+    _scalar,
     intuitive_estimator,
     optimal_estimator,
     paper_weights,
@@ -237,8 +240,8 @@ class FusedFuzzy:
     P: np.ndarray  # (n, 4): consequents of d_hat, omega_sf, omega_if, and ones
     normalise: bool
     shift_free: bool
-    _c: np.ndarray = field(repr=False)
-    _nhp: np.ndarray = field(repr=False)
+    _c: np.ndarray = field(repr=False)  # centres, (n, 1)
+    _nhp: np.ndarray = field(repr=False)  # -1/(2 sigma^2), (n, 1) or 0-d
 
     @staticmethod
     def build(est: FuzzyEstimator, wts: NeuroFuzzyWeights) -> FusedFuzzy | None:
@@ -259,33 +262,62 @@ class FusedFuzzy:
         pts = np.concatenate([pts, dense])
         log_max = np.max((pts[:, None] - est.centres) ** 2 * nhp, axis=1)
         shift_free = bool(np.min(log_max) > math.log(1e-200))
-        return FusedFuzzy(est, P, wts.normalise, shift_free, est.centres.copy(), nhp)
+        return FusedFuzzy(est, P, wts.normalise, shift_free, *_rows_constants(est.centres, nhp))
 
     def __call__(self, theta_dot: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(d_hat [N m], k_s, k_i) at theta_dot [rad/s] (1-D), each of theta_dot's shape."""
         if self.shift_free:
-            est = self.estimator
-            z = np.minimum(np.maximum(theta_dot, est.x_min), est.x_max)[:, None] - self._c
-            z *= z
-            z *= self._nhp
-            v = np.exp(z, out=z) @ self.P
+            # memberships rules-first, (n, nb); (z.T @ P) equals the (nb, n) @ P of the
+            # generic layout bit for bit (same BLAS product; measured), written as (4, nb) rows
+            lo, hi = self.estimator._bounds
+            u = np.maximum(theta_dot, lo)
+            np.minimum(u, hi, out=u)  # clip
+            z = _log_memberships_rows(u, self._c, self._nhp)
+            np.exp(z, z)
+            v = np.empty((4, z.shape[1]))
+            np.matmul(z.T, self.P, out=v.T)
         else:
-            v = self.estimator.memberships(theta_dot, normalised=True) @ self.P
-        v = v[:, :3] / v[:, 3:]
-        dh = v[:, 0]
-        f = np.tanh(0.5 * v[:, 1:] * dh[:, None])
-        fs, fi = f[:, 0], f[:, 1]
+            v = (self.estimator.memberships(theta_dot, normalised=True) @ self.P).T
+        v = np.divide(v[:3], v[3], v[:3])  # d_hat, omega_sf, omega_if
+        dh = v[0]
+        f = np.multiply(_HALF, v[1:])
+        np.multiply(f, dh, f)
+        np.tanh(f, f)  # eq. 21: tanh(omega d_hat / 2)
+        fs, fi = f[0], f[1]
         if not self.normalise:
             return dh, fs, fi
         tot = fs + fi
         ok = tot != 0
-        ks = np.where(ok, fs, v[:, 1]) / np.where(ok, tot, v[:, 1] + v[:, 2])
+        ks = np.where(ok, fs, v[1]) / np.where(ok, tot, v[1] + v[2])
         return dh, ks, 1.0 - ks
 
 
 # --------------------------------------------------------------------------- branches
+# constants of the hot-path closures are read-only 0-d arrays (design.fuzzy._scalar): the
+# same arithmetic as Python floats, less overhead per ufunc call
+_const = _scalar
+_ONE, _MINUS_ONE, _HALF = _const(1.0), _const(-1.0), _const(0.5)
+
+
 def _sat(x: np.ndarray) -> np.ndarray:
-    return np.minimum(np.maximum(x, -1.0), 1.0)
+    return np.minimum(np.maximum(x, _MINUS_ONE), _ONE)
+
+
+def _k_sat(S: np.ndarray, inv_phi: float, k: float) -> np.ndarray:
+    """``k * _sat(S * inv_phi)`` (the same operations, one temporary fewer)."""
+    q = _sat(S * inv_phi)
+    q *= k
+    return q
+
+
+def _surface(thm: np.ndarray, tdm: np.ndarray, ref: Any, lam: float
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """e = r - theta_m, e_dot = r_dot - theta_dot_m, S = e_dot + lam e (eq. 12)."""
+    e = ref.r - thm
+    ed = ref.r_dot - tdm
+    S = lam * e
+    S += ed
+    return e, ed, S
 
 
 def make_controller(study: Study, reading: str, kind: str, **overrides: Any) -> Controller:
@@ -364,12 +396,11 @@ def make_controller(study: Study, reading: str, kind: str, **overrides: Any) -> 
         k = float(cp_.k)
         phi = float(cp_.boundary_layer)
         inv_phi = 1.0 / phi
+        c_lam, c_inv_phi, c_k = _const(lam), _const(inv_phi), _const(k)
 
         def tau_s(thm, tdm, ref, dh):
-            e = ref.r - thm
-            ed = ref.r_dot - tdm
-            S = ed + lam * e
-            return S - k * _sat(S * inv_phi), e, ed, S
+            e, ed, S = _surface(thm, tdm, ref, c_lam)
+            return np.subtract(S, _k_sat(S, c_inv_phi, c_k)), e, ed, S
 
         g = 1.0 - k / phi  # linear zone |S| < phi
         lin_s = _static(-g * lam, -g, 0.0)
@@ -387,12 +418,15 @@ def make_controller(study: Study, reading: str, kind: str, **overrides: Any) -> 
             raise ValueError(f"boundary layer phi = {phi!r} rad/s must be > 0 (k = {k!r})")
         inv_phi = 1.0 / phi
         Jl = J * lam
+        c_lam, c_inv_phi, c_k, c_J, c_Jl = (_const(v) for v in (lam, inv_phi, k, J, Jl))
 
         def tau_s(thm, tdm, ref, dh):
-            e = ref.r - thm
-            ed = ref.r_dot - tdm
-            S = ed + lam * e
-            return J * ref.r_ddot + Jl * ed - dh + k * _sat(S * inv_phi), e, ed, S
+            e, ed, S = _surface(thm, tdm, ref, c_lam)
+            out = c_Jl * ed
+            out += c_J * ref.r_ddot
+            out -= dh
+            out += _k_sat(S, c_inv_phi, c_k)  # J r_ddot + J lam e_dot - d_hat + k sat(S / phi)
+            return out, e, ed, S
 
         lin_s = _static(-(k / phi) * lam, -(Jl + d1 + k / phi), -d0)
         gains["J_hat"] = J
@@ -411,14 +445,16 @@ def make_controller(study: Study, reading: str, kind: str, **overrides: Any) -> 
         which = cp_.K_multiplies
         gains["K"] = K
 
+        c_K, c_mK = _const(K), _const(-K)
+
         def tau_inf(thm, e, ed, S, ref, dh, z):
             if which == "e":
-                return K * e, z
+                return c_K * e, z
             if which == "-theta":
-                return -K * thm, z
+                return c_mK * thm, z
             if which == "S":
-                return K * S, z
-            return K * ed, z
+                return c_K * S, z
+            return c_K * ed, z
 
         lin_inf = _static(*{"e": (-K, 0.0), "-theta": (-K, 0.0), "S": (-K * lam, -K),
                             "e_dot": (0.0, -K)}[which])
@@ -434,13 +470,19 @@ def make_controller(study: Study, reading: str, kind: str, **overrides: Any) -> 
         ff = rd.hinf_feedforward
         n_states = 1
 
+        c_ke, c_ked, c_ad, c_bd, c_scale, c_J = (_const(v) for v in (ke, ked, ad, bd, scale, J))
+
         def tau_inf(thm, e, ed, S, ref, dh, z):
             v = z[:, 0]
-            z_next = (ad * v + bd * (ke * e + ked * ed))[:, None]
-            out = scale * v
+            u = c_ke * e
+            u += c_ked * ed
+            u *= c_bd
+            z_next = c_ad * v
+            z_next += u  # ad v + bd (k_e e + k_ed e_dot)
+            out = c_scale * v
             if ff:
-                out = out + (J * ref.r_ddot - dh)
-            return out, z_next
+                out += c_J * ref.r_ddot - dh
+            return out, z_next[:, None]
 
         lin_inf = LinearController(
             np.array([[kv]]), np.array([[-ke, -ked]]), np.array([[scale]]),
@@ -458,10 +500,10 @@ def make_controller(study: Study, reading: str, kind: str, **overrides: Any) -> 
             return tau_s(thm, tdm, ref, dh)[0], z
         lin = lin_s
     elif kind == "hinf":
+        c_lam = _const(lam)
+
         def step(thm, tdm, ref, z):
-            e = ref.r - thm
-            ed = ref.r_dot - tdm
-            S = ed + lam * e
+            e, ed, S = _surface(thm, tdm, ref, c_lam)
             dh = est(tdm) if (est is not None and rd.hinf_feedforward) else None
             return tau_inf(thm, e, ed, S, ref, dh, z)
         lin = lin_inf
@@ -475,7 +517,9 @@ def make_controller(study: Study, reading: str, kind: str, **overrides: Any) -> 
                 dh, ks, ki = fused(tdm)
                 ts, e, ed, S = tau_s(thm, tdm, ref, dh)
                 ti, z_next = tau_inf(thm, e, ed, S, ref, dh, z)
-                return ks * ts + ki * ti, z_next
+                ts *= ks
+                ts += ki * ti  # k_s tau_s + k_i tau_inf (eq. 20)
+                return ts, z_next
         else:
             def step(thm, tdm, ref, z):
                 dh = est(tdm)

@@ -173,22 +173,69 @@ class Etdrk4:
         Returns
         -------
         ndarray, (n, nb)
-            States after the step.
+            States after the step (a new array).
         """
-        n, sel, sh = self.W.shape[0], self.sel, self.s_half
-        f(X[sel], work[0])                      # N(x_n)
-        y = Y[n] + sh * work[0]
-        f(y, work[1])                           # N(a)
-        np.multiply(work[1], sh, out=y)
-        y += Y[n]
-        f(y, work[3])                           # N(b)
-        y = Y[sel] + (self.q_half - sh) * work[0]
-        y += (2.0 * sh) * work[3]
-        f(y, work[2])                           # N(c)
-        work[1] += work[3]                      # N(a) + N(b)
-        X_next = self.W @ work[:3]
-        X_next += Y[:n]
-        return X_next
+        adv = self.stepper(X.shape[1], f, work=work)
+        return adv(X, Y, np.empty((self.W.shape[0], X.shape[1])))
+
+    def stepper(self, nb: int, f: Callable[[np.ndarray, np.ndarray], None], *,
+                work: np.ndarray | None = None
+                ) -> Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]:
+        """:meth:`advance` for a batch of ``nb`` runs and one forcing, as a closure with its scratch.
+
+        Returns ``adv(X, Y, out) -> out``: the ETDRK4 step of the ``nb`` columns
+        of ``X`` (with ``Y = self.linear(X)``) written into ``out`` (n, nb),
+        which must not overlap ``X`` or ``Y``. It allocates nothing and looks
+        nothing up per call (the simulator calls it once per sample); this is
+        the only implementation of the step, :meth:`advance` calls it.
+
+        Parameters
+        ----------
+        nb : int
+            Batch size (columns).
+        f : callable
+            ``f(y, out)``, as for :meth:`advance`.
+        work : ndarray, (4, nb), optional
+            Scratch rows to use (default: allocated here).
+        """
+        n, sel = self.W.shape[0], self.sel
+        # scalars as 0-d float64 arrays: the same arithmetic as with Python floats, but
+        # ~0.15 us less per ufunc call (no scalar conversion; measured, numpy 2.4)
+        sh = np.array(self.s_half)
+        c_half = np.array(self.q_half - self.s_half)
+        two_sh = np.array(2.0 * self.s_half)
+        W = self.W
+        if work is None:
+            work = np.empty((4, nb))
+        # rows: N(x_n), N(a) (then N(a) + N(b)), N(c), N(b); W multiplies the first three
+        w0, w1, w2, w3 = work[0], work[1], work[2], work[3]
+        w012 = work[:3]
+        y = np.empty(nb)  # the selected state of a stage
+        tmp = np.empty(nb)
+        multiply, add, matmul = np.multiply, np.add, np.matmul
+
+        def adv(X: np.ndarray, Y: np.ndarray, out: np.ndarray) -> np.ndarray:
+            # ufuncs with a positional out (a little cheaper than out=)
+            Yh = Y[n]
+            f(X[sel], w0)                       # N(x_n)
+            multiply(w0, sh, y)
+            add(Yh, y, y)                       # a: s^T exp(hL/2) x + s_half N(x_n)
+            f(y, w1)                            # N(a)
+            multiply(w1, sh, y)
+            add(y, Yh, y)                       # b: s^T exp(hL/2) x + s_half N(a)
+            f(y, w3)                            # N(b)
+            multiply(w0, c_half, y)
+            add(Y[sel], y, y)
+            multiply(w3, two_sh, tmp)
+            add(y, tmp, y)                      # c: s^T exp(hL) x + (q_half - s_half) N(x_n)
+            #                                          + 2 s_half N(b)
+            f(y, w2)                            # N(c)
+            add(w1, w3, w1)                     # N(a) + N(b)
+            matmul(W, w012, out=out)
+            add(out, Y[:n], out)
+            return out
+
+        return adv
 
     def step(self, X: np.ndarray, f: Callable[[np.ndarray], np.ndarray]
              ) -> tuple[np.ndarray, np.ndarray]:

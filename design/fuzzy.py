@@ -196,6 +196,42 @@ def _log_memberships(ns: Any, u: Any, centres: Any, nhp: Any) -> Any:
     return (ns.rules(u) - centres) ** 2 * nhp
 
 
+def _log_memberships_rows(u: np.ndarray, centres_col: np.ndarray, nhp: np.ndarray) -> np.ndarray:
+    """:func:`_log_memberships` of a 1-D batch ``u`` (nb,), laid out rules-first: (n, nb).
+
+    The same floating-point operations on the same operands as the generic
+    numpy form (``_log_memberships(_NP, u, ...)`` is this array transposed, bit
+    for bit; tests/unit/test_fuzzy.py checks it), but every ufunc's inner loop
+    runs over the batch instead of over the n rules: ~2x faster at n = 7,
+    nb = 201, which matters in the simulator's per-sample path. ``nhp`` is the
+    (n, 1) column of -1/(2 sigma^2), or a 0-d array when all widths are equal.
+    """
+    z = np.subtract(u, centres_col)
+    np.multiply(z, z, z)
+    np.multiply(z, nhp, z)
+    return z
+
+
+def _scalar(x: float) -> np.ndarray:
+    """``x`` as a read-only 0-d float64 array: in a ufunc call the same arithmetic as the
+    Python float, ~0.15 us faster (no scalar conversion; measured, numpy 2.4)."""
+    a = np.array(float(x))
+    a.setflags(write=False)
+    return a
+
+
+def _rows_constants(centres: np.ndarray, nhp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(centres as an (n, 1) column, nhp as a column or, when all widths are equal, a 0-d
+    array) for :func:`_log_memberships_rows`."""
+    c = np.array(centres, dtype=float)[:, None]
+    c.setflags(write=False)
+    if np.all(nhp == nhp[0]):
+        return c, _scalar(nhp[0])
+    col = np.array(nhp, dtype=float)[:, None]
+    col.setflags(write=False)
+    return c, col
+
+
 def _shifted_memberships(ns: Any, x: Any, lo: Any, hi: Any, centres: Any, nhp: Any) -> Any:
     """Memberships of clip(x) divided by their largest one (max-shift): max = 1."""
     z = _log_memberships(ns, ns.clip(x, lo, hi), centres, nhp)
@@ -311,6 +347,8 @@ class FuzzyEstimator:
     x_max: float
     _nhp: np.ndarray = field(init=False, repr=False)
     _fn: list = field(init=False, repr=False)
+    _rows: tuple = field(init=False, repr=False)
+    _bounds: tuple = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         c = _vector("centres", self.centres)
@@ -321,7 +359,8 @@ class FuzzyEstimator:
         nhp = _neg_half_precision(s)
         nhp.setflags(write=False)
         for k, v in (("centres", c), ("sigmas", s), ("consequents", y), ("x_min", lo),
-                     ("x_max", hi), ("_nhp", nhp), ("_fn", [])):
+                     ("x_max", hi), ("_nhp", nhp), ("_fn", []), ("_rows", _rows_constants(c, nhp)),
+                     ("_bounds", (_scalar(lo), _scalar(hi)))):
             object.__setattr__(self, k, v)
 
     @property
@@ -334,8 +373,21 @@ class FuzzyEstimator:
 
         No validation (hot path): NaN in gives NaN out.
         """
-        return _centre_average(_NP, np.asarray(theta_dot, dtype=float), self.x_min, self.x_max,
-                               self.centres, self._nhp, self.consequents)
+        x = np.asarray(theta_dot, dtype=float)
+        if x.ndim != 1:
+            return _centre_average(_NP, x, self.x_min, self.x_max, self.centres, self._nhp,
+                                   self.consequents)
+        # A batch (the simulator's call): _centre_average's operations in the rules-first
+        # layout, bit for bit the same result. The max, the shift, exp and the sum run on
+        # (n, nb) rows; w @ y needs w as (nb, n) in C order (BLAS's matrix-vector product
+        # rounds differently in the other layout), so w is copied there.
+        lo, hi = self._bounds
+        z = _log_memberships_rows(np.minimum(np.maximum(x, lo), hi), *self._rows)
+        z -= np.maximum.reduce(z, axis=0)
+        np.exp(z, out=z)
+        w = np.empty(z.shape[::-1])
+        np.copyto(w.T, z)
+        return np.divide(w @ self.consequents, np.add.reduce(z, axis=0))
 
     def memberships(self, theta_dot: ArrayLike, *, normalised: bool = False) -> np.ndarray:
         """Memberships mu_l(clip(theta_dot)), shape ``theta_dot.shape + (n,)``.

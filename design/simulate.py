@@ -40,10 +40,15 @@ Divergence
     step that contains the blow-up can still return a finite (meaningless)
     state. Runs are columns of one matrix product, so a diverged run cannot
     change the others.
+Several policies
+    :func:`simulate_blocks` runs batches with different policies side by side
+    in one loop (each block bit for bit its own :func:`simulate` call); for
+    small batches most of a step's cost is per-call overhead, paid once then.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
@@ -64,6 +69,7 @@ __all__ = [
     "SQUARE_FREQUENCY_HZ",
     "reference",
     "simulate",
+    "simulate_blocks",
     "closed_loop_integrator",
 ]
 
@@ -171,6 +177,25 @@ def reference(name: str, t: ArrayLike) -> RefSample:
 
 
 _reference = reference  # simulate() has a parameter of the same name
+
+
+def _reference_samples(name: str, n_steps: int, fs: float) -> tuple[RefSample, tuple[RefSample, ...]]:
+    """The reference on the sample grid ``k / fs``, ``k = 0..n_steps``: arrays, and one
+    :class:`RefSample` per sample (what the policy is given). Cached: a study simulates
+    the same few references on the same grid many times."""
+    if not isinstance(name, str) or name not in REFERENCES:
+        reference(name, 0.0)  # raises the documented ValueError
+    return _reference_samples_cached(name, int(n_steps), float(fs))
+
+
+@functools.lru_cache(maxsize=4)
+def _reference_samples_cached(name: str, n_steps: int, fs: float
+                              ) -> tuple[RefSample, tuple[RefSample, ...]]:
+    ref = reference(name, np.arange(n_steps + 1) / fs)
+    for a in (ref.r, ref.r_dot, ref.r_ddot):
+        a.flags.writeable = False
+    samples = tuple(map(RefSample, ref.r.tolist(), ref.r_dot.tolist(), ref.r_ddot.tolist()))
+    return ref, samples
 
 
 @dataclass(frozen=True)
@@ -373,6 +398,143 @@ def simulate(
     TypeError
         If ``model``, ``sim`` or ``policy`` is not of the expected kind.
     """
+    return _simulate(model, policy, alphas, reference, sim, noise=noise, seeds=seeds, x0=x0,
+                     record_every=record_every, progress=progress)[0]
+
+
+def simulate_blocks(
+    model: FlexibleLink,
+    policies: list[Policy],
+    alphas: list[ArrayLike],
+    reference: str,
+    sim: SimulationParams,
+    *,
+    noise: bool = False,
+    x0: ArrayLike | None = None,
+    record_every: int = 1,
+    progress: bool = False,
+) -> list[SimResult]:
+    """Several batches, each under its own policy, simulated side by side.
+
+    Block ``i`` (the runs ``alphas[i]`` under ``policies[i]``) is
+    ``simulate(model, policies[i], alphas[i], reference, sim, noise=noise, x0=x0,
+    record_every=record_every)``, bit for bit, when every block has at least
+    two runs: runs are columns of the same matrix products and elementwise
+    operations, and BLAS computes a column of a product the same whatever the
+    number of columns (>= 2; a single column takes the matrix-vector path,
+    which rounds differently), and each policy sees exactly its own block.
+    The per-sample cost of the integrator, which for small batches is mostly
+    fixed overhead, is then paid once for all blocks.
+
+    Parameters
+    ----------
+    model, reference, sim, noise, x0, record_every, progress
+        As for :func:`simulate` (``x0``: None or one state for every run). With
+        noise, every block has the default seeds of its own call, so block ``i``
+        draws the same noise as ``simulate(..., noise=True)`` on it alone.
+    policies : list of Policy
+        One per block.
+    alphas : list of array_like
+        The runs of each block, as for :func:`simulate`.
+
+    Returns
+    -------
+    list of SimResult
+        One per block, laid out in memory as :func:`simulate` would return it.
+    """
+    if len(policies) != len(alphas) or not policies:
+        raise ValueError(f"need one alpha array per policy, got {len(policies)} policies and "
+                         f"{len(alphas)} alpha arrays")
+    blocks = [_alphas(a, model) for a in alphas]
+    if x0 is not None and np.shape(x0) != (model.n_states,):
+        raise ValueError(f"x0 must have shape ({model.n_states},) for simulate_blocks, got "
+                         f"{np.shape(x0)}")
+    bounds = np.cumsum([0] + [b.size for b in blocks])
+    slices = [slice(int(lo), int(hi)) for lo, hi in zip(bounds[:-1], bounds[1:], strict=True)]
+    return _simulate(model, _Stacked(policies, slices), np.concatenate(blocks), reference, sim,
+                     noise=noise, seeds=None, x0=x0, record_every=record_every, progress=progress,
+                     blocks=slices)
+
+
+class _Stacked:
+    """Policies side by side on consecutive column blocks (for :func:`simulate_blocks`)."""
+
+    def __init__(self, policies: list[Policy], slices: list[slice]) -> None:
+        for p in policies:
+            if not callable(p) or not hasattr(p, "initial_state"):
+                raise TypeError("policy must be callable and have initial_state(nb) and n_states")
+        # (policy, columns, its state count, its expected tau and state shapes, a stateless z)
+        self.parts = [(p, sl, int(p.n_states), (sl.stop - sl.start,),
+                       (sl.stop - sl.start, int(p.n_states)), np.zeros((sl.stop - sl.start, 0)))
+                      for p, sl in zip(policies, slices, strict=True)]
+        self.n_states = max(part[2] for part in self.parts)
+        self.nb = slices[-1].stop
+
+    def initial_state(self, nb: int) -> np.ndarray:
+        z = np.zeros((nb, self.n_states))
+        for i, (p, sl, ns, _, z_shape, _) in enumerate(self.parts):
+            zi = p.initial_state(z_shape[0])
+            if getattr(zi, "shape", None) != z_shape:
+                raise ValueError(f"policy {i}: initial_state({z_shape[0]}) must have shape "
+                                 f"{z_shape}, got {getattr(zi, 'shape', type(zi))}")
+            z[sl, :ns] = zi
+        return z
+
+    def __call__(self, t: float, theta_m: np.ndarray, theta_dot_m: np.ndarray, ref: RefSample,
+                 z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        tau = np.empty(self.nb)
+        z_next = np.zeros_like(z) if self.n_states else z
+        for i, (p, sl, ns, tau_shape, z_shape, z_empty) in enumerate(self.parts):
+            tau_i, zi = p(t, theta_m[sl], theta_dot_m[sl], ref, z[sl, :ns] if ns else z_empty)
+            tau_i = np.asarray(tau_i, dtype=float)
+            if tau_i.shape != tau_shape or getattr(zi, "shape", None) != z_shape:
+                raise ValueError(f"policy {i} returned tau of shape {tau_i.shape} and a state of "
+                                 f"shape {getattr(zi, 'shape', type(zi))} at t = {t:g} s, expected "
+                                 f"{tau_shape} and {z_shape}")
+            tau[sl] = tau_i
+            if ns:
+                z_next[sl, :ns] = zi
+        return tau, z_next
+
+
+def _block(res: SimResult, sl: slice, theta_noise: bool) -> SimResult:
+    """The runs ``sl`` of a result, in the memory layout :func:`simulate` gives them (so that
+    reductions over them round as they would on a separate call's result)."""
+    nt, nb = res.t.size, sl.stop - sl.start
+    R_out = np.empty((nt, 3, nb))
+    R_m = np.empty((nt, 2, nb))
+    for dst, src in ((R_out[:, 0], res.theta), (R_out[:, 1], res.theta_dot), (R_out[:, 2], res.tip),
+                     (R_m[:, 0], res.theta_dot_m), (R_m[:, 1], res.tau)):
+        dst[...] = src[sl].T
+    R_noise = np.ascontiguousarray(res.noise[sl].T)
+    theta = R_out[:, 0]
+    # as in _simulate: theta + noise (NaN where theta is), or theta itself
+    theta_m = theta + R_noise if theta_noise else theta
+    return SimResult(
+        t=res.t.copy(), theta=theta.T, theta_ref=res.theta_ref.copy(), theta_m=theta_m.T,
+        tau=R_m[:, 1].T, tip=R_out[:, 2].T, diverged=res.diverged[sl].copy(),
+        t_diverged=res.t_diverged[sl].copy(), x_final=res.x_final[sl].copy(),
+        theta_dot=R_out[:, 1].T, theta_dot_m=R_m[:, 0].T, noise=R_noise.T,
+        alpha=res.alpha[sl].copy(),
+    )
+
+
+def _simulate(
+    model: FlexibleLink,
+    policy: Policy,
+    alphas: ArrayLike,
+    reference: str,
+    sim: SimulationParams,
+    *,
+    noise: bool,
+    seeds: ArrayLike | None,
+    x0: ArrayLike | None,
+    record_every: int,
+    progress: bool,
+    blocks: list[slice] | None = None,
+) -> list[SimResult]:
+    """:func:`simulate`; with ``blocks``, the result split into those runs, and (with noise)
+    each block's default seeds those of a separate call (``SeedSequence(seed).spawn(nb_i)``)."""
     if not isinstance(model, FlexibleLink):
         raise TypeError(f"model must be a FlexibleLink, got {type(model).__name__}")
     if not isinstance(sim, SimulationParams):
@@ -394,8 +556,7 @@ def simulate(
         raise ValueError("x0 must lie inside the divergence bounds |theta| <= simulation.theta_max"
                          " and |theta_dot| <= simulation.theta_dot_max")
     t_grid = np.arange(n_steps + 1) / fs
-    ref = _reference(reference, t_grid)
-    ref_r, ref_rd, ref_rdd = ref.r.tolist(), ref.r_dot.tolist(), ref.r_ddot.tolist()
+    ref = _reference_samples(reference, n_steps, fs)[0]
 
     # ---- sensor
     noise_theta = noise_torque = None
@@ -404,7 +565,11 @@ def simulate(
             raise ValueError(f"simulation.noise_sample_time ({sim.noise_sample_time!r} s) must "
                              f"not be shorter than the sample period ({h!r} s)")
         jidx = noise_index(n_steps, fs, sim.noise_sample_time)
-        vals = band_limited_white_noise(_seeds(seeds, nb, sim), int(jidx[-1]) + 1,
+        if blocks is not None and seeds is None:
+            seed_list = [q for sl in blocks for q in _seeds(None, sl.stop - sl.start, sim)]
+        else:
+            seed_list = _seeds(seeds, nb, sim)
+        vals = band_limited_white_noise(seed_list, int(jidx[-1]) + 1,
                                         sim.noise_power, sim.noise_sample_time)
         if sim.noise_on == "theta":
             noise_theta = vals
@@ -413,29 +578,32 @@ def simulate(
     elif seeds is not None:
         _seeds(seeds, nb, sim)
     tau_f = float(sim.derivative_tau)
-    fa, fb = derivative_filter_coefficients(h, tau_f) if tau_f > 0 else (0.0, 0.0)
+    fa, fb = (np.array(c) for c in (derivative_filter_coefficients(h, tau_f) if tau_f > 0
+                                    else (0.0, 0.0)))
 
     # ---- integrator and forcing
     n_sub = max(1, math.ceil(h / sim.max_step_s - 1e-9))
     integ = closed_loop_integrator(model, h / n_sub, _output_rows(model, sim))
-    OUT = slice(n + 1, n + 4)  # theta, theta_dot, tip rows of integ.linear(X)
-    CHK = slice(n + 4, n + 7)
+    P = integ.P
     dist = model.disturbance
     neg_alpha = -a_run
-    b_d = float(dist.b)
+    # scalars of the loop as 0-d float64 arrays: the same arithmetic as with Python floats,
+    # ~0.15 us less per ufunc call (measured, numpy 2.4)
+    a_d, b_d = np.array(float(dist.a)), np.array(float(dist.b))
     tpa = np.zeros(nb)  # tau_k + a, updated every sample
-    work = np.empty((4, nb))
 
+    multiply, exp, add = np.multiply, np.exp, np.add
     if b_d != 0.0:
         def forcing(y: np.ndarray, out: np.ndarray) -> None:
-            np.multiply(y, neg_alpha, out=out)
-            np.exp(out, out=out)
-            out *= b_d
-            out += tpa
+            multiply(y, neg_alpha, out)  # positional out: a little cheaper than out=
+            exp(out, out)
+            multiply(out, b_d, out)
+            add(out, tpa, out)
     else:
         def forcing(y: np.ndarray, out: np.ndarray) -> None:
             out[...] = tpa
 
+    advance = integ.stepper(nb, forcing)
     # ---- policy
     z = policy.initial_state(nb)
     z_shape = (nb, int(policy.n_states))
@@ -468,69 +636,93 @@ def simulate(
         from tqdm import tqdm
         bar = tqdm(total=n_steps, unit="step", desc=f"simulate nb={nb}")
 
+    # ---- the loop. Every buffer is allocated here: Y = P X (all linear work of a step and
+    # the output and check rows) is written in place, the plant state alternates between
+    # two buffers (three with sub-steps), so X_ok (the previous state) survives until the
+    # next check. Arrays handed to the policy (theta_m, theta_dot_m) are new every sample.
+    Y = np.empty((P.shape[0], nb))
+    Y_out = Y[n + 1:n + 4]  # theta, theta_dot, tip
+    Y_chk = Y[n + 4:n + 7]  # divergence check rows: |row x| <= 1 when healthy
+    chk = Y_chk.reshape(-1)  # a view (whole rows of a C-ordered array)
+    X_next = np.empty((n, nb))
+    X_sub = np.empty((n, nb)) if n_sub > 1 else None
+    matmul, dot, errstate, add_reduce = np.matmul, np.dot, np.errstate, np.add.reduce
+    isfinite = math.isfinite
+    refs = _reference_samples(reference, n_steps, fs)[1]
+    jl = jidx.tolist() if (noise_theta is not None or noise_torque is not None) else None
+    nb_shape = (nb,)
     thm_prev = None
     X_ok = X  # last state of each run that passed the check
     y_f = X[tdi].copy()
-    with np.errstate(over="ignore", invalid="ignore"):
-        Y = integ.linear(X)
+    with errstate(over="ignore", invalid="ignore"):
+        matmul(P, X, out=Y)
+        # sum of squares of the check rows: <= 1 implies every |entry| <= 1 (in floating
+        # point too: the terms are >= 0), so the exact check below is needed only if not
+        ss = dot(chk, chk)
     for k in range(n_steps + 1):
         if parked.size:
             X[:, parked] = 0.0
             Y[:, parked] = 0.0
-        if not np.abs(Y[CHK]).max() <= 1.0:  # NaN-safe: False on NaN
-            ok = np.all(np.abs(Y[CHK]) <= 1.0, axis=0)
+        if not ss <= 1.0 and not np.abs(Y_chk).max() <= 1.0:  # NaN-safe: False on NaN
+            ok = np.all(np.abs(Y_chk) <= 1.0, axis=0)
             fail(~ok, k, X_ok)
             X[:, parked] = 0.0
             Y[:, parked] = 0.0
         X_ok = X
-        th = X[0]
         if noise_theta is not None:
-            thm = th + noise_theta[jidx[k]]
+            thm = X[0] + noise_theta[jl[k]]
         else:
-            thm = th.copy()
+            thm = X[0].copy()
         if tau_f > 0.0:
-            if k > 0:
-                y_f = fa * y_f + fb * (thm - thm_prev)
+            if k:
+                d = thm - thm_prev
+                d *= fb
+                y_f = y_f * fa
+                y_f += d  # fa y_f + fb (thm - thm_prev)
             tdm = y_f
         else:
             tdm = X[tdi].copy()
         thm_prev = thm
-        thm.flags.writeable = False
-        tdm.flags.writeable = False
+        thm.setflags(write=False)
+        tdm.setflags(write=False)
 
-        tau, z = policy(k / fs, thm, tdm, RefSample(ref_r[k], ref_rd[k], ref_rdd[k]), z)
+        tau, z = policy(k / fs, thm, tdm, refs[k], z)
         tau = np.asarray(tau, dtype=float)
-        if tau.shape != (nb,):
+        if tau.shape != nb_shape:
             raise ValueError(f"policy returned tau of shape {tau.shape} at t = {k / fs:g} s, "
                              f"expected ({nb},)")
         if getattr(z, "shape", None) != z_shape:
             raise ValueError(f"policy returned a state of shape {getattr(z, 'shape', type(z))} "
                              f"at t = {k / fs:g} s, expected {z_shape}")
         if noise_torque is not None:
-            tau = tau + noise_torque[jidx[k]]
+            tau = tau + noise_torque[jl[k]]
         if parked.size:
             tau = np.where(active, tau, 0.0)
-        if not math.isfinite(tau.sum()):
+        if not isfinite(add_reduce(tau)):
             bad = ~np.isfinite(tau)
             fail(bad, k, X)
             tau = np.where(bad, 0.0, tau)
 
         if k % rec == 0:
             j = k // rec
-            R_out[j] = Y[OUT]
+            R_out[j] = Y_out
             R_m[j, 0] = tdm
             R_m[j, 1] = tau
         if k == n_steps:
             break
 
-        np.add(tau, dist.a, out=tpa)
+        np.add(tau, a_d, out=tpa)
         # Only the integrator runs with over/invalid ignored: a diverging run may
         # overflow here; it is caught by the check on Y before anything sees it.
-        with np.errstate(over="ignore", invalid="ignore"):
-            X = integ.advance(X, Y, forcing, work)
-            for _ in range(n_sub - 1):
-                X = integ.advance(X, integ.linear(X), forcing, work)
-            Y = integ.linear(X)
+        with errstate(over="ignore", invalid="ignore"):
+            X_next = advance(X, Y, X_next)
+            if X_sub is not None:
+                for _ in range(n_sub - 1):
+                    matmul(P, X_next, out=Y)
+                    X_next, X_sub = advance(X_next, Y, X_sub), X_next
+            matmul(P, X_next, out=Y)
+            ss = dot(chk, chk)
+        X, X_next = X_next, X
         if bar is not None and (k + 1) % 1000 == 0:
             bar.update(1000)
     if bar is not None:
@@ -552,7 +744,7 @@ def simulate(
         j0 = -(-int(k_div[i]) // rec)  # first record index with sample k >= k_div
         for arr in (R_out[:, :, i], R_m[:, :, i], R_noise[:, i], theta_m[:, i]):
             arr[j0:] = np.nan
-    return SimResult(
+    res = SimResult(
         t=t_grid[::rec].copy(),
         theta=theta.T,
         theta_ref=np.asarray(ref.r)[::rec].copy(),
@@ -567,3 +759,6 @@ def simulate(
         noise=R_noise.T,
         alpha=a_run.copy(),
     )
+    if blocks is None:
+        return [res]
+    return [_block(res, sl, noise_theta is not None) for sl in blocks]

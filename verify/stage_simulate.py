@@ -52,7 +52,7 @@ from design.fuzzy import intuitive_estimator, optimal_estimator  # noqa: E402
 from design.params import DiscretisationParams, Study  # noqa: E402
 from design.plant import FlexibleLink, build_model  # noqa: E402
 from design.readings import READINGS, choices  # noqa: E402
-from design.simulate import SimResult, simulate  # noqa: E402
+from design.simulate import SimResult, simulate, simulate_blocks  # noqa: E402
 from verify.pipeline import StageContext  # noqa: E402
 
 ALPHAS = (-1.0, 0.0, 1.0)
@@ -119,6 +119,31 @@ def _simulate(study: Study, model: FlexibleLink, ctrl: Controller, reading: str,
                      f"error: {type(exc).__name__}: {exc}".splitlines()[0][:200], n_seeds)
 
 
+def _simulate_together(study: Study, model: FlexibleLink, ctrls: dict[tuple[str, str], Controller],
+                       reference: str, noise: bool) -> dict[tuple[str, str], Batch]:
+    """The batches of several controllers (one reference, one noise setting) in one simulation.
+
+    Keyed like ``ctrls``, (reading, label). :func:`design.simulate.simulate_blocks`:
+    each block is, bit for bit, what :func:`_simulate` returns for it (the same
+    runs and noise seeds); the integrator's per-sample overhead is paid once.
+    On any error the result is empty and the caller simulates every batch on
+    its own, so that a failure is reported per batch as before.
+    """
+    n_seeds = N_SEEDS if noise else 1
+    alphas = np.repeat(np.array(ALPHAS), n_seeds)
+    if len(ctrls) < 2 or alphas.size < 2:  # a block of one run would round differently
+        return {}
+    try:
+        with warnings.catch_warnings(), np.errstate(all="ignore"):
+            warnings.simplefilter("ignore", RuntimeWarning)
+            res = simulate_blocks(model, list(ctrls.values()), [alphas] * len(ctrls), reference,
+                                  study.simulation, noise=noise)
+    except Exception:  # noqa: BLE001 - re-run one by one, which reports it
+        return {}
+    return {(reading, label): Batch(reading, label, reference, noise, alphas, r, "ok", n_seeds)
+            for (reading, label), r in zip(ctrls, res, strict=True)}
+
+
 def run_all(study: Study, model: FlexibleLink) -> tuple[dict, dict]:
     """All batches, keyed (reading, controller, reference, noise); and the controllers."""
     batches, ctrls = {}, {}
@@ -128,11 +153,22 @@ def run_all(study: Study, model: FlexibleLink) -> tuple[dict, dict]:
                 ctrls[(reading, label)] = _controller(study, reading, label)
             except Exception as exc:
                 ctrls[(reading, label)] = f"error: {type(exc).__name__}: {exc}".splitlines()[0][:200]
+    # the batches of one (reference, noise), all readings and controllers, are simulated together
+    together = {}
+    for ref, noise in dict.fromkeys((r, nz) for _, r, nz in RUNS):
+        built = {(reading, label): ctrls[(reading, label)] for reading in READINGS
+                 for label, r, nz in RUNS
+                 if (r, nz) == (ref, noise) and not isinstance(ctrls[(reading, label)], str)}
+        together.update({(reading, label, ref, noise): b for (reading, label), b in
+                         _simulate_together(study, model, built, ref, noise).items()})
+    for reading in READINGS:
         for label, ref, noise in RUNS:
             c = ctrls[(reading, label)]
             key = (reading, label, ref, noise)
             if isinstance(c, str):
                 batches[key] = Batch(reading, label, ref, noise, np.array(ALPHAS), None, c)
+            elif key in together:
+                batches[key] = together[key]
             else:
                 batches[key] = _simulate(study, model, c, reading, label, ref, noise)
     return batches, ctrls

@@ -25,7 +25,7 @@ from tqdm import tqdm  # noqa: E402
 
 from design.controllers import closed_loop_linear, make_controller  # noqa: E402
 from design.plant import build_model  # noqa: E402
-from design.simulate import simulate  # noqa: E402
+from design.simulate import simulate, simulate_blocks  # noqa: E402
 from verify.norms import hinf_norm, is_asymptotically_stable  # noqa: E402
 from verify.pipeline import StageContext  # noqa: E402
 
@@ -80,34 +80,42 @@ def sweep_table(study, progress: bool = False) -> pd.DataFrame:
     # record every 10th sample: the metrics are means over the horizon and a
     # 100 Hz record changes them by far less than the table's precision
     combos = [(r, c) for r in READINGS for c in CONTROLLERS]
-    frames = []
+    parts: dict[tuple[str, str], list[pd.DataFrame]] = {}
+    built, lin = {}, {}
     bar = tqdm(total=len(combos) * (len(REFERENCES) + 1), desc="sweep", disable=not progress, unit="batch")
     for reading, kind in combos:
         try:
-            ctrl = make_controller(study, reading, kind)
+            built[(reading, kind)] = make_controller(study, reading, kind)
         except (ValueError, RuntimeError) as exc:  # e.g. an uncertified synthesis: rows, not a crash
             nan = np.full(len(grid), np.nan)
-            for ref in REFERENCES:
-                frames.append(pd.DataFrame({
-                    "reading": reading, "controller": kind, "reference": ref, "alpha": grid,
-                    **{c: nan for c in COLUMNS[4:-1]}, "cl_stable": False, "diverged": False,
-                    "status": f"controller not built: {type(exc).__name__}: {exc}".splitlines()[0],
-                }))
+            parts[(reading, kind)] = [pd.DataFrame({
+                "reading": reading, "controller": kind, "reference": ref, "alpha": grid,
+                **{c: nan for c in COLUMNS[4:-1]}, "cl_stable": False, "diverged": False,
+                "status": f"controller not built: {type(exc).__name__}: {exc}".splitlines()[0],
+            }) for ref in REFERENCES]
             bar.update(len(REFERENCES) + 1)
             continue
-        lin = _linear_rows(model, ctrl, grid)
+        lin[(reading, kind)] = _linear_rows(model, built[(reading, kind)], grid)
         bar.update()
-        for ref in REFERENCES:
-            res = simulate(model, ctrl, grid, ref, study.simulation, record_every=10)
-            trk = _tracking(res)
-            frames.append(pd.DataFrame({
+    keys = list(built)
+    for ref in REFERENCES:
+        # every controller in one simulation: each block is its own simulate() call bit for
+        # bit (design.simulate.simulate_blocks; >= 2 runs), the integrator's overhead paid once
+        if len(grid) >= 2 and keys:
+            results = simulate_blocks(model, [built[k] for k in keys], [grid] * len(keys), ref,
+                                      study.simulation, record_every=10)
+        else:
+            results = [simulate(model, built[k], grid, ref, study.simulation, record_every=10)
+                       for k in keys]
+        for (reading, kind), res in zip(keys, results, strict=True):
+            parts.setdefault((reading, kind), []).append(pd.DataFrame({
                 "reading": reading, "controller": kind, "reference": ref, "alpha": grid,
-                **lin, **trk,
+                **lin[(reading, kind)], **_tracking(res),
                 "diverged": res.diverged, "t_diverged": res.t_diverged, "status": "ok",
             }))
             bar.update()
     bar.close()
-    df = pd.concat(frames, ignore_index=True)[COLUMNS]
+    df = pd.concat([f for combo in combos for f in parts[combo]], ignore_index=True)[COLUMNS]
     return df.sort_values(["reading", "controller", "reference", "alpha"], kind="stable").reset_index(drop=True)
 
 

@@ -463,3 +463,36 @@ def test_design_fuzzy_does_not_import_verify():
     names = [a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names]
     names += [n.module or "" for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)]
     assert not [m for m in names if m.split(".")[0] == "verify"]
+
+
+# --------------------------------------------------------------------------- batch layout
+@pytest.mark.parametrize("widths", ["equal", "different"])
+def test_batch_layout_is_the_generic_formula_bit_for_bit(widths):
+    # FuzzyEstimator(1-D batch) and FusedFuzzy compute memberships rules-first (n, nb)
+    # for speed; the reference is the generic rules-last formula of design.fuzzy
+    # (_centre_average, and exp(log memberships) @ P): the results must be identical.
+    from design.controllers import FusedFuzzy
+
+    rng = np.random.default_rng(7)
+    c = np.linspace(-1, 1, 7)
+    s = np.full(7, 0.1414) if widths == "equal" else rng.uniform(0.08, 0.3, 7)
+    y = rng.uniform(0.3, 0.7, 7)
+    est = FuzzyEstimator(c, s, y, -1.0, 1.0)
+    wts = NeuroFuzzyWeights(c, s, rng.uniform(0, 20, 7), rng.uniform(0, 20, 7), -1.0, 1.0,
+                            normalise=True)
+    fused = FusedFuzzy.build(est, wts)
+    assert fused is not None and fused.shift_free
+    for nb in (1, 2, 3, 30, 201, 1000):
+        x = rng.uniform(-1.5, 1.5, nb) * 10.0 ** rng.integers(-4, 1)
+        ref = F._centre_average(F._NP, x, est.x_min, est.x_max, est.centres, est._nhp, y)
+        np.testing.assert_array_equal(est(x), ref)
+        u = np.minimum(np.maximum(x, est.x_min), est.x_max)
+        v = np.exp(F._log_memberships(F._NP, u, est.centres, est._nhp)) @ fused.P
+        v = v[:, :3] / v[:, 3:]
+        f = np.tanh(0.5 * v[:, 1:] * v[:, :1])
+        ks = np.where(f.sum(axis=1) != 0, f[:, 0], v[:, 1]) / np.where(
+            f.sum(axis=1) != 0, f[:, 0] + f[:, 1], v[:, 1] + v[:, 2])
+        dh, ks_f, ki_f = fused(x)
+        np.testing.assert_array_equal(dh, v[:, 0])
+        np.testing.assert_array_equal(ks_f, ks)
+        np.testing.assert_array_equal(ki_f, 1.0 - ks)

@@ -8,6 +8,7 @@ an event of DOP853, and the statistics of the noise model.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import warnings
 
@@ -420,3 +421,42 @@ def test_study_controllers_match_dop853(reading, kind, alpha):
     ref = _dop853_closed_loop(model, ctrl, [alpha], sim, "sine")
     assert not ours.diverged.any()
     assert np.abs(ours.x_final - ref).max() < REQUIRED_TOL
+
+
+# --------------------------------------------------------------------------- blocks
+def _same_layout_and_bits(a, b, name):
+    a, b = np.asarray(a), np.asarray(b)
+    assert a.shape == b.shape and a.strides == b.strides, name
+    np.testing.assert_array_equal(a, b, err_msg=name)  # NaN == NaN here
+
+
+@pytest.mark.parametrize("noise", [False, True])
+def test_simulate_blocks_is_each_block_alone_bit_for_bit(noise):
+    # Reference: separate simulate() calls. Blocks of different sizes, one run that
+    # diverges (zero gains, alpha = -1), a stateful controller next to stateless ones.
+    from design.controllers import make_controller
+    from design.params import Study
+    from design.simulate import simulate_blocks
+
+    study = Study()
+    sim = SimulationParams(horizon_s=4.0)  # the zero-gain run escapes at 3.5 s
+    pols = [PD(kp=[0.0, 20.0, 20.0], kd=[0.0, 6.0, 6.0]), make_controller(study, "corrected", "hybrid"),
+            make_controller(study, "paper", "hybrid"), PD(kp=5.0, kd=2.0)]
+    alphas = [[-1.0, -1.0, 1.0], np.linspace(-1.0, 1.0, 7), [0.5, -0.2], np.repeat([0.0, 1.0], 3)]
+    blocks = simulate_blocks(MODEL4, pols, alphas, "square", sim, noise=noise)
+    assert blocks[0].diverged[0] and not blocks[0].diverged[2]
+    for pol, a, got in zip(pols, alphas, blocks, strict=True):
+        alone = simulate(MODEL4, pol, a, "square", sim, noise=noise)
+        for f in dataclasses.fields(alone):
+            _same_layout_and_bits(getattr(alone, f.name), getattr(got, f.name), f.name)
+        assert (got.theta_m is got.theta) == (alone.theta_m is alone.theta)
+
+
+def test_simulate_blocks_rejects_mismatched_input():
+    from design.simulate import simulate_blocks
+
+    sim = SimulationParams(horizon_s=0.01)
+    with pytest.raises(ValueError, match="one alpha array per policy"):
+        simulate_blocks(MODEL4, [PD(), PD()], [[0.0, 0.1]], "sine", sim)
+    with pytest.raises(ValueError, match="policy 1 returned tau of shape"):
+        simulate_blocks(MODEL4, [PD(), WrongShape()], [[0.0, 0.1], [0.2, 0.3]], "sine", sim)
