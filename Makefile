@@ -45,7 +45,8 @@ $(eval $(call stage_rule,fuzzy,))
 $(eval $(call stage_rule,simulate,))
 $(eval $(call stage_rule,certificates,))
 $(eval $(call stage_rule,sweep,certificates))
-$(eval $(call stage_rule,report,model fuzzy simulate certificates sweep))
+# listed longest chain first, so that make -j2 starts certificates (-> sweep) at once
+$(eval $(call stage_rule,report,certificates simulate sweep model fuzzy))
 # STAGES-END
 
 REPORT_TARGET := $(STAMPS)/report.json

@@ -47,11 +47,14 @@ def bench_report(config: str = "configs/paper.toml") -> dict[str, str]:
         t_warm = time.perf_counter() - t0
         stages = re.findall(r"\[(\w+)\] wrote \d+ file\(s\) in ([\d.]+) s", cold.stderr)
         print(f"\nmake report, {config}: cold {t_cold:.2f} s, warm {t_warm:.3f} s")
-        print(f"{'stage':<14}{'seconds':>9}{'share':>8}")
+        # make runs two stages at a time, so stage times overlap: show each
+        # stage's own time and the sum against the wall time
+        print(f"{'stage':<14}{'seconds':>9}")
         for name, sec in stages:
-            print(f"{name:<14}{float(sec):>9.2f}{float(sec) / t_cold:>8.1%}")
-        overhead = t_cold - sum(float(s) for _, s in stages)
-        print(f"{'(imports etc.)':<14}{overhead:>9.2f}{overhead / t_cold:>8.1%}")
+            print(f"{name:<14}{float(sec):>9.2f}")
+        total = sum(float(s) for _, s in stages)
+        print(f"sum of stage times {total:.2f} s in {t_cold:.2f} s wall (make -j2; the rest is "
+              "process start-up and imports, ~1.5 s per stage)")
         kv = {"cold_report_s": f"{t_cold:.2f}", "warm_report_s": f"{t_warm:.3f}"}
         sweep = dict(stages).get("sweep")
         csv = tmp / "tables" / "sweep.csv"
