@@ -140,9 +140,11 @@ def test_linearisation_is_jacobian_of_rhs(alpha):
     np.testing.assert_allclose(J, m.A(alpha), atol=1e-6 * np.abs(m.A(alpha)).max())
     A0, A1 = m.A_affine()
     np.testing.assert_allclose(A0 + alpha * A1, m.A(alpha), atol=1e-12)
-    # the constant part of d is the offset a + b
-    assert m.rhs(x0, 0.0, alpha)[m.theta_dot_index] * 1 == pytest.approx(
-        (m.G * m.offset_torque)[m.theta_dot_index])
+    # at rest the only torque is the constant part a + b of d: for the rigid link
+    # the hub accelerates at (a + b) / J (closed form, J = I_h + rho L^3/3 + m L^2)
+    rigid = build_model(PAPER, DIST, DiscretisationParams(n_modes=0))
+    assert rigid.rhs(np.zeros(2), 0.0, alpha)[1] == pytest.approx((0.2 + 0.2) / (0.5 + 0.2 / 3 + 0.6), rel=1e-12)
+    assert m.offset_torque == pytest.approx(0.4)
 
 
 def test_reduced_model_converges_to_pinned_frequencies():
