@@ -74,14 +74,16 @@ class HinfSpec:
         Strictness margin of the LMIs.
     """
 
+    # No defaults: the values come from the reading (design/readings.py), the
+    # one place where they are chosen and justified.
     J: float
     damping: tuple[float, float]
-    error_scale: float = 0.02
-    torque_scale: float = 1.0
-    torque_rate_scale: float = 1.0
-    disturbance_scale: float = 1.0
-    pole_radius: float = 100.0
-    eps: float = 1e-7
+    error_scale: float
+    torque_scale: float
+    torque_rate_scale: float
+    disturbance_scale: float
+    pole_radius: float
+    eps: float
 
     def __post_init__(self) -> None:
         vals = (self.J, self.error_scale, self.torque_scale, self.torque_rate_scale,
