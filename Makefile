@@ -44,9 +44,10 @@ $(eval $(call stage_rule,model,))
 $(eval $(call stage_rule,fuzzy,))
 $(eval $(call stage_rule,simulate,))
 $(eval $(call stage_rule,certificates,))
+$(eval $(call stage_rule,truncation,))
 $(eval $(call stage_rule,sweep,certificates))
 # listed longest chain first, so that make -j2 starts certificates (-> sweep) at once
-$(eval $(call stage_rule,report,certificates simulate sweep model fuzzy))
+$(eval $(call stage_rule,report,certificates simulate sweep truncation model fuzzy))
 # STAGES-END
 
 REPORT_TARGET := $(STAMPS)/report.json

@@ -57,6 +57,7 @@ from design.readings import READINGS, Reading, controller_fields_used
 __all__ = [
     "KINDS",
     "CL_OUTPUTS",
+    "RESIDUAL_OUTPUT",
     "LinearController",
     "Controller",
     "FusedFuzzy",
@@ -547,7 +548,12 @@ def make_controller(study: Study, reading: str, kind: str, **overrides: Any) -> 
 
 
 # --------------------------------------------------------------------------- linear closed loop
-def closed_loop_linear(model: FlexibleLink, controller: Controller, alpha: float) -> control.StateSpace:
+#: Extra output of :func:`closed_loop_linear` with ``residual_port=True``.
+RESIDUAL_OUTPUT = "y_r"
+
+
+def closed_loop_linear(model: FlexibleLink, controller: Controller, alpha: float, *,
+                       residual_port: bool = False) -> control.StateSpace:
     """Continuous-time closed loop linearised about theta = theta_d = 0, theta_dot = 0.
 
     Plant ``model.linearise(alpha)`` (eq. 18), the derivative filter
@@ -563,23 +569,36 @@ def closed_loop_linear(model: FlexibleLink, controller: Controller, alpha: float
     controller : Controller
     alpha : float
         In the model's alpha range [s/rad].
+    residual_port : bool
+        Add the port through which the link's omitted modes act (the
+        truncation certificate, :mod:`verify.truncation`): an input ``v`` [rad/s],
+        the hub velocity of the omitted modes, added to the hub rate (so the
+        first state becomes the *total* hub angle theta_N + theta_R and the
+        sensor, the derivative filter and the linearised disturbance see the total
+        rate), and an output ``y_r = -(tau + w + (c - b alpha) theta_dot)`` [N m],
+        minus the total hub torque that drives the omitted modes. The omitted
+        modes close the port as ``v = R(s) (-y_r)`` with R the residual's hub
+        mobility.
 
     Returns
     -------
     control.StateSpace
-        Input ``w`` (hub torque entering like tau) [N m]; outputs :data:`CL_OUTPUTS`
-        (e = theta_d - theta = -theta [rad], tau [N m] (controller output, without
-        w), theta [rad], theta_dot [rad/s], tip deflection [m]). The state matrix
-        is affine in alpha (see :func:`closed_loop_affine`).
+        Input ``w`` (hub torque entering like tau) [N m] (and ``v``); outputs
+        :data:`CL_OUTPUTS` (e = theta_d - theta = -theta [rad], tau [N m]
+        (controller output, without w), theta [rad], theta_dot [rad/s], tip
+        deflection [m]) (and ``y_r``). The matrices are affine in alpha (see
+        :func:`closed_loop_affine`); with the residual port B, C, D are too.
     """
-    A, B, C = _closed_loop_matrices(model, controller, alpha)
+    A, B, C, D = _closed_loop_matrices(model, controller, alpha, residual_port=residual_port)
     n_p = model.n_states
     names = [f"x{i}" for i in range(n_p)]
     if controller.derivative_tau > 0:
         names.append("theta_dot_m")
     names += [f"ctrl{i}" for i in range(controller.linear.n_states)]
-    return control.ss(A, B, C, np.zeros((len(CL_OUTPUTS), 1)), inputs=["w"],
-                      outputs=list(CL_OUTPUTS), states=names, name=f"cl_{controller.name}")
+    inputs = ["w", "v"] if residual_port else ["w"]
+    outputs = list(CL_OUTPUTS) + ([RESIDUAL_OUTPUT] if residual_port else [])
+    return control.ss(A, B, C, D, inputs=inputs, outputs=outputs, states=names,
+                      name=f"cl_{controller.name}")
 
 
 def closed_loop_affine(model: FlexibleLink, controller: Controller) -> tuple[np.ndarray, np.ndarray]:
@@ -591,8 +610,9 @@ def closed_loop_affine(model: FlexibleLink, controller: Controller) -> tuple[np.
     return A_lo - lo * A1, A1
 
 
-def _closed_loop_matrices(model: FlexibleLink, controller: Controller, alpha: float
-                          ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _closed_loop_matrices(model: FlexibleLink, controller: Controller, alpha: float, *,
+                          residual_port: bool = False
+                          ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     alpha = model.disturbance.check_alpha(alpha)
     lin = controller.linear
     Ap, G, Cp = model.A(alpha), model.G, model.C
@@ -600,15 +620,20 @@ def _closed_loop_matrices(model: FlexibleLink, controller: Controller, alpha: fl
     tau_f = controller.derivative_tau
     nf = 1 if tau_f > 0 else 0
     n = n_p + nf + nk
-    # measured y = [theta_m, theta_dot_m] as rows over the full state
+    # measured y = [theta_m, theta_dot_m] as rows over the full state, and over the
+    # residual input v (the omitted modes' hub rate adds to the measured rate when
+    # there is no filter state)
     My = np.zeros((2, n))
     My[0, :n_p] = Cp[0]
+    My_v = np.zeros(2)
     if nf:
         My[1, n_p] = 1.0
     else:
         My[1, :n_p] = Cp[1]
+        My_v[1] = 1.0
     T = lin.Dk @ My  # tau row (1, n)
     T[0, n_p + nf:] += lin.Ck[0]
+    T_v = float(lin.Dk[0] @ My_v)
     A = np.zeros((n, n))
     A[:n_p, :n_p] = Ap
     A[:n_p] += np.outer(G, T[0])
@@ -618,12 +643,29 @@ def _closed_loop_matrices(model: FlexibleLink, controller: Controller, alpha: fl
     if nk:
         A[n_p + nf:, n_p + nf:] += lin.Ak
         A[n_p + nf:] += lin.Bk @ My
-    B = np.zeros((n, 1))
+    m_in = 2 if residual_port else 1
+    B = np.zeros((n, m_in))
     B[:n_p, 0] = G
-    C = np.zeros((len(CL_OUTPUTS), n))
+    p_out = len(CL_OUTPUTS) + (1 if residual_port else 0)
+    C = np.zeros((p_out, n))
+    D = np.zeros((p_out, m_in))
     C[0, :n_p] = -Cp[0]
     C[1] = T[0]
     C[2, :n_p] = Cp[0]
     C[3, :n_p] = Cp[1]
     C[4, :n_p] = Cp[2]
-    return A, B, C
+    if residual_port:
+        k_lin = model.damping_coefficient(alpha)  # c - b alpha, on the total hub rate
+        B[0, 1] = 1.0  # d(theta_N + theta_R)/dt = theta_dot_N + v
+        B[:n_p, 1] += G * (k_lin + T_v)
+        if nf:
+            B[n_p, 1] = 1.0 / tau_f
+        if nk:
+            B[n_p + nf:, 1] = lin.Bk @ My_v
+        D[1, 1] = T_v
+        D[3, 1] = 1.0  # total hub rate
+        C[5] = -T[0]
+        C[5, :n_p] -= k_lin * Cp[1]
+        D[5, 0] = -1.0
+        D[5, 1] = -(T_v + k_lin)
+    return A, B, C, D

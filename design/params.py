@@ -124,8 +124,25 @@ class PlantParams:
     L : float
         Link length [m].
     zeta : float
-        Modal damping ratio of every clamped flexible mode [-]. The paper gives
-        none; 0 keeps its undamped Euler-Bernoulli beam.
+        Structural damping ratio of the link's flexible modes [-] (the damping
+        *assumption*; the paper gives none). With ``damping_model = "modal"``
+        every flexible mode of the hub-beam system has damping ratio ``zeta``;
+        with ``"kelvin_voigt"`` mode i has ``zeta * omega_i / omega_1`` (a
+        strain-rate, stiffness-proportional damping). Which readings use it is
+        fixed by :attr:`design.readings.Reading.damping`: the ``paper`` reading
+        keeps the undamped beam as printed (zeta = 0).
+        Default 0.005: the low end of the 0.5-2 % viscous damping ratio usually
+        assumed for lightly damped metal structures (e.g. Gawronski, *Advanced
+        Structural Dynamics and Active Control of Structures*, Springer 2004,
+        Sec. 1; Adhikari, *J. Sound Vib.* 293, 2006), taken at its low end
+        because the link is one monolithic piece with no bolted joints along it.
+    damping_model : str
+        ``"modal"`` (constant ratio, default) or ``"kelvin_voigt"``. Constant
+        modal damping is the cautious choice for the truncation certificates:
+        Kelvin-Voigt damping grows with frequency without bound (mode 10 of the
+        paper's link would have 580 times the damping ratio of mode 1), which
+        measured metal structures do not show, and would make the omitted modes
+        look far better damped than they are.
     """
 
     I_h: float = 0.5
@@ -133,7 +150,8 @@ class PlantParams:
     rho: float = 0.2
     m: float = 0.6
     L: float = 1.0
-    zeta: float = 0.0
+    zeta: float = 0.005
+    damping_model: str = "modal"
 
     def __post_init__(self) -> None:
         check_range("plant.I_h", self.I_h, 0, lo_open=True, unit="kg m^2")
@@ -142,6 +160,11 @@ class PlantParams:
         check_range("plant.m", self.m, 0, unit="kg")
         check_range("plant.L", self.L, 0, lo_open=True, unit="m")
         check_range("plant.zeta", self.zeta, 0, 1, hi_open=True)
+        check_choice("plant.damping_model", self.damping_model, ("modal", "kelvin_voigt"))
+
+    def undamped(self) -> PlantParams:
+        """The same link with no structural damping (zeta = 0)."""
+        return replace(self, zeta=0.0)
 
     @property
     def J_rigid(self) -> float:
@@ -194,15 +217,25 @@ class DiscretisationParams:
     n_elements : int
         Hermite-cubic Euler-Bernoulli elements along the link (>= 1).
     n_modes : int
-        Clamped flexible modes kept in the reduced model (0 = rigid link).
+        Flexible modes kept in the reduced model (0 = rigid link).
+    basis : str
+        Assumed modes of the reduction. ``"pinned"`` (default): the flexible
+        modes of the whole hub-beam system (hub free to rotate, inertia I_h), so
+        the reduced model's poles are exactly the FE model's first N modes and
+        what is left out is exactly the remaining modes -- the form the
+        truncation certificate (:mod:`verify.truncation`) needs. ``"clamped"``:
+        the link's modes with the hub held, the classical assumed-modes model in
+        the rotating frame (a Ritz approximation of the same system).
     """
 
     n_elements: int = 24
     n_modes: int = 4
+    basis: str = "pinned"
 
     def __post_init__(self) -> None:
         n = check_int("discretisation.n_elements", self.n_elements, 1, 2000)
         check_int("discretisation.n_modes", self.n_modes, 0, 2 * n)
+        check_choice("discretisation.basis", self.basis, ("pinned", "clamped"))
 
 
 @dataclass(frozen=True)

@@ -10,20 +10,29 @@ omega_dot there), which lead to eq. 8-10:
     rho (x theta_ddot + w_tt) = -EI w_xxxx,
     w(0) = w_x(0) = 0,  w_xx(L) = 0,  EI w_xxx(L) = m (L theta_ddot + w_tt(L)).
 
-The link is discretised with Hermite-cubic finite elements and reduced onto its
-first N clamped modes (assumed modes in the rotating frame). Generalised
-coordinates ``q = [theta, eta_1..eta_N]`` and state ``x = [q, q_dot]``:
+The link is discretised with Hermite-cubic finite elements and reduced onto
+N assumed modes (``discretisation.basis``): by default the beam part of the
+first N flexible modes of the whole hub-beam system (hub free to rotate with
+inertia I_h, "pinned"), so that the reduced model's poles are exactly the FE
+model's first N modes and the omitted part is exactly its remaining modes
+(what :mod:`verify.truncation` bounds); or the link's clamped modes (the
+classical assumed modes of the rotating frame). Generalised coordinates
+``q = [theta, eta_1..eta_N]`` and state ``x = [q, q_dot]``:
 
     M q_ddot + D q_dot + K q = e_1 (tau + d(theta_dot; alpha)),
 
-with ``d = a + b exp(-alpha theta_dot) + c theta_dot`` (eq. 4, 28). The
-rigid-link model is the same code with N = 0 (M = J = I_h + rho L^3/3 + m L^2).
+with ``d = a + b exp(-alpha theta_dot) + c theta_dot`` (eq. 4, 28), K = diag(0,
+omega_i^2) and structural damping D = diag(0, 2 zeta_i omega_i) (the damping
+assumption of ``plant.zeta`` / ``plant.damping_model``; for the pinned basis
+this is classical modal damping of the system's modes). The rigid-link model
+is the same code with N = 0 (M = J = I_h + rho L^3/3 + m L^2).
 
 Centrifugal stiffening and terms quadratic in w are neglected, as in the paper.
 """
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -31,7 +40,7 @@ import control
 import numpy as np
 import scipy.linalg
 
-from design.params import DiscretisationParams, DisturbanceParams, PlantParams
+from design.params import ConfigError, DiscretisationParams, DisturbanceParams, PlantParams
 
 __all__ = [
     "FEMatrices",
@@ -40,6 +49,10 @@ __all__ = [
     "clamped_frequencies",
     "fe_matrices",
     "pinned_frequencies",
+    "pinned_modes",
+    "modal_damping",
+    "resolution_error",
+    "RESOLUTION_TOL",
     "paper_eq30_tf",
     "rigid_tf",
     "OUTPUTS",
@@ -176,20 +189,87 @@ def clamped_frequencies(plant: PlantParams, n_elements: int, k: int = 5) -> np.n
     return np.sqrt(np.maximum(w2, 0.0))
 
 
+def _hub_beam(fe: FEMatrices) -> tuple[np.ndarray, np.ndarray]:
+    """Mass and stiffness of the whole system, DOFs ``[theta, beam nodal DOFs]``."""
+    M = np.block([[np.array([[fe.J]]), fe.coupling[None, :]], [fe.coupling[:, None], fe.M]])
+    K = scipy.linalg.block_diag(0.0, fe.K)
+    return M, K
+
+
+@functools.lru_cache(maxsize=64)
+def pinned_modes(plant: PlantParams, n_elements: int, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """Rigid mode and the first ``k`` flexible modes of the hub-beam FE model (hub free).
+
+    Cached (the arguments are hashable); the returned arrays are read-only.
+
+    Returns
+    -------
+    omega : ndarray, (k + 1,)
+        Natural frequencies [rad/s]; ``omega[0] = 0`` (rigid-body rotation).
+    Phi : ndarray, (1 + 2 n_elements, k + 1)
+        Mass-normalised mode shapes over ``[theta, beam DOFs]``; row 0 is the
+        hub rotation theta_i of each mode. Each flexible mode is signed so that
+        its tip deflection is positive, the rigid mode so that theta_0 > 0.
+    """
+    fe = fe_matrices(plant, n_elements)
+    M, K = _hub_beam(fe)
+    # The shift makes K + shift M definite despite the rigid mode; the shift is
+    # the first clamped eigenvalue, so the low modes stay well separated.
+    shift = float(_lowest_modes(fe.K, fe.M, 1)[0][0])
+    w2, V = _lowest_modes(K, M, min(k, fe.M.shape[0]) + 1, shift=shift)
+    w2[0] = 0.0  # the rigid mode, exactly
+    sign = np.sign(np.concatenate([[V[0, 0]], fe.tip @ V[1:, 1:]]))
+    sign[sign == 0] = 1.0
+    omega, Phi = np.sqrt(np.maximum(w2, 0.0)), V * sign
+    omega.flags.writeable = False
+    Phi.flags.writeable = False
+    return omega, Phi
+
+
 def pinned_frequencies(plant: PlantParams, n_elements: int, k: int = 5) -> np.ndarray:
     """First ``k`` flexible frequencies with the hub free to rotate (inertia I_h) [rad/s].
 
     The zero-frequency rigid-body mode is dropped.
     """
-    fe = fe_matrices(plant, n_elements)
-    n = fe.M.shape[0]
-    M = np.block([[np.array([[fe.J]]), fe.coupling[None, :]], [fe.coupling[:, None], fe.M]])
-    K = scipy.linalg.block_diag(0.0, fe.K)
-    # The shift makes K + shift M definite despite the rigid mode; the shift is
-    # the first clamped eigenvalue, so the low modes stay well separated.
-    shift = float(_lowest_modes(fe.K, fe.M, 1)[0][0])
-    w2, _ = _lowest_modes(K, M, min(k, n) + 1, shift=shift)
-    return np.sqrt(np.maximum(w2[1:], 0.0))
+    return pinned_modes(plant, n_elements, k)[0][1:]
+
+
+def modal_damping(plant: PlantParams, omega: np.ndarray) -> np.ndarray:
+    """Damping ratio of flexible modes of frequencies ``omega`` [rad/s] under ``plant``'s model.
+
+    ``"modal"``: ``zeta`` for every mode. ``"kelvin_voigt"``: ``zeta omega_i / omega_1``,
+    with omega_1 the first flexible frequency of the FE model (stiffness-proportional
+    damping D = (2 zeta / omega_1) K). Ratios are capped just below 1 (critically damped).
+    """
+    omega = np.asarray(omega, dtype=float)
+    if plant.zeta == 0.0 or omega.size == 0:
+        return np.zeros(omega.shape)
+    if plant.damping_model == "modal":
+        z = np.full(omega.shape, plant.zeta)
+    else:
+        w1 = pinned_frequencies(plant, 24, 1)[0]
+        z = plant.zeta * omega / w1
+    return np.minimum(z, 1.0 - 1e-9)
+
+
+def resolution_error(plant: PlantParams, n_elements: int, n_modes: int, basis: str = "pinned"
+                     ) -> float:
+    """Estimated relative error of the highest kept mode's FE frequency.
+
+    Richardson estimate from the meshes of ``n_elements`` and ``2 n_elements``
+    elements (Hermite cubics converge as h^4): ``(omega_n - omega_2n) / omega_2n * 16/15``.
+    0 for ``n_modes = 0``.
+    """
+    if n_modes == 0:
+        return 0.0
+    f = pinned_frequencies if basis == "pinned" else clamped_frequencies
+    w1 = f(plant, n_elements, n_modes)[-1]
+    w2 = f(plant, 2 * n_elements, n_modes)[-1]
+    return float(abs(w1 - w2) / w2 * 16.0 / 15.0)
+
+
+#: Largest allowed :func:`resolution_error` of the highest kept mode.
+RESOLUTION_TOL = 1e-3
 
 
 @dataclass(frozen=True)
@@ -206,10 +286,15 @@ class FlexibleLink:
     n_elements, n_modes : int
     M, D, K : ndarray, (N+1, N+1)
         Reduced mass [kg m^2 / kg], structural damping and stiffness matrices.
-    omega_clamped : ndarray, (N,)
-        Clamped natural frequencies of the kept modes [rad/s].
+    omega_modes : ndarray, (N,)
+        Natural frequencies of the kept assumed modes [rad/s]: the system's
+        flexible frequencies (pinned basis) or the clamped link's (clamped basis).
     tip_row, moment_row : ndarray, (N+1,)
-        Rows giving w(L, t) [m] and EI w_xx(0, t) [N m] from q.
+        Rows giving w(L, t) [m] and the elastic root moment EI w_xx(0, t) [N m] from q.
+    basis : str
+        ``"pinned"`` or ``"clamped"`` (:class:`~design.params.DiscretisationParams`).
+    zeta_modes : ndarray, (N,)
+        Damping ratio of each kept mode's coordinate [-].
     """
 
     plant: PlantParams
@@ -219,9 +304,11 @@ class FlexibleLink:
     M: np.ndarray
     D: np.ndarray
     K: np.ndarray
-    omega_clamped: np.ndarray
+    omega_modes: np.ndarray
     tip_row: np.ndarray
     moment_row: np.ndarray
+    basis: str = "pinned"
+    zeta_modes: np.ndarray | None = None
 
     @property
     def n_states(self) -> int:
@@ -349,8 +436,20 @@ def build_model(
     """Build the reduced flexible-link model (defaults: the paper's example).
 
     The FE model of ``discretisation.n_elements`` elements is projected onto
-    its first ``discretisation.n_modes`` mass-normalised clamped modes, each
-    signed so that its tip deflection is positive.
+    the beam part of its first ``discretisation.n_modes`` modes in
+    ``discretisation.basis`` (pinned: modes of the whole hub-beam system;
+    clamped: modes with the hub held), mass-normalised and signed so that the
+    tip deflection is positive. The generalised coordinates stay
+    ``q = [theta, eta]`` (theta the hub angle). Damping: ``plant.zeta`` and
+    ``plant.damping_model`` (:func:`modal_damping`) on the kept modes' own
+    coordinates, which for the pinned basis is exactly modal (classical)
+    damping of the system's modes.
+
+    Raises
+    ------
+    ConfigError
+        If the mesh does not resolve the highest kept mode to
+        :data:`RESOLUTION_TOL` (relative frequency error, Richardson estimate).
     """
     plant = plant or PlantParams()
     disturbance = disturbance or DisturbanceParams()
@@ -358,6 +457,16 @@ def build_model(
     fe = fe_matrices(plant, disc.n_elements)
     N = disc.n_modes
     if N > 0:
+        err = resolution_error(plant, disc.n_elements, N, disc.basis)
+        if not err <= RESOLUTION_TOL:
+            raise ConfigError(
+                f"discretisation.n_elements = {disc.n_elements} resolves mode {N} "
+                f"(discretisation.n_modes) only to a relative frequency error of {err:.2g}; "
+                f"allowed at most {RESOLUTION_TOL:g}: use more elements (about 3 per kept mode)")
+    if N > 0 and disc.basis == "pinned":
+        w_all, V = pinned_modes(plant, disc.n_elements, N)
+        omega, Phi = w_all[1:], V[1:, 1:]
+    elif N > 0:
         w2, Phi = _lowest_modes(fe.K, fe.M, N)
         sign = np.sign(fe.tip @ Phi)
         sign[sign == 0] = 1.0
@@ -367,9 +476,12 @@ def build_model(
         Phi = np.zeros((fe.M.shape[0], 0))
         omega = np.zeros(0)
     c = fe.coupling @ Phi
-    M = np.block([[np.array([[fe.J]]), c[None, :]], [c[:, None], np.eye(N)]])
+    Mbb = Phi.T @ fe.M @ Phi
+    M = np.block([[np.array([[fe.J]]), c[None, :]], [c[:, None], 0.5 * (Mbb + Mbb.T)]])
+    # both bases diagonalise the beam stiffness: Phi' K Phi = diag(omega^2)
     K = scipy.linalg.block_diag(0.0, np.diag(omega**2))
-    D = scipy.linalg.block_diag(0.0, np.diag(2.0 * plant.zeta * omega))
+    zeta = modal_damping(plant, omega)
+    D = scipy.linalg.block_diag(0.0, np.diag(2.0 * zeta * omega))
     tip_row = np.concatenate([[0.0], fe.tip @ Phi])
     moment_row = np.concatenate([[0.0], plant.EI * (fe.root_curvature @ Phi)])
     return FlexibleLink(
@@ -380,9 +492,11 @@ def build_model(
         M=M,
         D=D,
         K=K,
-        omega_clamped=omega,
+        omega_modes=omega,
         tip_row=tip_row,
         moment_row=moment_row,
+        basis=disc.basis,
+        zeta_modes=zeta,
     )
 
 

@@ -28,9 +28,10 @@ from __future__ import annotations
 from dataclasses import dataclass, fields, replace
 from typing import Any
 
-from design.params import ControllerParams, check_choice, check_range
+from design.params import ControllerParams, PlantParams, Study, check_choice, check_range
 
-__all__ = ["Reading", "Choice", "READINGS", "get_reading", "choices", "controller_fields_used"]
+__all__ = ["Reading", "Choice", "READINGS", "get_reading", "choices", "controller_fields_used",
+           "reading_plant", "damping_label"]
 
 
 @dataclass(frozen=True)
@@ -74,6 +75,11 @@ class Reading:
         Every closed-loop pole of the H-infinity design lies in |s| <= pole_radius [rad/s].
     lmi_eps : float
         Strictness margin of the design LMIs.
+    damping : str
+        Structural damping of the link under this reading: ``"none"`` (the
+        undamped Euler-Bernoulli beam, zeta = 0, as the paper prints it) or
+        ``"config"`` (``plant.zeta`` / ``plant.damping_model``, the named damping
+        assumption). :func:`reading_plant` applies it.
     """
 
     name: str
@@ -92,6 +98,7 @@ class Reading:
     disturbance_scale: float = 1.0
     pole_radius: float = 100.0
     lmi_eps: float = 1e-7
+    damping: str = "config"
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:
@@ -110,6 +117,7 @@ class Reading:
                   "pole_radius"):
             check_range(f"reading.{f}", getattr(self, f), 0, lo_open=True)
         check_range("reading.lmi_eps", self.lmi_eps, 0, 1e-2, lo_open=True)
+        check_choice("reading.damping", self.damping, ("none", "config"))
         if self.smc_law == "printed" and (self.switching_gain == "eq17"
                                           or self.boundary_layer == "balance"):
             raise ValueError("reading: switching_gain='eq17' and boundary_layer='balance' need "
@@ -125,6 +133,7 @@ class Reading:
 PAPER = Reading(
     name="paper", smc_law="printed", switching_gain="config", boundary_layer="config",
     hinf="static", hinf_feedforward=False, estimator="intuitive", normalise_weights=False,
+    damping="none",
 )
 CORRECTED = Reading(
     name="corrected", smc_law="equivalent", switching_gain="eq17", boundary_layer="balance",
@@ -132,6 +141,24 @@ CORRECTED = Reading(
 )
 #: The two named readings.
 READINGS: dict[str, Reading] = {"paper": PAPER, "corrected": CORRECTED}
+
+def reading_plant(study: Study, reading: Reading | str) -> PlantParams:
+    """The plant parameters a reading's controllers are designed for and run on.
+
+    ``study.plant`` itself under ``damping = "config"``; the same link with
+    zeta = 0 under ``damping = "none"`` (the ``paper`` reading).
+    """
+    rd = get_reading(reading) if isinstance(reading, str) else reading
+    return study.plant.undamped() if rd.damping == "none" else study.plant
+
+
+def damping_label(plant: PlantParams) -> str:
+    """Short text naming a plant's damping assumption, e.g. ``"zeta=0.005 modal"``."""
+    if plant.zeta == 0.0:
+        return "zeta=0 (undamped)"
+    kind = "modal" if plant.damping_model == "modal" else "Kelvin-Voigt"
+    return f"zeta={plant.zeta:g} {kind}"
+
 
 def controller_fields_used(reading: Reading) -> tuple[str, ...]:
     """ControllerParams fields that ``reading`` reads."""
@@ -178,7 +205,8 @@ def _fmt(v: Any) -> str:
     return str(v)
 
 
-def choices(reading: Reading, controller: ControllerParams | None = None) -> tuple[Choice, ...]:
+def choices(reading: Reading, controller: ControllerParams | None = None,
+            plant: PlantParams | None = None) -> tuple[Choice, ...]:
     """The reading's choices with values and one-sentence justifications.
 
     Parameters
@@ -186,6 +214,8 @@ def choices(reading: Reading, controller: ControllerParams | None = None) -> tup
     reading : Reading
     controller : ControllerParams, optional
         The controller section whose values the reading uses (default: the paper's).
+    plant : PlantParams, optional
+        The study's plant section (for the damping assumption; default: the paper's).
 
     Returns
     -------
@@ -278,4 +308,14 @@ def choices(reading: Reading, controller: ControllerParams | None = None) -> tup
     out.append(Choice("weights_rules", "Table 3 (omega_sf: BBBSBBB, omega_if: SSSBSSS)", "paper Table 3",
                       "Eq. 22's omega_sf = omega_if contradicts Table 3; Table 3's opposite rules are "
                       "the only way the two weights can differ."))
+    pl = plant or PlantParams()
+    if r.damping == "none":
+        out.append(Choice("structural_damping", "zeta = 0", "paper eq. 8-10",
+                          "The paper's Euler-Bernoulli link has no damping term; kept as printed."))
+    else:
+        out.append(Choice("structural_damping", damping_label(pl), "ours (plant.zeta)",
+                          "A named assumption: the paper gives none, and with none no controller whose "
+                          "rate gain rolls off can stabilise every mode of the anti-damped arm "
+                          "(reports/README.md, truncation section); the default 0.5 % is the low end "
+                          "of what lightly damped metal structures show."))
     return tuple(out)

@@ -6,7 +6,7 @@ These are the references the finite-element model is measured against
 * clamped at the hub, tip mass m (mu = m / (rho L)):
   ``1 + cos x cosh x + mu x (cos x sinh x - sin x cosh x) = 0``;
 * hub free to rotate with inertia I_h (pinned), tip mass m: the 4x4 boundary
-  determinant of y = A sin + B cos + C sinh + D cosh (beta x) with
+  determinant of y = A sin + B cos + C exp(beta (x - L)) + D exp(-beta x) with
   y(0) = 0, EI y''(0) = -I_h omega^2 y'(0), y''(L) = 0, EI y'''(L) = -m omega^2 y(L).
 """
 
@@ -20,14 +20,19 @@ from design.params import PlantParams
 __all__ = ["clamped_exact", "pinned_exact"]
 
 
-def _roots(f, k: int, x_max: float = 60.0, n_grid: int = 60000) -> np.ndarray:
+def _roots(f, k: int, x_max: float | None = None, n_grid: int | None = None) -> np.ndarray:
+    # consecutive roots are about pi apart (x_k ~ (k - 1/2) pi): search up to (k + 2) pi
+    # with ~300 grid points per root spacing (roots are ~pi apart, never closer than ~1)
+    x_max = max(60.0, (k + 2) * np.pi) if x_max is None else x_max
+    n_grid = int(100 * x_max) if n_grid is None else n_grid
     x = np.linspace(1e-3, x_max, n_grid)
     v = f(x)
     out = []
     for i in np.nonzero(np.sign(v[:-1]) * np.sign(v[1:]) < 0)[0]:
         r = brentq(f, x[i], x[i + 1], xtol=1e-15, rtol=4 * np.finfo(float).eps)
-        # a sign change across a pole of tan-like functions is not a root
-        if abs(f(r)) < 1e-6:
+        # a sign change across a pole of tan-like functions is not a root: at a root |f|
+        # is tiny against its values at the bracket ends, at a pole it is not
+        if abs(f(r)) < 1e-6 * max(1.0, abs(v[i]), abs(v[i + 1])):
             out.append(r)
         if len(out) == k:
             break
@@ -52,27 +57,29 @@ def clamped_exact(p: PlantParams, k: int = 5) -> np.ndarray:
 
 
 def pinned_exact(p: PlantParams, k: int = 5) -> np.ndarray:
-    """First ``k`` flexible natural frequencies with the hub free (inertia I_h) [rad/s]."""
-    L, EI = p.L, p.EI
+    """First ``k`` flexible natural frequencies with the hub free (inertia I_h) [rad/s].
+
+    The boundary determinant is written in the basis sin, cos, exp(beta (x - L)),
+    exp(-beta x), whose boundary values are all O(1) or exponentially small: the
+    sinh/cosh basis loses every digit of the determinant beyond beta L ~ 18 (the two
+    tip rows become parallel to working precision). Rows are divided by 1 + q and
+    1 + mu (q = I_h beta^3 / rho, mu = m beta / rho) to stay O(1).
+    """
+    L = p.L
 
     def det(x: float) -> float:
         b = x / L
-        w2 = EI * b**4 / p.rho
-        s, c, sh, ch = np.sin(x), np.cos(x), np.sinh(x), np.cosh(x)
-        # columns: A sin, B cos, C sinh, D cosh; rows scaled to O(1) by 1/cosh x
+        q = p.I_h * b**3 / p.rho  # I_h omega^2 / (EI beta)
+        mu = p.m * b / p.rho  # m omega^2 / (EI beta^3)
+        s, c, ex = np.sin(x), np.cos(x), np.exp(-x)
         rows = np.array(
             [
-                [0.0, 1.0, 0.0, 1.0],  # y(0) = 0
-                # EI y''(0) + I_h w^2 y'(0) = 0, divided by EI b^2
-                [p.I_h * w2 / (EI * b), -1.0, p.I_h * w2 / (EI * b), 1.0],
-                [-s / ch, -c / ch, sh / ch, 1.0],  # y''(L) = 0
-                # EI y'''(L) + m w^2 y(L) = 0, divided by EI b^3 cosh x
-                [
-                    (-c + p.m * w2 / (EI * b**3) * s) / ch,
-                    (s + p.m * w2 / (EI * b**3) * c) / ch,
-                    (ch + p.m * w2 / (EI * b**3) * sh) / ch,
-                    (sh + p.m * w2 / (EI * b**3) * ch) / ch,
-                ],
+                [0.0, 1.0, ex, 1.0],  # y(0) = 0
+                # (EI y''(0) + I_h omega^2 y'(0)) / (EI beta^2) = 0
+                [q / (1 + q), -1.0 / (1 + q), ex, (1 - q) / (1 + q)],
+                [-s, -c, 1.0, ex],  # y''(L) / beta^2 = 0
+                # (EI y'''(L) + m omega^2 y(L)) / (EI beta^3) = 0
+                [(-c + mu * s) / (1 + mu), (s + mu * c) / (1 + mu), 1.0, ex * (mu - 1) / (1 + mu)],
             ]
         )
         return float(np.linalg.det(rows))

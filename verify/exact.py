@@ -158,6 +158,18 @@ class QMat:
     def __neg__(self) -> QMat:
         return QMat(-self.m)
 
+    def __getitem__(self, key: tuple[slice, slice]) -> QMat:
+        """A 2-D block ``M[rows, cols]`` (slices only), as numpy slices it."""
+        if not (isinstance(key, tuple) and len(key) == 2 and all(isinstance(k, slice) for k in key)):
+            raise TypeError("QMat supports 2-D slicing M[r0:r1, c0:c1] only")
+        rows = range(*key[0].indices(self.m.nrows()))
+        cols = range(*key[1].indices(self.m.ncols()))
+        out = fmpq_mat(len(rows), len(cols))
+        for i, r in enumerate(rows):
+            for j, c in enumerate(cols):
+                out[i, j] = self.m[r, c]
+        return QMat(out)
+
     def __mul__(self, s: Any) -> QMat:
         if isinstance(s, QMat):
             raise TypeError("use @ for matrix products")

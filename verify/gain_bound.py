@@ -40,6 +40,7 @@ import pandas as pd
 from design.controllers import Controller, closed_loop_linear, make_controller
 from design.params import Study
 from design.plant import FlexibleLink, build_model, paper_eq30_tf
+from design.readings import reading_plant
 from verify.norms import NORM_RTOL, hinf_norm, linf_norm
 from verify.robust import Interval, format_set, gain_set, rigid_pd_gain_set, robustly_hurwitz
 
@@ -167,9 +168,13 @@ def _relation(ivs: list[Interval]) -> tuple[str, str]:
     return ("yes" if inside(0.22) else "no"), ("yes" if inside(2.0) else "no")
 
 
-def true_set_rows(study: Study, flex: FlexibleLink, rigid: FlexibleLink) -> list[dict]:
-    """True sets of robustly stabilising gains (module docstring)."""
+def true_set_rows(study: Study, models: dict[str, tuple[FlexibleLink, FlexibleLink]]) -> list[dict]:
+    """True sets of robustly stabilising gains (module docstring).
+
+    ``models``: reading -> (flexible, rigid) model of that reading's plant.
+    """
     d = study.disturbance
+    flex, rigid = models["paper"]
     tau_f = study.simulation.derivative_tau
     J = study.plant.J_rigid
     flex0 = replace(study.simulation, derivative_tau=0.0)
@@ -207,6 +212,7 @@ def true_set_rows(study: Study, flex: FlexibleLink, rigid: FlexibleLink) -> list
                              value=ivs[0].lo if ivs else math.nan, text=txt, tolerance=tol,
                              note=f"scanned |K| <= {K_GRID[-1]:g}; Hurwitz: Re < -1e-15 ||A||_F; "
                                   f"contains 0.22: {in22}, 2: {in2}"))
+    flex, rigid = models["corrected"]
     for kind in ("hinf", "hybrid"):
         label = f"corrected/{kind} hinf_scale"
         for mname, model in (("rigid", rigid), (f"flexible N={n}", flex)):
@@ -226,6 +232,7 @@ def true_set_rows(study: Study, flex: FlexibleLink, rigid: FlexibleLink) -> list
                                   f"2/0.22 (Fig. 6c analogue): {in9}"))
     for reading in ("paper", "corrected"):
         c = make_controller(study, reading, "smc")
+        flex, rigid = models[reading]
         for mname, model in (("rigid", rigid), (f"flexible N={n}", flex)):
             v = robustly_hurwitz(closed_loop_linear(model, c, d.alpha_min).A,
                                  closed_loop_linear(model, c, d.alpha_max).A, d.alpha_min, d.alpha_max)
@@ -263,11 +270,11 @@ def _sup_norm(model: FlexibleLink, ctrl: Controller, grid: np.ndarray) -> tuple[
     return worst, arg, txt
 
 
-def closed_loop_rows(study: Study, flex: FlexibleLink, rigid: FlexibleLink,
+def closed_loop_rows(study: Study, models: dict[str, tuple[FlexibleLink, FlexibleLink]],
                      grid: np.ndarray) -> list[dict]:
     """sup_alpha ||w -> e||_H-inf for the paper's gains 0.22 and 2 (and the corrected analogue)."""
     rows = []
-    n = flex.n_modes
+    n = study.discretisation.n_modes
     cases = [(f"paper/{kind} K*e", "K", K, dict(K_hinf=K)) for kind in ("hinf", "hybrid")
              for K in (0.22, 2.0)]
     cases += [(f"corrected/{kind}", "hinf_scale", s, dict(hinf_scale=s)) for kind in ("hinf", "hybrid")
@@ -275,6 +282,7 @@ def closed_loop_rows(study: Study, flex: FlexibleLink, rigid: FlexibleLink,
     for label, gname, g, kw in cases:
         reading, kind = label.split()[0].split("/")
         ctrl = make_controller(study, reading, kind, **kw)
+        flex, rigid = models[reading]
         for mname, model in (("rigid", rigid), (f"flexible N={n}", flex)):
             h, _, txt = _sup_norm(model, ctrl, grid)
             rows.append(_row(part="closed_loop_hinf", step=f"{gname} = {g:.6g}", model=mname,
@@ -287,12 +295,14 @@ def closed_loop_rows(study: Study, flex: FlexibleLink, rigid: FlexibleLink,
 
 def gain_bound_table(study: Study, *, grid: np.ndarray | None = None) -> pd.DataFrame:
     """The whole ``gain_bound.csv`` (module docstring)."""
-    flex = build_model(study.plant, study.disturbance, study.discretisation)
-    rigid = build_model(study.plant, study.disturbance, replace(study.discretisation, n_modes=0))
+    models = {}
+    for reading in ("paper", "corrected"):
+        plant = reading_plant(study, reading)
+        models[reading] = (build_model(plant, study.disturbance, study.discretisation),
+                           build_model(plant, study.disturbance, replace(study.discretisation, n_modes=0)))
     if grid is None:
         s = study.sweep
         grid = np.linspace(s.alpha_min, s.alpha_max, s.n_alpha) if s.n_alpha > 1 else np.array(
             [s.alpha_min])
-    rows = eq30_rows(study) + true_set_rows(study, flex, rigid) + closed_loop_rows(
-        study, flex, rigid, grid)
+    rows = eq30_rows(study) + true_set_rows(study, models) + closed_loop_rows(study, models, grid)
     return pd.DataFrame(rows, columns=COLUMNS)

@@ -5,9 +5,10 @@ runner skips it when its stamp is up to date), reads
 ``tables/certificates.csv`` and returns 1 if
 
 * the stage cannot be run or the table cannot be read or has other columns,
-* the table does not contain exactly the required certificates listed in
-  :data:`verify.stage_certificates.REQUIRED` (none may go missing), or
-* any row with ``required = yes`` does not have ``holds = yes``;
+* the table does not contain exactly the required certificates of
+  :func:`verify.required.required_set` (none may go missing or be relabelled),
+* a row claims to hold without passing re-checks, or
+* a required certificate does not hold;
 
 it prints each required certificate with PASS/FAIL and, for a failure, the
 solver status and the float and exact re-check results. Otherwise it returns 0.
@@ -71,39 +72,64 @@ def check(study: Study, out: str | Path, *, progress: bool = False,
 def evaluate(df: pd.DataFrame, *, stream: TextIO | None = None) -> int:
     """The gate's verdict on a certificates table (all cells as strings).
 
+    The required set is derived from the study definition
+    (:func:`verify.required.required_set`), not from the table's ``required``
+    column: every required (kind, controller) must appear exactly once, be marked
+    required, and hold; no other row may be marked required; and a row that says
+    it holds must carry passing re-checks (``float_check`` and ``exact_check``
+    "pass", solver status ``optimal`` for a solved LMI).
+
     Returns
     -------
     int
-        0 if the table has the expected columns, exactly the required rows of
-        :data:`verify.stage_certificates.REQUIRED`, and each holds; else 1.
+        0 if all of that is so; else 1.
     """
-    from verify.stage_certificates import COLUMNS, REQUIRED
+    from verify.required import COLUMNS, required_set
 
     stream = stream or sys.stdout
     if list(df.columns) != list(COLUMNS):
         return _fail(f"{TABLE} has columns {list(df.columns)}, expected {list(COLUMNS)}", stream)
-    req = df[df["required"] == "yes"]
     bad_flags = df[~df["required"].isin(["yes", "no"]) | ~df["holds"].isin(["yes", "no"])]
     if len(bad_flags):
         return _fail(f"{len(bad_flags)} row(s) with holds/required not yes/no", stream)
     code = 0
-    dup = req.duplicated(subset=["certificate", "model", "controller", "reading"], keep=False)
-    if dup.any():
-        code = _fail(f"{int(dup.sum())} duplicated required row(s) in {TABLE}", stream)
-    if len(req) != len(REQUIRED):
-        code = _fail(f"{len(req)} required certificate row(s) in {TABLE}, expected {len(REQUIRED)}",
-                     stream)
+    key = df["kind"] + "|" + df["reading"] + "/" + df["controller"]
+    want = {f"{k}|{lab}" for k, lab in required_set()}
+    for k in sorted(want):
+        n = int((key == k).sum())
+        if n != 1:
+            code = _fail(f"required certificate {k.replace('|', ' of ')} appears {n} time(s) in "
+                         f"{TABLE}, expected once", stream)
+    marked = set(key[df["required"] == "yes"])
+    for k in sorted(marked - want):
+        code = _fail(f"row {k.replace('|', ' of ')} is marked required but is not in the study's "
+                     "required set", stream)
+    for k in sorted(want - marked):
+        if (key == k).any():
+            code = _fail(f"required certificate {k.replace('|', ' of ')} is not marked required", stream)
+    holding = df[df["holds"] == "yes"]
+    for _, r in holding.iterrows():
+        lmi_row = r["solver_status"] not in ("n/a",)
+        ok = r["float_check"].startswith("pass") and (
+            r["exact_check"].startswith("pass") or r["exact_check"].startswith("n/a"))
+        if lmi_row:
+            ok = ok and r["solver_status"] == "optimal"
+        if not ok:
+            code = _fail(f"row {r['kind']} of {r['reading']}/{r['controller']} says it holds but its "
+                         f"checks do not (solver {r['solver_status']}, float {r['float_check']}, "
+                         f"exact {r['exact_check'][:60]})", stream)
+    req = df[key.isin(want)]
     for _, r in req.iterrows():
         ok = r["holds"] == "yes"
-        head = f"{'PASS' if ok else 'FAIL'}  {r['reading']}/{r['controller']} on {r['model']}, " \
-               f"alpha in {r['alpha_range']}: {r['certificate']}"
+        head = f"{'PASS' if ok else 'FAIL'}  {r['kind']}: {r['reading']}/{r['controller']} on " \
+               f"{r['model']}, alpha in {r['alpha_range']}: {r['certificate']}"
         print(head, file=stream)
         if not ok:
             code = 1
             print(f"      solver {r['solver']} status {r['solver_status']}; float check: "
                   f"{r['float_check']}; exact check: {r['exact_check']}", file=stream)
-    others = df[(df["required"] == "no") & (df["holds"] == "no")]
-    print(f"verify check: {'OK' if code == 0 else 'FAIL'}: {len(req)} required certificate(s), "
-          f"{int((req['holds'] == 'yes').sum())} hold; {len(others)} not-required row(s) do not "
+    others = df[~key.isin(want) & (df["holds"] == "no")]
+    print(f"verify check: {'OK' if code == 0 else 'FAIL'}: {len(req)} required certificate(s) of "
+          f"{len(want)}, {int((req['holds'] == 'yes').sum())} hold; {len(others)} other row(s) do not "
           "hold (reported, not gated)", file=stream)
     return code

@@ -1,61 +1,44 @@
-"""Stage ``certificates``: stability, gain and dissipativity certificates that are proofs (issue 5).
+"""Stage ``certificates``: stability, gain and dissipativity certificates that are proofs.
 
-Every LMI certificate is posed on the linearised closed loop
-(:func:`design.controllers.closed_loop_linear`: plant eq. 18, the 10 ms
-derivative filter, the controller's linearisation) over the **whole**
-interval alpha in [alpha_min, alpha_max] through its two vertices, solved by
-Clarabel (SCS as second opinion) and re-checked in floats and in exact
-rational arithmetic (:mod:`verify.exact`); it *holds* only if the exact check
-passes.
+What each row proves, by ``kind`` (:data:`verify.required.KINDS`):
 
-Which certificates are ``required``
------------------------------------
-The study's recommended design is the ``corrected`` reading's hybrid
-controller (issue 4: "what a control engineer would accept"). Required are
-the four certificates of that design on the N-mode flexible model: robust
-stability, the bounded-real bound w -> e, the passivity-type QSR supply
-w -> theta_dot with rho > 0 (finite L2 gain), and the regional circle
-criterion for the exponential term on |theta_dot| <= theta_dot_region. Nothing
-about the ``paper`` reading is required: the study does not claim it; its
-rows show what can and cannot be certified (its eq. 26 and eq. 30 arguments
-are rows with holds = no). The list :data:`REQUIRED` is fixed here, before any
-result is seen; the gate (:mod:`verify.gate`) fails if one of them does not hold.
-The LMIs ignore the sampling; the sampled-data rows (below) check the loop as
-simulated (ZOH at the sample rate, discrete derivative filter) and are reported
-next to them, never required.
+* ``robust_stability`` / ``bounded_real`` / ``qsr_passivity`` / ``circle_sector``:
+  LMIs on the continuous-time linearised loop (:func:`design.controllers.closed_loop_linear`:
+  plant eq. 18 with the kept modes, the derivative filter, the controller's
+  linearisation) over the whole interval alpha in [alpha_min, alpha_max] through its
+  two vertices; ``rigid_robust_stability`` the same on the rigid link.
+* ``truncation_*``: the same four for the link *with every omitted mode*
+  (:mod:`verify.truncation`): the kept loop closed through the residual's passivity
+  port with the proven residual index.
+* ``sampled_robust_stability``: the one-sample map of the loop the simulator runs
+  (ZOH at ``simulation.sample_rate_hz``, the discrete derivative filter, the
+  controller's discrete states), covered in alpha cells with a proven Lipschitz
+  bound (:mod:`verify.sampled_certificate`).
+* ``paper_eq26`` / ``paper_eq30``: the paper's own arguments, refuted.
+
+Every LMI is solved by Clarabel (SCS as second opinion) and re-checked in floats
+and in exact rational arithmetic (:mod:`verify.exact`); a row *holds* only if the
+exact check passes. Each reading's controllers are certified on that reading's
+plant: the paper reading's undamped link (as printed), the corrected reading's
+link with the damping assumption ``plant.zeta`` -- the ``model`` column names it.
+``required`` marks :func:`verify.required.required_set`; ``margin`` is positive
+when a row holds (smallest eigenvalue of the matrices that must be positive
+definite; for sampled rows the smallest exact-check margin over the cells).
 
 Outputs
 -------
 tables/certificates.csv
-    ``certificate, model, controller, reading, alpha_range, solver,
-    solver_status, margin, float_check, exact_check, holds, required``. ``margin``
-    is the smallest eigenvalue of the matrices that must be positive definite
-    (P, the negated LMI, multipliers) at the solver's solution; the solver was
-    asked for >= eps. Eq. 26 / eq. 30 rows: ``margin`` is the minimum of the
-    eq. 26 curve on the counter-example / the printed bound.
-    Sampled-data rows (``sampled-data stability at <f_s> Hz ...``, one per
-    controller of :data:`CONTROLLERS` on the flexible model) are not LMIs: the
-    spectral radius of the exact one-sample map of the simulated loop
-    (:mod:`verify.sampled`: ZOH at ``simulation.sample_rate_hz``, the discrete
-    derivative filter, the policy's Jacobian at the origin) on a grid of
-    :data:`SAMPLED_N_ALPHA` alphas over [alpha_min, alpha_max] (the points of
-    :func:`verify.sweep.alphas` under configs/paper.toml; not read from the
-    ``sweep`` section, which this stage's stamp does not hash). ``margin`` is
-    minus the largest growth rate [1/s]; the row holds iff the growth rate is
-    below ``-SAMPLED_TOL`` at every grid point. A grid check, not a proof.
-    None is required.
+    :data:`verify.required.COLUMNS`.
 tables/sampled.csv
-    ``controller, reading, alpha, growth_rate_1_s, continuous_abscissa_1_s``:
-    the sampled-data growth rate ``max ln|lambda(T)| f_s`` and the largest real
-    part of the continuous-time linearisation's poles, per controller and grid
-    alpha, rounded to 1e-10 1/s (their accuracy is ~1e-12 1/s).
+    ``controller, reading, alpha, growth_rate_1_s, continuous_abscissa_1_s``: the
+    sampled loop's growth rate max ln|lambda(T)| f_s and the continuous-time
+    spectral abscissa on a 201-point alpha grid (a diagnostic beside the proof).
+tables/sampled_cells.csv
+    The cells of every sampled-data certificate (centre, radius, delta, margin, exact).
 tables/gain_bound.csv
     :mod:`verify.gain_bound`.
-tables/eq26.csv
-    The paper's eq. 26 curve along simulated runs (paper hybrid, sine and
-    square, alpha in {-1, 0, 1}) with divergence; ``counter_example`` marks a
-    run that diverges while the curve stays positive.
-figures/eq26.png
+tables/eq26.csv, figures/eq26.png
+    The paper's eq. 26 curve along simulated runs, with its counter-example.
 """
 
 from __future__ import annotations
@@ -72,51 +55,39 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from design.controllers import Controller, closed_loop_linear, make_controller  # noqa: E402
+from design import registry  # noqa: E402
+from design.controllers import Controller, closed_loop_linear  # noqa: E402
 from design.params import Study  # noqa: E402
 from design.plant import FlexibleLink, build_model  # noqa: E402
+from design.readings import damping_label  # noqa: E402
 from design.simulate import simulate  # noqa: E402
-from verify import gate as _gate  # noqa: E402, F401  (same code hash for `run` and `check`)
 from verify import lmi  # noqa: E402
 from verify.exact import CheckedCertificate, check_certificate  # noqa: E402
 from verify.gain_bound import gain_bound_table  # noqa: E402
+from verify.metrics import substantiation_curve  # noqa: E402
 from verify.norms import hinf_norm  # noqa: E402
 from verify.pipeline import StageContext  # noqa: E402
+from verify.required import COLUMNS, required_set  # noqa: E402
 from verify.sampled import sampled_growth  # noqa: E402
-from verify.stage_simulate import substantiation_curve  # noqa: E402
+from verify.sampled_certificate import certify_sampled_loop  # noqa: E402
+from verify.truncation import certify as certify_truncation  # noqa: E402
 
-__all__ = ["COLUMNS", "REQUIRED", "CONTROLLERS", "SAMPLED_COLUMNS", "certificate_rows",
-           "sampled_data_rows", "eq26_runs", "run"]
+__all__ = ["COLUMNS", "CONTROLLERS", "FULL_SET", "SAMPLED_COLUMNS", "certificate_rows",
+           "sampled_rows", "eq26_runs", "run"]
 
-COLUMNS = ["certificate", "model", "controller", "reading", "alpha_range", "solver",
-           "solver_status", "margin", "float_check", "exact_check", "holds", "required"]
-#: label -> (reading, kind, overrides); K = the config's K_hinf unless overridden.
-CONTROLLERS: dict[str, tuple[str, str, dict]] = {
-    "paper/hybrid": ("paper", "hybrid", {}),
-    "paper/hybrid K=2": ("paper", "hybrid", {"K_hinf": 2.0}),
-    "paper/smc": ("paper", "smc", {}),
-    "paper/hinf": ("paper", "hinf", {}),
-    "corrected/hybrid": ("corrected", "hybrid", {}),
-    "corrected/smc": ("corrected", "smc", {}),
-    "corrected/hinf": ("corrected", "hinf", {}),
-}
-#: (certificate kind, controller label, model) that must hold for the recommended design.
-REQUIRED = frozenset({
-    ("robust_stability", "corrected/hybrid", "flexible"),
-    ("bounded_real", "corrected/hybrid", "flexible"),
-    ("qsr_passivity", "corrected/hybrid", "flexible"),
-    ("circle_sector", "corrected/hybrid", "flexible"),
-})
-#: LMI certificates beyond robust stability are posed for these controllers.
-FULL_SET = ("paper/hybrid", "corrected/hybrid")
+#: Controllers whose kept-mode and truncation certificates are posed (robust stability for all).
+CONTROLLERS = ("paper/hybrid", "paper/hybrid_K2", "paper/smc", "paper/hinf",
+               "corrected/hybrid", "corrected/smc", "corrected/hinf")
+#: The full set (bounded-real, QSR, circle) is posed for these.
+FULL_SET = ("paper/hybrid", registry.RECOMMENDED)
 EQ26_ALPHAS = (-1.0, 0.0, 1.0)
 NORM_GRID = 201
-#: Grid of the sampled-data rows: this many evenly spaced alphas, endpoints included.
+#: Grid of the sampled-data diagnostic table.
 SAMPLED_N_ALPHA = 201
-#: A grid point is stable when the sampled-data growth rate is below -SAMPLED_TOL [1/s].
-SAMPLED_TOL = 1e-9
 #: Columns of tables/sampled.csv.
 SAMPLED_COLUMNS = ["controller", "reading", "alpha", "growth_rate_1_s", "continuous_abscissa_1_s"]
+CELL_COLUMNS = ["controller", "reading", "cell", "alpha", "radius", "spectral_radius", "delta",
+                "margin", "exact_check"]
 
 
 def _g(x: float | None, d: int = 6) -> str:
@@ -127,12 +98,17 @@ def _g(x: float | None, d: int = 6) -> str:
     return f"{x:.{d}g}"
 
 
-def _row(cert_text: str, kind: str, model_label: str, model_key: str, ctrl_label: str,
-         reading: str, chk: CheckedCertificate | None, *, extra_fail: str = "",
-         alpha_range: str = "") -> dict:
-    required = (kind, ctrl_label, model_key) in REQUIRED
-    if chk is None:
-        raise ValueError("a certificate row needs a checked certificate")
+def _rng(study: Study) -> str:
+    d = study.disturbance
+    return f"[{d.alpha_min:g}, {d.alpha_max:g}]"
+
+
+def _is_required(kind: str, label: str) -> str:
+    return "yes" if (kind, label) in required_set() else "no"
+
+
+def _row(kind: str, cert_text: str, model_label: str, label: str, chk: CheckedCertificate, *,
+         extra_fail: str = "", alpha_range: str = "") -> dict:
     c = chk.cert
     holds = chk.holds and not extra_fail
     solver = c.solver
@@ -148,10 +124,22 @@ def _row(cert_text: str, kind: str, model_label: str, model_key: str, ctrl_label
             or (f"float check: {chk.float_reason}" if not chk.float_passed else "") \
             or f"exact check: {chk.exact.reason}"
         text += f" -- does not hold: {why}"
-    return {"certificate": text, "model": model_label, "controller": ctrl_label.split("/", 1)[1],
+    reading, name = label.split("/", 1)
+    return {"kind": kind, "certificate": text, "model": model_label, "controller": name,
             "reading": reading, "alpha_range": alpha_range or c.alpha_range, "solver": solver,
             "solver_status": c.status, "margin": chk.margin, "float_check": fc, "exact_check": ex,
-            "holds": "yes" if holds else "no", "required": "yes" if required else "no"}
+            "holds": "yes" if holds else "no", "required": _is_required(kind, label)}
+
+
+def _error_row(kind: str, title: str, model_label: str, label: str, exc: BaseException | str,
+               alpha_range: str) -> dict:
+    """A row for a certificate that could not even be posed (never an exception)."""
+    msg = exc if isinstance(exc, str) else f"{type(exc).__name__}: {exc}"
+    reading, name = label.split("/", 1)
+    return {"kind": kind, "certificate": f"{title} -- does not hold: {msg}", "model": model_label,
+            "controller": name, "reading": reading, "alpha_range": alpha_range, "solver": "n/a",
+            "solver_status": f"not solved ({msg})", "margin": math.nan, "float_check": "not run",
+            "exact_check": "not run", "holds": "no", "required": _is_required(kind, label)}
 
 
 def _sup_norm(poly: lmi.Polytope, n: int = NORM_GRID) -> float:
@@ -160,23 +148,8 @@ def _sup_norm(poly: lmi.Polytope, n: int = NORM_GRID) -> float:
     return float(max(vals))
 
 
-def _error_row(title: str, kind: str, model_label: str, model_key: str, ctrl_label: str,
-               exc: Exception, alpha_range: str) -> dict:
-    """A row for a certificate that could not even be posed (never an exception)."""
-    msg = f"{type(exc).__name__}: {exc}"
-    return {"certificate": f"{title} -- does not hold: {msg}", "model": model_label,
-            "controller": ctrl_label.split("/", 1)[1], "reading": ctrl_label.split("/")[0],
-            "alpha_range": alpha_range, "solver": "n/a", "solver_status": f"not solved ({msg})",
-            "margin": math.nan, "float_check": "not run", "exact_check": "not run", "holds": "no",
-            "required": "yes" if (kind, ctrl_label, model_key) in REQUIRED else "no"}
-
-
 def _solvers() -> tuple[tuple[str, ...], str]:
-    """Installed solvers of :data:`verify.lmi.SOLVERS` in order, and a note on missing ones.
-
-    A missing primary (Clarabel) is passed on, so that every LMI row fails with
-    :class:`verify.lmi.SolverUnavailableError`; a missing second opinion is noted.
-    """
+    """Installed solvers of :data:`verify.lmi.SOLVERS` in order, and a note on missing ones."""
     import cvxpy as cp
 
     have = set(cp.installed_solvers())
@@ -187,11 +160,22 @@ def _solvers() -> tuple[tuple[str, ...], str]:
             "; ".join(f"second opinion {s}: not installed" for s in missing))
 
 
-def _certs_for(study: Study, model: FlexibleLink, model_label: str, model_key: str,
-               ctrl_label: str, ctrl: Controller, full: bool) -> list[dict]:
+def model_label(model: FlexibleLink, tau_f: float, *, omitted: bool = False, sampled: str = "") -> str:
+    """The ``model`` column: kept modes, basis, damping assumption, filter (and what else)."""
+    if model.n_modes == 0:
+        return f"rigid, tau_f={tau_f:g}"
+    txt = f"flexible N={model.n_modes} ({model.basis}), {damping_label(model.plant)}, tau_f={tau_f:g}"
+    if omitted:
+        txt += ", + every omitted mode"
+    if sampled:
+        txt += f", {sampled}"
+    return txt
+
+
+def _kept_mode_rows(study: Study, model: FlexibleLink, mlabel: str, ctrl_label: str,
+                    ctrl: Controller, full: bool, rigid: bool = False) -> list[dict]:
     d, cfg = study.disturbance, study.certificates
     eps = cfg.eps
-    reading = ctrl_label.split("/")[0]
     rng = f"[{d.alpha_min:g}, {d.alpha_max:g}]"
     solvers, note = _solvers()
 
@@ -254,7 +238,7 @@ def _certs_for(study: Study, model: FlexibleLink, model_label: str, model_key: s
                 f"[{_g(k1)}, {_g(k2)}] for every alpha{level}; largest certified symmetric sector "
                 f"kappa = {_g(kmax)}", chk, "")
 
-    jobs = [("robust_stability", "robust stability", stability)]
+    jobs = [("rigid_robust_stability" if rigid else "robust_stability", "robust stability", stability)]
     if full:
         jobs += [("bounded_real", "bounded-real lemma w -> e", bounded),
                  ("qsr_passivity", "QSR dissipativity w -> theta_dot", passivity),
@@ -264,9 +248,32 @@ def _certs_for(study: Study, model: FlexibleLink, model_label: str, model_key: s
         try:
             text, chk, fail = job()
         except (ValueError, RuntimeError, ArithmeticError, np.linalg.LinAlgError) as exc:
-            rows.append(_error_row(title, kind, model_label, model_key, ctrl_label, exc, rng))
+            rows.append(_error_row(kind, title, mlabel, ctrl_label, exc, rng))
             continue
-        row = _row(text, kind, model_label, model_key, ctrl_label, reading, chk, extra_fail=fail)
+        row = _row(kind, text, mlabel, ctrl_label, chk, extra_fail=fail)
+        if note:
+            row["solver"] += f" ({note})"
+        rows.append(row)
+    return rows
+
+
+def _truncation_rows(study: Study, model: FlexibleLink, label: str, ctrl: Controller,
+                     full: bool) -> list[dict]:
+    cfg = study.certificates
+    kinds = ("robust_stability", "bounded_real", "qsr_passivity", "circle_sector") if full \
+        else ("robust_stability",)
+    solvers, note = _solvers()
+    mlabel = model_label(model, ctrl.derivative_tau, omitted=True)
+    rows = []
+    for tc in certify_truncation(model, ctrl, kinds, eps=cfg.eps, qsr_nu=cfg.qsr_nu,
+                                 theta_dot_region=cfg.theta_dot_region, solvers=solvers):
+        kind = f"truncation_{tc.kind}"
+        if tc.checked is None:
+            rows.append(_error_row(kind, tc.text.split(" -- does not hold: ")[0], mlabel, label,
+                                   tc.text.split(" -- does not hold: ")[-1], _rng(study)))
+            continue
+        row = _row(kind, tc.text.split(" -- does not hold: ")[0], mlabel, label, tc.checked,
+                   alpha_range=_rng(study))
         if note:
             row["solver"] += f" ({note})"
         rows.append(row)
@@ -274,118 +281,94 @@ def _certs_for(study: Study, model: FlexibleLink, model_label: str, model_key: s
 
 
 def certificate_rows(study: Study, *, progress: bool = False) -> list[dict]:
-    """All LMI certificate rows (see module docstring)."""
-    flex = build_model(study.plant, study.disturbance, study.discretisation)
-    rigid = build_model(study.plant, study.disturbance, replace(study.discretisation, n_modes=0))
-    tau_f = study.simulation.derivative_tau
-    models = [(f"flexible N={flex.n_modes}, tau_f={tau_f:g}", "flexible", flex),
-              (f"rigid, tau_f={tau_f:g}", "rigid", rigid)]
+    """Every LMI row: kept modes, rigid link, and kept + omitted modes."""
     rows = []
-    for label, (reading, kind, over) in CONTROLLERS.items():
+    tau_f = study.simulation.derivative_tau
+    for label in CONTROLLERS:
+        full = label in FULL_SET
+        flex = registry.model_for(study, label)
+        rigid = registry.model_for(study, label, n_modes=0)
+        t0 = time.perf_counter()
         try:
-            ctrl = make_controller(study, reading, kind, **over)
+            ctrl = registry.build(study, label)
         except (ValueError, RuntimeError, ArithmeticError, np.linalg.LinAlgError) as exc:
-            # e.g. the corrected H-inf synthesis is not certified for this plant:
-            # every certificate of this controller is a failed row, never a crash
-            ctrl, ctrl_exc = None, exc
-        for mlabel, mkey, model in models:
-            if mkey == "rigid" and label not in FULL_SET:
-                continue
-            if ctrl is None:
-                full = label in FULL_SET and mkey == "flexible"
-                kinds = ("robust_stability", "bounded_real", "qsr_passivity", "circle_sector") if full \
-                    else ("robust_stability",)
-                rows += [_error_row(f"{k}: the controller could not be built", k, mlabel, mkey, label,
-                                    ctrl_exc, f"[{study.disturbance.alpha_min:g}, {study.disturbance.alpha_max:g}]")
-                         for k in kinds]
-                continue
-            t0 = time.perf_counter()
-            rows += _certs_for(study, model, mlabel, mkey, label, ctrl,
-                               full=label in FULL_SET and mkey == "flexible")
-            if progress:
-                print(f"  certificates {label} {mkey}: {time.perf_counter() - t0:.1f} s")
+            kinds = (["robust_stability", "bounded_real", "qsr_passivity", "circle_sector"] if full
+                     else ["robust_stability"])
+            for k in kinds:
+                rows.append(_error_row(k, f"{k}: the controller could not be built",
+                                       model_label(flex, tau_f), label, exc, _rng(study)))
+                rows.append(_error_row(f"truncation_{k}", f"truncation_{k}: the controller could not "
+                                       "be built", model_label(flex, tau_f, omitted=True), label, exc,
+                                       _rng(study)))
+            continue
+        rows += _kept_mode_rows(study, flex, model_label(flex, tau_f), label, ctrl, full)
+        if full:
+            rows += _kept_mode_rows(study, rigid, model_label(rigid, tau_f), label, ctrl, False,
+                                    rigid=True)
+        rows += _truncation_rows(study, flex, label, ctrl, full)
+        if progress:
+            print(f"  certificates {label}: {time.perf_counter() - t0:.1f} s", flush=True)
     return rows
 
 
-def _grid_runs(grid: np.ndarray, bad: np.ndarray) -> str:
-    """Contiguous runs of grid points where ``bad`` is True, e.g. ``[-1, -0.37]; [0.5]``."""
-    out, i = [], 0
-    while i < len(grid):
-        if not bad[i]:
-            i += 1
-            continue
-        j = i
-        while j + 1 < len(grid) and bad[j + 1]:
-            j += 1
-        out.append(f"[{grid[i]:.6g}, {grid[j]:.6g}]" if j > i else f"[{grid[i]:.6g}]")
-        i = j + 1
-    return "; ".join(out)
-
-
-def sampled_data_rows(study: Study) -> tuple[list[dict], pd.DataFrame]:
-    """Sampled-data stability rows (one per controller, flexible model) and tables/sampled.csv.
-
-    See the module docstring. Deterministic: no randomness, fixed grid, values
-    rounded to 1e-10 1/s.
-
-    Returns
-    -------
-    rows : list of dict
-        Rows with :data:`COLUMNS`; ``required`` from :data:`REQUIRED` (kind
-        ``"sampled_data"``: none is required).
-    table : DataFrame
-        :data:`SAMPLED_COLUMNS`, one row per controller and grid alpha (NaN for a
-        controller that could not be built).
-    """
+def sampled_rows(study: Study, *, progress: bool = False
+                 ) -> tuple[list[dict], pd.DataFrame, pd.DataFrame]:
+    """Sampled-data certificate rows, the diagnostic grid table and the cells table."""
     d, sim = study.disturbance, study.simulation
-    flex = build_model(study.plant, study.disturbance, study.discretisation)
-    mlabel = f"flexible N={flex.n_modes}, tau_f={sim.derivative_tau:g}"
     grid = np.linspace(d.alpha_min, d.alpha_max, SAMPLED_N_ALPHA)
-    rng = f"[{d.alpha_min:g}, {d.alpha_max:g}] ({SAMPLED_N_ALPHA}-point grid)"
-    title = (f"sampled-data stability at {sim.sample_rate_hz:g} Hz (ZOH, discrete derivative "
-             f"filter)")
-    na = "n/a: not an LMI"
-    rows, tables = [], []
-    for label, (reading, kind, over) in CONTROLLERS.items():
-        ctrl_name = label.split("/", 1)[1]
-        required = "yes" if ("sampled_data", label, "flexible") in REQUIRED else "no"
+    rows, tables, cells = [], [], []
+    for label in CONTROLLERS:
+        reading, name = label.split("/", 1)
+        model = registry.model_for(study, label)
+        mlabel = model_label(model, sim.derivative_tau, sampled=f"ZOH {sim.sample_rate_hz:g} Hz")
+        title = (f"sampled-data robust stability at {sim.sample_rate_hz:g} Hz (ZOH, discrete "
+                 "derivative filter, controller's discrete states) for every alpha in the interval")
         growth = ct = np.full(grid.size, np.nan)
+        t0 = time.perf_counter()
         try:
-            ctrl = make_controller(study, reading, kind, **over)
-            growth = np.round(sampled_growth(flex, ctrl, grid, sim), 10)
-            ct = np.round([float(np.max(np.linalg.eigvals(closed_loop_linear(flex, ctrl, a).A).real))
+            ctrl = registry.build(study, label)
+            growth = np.round(sampled_growth(model, ctrl, grid, sim), 10)
+            ct = np.round([float(np.max(np.linalg.eigvals(closed_loop_linear(model, ctrl, a).A).real))
                            for a in grid], 10)
+            sc = certify_sampled_loop(model, ctrl, sim)
         except (ValueError, RuntimeError, ArithmeticError, np.linalg.LinAlgError) as exc:
-            msg = f"{type(exc).__name__}: {exc}"
-            rows.append({"certificate": f"{title} -- does not hold: {msg}", "model": mlabel,
-                         "controller": ctrl_name, "reading": reading, "alpha_range": rng,
-                         "solver": "n/a", "solver_status": "n/a", "margin": math.nan,
-                         "float_check": "not run", "exact_check": na, "holds": "no",
-                         "required": required})
+            rows.append(_error_row("sampled_robust_stability", title, mlabel, label, exc, _rng(study)))
         else:
-            gmax = float(np.max(growth))
-            bad = ~(growth < -SAMPLED_TOL)
-            holds = not bad.any()
-            text = (f"{title}: max growth rate over {grid.size} alphas = {_g(gmax)} 1/s -- grid "
-                    f"check, numerical, not a proof")
-            if not holds:
-                text += (f" -- does not hold: growth rate >= -{SAMPLED_TOL:g} 1/s at {int(bad.sum())} "
-                         f"of {grid.size} alphas, alpha in {_grid_runs(grid, bad)} (continuous-time "
-                         f"spectral abscissa there: max {_g(float(np.max(ct[bad])))} 1/s)")
-            rows.append({"certificate": text, "model": mlabel, "controller": ctrl_name,
-                         "reading": reading, "alpha_range": rng, "solver": "n/a",
-                         "solver_status": "n/a", "margin": -gmax,
-                         "float_check": "pass" if holds else "fail", "exact_check": na,
-                         "holds": "yes" if holds else "no", "required": required})
-        tables.append(pd.DataFrame({"controller": ctrl_name, "reading": reading, "alpha": grid,
+            n_ok = sum(c.exact == "pass" for c in sc.cells)
+            if sc.holds:
+                margin = min(c.margin for c in sc.cells)
+                text = (f"{title}: {sc.n_cells} alpha cells, each with its own Lyapunov matrix "
+                        f"and a proven Lipschitz bound on the one-sample map, exactly re-checked "
+                        f"(largest spectral radius at a cell centre {sc.max_spectral_radius:.10g}, "
+                        f"growth rate {math.log(sc.max_spectral_radius) * sim.sample_rate_hz:.4g} 1/s)")
+                ex = f"pass ({sc.n_cells} cells)"
+            else:
+                margin = math.nan
+                text = f"{title} -- does not hold: {sc.reason}"
+                ex = f"fail ({n_ok} of {sc.n_cells} cells passed before: {sc.reason})" if sc.cells \
+                    else f"fail: {sc.reason}"
+            rows.append({"kind": "sampled_robust_stability", "certificate": text, "model": mlabel,
+                         "controller": name, "reading": reading, "alpha_range": _rng(study),
+                         "solver": "discrete Lyapunov (scipy) per cell", "solver_status": "n/a",
+                         "margin": margin, "float_check": "pass" if sc.holds else "fail",
+                         "exact_check": ex, "holds": "yes" if sc.holds else "no",
+                         "required": _is_required("sampled_robust_stability", label)})
+            for k, c in enumerate(sc.cells):
+                cells.append({"controller": name, "reading": reading, "cell": k, "alpha": c.alpha,
+                              "radius": c.radius, "spectral_radius": c.spectral_radius,
+                              "delta": c.delta, "margin": c.margin, "exact_check": c.exact})
+        tables.append(pd.DataFrame({"controller": name, "reading": reading, "alpha": grid,
                                     "growth_rate_1_s": growth, "continuous_abscissa_1_s": ct}))
-    return rows, pd.concat(tables, ignore_index=True)[SAMPLED_COLUMNS]
+        if progress:
+            print(f"  sampled-data {label}: {time.perf_counter() - t0:.1f} s", flush=True)
+    return (rows, pd.concat(tables, ignore_index=True)[SAMPLED_COLUMNS],
+            pd.DataFrame(cells, columns=CELL_COLUMNS))
 
 
 def eq26_runs(study: Study) -> tuple[pd.DataFrame, dict]:
     """The paper's eq. 26 (M = 1) along simulated runs of the paper hybrid controller."""
-    flex = build_model(study.plant, study.disturbance, study.discretisation)
-    ctrl = make_controller(study, "paper", "hybrid")
+    flex = registry.model_for(study, "paper/hybrid")
+    ctrl = registry.build(study, "paper/hybrid")
     rows, curves = [], {}
     for ref in ("sine", "square"):
         with warnings.catch_warnings():
@@ -453,12 +436,12 @@ def _paper_rows(study: Study, eq26: pd.DataFrame) -> list[dict]:
         margin = math.nan
     na = "n/a: not an LMI"
     return [
-        {"certificate": f"paper eq. 23-26 dissipativity with supply eq. 24, M = 1 -- does not hold: {why}",
-         "model": f"flexible N={study.discretisation.n_modes}, tau_f={study.simulation.derivative_tau:g}",
+        {"kind": "paper_eq26", "certificate": f"paper eq. 23-26 dissipativity with supply eq. 24, M = 1 -- does not hold: {why}",
+         "model": model_label(registry.model_for(study, "paper/hybrid"), study.simulation.derivative_tau),
          "controller": "hybrid",
          "reading": "paper", "alpha_range": rng, "solver": "n/a", "solver_status": "n/a",
          "margin": margin, "float_check": na, "exact_check": na, "holds": "no", "required": "no"},
-        {"certificate": "paper eq. 19/30 gain bound ||K|| <= 0.22 -- does not hold: the plant "
+        {"kind": "paper_eq30", "certificate": "paper eq. 19/30 gain bound ||K|| <= 0.22 -- does not hold: the plant "
                         "s/(s^2 + 0.2 alpha - 0.02) is never asymptotically stable, its H-inf norm "
                         "is infinite and eq. 30 gives K <= 0 (see gain_bound.csv)",
          "model": "eq. 30 plant", "controller": "hinf", "reading": "paper", "alpha_range": rng,
@@ -474,22 +457,20 @@ def run(ctx: StageContext) -> dict:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)  # cvxpy "solution may be inaccurate"
         rows = certificate_rows(study, progress=ctx.progress)
-    t1 = time.perf_counter()
-    srows, sampled = sampled_data_rows(study)
+    srows, sampled, cells = sampled_rows(study, progress=ctx.progress)
     rows += srows
-    if ctx.progress:
-        print(f"  certificates sampled-data rows: {time.perf_counter() - t1:.1f} s")
     eq26, curves = eq26_runs(study)
     rows += _paper_rows(study, eq26)
     certs = pd.DataFrame(rows, columns=COLUMNS)
     gb = gain_bound_table(study, grid=np.linspace(study.disturbance.alpha_min,
                                                   study.disturbance.alpha_max, NORM_GRID))
     if ctx.progress:
-        print(f"  certificates stage: {time.perf_counter() - t0:.1f} s")
+        print(f"  certificates stage: {time.perf_counter() - t0:.1f} s", flush=True)
     return {
         "tables/certificates.csv": certs,
         "tables/gain_bound.csv": gb,
         "tables/eq26.csv": eq26,
         "tables/sampled.csv": sampled,
+        "tables/sampled_cells.csv": cells,
         "figures/eq26.png": _eq26_figure(eq26, curves),
     }

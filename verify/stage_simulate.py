@@ -51,8 +51,9 @@ from design.controllers import Controller, closed_loop_linear, make_controller  
 from design.fuzzy import intuitive_estimator, optimal_estimator  # noqa: E402
 from design.params import DiscretisationParams, Study  # noqa: E402
 from design.plant import FlexibleLink, build_model  # noqa: E402
-from design.readings import READINGS, choices  # noqa: E402
+from design.readings import READINGS, choices, reading_plant  # noqa: E402
 from design.simulate import SimResult, simulate, simulate_blocks  # noqa: E402
+from verify.metrics import substantiation_curve  # noqa: E402
 from verify.pipeline import StageContext  # noqa: E402
 
 ALPHAS = (-1.0, 0.0, 1.0)
@@ -144,8 +145,11 @@ def _simulate_together(study: Study, model: FlexibleLink, ctrls: dict[tuple[str,
             for (reading, label), r in zip(ctrls, res, strict=True)}
 
 
-def run_all(study: Study, model: FlexibleLink) -> tuple[dict, dict]:
-    """All batches, keyed (reading, controller, reference, noise); and the controllers."""
+def run_all(study: Study, models: dict[str, FlexibleLink]) -> tuple[dict, dict]:
+    """All batches, keyed (reading, controller, reference, noise); and the controllers.
+
+    ``models``: reading -> the model that reading's controllers run on.
+    """
     batches, ctrls = {}, {}
     for reading in READINGS:
         for label in CONTROLLERS:
@@ -156,11 +160,11 @@ def run_all(study: Study, model: FlexibleLink) -> tuple[dict, dict]:
     # the batches of one (reference, noise), all readings and controllers, are simulated together
     together = {}
     for ref, noise in dict.fromkeys((r, nz) for _, r, nz in RUNS):
-        built = {(reading, label): ctrls[(reading, label)] for reading in READINGS
-                 for label, r, nz in RUNS
-                 if (r, nz) == (ref, noise) and not isinstance(ctrls[(reading, label)], str)}
-        together.update({(reading, label, ref, noise): b for (reading, label), b in
-                         _simulate_together(study, model, built, ref, noise).items()})
+        for reading in READINGS:
+            built = {(reading, label): ctrls[(reading, label)] for label, r, nz in RUNS
+                     if (r, nz) == (ref, noise) and not isinstance(ctrls[(reading, label)], str)}
+            together.update({(reading, label, ref, noise): b for (reading, label), b in
+                             _simulate_together(study, models[reading], built, ref, noise).items()})
     for reading in READINGS:
         for label, ref, noise in RUNS:
             c = ctrls[(reading, label)]
@@ -170,7 +174,7 @@ def run_all(study: Study, model: FlexibleLink) -> tuple[dict, dict]:
             elif key in together:
                 batches[key] = together[key]
             else:
-                batches[key] = _simulate(study, model, c, reading, label, ref, noise)
+                batches[key] = _simulate(study, models[reading], c, reading, label, ref, noise)
     return batches, ctrls
 
 
@@ -220,20 +224,6 @@ def tracking_table(batches: dict) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=TRACK_COLS)
 
 
-def substantiation_curve(t: np.ndarray, theta: np.ndarray, tau: np.ndarray, M: float = 1.0
-                         ) -> np.ndarray:
-    """Eq. 26 along a run: int_0^t (theta^2 + tau^2) dt - M theta(t)^2 / 2.
-
-    theta^2 by the trapezoidal rule; tau is held between samples (ZOH), so
-    its integral is the exact left-rectangle sum.
-    """
-    dt = np.diff(t)
-    th2 = theta**2
-    i_th = np.concatenate([[0.0], np.cumsum(0.5 * (th2[1:] + th2[:-1]) * dt)])
-    i_tau = np.concatenate([[0.0], np.cumsum(tau[:-1] ** 2 * dt)])
-    return i_th + i_tau - 0.5 * M * th2
-
-
 # --------------------------------------------------------------------------- stability
 def stability(model: FlexibleLink, rigid: FlexibleLink, ctrl: Controller, study: Study) -> dict:
     """max Re of the linearised closed-loop poles over an alpha grid (rigid and N-mode)."""
@@ -267,7 +257,7 @@ def controllers_table(ctrls: dict, stab: dict) -> pd.DataFrame:
 def readings_table(study: Study) -> pd.DataFrame:
     rows = [{"reading": name, "parameter": c.parameter, "value": c.value, "source": c.source,
              "justification": c.justification}
-            for name, rd in READINGS.items() for c in choices(rd, study.controller)]
+            for name, rd in READINGS.items() for c in choices(rd, study.controller, study.plant)]
     return pd.DataFrame(rows)
 
 
@@ -762,11 +752,13 @@ def figure_tip(batches: dict, reading: str):
 def run(ctx: StageContext) -> dict:
     """Simulate every (reading, controller, reference, noise) batch; tables and figures."""
     study = ctx.study
-    model = build_model(study.plant, study.disturbance, study.discretisation)
-    rigid = build_model(study.plant, study.disturbance, DiscretisationParams(
-        n_elements=study.discretisation.n_elements, n_modes=0))
-    batches, ctrls = run_all(study, model)
-    stab = {k: stability(model, rigid, c, study) for k, c in ctrls.items() if not isinstance(c, str)}
+    models = {r: build_model(reading_plant(study, r), study.disturbance, study.discretisation)
+              for r in READINGS}
+    rigids = {r: build_model(reading_plant(study, r), study.disturbance, DiscretisationParams(
+        n_elements=study.discretisation.n_elements, n_modes=0)) for r in READINGS}
+    batches, ctrls = run_all(study, models)
+    stab = {k: stability(models[k[0]], rigids[k[0]], c, study) for k, c in ctrls.items()
+            if not isinstance(c, str)}
     ests = {"paper": intuitive_estimator(study.fuzzy),
             "corrected": optimal_estimator(study.fuzzy, study.disturbance, "minimax").estimator}
     cctx = {"batches": batches, "stab": stab, "study": study, "estimators": ests}

@@ -25,6 +25,7 @@ from tqdm import tqdm  # noqa: E402
 
 from design.controllers import closed_loop_linear, make_controller  # noqa: E402
 from design.plant import build_model  # noqa: E402
+from design.readings import reading_plant  # noqa: E402
 from design.simulate import simulate, simulate_blocks  # noqa: E402
 from verify.norms import hinf_norm, is_asymptotically_stable  # noqa: E402
 from verify.pipeline import StageContext  # noqa: E402
@@ -75,7 +76,8 @@ def _tracking(res) -> dict[str, np.ndarray]:
 
 def sweep_table(study, progress: bool = False) -> pd.DataFrame:
     """Run the sweep and return the long table (columns :data:`COLUMNS`)."""
-    model = build_model(study.plant, study.disturbance, study.discretisation)
+    models = {r: build_model(reading_plant(study, r), study.disturbance, study.discretisation)
+              for r in READINGS}
     grid = alphas(study)
     # record every 10th sample: the metrics are means over the horizon and a
     # 100 Hz record changes them by far less than the table's precision
@@ -95,25 +97,27 @@ def sweep_table(study, progress: bool = False) -> pd.DataFrame:
             }) for ref in REFERENCES]
             bar.update(len(REFERENCES) + 1)
             continue
-        lin[(reading, kind)] = _linear_rows(model, built[(reading, kind)], grid)
+        lin[(reading, kind)] = _linear_rows(models[reading], built[(reading, kind)], grid)
         bar.update()
-    keys = list(built)
     for ref in REFERENCES:
-        # every controller in one simulation: each block is its own simulate() call bit for
-        # bit (design.simulate.simulate_blocks; >= 2 runs), the integrator's overhead paid once
-        if len(grid) >= 2 and keys:
-            results = simulate_blocks(model, [built[k] for k in keys], [grid] * len(keys), ref,
-                                      study.simulation, record_every=10)
-        else:
-            results = [simulate(model, built[k], grid, ref, study.simulation, record_every=10)
-                       for k in keys]
-        for (reading, kind), res in zip(keys, results, strict=True):
-            parts.setdefault((reading, kind), []).append(pd.DataFrame({
-                "reading": reading, "controller": kind, "reference": ref, "alpha": grid,
-                **lin[(reading, kind)], **_tracking(res),
-                "diverged": res.diverged, "t_diverged": res.t_diverged, "status": "ok",
-            }))
-            bar.update()
+        for reading in READINGS:
+            keys = [k for k in built if k[0] == reading]
+            model = models[reading]
+            # every controller of a reading in one simulation: each block is its own simulate()
+            # call bit for bit (design.simulate.simulate_blocks; >= 2 runs), overhead paid once
+            if len(grid) >= 2 and len(keys) > 1:
+                results = simulate_blocks(model, [built[k] for k in keys], [grid] * len(keys), ref,
+                                          study.simulation, record_every=10)
+            else:
+                results = [simulate(model, built[k], grid, ref, study.simulation, record_every=10)
+                           for k in keys]
+            for (reading_, kind), res in zip(keys, results, strict=True):
+                parts.setdefault((reading_, kind), []).append(pd.DataFrame({
+                    "reading": reading_, "controller": kind, "reference": ref, "alpha": grid,
+                    **lin[(reading_, kind)], **_tracking(res),
+                    "diverged": res.diverged, "t_diverged": res.t_diverged, "status": "ok",
+                }))
+                bar.update()
     bar.close()
     df = pd.concat([f for combo in combos for f in parts[combo]], ignore_index=True)[COLUMNS]
     return df.sort_values(["reading", "controller", "reference", "alpha"], kind="stable").reset_index(drop=True)
@@ -132,10 +136,8 @@ def _certified(ctx: StageContext) -> dict[tuple[str, str], str]:
         cert = ctx.table("tables/certificates.csv")
     except (FileNotFoundError, OSError):
         return {}
-    # the whole-interval LMI certificate on the flexible model (verify/stage_certificates.py)
-    rs = cert[cert.certificate.str.startswith("robust stability for every alpha")
-              & cert.model.str.startswith("flexible")
-              & (cert.holds.astype(str) == "yes")]
+    # the whole-interval certificate for the link with all its modes (verify/stage_certificates.py)
+    rs = cert[(cert["kind"] == "truncation_robust_stability") & (cert.holds.astype(str) == "yes")]
     return {(r, c): str(g.alpha_range.iloc[0]) for (r, c), g in rs.groupby(["reading", "controller"])}
 
 
@@ -148,7 +150,7 @@ def figures(df: pd.DataFrame, study, certified: dict) -> dict:
         sub = df[(df.reading == reading) & (df.reference == REFERENCES[0])]
         for kind, g in sub.groupby("controller", sort=True):
             cert = certified.get((reading, kind))
-            tag = f" (LMI-certified on α ∈ {cert})" if cert else ""
+            tag = f" (certified with all modes on α ∈ {cert})" if cert else ""
             axes[0, j].plot(g.alpha, g.cl_max_real, label=f"{kind}{tag}")
             h = g.hinf_w_to_e.where(np.isfinite(g.hinf_w_to_e))
             axes[1, j].semilogy(g.alpha, h, label=kind)

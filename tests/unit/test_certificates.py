@@ -418,25 +418,45 @@ def test_gain_set_locates_a_known_interval():
 def test_gate_on_the_default_configuration(tmp_path):
     """`python -m verify check` on configs/paper.toml: every required certificate holds."""
     from verify.__main__ import main
+    from verify.required import COLUMNS, required_set
 
     assert main(["check", "--config", "configs/paper.toml", "--out", str(tmp_path)]) == 0
     df = pd.read_csv(tmp_path / gate.TABLE, dtype=str, keep_default_na=False)
-    from verify.stage_certificates import COLUMNS
-
     assert list(df.columns) == COLUMNS
-    assert (df["required"] == "yes").sum() == 4
+    req = df[df["required"] == "yes"]
+    assert set(zip(req["kind"], req["reading"] + "/" + req["controller"], strict=True)) == required_set()
     # the paper's own certificates are rows that do not hold
-    paper = df[df["certificate"].str.startswith("paper eq.")]
+    paper = df[df["kind"].isin(["paper_eq26", "paper_eq30"])]
     assert len(paper) == 2 and (paper["holds"] == "no").all()
     # and the gate fails when a required row is made not to hold, or disappears
     buf = io.StringIO()
     assert gate.evaluate(df, stream=buf) == 0
+    first = df.index[df["required"] == "yes"][0]
     broken = df.copy()
-    broken.loc[broken.index[broken["required"] == "yes"][0], "holds"] = "no"
+    broken.loc[first, "holds"] = "no"
     buf = io.StringIO()
     assert gate.evaluate(broken, stream=buf) == 1 and "FAIL" in buf.getvalue()
     assert gate.evaluate(df[df["required"] == "no"], stream=io.StringIO()) == 1
     assert gate.evaluate(df.drop(columns=["margin"]), stream=io.StringIO()) == 1
+    # forged tables: a required row that "holds" although its solver said infeasible and its
+    # re-checks failed; a required row relabelled as another kind with another row promoted
+    # to required in its place; a non-required row marked required
+    forged = df.copy()
+    lmi_req = df.index[(df["required"] == "yes") & (df["solver_status"] == "optimal")][0]
+    forged.loc[lmi_req, ["solver_status", "float_check", "exact_check"]] = [
+        "infeasible", "fail: no solution", "fail: no solution to check"]
+    assert gate.evaluate(forged, stream=io.StringIO()) == 1
+    relabelled = df.copy()
+    relabelled = relabelled.drop(index=first)
+    other = relabelled.index[(relabelled["required"] == "no") & (relabelled["holds"] == "yes")][0]
+    relabelled.loc[other, "required"] = "yes"
+    assert gate.evaluate(relabelled, stream=io.StringIO()) == 1
+    promoted = df.copy()
+    promoted.loc[promoted.index[promoted["required"] == "no"][0], "required"] = "yes"
+    assert gate.evaluate(promoted, stream=io.StringIO()) == 1
+    kind_swap = df.copy()
+    kind_swap.loc[first, "kind"] = "robust_stability"
+    assert gate.evaluate(kind_swap, stream=io.StringIO()) == 1
     eq26 = pd.read_csv(tmp_path / "tables" / "eq26.csv")
     assert eq26["counter_example"].any()
 
@@ -448,7 +468,7 @@ def test_stage_turns_a_missing_solver_into_rows_that_do_not_hold(monkeypatch):
     monkeypatch.setattr(lmi, "SOLVERS", ("NO_SUCH_SOLVER", "SCS"))
     rigid = build_model(STUDY.plant, STUDY.disturbance, replace(STUDY.discretisation, n_modes=0))
     ctrl = make_controller(STUDY, "paper", "smc")
-    rows = sc._certs_for(STUDY, rigid, "rigid", "rigid", "paper/smc", ctrl, full=True)
+    rows = sc._kept_mode_rows(STUDY, rigid, "rigid", "paper/smc", ctrl, full=True)
     assert len(rows) == 4
     assert all(r["holds"] == "no" and "not installed" in r["certificate"] for r in rows)
     assert list(rows[0]) == sc.COLUMNS
@@ -463,20 +483,22 @@ def test_unbuildable_controller_gives_failed_rows_and_a_failing_gate(monkeypatch
     from design.params import Study, study_from_dict
     from verify.gate import evaluate
 
-    real = sc.make_controller
+    real = sc.registry.build
 
-    def fake(study, reading, kind, **kw):
-        if reading == "corrected":
+    def fake(study, label):
+        if label.startswith("corrected/"):
             raise RuntimeError("H-infinity synthesis not certified: status 'solver error'")
-        return real(study, reading, kind, **kw)
+        return real(study, label)
 
-    monkeypatch.setattr(sc, "make_controller", fake)
+    monkeypatch.setattr(sc.registry, "build", fake)
     study = study_from_dict({"discretisation": {"n_elements": 6, "n_modes": 1}})
     assert isinstance(study, Study)
     rows = pd.DataFrame(sc.certificate_rows(study))
     corr = rows[rows.reading == "corrected"]
     assert len(corr) > 0 and (corr.holds == "no").all()
     assert corr.certificate.str.contains("could not be built").all()
+    from verify.required import REQUIRED_KINDS
+
     req = rows[rows.required == "yes"]
-    assert len(req) == len(sc.REQUIRED)
+    assert len(req) == sum(k.startswith("truncation_") for k in REQUIRED_KINDS)
     assert evaluate(rows[sc.COLUMNS].astype(str), stream=io.StringIO()) == 1

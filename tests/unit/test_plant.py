@@ -147,24 +147,45 @@ def test_linearisation_is_jacobian_of_rhs(alpha):
     assert m.offset_torque == pytest.approx(0.4)
 
 
-def test_reduced_model_converges_to_pinned_frequencies():
-    # At alpha = c/b the linearised plant is undamped: its oscillatory poles are
-    # the pinned frequencies of the modal model, converging as N grows.
-    wp = pinned_frequencies(PAPER, 80, 3)
+def _undamped_frequencies(m) -> np.ndarray:
+    # at alpha = c/b the linearised hub is undamped too: the oscillatory poles are
+    # the system's flexible frequencies
+    ev = np.linalg.eigvals(m.A(0.1))
+    return np.sort(np.abs(ev.imag[ev.imag > 1e-6]))
+
+
+def test_clamped_basis_converges_to_pinned_frequencies():
+    # the clamped assumed modes are a Ritz basis of the free-hub system: its first
+    # frequency converges from above as N grows (minimax principle)
+    plant = PAPER.undamped()
+    wp = pinned_frequencies(plant, 40, 3)
     errs = []
     for N in (1, 2, 4):
-        m = build_model(PAPER, DIST, DiscretisationParams(n_elements=40, n_modes=N))
-        ev = np.linalg.eigvals(m.A(0.1))
-        w = np.sort(np.abs(ev.imag[ev.imag > 1e-6]))
-        errs.append(abs(w[0] / wp[0] - 1))
-    assert errs[0] > errs[1] > errs[2]
+        m = build_model(plant, DIST, DiscretisationParams(n_elements=40, n_modes=N, basis="clamped"))
+        errs.append(_undamped_frequencies(m)[0] / wp[0] - 1)
+    assert errs[0] > errs[1] > errs[2] > 0
     assert errs[2] < 1e-7
+
+
+@pytest.mark.parametrize("N", [1, 3, 6])
+def test_pinned_basis_keeps_exact_fe_modes(N):
+    # the pinned basis spans the FE model's first N + 1 modes, so the reduced
+    # model's frequencies are the FE model's (not approximations of them), and
+    # with damping every kept mode has exactly the assumed damping ratio
+    plant = PAPER.undamped()
+    m = build_model(plant, DIST, DiscretisationParams(n_elements=40, n_modes=N))
+    np.testing.assert_allclose(_undamped_frequencies(m), pinned_frequencies(plant, 40, N), rtol=1e-10)
+    damped = build_model(PlantParams(zeta=0.02), DIST, DiscretisationParams(n_elements=40, n_modes=N))
+    ev = np.linalg.eigvals(damped.A(0.1))
+    ev = ev[ev.imag > 1e-6]
+    np.testing.assert_allclose(np.sort(-ev.real / np.abs(ev)), 0.02, rtol=1e-9)
 
 
 def test_root_moment_output_satisfies_hub_equation():
     # eq. 10: I_h theta_ddot = tau + d + EI w_xx(0, t); the model's root-moment
     # output comes from FE curvature, theta_ddot from the coupled mass matrix.
-    m = build_model(PAPER, DIST, DiscretisationParams(n_elements=40, n_modes=8))
+    # Undamped: the root-moment output is the elastic moment only.
+    m = build_model(PAPER.undamped(), DIST, DiscretisationParams(n_elements=40, n_modes=8))
     x = np.zeros(m.n_states)
     x[1], x[m.theta_dot_index + 1] = 0.01, 0.3
     tau, alpha = 0.1, 0.1

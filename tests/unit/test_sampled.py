@@ -39,8 +39,12 @@ from verify.sampled import (
 STUDY = load_config("configs/paper.toml")
 SIM2 = replace(STUDY.simulation, horizon_s=2.0)  # 2000 samples at 1 kHz
 K2 = 2000
-FLEX = build_model(STUDY.plant, STUDY.disturbance, STUDY.discretisation)
-RIGID = build_model(STUDY.plant, STUDY.disturbance, replace(STUDY.discretisation, n_modes=0))
+# The undamped link (zeta = 0, the paper's beam): the sampling effects these tests pin down
+# are largest there -- at alpha = -1 the recommended design's sampled loop grows while its
+# continuous-time loop decays. (With the damping assumption both decay; see the last tests.)
+FLEX = build_model(STUDY.plant.undamped(), STUDY.disturbance, STUDY.discretisation)
+RIGID = build_model(STUDY.plant.undamped(), STUDY.disturbance, replace(STUDY.discretisation, n_modes=0))
+FLEX_DAMPED = build_model(STUDY.plant, STUDY.disturbance, STUDY.discretisation)
 
 
 class PD:
@@ -341,22 +345,30 @@ def test_bad_arguments():
 
 
 # --------------------------------------------------------------------------- the stage rows
+def test_damping_makes_the_sampled_loop_decay():
+    # the same controller on the damped link: every sampled and continuous rate is negative
+    ctrl = make_controller(STUDY, "corrected", "hybrid")
+    grid = np.linspace(-1.0, 1.0, 21)
+    assert np.all(sampled_growth(FLEX_DAMPED, ctrl, grid, STUDY.simulation) < -1e-3)
+    assert np.all(sampled_growth(FLEX, ctrl, grid, STUDY.simulation)[:3] > 0)
+
+
 def test_sampled_rows_agree_with_their_table_and_a_failed_controller_is_a_row(monkeypatch):
     from verify import stage_certificates as sc
 
-    real = sc.make_controller
+    real = sc.registry.build
 
-    def fake(study, reading, kind, **kw):
-        if (reading, kind) == ("corrected", "hinf"):
+    def fake(study, label):
+        if label == "corrected/hinf":
             raise RuntimeError("H-infinity synthesis not certified: status 'solver error'")
-        return real(study, reading, kind, **kw)
+        return real(study, label)
 
-    monkeypatch.setattr(sc, "make_controller", fake)
-    rows, table = sc.sampled_data_rows(STUDY)
+    monkeypatch.setattr(sc.registry, "build", fake)
+    small = replace(STUDY, simulation=STUDY.simulation)
+    rows, table, cells = sc.sampled_rows(small)
     df = pd.DataFrame(rows, columns=sc.COLUMNS)
     assert len(df) == len(sc.CONTROLLERS) and list(table.columns) == sc.SAMPLED_COLUMNS
-    assert (df.required == "no").all() and (df.solver == "n/a").all()
-    assert (df.exact_check == "n/a: not an LMI").all()
+    assert (df.kind == "sampled_robust_stability").all()
     assert len(table) == len(sc.CONTROLLERS) * sc.SAMPLED_N_ALPHA
     for r in df.itertuples():
         t = table[(table.controller == r.controller) & (table.reading == r.reading)]
@@ -364,16 +376,20 @@ def test_sampled_rows_agree_with_their_table_and_a_failed_controller_is_a_row(mo
             assert r.holds == "no" and "not certified" in r.certificate
             assert t.growth_rate_1_s.isna().all()
             continue
-        stable = bool((t.growth_rate_1_s < -sc.SAMPLED_TOL).all())
-        assert r.holds == ("yes" if stable else "no")
-        assert r.float_check == ("pass" if stable else "fail")
-        assert r.margin == pytest.approx(-t.growth_rate_1_s.max(), abs=1e-12)
-        assert ("does not hold" in r.certificate) == (not stable)
-        assert r.certificate.startswith("sampled-data stability at 1000 Hz (ZOH, discrete "
-                                        "derivative filter): max growth rate over 201 alphas")
+        # the proof can only hold where the grid shows no growth; where the grid shows
+        # growth the proof must refuse
+        if (t.growth_rate_1_s >= 0).any():
+            assert r.holds == "no"
+        if r.holds == "yes":
+            c = cells[(cells.controller == r.controller) & (cells.reading == r.reading)]
+            assert (c.exact_check == "pass").all() and len(c) > 0
+            lo = (c.alpha - c.radius).min()
+            hi = (c.alpha + c.radius).max()
+            assert lo <= -1.0 + 1e-12 and hi >= 1.0 - 1e-12
+            # consecutive cells touch: the union is the whole interval
+            ends = np.sort(np.c_[c.alpha - c.radius, c.alpha + c.radius], axis=0)
+            assert np.all(ends[1:, 0] <= ends[:-1, 1] + 1e-12)
     rec = df[(df.reading == "corrected") & (df.controller == "hybrid")].iloc[0]
-    assert rec.holds == "no" and "alpha in [-1, -0.37]" in rec.certificate
-    # the table is canonical and reproducible
-    rows2, table2 = sc.sampled_data_rows(STUDY)
-    assert canonical_csv(table2) == canonical_csv(table)
-    assert canonical_csv(pd.DataFrame(rows2, columns=sc.COLUMNS)) == canonical_csv(df)
+    assert rec.holds == "yes" and rec.required == "yes"
+    paper = df[df.reading == "paper"]
+    assert (paper.holds == "no").all()  # the undamped link at 1 kHz

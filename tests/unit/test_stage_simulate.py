@@ -14,9 +14,9 @@ from verify.stage_simulate import (
     Batch,
     _verdict,
     metrics,
-    substantiation_curve,
     tracking_table,
 )
+from verify.metrics import substantiation_curve
 
 
 def test_substantiation_curve_closed_form():

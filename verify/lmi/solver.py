@@ -1,0 +1,413 @@
+"""Solving a certificate: the solver driver, the certificate record and the float re-check.
+
+Solvers are pinned (Clarabel first, SCS as a second opinion) with pinned
+settings; any status other than ``optimal`` (``optimal_inaccurate`` included)
+is "not certified". A solver's answer is only a candidate: :func:`float_check`
+re-checks it with ``numpy.linalg.eigvalsh`` and :func:`verify.exact.exact_check`
+proves it in rationals.
+
+Faults are never results: SIGINT and SIGTERM are held back while a solver runs
+(SCS would otherwise catch Ctrl-C itself and report ``solver_error``) and
+delivered as soon as it returns, so an interrupt interrupts; a Rust panic in
+Clarabel (``pyo3_runtime.PanicException``, which derives from BaseException, not
+Exception) becomes a ``solver_error: PanicException`` status.
+"""
+
+from __future__ import annotations
+
+import math
+import signal
+import threading
+import warnings
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass
+from typing import Any
+
+import cvxpy as cp
+import numpy as np
+
+from verify.lmi.backends import CvxOps, FloatOps
+from verify.lmi.conditions import CONDITIONS
+from verify.lmi.family import Polytope
+
+__all__ = ["SOLVERS", "DEFAULT_EPS", "SolverUnavailableError", "Certificate", "FloatCheck",
+           "float_check", "solve_problem", "deferred_interrupts"]
+
+SOLVERS: tuple[str, ...] = ("CLARABEL", "SCS")
+#: Default strictness margin (``CertificateParams.eps``).
+DEFAULT_EPS = 1e-6
+#: Settings per solver (pinned so that results do not drift with cvxpy defaults).
+_SOLVER_OPTS: dict[str, dict[str, Any]] = {
+    "CLARABEL": {"max_iter": 400},
+    "SCS": {"max_iters": 2000, "eps_abs": 1e-7, "eps_rel": 1e-7},
+}
+#: Solver statuses that are a definite answer (no point in bisecting around them).
+_DEFINITE = ("infeasible", "unbounded")
+
+
+class SolverUnavailableError(ValueError):
+    """A requested solver is unknown to cvxpy or not installed."""
+
+
+@contextmanager
+def deferred_interrupts() -> Iterator[None]:
+    """Hold SIGINT/SIGTERM back for the duration of the block (main thread, POSIX).
+
+    A signal that arrives meanwhile stays pending and is delivered when the
+    block exits, i.e. right after the solver returned -- Python then raises
+    KeyboardInterrupt (or the process terminates) as it would have, but no
+    solver saw the signal and turned it into a status.
+    """
+    if threading.current_thread() is not threading.main_thread() or not hasattr(
+            signal, "pthread_sigmask"):
+        yield
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+def solve_problem(prob: cp.Problem, solver: str) -> str:
+    """Solve ``prob`` with ``solver`` (pinned options) and return its status string.
+
+    Solver failures are statuses (``"solver_error"``, ``"solver_error: PanicException: ..."``),
+    interrupts are interrupts (see the module docstring).
+    """
+    try:
+        with deferred_interrupts(), warnings.catch_warnings():
+            # the status says it; cvxpy's "solution may be inaccurate" warning adds nothing
+            warnings.simplefilter("ignore", UserWarning)
+            prob.solve(solver=solver, **_SOLVER_OPTS.get(solver, {}))
+        return str(prob.status)
+    except cp.error.SolverError:
+        return "solver_error"
+    except (ValueError, ArithmeticError) as exc:  # pragma: no cover - defensive
+        return f"solver_error: {type(exc).__name__}: {exc}"
+    except BaseException as exc:
+        # pyo3's PanicException (a Rust panic inside Clarabel) derives from BaseException
+        if type(exc).__name__ == "PanicException":
+            return f"solver_error: PanicException: {str(exc).splitlines()[0] if str(exc) else ''}"
+        raise
+
+
+@dataclass(frozen=True)
+class Certificate:
+    """A solver's candidate certificate and everything needed to re-check it.
+
+    Attributes
+    ----------
+    kind : str
+        Key of :data:`CONDITIONS`.
+    data : dict
+        Float system matrices (``Polytope.data()``).
+    params : dict
+        Numbers fixed before solving (e.g. ``gamma`` when checked at a given
+        bound, ``nu``, sector products), as floats or arrays.
+    variables : dict
+        The solver's values of the decision variables (symmetrised), empty if
+        it gave none.
+    eps : float
+        Margin asked of the solver.
+    solver : str
+        Solver whose answer is recorded (the first one with status optimal,
+        else the primary).
+    status : str
+        Its status; anything but ``"optimal"`` means "not certified".
+    bound : float or None
+        The optimised number (``bound_name``: t, gamma, rho, kappa2), if any.
+    bound_name : str
+    opinions : tuple of (solver, status, objective)
+        Every solver tried, in order.
+    reason : str
+        Why it is not certified (empty when the solver status is optimal).
+    polytope_name, alpha_range : str
+    """
+
+    kind: str
+    data: Mapping[str, Any]
+    params: Mapping[str, Any]
+    variables: Mapping[str, Any]
+    eps: float
+    solver: str
+    status: str
+    bound: float | None
+    bound_name: str
+    opinions: tuple[tuple[str, str, float | None], ...] = ()
+    reason: str = ""
+    polytope_name: str = ""
+    alpha_range: str = ""
+
+    @property
+    def solver_ok(self) -> bool:
+        """True only for status ``optimal`` (``optimal_inaccurate`` is not)."""
+        return self.status == "optimal"
+
+    def values(self) -> dict[str, Any]:
+        """``params`` and ``variables`` merged (what the builders read)."""
+        return {**self.params, **self.variables}
+
+    def opinions_text(self) -> str:
+        """E.g. ``"CLARABEL: optimal (gamma=0.85); SCS: optimal (gamma=0.8501)"``."""
+        parts = []
+        for s, st, obj in self.opinions:
+            parts.append(f"{s}: {st}" + (f" ({self.bound_name}={obj:.6g})" if obj is not None else ""))
+        return "; ".join(parts)
+
+
+def _check_solvers(solvers: Sequence[str]) -> tuple[str, ...]:
+    if isinstance(solvers, str):
+        solvers = (solvers,)
+    solvers = tuple(solvers)
+    if not solvers:
+        raise SolverUnavailableError("no solver given; expected e.g. ('CLARABEL', 'SCS')")
+    installed = set(cp.installed_solvers())
+    for s in solvers:
+        if s not in installed:
+            raise SolverUnavailableError(
+                f"solver {s!r} is not installed (installed: {', '.join(sorted(installed))})"
+            )
+    return solvers
+
+
+def _check_eps(eps: float) -> float:
+    if isinstance(eps, bool) or not isinstance(eps, (int, float)) or not (0 < eps < 1):
+        raise ValueError(f"eps must be a number in (0, 1), found {eps!r}")
+    return float(eps)
+
+
+def _solve(
+    kind: str,
+    poly: Polytope,
+    *,
+    variables: Mapping[str, tuple],
+    params: Mapping[str, Any],
+    objective: tuple[str, str] | None,
+    extra: Callable[[dict], list] | None,
+    eps: float,
+    solvers: Sequence[str],
+    margin: float | None = None,
+) -> Certificate:
+    """Pose and solve one certificate with each solver in turn.
+
+    ``variables``: name -> shape; a 2-tuple (n, n) is a symmetric matrix, () a
+    scalar. ``objective``: ("min" | "max", variable name), or None to maximise
+    the margin t of the "neg" conditions (``margin=None``) or just find a
+    feasible point with margin ``margin``.
+    """
+    eps = _check_eps(eps)
+    solvers = _check_solvers(solvers)
+    opinions = []
+    recorded: tuple | None = None
+    data = poly.data()
+    bound_name = objective[1] if objective else "t"
+    for s in solvers:
+        vs = {
+            k: (cp.Variable(shape, symmetric=True, name=k) if len(shape) == 2 else cp.Variable(name=k))
+            for k, shape in variables.items()
+        }
+        if objective is None and margin is None:
+            t = cp.Variable(name="t")
+            obj = cp.Maximize(t)
+        else:
+            t = eps if margin is None else float(margin)
+            if objective is None:
+                obj = cp.Minimize(0)
+            elif objective[0] == "min":
+                obj = cp.Minimize(vs[objective[1]])
+            else:
+                obj = cp.Maximize(vs[objective[1]])
+        cons = []
+        for _, M, role in CONDITIONS[kind](CvxOps, data, {**params, **vs}):
+            Ms = 0.5 * (M + M.T)
+            k = Ms.shape[0]
+            cons.append(Ms >> (eps if role == "pos" else t) * np.eye(k))
+        if extra is not None:
+            cons += extra(vs)
+        prob = cp.Problem(obj, cons)
+        status = solve_problem(prob, s)
+        value = None
+        if status == "optimal":
+            if objective is None and margin is None:
+                value = float(t.value)
+            elif objective is not None:
+                value = float(vs[objective[1]].value)
+        opinions.append((s, status, value))
+        if recorded is None and status == "optimal":
+            vals = {}
+            for k, v in vs.items():
+                arr = np.asarray(v.value, dtype=float)
+                vals[k] = 0.5 * (arr + arr.T) if arr.ndim == 2 else float(arr)
+            recorded = (s, status, value, vals)
+    if recorded is None:
+        s, status, _ = opinions[0]
+        reason = f"not certified: {s} status {status!r}"
+        return Certificate(kind, data, dict(params), {}, eps, s, status, None, bound_name,
+                           tuple(opinions), reason, poly.name, poly.alpha_range)
+    s, status, value, vals = recorded
+    if margin is not None and objective is None:
+        value = float(margin)
+    reason = ""
+    if s != solvers[0]:
+        reason = f"primary solver {solvers[0]} status {opinions[0][1]!r}; answer from {s}"
+    return Certificate(kind, data, dict(params), vals, eps, s, status, value, bound_name,
+                       tuple(opinions), reason, poly.name, poly.alpha_range)
+
+
+
+
+def _usable(c: Certificate) -> bool:
+    """Solver status optimal and the float re-check passes (what the bisection trusts)."""
+    return c.solver_ok and float_check(c).passed
+
+
+def _optimise(
+    fixed: Callable[[float, Sequence[str]], Certificate],
+    direct: Callable[[Sequence[str]], Certificate] | None,
+    sense: str,
+    start: float,
+    solvers: Sequence[str],
+    *,
+    floor: float | None = None,
+    rtol: float = 1e-4,
+    atol: float = 1e-12,
+    max_iter: int = 80,
+) -> Certificate:
+    """Optimise a certificate's bound: directly, else by bisection on feasibility problems.
+
+    The direct problem (one SDP with the bound as a variable) is tried first;
+    if its status is not optimal or its answer fails the float re-check --
+    which happens for the lightly damped flexible modes, where the optimum sits
+    where the eps margins are hardest to meet -- the bound is bisected with
+    the primary solver on feasibility problems ``fixed(value)``, and the
+    certificate at the best value found is solved again with every solver.
+    The returned bound is thus one at which a certificate *was found*: the
+    tightness tests check that it fails just beyond.
+
+    ``sense`` is "min" (feasible above the optimum, e.g. gamma) or "max"
+    (feasible below, e.g. rho, kappa^2, the margin t). ``floor`` bounds the
+    search from below for "max" problems whose bound cannot be negative.
+    """
+    solvers = _check_solvers(solvers)
+    primary = solvers[:1]
+    if direct is not None:
+        c = direct(primary)
+        if _usable(c) or c.status in _DEFINITE:
+            return direct(solvers) if len(solvers) > 1 else c
+
+    def ok(v: float) -> bool:
+        return _usable(fixed(v, primary))
+
+    x0 = float(start) if math.isfinite(start) and start != 0 else 1.0
+    step = max(abs(x0), 1e-6)
+    if sense == "min":
+        good = bad = None
+        if ok(x0):
+            good, x = x0, x0
+            for _ in range(60):
+                x = x - step if x - step > 0 else 0.5 * x
+                if x <= atol or not ok(x):
+                    bad = max(x, 0.0)
+                    break
+                good, step = x, 2 * step
+            if bad is None:
+                bad = 0.0
+        else:
+            bad, x = x0, x0
+            for _ in range(40):
+                x = x + step
+                if ok(x):
+                    good = x
+                    break
+                bad, step = x, 2 * step
+        if good is None:
+            return fixed(x0, solvers)
+        for _ in range(max_iter):
+            if good - bad <= rtol * abs(good) + atol:
+                break
+            mid = 0.5 * (good + bad)
+            if ok(mid):
+                good = mid
+            else:
+                bad = mid
+        return fixed(good, solvers)
+    good = bad = None
+    if ok(x0):
+        good, x = x0, x0
+        for _ in range(40):
+            x = x + step
+            if not ok(x):
+                bad = x
+                break
+            good, step = x, 2 * step
+        if bad is None:
+            return fixed(good, solvers)
+    else:
+        bad, x = x0, x0
+        for _ in range(60):
+            x = x - step
+            if floor is not None and x <= floor:
+                x = floor
+                if ok(x):
+                    good = x
+                break
+            if ok(x):
+                good = x
+                break
+            bad, step = x, 2 * step
+    if good is None:
+        return fixed(x0 if floor is None else max(x0, floor), solvers)
+    for _ in range(max_iter):
+        if bad - good <= rtol * max(abs(good), abs(bad)) + atol:
+            break
+        mid = 0.5 * (good + bad)
+        if ok(mid):
+            good = mid
+        else:
+            bad = mid
+    return fixed(good, solvers)
+
+
+@dataclass(frozen=True)
+class FloatCheck:
+    """Eigenvalue re-check of a certificate in floating point.
+
+    Attributes
+    ----------
+    passed : bool
+        Every matrix is symmetric to 1e-9 relative and has lambda_min >= eps / 2.
+    margin : float
+        Smallest eigenvalue over all matrices that must be positive definite.
+    reason : str
+    """
+
+    passed: bool
+    margin: float
+    reason: str
+
+
+def float_check(cert: Certificate) -> FloatCheck:
+    """Re-check a certificate's matrices with ``numpy.linalg.eigvalsh``.
+
+    Builds the conditions from the float data and the symmetrised solver
+    values (independently of the solver's own residuals) and requires
+    lambda_min >= eps / 2 for each.
+    """
+    if not cert.variables:
+        return FloatCheck(False, math.nan, f"no solution to check ({cert.status})")
+    worst, reason = math.inf, ""
+    for label, M, _ in CONDITIONS[cert.kind](FloatOps, cert.data, cert.values()):
+        M = np.asarray(M, dtype=float)
+        scale = max(1.0, float(np.max(np.abs(M))))
+        if not np.all(np.isfinite(M)):
+            return FloatCheck(False, math.nan, f"{label}: non-finite entries")
+        if np.max(np.abs(M - M.T)) > 1e-9 * scale:
+            return FloatCheck(False, math.nan, f"{label}: not symmetric")
+        lam = float(np.linalg.eigvalsh(0.5 * (M + M.T))[0])
+        if lam < worst:
+            worst = lam
+            if lam < 0.5 * cert.eps:
+                reason = f"{label}: lambda_min = {lam:.3g} < eps/2 = {0.5 * cert.eps:.3g}"
+    return FloatCheck(reason == "", worst, reason)

@@ -1,0 +1,139 @@
+"""Stage ``truncation``: what happens to the modes the model leaves out (issue 9).
+
+Outputs
+-------
+tables/truncation.csv
+    :data:`verify.truncation.TRUNCATION_COLUMNS`: for every registered controller on
+    its reading's plant (and the corrected controllers also on the undamped link), the
+    worst continuous-time spectral abscissa over alpha and the unstable alpha range,
+    and the same for the sampled loop, as the kept modes grow from 4 to 12 (mesh
+    refined so that the highest kept mode is converged to 1e-6).
+tables/mode_growth.csv
+    Proposition 1: the growth rate of every flexible mode of the recommended
+    design's loop at alpha = alpha_min with 20 kept modes, computed (eigenvalues) and
+    predicted (first-order perturbation), undamped and under the damping assumption.
+tables/residual.csv
+    The residual bound of :func:`verify.truncation.residual_bound` for N = 4..12.
+figures/truncation.png, figures/mode_growth.png
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+
+from design import registry  # noqa: E402
+from design.params import Study  # noqa: E402
+from design.readings import damping_label, reading_plant  # noqa: E402
+from verify.pipeline import StageContext  # noqa: E402
+from verify.truncation import growth_by_mode, residual_bound, truncation_table  # noqa: E402
+
+__all__ = ["MODES", "GROWTH_MODES", "run"]
+
+#: Kept mode counts of the truncation study.
+MODES = tuple(range(4, 13))
+#: Kept modes of the Proposition 1 computation.
+GROWTH_MODES = 20
+
+
+def truncation_rows(study: Study, *, progress: bool = False) -> pd.DataFrame:
+    """tables/truncation.csv (module docstring)."""
+    ctrls = {lab: registry.build(study, lab) for lab in registry.REGISTRY}
+    plants = {r: reading_plant(study, r) for r in ("paper", "corrected")}
+    df = truncation_table(study, ctrls, plants, MODES, progress=progress)
+    if study.plant.zeta > 0:
+        corr = {lab: c for lab, c in ctrls.items() if lab.startswith("corrected/")}
+        undamped = truncation_table(study, corr, {"corrected": study.plant.undamped()}, MODES,
+                                    progress=progress)
+        df = pd.concat([df, undamped], ignore_index=True)
+    return df.sort_values(["reading", "controller", "damping", "n_modes"], kind="stable"
+                          ).reset_index(drop=True)
+
+
+def growth_rows(study: Study) -> pd.DataFrame:
+    """tables/mode_growth.csv (module docstring)."""
+    label = registry.RECOMMENDED
+    ctrl = registry.build(study, label)
+    a = study.disturbance.alpha_min
+    parts = []
+    plants = [study.plant.undamped()] + ([study.plant] if study.plant.zeta > 0 else [])
+    for plant in plants:
+        df = growth_by_mode(study, ctrl, plant, a, GROWTH_MODES)
+        df.insert(0, "damping", damping_label(plant))
+        df.insert(0, "alpha", a)
+        df.insert(0, "controller", label)
+        parts.append(df)
+    return pd.concat(parts, ignore_index=True)
+
+
+def residual_rows(study: Study) -> pd.DataFrame:
+    """tables/residual.csv: the proven residual index and its estimate for each N."""
+    plant = reading_plant(study, registry.spec(registry.RECOMMENDED).reading)
+    rows = []
+    for N in MODES:
+        rb = residual_bound(plant, N)
+        rows.append({"n_modes": N, "damping": rb.damping, "omega_next_lower_rad_s": rb.omega_next,
+                     "zeta_next": rb.zeta_next, "participation_sum_bound": rb.participation_sum,
+                     "tail_participation_estimate": rb.tail_estimate, "delta_proven": rb.delta,
+                     "delta_estimate": rb.delta_estimate})
+    return pd.DataFrame(rows)
+
+
+def _figure_truncation(df: pd.DataFrame):
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), sharex=True)
+    for (reading, ctrl, damp), g in df.groupby(["reading", "controller", "damping"], sort=True):
+        if ctrl.endswith("_K2"):
+            continue
+        style = "-" if reading == "corrected" else "--"
+        lab = f"{reading} {ctrl} ({damp})"
+        axes[0].plot(g["n_modes"], g["max_re_1_s"], style, marker="o", ms=3, label=lab)
+        axes[1].plot(g["n_modes"], g["sampled_max_growth_1_s"], style, marker="o", ms=3, label=lab)
+    for ax, title in zip(axes, ("continuous time", "sampled at the study's rate"), strict=True):
+        ax.axhline(0.0, color="k", lw=0.8)
+        ax.set_yscale("symlog", linthresh=1e-6)
+        ax.set_xlabel("kept flexible modes N")
+        ax.set_ylabel("worst growth rate over alpha [1/s]")
+        ax.set_title(title)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7, loc="lower left")
+    fig.suptitle("Above 0: unstable for some alpha. Symmetric-log axis (linear within ±1e-6 1/s).")
+    fig.tight_layout()
+    return fig
+
+
+def _figure_growth(df: pd.DataFrame):
+    fig, ax = plt.subplots(figsize=(7.5, 4.2))
+    for damp, g in df.groupby("damping", sort=True):
+        ax.plot(g["mode"], g["growth_computed_1_s"], "o", ms=4, label=f"computed ({damp})")
+        ax.plot(g["mode"], g["growth_predicted_1_s"], "-", lw=1, label=f"first-order prediction ({damp})")
+    ax.axhline(0.0, color="k", lw=0.8)
+    ax.set_yscale("symlog", linthresh=1e-8)
+    ax.set_xlabel("flexible mode i")
+    ax.set_ylabel("growth rate of mode i [1/s]")
+    ax.set_title(f"Recommended design at alpha = {df['alpha'].iloc[0]:g}: every high mode grows "
+                 "without damping", fontsize=9)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def run(ctx: StageContext) -> dict:
+    """Stage entry point."""
+    study = ctx.study
+    trunc = truncation_rows(study, progress=ctx.progress)
+    growth = growth_rows(study)
+    resid = residual_rows(study)
+    return {
+        "tables/truncation.csv": trunc,
+        "tables/mode_growth.csv": growth,
+        "tables/residual.csv": resid,
+        "figures/truncation.png": _figure_truncation(trunc),
+        "figures/mode_growth.png": _figure_growth(growth),
+    }

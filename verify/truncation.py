@@ -1,0 +1,598 @@
+"""Certificates that cover the modes the reduced model leaves out (issue 9).
+
+The reduced model (:func:`design.plant.build_model`, pinned basis) keeps the
+rigid mode and the first N flexible modes of the hub-beam system exactly. In
+modal coordinates every mode i is driven by the same hub torque u (tau, the
+linearised disturbance, any external torque):
+
+    q_i'' + 2 zeta_i omega_i q_i' + omega_i^2 q_i = theta_i u,    theta = sum_i theta_i q_i,
+
+with theta_i the hub rotation of the mass-normalised mode i. So the link's hub
+angle is the kept model's plus ``theta_R = sum_{i>N} theta_i q_i``: the omitted
+modes act on the loop only through the hub, in parallel with the kept ones.
+
+The residual is output-strictly passive
+---------------------------------------
+From u to the residual hub rate y = theta_R', mode i stores E_i = (q_i'^2 +
+omega_i^2 q_i^2)/2 with E_i' = u y_i - (2 zeta_i omega_i / theta_i^2) y_i^2: it is
+output-strictly passive with index 2 zeta_i omega_i / theta_i^2. A parallel
+connection of such systems is output-strictly passive with index
+``delta = 1 / sum_{i>N} theta_i^2 / (2 zeta_i omega_i)`` (Cauchy-Schwarz), and
+
+    1/delta <= (sum_{i>N} theta_i^2) / (2 min_{i>N} zeta_i omega_i)
+            <= (1/I_h - 1/J) / (2 zeta_{N+1} omega_{N+1}),
+
+because the hub participations of all modes sum to the hub's inverse inertia,
+``sum_{i>=0} theta_i^2 = 1/I_h`` (Parseval in the kinetic-energy inner product;
+theta_0^2 = 1/J for the rigid mode; the FE model's sum is (M^-1)_00 <= 1/I_h),
+and because omega_i >= omega_{N+1} and zeta_i omega_i is non-decreasing for the
+damping models of :func:`design.plant.modal_damping`. :func:`residual_bound`
+evaluates that *sum-rule* bound with a lower bound on omega_{N+1} from the
+characteristic equation of the continuum beam (:func:`verify.beam_exact.pinned_exact`;
+the FE frequencies are upper bounds of it, so every FE residual mode satisfies it
+too). It needs nothing else: no participations, no convergence assumption.
+A tighter *estimate* from the FE participations of modes N+1..M (plus the sum
+rule for the rest) is reported beside it, not used in a proof.
+
+The certificate
+---------------
+:func:`design.controllers.closed_loop_linear` with ``residual_port=True`` gives
+the kept loop with the residual's port: input v = theta_R' (added to the hub rate
+everywhere it is measured or acts), output y_r = -u. The residual closes it as
+v = R(s)(-y_r). If the kept loop is dissipative with respect to the supply
+
+    s(v, y_r) = v y_r + delta v^2      (V' < s, V = z'Pz, strict LMI),
+
+then V + E_R is a Lyapunov function of the whole link (V' + E_R' <= (delta - delta_R)
+v^2 - eps |z|^2 <= 0 for delta_R >= delta), for *any* residual with passivity index
+at least delta -- the FE model with all its modes and the continuum beam under
+the damping assumption. Performance certificates (bounded-real, QSR, circle)
+add ``lambda (v y_r + delta v^2)`` to their own supply with a multiplier lambda > 0
+(:func:`certify`); all are posed over the alpha polytope (A, B, C, D affine in
+alpha) and re-checked in exact rational arithmetic.
+
+Without damping (zeta = 0) delta = 0 and nothing can be certified: the
+question of Proposition 1 (:func:`growth_by_mode`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+import pandas as pd
+
+from design.controllers import Controller, RESIDUAL_OUTPUT, closed_loop_linear
+from design.params import DiscretisationParams, PlantParams, Study
+from design.plant import (
+    FlexibleLink,
+    build_model,
+    modal_damping,
+    pinned_modes,
+    resolution_error,
+)
+from verify import lmi
+from verify.beam_exact import clamped_exact, pinned_exact
+from verify.exact import CheckedCertificate, check_certificate
+
+__all__ = [
+    "ResidualBound",
+    "residual_bound",
+    "KINDS",
+    "TruncationCertificate",
+    "certify",
+    "elements_for",
+    "spectral_abscissa_scan",
+    "truncation_table",
+    "growth_by_mode",
+    "TRUNCATION_COLUMNS",
+]
+
+#: Relative safety factor on the characteristic-equation root omega_{N+1} (a lower bound).
+_ROOT_SAFETY = 1e-9
+#: Kinds of truncation-robust certificate (see :func:`certify`).
+KINDS = ("robust_stability", "bounded_real", "qsr_passivity", "circle_sector")
+
+
+@dataclass(frozen=True)
+class ResidualBound:
+    """What is known of the omitted modes N+1, N+2, ... of the link.
+
+    Attributes
+    ----------
+    n_modes : int
+        N, the kept flexible modes.
+    omega_next : float
+        Lower bound on omega_{N+1} of the continuum beam [rad/s].
+    zeta_next : float
+        Damping ratio assumed for mode N+1 [-] (the smallest zeta_i omega_i of the residual
+        is zeta_next * omega_next).
+    participation_sum : float
+        Upper bound 1/I_h - 1/J on sum_{i>N} theta_i^2 [1/(kg m^2)] (sum rule).
+    delta : float
+        Proven lower bound on the residual's output-strict passivity index
+        2 zeta_next omega_next / participation_sum [N m s/rad]; 0 without damping.
+    delta_estimate : float
+        Tighter estimate from FE participations of modes N+1..M and the sum rule beyond
+        (not a proof) [N m s/rad].
+    tail_estimate : float
+        The FE estimate of sum_{i>N} theta_i^2 used for ``delta_estimate``.
+    damping : str
+        The damping assumption, e.g. ``"zeta=0.005 modal"``.
+    """
+
+    n_modes: int
+    omega_next: float
+    zeta_next: float
+    participation_sum: float
+    delta: float
+    delta_estimate: float
+    tail_estimate: float
+    damping: str
+
+
+def _damping_text(plant: PlantParams) -> str:
+    if plant.zeta == 0.0:
+        return "zeta=0 (undamped)"
+    kind = "modal" if plant.damping_model == "modal" else "Kelvin-Voigt"
+    return f"zeta={plant.zeta:g} {kind}"
+
+
+def residual_bound(plant: PlantParams, n_modes: int, *, n_elements_estimate: int | None = None,
+                   m_estimate: int | None = None) -> ResidualBound:
+    """Bound the passivity index of the link's modes beyond the first ``n_modes``.
+
+    Parameters
+    ----------
+    plant : PlantParams
+        The link and its damping assumption (``zeta``, ``damping_model``).
+    n_modes : int
+        N >= 0.
+    n_elements_estimate, m_estimate : int, optional
+        Mesh and last mode M of the FE estimate (default: ``2 (M + 2)`` elements, M = 2 N + 6).
+
+    Returns
+    -------
+    ResidualBound
+
+    Raises
+    ------
+    ValueError
+        If the characteristic equation's root omega_{N+1} cannot be found (the
+        message names the mode) or N < 0.
+    """
+    N = int(n_modes)
+    if N < 0:
+        raise ValueError(f"n_modes must be >= 0, found {n_modes!r}")
+    try:
+        roots = pinned_exact(plant, N + 1)
+    except RuntimeError as exc:
+        raise ValueError(f"cannot bound the residual: pinned mode {N + 1} of the continuum beam "
+                         f"not found ({exc})") from exc
+    w_next = float(roots[N]) * (1.0 - _ROOT_SAFETY)
+    if N >= 1:
+        # interlacing (one constraint released): pinned omega_{N+1} >= clamped omega_N
+        w_cl = float(clamped_exact(plant, N)[N - 1])
+        if w_next < w_cl * (1.0 - 1e-6):  # pragma: no cover - would mean a wrong root
+            raise ValueError(f"root of pinned mode {N + 1} ({w_next:.6g} rad/s) below the "
+                             f"clamped mode {N} ({w_cl:.6g} rad/s): interlacing violated")
+    z_next = float(modal_damping(plant, np.array([w_next]))[0])
+    J = plant.J_rigid
+    total = 1.0 / plant.I_h - 1.0 / J
+    delta = 2.0 * z_next * w_next / total if z_next > 0 else 0.0
+    # the estimate: FE participations of modes N+1..M, the sum rule beyond M
+    M = m_estimate if m_estimate is not None else 2 * N + 6
+    ne = n_elements_estimate if n_elements_estimate is not None else 2 * (M + 2)
+    w_fe, V = pinned_modes(plant, ne, M + 1)
+    th2 = V[0] ** 2
+    kept = float(np.sum(th2[1:N + 1]))
+    tail = max(total - kept, 0.0)
+    if z_next > 0:
+        z_fe = modal_damping(plant, w_fe[N + 1:M + 1])
+        mid = float(np.sum(th2[N + 1:M + 1] / (2.0 * z_fe * w_fe[N + 1:M + 1])))
+        beyond = max(total - float(np.sum(th2[1:M + 1])), 0.0)
+        z_far = float(modal_damping(plant, w_fe[M + 1:M + 2])[0])
+        mid += beyond / (2.0 * z_far * w_fe[M + 1])
+        delta_est = 1.0 / mid if mid > 0 else math.inf
+    else:
+        delta_est = 0.0
+    return ResidualBound(N, w_next, z_next, total, delta, delta_est, tail, _damping_text(plant))
+
+
+# --------------------------------------------------------------------------- certificates
+@dataclass(frozen=True)
+class TruncationCertificate:
+    """One truncation-robust certificate and its checks.
+
+    Attributes
+    ----------
+    kind : str
+        One of :data:`KINDS`.
+    checked : CheckedCertificate or None
+        The LMI candidate with its float and exact re-checks (None if it could not be posed).
+    holds : bool
+        The exact check passed and the residual bound was usable (delta > 0).
+    value : float or None
+        gamma (bounded-real), rho (QSR) or nu* (robust stability: the passivity shortage
+        the kept loop needs from the residual, to be compared with delta).
+    text : str
+        What is claimed, and why it fails when it does.
+    residual : ResidualBound
+    """
+
+    kind: str
+    checked: CheckedCertificate | None
+    holds: bool
+    value: float | None
+    text: str
+    residual: ResidualBound
+
+
+def _port_polytope(model: FlexibleLink, ctrl: Controller, inputs: list[str], outputs: list[str],
+                   name: str) -> lmi.Polytope:
+    d = model.disturbance
+    return lmi.polytope_from_function(
+        lambda a: closed_loop_linear(model, ctrl, a, residual_port=True), d.alpha_min, d.alpha_max,
+        inputs=inputs, outputs=outputs, io_affine=True, name=name)
+
+
+def _residual_terms(n_out: int, n_in: int, i_yr: int, i_v: int, delta: float) -> np.ndarray:
+    """Coefficient of the residual multiplier lambda: v y_r + delta v^2 over [y; u]."""
+    n = n_out + n_in
+    M = np.zeros((n, n))
+    M[i_yr, n_out + i_v] = M[n_out + i_v, i_yr] = 0.5
+    M[n_out + i_v, n_out + i_v] = delta
+    return M
+
+
+def _g(x: float | None, d: int = 6) -> str:
+    return "none" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.{d}g}"
+
+
+def certify(model: FlexibleLink, ctrl: Controller, kinds: tuple[str, ...] = KINDS, *,
+            residual: ResidualBound | None = None, eps: float = 1e-6, qsr_nu: float = 1e-3,
+            sector: tuple[float, float] | None = None, theta_dot_region: float = 1.0,
+            solvers=lmi.SOLVERS) -> list[TruncationCertificate]:
+    """Truncation-robust certificates of the kept loop plus every omitted mode.
+
+    Parameters
+    ----------
+    model : FlexibleLink
+        The kept model (pinned basis; its plant carries the damping assumption).
+    ctrl : Controller
+    kinds : tuple of str
+        Subset of :data:`KINDS`.
+    residual : ResidualBound, optional
+        Default :func:`residual_bound` of ``model.plant`` and ``model.n_modes``.
+    eps : float
+        LMI strictness margin.
+    qsr_nu : float
+        Input shortage nu of the QSR supply theta_dot w - rho theta_dot^2 + nu w^2.
+    sector : (k1, k2), optional
+        Sector of the exponential term on |theta_dot| <= theta_dot_region (circle
+        criterion); default :func:`verify.lmi.exp_term_sector`.
+    theta_dot_region : float
+        Half-width of the region of the sector [rad/s].
+
+    Returns
+    -------
+    list of TruncationCertificate
+        In the order of ``kinds``. A certificate that cannot be posed (no damping,
+        a basis other than pinned, an unbuildable polytope) is a row with
+        ``holds = False`` and the reason, never an exception.
+    """
+    res = residual if residual is not None else residual_bound(model.plant, model.n_modes)
+    d = model.disturbance
+    out: list[TruncationCertificate] = []
+    why_not = ""
+    if model.basis != "pinned":
+        why_not = ("the reduced model uses the clamped basis; the residual of a clamped-mode "
+                   "Ritz model is not the omitted modes (use discretisation.basis = 'pinned')")
+    elif not res.delta > 0:
+        why_not = (f"no structural damping ({res.damping}): the omitted modes are lossless, their "
+                   "passivity index is 0, and every rolled-off controller leaves the anti-damped "
+                   "hub with a shortage (see the truncation section)")
+    for kind in kinds:
+        if kind not in KINDS:
+            raise ValueError(f"unknown truncation certificate kind {kind!r}; known: {', '.join(KINDS)}")
+        head = (f"truncation-robust {kind.replace('_', ' ')}: N = {model.n_modes} kept modes + every "
+                f"omitted mode (residual passivity index >= delta = {_g(res.delta)} N m s/rad, sum-rule "
+                f"bound, {res.damping})")
+        if why_not:
+            out.append(TruncationCertificate(kind, None, False, None, f"{head} -- does not hold: "
+                                             f"{why_not}", res))
+            continue
+        try:
+            out.append(_certify_one(model, ctrl, kind, res, head, eps=eps, qsr_nu=qsr_nu,
+                                    sector=sector, r=theta_dot_region, solvers=solvers))
+        except (ValueError, RuntimeError, ArithmeticError, np.linalg.LinAlgError) as exc:
+            out.append(TruncationCertificate(kind, None, False, None,
+                                             f"{head} -- does not hold: {type(exc).__name__}: {exc}",
+                                             res))
+    return out
+
+
+def _certify_one(model, ctrl, kind, res, head, *, eps, qsr_nu, sector, r, solvers
+                 ) -> TruncationCertificate:
+    d = model.disturbance
+    delta = res.delta
+    if kind == "robust_stability":
+        poly = _port_polytope(model, ctrl, ["v"], [RESIDUAL_OUTPUT], f"{ctrl.name} v->y_r")
+        Pi0 = np.array([[0.0, 0.5], [0.5, 0.0]])
+        Pnu = np.array([[0.0, 0.0], [0.0, 1.0]])
+        # the shortage the kept loop needs (for the report) ...
+        need = lmi.supply_certificate(poly, Pi0, {"nu": Pnu}, variables=["nu"],
+                                      objective=("min", "nu"), upper={"nu": 1e6}, eps=eps,
+                                      solvers=solvers, start=max(0.1, 2.0 * (d.c - d.b * d.alpha_min)))
+        nu_star = need.bound if need.solver_ok else None
+        # ... and the proof at the residual's proven index
+        cert = lmi.supply_certificate(poly, Pi0, {"nu": Pnu}, fixed={"nu": delta}, eps=eps,
+                                      solvers=solvers)
+        chk = check_certificate(cert)
+        text = (f"{head}: the kept loop is dissipative w.r.t. v y_r + delta v^2, so V + E_residual "
+                f"decreases: asymptotically stable for every alpha in [{d.alpha_min:g}, {d.alpha_max:g}] "
+                f"(kept loop needs an index nu* = {_g(nu_star)})")
+        value = nu_star
+    elif kind == "bounded_real":
+        poly = _port_polytope(model, ctrl, ["w", "v"], ["e", RESIDUAL_OUTPUT], f"{ctrl.name} w,v->e,y_r")
+        Pi0 = np.diag([-1.0, 0.0, 0.0, 0.0])
+        Pg = np.zeros((4, 4))
+        Pg[2, 2] = 1.0
+        cert = lmi.supply_certificate(poly, Pi0, {"g": Pg, "lam": _residual_terms(2, 2, 1, 1, delta)},
+                                      variables=["g", "lam"], positive=["lam"], objective=("min", "g"),
+                                      upper={"g": 1e12, "lam": 1e8}, eps=eps, solvers=solvers,
+                                      start=1.0)
+        chk = check_certificate(cert)
+        g = cert.bound
+        gamma = math.sqrt(g) if g is not None and g > 0 else None
+        value = gamma
+        text = (f"{head}: ||T_we||_inf < gamma = {_g(gamma, 8)} for every alpha (supply "
+                f"gamma^2 w^2 - e^2 + lambda (v y_r + delta v^2))")
+    elif kind == "qsr_passivity":
+        poly = _port_polytope(model, ctrl, ["w", "v"], ["theta_dot", RESIDUAL_OUTPUT],
+                              f"{ctrl.name} w,v->theta_dot,y_r")
+        Pi0 = np.zeros((4, 4))
+        Pi0[0, 2] = Pi0[2, 0] = 0.5  # theta_dot w
+        Pi0[2, 2] = qsr_nu
+        Prho = np.zeros((4, 4))
+        Prho[0, 0] = -1.0
+        cert = lmi.supply_certificate(poly, Pi0, {"rho": Prho, "lam": _residual_terms(2, 2, 1, 1, delta)},
+                                      variables=["rho", "lam"], positive=["lam"],
+                                      objective=("max", "rho"), upper={"rho": 1e6, "lam": 1e8},
+                                      eps=eps, solvers=solvers, start=0.1)
+        rho = cert.bound
+        fail = "" if (rho is not None and rho > 0) else f"rho > 0 not certified (best {_g(rho)})"
+        chk = check_certificate(cert, require=fail)
+        gain = ((1 + math.sqrt(1 + 4 * rho * qsr_nu)) / (2 * rho)) if rho and rho > 0 else math.inf
+        value = rho
+        text = (f"{head}: QSR dissipativity w -> theta_dot (total hub rate), supply theta_dot w - "
+                f"rho theta_dot^2 + nu w^2 with rho = {_g(rho)}, nu = {_g(qsr_nu)}: L2 gain "
+                f"w -> theta_dot <= {_g(gain)}")
+    elif kind == "circle_sector":
+        k1, k2 = sector if sector is not None else lmi.exp_term_sector(d.b, r, d.alpha_min, d.alpha_max)
+        poly = _port_polytope(model, ctrl, ["w", "v"], ["theta_dot", RESIDUAL_OUTPUT],
+                              f"{ctrl.name} phi,v->theta_dot,y_r")
+        Pi0 = np.zeros((4, 4))
+        Pi0[0, 0] = k1 * k2
+        Pi0[0, 2] = Pi0[2, 0] = -0.5 * (k1 + k2)
+        Pi0[2, 2] = 1.0
+        cert = lmi.supply_certificate(poly, Pi0, {"lam": _residual_terms(2, 2, 1, 1, delta)},
+                                      variables=["lam"], positive=["lam"], upper={"lam": 1e8},
+                                      eps=eps, solvers=solvers)
+        chk = check_certificate(cert)
+        level = ""
+        if chk.holds:
+            P = np.asarray(cert.variables["P"])
+            lam = float(cert.variables["lam"])
+            c_row = poly.C[0] @ poly.T
+            kept = float(c_row @ np.linalg.solve(P, c_row))
+            # |theta_dot_R|^2 <= 2 sum_{i>N} theta_i^2 E_R <= 2 (1/I_h - 1/J) (l / lam)
+            lvl = r**2 / (math.sqrt(kept) + math.sqrt(2.0 * res.participation_sum / lam)) ** 2
+            level = f", invariant set z'Pz + lambda E_residual <= {_g(lvl)}"
+        value = None
+        text = (f"{head}: circle criterion, REGIONAL (|theta_dot| <= {_g(r)} rad/s): phi = b (exp(-alpha "
+                f"theta_dot) - 1 + alpha theta_dot) in [{_g(k1)}, {_g(k2)}] for every alpha{level}")
+    else:  # pragma: no cover - guarded by certify
+        raise ValueError(kind)
+    holds = chk.holds
+    if not holds:
+        text += f" -- does not hold: {chk.reason}"
+    return TruncationCertificate(kind, chk, holds, value, text, res)
+
+
+# --------------------------------------------------------------------------- truncation study
+def elements_for(plant: PlantParams, n_modes: int, *, tol: float = 1e-6, start: int = 24,
+                 basis: str = "pinned") -> int:
+    """Fewest elements (doubling from ``start``, then refined) resolving mode ``n_modes`` to ``tol``.
+
+    Uses :func:`design.plant.resolution_error` (Richardson estimate, relative frequency error).
+    """
+    n = max(int(start), 3 * n_modes, 1)
+    while resolution_error(plant, n, n_modes, basis) > tol:
+        n = int(math.ceil(n * 1.25))
+        if n > 2000:
+            raise ValueError(f"mode {n_modes} not resolved to {tol:g} with up to 2000 elements")
+    return n
+
+
+def spectral_abscissa_scan(A_of, lo: float, hi: float, n_grid: int = 201
+                           ) -> tuple[float, float, np.ndarray, np.ndarray]:
+    """Largest real part of the eigenvalues of ``A_of(alpha)`` over ``[lo, hi]``.
+
+    Grid of ``n_grid`` points, then the maximum refined by a bounded scalar
+    search in the grid cell around the best point.
+
+    Returns
+    -------
+    worst : float
+        The largest real part found [1/s].
+    alpha_worst : float
+    grid : ndarray
+    values : ndarray
+        Spectral abscissa at each grid point [1/s].
+    """
+    from scipy.optimize import minimize_scalar
+
+    grid = np.linspace(lo, hi, n_grid)
+
+    def sa(a: float) -> float:
+        return float(np.max(np.linalg.eigvals(A_of(float(a))).real))
+
+    vals = np.array([sa(a) for a in grid])
+    k = int(np.argmax(vals))
+    a0, a1 = grid[max(k - 1, 0)], grid[min(k + 1, n_grid - 1)]
+    best, a_best = float(vals[k]), float(grid[k])
+    if a1 > a0:
+        r = minimize_scalar(lambda a: -sa(a), bounds=(a0, a1), method="bounded",
+                            options={"xatol": 1e-10 * max(1.0, hi - lo)})
+        if -r.fun > best:
+            best, a_best = float(-r.fun), float(r.x)
+    return best, a_best, grid, vals
+
+
+def _runs(grid: np.ndarray, bad: np.ndarray) -> str:
+    out, i = [], 0
+    while i < len(grid):
+        if not bad[i]:
+            i += 1
+            continue
+        j = i
+        while j + 1 < len(grid) and bad[j + 1]:
+            j += 1
+        out.append(f"[{grid[i]:.4g}, {grid[j]:.4g}]" if j > i else f"[{grid[i]:.4g}]")
+        i = j + 1
+    return "; ".join(out) or "none"
+
+
+#: Columns of tables/truncation.csv.
+TRUNCATION_COLUMNS = ["controller", "reading", "damping", "n_modes", "n_elements", "omega_N_rad_s",
+                      "omega_N_rel_error", "max_re_1_s", "alpha_at_max", "unstable_alpha",
+                      "sampled_max_growth_1_s", "sampled_unstable_alpha"]
+
+
+def truncation_table(study: Study, controllers: dict[str, Controller], plants: dict[str, PlantParams],
+                     modes: tuple[int, ...] = tuple(range(4, 13)), *, n_grid: int = 201,
+                     sampled: bool = True, progress: bool = False) -> pd.DataFrame:
+    """Worst spectral abscissa over alpha as the number of kept modes grows.
+
+    Parameters
+    ----------
+    study : Study
+    controllers : dict label -> Controller
+        Labels ``"<reading>/<kind>"``.
+    plants : dict reading -> PlantParams
+        The plant (with its damping assumption) of each reading.
+    modes : tuple of int
+        Kept mode counts N.
+    n_grid : int
+        alpha grid (endpoints included), refined at the maximum.
+    sampled : bool
+        Also the sampled-data loop's largest growth rate (``simulation.sample_rate_hz``,
+        :func:`verify.sampled.sampled_growth`) on the same grid.
+
+    Returns
+    -------
+    DataFrame
+        :data:`TRUNCATION_COLUMNS`. The mesh of each N is refined (:func:`elements_for`)
+        so the highest kept mode is converged to 1e-6 relative; ``omega_N_rel_error`` is
+        that estimate.
+    """
+    from verify.sampled import sampled_growth
+
+    d = study.disturbance
+    rows = []
+    meshes: dict[tuple, tuple[int, float]] = {}
+    items = [(lab, c, N) for lab, c in controllers.items() for N in modes]
+    it = items
+    if progress:
+        from tqdm import tqdm
+        it = tqdm(items, desc="truncation study", unit="model")
+    models: dict[tuple, FlexibleLink] = {}
+    for label, ctrl, N in it:
+        reading = label.split("/")[0]
+        plant = plants[reading]
+        key = (plant, N)
+        if key not in models:
+            ne = elements_for(plant, N, start=study.discretisation.n_elements)
+            models[key] = build_model(plant, d, DiscretisationParams(n_elements=ne, n_modes=N))
+            meshes[key] = (ne, resolution_error(plant, ne, N))
+        model = models[key]
+        ne, err = meshes[key]
+        worst, a_w, grid, vals = spectral_abscissa_scan(
+            lambda a, m=model, c=ctrl: closed_loop_linear(m, c, a).A, d.alpha_min, d.alpha_max, n_grid)
+        row = {"controller": label.split("/", 1)[1], "reading": reading,
+               "damping": _damping_text(plant), "n_modes": N, "n_elements": ne,
+               "omega_N_rad_s": float(model.omega_modes[-1]), "omega_N_rel_error": err,
+               "max_re_1_s": worst, "alpha_at_max": a_w,
+               "unstable_alpha": _runs(grid, ~(vals < 0))}
+        if sampled:
+            g = sampled_growth(model, ctrl, grid, study.simulation)
+            row["sampled_max_growth_1_s"] = float(np.max(g))
+            row["sampled_unstable_alpha"] = _runs(grid, ~(g < 0))
+        else:
+            row["sampled_max_growth_1_s"] = math.nan
+            row["sampled_unstable_alpha"] = "not computed"
+        rows.append(row)
+    return pd.DataFrame(rows, columns=TRUNCATION_COLUMNS)
+
+
+# --------------------------------------------------------------------------- proposition 1
+def growth_by_mode(study: Study, ctrl: Controller, plant: PlantParams, alpha: float, n_modes: int = 20
+                   ) -> pd.DataFrame:
+    """Growth rate of each flexible mode of the closed loop, computed and predicted.
+
+    The loop of ``ctrl`` on ``plant`` with ``n_modes`` kept modes (mesh refined)
+    at ``alpha``; for each flexible mode i the closed-loop eigenvalue nearest
+    j omega_i and the first-order prediction of Proposition 1,
+
+        sigma_i = theta_i^2 / 2 [ (c - b alpha) - Re Z(j omega_i) ] - zeta_i omega_i,
+
+    where Z(s) = K(s)/s is the controller's rate impedance (K from theta_m to -tau,
+    derivative filter included) and theta_i the mode's hub participation.
+
+    Returns
+    -------
+    DataFrame
+        ``mode, omega_rad_s, theta_i2, re_Z, growth_computed_1_s, growth_predicted_1_s``.
+    """
+    d = study.disturbance
+    ne = elements_for(plant, n_modes, tol=1e-5, start=study.discretisation.n_elements)
+    model = build_model(plant, d, DiscretisationParams(n_elements=ne, n_modes=n_modes))
+    A = closed_loop_linear(model, ctrl, alpha).A
+    ev = np.linalg.eigvals(A)
+    w, V = pinned_modes(plant, ne, n_modes)
+    th2 = V[0, 1:] ** 2
+    zeta = modal_damping(plant, w[1:])
+    kz = _rate_impedance(ctrl)
+    rows = []
+    for i, (wi, t2, zi) in enumerate(zip(w[1:], th2, zeta, strict=True)):
+        j = int(np.argmin(np.abs(ev - 1j * wi)))
+        reZ = float(np.real(kz(1j * wi)))
+        pred = 0.5 * t2 * ((d.c - d.b * alpha) - reZ) - zi * wi
+        rows.append({"mode": i + 1, "omega_rad_s": float(wi), "theta_i2": float(t2), "re_Z": reZ,
+                     "growth_computed_1_s": float(ev[j].real), "growth_predicted_1_s": float(pred)})
+    return pd.DataFrame(rows)
+
+
+def _rate_impedance(ctrl: Controller):
+    """s -> Z(s) = K(s)/s, K the controller's transfer function from theta_m to -tau."""
+    lin = ctrl.linear
+    tau_f = ctrl.derivative_tau
+
+    def K(s: complex) -> complex:
+        # y = [theta_m, theta_dot_m], theta_dot_m = s/(tau_f s + 1) theta_m
+        filt = s / (tau_f * s + 1.0) if tau_f > 0 else s
+        y = np.array([1.0, filt])
+        if lin.n_states:
+            Gk = lin.Dk + lin.Ck @ np.linalg.solve(s * np.eye(lin.n_states) - lin.Ak, lin.Bk)
+        else:
+            Gk = lin.Dk
+        return complex(-(Gk @ y)[0])
+
+    return lambda s: K(s) / s
+
+
+def corrected_damping_sweep(plant: PlantParams, zetas) -> list[tuple[float, float]]:
+    """(zeta, proven delta) for a few damping ratios (the report's sensitivity line)."""
+    return [(float(z), residual_bound(replace(plant, zeta=float(z)), 0).delta) for z in zetas]
