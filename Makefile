@@ -8,6 +8,11 @@ PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 VENV_OK := $(VENV)/.installed
+# Exact versions with hashes of everything installed (runtime, test extra and
+# the build backend); `make lock` refreshes it from pyproject.toml.
+LOCK := requirements.lock
+LOCK_VENV := .venv-lock
+PIP := $(PY) -m pip --disable-pip-version-check
 CONFIG ?= configs/paper.toml
 REPORTS ?= reports
 STAMPS := $(REPORTS)/.stamps
@@ -15,22 +20,44 @@ SRC := $(shell find design verify -name '*.py' 2>/dev/null | sort)
 export OPENBLAS_NUM_THREADS ?= 1
 export OMP_NUM_THREADS ?= 1
 
-.PHONY: all report test verify bench lint venv clean-report help
+.PHONY: all report test verify bench lint venv lock clean-report help
 all: report
 
 help:
 	@echo "make report   build the study report in \$$(REPORTS) from \$$(CONFIG)"
 	@echo "make test     run the test suite (includes the certificate gate)"
-	@echo "make verify   exit non-zero if a required certificate does not hold"
+	@echo "make verify   fail if a required certificate does not hold (make exits 2;"
+	@echo "              python -m verify check itself exits 1, or 2 on an error)"
 	@echo "make bench    run the benchmarks"
+	@echo "make lock     re-resolve $(LOCK) from pyproject.toml (LOCK_FLAGS=--upgrade for newest)"
 	@echo "variables: CONFIG=$(CONFIG) REPORTS=$(REPORTS)"
 
 venv: $(VENV_OK)
-$(VENV_OK): pyproject.toml
+# Only what the lock names, checked against its hashes; then the project itself,
+# built with the locked setuptools (no isolated build env fetching another one).
+$(VENV_OK): $(LOCK) pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install -q --disable-pip-version-check --upgrade pip
-	$(PY) -m pip install -q --disable-pip-version-check -e '.[test]'
+	@echo "installing dependencies from $(LOCK) into $(VENV) (about a minute)..."
+	@$(PIP) install -q --require-hashes -r $(LOCK)
+	@$(PIP) install -q --no-deps --no-build-isolation -e .
 	@touch $@
+
+# pip-compile (pip-tools) in a venv of its own, so that the project's venv
+# holds exactly the lock. It reads pip's configured indexes, so the hashes are
+# those of the files pip will download.
+LOCK_FLAGS ?=
+lock:
+	@test -x $(LOCK_VENV)/bin/pip-compile || { $(PYTHON) -m venv $(LOCK_VENV) && \
+	  $(LOCK_VENV)/bin/pip install -q --disable-pip-version-check 'pip-tools==7.7.0'; }
+	CUSTOM_COMPILE_COMMAND="make lock" $(LOCK_VENV)/bin/pip-compile -q --generate-hashes \
+	  --allow-unsafe --extra test --build-deps-for editable --strip-extras \
+	  --no-emit-index-url --no-emit-find-links $(LOCK_FLAGS) -o $(LOCK) pyproject.toml
+
+# Every stage depends on the config file; without this rule a missing one
+# gives make's own "No rule to make target".
+$(CONFIG):
+	@echo "error: config file '$@' not found (CONFIG=$(CONFIG)); see configs/ for examples" >&2
+	@exit 2
 
 # Pipeline stages: each target is the stage's stamp; the stage itself skips
 # its work when the hash of what it reads is unchanged (verify/pipeline.py).
@@ -56,6 +83,8 @@ report: $(VENV_OK)
 	@$(PY) -m verify.stampcheck $(REPORTS)
 	@$(MAKE) --no-print-directory -j2 $(REPORT_TARGET)
 
+# The gate exits 1 when a required certificate does not hold; GNU make reports
+# any failed recipe as "Error 1" and itself always exits 2 then.
 verify: $(VENV_OK)
 	$(PY) -m verify check --config $(CONFIG) --out $(REPORTS)
 
