@@ -1,7 +1,11 @@
 """Atomic, canonical writing of report artefacts (tables, figures, text).
 
-Every artefact is written to a temporary file in its target directory and
-renamed over the target, so an interrupted run never leaves a partial file.
+Every artefact is written to a temporary file ``.<name>.<8 hex>.tmp`` in its
+target directory and renamed over the target, so an interrupted run never
+leaves a partial file. A run killed outright (SIGKILL) can leave such a
+temporary file behind; :func:`remove_stale_temps` removes the ones named after
+given targets, and the stage runner calls it for every file a stage writes.
+Files are created with mode ``0666`` less the umask, as ``open()`` would.
 Tables are canonical: fixed column order (the DataFrame's), ``%.10g`` floats,
 ``-0`` and values below 1e-12 in magnitude written as ``0``, ``\\n`` line ends.
 """
@@ -11,20 +15,85 @@ from __future__ import annotations
 import hashlib
 import io
 import os
-import tempfile
+import re
+import secrets
+from collections.abc import Iterable
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-__all__ = ["write_atomic", "canonical_csv", "write_table", "figure_png", "FLOAT_FORMAT"]
+__all__ = [
+    "write_atomic", "remove_stale_temps", "temp_name_pattern", "canonical_csv", "write_table",
+    "figure_png", "FLOAT_FORMAT",
+]
 
 FLOAT_FORMAT = "%.10g"
 _TINY = 1e-12
+# 8 characters: our own hex names, and the [a-z0-9_] names that tempfile.mkstemp
+# gave before, so leftovers of either are recognised.
+_TMP_MIDDLE = "[a-z0-9_]{8}"
+_TMP_SUFFIX = ".tmp"
+
+
+def temp_name_pattern(name: str) -> re.Pattern[str]:
+    """Regular expression matching the temporary files of target file ``name``."""
+    return re.compile(rf"\.{re.escape(name)}\.{_TMP_MIDDLE}{re.escape(_TMP_SUFFIX)}")
+
+
+def _open_temp(path: Path) -> tuple[int, Path]:
+    """Create a new temporary file beside ``path``; return its descriptor and path.
+
+    ``O_EXCL`` so that an existing file (or a symlink planted there) is never
+    reused; mode ``0o666`` so that the umask decides the final permissions,
+    as for any file the user creates (``mkstemp`` would force ``0o600``).
+    """
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_CLOEXEC", 0)
+    for _ in range(100):
+        tmp = path.with_name(f".{path.name}.{secrets.token_hex(4)}{_TMP_SUFFIX}")
+        try:
+            return os.open(tmp, flags, 0o666), tmp
+        except FileExistsError:
+            continue
+    raise FileExistsError(f"no free temporary name beside {str(path)!r} after 100 tries")
+
+
+def remove_stale_temps(paths: Iterable[str | Path]) -> list[Path]:
+    """Remove leftover temporary files of the given target files; return those removed.
+
+    Only files named ``.<target name>.<8 characters>.tmp`` in each target's own
+    directory are touched, so a concurrent stage writing other targets in the
+    same directory is never disturbed.
+
+    Parameters
+    ----------
+    paths : iterable of str or Path
+        Target files (they need not exist).
+    """
+    removed = []
+    by_dir: dict[Path, set[str]] = {}
+    for p in map(Path, paths):
+        by_dir.setdefault(p.parent, set()).add(p.name)
+    for d, names in sorted(by_dir.items()):
+        try:
+            entries = sorted(os.listdir(d))
+        except (FileNotFoundError, NotADirectoryError):
+            continue
+        pats = [temp_name_pattern(n) for n in sorted(names)]
+        for e in entries:
+            if e.startswith(".") and any(pat.fullmatch(e) for pat in pats):
+                try:
+                    (d / e).unlink()
+                except FileNotFoundError:  # removed meanwhile by another cleaner
+                    continue
+                removed.append(d / e)
+    return removed
 
 
 def write_atomic(path: str | Path, data: bytes) -> str:
     """Write ``data`` to ``path`` atomically; return its SHA-256 hex digest.
+
+    The file gets mode ``0o666`` less the process umask.
 
     Raises
     ------
@@ -33,7 +102,7 @@ def write_atomic(path: str | Path, data: bytes) -> str:
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    fd, tmp = _open_temp(path)
     try:
         with os.fdopen(fd, "wb") as f:
             f.write(data)

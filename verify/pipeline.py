@@ -11,8 +11,13 @@ maps relative output paths (under the report directory) to artefacts: a
 * skips the stage when its stamp holds the same key and every output on disk
   still has its recorded hash (it then only refreshes the stamp's mtime, so
   ``make`` sees it up to date);
-* otherwise runs it and writes each output atomically, then the stamp last,
-  so an interrupted stage leaves no stamp and is re-run next time.
+* otherwise runs it, removes its old stamp, writes each output atomically and
+  the new stamp last, so an interrupted stage leaves no stamp and is re-run
+  next time;
+* removes, each time it looks at a stage, the temporary files that a killed
+  run (SIGKILL, power loss) left beside that stage's outputs and stamp; only
+  files named after them (:func:`verify.io.remove_stale_temps`), so a stage
+  running concurrently in the same directory is never disturbed.
 
 Stamps live in ``<out>/.stamps/<stage>.json`` and carry no timestamps or paths.
 """
@@ -35,7 +40,7 @@ from typing import Any
 import pandas as pd
 
 from design.params import Study
-from verify.io import canonical_csv, figure_png, write_atomic
+from verify.io import canonical_csv, figure_png, remove_stale_temps, write_atomic
 
 __all__ = ["StageSpec", "StageContext", "STAGES", "run_stage", "run_all", "stage_order", "versions"]
 
@@ -261,6 +266,9 @@ def run_stage(
         raise OSError(f"report directory {str(out)!r} is not writable")
     key = stage_key(spec, study, out)
     old = read_stamp(out, name)
+    stamp_path = _stamp_path(out, name)
+    old_outputs = [out / rel for rel in (old or {}).get("outputs", {})]
+    _log_removed(remove_stale_temps([stamp_path, *old_outputs]), name, out, log)
     if (
         not force
         and old is not None
@@ -273,13 +281,21 @@ def run_stage(
     log(f"[{name}] running")
     t0 = time.perf_counter()
     artefacts = _load(spec.target)(StageContext(study=study, out=out, progress=progress))
+    # From here on the outputs change: the old stamp no longer describes them.
+    stamp_path.unlink(missing_ok=True)
+    _log_removed(remove_stale_temps(out / rel for rel in artefacts), name, out, log)
     hashes = {}
     for rel in sorted(artefacts):
         hashes[rel] = write_atomic(out / rel, _serialise(artefacts[rel]))
     stamp = {"stage": name, "key": key, "outputs": hashes, "versions": versions()}
-    write_atomic(_stamp_path(out, name), (json.dumps(stamp, indent=1, sort_keys=True) + "\n").encode())
+    write_atomic(stamp_path, (json.dumps(stamp, indent=1, sort_keys=True) + "\n").encode())
     log(f"[{name}] wrote {len(hashes)} file(s) in {time.perf_counter() - t0:.2f} s")
     return True
+
+
+def _log_removed(paths: list[Path], name: str, out: Path, log: Callable[[str], None]) -> None:
+    for p in paths:
+        log(f"[{name}] removed {p.relative_to(out)}, left by an interrupted run")
 
 
 def stage_order(names: list[str] | None = None) -> list[str]:
