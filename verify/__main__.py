@@ -2,50 +2,93 @@
 
 Every stage writes only under ``--out`` (default ``reports``) and is skipped
 when its inputs are unchanged; see :mod:`verify.pipeline`.
+
+Exit codes: 0 done; 1 ``check`` found a required certificate that does not
+hold; 2 an error (bad config, unwritable directory, failed stage); 130
+interrupted (SIGINT, Ctrl-C); 143 terminated (SIGTERM). An interrupted or
+terminated stage leaves no stamp and no partial file, so the next run redoes
+it. Only the standard library is imported at module level: the heavy imports
+(numpy, pandas, the solvers) happen inside :func:`main`, where an interrupt
+during them is still an interrupt, not a traceback.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
 from pathlib import Path
 
-from design.params import ConfigError, load_config
-
 DEFAULT_CONFIG = "configs/paper.toml"
+EXIT_GATE_FAILED = 1
+EXIT_ERROR = 2
+EXIT_INTERRUPTED = 128 + signal.SIGINT
+EXIT_TERMINATED = 128 + signal.SIGTERM
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised as an exception so that ``finally`` blocks and the
+    atomic writer's clean-up run (the default action would kill the process
+    and leave its temporary files)."""
+
+
+def _on_sigterm(signum, frame):
+    raise Terminated
+
+
+class _Parser(argparse.ArgumentParser):
+    """An ``ArgumentParser`` whose help ends with every command's own help (options included)."""
+
+    commands: dict[str, argparse.ArgumentParser] | None = None
+
+    def format_help(self) -> str:
+        text = super().format_help()
+        for name, sp in (self.commands or {}).items():
+            body = sp.format_help().rstrip().splitlines()
+            text += f"\ncommand {name!r}:\n" + "\n".join("  " + line for line in body) + "\n"
+        return text
 
 
 def _parser() -> argparse.ArgumentParser:
     from verify.pipeline import STAGES
 
     stages = "\n".join(f"  {s.name:<14} {s.doc}" for s in STAGES.values())
-    p = argparse.ArgumentParser(
+    p = _Parser(
         prog="python -m verify",
         description="Reproducible study of the hybrid sliding-mode / H-infinity controller.",
-        epilog=f"stages (in dependency order):\n{stages}",
+        epilog=f"stages (in dependency order):\n{stages}\n\n"
+               "exit codes: 0 ok, 1 a required certificate does not hold (check), 2 error, "
+               "130 interrupted, 143 terminated",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    sub = p.add_subparsers(dest="cmd", required=True)
+    sub = p.add_subparsers(dest="cmd", required=True, metavar="{list,run,all,check}")
 
     def common(sp: argparse.ArgumentParser) -> None:
-        sp.add_argument("--config", default=DEFAULT_CONFIG, help="study TOML (default: %(default)s)")
-        sp.add_argument("--out", default="reports", help="report directory (default: %(default)s)")
+        sp.add_argument("--config", default=DEFAULT_CONFIG, metavar="TOML",
+                        help="study TOML (default: %(default)s)")
+        sp.add_argument("--out", default="reports", metavar="DIR",
+                        help="report directory (default: %(default)s)")
         sp.add_argument("--force", action="store_true", help="run even if the stamp is up to date")
 
-    sub.add_parser("list", help="list the stages")
-    r = sub.add_parser("run", help="run one stage (and nothing else)")
-    r.add_argument("stage", choices=sorted(STAGES))
+    sub.add_parser("list", help="list the stages", description="List the stages and what each needs.")
+    r = sub.add_parser("run", help="run one stage (and nothing else)",
+                       description="Run one stage; its upstream stages must have run.")
+    r.add_argument("stage", choices=list(STAGES), help="the stage to run")
     common(r)
-    a = sub.add_parser("all", help="run every stage that is out of date")
+    a = sub.add_parser("all", help="run every stage that is out of date",
+                       description="Run every stage that is out of date, in dependency order.")
     common(a)
-    c = sub.add_parser("check", help="exit 1 if a required certificate does not hold")
+    c = sub.add_parser("check", help="exit 1 if a required certificate does not hold",
+                       description="Run (or reuse) the certificates stage and gate on it.")
     common(c)
+    p.commands = dict(sub.choices)
     return p
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Entry point; returns the process exit code."""
+def _main(argv: list[str] | None) -> int:
+    from design.params import ConfigError, load_config
+
     args = _parser().parse_args(argv)
     from verify import pipeline
 
@@ -57,7 +100,7 @@ def main(argv: list[str] | None = None) -> int:
         study = load_config(args.config)
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)
-        return 2
+        return EXIT_ERROR
     progress = sys.stderr.isatty() and not os.environ.get("CI")
     out = Path(args.out)
     try:
@@ -71,15 +114,47 @@ def main(argv: list[str] | None = None) -> int:
             return check(study, out, progress=progress)
     except (OSError, RuntimeError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
-        return 2
+        return EXIT_ERROR
     except Exception as exc:  # a bug or an unexpected library error: still one clear line, exit 2
         print(f"error: unexpected {type(exc).__name__}: {exc} (nothing half-written: outputs are atomic)",
               file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("interrupted: completed stages are kept; re-run to resume", file=sys.stderr)
-        return 130
+        return EXIT_ERROR
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point; returns the process exit code (module docstring).
+
+    Everything, the imports of numpy, pandas and the solvers included, runs
+    inside the ``KeyboardInterrupt`` handler, so Ctrl-C at any moment prints
+    one line and exits 130. SIGTERM is handled alike (exit 143) while
+    ``main`` runs in the main thread.
+    """
+    in_main_thread = _is_main_thread()
+    if in_main_thread:
+        old = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
+        signal.signal(signal.SIGTERM, _on_sigterm)
+    try:
+        return _main(argv)
+    except KeyboardInterrupt as exc:
+        if in_main_thread:
+            # a second Ctrl-C while we report the first would be a traceback
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+            signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        word = "terminated" if isinstance(exc, Terminated) else "interrupted"
+        print(f"{word}: completed stages are kept, nothing half-written; re-run to resume",
+              file=sys.stderr)
+        return EXIT_TERMINATED if isinstance(exc, Terminated) else EXIT_INTERRUPTED
+    finally:
+        if in_main_thread:
+            for sig, handler in old.items():
+                signal.signal(sig, handler)
+
+
+def _is_main_thread() -> bool:
+    import threading
+
+    return threading.current_thread() is threading.main_thread()
 
 
 if __name__ == "__main__":
