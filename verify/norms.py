@@ -18,6 +18,15 @@ as asymptotically stable when
 i.e. a relative tolerance for fast poles and an absolute one (1e-9 1/s) for
 slow ones. Internal stability of a particular realisation (hidden modes
 included) is what :mod:`verify.lmi` certifies.
+
+Two methods compute the peak ``sup_w sigma_max(G(jw))``: ``"slycot"``
+(SLICOT ``ab13dd`` through ``control.norm``) and ``"scipy"``, our own
+Bruinsma-Steinbuch iteration (:func:`peak_gain`). python-control's own
+``method="scipy"`` is not used: it decides "eigenvalue on the imaginary axis"
+with ``np.isclose(Re, 0)``, an absolute 1e-8, and so stops early on a lightly
+damped resonance (4.9985e6 instead of 5e6 for 1/(s^2 + 2e-7 s + 1)); it
+returns a bisection midpoint below the peak; and it builds ``gamma^2 I - D'D``
+with the wrong identity for a non-square system.
 """
 
 from __future__ import annotations
@@ -28,6 +37,8 @@ from dataclasses import dataclass
 
 import control
 import numpy as np
+import scipy.linalg
+from scipy.optimize import minimize_scalar
 
 __all__ = [
     "SystemDimensionError",
@@ -42,6 +53,7 @@ __all__ = [
     "is_asymptotically_stable",
     "hinf_norm",
     "linf_norm",
+    "peak_gain",
 ]
 
 #: Default relative tolerance of the pole test (see module docstring).
@@ -133,7 +145,15 @@ def as_statespace(sys) -> control.StateSpace:
         sys = control.ss(sys)
     if not isinstance(sys, control.StateSpace):
         raise TypeError(f"expected control.StateSpace or TransferFunction, found {type(sys).__name__}")
-    if not sys.isctime(strict=True):
+    # python-control gives a static gain dt = None ("timebase unspecified"): its
+    # norm is sigma_max(D) in either timebase, so it is accepted as it is.
+    if sys.dt is None and sys.nstates > 0:
+        raise ValueError(
+            f"expected a continuous-time system (dt = 0), found dt = None (timebase unspecified) for a "
+            f"system with {sys.nstates} state(s); its norm differs between continuous and discrete time: "
+            "build it with dt=0"
+        )
+    if sys.dt is not None and not sys.isctime(strict=True):
         raise ValueError(f"expected a continuous-time system (dt = 0), found dt = {sys.dt!r}")
     check_matrices(sys.A, sys.B, sys.C, sys.D)
     return sys
@@ -209,6 +229,140 @@ def _check_method(method: str) -> str:
     return method
 
 
+#: Iterations of the Bruinsma-Steinbuch loop; it converges quadratically, in a
+#: handful, and stops earlier once the Hamiltonian test finds no larger gain.
+_BS_MAX_ITER = 60
+#: |Re lambda| <= _AXIS_TOL max(1, |lambda|) counts as "on the imaginary axis" in
+#: the Hamiltonian test. Generous on purpose: a false "on the axis" only adds a
+#: frequency at which the gain is evaluated (a lower bound, never wrong), while a
+#: missed crossing would stop the iteration below the peak.
+_AXIS_TOL = 1e-6
+
+
+def _gain(A, B, C, D, w: float) -> float:
+    """sigma_max(C (jw I - A)^-1 B + D) at one frequency w [rad/s]."""
+    n = A.shape[0]
+    G = C @ scipy.linalg.solve(1j * w * np.eye(n) - A, B) + D
+    return float(np.linalg.norm(G, 2))
+
+
+def _crossings(A, B, C, D, gamma: float) -> np.ndarray:
+    """Frequencies w >= 0 where sigma(G(jw)) may equal ``gamma`` (> sigma_max(D)).
+
+    They are the imaginary eigenvalues jw of the Hamiltonian matrix
+    (Boyd, Balakrishnan & Kabamba 1989; Bruinsma & Steinbuch 1990)::
+
+        H = [[A + B R^-1 D'C,           B R^-1 B'          ],
+             [-C'(I_p + D R^-1 D')C,   -(A + B R^-1 D'C)'   ]],  R = gamma^2 I_m - D'D,
+
+    with ``I_m`` of the input and ``I_p`` of the output dimension.
+    """
+    p, m = D.shape
+    Rinv = np.linalg.inv(gamma**2 * np.eye(m) - D.T @ D)
+    Ah = A + B @ Rinv @ D.T @ C
+    H = np.block([[Ah, B @ Rinv @ B.T], [-C.T @ (np.eye(p) + D @ Rinv @ D.T) @ C, -Ah.T]])
+    ev = np.linalg.eigvals(H)
+    on_axis = np.abs(ev.real) <= _AXIS_TOL * np.maximum(1.0, np.abs(ev))
+    return np.unique(np.abs(ev[on_axis].imag))
+
+
+def peak_gain(A, B, C, D, *, rtol: float = NORM_RTOL) -> tuple[float, float]:
+    """Peak gain ``sup_w sigma_max(G(jw))`` of ``G(s) = C (sI - A)^-1 B + D`` and where it is.
+
+    The Bruinsma-Steinbuch iteration: start from the gain at w = 0, at
+    infinity and at every pole's natural frequency ``|p|`` and damped
+    frequency ``|Im p|`` (a lightly damped resonance peaks within its
+    half-power band there); at ``gamma = (1 + 2 rtol) gamma_lb`` find the
+    frequencies where ``sigma(G(jw)) = gamma`` from the Hamiltonian's
+    imaginary eigenvalues, evaluate the gain between each consecutive pair and
+    take the largest as the new ``gamma_lb``; stop when none exceeds it. Then
+    refine the best frequency with a bounded 1-D maximiser over the half-power
+    band of the nearest pole, so that a resonance narrower than the
+    Hamiltonian can resolve (damping ratio 1e-7) still has its peak found.
+
+    Parameters
+    ----------
+    A : ndarray, (n, n)
+        No eigenvalue on the imaginary axis (else the peak is infinite).
+    B : ndarray, (n, m)
+    C : ndarray, (p, n)
+    D : ndarray, (p, m)
+        Any ``p``, ``m``: non-square systems are fine.
+    rtol : float
+        Relative accuracy of the peak.
+
+    Returns
+    -------
+    gain : float
+        The largest gain found, a lower bound on the peak within ``rtol``
+        (up to the rounding of one frequency-response evaluation).
+    w_peak : float
+        The frequency where it is reached [rad/s] (``inf`` for the gain of D).
+
+    Examples
+    --------
+    1/(s^2 + 0.2 s + 1) peaks at 1/(2 zeta sqrt(1 - zeta^2)) = 5.025189 at
+    sqrt(1 - 2 zeta^2) = 0.98995 rad/s (zeta = 0.1):
+
+    >>> g, w = peak_gain([[0, 1], [-1, -0.2]], [[0], [1]], [[1, 0]], [[0]])
+    >>> round(g, 6), round(w, 5)
+    (5.025189, 0.98995)
+    """
+    A, B, C, D = check_matrices(A, B, C, D)
+    if not (isinstance(rtol, (int, float)) and 1e-15 <= rtol <= 1e-2):
+        raise ValueError(f"rtol must be in [1e-15, 1e-2], found {rtol!r}")
+    if D.size == 0:  # no input or no output: G is an empty matrix
+        return 0.0, math.inf
+    if A.shape[0] == 0:  # a static gain
+        return float(np.linalg.norm(D, 2)), math.inf
+    poles = np.linalg.eigvals(A)
+    cand = np.unique(np.concatenate(([0.0], np.abs(poles), np.abs(poles.imag))))
+    best_g, best_w = float(np.linalg.norm(D, 2)), math.inf
+    for w in cand:
+        g = _gain(A, B, C, D, float(w))
+        if g > best_g:
+            best_g, best_w = g, float(w)
+    if best_g == 0.0:  # G = 0 at every candidate: look where the poles are
+        for w in np.geomspace(max(1e-6, np.min(np.abs(poles))), max(1.0, np.max(np.abs(poles))), 64):
+            g = _gain(A, B, C, D, float(w))
+            if g > best_g:
+                best_g, best_w = g, float(w)
+        if best_g == 0.0:
+            return 0.0, 0.0
+    for _ in range(_BS_MAX_ITER):
+        ws = _crossings(A, B, C, D, (1.0 + 2.0 * rtol) * best_g)
+        if ws.size == 0:
+            break
+        edges = np.concatenate(([0.0], ws))
+        mids = 0.5 * (edges[:-1] + edges[1:])
+        gains = [_gain(A, B, C, D, float(w)) for w in mids]
+        k = int(np.argmax(gains))
+        if not gains[k] > best_g:  # the crossings were rounding: no larger gain to find
+            break
+        best_g, best_w = gains[k], float(mids[k])
+    if math.isfinite(best_w) and best_w > 0:
+        best_g, best_w = _refine(A, B, C, D, poles, best_g, best_w)
+    return best_g, best_w
+
+
+def _refine(A, B, C, D, poles, g0: float, w0: float) -> tuple[float, float]:
+    """Maximise the gain over the half-power band of the pole nearest to ``w0``."""
+    k = int(np.argmin(np.abs(np.abs(poles) - w0)))
+    half = max(abs(poles[k].real), 1e-12 * w0)  # a resonance's half-power half-width [rad/s]
+    lo, hi = max(0.0, w0 - 2.0 * half), w0 + 2.0 * half
+    res = minimize_scalar(lambda w: -_gain(A, B, C, D, w), bounds=(lo, hi), method="bounded",
+                          options={"xatol": 1e-6 * half})
+    if res.success and -res.fun > g0:
+        return float(-res.fun), float(res.x)
+    return g0, w0
+
+
+def _peak(mini: control.StateSpace, method: str, rtol: float) -> float:
+    if method == "slycot":
+        return float(control.norm(mini, "inf", tol=rtol, method="slycot", print_warning=False))
+    return peak_gain(mini.A, mini.B, mini.C, mini.D, rtol=rtol)[0]
+
+
 def hinf_norm(
     sys,
     *,
@@ -223,10 +377,10 @@ def hinf_norm(
     ----------
     sys : control.StateSpace or control.TransferFunction
     method : {"slycot", "scipy"}
-        Passed to ``control.norm`` (slycot ``ab13dd`` or python-control's
-        Hamiltonian bisection); pinned, never python-control's default choice.
+        ``"slycot"``: ``control.norm`` with SLICOT ``ab13dd``; ``"scipy"``:
+        :func:`peak_gain`, our Bruinsma-Steinbuch iteration (module docstring).
     rtol : float
-        Relative accuracy requested from ``control.norm``.
+        Relative accuracy of the peak.
     stab_tol : float
         Tolerance of the pole test (module docstring).
     on_unstable : {"raise", "inf"}
@@ -271,7 +425,7 @@ def hinf_norm(
     mini = _minimal(ss)
     if mini.nstates == 0:
         return float(np.linalg.norm(mini.D, 2)) if mini.D.size else 0.0
-    return float(control.norm(mini, "inf", tol=rtol, method=method, print_warning=False))
+    return _peak(mini, method, rtol)
 
 
 def linf_norm(sys, *, method: str = "slycot", rtol: float = NORM_RTOL,
@@ -287,8 +441,9 @@ def linf_norm(sys, *, method: str = "slycot", rtol: float = NORM_RTOL,
     ----------
     sys : control.StateSpace or control.TransferFunction
     method : {"slycot", "scipy"}
+        As for :func:`hinf_norm`.
     rtol : float
-        Relative accuracy requested from ``control.norm``.
+        Relative accuracy of the peak.
     axis_tol : float
         Relative tolerance of the imaginary-axis test.
 
@@ -306,4 +461,4 @@ def linf_norm(sys, *, method: str = "slycot", rtol: float = NORM_RTOL,
     p = np.linalg.eigvals(mini.A)
     if np.any(np.abs(p.real) <= axis_tol * np.maximum(1.0, np.abs(p))):
         return math.inf
-    return float(control.norm(mini, "inf", tol=rtol, method=method, print_warning=False))
+    return _peak(mini, method, rtol)
