@@ -39,6 +39,28 @@ class ConfigError(ValueError):
 
 #: Largest number of controller samples in one simulated run (memory guard).
 MAX_SAMPLES = 2e6
+#: Largest number of integration steps (samples times sub-steps) in one run:
+#: a run of the default study takes 2e4; 1e8 would take hours (time guard).
+MAX_STEPS = 2e7
+#: Highest natural frequency of a kept flexible mode [rad/s]. The model holds
+#: omega^2 beside the O(1) rigid-body terms in double precision: at 1e6 rad/s
+#: (omega^2 = 1e12) only 4 of the rigid dynamics' 16 digits survive.
+MAX_MODE_FREQUENCY = 1e6
+#: Largest fuzzy design grid (grid_theta_dot * grid_alpha points). The fuzzy
+#: stage needs about 7 kB and 0.2 ms per point (measured: 1.6 GB and 45 s for
+#: 201 x 1001), so the limit is about 3.5 GB and 2 minutes.
+MAX_GRID_POINTS = 5e5
+#: Largest sweep (n_alpha * integration steps per run). The sweep costs about
+#: 5 us per alpha value and step for all its controllers together (measured:
+#: 36 values of 2000 steps in 0.37 s); the default is 201 * 2e4 = 4e6 steps,
+#: the limit about 10 minutes.
+MAX_SWEEP_STEPS = 1e8
+#: Largest tip-to-link mass ratio m / (rho L). The exact characteristic
+#: equations that check the FE model (verify/beam_exact.py) hold the ratio
+#: beside O(1) terms: at 3e5 they still agree with the FE model to its own
+#: 7e-5, at 1e6 the pinned one skips modes 3-5 (measured); 1e5 keeps a margin.
+#: A tip 1e5 times heavier than its link is a massless spring anyway.
+MAX_MASS_RATIO = 1e5
 
 # --------------------------------------------------------------------------- checks
 def _finite(name: str, value: Any) -> float:
@@ -84,6 +106,16 @@ def check_range(
         u = f" {unit}" if unit else ""
         raise ConfigError(f"{name} must be in {lb}{lo:g}, {hi:g}{rb}{u}, got {value!r}")
     return v
+
+
+def check_sequence(name: str, value: Any, what: str) -> tuple:
+    """Return ``value`` as a tuple if it is a list or tuple, else raise :class:`ConfigError`.
+
+    ``what`` describes the expected value for the message (``"a list of 7 integers"``).
+    """
+    if isinstance(value, (list, tuple)):
+        return tuple(value)
+    raise ConfigError(f"{name} must be {what}, got {value!r}")
 
 
 def check_int(name: str, value: Any, lo: int, hi: int | None = None) -> int:
@@ -137,11 +169,43 @@ class PlantParams:
 
     def __post_init__(self) -> None:
         check_range("plant.I_h", self.I_h, 0, lo_open=True, unit="kg m^2")
-        check_range("plant.EI", self.EI, 0, lo_open=True, unit="N m^2")
-        check_range("plant.rho", self.rho, 0, lo_open=True, unit="kg/m")
-        check_range("plant.m", self.m, 0, unit="kg")
-        check_range("plant.L", self.L, 0, lo_open=True, unit="m")
+        EI = check_range("plant.EI", self.EI, 0, lo_open=True, unit="N m^2")
+        rho = check_range("plant.rho", self.rho, 0, lo_open=True, unit="kg/m")
+        m = check_range("plant.m", self.m, 0, unit="kg")
+        # 1 km: far beyond any manipulator link (the Shuttle arm is 15 m), and
+        # rho L^3, L^4 stay far from overflow
+        L = check_range("plant.L", self.L, 0, 1e3, lo_open=True, unit="m")
         check_range("plant.zeta", self.zeta, 0, 1, hi_open=True)
+        mu = m / (rho * L)
+        if not mu <= MAX_MASS_RATIO:
+            raise ConfigError(
+                f"plant.m / (plant.rho * plant.L) = {mu:.3g} (tip mass over link mass) must be <= "
+                f"{MAX_MASS_RATIO:.0e}: beyond it the beam's characteristic equations lose their roots "
+                f"in double precision (plant.m = {self.m!r} kg, plant.rho = {self.rho!r} kg/m, "
+                f"plant.L = {self.L!r} m)"
+            )
+        # the first clamped mode lies at 3.516 times this scale without tip mass and
+        # lower with one; the highest kept mode is bounded with n_modes in Study
+        scale = math.sqrt(EI / rho) / L**2
+        if not scale <= MAX_MODE_FREQUENCY:
+            raise ConfigError(
+                f"sqrt(plant.EI / plant.rho) / plant.L^2 = {scale:.3g} rad/s (the link's modal "
+                f"frequency scale) must be <= {MAX_MODE_FREQUENCY:.0e} rad/s: the model holds omega^2 "
+                "beside O(1) rigid-body terms, and above 1e6 rad/s fewer than 4 of their 16 digits survive "
+                f"(plant.EI = {self.EI!r} N m^2, plant.rho = {self.rho!r} kg/m, plant.L = {self.L!r} m)"
+            )
+
+    def mode_frequency_estimate(self, k: int) -> float:
+        """Natural frequency of clamped flexible mode ``k`` >= 1 without tip mass [rad/s].
+
+        ``x_k^2 sqrt(EI / (rho L^4))`` with ``x_k`` the k-th root of
+        ``1 + cos x cosh x = 0``: 1.8751, 4.6941, 7.8548, then ``(2k - 1) pi / 2``
+        (within 3e-6 relative from k = 4 on). A tip mass lowers every mode, so this is an upper
+        estimate; it serves up-front bounds only (the model is design.plant).
+        """
+        roots = (1.875104068711961, 4.694091132974175, 7.854757438237613)
+        x = roots[k - 1] if k <= len(roots) else (2 * k - 1) * math.pi / 2
+        return x**2 * math.sqrt(self.EI / self.rho) / self.L**2
 
     @property
     def J_rigid(self) -> float:
@@ -264,7 +328,8 @@ class FuzzyParams:
         check_range("fuzzy.d_max", self.d_max, dlo)
         n_out = check_int("fuzzy.n_out", self.n_out, 1, 101)
         check_range("fuzzy.output_variance", self.output_variance, 0, lo_open=True)
-        rules = tuple(self.rules)
+        rules = check_sequence("fuzzy.rules", self.rules,
+                               f"a list of {n} output-set indices in [0, {n_out - 1}], one per input set")
         if len(rules) != n:
             raise ConfigError(
                 f"fuzzy.rules must have one entry per input set (n_sets = {n}), got {len(rules)}"
@@ -272,9 +337,17 @@ class FuzzyParams:
         for i, r in enumerate(rules):
             check_int(f"fuzzy.rules[{i}]", r, 0, n_out - 1)
         object.__setattr__(self, "rules", tuple(int(r) for r in rules))
-        check_int("fuzzy.grid_theta_dot", self.grid_theta_dot, 2, 100001)
-        check_int("fuzzy.grid_alpha", self.grid_alpha, 2, 100001)
-        bounds = tuple(self.sigma_bounds)
+        g_td = check_int("fuzzy.grid_theta_dot", self.grid_theta_dot, 2, 100001)
+        g_a = check_int("fuzzy.grid_alpha", self.grid_alpha, 2, 100001)
+        if g_td * g_a > MAX_GRID_POINTS:
+            # a memory estimate before anything is allocated
+            raise ConfigError(
+                f"fuzzy.grid_theta_dot * fuzzy.grid_alpha = {g_td} * {g_a} = {g_td * g_a:.3g} grid points; "
+                f"allowed at most {MAX_GRID_POINTS:.0e}: the fuzzy stage needs about 7 kB per point "
+                f"({g_td * g_a * 7e3 / 2**30:.3g} GiB here)"
+            )
+        bounds = check_sequence("fuzzy.sigma_bounds", self.sigma_bounds,
+                                "a list [lo, hi] of standard deviations with 0 < lo < hi [rad/s]")
         if len(bounds) != 2:
             raise ConfigError(f"fuzzy.sigma_bounds must be (lo, hi), got {self.sigma_bounds!r}")
         s_lo = check_range("fuzzy.sigma_bounds[0]", bounds[0], 0, lo_open=True, unit="rad/s")
@@ -355,7 +428,10 @@ class ControllerParams:
     K_multiplies: str = "e"
 
     def __post_init__(self) -> None:
-        check_range("controller.lam", self.lam, 0, lo_open=True, unit="1/s")
+        # S = e_dot + lam e puts a closed-loop pole at -lam: faster than 1e6 1/s is
+        # beyond every sample rate allowed here (<= 1e6 Hz), and lam^2 would swamp
+        # every other term of the linearised loop
+        check_range("controller.lam", self.lam, 0, 1e6, lo_open=True, unit="1/s")
         check_range("controller.k", self.k, 0)
         check_range("controller.boundary_layer", self.boundary_layer, 0, lo_open=True)
         check_range("controller.K_hinf", self.K_hinf)
@@ -422,6 +498,21 @@ class SimulationParams:
                 f"simulation.horizon_s * simulation.sample_rate_hz = {n:.3g} samples per run; "
                 f"allowed at most {MAX_SAMPLES:.0e} (lower the rate or the horizon)"
             )
+        steps = self.steps_per_run
+        if steps > MAX_STEPS:
+            # the integrator takes ceil(h / max_step_s) sub-steps per sample: bound the time up front
+            raise ConfigError(
+                f"simulation.max_step_s = {self.max_step_s!r} s gives {steps:.3g} integration steps per "
+                f"run (horizon_s {self.horizon_s!r} s at sample_rate_hz {self.sample_rate_hz!r} Hz); "
+                f"allowed at most {MAX_STEPS:.0e}: max_step_s must be >= "
+                f"{self.horizon_s / MAX_STEPS:.3g} s"
+            )
+
+    @property
+    def steps_per_run(self) -> float:
+        """Integration steps of one run: samples times ``ceil(h / max_step_s)`` sub-steps."""
+        h = 1.0 / self.sample_rate_hz
+        return self.horizon_s * self.sample_rate_hz * max(1.0, math.ceil(h / self.max_step_s - 1e-9))
 
 
 @dataclass(frozen=True)
@@ -489,6 +580,26 @@ class Study:
                 f"sweep alpha range [{s.alpha_min:g}, {s.alpha_max:g}] must lie inside "
                 f"disturbance alpha range [{d.alpha_min:g}, {d.alpha_max:g}]"
             )
+        steps = self.sweep.n_alpha * self.simulation.steps_per_run
+        if steps > MAX_SWEEP_STEPS:
+            # a run-time estimate before the loop starts
+            raise ConfigError(
+                f"sweep.n_alpha * integration steps per run = {self.sweep.n_alpha} * "
+                f"{self.simulation.steps_per_run:.3g} = {steps:.3g}; allowed at most {MAX_SWEEP_STEPS:.0e} "
+                f"(about 5 us per alpha value and step: this sweep would take about "
+                f"{steps * 5e-6 / 3600:.2g} h); lower sweep.n_alpha to at most "
+                f"{int(MAX_SWEEP_STEPS // self.simulation.steps_per_run)}"
+            )
+        n = self.discretisation.n_modes
+        if n > 0:
+            w = self.plant.mode_frequency_estimate(n)
+            if not w <= MAX_MODE_FREQUENCY:
+                raise ConfigError(
+                    f"flexible mode {n} (discretisation.n_modes = {n}) lies near {w:.3g} rad/s "
+                    f"(clamped, no tip mass); allowed at most {MAX_MODE_FREQUENCY:.0e} "
+                    "rad/s, above which fewer than 4 digits of the rigid dynamics survive beside omega^2: "
+                    "keep fewer modes or a softer link"
+                )
 
     def section(self, name: str) -> Any:
         """Return the section called ``name`` (``"plant"``, ``"fuzzy"``, ...)."""
@@ -568,9 +679,16 @@ def load_config(path: str | Path) -> Study:
     """
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8")
+        data = p.read_bytes()
     except OSError as exc:
         raise ConfigError(f"cannot read config {str(p)!r}: {exc.strerror}") from exc
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(
+            f"config {p.name!r} is not UTF-8 text (TOML must be): found byte 0x{data[exc.start]:02x} "
+            f"at offset {exc.start}"
+        ) from exc
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

@@ -57,7 +57,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from design.expint import Etdrk4
-from design.params import SimulationParams
+from design.params import MAX_STEPS, SimulationParams
 from design.plant import FlexibleLink
 from design.sensor import band_limited_white_noise, derivative_filter_coefficients, noise_index
 
@@ -582,6 +582,12 @@ def _simulate(
                                     else (0.0, 0.0)))
 
     # ---- integrator and forcing
+    # SimulationParams refuses such a config already; this keeps a hand-built one from a
+    # loop of ~h / max_step_s sub-steps per sample that would never end
+    n_sub_f = max(1.0, h / sim.max_step_s)
+    if n_steps * n_sub_f > MAX_STEPS:
+        raise ValueError(f"simulation.max_step_s = {sim.max_step_s!r} s needs {n_sub_f:.3g} sub-steps per "
+                         f"sample, {n_steps * n_sub_f:.3g} in all; allowed at most {MAX_STEPS:.0e}")
     n_sub = max(1, math.ceil(h / sim.max_step_s - 1e-9))
     integ = closed_loop_integrator(model, h / n_sub, _output_rows(model, sim))
     P = integ.P

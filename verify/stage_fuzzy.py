@@ -25,6 +25,7 @@ A solver failure is a row with its status, never an exception.
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 
 import matplotlib
@@ -159,7 +160,9 @@ def optimisation_table(variants: list[dict], fuzzy: FuzzyParams,
             "cross_check_method": "lstsq" if r.kind == "mse" else "linprog_highs",
             "cross_check_value": r.cross_check, "cross_check_status": r.cross_check_status,
             "objective_minus_cross_check": r.objective - r.cross_check,
-            "lower_bound": lb, "objective_over_lower_bound": r.objective / lb,
+            # b = 0 makes d a function of theta_dot alone: the bound is 0 and the
+            # ratio undefined (an empty cell), not a division by zero
+            "lower_bound": lb, "objective_over_lower_bound": r.objective / lb if lb > 0 else math.nan,
         })
     return pd.DataFrame(rows)
 

@@ -20,7 +20,7 @@ BAD = [
     (PlantParams, {"I_h": 0.0}, r"plant\.I_h must be in \(0, inf\] kg m\^2, got 0.0"),
     (PlantParams, {"I_h": -1.0}, r"plant\.I_h"),
     (PlantParams, {"EI": -2.0}, r"plant\.EI must be in \(0, inf\]"),
-    (PlantParams, {"L": 0.0}, r"plant\.L must be in \(0, inf\] m"),
+    (PlantParams, {"L": 0.0}, r"plant\.L must be in \(0, 1000\] m"),
     (PlantParams, {"rho": 0.0}, r"plant\.rho must be in \(0, inf\] kg/m"),
     (PlantParams, {"m": -0.1}, r"plant\.m must be in \[0, inf\]"),
     (PlantParams, {"EI": math.nan}, r"plant\.EI must be finite, got nan"),
