@@ -55,6 +55,10 @@ MAX_GRID_POINTS = 5e5
 #: 36 values of 2000 steps in 0.37 s); the default is 201 * 2e4 = 4e6 steps,
 #: the limit about 10 minutes.
 MAX_SWEEP_STEPS = 1e8
+#: Most flexible modes kept. Every mode adds two states to each LMI of the
+#: certificates stage, whose time grows about like N^4 (measured on this
+#: machine: 17 s at 4 modes, 40 s at 8, 570 s at 16).
+MAX_MODES = 12
 #: Largest tip-to-link mass ratio m / (rho L). The exact characteristic
 #: equations that check the FE model (verify/beam_exact.py) hold the ratio
 #: beside O(1) terms: at 3e5 they still agree with the FE model to its own
@@ -266,7 +270,13 @@ class DiscretisationParams:
 
     def __post_init__(self) -> None:
         n = check_int("discretisation.n_elements", self.n_elements, 1, 2000)
-        check_int("discretisation.n_modes", self.n_modes, 0, 2 * n)
+        k = check_int("discretisation.n_modes", self.n_modes, 0, 2 * n)
+        if k > MAX_MODES:
+            raise ConfigError(
+                f"discretisation.n_modes must be an integer in [0, {MAX_MODES}], got {self.n_modes!r}: "
+                "the certificates' LMIs grow with every mode, their time about like n_modes^4 "
+                "(measured: 17 s at 4 modes, 40 s at 8, 570 s at 16)"
+            )
 
 
 @dataclass(frozen=True)

@@ -56,8 +56,11 @@ BAD_CONFIG = [
     ({"sweep": {"n_alpha": 100000}},
      r"sweep\.n_alpha \* integration steps per run = 100000 \* 2e\+04 = 2e\+09; allowed at most 1e\+08 .* "
      r"about 2\.8 h\); lower sweep\.n_alpha to at most 5000"),
-    ({"discretisation": {"n_modes": 16}, "plant": {"EI": 2e5}},   # 316x the paper's frequencies
-     r"flexible mode 16 \(discretisation\.n_modes = 16\) lies near 2\.37e\+06 rad/s .* allowed at most 1e\+06"),
+    ({"discretisation": {"n_modes": 16}},
+     r"discretisation\.n_modes must be an integer in \[0, 12\], got 16: the certificates' LMIs grow .* "
+     r"570 s at 16\)"),
+    ({"discretisation": {"n_modes": 12}, "plant": {"EI": 2e6}},   # 1000x the paper's frequencies
+     r"flexible mode 12 \(discretisation\.n_modes = 12\) lies near 4\.13e\+06 rad/s .* allowed at most 1e\+06"),
 ]
 
 
