@@ -582,17 +582,26 @@ class CertificateParams:
         + nu w^2 [rad/s per N m]. The strict KYP LMI needs nu > 0 when the
         closed loop has no feedthrough; 1e-3 keeps the implied L2 gain within
         0.1 % of the pure output-strict-passivity value 1 / rho for rho < 1.
+    truncation_max_modes : int
+        The truncation study (stage ``truncation``) keeps from
+        ``discretisation.n_modes`` up to this many flexible modes.
+    proposition_modes : int
+        Flexible modes kept for the growth-rate-by-mode computation of Proposition 1.
     """
 
     eps: float = 1e-6
     theta_dot_region: float = 1.0
     qsr_nu: float = 1e-3
+    truncation_max_modes: int = 12
+    proposition_modes: int = 20
 
     def __post_init__(self) -> None:
         check_range("certificates.eps", self.eps, 0, 1, lo_open=True)
         check_range("certificates.theta_dot_region", self.theta_dot_region, 0, 100, lo_open=True,
                     unit="rad/s")
         check_range("certificates.qsr_nu", self.qsr_nu, 0, 1, lo_open=True)
+        check_int("certificates.truncation_max_modes", self.truncation_max_modes, 1, 24)
+        check_int("certificates.proposition_modes", self.proposition_modes, 2, 40)
 
 
 @dataclass(frozen=True)

@@ -99,7 +99,7 @@ STAGES: dict[str, StageSpec] = {
                   doc="LMI certificates with exact re-check, eq. 30 gain bound, eq. 26 counter-example"),
         StageSpec("truncation", "verify.stage_truncation:run",
                   ("plant", "disturbance", "discretisation", "fuzzy", "weighting", "controller",
-                   "simulation"),
+                   "simulation", "certificates"),
                   doc="omitted modes: spectral abscissa vs kept modes, residual bound, Proposition 1"),
         StageSpec("sweep", "verify.sweep:run",
                   ("plant", "disturbance", "discretisation", "fuzzy", "weighting", "controller",

@@ -215,7 +215,7 @@ def _lyapunov(Tt: np.ndarray, rho: float) -> tuple[np.ndarray, float, float]:
 
 
 def cover(family: Family, alpha_lo: float, alpha_hi: float, h: float, *, decay_rate: float = 0.0,
-          exact: bool = True, max_cells: int = 5000, r_start: float | None = None
+          exact: bool = True, max_cells: int = 600, r_start: float | None = None
           ) -> SampledCertificate:
     """Certify ``rho(T(alpha)) < exp(-decay_rate h)`` for every alpha in the interval.
 

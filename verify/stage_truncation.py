@@ -6,11 +6,12 @@ tables/truncation.csv
     :data:`verify.truncation.TRUNCATION_COLUMNS`: for every registered controller on
     its reading's plant (and the corrected controllers also on the undamped link), the
     worst continuous-time spectral abscissa over alpha and the unstable alpha range,
-    and the same for the sampled loop, as the kept modes grow from 4 to 12 (mesh
-    refined so that the highest kept mode is converged to 1e-6).
+    and the same for the sampled loop, as the kept modes grow from ``discretisation.n_modes``
+    to ``certificates.truncation_max_modes`` (mesh refined so that the highest kept mode
+    is converged to 1e-6).
 tables/mode_growth.csv
     Proposition 1: the growth rate of every flexible mode of the recommended
-    design's loop at alpha = alpha_min with 20 kept modes, computed (eigenvalues) and
+    design's loop at alpha = alpha_min with ``certificates.proposition_modes`` kept modes, computed (eigenvalues) and
     predicted (first-order perturbation), undamped and under the damping assumption.
 tables/residual.csv
     The residual bound of :func:`verify.truncation.residual_bound` for N = 4..12.
@@ -34,22 +35,23 @@ from design.readings import damping_label, reading_plant  # noqa: E402
 from verify.pipeline import StageContext  # noqa: E402
 from verify.truncation import growth_by_mode, residual_bound, truncation_table  # noqa: E402
 
-__all__ = ["MODES", "GROWTH_MODES", "run"]
+__all__ = ["modes", "run"]
 
-#: Kept mode counts of the truncation study.
-MODES = tuple(range(4, 13))
-#: Kept modes of the Proposition 1 computation.
-GROWTH_MODES = 20
+
+def modes(study: Study) -> tuple[int, ...]:
+    """Kept mode counts of the truncation study: the study's N up to the configured maximum."""
+    lo = max(study.discretisation.n_modes, 1)
+    return tuple(range(lo, max(lo, study.certificates.truncation_max_modes) + 1))
 
 
 def truncation_rows(study: Study, *, progress: bool = False) -> pd.DataFrame:
     """tables/truncation.csv (module docstring)."""
     ctrls = {lab: registry.build(study, lab) for lab in registry.REGISTRY}
     plants = {r: reading_plant(study, r) for r in ("paper", "corrected")}
-    df = truncation_table(study, ctrls, plants, MODES, progress=progress)
+    df = truncation_table(study, ctrls, plants, modes(study), progress=progress)
     if study.plant.zeta > 0:
         corr = {lab: c for lab, c in ctrls.items() if lab.startswith("corrected/")}
-        undamped = truncation_table(study, corr, {"corrected": study.plant.undamped()}, MODES,
+        undamped = truncation_table(study, corr, {"corrected": study.plant.undamped()}, modes(study),
                                     progress=progress)
         df = pd.concat([df, undamped], ignore_index=True)
     return df.sort_values(["reading", "controller", "damping", "n_modes"], kind="stable"
@@ -64,7 +66,7 @@ def growth_rows(study: Study) -> pd.DataFrame:
     parts = []
     plants = [study.plant.undamped()] + ([study.plant] if study.plant.zeta > 0 else [])
     for plant in plants:
-        df = growth_by_mode(study, ctrl, plant, a, GROWTH_MODES)
+        df = growth_by_mode(study, ctrl, plant, a, study.certificates.proposition_modes)
         df.insert(0, "damping", damping_label(plant))
         df.insert(0, "alpha", a)
         df.insert(0, "controller", label)
@@ -76,7 +78,7 @@ def residual_rows(study: Study) -> pd.DataFrame:
     """tables/residual.csv: the proven residual index and its estimate for each N."""
     plant = reading_plant(study, registry.spec(registry.RECOMMENDED).reading)
     rows = []
-    for N in MODES:
+    for N in modes(study):
         rb = residual_bound(plant, N)
         rows.append({"n_modes": N, "damping": rb.damping, "omega_next_lower_rad_s": rb.omega_next,
                      "zeta_next": rb.zeta_next, "participation_sum_bound": rb.participation_sum,

@@ -102,7 +102,7 @@ def test_highest_mode_bound_is_tight_and_the_accepted_extreme_builds():
     with pytest.raises(ConfigError, match="flexible mode 4"):
         study_from_dict({"plant": {"EI": EI_at * (1 + 1e-6)}})
     m = build_model(ok.plant, ok.disturbance, ok.discretisation)
-    assert np.all(np.isfinite(m.omega_clamped)) and m.omega_clamped[-1] < MAX_MODE_FREQUENCY
+    assert np.all(np.isfinite(m.omega_modes)) and m.omega_modes[-1] < MAX_MODE_FREQUENCY
 
 
 def test_mass_ratio_bound_is_tight_and_the_references_still_agree_at_it():
