@@ -321,7 +321,7 @@ def _surface(thm: np.ndarray, tdm: np.ndarray, ref: Any, lam: float
     return e, ed, S
 
 
-def make_controller(study: Study, reading: str, kind: str, **overrides: Any) -> Controller:
+def make_controller(study: Study, reading: str | Reading, kind: str, **overrides: Any) -> Controller:
     """Build the controller ``kind`` of the named ``reading`` for ``study``.
 
     Parameters
@@ -329,7 +329,9 @@ def make_controller(study: Study, reading: str, kind: str, **overrides: Any) -> 
     study : Study
         Uses plant (J_hat), disturbance (alpha interval, eq. 17), fuzzy,
         weighting, controller and simulation (sample rate, derivative filter).
-    reading : {"paper", "corrected"}
+    reading : {"paper", "corrected"} or Reading
+        A named reading, or a :class:`~design.readings.Reading` (e.g. a modified copy
+        of one, as the optimised design of :mod:`design.tune` uses).
     kind : {"smc", "hinf", "hybrid"}
     **overrides
         Fields of :class:`~design.params.ControllerParams` (e.g. ``K_hinf=2.0``,
@@ -351,11 +353,14 @@ def make_controller(study: Study, reading: str, kind: str, **overrides: Any) -> 
     """
     if not isinstance(study, Study):
         raise TypeError(f"study must be a Study, got {type(study).__name__}")
-    if reading not in READINGS:
+    if isinstance(reading, Reading):
+        rd = reading
+    elif reading in READINGS:
+        rd = READINGS[reading]
+    else:
         raise ValueError(f"unknown reading {reading!r}; known: {', '.join(map(repr, READINGS))}")
     if kind not in KINDS:
         raise ValueError(f"unknown controller kind {kind!r}; known: {', '.join(map(repr, KINDS))}")
-    rd = READINGS[reading]
     ctrl_over, read_over = _split_overrides(rd, overrides)
     if read_over:
         rd = replace(rd, **read_over)
@@ -553,7 +558,7 @@ RESIDUAL_OUTPUT = "y_r"
 
 
 def closed_loop_linear(model: FlexibleLink, controller: Controller, alpha: float, *,
-                       residual_port: bool = False) -> control.StateSpace:
+                       residual_port: bool = False, noise_input: bool = False) -> control.StateSpace:
     """Continuous-time closed loop linearised about theta = theta_d = 0, theta_dot = 0.
 
     Plant ``model.linearise(alpha)`` (eq. 18), the derivative filter
@@ -579,6 +584,12 @@ def closed_loop_linear(model: FlexibleLink, controller: Controller, alpha: float
         minus the total hub torque that drives the omitted modes. The omitted
         modes close the port as ``v = R(s) (-y_r)`` with R the residual's hub
         mobility.
+    noise_input : bool
+        Add an input ``n`` [rad]: noise added to the measured angle (and so to what
+        the derivative filter differentiates; with tau_f > 0 a filter state for the
+        noise path is appended, since s/(tau_f s + 1) n = (n - n/(tau_f s + 1)) / tau_f).
+        Refused with tau_f = 0 unless the controller ignores theta_dot_m (the ideal
+        derivative of noise is not a proper system).
 
     Returns
     -------
@@ -589,13 +600,18 @@ def closed_loop_linear(model: FlexibleLink, controller: Controller, alpha: float
         deflection [m]) (and ``y_r``). The matrices are affine in alpha (see
         :func:`closed_loop_affine`); with the residual port B, C, D are too.
     """
-    A, B, C, D = _closed_loop_matrices(model, controller, alpha, residual_port=residual_port)
+    A, B, C, D = _closed_loop_matrices(model, controller, alpha, residual_port=residual_port,
+                                       noise_input=noise_input)
     n_p = model.n_states
     names = [f"x{i}" for i in range(n_p)]
     if controller.derivative_tau > 0:
         names.append("theta_dot_m")
     names += [f"ctrl{i}" for i in range(controller.linear.n_states)]
+    if noise_input and controller.derivative_tau > 0:
+        names.append("noise_lowpass")
     inputs = ["w", "v"] if residual_port else ["w"]
+    if noise_input:
+        inputs.append("n")
     outputs = list(CL_OUTPUTS) + ([RESIDUAL_OUTPUT] if residual_port else [])
     return control.ss(A, B, C, D, inputs=inputs, outputs=outputs, states=names,
                       name=f"cl_{controller.name}")
@@ -611,7 +627,7 @@ def closed_loop_affine(model: FlexibleLink, controller: Controller) -> tuple[np.
 
 
 def _closed_loop_matrices(model: FlexibleLink, controller: Controller, alpha: float, *,
-                          residual_port: bool = False
+                          residual_port: bool = False, noise_input: bool = False
                           ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     alpha = model.disturbance.check_alpha(alpha)
     lin = controller.linear
@@ -668,4 +684,53 @@ def _closed_loop_matrices(model: FlexibleLink, controller: Controller, alpha: fl
         C[5, :n_p] -= k_lin * Cp[1]
         D[5, 0] = -1.0
         D[5, 1] = -(T_v + k_lin)
+    if noise_input:
+        A, B, C, D = _add_noise_input(A, B, C, D, lin, G, n_p, nf, nk, tau_f)
     return A, B, C, D
+
+
+def _add_noise_input(A, B, C, D, lin: LinearController, G: np.ndarray, n_p: int, nf: int, nk: int,
+                     tau_f: float):
+    """Append the measured-angle noise input n (and its filter state when tau_f > 0)."""
+    # y = [theta_m, theta_dot_m] gains: theta_m += n; theta_dot_m += (n - xi) / tau_f
+    if nf == 0 and np.any(lin.Dk[0, 1]) or (nf == 0 and nk and np.any(lin.Bk[:, 1])):
+        raise ValueError("noise on theta with tau_f = 0: the controller differentiates it ideally "
+                         "(not a proper system); use a derivative filter or a rate observer")
+    n = A.shape[0]
+    extra = nf  # the noise low-pass xi, only with a filter
+    A2 = np.zeros((n + extra, n + extra))
+    A2[:n, :n] = A
+    B2 = np.zeros((n + extra, B.shape[1] + 1))
+    B2[:n, :B.shape[1]] = B
+    C2 = np.zeros((C.shape[0], n + extra))
+    C2[:, :n] = C
+    D2 = np.zeros((D.shape[0], D.shape[1] + 1))
+    D2[:, :D.shape[1]] = D
+    j = B.shape[1]
+    # rows of y over the new input and the new state
+    y_n = np.array([1.0, 1.0 / tau_f if nf else 0.0])
+    y_xi = np.array([0.0, -1.0 / tau_f if nf else 0.0])
+    if nf:
+        A2[n, n] = -1.0 / tau_f
+        B2[n, j] = 1.0 / tau_f
+    tau_n = float(lin.Dk[0] @ y_n)
+    tau_xi = float(lin.Dk[0] @ y_xi)
+    # the theta_dot_m filter state x_f integrates theta_dot only; the noise path is separate,
+    # so the controller sees x_f + (n - xi) / tau_f
+    B2[:n_p, j] += G * tau_n
+    if nf:
+        A2[:n_p, n] += G * tau_xi
+    if nk:
+        c0 = n_p + nf
+        B2[c0:c0 + nk, j] += lin.Bk @ y_n
+        if nf:
+            A2[c0:c0 + nk, n] += lin.Bk @ y_xi
+    # outputs: tau (row 1) sees it too
+    D2[1, j] += tau_n
+    if nf:
+        C2[1, n] += tau_xi
+    if C.shape[0] > len(CL_OUTPUTS):  # y_r = -(tau + ...)
+        D2[5, j] -= tau_n
+        if nf:
+            C2[5, n] -= tau_xi
+    return A2, B2, C2, D2

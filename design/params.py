@@ -27,6 +27,7 @@ __all__ = [
     "SimulationParams",
     "SweepParams",
     "CertificateParams",
+    "DesignParams",
     "Study",
     "load_config",
     "study_from_dict",
@@ -604,6 +605,134 @@ class CertificateParams:
         check_int("certificates.proposition_modes", self.proposition_modes, 2, 40)
 
 
+_DESIGN_VARIABLES = ("lam", "gain", "observer_bandwidth", "hinf_scale")
+_DESIGN_UNITS = {"lam": "1/s", "gain": "N m s/rad", "observer_bandwidth": "rad/s", "hinf_scale": "-"}
+
+
+_DESIGN_DEFAULTS = {
+    "bounds": {"lam": (0.2, 50.0), "gain": (0.05, 200.0), "observer_bandwidth": (0.5, 200.0),
+               "hinf_scale": (0.01, 10.0)},
+    "start": {"lam": 3.0, "gain": 10.0, "observer_bandwidth": 10.0, "hinf_scale": 0.1},
+}
+
+
+def _pairs(name: str, value: Any, *, pair: bool) -> tuple:
+    """A TOML table {var: x} or {var: [lo, hi]} as a sorted tuple (hashable, canonical).
+
+    Variables the table does not name keep their defaults.
+    """
+    if isinstance(value, tuple) and all(isinstance(v, tuple) for v in value):
+        items = {v[0]: (tuple(v[1:]) if pair else v[1]) for v in value}
+    elif isinstance(value, dict):
+        items = dict(value)
+    else:
+        raise ConfigError(f"{name} must be a table of design variables, got {value!r}")
+    unknown = sorted(set(items) - set(_DESIGN_VARIABLES))
+    if unknown:
+        raise ConfigError(f"unknown design variable(s) {unknown} in {name}; known: "
+                          f"{', '.join(_DESIGN_VARIABLES)}")
+    items = {**_DESIGN_DEFAULTS[name.split(".")[-1]], **items}
+    out = []
+    for k in _DESIGN_VARIABLES:
+        v = items[k]
+        if pair:
+            v = tuple(v) if isinstance(v, (list, tuple)) else v
+            if not (isinstance(v, tuple) and len(v) == 2):
+                raise ConfigError(f"{name}.{k} must be [lo, hi], got {items[k]!r}")
+            lo_ = check_range(f"{name}.{k}[0]", v[0], 0, lo_open=True, unit=_DESIGN_UNITS[k])
+            hi_ = check_range(f"{name}.{k}[1]", v[1], lo_, lo_open=True, unit=_DESIGN_UNITS[k])
+            out.append((k, lo_, hi_))
+        else:
+            out.append((k, check_range(f"{name}.{k}", v, 0, lo_open=True, unit=_DESIGN_UNITS[k])))
+    return tuple(out)
+
+
+@dataclass(frozen=True)
+class DesignParams:
+    """The optimisation-based design (:mod:`design.tune`).
+
+    Attributes
+    ----------
+    n_alpha : int
+        alpha values of the objective (evenly spaced, ends included).
+    n_alpha_constraint : int
+        alpha values at which every closed-loop pole must satisfy the decay margin.
+    weight_sine, weight_square : float
+        Weights of the two references' mean-square errors in the objective.
+    noise_readings : tuple of str
+        Readings of "a white noise applied to the manipulator system" the objective
+        averages over: ``"theta"`` (measured angle) and/or ``"torque"`` (hub torque).
+    torque_rms_max : float
+        Bound on the rms torque the noise causes, under each reading [N m].
+    decay_margin : float
+        Every closed-loop pole has Re <= -decay_margin [1/s] (continuous time, kept modes).
+    bounds : table
+        ``variable = [lo, hi]`` for lam [1/s], gain [N m s/rad], observer_bandwidth
+        [rad/s], hinf_scale [-].
+    start : table
+        ``variable = value``: the starting point (must be stabilising).
+    max_iter : int
+        IPOPT iterations.
+    tol : float
+        IPOPT tolerance.
+    check_seeds : int
+        Fresh noise seeds per alpha of the simulation re-check.
+    check_alphas : int
+        alpha values of the re-check.
+    """
+
+    n_alpha: int = 5
+    n_alpha_constraint: int = 11
+    weight_sine: float = 1.0
+    weight_square: float = 1.0
+    noise_readings: tuple[str, ...] = ("theta", "torque")
+    torque_rms_max: float = 2.0
+    decay_margin: float = 0.02
+    bounds: tuple = ()
+    start: tuple = ()
+    max_iter: int = 150
+    tol: float = 1e-6
+    check_seeds: int = 6
+    check_alphas: int = 3
+
+    def __post_init__(self) -> None:
+        check_int("design.n_alpha", self.n_alpha, 2, 201)
+        check_int("design.n_alpha_constraint", self.n_alpha_constraint, 2, 2001)
+        check_range("design.weight_sine", self.weight_sine, 0)
+        check_range("design.weight_square", self.weight_square, 0)
+        if self.weight_sine + self.weight_square <= 0:
+            raise ConfigError("design.weight_sine + design.weight_square must be > 0")
+        nr = tuple(self.noise_readings)
+        if not nr or any(r not in ("theta", "torque") for r in nr) or len(set(nr)) != len(nr):
+            raise ConfigError(f"design.noise_readings must be a non-empty list of distinct 'theta'/"
+                              f"'torque', got {self.noise_readings!r}")
+        object.__setattr__(self, "noise_readings", nr)
+        check_range("design.torque_rms_max", self.torque_rms_max, 0, lo_open=True, unit="N m")
+        check_range("design.decay_margin", self.decay_margin, 0, 100, unit="1/s")
+        b = _pairs("design.bounds", self.bounds, pair=True)
+        st = _pairs("design.start", self.start, pair=False)
+        for (k, lo_, hi_), (_, x) in zip(b, st, strict=True):
+            if not lo_ <= x <= hi_:
+                raise ConfigError(f"design.start.{k} = {x!r} must lie in design.bounds.{k} = "
+                                  f"[{lo_:g}, {hi_:g}] {_DESIGN_UNITS[k]}")
+        object.__setattr__(self, "bounds", b)
+        object.__setattr__(self, "start", st)
+        check_int("design.max_iter", self.max_iter, 1, 10000)
+        check_range("design.tol", self.tol, 0, 1, lo_open=True)
+        check_int("design.check_seeds", self.check_seeds, 1, 1000)
+        check_int("design.check_alphas", self.check_alphas, 1, 201)
+
+    @property
+    def bounds_map(self) -> dict[str, tuple[float, float]]:
+        """variable -> (lo, hi)."""
+        return {k: (lo_, hi_) for k, lo_, hi_ in self.bounds}
+
+    @property
+    def start_map(self) -> dict[str, float]:
+        """variable -> start value."""
+        return dict(self.start)
+
+
 @dataclass(frozen=True)
 class Study:
     """A whole study: one section per stage family; each defaults to the paper."""
@@ -617,6 +746,7 @@ class Study:
     simulation: SimulationParams = field(default_factory=SimulationParams)
     sweep: SweepParams = field(default_factory=SweepParams)
     certificates: CertificateParams = field(default_factory=CertificateParams)
+    design: DesignParams = field(default_factory=DesignParams)
     name: str = "paper"
 
     def __post_init__(self) -> None:
@@ -675,6 +805,7 @@ _SECTIONS: dict[str, type] = {
     "simulation": SimulationParams,
     "sweep": SweepParams,
     "certificates": CertificateParams,
+    "design": DesignParams,
 }
 
 
