@@ -1,0 +1,269 @@
+"""The sampled-data covering certificate (verify/sampled_certificate.py).
+
+References, each independent of the covering:
+
+* a constructed family T(alpha) = r(alpha) R(phi) (R a rotation, so rho(T) = |r| in closed
+  form), with r(alpha) a narrow Gaussian bump between two points of the 201-point grid: its
+  derivative and a curvature bound are written from the closed form of the Gaussian's
+  derivatives (checked against finite differences here too);
+* brute-force eigenvalues of T(alpha) on a fine grid (numpy);
+* finite differences (central, and second differences at two steps that agree) of the
+  simulated loop's one-sample map, against :class:`LoopFamily`'s derivative and curvature bound;
+* exact rational arithmetic (fractions.Fraction) for the covering of [-1, 1] by the cells.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import warnings
+from dataclasses import replace
+from fractions import Fraction
+
+import numpy as np
+import pytest
+
+from design import registry
+from design.params import load_config
+from design.plant import build_model
+from verify import sampled_certificate as sc
+from verify.sampled import sampled_closed_loop
+
+warnings.filterwarnings("ignore", message="Solution may be inaccurate")
+STUDY = load_config("configs/paper.toml")
+LABEL = registry.RECOMMENDED  # "corrected/hybrid"
+
+
+# --------------------------------------------------------------------------- a constructed family
+class BumpFamily:
+    """T(alpha) = r(alpha) R(phi), r = base + amp exp(-((alpha - a0)/w)^2); coordinates S = I.
+
+    rho(T(alpha)) = r(alpha) (R orthogonal). d^2 r / d alpha^2 = amp g(x), x = alpha - a0,
+    g = (4 x^2 / w^4 - 2 / w^2) exp(-x^2 / w^2); with u = x^2 / w^2, |g| <= (4 u + 2) e^-u / w^2,
+    which decreases for u > 1/2 and is at most 4 e^-1/2 / w^2 (closed form). So the sup of
+    |T''| over |alpha - c| <= r is bounded by that function at the cell point nearest a0.
+    """
+
+    def __init__(self, base: float, amp: float, a0: float = 0.005, w: float = 5e-4, phi: float = 0.3):
+        self.base, self.amp, self.a0, self.w = base, amp, a0, w
+        self.R = np.array([[math.cos(phi), -math.sin(phi)], [math.sin(phi), math.cos(phi)]])
+
+    def r(self, a: float) -> float:
+        return self.base + self.amp * math.exp(-(((a - self.a0) / self.w) ** 2))
+
+    def matrix(self, a: float) -> np.ndarray:
+        return self.r(a) * self.R
+
+    def coords(self, a: float, T: np.ndarray) -> np.ndarray:
+        return np.eye(2)
+
+    def derivative(self, a: float) -> np.ndarray:
+        x = a - self.a0
+        return self.amp * (-2 * x / self.w**2) * math.exp(-((x / self.w) ** 2)) * self.R
+
+    def second(self, a: float) -> float:
+        x = a - self.a0
+        return self.amp * (4 * x * x / self.w**4 - 2 / self.w**2) * math.exp(-((x / self.w) ** 2))
+
+    def curvature_bound(self, a: float, S: np.ndarray, r: float) -> float:
+        d = max(abs(a - self.a0) - r, 0.0)
+        u = (d / self.w) ** 2
+        g = (4 * u + 2) * math.exp(-u) if u >= 0.5 else 4 * math.exp(-0.5)
+        return self.amp * g / self.w**2 * (1 + 1e-12)
+
+
+def _window(f: BumpFamily) -> tuple[float, float]:
+    """Where r(alpha) >= 1 (closed form): |alpha - a0| <= w sqrt(ln(amp / (1 - base)))."""
+    half = f.w * math.sqrt(math.log(f.amp / (1.0 - f.base)))
+    return f.a0 - half, f.a0 + half
+
+
+def _exact_cover_gaps(cells, lo: float, hi: float) -> list[tuple[float, float]]:
+    """Gaps of the union of [c - r, c + r] in [lo, hi], in exact rational arithmetic."""
+    iv = sorted((Fraction(c.alpha) - Fraction(c.radius), Fraction(c.alpha) + Fraction(c.radius))
+                for c in cells)
+    gaps, reach = [], Fraction(lo)
+    for a, b in iv:
+        if a > reach:
+            gaps.append((float(reach), float(a)))
+        reach = max(reach, b)
+    if reach < Fraction(hi):
+        gaps.append((float(reach), hi))
+    return gaps
+
+
+def _float_cover_gaps(cells, lo: float, hi: float, tol: float = 1e-14) -> list[tuple[float, float]]:
+    iv = sorted((c.alpha - c.radius, c.alpha + c.radius) for c in cells)
+    gaps, reach = [], lo
+    for a, b in iv:
+        if a > reach + tol:
+            gaps.append((reach, a))
+        reach = max(reach, b)
+    if reach < hi - tol:
+        gaps.append((reach, hi))
+    return gaps
+
+
+def test_the_constructed_family_is_what_it_claims():
+    f = BumpFamily(0.99, 0.03)
+    grid = np.linspace(-1, 1, 201)
+    rho = [float(np.max(np.abs(np.linalg.eigvals(f.matrix(a))))) for a in grid]
+    np.testing.assert_allclose(rho, 0.99, rtol=0, atol=1e-12)  # 0.99 at every grid point
+    lo, hi = _window(f)
+    assert 0.0 < lo < hi < 0.01  # the unstable window lies strictly between grid points 0 and 0.01
+    assert float(np.max(np.abs(np.linalg.eigvals(f.matrix(f.a0))))) == pytest.approx(1.02, abs=1e-12)
+    # derivative against a central difference, curvature bound against second differences
+    for a in (f.a0 - 3e-4, f.a0 + 1e-4, f.a0 + 2e-3):
+        h = 1e-7
+        fd = (f.matrix(a + h) - f.matrix(a - h)) / (2 * h)
+        np.testing.assert_allclose(f.derivative(a), fd, rtol=1e-6, atol=1e-6)
+        r = 2e-4
+        h2 = 1e-6
+        fd2 = max(np.linalg.norm(f.matrix(b + h2) - 2 * f.matrix(b) + f.matrix(b - h2), 2) / h2**2
+                  for b in np.linspace(a - r + h2, a + r - h2, 41))
+        assert fd2 <= f.curvature_bound(a, np.eye(2), r)
+        assert abs(f.second(a)) <= f.curvature_bound(a, np.eye(2), r)
+
+
+def test_cover_refuses_a_family_unstable_only_between_grid_points():
+    f = BumpFamily(0.99, 0.03)
+    lo, hi = _window(f)
+    res = sc.cover(f, -1.0, 1.0, 1e-3)
+    assert not res.holds
+    named = [float(x) for x in re.findall(r"alpha (?:=|in \[)\s*([-+0-9.eE]+)", res.reason)]
+    assert named and abs(named[0] - f.a0) < 0.005, res.reason  # names a cell near the window
+    # soundness: no certified cell reaches into the window where rho(T) >= 1
+    assert all(c.alpha + c.radius < lo for c in res.cells)
+    assert all(c.exact == "pass" for c in res.cells)
+    # and what was certified is gap-free from -1 up to the last cell
+    assert not _float_cover_gaps(res.cells, -1.0, res.cells[-1].alpha + res.cells[-1].radius)
+
+
+def test_cover_accepts_a_stable_bump_with_exact_checks():
+    f = BumpFamily(0.99, 0.005)  # peak 0.995 < 1 (closed form)
+    res = sc.cover(f, -1.0, 1.0, 1e-3)
+    assert res.holds, res.reason
+    assert all(c.exact == "pass" for c in res.cells)
+    assert not _float_cover_gaps(res.cells, -1.0, 1.0)
+    # brute force: every cell's delta bounds ||T(a) - T(c)|| at points of the cell
+    for c in res.cells:
+        for a in np.linspace(c.alpha - c.radius, c.alpha + c.radius, 5):
+            assert np.linalg.norm(f.matrix(a) - f.matrix(c.alpha), 2) <= c.delta
+    assert res.max_spectral_radius <= 0.995 + 1e-12
+    assert res.n_cells > 5  # the bump forces small cells (the count is reported)
+
+
+def test_cover_refuses_when_the_required_decay_rate_is_not_met():
+    f = BumpFamily(0.99, 0.0)
+    h = 1e-3
+    sigma = -math.log(0.99) / h  # rho(T) = 0.99 = exp(-sigma h): the decay-rate boundary
+    assert sc.cover(f, -1.0, 1.0, h, decay_rate=0.9 * sigma).holds
+    res = sc.cover(f, -1.0, 1.0, h, decay_rate=1.01 * sigma)
+    assert not res.holds and "margin" in res.reason
+
+
+# --------------------------------------------------------------------------- the simulated loop
+@pytest.fixture(scope="module")
+def loop():
+    ctrl = registry.build(STUDY, LABEL)
+    model = registry.model_for(STUDY, LABEL)
+    return model, ctrl, sc.LoopFamily(model, ctrl, STUDY.simulation)
+
+
+def test_loop_family_matrix_is_the_sampled_closed_loop(loop):
+    model, ctrl, fam = loop
+    for a in (-1.0, 0.3):
+        np.testing.assert_array_equal(fam.matrix(a), sampled_closed_loop(model, ctrl, a, STUDY.simulation))
+
+
+def test_loop_family_derivative_agrees_with_central_differences(loop):
+    _, _, fam = loop
+    for a in (-0.9, 0.0, 0.7):
+        h = 1e-2  # T is nearly affine in alpha: truncation error h^2 |T'''| / 6 is negligible
+        fd = (fam.matrix(a + h) - fam.matrix(a - h)) / (2 * h)
+        dT = fam.derivative(a)
+        assert np.linalg.norm(dT - fd) <= 1e-7 * np.linalg.norm(dT)
+
+
+def test_loop_family_curvature_bound_bounds_second_differences(loop):
+    _, _, fam = loop
+    r = 0.1
+    for c in (-0.85, 0.0, 0.85):
+        T = fam.matrix(c)
+        S = fam.coords(c, T)
+        Si = np.linalg.inv(S)
+        bound = fam.curvature_bound(c, S, r)
+        worst = 0.0
+        for a in np.linspace(c - r / 2, c + r / 2, 5):
+            d2 = []
+            for h in (0.05, 0.025):  # two steps that agree: the difference is not rounding noise
+                d2.append(np.linalg.norm(Si @ (fam.matrix(a + h) - 2 * fam.matrix(a)
+                                               + fam.matrix(a - h)) @ S, 2) / h**2)
+            assert d2[0] == pytest.approx(d2[1], rel=1e-3)
+            worst = max(worst, d2[1])
+        assert 0 < worst <= bound
+
+
+@pytest.fixture(scope="module")
+def damped_certificate(loop):
+    model, ctrl, _ = loop
+    return sc.certify_sampled_loop(model, ctrl, STUDY.simulation)
+
+
+def test_recommended_design_sampled_certificate_holds_on_the_damped_link(damped_certificate):
+    res = damped_certificate
+    assert res.holds, res.reason
+    assert res.alpha_lo == -1.0 and res.alpha_hi == 1.0
+    assert all(c.exact == "pass" and c.margin > 0 for c in res.cells)
+    assert 0.99 < res.max_spectral_radius < 1.0
+    assert res.n_cells < 600
+
+
+def test_cells_cover_the_interval_without_gaps(damped_certificate):
+    res = damped_certificate
+    assert not _float_cover_gaps(res.cells, -1.0, 1.0)
+    centres = [c.alpha for c in res.cells]
+    assert centres == sorted(centres)
+    assert all(c.radius > 0 for c in res.cells)
+
+
+@pytest.mark.xfail(strict=True, reason="BUG: cell ends are float sums c + r; read as exact intervals "
+                   "[c - r, c + r] the cells leave one-ulp gaps (and the first cell starts above -1)")
+def test_cells_cover_the_interval_in_exact_arithmetic(damped_certificate):
+    res = damped_certificate
+    assert _exact_cover_gaps(res.cells, -1.0, 1.0) == []
+
+
+def test_brute_force_spectral_radius_below_one_where_certified(loop, damped_certificate):
+    model, ctrl, fam = loop
+    # an independent look: eigenvalues of the one-sample map at points between the cell centres
+    pts = np.concatenate([[c.alpha + 0.5 * c.radius for c in damped_certificate.cells[::7]], [-1.0, 1.0]])
+    rho = [float(np.max(np.abs(np.linalg.eigvals(fam.matrix(a))))) for a in pts]
+    assert max(rho) < 1.0
+
+
+def test_recommended_design_sampled_certificate_refuses_the_undamped_link(loop):
+    _, ctrl, _ = loop
+    undamped = build_model(STUDY.plant.undamped(), STUDY.disturbance, STUDY.discretisation)
+    res = sc.certify_sampled_loop(undamped, ctrl, STUDY.simulation)
+    assert not res.holds
+    assert "spectral radius" in res.reason or "no cell" in res.reason
+    # the refusal is justified: the undamped sampled loop is unstable at alpha = -1
+    T = sampled_closed_loop(undamped, ctrl, -1.0, STUDY.simulation)
+    assert float(np.max(np.abs(np.linalg.eigvals(T)))) > 1.0
+
+
+def test_a_sample_rate_below_nyquist_of_the_top_mode_is_refused(loop):
+    model, ctrl, _ = loop
+    sim = replace(STUDY.simulation, sample_rate_hz=100.0)  # pi f_s = 314 rad/s < omega_4 = 331 rad/s
+    assert model.omega_modes[-1] > math.pi * 100.0
+    res = sc.certify_sampled_loop(model, ctrl, sim)
+    assert not res.holds and "Nyquist" in res.reason and res.n_cells == 0
+
+
+def test_bad_cover_arguments():
+    f = BumpFamily(0.5, 0.0)
+    with pytest.raises(ValueError, match="lo <= hi"):
+        sc.cover(f, 1.0, -1.0, 1e-3)
+    with pytest.raises(ValueError, match="decay_rate"):
+        sc.cover(f, -1.0, 1.0, 1e-3, decay_rate=-1.0)
