@@ -605,14 +605,15 @@ class CertificateParams:
         check_int("certificates.proposition_modes", self.proposition_modes, 2, 40)
 
 
-_DESIGN_VARIABLES = ("lam", "gain", "observer_bandwidth", "hinf_scale")
-_DESIGN_UNITS = {"lam": "1/s", "gain": "N m s/rad", "observer_bandwidth": "rad/s", "hinf_scale": "-"}
+_DESIGN_VARIABLES = ("lam", "k_ratio", "gain", "observer_bandwidth", "hinf_scale")
+_DESIGN_UNITS = {"lam": "1/s", "k_ratio": "-", "gain": "N m s/rad", "observer_bandwidth": "rad/s",
+                 "hinf_scale": "-"}
 
 
 _DESIGN_DEFAULTS = {
-    "bounds": {"lam": (0.2, 50.0), "gain": (0.05, 200.0), "observer_bandwidth": (0.5, 200.0),
-               "hinf_scale": (0.01, 10.0)},
-    "start": {"lam": 3.0, "gain": 10.0, "observer_bandwidth": 10.0, "hinf_scale": 0.1},
+    "bounds": {"lam": (0.2, 50.0), "k_ratio": (1.0, 100.0), "gain": (0.05, 1000.0),
+               "observer_bandwidth": (0.5, 200.0), "hinf_scale": (0.01, 30.0)},
+    "start": {"lam": 3.0, "k_ratio": 1.0, "gain": 10.0, "observer_bandwidth": 10.0, "hinf_scale": 0.1},
 }
 
 
@@ -664,34 +665,53 @@ class DesignParams:
         averages over: ``"theta"`` (measured angle) and/or ``"torque"`` (hub torque).
     torque_rms_max : float
         Bound on the rms torque the noise causes, under each reading [N m].
+    torque_peak_max : float
+        Bound on the peak torque of the linear loop's response to a unit reference step
+        (the square pulse's edge) [N m]: an actuator limit.
+    rate_peak_max : float
+        Bound on the peak hub rate of that response [rad/s]: d grows like exp(|theta_dot|)
+        (eq. 4 at alpha = -1), and beyond ~2 rad/s it outgrows the torque budget.
+    rate_rms_max : float
+        Bound on the rms hub rate the noise causes [rad/s]: the same exponential turns
+        rate noise into a disturbance that grows like exp(3 sigma) in its tails.
     decay_margin : float
         Every closed-loop pole has Re <= -decay_margin [1/s] (continuous time, kept modes).
     bounds : table
-        ``variable = [lo, hi]`` for lam [1/s], gain [N m s/rad], observer_bandwidth
-        [rad/s], hinf_scale [-].
+        ``variable = [lo, hi]`` for lam [1/s], k_ratio [-] (k over eq. 17's minimum; lo >= 1
+        keeps eq. 17), gain [N m s/rad], observer_bandwidth [rad/s], hinf_scale [-].
     start : table
         ``variable = value``: the starting point (must be stabilising).
     max_iter : int
         IPOPT iterations.
     tol : float
         IPOPT tolerance.
+    sobol_points : int
+        Points of the scrambled Sobol sample (fixed seed) of the log-scaled box from which
+        the extra starts are drawn.
+    extra_starts : int
+        IPOPT runs besides the one from ``start``: from the best stable Sobol points.
     check_seeds : int
         Fresh noise seeds per alpha of the simulation re-check.
     check_alphas : int
         alpha values of the re-check.
     """
 
-    n_alpha: int = 5
-    n_alpha_constraint: int = 11
+    n_alpha: int = 3
+    n_alpha_constraint: int = 5
     weight_sine: float = 1.0
     weight_square: float = 1.0
     noise_readings: tuple[str, ...] = ("theta", "torque")
     torque_rms_max: float = 2.0
+    torque_peak_max: float = 10.0
+    rate_peak_max: float = 2.0
+    rate_rms_max: float = 0.35
     decay_margin: float = 0.02
     bounds: tuple = ()
     start: tuple = ()
-    max_iter: int = 150
+    max_iter: int = 40
     tol: float = 1e-6
+    sobol_points: int = 16
+    extra_starts: int = 1
     check_seeds: int = 6
     check_alphas: int = 3
 
@@ -708,6 +728,9 @@ class DesignParams:
                               f"'torque', got {self.noise_readings!r}")
         object.__setattr__(self, "noise_readings", nr)
         check_range("design.torque_rms_max", self.torque_rms_max, 0, lo_open=True, unit="N m")
+        check_range("design.torque_peak_max", self.torque_peak_max, 0, lo_open=True, unit="N m")
+        check_range("design.rate_peak_max", self.rate_peak_max, 0, lo_open=True, unit="rad/s")
+        check_range("design.rate_rms_max", self.rate_rms_max, 0, lo_open=True, unit="rad/s")
         check_range("design.decay_margin", self.decay_margin, 0, 100, unit="1/s")
         b = _pairs("design.bounds", self.bounds, pair=True)
         st = _pairs("design.start", self.start, pair=False)
@@ -719,6 +742,8 @@ class DesignParams:
         object.__setattr__(self, "start", st)
         check_int("design.max_iter", self.max_iter, 1, 10000)
         check_range("design.tol", self.tol, 0, 1, lo_open=True)
+        check_int("design.sobol_points", self.sobol_points, 1, 4096)
+        check_int("design.extra_starts", self.extra_starts, 0, self.sobol_points)
         check_int("design.check_seeds", self.check_seeds, 1, 1000)
         check_int("design.check_alphas", self.check_alphas, 1, 201)
 

@@ -7,8 +7,10 @@ lag, fuzzy estimator and normalised weights) behind a rate observer
 (:mod:`design.observer`), with four design variables (``DesignParams.variables``):
 
 * ``lam`` -- the sliding slope lambda of S = e_dot + lambda e [1/s];
-* ``gain`` -- the linear gain k/phi of the switching term k sat(S/phi) [N m s/rad]
-  (k stays the paper's eq. 17 value; phi = k / gain is the boundary layer);
+* ``k_ratio`` -- the switching gain k of k sat(S/phi) over the paper's eq. 17 minimum
+  sup|d - d_hat| (>= 1 keeps eq. 17) [-];
+* ``gain`` -- the linear gain k/phi of the switching term [N m s/rad] (phi = k / gain is
+  the boundary layer);
 * ``observer_bandwidth`` -- omega_o of the rate observer [rad/s];
 * ``hinf_scale`` -- factor on the synthesised H-infinity branch's output [-].
 
@@ -74,8 +76,16 @@ __all__ = ["VARIABLES", "TunedDesign", "build_tuned", "linear_cost", "optimise",
            "disturbance_residual", "DesignError"]
 
 #: Design variables per controller kind.
-VARIABLES = {"hybrid": ("lam", "gain", "observer_bandwidth", "hinf_scale"),
-             "smc": ("lam", "gain", "observer_bandwidth")}
+VARIABLES = {"hybrid": ("lam", "k_ratio", "gain", "observer_bandwidth", "hinf_scale"),
+             "smc": ("lam", "k_ratio", "gain", "observer_bandwidth")}
+
+
+#: Constraint violation accepted at a solution (IPOPT's own constr_viol_tol is 1e-4; relative
+#: units: the torque, rate and peak constraints are scaled by their bounds, the fixed point is
+#: a log ratio).
+FEAS_TOL = 1e-4
+#: IPOPT statuses whose point is accepted when it meets every constraint.
+ACCEPTED_STATUS = ("Solve_Succeeded", "Solved_To_Acceptable_Level", "Maximum_Iterations_Exceeded")
 
 
 class DesignError(RuntimeError):
@@ -117,7 +127,8 @@ class TunedDesign:
 
 def _tuned_reading(kind: str, hinf_scale: float):
     base = READINGS["corrected"]
-    return base.with_(name="optimised", boundary_layer="config", hinf_scale=float(hinf_scale))
+    return base.with_(name="optimised", switching_gain="config", boundary_layer="config",
+                      hinf_scale=float(hinf_scale))
 
 
 def build_tuned(study: Study, kind: str, values: dict, *, label: str = "") -> ObservedController:
@@ -138,9 +149,9 @@ def build_tuned(study: Study, kind: str, values: dict, *, label: str = "") -> Ob
     # go in through the study's controller section (the reading and the section both have
     # a field called boundary_layer: the rule and the width).
     lam = float(values["lam"])
-    k = _switching_gain(study, kind)
+    k = _switching_gain(study, kind) * float(values["k_ratio"])
     phi = k / float(values["gain"])
-    st = study.replace(controller=replace(study.controller, lam=lam, boundary_layer=phi))
+    st = study.replace(controller=replace(study.controller, lam=lam, k=k, boundary_layer=phi))
     inner = make_controller(st, rd, kind)
     return observe(inner, ObserverParams(float(values["observer_bandwidth"])),
                    label=label or f"optimised/{kind}")
@@ -148,20 +159,18 @@ def build_tuned(study: Study, kind: str, values: dict, *, label: str = "") -> Ob
 
 @functools.lru_cache(maxsize=8)
 def _switching_gain(study: Study, kind: str) -> float:
-    """k of eq. 17 for the corrected reading (independent of lambda and phi)."""
+    """k of eq. 17 for the corrected reading (with its margin; independent of lambda and phi)."""
     probe = make_controller(study, READINGS["corrected"], kind)
     return float(probe.gains["k"])
 
 
 # --------------------------------------------------------------------------- the linear model
 def noise_shaping(sample_time: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(A, B, C) of 1 / (1 + (Ts/2) s + (Ts^2/12) s^2): the held noise's variance and low-frequency PSD."""
+    """(A, B, C) of 1 / (1 + (Ts/2) s): the held noise's variance, its PSD at omega = 0, and
+    twice its average PSD at high frequency (conservative where rate estimates amplify)."""
     Ts = float(sample_time)
-    a, b = Ts / 2.0, Ts**2 / 12.0
-    A = np.array([[0.0, 1.0], [-1.0 / b, -a / b]])
-    B = np.array([[0.0], [1.0 / b]])
-    C = np.array([[1.0, 0.0]])
-    return A, B, C
+    tau = Ts / 2.0
+    return np.array([[-1.0 / tau]]), np.array([[1.0 / tau]]), np.array([[1.0]])
 
 
 def disturbance_residual(study: Study, ctrl: ObservedController, alpha: float, theta_dot: np.ndarray
@@ -201,6 +210,8 @@ def linear_cost(study: Study, ctrl: ObservedController, model: FlexibleLink, spe
     rows, total = [], 0.0
     worst_tau = 0.0
     zone = 0.0
+    peak_tau = peak_rate = 0.0
+    worst_rate = 0.0
     # the constraint grid: the objective's alphas and the interval ends, finer
     cgrid = np.linspace(d.alpha_min, d.alpha_max, spec.n_alpha_constraint)
     abscissa = -math.inf
@@ -209,11 +220,13 @@ def linear_cost(study: Study, ctrl: ObservedController, model: FlexibleLink, spe
         abscissa = max(abscissa, float(np.max(np.linalg.eigvals(A).real)))
     if not abscissa < 0:
         return {"objective": math.inf, "abscissa": abscissa, "torque_rms": math.inf, "zone": math.inf,
+                "step_peak_torque": math.inf, "step_peak_rate": math.inf, "rate_rms": math.inf,
                 "rows": [], "stable": False}
     for a in grid:
         cl = closed_loop_linear(model, ctrl, float(a), noise_input=True)
         A, B, C, D = cl.A, cl.B, cl.C, cl.D
         ie, it = cl.output_labels.index("e"), cl.output_labels.index("tau")
+        itd = cl.output_labels.index("theta_dot")
         iw, i_n = cl.input_labels.index("w"), cl.input_labels.index("n")
         n = A.shape[0]
         # deterministic parts (noise-free): sine harmonics and square steps
@@ -232,6 +245,16 @@ def linear_cost(study: Study, ctrl: ObservedController, model: FlexibleLink, spe
             x0[model.n_states + (1 if ctrl.derivative_tau > 0 else 0) + j] = -1.0
         Wo = scipy.linalg.solve_continuous_lyapunov(A.T, -np.outer(C[ie], C[ie]))
         step_energy = float(x0 @ Wo @ x0)
+        # peaks of the torque and the hub rate along the step's transient (10 s, 20 ms grid)
+        E = scipy.linalg.expm(A * 0.02)
+        x = x0.copy()
+        pk_tau, pk_rate = abs(float(C[it] @ x)), abs(float(C[itd] @ x))
+        for _ in range(500):
+            x = E @ x
+            pk_tau = max(pk_tau, abs(float(C[it] @ x)))
+            pk_rate = max(pk_rate, abs(float(C[itd] @ x)))
+        peak_tau = max(peak_tau, pk_tau)
+        peak_rate = max(peak_rate, pk_rate)
         offset = disturbance_residual(study, ctrl, float(a), np.array([0.0]))[0]
         G0 = C[ie] @ np.linalg.solve(-A, B[:, iw]) + D[ie, iw]
         period = 1.0 / 0.05
@@ -239,7 +262,8 @@ def linear_cost(study: Study, ctrl: ObservedController, model: FlexibleLink, spe
         for reading in spec.noise_readings:
             j_in = i_n if reading == "theta" else iw
             # series: shaping filter -> channel j_in
-            Aa = np.block([[A, np.outer(B[:, j_in], Cs[0])], [np.zeros((2, n)), As]])
+            ns = As.shape[0]
+            Aa = np.block([[A, np.outer(B[:, j_in], Cs[0])], [np.zeros((ns, n)), As]])
             Ba = np.vstack([np.zeros((n, 1)), Bs])
             X = _stationary(Aa, Ba, P)
             Ce = np.concatenate([C[ie], D[ie, j_in] * Cs[0]])
@@ -247,6 +271,9 @@ def linear_cost(study: Study, ctrl: ObservedController, model: FlexibleLink, spe
             var_e = float(Ce @ X @ Ce)
             rms_tau = math.sqrt(max(float(Ct @ X @ Ct), 0.0))
             worst_tau = max(worst_tau, rms_tau)
+            Cr = np.concatenate([C[itd], D[itd, j_in] * Cs[0]])
+            rms_rate = math.sqrt(max(float(Cr @ X @ Cr), 0.0))
+            worst_rate = max(worst_rate, rms_rate)
             # the sliding variable S = e_dot + lam e from the observer's estimates
             c0 = model.n_states + (1 if ctrl.derivative_tau > 0 else 0)
             cS = np.zeros(Aa.shape[0])
@@ -257,10 +284,11 @@ def linear_cost(study: Study, ctrl: ObservedController, model: FlexibleLink, spe
             cost = spec.weight_sine * (mse_sine + var_e) + spec.weight_square * (mse_square + var_e)
             total += cost
             rows.append({"alpha": float(a), "noise_on": reading, "var_e": var_e, "rms_tau": rms_tau,
-                         "sigma_S": sigma_S, "mse_sine": mse_sine, "mse_square": mse_square,
+                         "rms_rate": rms_rate, "sigma_S": sigma_S, "mse_sine": mse_sine, "mse_square": mse_square,
                          "cost": cost})
     return {"objective": total / max(len(rows), 1), "abscissa": abscissa, "torque_rms": worst_tau,
-            "zone": zone, "rows": rows, "stable": True}
+            "zone": zone, "step_peak_torque": peak_tau, "step_peak_rate": peak_rate,
+            "rate_rms": worst_rate, "rows": rows, "stable": True}
 
 
 def equivalent_gain(values: dict, sigma_S: float, phi: float) -> float:
@@ -286,15 +314,34 @@ def quasi_linear_cost(study: Study, kind: str, values: dict, gain_equivalent: fl
     """
     ctrl = build_tuned(study, kind, {**values, "gain": gain_equivalent})
     out = linear_cost(study, ctrl, model, spec)
+    if kind == "hybrid" and out["stable"]:
+        # the weights of eq. 20-22 are linearised at theta_dot = 0, where the H-infinity branch
+        # weighs most; along the references |theta_dot| reaches 1 rad/s and k_s -> 1 (Table 3):
+        # the hybrid must also work as its own sliding-mode branch, so both count
+        branch = linear_cost(study, build_tuned(study, "smc", {**values, "gain": gain_equivalent}),
+                             model, spec)
+        out = _combine(out, branch)
     if out["stable"] and out["rows"]:
         sig = math.sqrt(float(np.mean([r["sigma_S"] ** 2 for r in out["rows"]])))
-        phi = _switching_gain(study, kind) / float(values["gain"])
+        phi = _switching_gain(study, kind) * float(values["k_ratio"]) / float(values["gain"])
         out["sigma_S"] = sig
         out["gain_fixed_point"] = equivalent_gain(values, sig, phi)
     else:
         out["sigma_S"] = math.inf
         out["gain_fixed_point"] = math.nan
     out["gain_equivalent"] = gain_equivalent
+    return out
+
+
+def _combine(a: dict, b: dict) -> dict:
+    """The hybrid at theta_dot = 0 and as its sliding-mode branch: mean cost, worst constraints."""
+    if not b["stable"]:
+        return {**b, "rows": a["rows"] + b["rows"]}
+    out = dict(a)
+    out["objective"] = 0.5 * (a["objective"] + b["objective"])
+    for k in ("abscissa", "torque_rms", "step_peak_torque", "step_peak_rate", "rate_rms", "zone"):
+        out[k] = max(a[k], b[k])
+    out["rows"] = a["rows"] + [{**r, "branch": "smc"} for r in b["rows"]]
     return out
 
 
@@ -307,7 +354,7 @@ class _Model(ca.Callback):
         ca.Callback.__init__(self)
         self._evaluate = evaluate
         self._n = n
-        self.construct("design_model", {"enable_fd": True, "fd_method": "central"})
+        self.construct("design_model", {"enable_fd": True, "fd_method": "forward"})
 
     def get_n_in(self):
         return 1
@@ -319,7 +366,7 @@ class _Model(ca.Callback):
         return ca.Sparsity.dense(self._n, 1)
 
     def get_sparsity_out(self, i):
-        return ca.Sparsity.dense(4, 1)
+        return ca.Sparsity.dense(7, 1)
 
     def eval(self, arg):
         x = np.asarray(arg[0]).ravel()
@@ -327,11 +374,14 @@ class _Model(ca.Callback):
 
 
 def optimise(study: Study, kind: str, *, spec: DesignParams | None = None,
-             progress: bool = False) -> TunedDesign:
+             also_from: dict | None = None, progress: bool = False) -> TunedDesign:
     """Optimise the design variables of ``kind`` (module docstring).
 
     Variables are scaled to log space (every one is positive) so that IPOPT sees
-    O(1) steps; bounds from ``spec``.
+    O(1) steps; bounds from ``spec``. IPOPT runs from ``spec.start``, from the best
+    points of a Sobol sample (:func:`_sobol_starts`) and from ``also_from`` (design
+    values; missing variables take ``spec.start``'s) if given -- the design stage starts
+    the hybrid also from the optimised sliding mode, its own branch.
 
     Raises
     ------
@@ -365,8 +415,14 @@ def optimise(study: Study, kind: str, *, spec: DesignParams | None = None,
         tq = r["torque_rms"] - spec.torque_rms_max if math.isfinite(r["torque_rms"]) else big
         gfp = r["gain_fixed_point"]
         fix = (z[-1] - math.log(gfp)) if (math.isfinite(gfp) and gfp > 0) else big
+        pt = r.get("step_peak_torque", math.inf)
+        pr = r.get("step_peak_rate", math.inf)
+        ptq = pt / spec.torque_peak_max - 1.0 if math.isfinite(pt) else big
+        prt = pr / spec.rate_peak_max - 1.0 if math.isfinite(pr) else big
+        rr = r.get("rate_rms", math.inf)
+        rrt = rr / spec.rate_rms_max - 1.0 if math.isfinite(rr) else big
         # objective in log scale: it spans decades over the box
-        return np.array([math.log(obj), absc, tq, fix])
+        return np.array([math.log(obj), absc, tq, fix, ptq, prt, rrt])
 
     # the equivalent gain is a variable of its own, tied to the others by the fixed point
     glo, ghi = math.log(1e-6 * bmap["gain"][0]), math.log(bmap["gain"][1])
@@ -386,18 +442,42 @@ def optimise(study: Study, kind: str, *, spec: DesignParams | None = None,
         raise DesignError(f"the start point {dict(zip(names, np.exp(x0[:-1]), strict=True))} of the "
                           f"{kind} design is not stable with margin {spec.decay_margin:g} 1/s "
                           "(design.start): choose a stabilising start")
-    sol = solver(x0=x0, lbx=lo, ubx=hi, lbg=[-np.inf, -np.inf, 0.0], ubg=[0.0, 0.0, 0.0])
-    stats = solver.stats()
-    status = str(stats.get("return_status", "unknown"))
-    zs = np.asarray(sol["x"]).ravel()
-    g = evaluate(zs)
-    if status not in ("Solve_Succeeded", "Solved_To_Acceptable_Level"):
-        raise DesignError(f"IPOPT did not solve the {kind} design problem: {status} after "
-                          f"{stats.get('iter_count', '?')} iterations")
-    if g[1] > 1e-6 or g[2] > 1e-6 * max(1.0, spec.torque_rms_max) or abs(g[3]) > 1e-4:
-        raise DesignError(f"the {kind} optimum violates a constraint: decay margin excess "
-                          f"{g[1]:.3g} 1/s, torque excess {g[2]:.3g} N m, describing-function "
-                          f"mismatch {g[3]:.3g}")
+    starts = [x0] + _sobol_starts(evaluate, lo, hi, spec, names)
+    if also_from is not None:
+        v = {**smap, **{k: also_from[k] for k in names if k in also_from}}
+        z1 = np.log([min(max(v[n], bmap[n][0]), bmap[n][1]) for n in names])
+        starts.append(np.append(z1, z1[names.index("gain")]))
+    best = None
+    tried = []
+    for xs in starts:
+        sol = solver(x0=xs, lbx=lo, ubx=hi, lbg=[-np.inf, -np.inf, 0.0, -np.inf, -np.inf, -np.inf],
+                     ubg=[0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+        stats = solver.stats()
+        status = str(stats.get("return_status", "unknown"))
+        zs = np.asarray(sol["x"]).ravel()
+        g = evaluate(zs)
+        # an iteration limit with every constraint met is a feasible design (its status says
+        # it is not a proven local optimum); any other failure is no design
+        ok = (status in ACCEPTED_STATUS and bool(np.all(g[[1, 2, 4, 5, 6]] <= FEAS_TOL))
+              and abs(g[3]) <= FEAS_TOL)
+        tried.append((status, float(np.exp(g[0])), float(np.max(np.append(g[[1, 2, 4, 5, 6]],
+                                                                              abs(g[3]))))))
+        if ok and (best is None or g[0] < best[1][0]):
+            best = (zs, g, status, int(stats.get("iter_count", -1)))
+    if best is None:
+        # IPOPT's finite-difference steps can end a little outside the feasible set (the
+        # constraints are maxima over alpha, hence kinked); every point it evaluated is cached,
+        # so the best feasible one it visited is a design that meets every constraint
+        feas = [(r_g[0], z) for z, r_g in ((np.array(k), evaluate(np.array(k))) for k in list(cache))
+                if np.all(r_g[[1, 2, 4, 5, 6]] <= FEAS_TOL) and abs(r_g[3]) <= FEAS_TOL]
+        if feas:
+            feas.sort(key=lambda t: t[0])
+            zs = feas[0][1]
+            best = (zs, evaluate(zs), f"{tried[-1][0]}; best feasible point visited", -1)
+    if best is None:
+        raise DesignError(f"IPOPT found no feasible point of the {kind} design problem from "
+                          f"{len(starts)} starts (status, objective, constraint violation): {tried}")
+    zs, g, status, iters = best
     vals = dict(zip(names, (float(v) for v in np.exp(zs[:-1])), strict=True))
     active = []
     for i, n in enumerate(names):
@@ -409,6 +489,36 @@ def optimise(study: Study, kind: str, *, spec: DesignParams | None = None,
         active.append(f"decay margin {spec.decay_margin:g} 1/s")
     if g[2] > -1e-4 * spec.torque_rms_max:
         active.append(f"rms noise torque <= {spec.torque_rms_max:g} N m")
+    if g[4] > -1e-4:
+        active.append(f"peak step torque <= {spec.torque_peak_max:g} N m")
+    if g[5] > -1e-4:
+        active.append(f"peak step rate <= {spec.rate_peak_max:g} rad/s")
+    if g[6] > -1e-4:
+        active.append(f"rms noise rate <= {spec.rate_rms_max:g} rad/s")
     metrics = cache[tuple(np.round(zs, 14))]
-    return TunedDesign(kind, vals, float(metrics["objective"]), status, int(stats.get("iter_count", -1)),
+    metrics = {**metrics, "starts": tried}
+    return TunedDesign(kind, vals, float(metrics["objective"]), status, iters,
                        tuple(active), metrics, time.perf_counter() - t0)
+
+
+def _sobol_starts(evaluate, lo: np.ndarray, hi: np.ndarray, spec: DesignParams,
+                  names: tuple[str, ...]) -> list[np.ndarray]:
+    """The best ``spec.extra_starts`` stable points of a scrambled Sobol sample of the log box.
+
+    Deterministic (fixed seed); each point's equivalent gain starts at its nominal gain.
+    """
+    from scipy.stats import qmc
+
+    if spec.extra_starts == 0:
+        return []
+    n = len(names)
+    pts = qmc.Sobol(d=n, scramble=True, seed=12345).random(spec.sobol_points)
+    scored = []
+    for u in pts:
+        z = lo[:n] + u * (hi[:n] - lo[:n])
+        z = np.append(z, z[names.index("gain")])
+        g = evaluate(z)
+        if np.isfinite(g[0]) and g[1] <= 0 and g[2] <= 0 and g[4] <= 0 and g[5] <= 0 and g[6] <= 0:
+            scored.append((float(g[0]), tuple(z)))
+    scored.sort()
+    return [np.array(z) for _, z in scored[: spec.extra_starts]]

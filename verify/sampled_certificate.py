@@ -105,6 +105,9 @@ class Cell:
         Float estimate of lambda_min(P - rho^2 T~'PT~) - mu (> 0 is what the exact check proves).
     exact : str
         ``"pass"`` or ``"fail: ..."``.
+    lo, hi : float
+        The cell's ends: consecutive cells share an end exactly (the union is the interval),
+        and ``[alpha - radius, alpha + radius]`` contains ``[lo, hi]`` in exact arithmetic.
     """
 
     alpha: float
@@ -113,6 +116,8 @@ class Cell:
     delta: float
     margin: float
     exact: str
+    lo: float = math.nan
+    hi: float = math.nan
 
 
 @dataclass(frozen=True)
@@ -257,10 +262,12 @@ def cover(family: Family, alpha_lo: float, alpha_hi: float, h: float, *, decay_r
         return SampledCertificate(ok, tuple(cells), why, lo, hi, decay_rate, worst)
 
     while True:
-        if width == 0.0:
-            r = 0.0
-        r = min(r, 0.5 * (hi - a)) if hi > a else 0.0
-        c = a + r
+        # the cell is [a, b] with float ends; the next cell starts at exactly b, so the
+        # union is the interval in exact arithmetic, and the radius used for the bound
+        # is rounded up so that [c - r, c + r] contains [a, b] exactly
+        b = hi if a + 2.0 * r >= hi else a + 2.0 * r
+        c = a + 0.5 * (b - a)
+        r_cell = math.nextafter(max(c - a, b - c), math.inf) if b > a else 0.0
         T = family.matrix(c)
         sr = float(np.max(np.abs(np.linalg.eigvals(T)))) if T.size else 0.0
         worst = max(worst, sr)
@@ -275,30 +282,29 @@ def cover(family: Family, alpha_lo: float, alpha_hi: float, h: float, *, decay_r
         room = dmax - eps_fl - _rounding_error_bound(Tt, _ROUND_BITS)
         dT = np.linalg.solve(S, family.derivative(c) @ S)
         g1 = float(np.linalg.norm(dT, 2)) * (1.0 + DERIVATIVE_ALLOWANCE) + 1e-300
-        L2 = family.curvature_bound(c, S, r)
+        L2 = family.curvature_bound(c, S, r_cell)
         if room <= 0 or not math.isfinite(L2):
             return result(False, f"at alpha = {c:.10g} the Lyapunov margin ({m:.3g}) leaves no room "
                                  f"for the floating-point allowance: not certified there")
         # delta(r) = g1 r + L2 r^2 / 2 (Taylor with a proven remainder) must fit in the room
         r_ok = (2.0 * room / (g1 + math.sqrt(g1 * g1 + 2.0 * L2 * room))) if L2 > 0 else room / g1
-        if r_ok >= r or r == 0.0:
-            delta = g1 * r + 0.5 * L2 * r * r + eps_fl
+        if r_ok >= r_cell or b == a:
+            delta = g1 * r_cell + 0.5 * L2 * r_cell * r_cell + eps_fl
             if exact:
                 verdict, mu = _exact_cell(P, Tt, delta, rho * rho)
             else:
                 verdict, mu = "not run", math.nan
             margin = m - (mu if math.isfinite(mu) else 0.0)
-            cells.append(Cell(c, r, sr, delta, margin, verdict))
+            cells.append(Cell(c, r_cell, sr, delta, margin, verdict, a, b))
             if exact and verdict != "pass":
-                return result(False, f"cell alpha in [{c - r:.10g}, {c + r:.10g}]: exact check "
-                                     f"{verdict}")
-            a = c + r
-            if a >= hi:
+                return result(False, f"cell alpha in [{a:.10g}, {b:.10g}]: exact check {verdict}")
+            if b >= hi:
                 return result(True, "")
+            a = b
             if len(cells) >= max_cells:
                 return result(False, f"gave up after {max_cells} cells at alpha = {a:.10g} (the "
                                      "margin is too small for the Lipschitz bound)")
-            r = min(1.5 * r if r > 0 else width / 200.0, max(r_ok, r))
+            r = min(1.5 * r, max(r_ok, r)) if r > 0 else width / 200.0
         else:
             r = max(min(r_ok, 0.5 * r), 0.0)
             if r < r_min:

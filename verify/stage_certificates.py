@@ -86,8 +86,8 @@ NORM_GRID = 201
 SAMPLED_N_ALPHA = 201
 #: Columns of tables/sampled.csv.
 SAMPLED_COLUMNS = ["controller", "reading", "alpha", "growth_rate_1_s", "continuous_abscissa_1_s"]
-CELL_COLUMNS = ["controller", "reading", "cell", "alpha", "radius", "spectral_radius", "delta",
-                "margin", "exact_check"]
+CELL_COLUMNS = ["controller", "reading", "cell", "alpha_lo", "alpha_hi", "alpha", "radius",
+                "spectral_radius", "delta", "margin", "exact_check"]
 
 
 def _g(x: float | None, d: int = 6) -> str:
@@ -354,7 +354,8 @@ def sampled_rows(study: Study, *, progress: bool = False
                          "exact_check": ex, "holds": "yes" if sc.holds else "no",
                          "required": _is_required("sampled_robust_stability", label)})
             for k, c in enumerate(sc.cells):
-                cells.append({"controller": name, "reading": reading, "cell": k, "alpha": c.alpha,
+                cells.append({"controller": name, "reading": reading, "cell": k, "alpha_lo": c.lo,
+                              "alpha_hi": c.hi, "alpha": c.alpha,
                               "radius": c.radius, "spectral_radius": c.spectral_radius,
                               "delta": c.delta, "margin": c.margin, "exact_check": c.exact})
         tables.append(pd.DataFrame({"controller": name, "reading": reading, "alpha": grid,

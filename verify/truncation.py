@@ -313,10 +313,34 @@ def certify(model: FlexibleLink, ctrl: Controller, kinds: tuple[str, ...] = KIND
     return out
 
 
+def high_frequency_shortage(model: FlexibleLink, ctrl: Controller) -> tuple[float, float]:
+    """The kept loop's shortage at infinite frequency, ``max_alpha -D_{y_r v}(alpha)``, and its alpha.
+
+    The supply LMI's (2,2) block is ``-(D + delta)`` with D the port's feedthrough
+    ``-(c - b alpha + controller's direct rate gain)``: no storage exists unless
+    delta exceeds this, whatever the solver says.
+    """
+    d = model.disturbance
+    vals = []
+    for a in (d.alpha_min, d.alpha_max):
+        cl = closed_loop_linear(model, ctrl, a, residual_port=True)
+        D = cl.D[cl.output_labels.index(RESIDUAL_OUTPUT), cl.input_labels.index("v")]
+        vals.append((-float(D), a))
+    return max(vals)
+
+
 def _certify_one(model, ctrl, kind, res, head, *, eps, qsr_nu, sector, r, solvers
                  ) -> TruncationCertificate:
     d = model.disturbance
     delta = res.delta
+    need, a_need = high_frequency_shortage(model, ctrl)
+    if not delta > need:
+        return TruncationCertificate(
+            kind, None, False, need,
+            f"{head} -- does not hold: the residual's proven index delta = {_g(delta)} N m s/rad is not "
+            f"above the kept loop's high-frequency shortage {_g(need)} N m s/rad (c - b alpha plus the "
+            f"controller's direct rate gain, at alpha = {a_need:g}): no storage can exist; more damping "
+            f"(plant.zeta) or a tighter residual bound is needed", res)
     if kind == "robust_stability":
         poly = _port_polytope(model, ctrl, ["v"], [RESIDUAL_OUTPUT], f"{ctrl.name} v->y_r")
         Pi0 = np.array([[0.0, 0.5], [0.5, 0.0]])

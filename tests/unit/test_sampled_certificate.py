@@ -227,8 +227,6 @@ def test_cells_cover_the_interval_without_gaps(damped_certificate):
     assert all(c.radius > 0 for c in res.cells)
 
 
-@pytest.mark.xfail(strict=True, reason="BUG: cell ends are float sums c + r; read as exact intervals "
-                   "[c - r, c + r] the cells leave one-ulp gaps (and the first cell starts above -1)")
 def test_cells_cover_the_interval_in_exact_arithmetic(damped_certificate):
     res = damped_certificate
     assert _exact_cover_gaps(res.cells, -1.0, 1.0) == []

@@ -274,9 +274,6 @@ def test_ifofp_supply_with_negative_rho_is_false_in_the_interior():
         assert float(np.linalg.eigvalsh(Mv)[-1]) < 0
 
 
-@pytest.mark.xfail(strict=True, reason="BUG: qsr_ifofp checks convexity in alpha with Q = -I (rho >= 0 "
-                   "assumed) but rho may be negative (fixed, or the free maximised variable): with C(alpha) "
-                   "varying, the vertex certificate then holds while the interior alpha = 0 is not dissipative")
 @pytest.mark.parametrize("rho", [-10.0, None])
 def test_ifofp_with_varying_output_and_negative_rho_is_not_certified(rho):
     poly = _unstable_varying_output_poly()

@@ -348,8 +348,6 @@ def test_tiny_damping_is_refused_but_the_big_model_is_stable(ctrl):
     assert float(np.max(_abscissa(big, ctrl))) < -0.01
 
 
-@pytest.mark.xfail(strict=True, reason="BUG: below the needed index the refusal reads 'CLARABEL status "
-                   "solver_error' instead of naming delta < nu* (provable without a solver)")
 def test_tiny_damping_refusal_names_the_shortage(ctrl):
     plant = replace(STUDY.plant, zeta=1e-4)
     model = build_model(plant, D, STUDY.discretisation)

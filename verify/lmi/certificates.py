@@ -13,7 +13,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from verify.lmi.family import Polytope, single_system
+from verify.lmi.family import NotAffineError, Polytope, single_system
 from verify.lmi.solver import (
     DEFAULT_EPS,
     SOLVERS,
@@ -256,8 +256,17 @@ def passivity_indices(
     if not (math.isfinite(nu) and nu > 0):
         raise ValueError(f"nu must be positive and finite, found {nu!r}")
     n = poly.n
+    # with C or D varying in alpha, -rho C'C is convex in alpha only for rho >= 0: the vertices
+    # prove nothing about the interior otherwise
+    io_var = "C_hi" in poly.data() or "D_hi" in poly.data()
+    if io_var and rho is not None and rho < 0:
+        raise NotAffineError(f"rho = {rho!r} < 0 with an alpha-dependent output: the QSR condition is "
+                             "not convex in alpha (vertices would not suffice)")
 
     def fixed(r: float, slv) -> Certificate:
+        if io_var and r < 0:
+            raise NotAffineError(f"rho = {r!r} < 0 with an alpha-dependent output is not certifiable "
+                                 "by vertices")
         c = _solve("qsr_ifofp", poly, variables={"P": (n, n)}, params={"nu": nu, "rho": float(r)},
                    objective=None, extra=None, eps=eps, solvers=slv, margin=eps)
         return Certificate(**{**c.__dict__, "bound": float(r) if c.solver_ok else None,
@@ -267,11 +276,12 @@ def passivity_indices(
         return fixed(float(rho), solvers)
 
     def direct(slv) -> Certificate:
+        extra = (lambda v: [v["rho"] <= 1e6, v["rho"] >= 0]) if io_var else (lambda v: [v["rho"] <= 1e6])
         return _solve("qsr_ifofp", poly, variables={"P": (n, n), "rho": ()}, params={"nu": nu},
-                      objective=("max", "rho"), extra=lambda v: [v["rho"] <= 1e6], eps=eps,
-                      solvers=slv)
+                      objective=("max", "rho"), extra=extra, eps=eps, solvers=slv)
 
-    return _optimise(fixed, direct, "max", start if start is not None else 0.1, solvers)
+    return _optimise(fixed, direct, "max", start if start is not None else 0.1, solvers,
+                     floor=0.0 if io_var else None)
 
 
 def sector_certificate(

@@ -149,8 +149,13 @@ def _cond_qsr_ifofp(ops, d, z):
     m, p = np.asarray(d["B"]).shape[1], np.asarray(d["C"]).shape[0]
     if m != p:
         raise SystemDimensionError(f"passivity needs as many outputs as inputs, found {p} and {m}")
-    _check_convex_in_alpha(d, -np.eye(p))  # Q = -rho I, rho >= 0
-    Q = -z["rho"] * ops.eye(p)
+    rho = z["rho"]
+    if ("C_hi" in d or "D_hi" in d) and isinstance(rho, (int, float)) and rho < 0:
+        raise NotAffineError("rho < 0 with an alpha-dependent output: not convex in alpha")
+    if ("C_hi" in d or "D_hi" in d) and hasattr(rho, "numerator") and rho < 0:  # exact rational
+        raise NotAffineError("rho < 0 with an alpha-dependent output: not convex in alpha")
+    _check_convex_in_alpha(d, -np.eye(p))  # Q = -rho I, rho >= 0 (checked above)
+    Q = -rho * ops.eye(p)
     S = 0.5 * ops.eye(p)
     R = z["nu"] * ops.eye(m)
     return _qsr_blocks(ops, d, z, Q, S, R)
