@@ -69,12 +69,14 @@ endef
 # STAGES-BEGIN (kept equal to verify.pipeline.STAGES by a test)
 $(eval $(call stage_rule,model,))
 $(eval $(call stage_rule,fuzzy,))
-$(eval $(call stage_rule,simulate,))
-$(eval $(call stage_rule,certificates,))
-$(eval $(call stage_rule,truncation,))
-$(eval $(call stage_rule,sweep,certificates))
-# listed longest chain first, so that make -j2 starts certificates (-> sweep) at once
-$(eval $(call stage_rule,report,certificates simulate sweep truncation model fuzzy))
+$(eval $(call stage_rule,design,))
+$(eval $(call stage_rule,simulate,design))
+$(eval $(call stage_rule,certificates,design))
+$(eval $(call stage_rule,truncation,design))
+$(eval $(call stage_rule,sweep,certificates design))
+$(eval $(call stage_rule,limit,sweep))
+# listed longest chain first, so that make -j2 starts design -> certificates (-> sweep) at once
+$(eval $(call stage_rule,report,certificates simulate sweep limit truncation model fuzzy design))
 # STAGES-END
 
 REPORT_TARGET := $(STAMPS)/report.json

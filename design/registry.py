@@ -6,6 +6,10 @@ override (:func:`design.controllers.make_controller`). Each reading's
 controllers run on that reading's plant (:func:`design.readings.reading_plant`:
 the paper reading's link is undamped, as printed).
 
+The ``optimised`` designs (:mod:`design.tune`) are the corrected reading's
+controllers behind a rate observer with optimised parameters; their values come
+from the design stage (``tables/design.json``) and are passed to :func:`build`.
+
 :data:`RECOMMENDED` is the study's recommended design: the one whose
 certificates the gate requires (:mod:`verify.required`).
 """
@@ -21,6 +25,7 @@ from design.controllers import Controller, make_controller
 from design.params import DiscretisationParams, PlantParams, Study
 from design.plant import FlexibleLink, build_model
 from design.readings import reading_plant
+from design.tune import build_tuned
 
 __all__ = ["ControllerSpec", "REGISTRY", "RECOMMENDED", "K_OUT", "K_PAPER", "spec", "build",
            "plant_for", "model_for", "labels"]
@@ -74,10 +79,19 @@ def _specs() -> dict[str, ControllerSpec]:
     return out
 
 
+def _all_specs() -> dict[str, ControllerSpec]:
+    out = _specs()
+    for kind, title in (("smc", "optimised sliding mode + rate observer"),
+                        ("hybrid", "optimised hybrid + rate observer")):
+        lab = f"optimised/{kind}"
+        out[lab] = ControllerSpec(lab, "optimised", kind, MappingProxyType({}), title)
+    return out
+
+
 #: Every registered controller, in a fixed order.
-REGISTRY: Mapping[str, ControllerSpec] = MappingProxyType(_specs())
+REGISTRY: Mapping[str, ControllerSpec] = MappingProxyType(_all_specs())
 #: The study's recommended design.
-RECOMMENDED = "corrected/hybrid"
+RECOMMENDED = "optimised/hybrid"
 
 
 def spec(label: str) -> ControllerSpec:
@@ -98,15 +112,33 @@ def labels(reading: str | None = None) -> tuple[str, ...]:
     return tuple(k for k, s in REGISTRY.items() if reading is None or s.reading == reading)
 
 
-def build(study: Study, label: str) -> Controller:
-    """Build the controller ``label`` for ``study``."""
+def build(study: Study, label: str, designs: Mapping[str, Mapping[str, float]] | None = None
+          ) -> Controller:
+    """Build the controller ``label`` for ``study``.
+
+    Parameters
+    ----------
+    designs : mapping kind -> design values, optional
+        The optimised designs' values (``tables/design.json``); needed for ``optimised/*``.
+
+    Raises
+    ------
+    ValueError
+        For an unknown label, or an optimised label without its design values.
+    """
     s = spec(label)
+    if s.reading == "optimised":
+        if not designs or s.kind not in designs:
+            raise ValueError(f"controller {label!r} needs its optimised design values (run the design "
+                             "stage; tables/design.json)")
+        return build_tuned(study, s.kind, dict(designs[s.kind]), label=label)
     return make_controller(study, s.reading, s.kind, **dict(s.overrides))
 
 
 def plant_for(study: Study, label: str) -> PlantParams:
     """The plant parameters (with the reading's damping) controller ``label`` runs on."""
-    return reading_plant(study, spec(label).reading)
+    reading = spec(label).reading
+    return reading_plant(study, "corrected" if reading == "optimised" else reading)
 
 
 def model_for(study: Study, label: str, discretisation: DiscretisationParams | None = None,

@@ -89,23 +89,34 @@ STAGES: dict[str, StageSpec] = {
         ),
         StageSpec("fuzzy", "verify.stage_fuzzy:run", ("fuzzy", "weighting", "disturbance"),
                   doc="fuzzy estimator variants, optimised consequents, eq. 17, weighting"),
+        StageSpec("design", "verify.stage_design:run",
+                  ("plant", "disturbance", "discretisation", "fuzzy", "weighting", "controller",
+                   "simulation", "design"),
+                  doc="optimisation-based design of the hybrid and the sliding mode under noise"),
         StageSpec("simulate", "verify.stage_simulate:run",
                   ("plant", "disturbance", "discretisation", "fuzzy", "weighting", "controller",
-                   "simulation"),
-                  doc="controllers of both readings: Fig. 6b-g, 7a-f, tracking and claims tables"),
+                   "simulation", "design"),
+                  upstream=("design",),
+                  doc="controllers of both readings and the optimised pair: Fig. 6b-g, 7a-f, tracking, claims"),
         StageSpec("certificates", "verify.stage_certificates:run",
                   ("plant", "disturbance", "discretisation", "fuzzy", "weighting", "controller",
-                   "simulation", "certificates"),
-                  doc="LMI certificates with exact re-check, eq. 30 gain bound, eq. 26 counter-example"),
+                   "simulation", "certificates", "design"),
+                  upstream=("design",),
+                  doc="LMI, truncation-robust and sampled-data certificates with exact re-check; eq. 26, eq. 30"),
         StageSpec("truncation", "verify.stage_truncation:run",
                   ("plant", "disturbance", "discretisation", "fuzzy", "weighting", "controller",
-                   "simulation", "certificates"),
+                   "simulation", "certificates", "design"),
+                  upstream=("design",),
                   doc="omitted modes: spectral abscissa vs kept modes, residual bound, Proposition 1"),
         StageSpec("sweep", "verify.sweep:run",
                   ("plant", "disturbance", "discretisation", "fuzzy", "weighting", "controller",
-                   "simulation", "sweep"),
-                  upstream=("certificates",),
-                  doc="alpha sweep: poles, closed-loop H-inf norm, tracking, divergence"),
+                   "simulation", "sweep", "design"),
+                  upstream=("certificates", "design"),
+                  doc="alpha sweep: poles, closed-loop H-inf norm, tracking (clean and noisy), divergence"),
+        StageSpec("limit", "verify.stage_limit:run",
+                  ("plant", "disturbance", "discretisation", "simulation", "design", "sweep"),
+                  upstream=("sweep",),
+                  doc="the H2/LQG lower bound on the rms tracking error under noise, and our ratio to it"),
     ]
 }
 # The report reads every table and prints values of every config section.
@@ -131,6 +142,12 @@ class StageContext:
         """Read an upstream table (relative to the report directory)."""
         if relpath not in self._cache:
             self._cache[relpath] = pd.read_csv(self.out / relpath)
+        return self._cache[relpath]
+
+    def json(self, relpath: str) -> Any:
+        """Read an upstream JSON artefact (relative to the report directory)."""
+        if relpath not in self._cache:
+            self._cache[relpath] = json.loads((self.out / relpath).read_text(encoding="utf-8"))
         return self._cache[relpath]
 
 

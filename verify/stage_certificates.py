@@ -77,9 +77,10 @@ __all__ = ["COLUMNS", "CONTROLLERS", "FULL_SET", "SAMPLED_COLUMNS", "certificate
 
 #: Controllers whose kept-mode and truncation certificates are posed (robust stability for all).
 CONTROLLERS = ("paper/hybrid", "paper/hybrid_K2", "paper/smc", "paper/hinf",
-               "corrected/hybrid", "corrected/smc", "corrected/hinf")
+               "corrected/hybrid", "corrected/smc", "corrected/hinf",
+               "optimised/hybrid", "optimised/smc")
 #: The full set (bounded-real, QSR, circle) is posed for these.
-FULL_SET = ("paper/hybrid", registry.RECOMMENDED)
+FULL_SET = ("paper/hybrid", "corrected/hybrid", registry.RECOMMENDED)
 EQ26_ALPHAS = (-1.0, 0.0, 1.0)
 NORM_GRID = 201
 #: Grid of the sampled-data diagnostic table.
@@ -280,8 +281,12 @@ def _truncation_rows(study: Study, model: FlexibleLink, label: str, ctrl: Contro
     return rows
 
 
-def certificate_rows(study: Study, *, progress: bool = False) -> list[dict]:
-    """Every LMI row: kept modes, rigid link, and kept + omitted modes."""
+def certificate_rows(study: Study, designs: dict | None = None, *, progress: bool = False
+                     ) -> list[dict]:
+    """Every LMI row: kept modes, rigid link, and kept + omitted modes.
+
+    ``designs``: the optimised designs' values (``tables/design.json``).
+    """
     rows = []
     tau_f = study.simulation.derivative_tau
     for label in CONTROLLERS:
@@ -290,7 +295,7 @@ def certificate_rows(study: Study, *, progress: bool = False) -> list[dict]:
         rigid = registry.model_for(study, label, n_modes=0)
         t0 = time.perf_counter()
         try:
-            ctrl = registry.build(study, label)
+            ctrl = registry.build(study, label, designs)
         except (ValueError, RuntimeError, ArithmeticError, np.linalg.LinAlgError) as exc:
             kinds = (["robust_stability", "bounded_real", "qsr_passivity", "circle_sector"] if full
                      else ["robust_stability"])
@@ -311,7 +316,7 @@ def certificate_rows(study: Study, *, progress: bool = False) -> list[dict]:
     return rows
 
 
-def sampled_rows(study: Study, *, progress: bool = False
+def sampled_rows(study: Study, designs: dict | None = None, *, progress: bool = False
                  ) -> tuple[list[dict], pd.DataFrame, pd.DataFrame]:
     """Sampled-data certificate rows, the diagnostic grid table and the cells table."""
     d, sim = study.disturbance, study.simulation
@@ -326,7 +331,7 @@ def sampled_rows(study: Study, *, progress: bool = False
         growth = ct = np.full(grid.size, np.nan)
         t0 = time.perf_counter()
         try:
-            ctrl = registry.build(study, label)
+            ctrl = registry.build(study, label, designs)
             growth = np.round(sampled_growth(model, ctrl, grid, sim), 10)
             ct = np.round([float(np.max(np.linalg.eigvals(closed_loop_linear(model, ctrl, a).A).real))
                            for a in grid], 10)
@@ -455,10 +460,11 @@ def run(ctx: StageContext) -> dict:
     """Stage entry point."""
     study = ctx.study
     t0 = time.perf_counter()
+    designs = ctx.json("tables/design.json")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)  # cvxpy "solution may be inaccurate"
-        rows = certificate_rows(study, progress=ctx.progress)
-    srows, sampled, cells = sampled_rows(study, progress=ctx.progress)
+        rows = certificate_rows(study, designs, progress=ctx.progress)
+    srows, sampled, cells = sampled_rows(study, designs, progress=ctx.progress)
     rows += srows
     eq26, curves = eq26_runs(study)
     rows += _paper_rows(study, eq26)

@@ -51,12 +51,20 @@ from design.controllers import Controller, closed_loop_linear, make_controller  
 from design.fuzzy import intuitive_estimator, optimal_estimator  # noqa: E402
 from design.params import DiscretisationParams, Study  # noqa: E402
 from design.plant import FlexibleLink, build_model  # noqa: E402
-from design.readings import READINGS, choices, reading_plant  # noqa: E402
+from design import registry  # noqa: E402
+from design.readings import READINGS as _READING_DEFS  # noqa: E402
+from design.readings import choices, reading_plant  # noqa: E402
 from design.simulate import SimResult, simulate, simulate_blocks  # noqa: E402
 from verify.metrics import substantiation_curve  # noqa: E402
 from verify.pipeline import StageContext  # noqa: E402
 
 ALPHAS = (-1.0, 0.0, 1.0)
+#: Readings simulated: the two readings of the paper and the optimised designs (design stage).
+READINGS = ("paper", "corrected", "optimised")
+#: Controller labels simulated per reading (the optimised designs are a sliding mode and a hybrid).
+LABELS = {"paper": ("smc", "hinf", "hybrid", "hybrid_K2"),
+          "corrected": ("smc", "hinf", "hybrid", "hybrid_K2"),
+          "optimised": ("smc", "hybrid")}
 FIG_ALPHAS = (-1.0, 1.0)
 N_SEEDS = 10
 STAB_GRID = 41
@@ -101,9 +109,8 @@ class Batch:
         return np.nonzero(self.alphas == alpha)[0]
 
 
-def _controller(study: Study, reading: str, label: str) -> Controller:
-    kind, over = CONTROLLERS[label]
-    return make_controller(study, reading, kind, **over[reading])
+def _controller(study: Study, reading: str, label: str, designs: dict | None = None) -> Controller:
+    return registry.build(study, f"{reading}/{label}", designs)
 
 
 def _simulate(study: Study, model: FlexibleLink, ctrl: Controller, reading: str, label: str,
@@ -145,16 +152,17 @@ def _simulate_together(study: Study, model: FlexibleLink, ctrls: dict[tuple[str,
             for (reading, label), r in zip(ctrls, res, strict=True)}
 
 
-def run_all(study: Study, models: dict[str, FlexibleLink]) -> tuple[dict, dict]:
+def run_all(study: Study, models: dict[str, FlexibleLink], designs: dict | None = None
+            ) -> tuple[dict, dict]:
     """All batches, keyed (reading, controller, reference, noise); and the controllers.
 
     ``models``: reading -> the model that reading's controllers run on.
     """
     batches, ctrls = {}, {}
     for reading in READINGS:
-        for label in CONTROLLERS:
+        for label in LABELS[reading]:
             try:
-                ctrls[(reading, label)] = _controller(study, reading, label)
+                ctrls[(reading, label)] = _controller(study, reading, label, designs)
             except Exception as exc:
                 ctrls[(reading, label)] = f"error: {type(exc).__name__}: {exc}".splitlines()[0][:200]
     # the batches of one (reference, noise), all readings and controllers, are simulated together
@@ -162,11 +170,14 @@ def run_all(study: Study, models: dict[str, FlexibleLink]) -> tuple[dict, dict]:
     for ref, noise in dict.fromkeys((r, nz) for _, r, nz in RUNS):
         for reading in READINGS:
             built = {(reading, label): ctrls[(reading, label)] for label, r, nz in RUNS
-                     if (r, nz) == (ref, noise) and not isinstance(ctrls[(reading, label)], str)}
+                     if (r, nz) == (ref, noise) and (reading, label) in ctrls
+                     and not isinstance(ctrls[(reading, label)], str)}
             together.update({(reading, label, ref, noise): b for (reading, label), b in
                              _simulate_together(study, models[reading], built, ref, noise).items()})
     for reading in READINGS:
         for label, ref, noise in RUNS:
+            if label not in LABELS[reading]:
+                continue
             c = ctrls[(reading, label)]
             key = (reading, label, ref, noise)
             if isinstance(c, str):
@@ -257,7 +268,7 @@ def controllers_table(ctrls: dict, stab: dict) -> pd.DataFrame:
 def readings_table(study: Study) -> pd.DataFrame:
     rows = [{"reading": name, "parameter": c.parameter, "value": c.value, "source": c.source,
              "justification": c.justification}
-            for name, rd in READINGS.items() for c in choices(rd, study.controller, study.plant)]
+            for name, rd in _READING_DEFS.items() for c in choices(rd, study.controller, study.plant)]
     return pd.DataFrame(rows)
 
 
@@ -313,12 +324,15 @@ class Claim:
 
 
 def _m(ctx: dict, reading: str, label: str, ref: str, noise: bool, alpha: float) -> dict:
-    return metrics(ctx["batches"][(reading, label, ref, noise)], alpha)
+    b = ctx["batches"].get((reading, label, ref, noise))
+    if b is None:  # a controller this reading does not have (the optimised pair has no H-inf alone)
+        return {"status": "n/a", "diverged": False}
+    return metrics(b, alpha)
 
 
 def _ok_result(ctx, reading, label, ref, noise):
-    b = ctx["batches"][(reading, label, ref, noise)]
-    return b if b.result is not None else None
+    b = ctx["batches"].get((reading, label, ref, noise))
+    return b if b is not None and b.result is not None else None
 
 
 def _c_estimator(ctx, reading):
@@ -752,11 +766,12 @@ def figure_tip(batches: dict, reading: str):
 def run(ctx: StageContext) -> dict:
     """Simulate every (reading, controller, reference, noise) batch; tables and figures."""
     study = ctx.study
-    models = {r: build_model(reading_plant(study, r), study.disturbance, study.discretisation)
-              for r in READINGS}
-    rigids = {r: build_model(reading_plant(study, r), study.disturbance, DiscretisationParams(
+    plant = {r: reading_plant(study, "corrected" if r == "optimised" else r) for r in READINGS}
+    models = {r: build_model(plant[r], study.disturbance, study.discretisation) for r in READINGS}
+    rigids = {r: build_model(plant[r], study.disturbance, DiscretisationParams(
         n_elements=study.discretisation.n_elements, n_modes=0)) for r in READINGS}
-    batches, ctrls = run_all(study, models)
+    designs = ctx.json("tables/design.json")
+    batches, ctrls = run_all(study, models, designs)
     stab = {k: stability(models[k[0]], rigids[k[0]], c, study) for k, c in ctrls.items()
             if not isinstance(c, str)}
     ests = {"paper": intuitive_estimator(study.fuzzy),

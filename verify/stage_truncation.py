@@ -44,24 +44,27 @@ def modes(study: Study) -> tuple[int, ...]:
     return tuple(range(lo, max(lo, study.certificates.truncation_max_modes) + 1))
 
 
-def truncation_rows(study: Study, *, progress: bool = False) -> pd.DataFrame:
+def truncation_rows(study: Study, designs: dict | None = None, *, progress: bool = False
+                    ) -> pd.DataFrame:
     """tables/truncation.csv (module docstring)."""
-    ctrls = {lab: registry.build(study, lab) for lab in registry.REGISTRY}
+    ctrls = {lab: registry.build(study, lab, designs) for lab in registry.REGISTRY}
     plants = {r: reading_plant(study, r) for r in ("paper", "corrected")}
+    plants["optimised"] = plants["corrected"]
     df = truncation_table(study, ctrls, plants, modes(study), progress=progress)
     if study.plant.zeta > 0:
-        corr = {lab: c for lab, c in ctrls.items() if lab.startswith("corrected/")}
-        undamped = truncation_table(study, corr, {"corrected": study.plant.undamped()}, modes(study),
+        corr = {lab: c for lab, c in ctrls.items() if not lab.startswith("paper/")}
+        undamped = truncation_table(study, corr, {"corrected": study.plant.undamped(),
+                                                  "optimised": study.plant.undamped()}, modes(study),
                                     progress=progress)
         df = pd.concat([df, undamped], ignore_index=True)
     return df.sort_values(["reading", "controller", "damping", "n_modes"], kind="stable"
                           ).reset_index(drop=True)
 
 
-def growth_rows(study: Study) -> pd.DataFrame:
+def growth_rows(study: Study, designs: dict | None = None) -> pd.DataFrame:
     """tables/mode_growth.csv (module docstring)."""
     label = registry.RECOMMENDED
-    ctrl = registry.build(study, label)
+    ctrl = registry.build(study, label, designs)
     a = study.disturbance.alpha_min
     parts = []
     plants = [study.plant.undamped()] + ([study.plant] if study.plant.zeta > 0 else [])
@@ -76,7 +79,7 @@ def growth_rows(study: Study) -> pd.DataFrame:
 
 def residual_rows(study: Study) -> pd.DataFrame:
     """tables/residual.csv: the proven residual index and its estimate for each N."""
-    plant = reading_plant(study, registry.spec(registry.RECOMMENDED).reading)
+    plant = registry.plant_for(study, registry.RECOMMENDED)
     rows = []
     for N in modes(study):
         rb = residual_bound(plant, N)
@@ -129,8 +132,9 @@ def _figure_growth(df: pd.DataFrame):
 def run(ctx: StageContext) -> dict:
     """Stage entry point."""
     study = ctx.study
-    trunc = truncation_rows(study, progress=ctx.progress)
-    growth = growth_rows(study)
+    designs = ctx.json("tables/design.json")
+    trunc = truncation_rows(study, designs, progress=ctx.progress)
+    growth = growth_rows(study, designs)
     resid = residual_rows(study)
     return {
         "tables/truncation.csv": trunc,

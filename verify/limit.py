@@ -1,0 +1,122 @@
+"""The limit: the smallest rms tracking error any linear controller can reach under the noise.
+
+The problem, stated exactly
+---------------------------
+Plant: the linearisation about theta_dot = 0 (eq. 18) at a given alpha, rigid or
+with the kept modes (``model.A(alpha)``, torque input G). The reference is known in
+advance, so a feedforward can cancel it exactly in the linear model; what remains
+of the tracking error e = theta_d - theta is driven by the noise alone. alpha is
+*known* to the controller (one problem per alpha): a controller that must work for
+every alpha can only do worse, so the per-alpha minimum is a true lower bound for
+it -- and for any nonlinear controller whose linearisation is LTI only if we stay
+in the linear model, which is what "any linear time-invariant controller" means.
+
+*Measurement noise* (``theta_m = theta + n``): n white with intensity P (the
+band-limited white noise of power P has that PSD at low frequency; at the plant's
+unstable pole p ~ 0.19 rad/s its PSD is P sinc^2(p Ts / 2) = 0.99997 P). There is
+no process noise. The error variance of any causal estimate of theta from the
+measurements bounds E[e^2] from below (e = theta_d - theta, and theta_d minus what the
+controller achieves is an estimate of theta built from the measurements), and it is
+attained in the limit of cheap control (the controller makes theta follow the
+Kalman estimate instantly). With no process noise the Kalman error of the stable and
+marginal modes decays to zero; on the unstable modes (real Schur block A_u, output
+row C_u) the steady error covariance is X^-1 with ``A_u' X + X A_u = C_u' C_u / P``, so
+
+    limit^2 = C_u X^-1 C_u',    rigid link: limit^2 = 2 p P,   p = (c - b alpha) / J,
+
+non-zero exactly where the plant is anti-damped (alpha < c/b) and 0 elsewhere.
+
+*Torque noise* (a hub torque w of intensity P, theta measured exactly): the state
+is reconstructible exactly, and with unlimited torque the error can be made as
+small as one likes: the free limit is 0. With the torque budget the designs must
+respect (rms noise torque <= ``design.torque_rms_max``) the limit is the LQR problem
+min E[e^2] s.t. E[tau^2] <= budget^2 with full state information (exact because the
+noise-free theta determines the state), solved by bisection on the torque weight.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import scipy.linalg
+
+from design.plant import FlexibleLink
+
+__all__ = ["measurement_noise_limit", "torque_noise_limit", "rigid_closed_form"]
+
+
+def rigid_closed_form(J: float, b: float, c: float, alpha: float, P: float) -> float:
+    """sqrt(2 p P) with p = (c - b alpha) / J where p > 0, else 0 [rad]."""
+    p = (c - b * alpha) / J
+    return math.sqrt(2.0 * p * P) if p > 0 else 0.0
+
+
+def measurement_noise_limit(model: FlexibleLink, alpha: float, P: float) -> float:
+    """Smallest rms of e over LTI controllers, noise of intensity P on theta [rad] (module docstring).
+
+    Raises
+    ------
+    ValueError
+        For a non-positive noise intensity.
+    """
+    if not (P > 0 and math.isfinite(P)):
+        raise ValueError(f"noise intensity must be > 0 and finite, got {P!r}")
+    A = model.A(alpha)
+    C = model.C[0]
+    # strictly unstable modes only: the rigid-body eigenvalue 0 (and marginal ones) have a
+    # Kalman error that decays to zero without process noise
+    tol = 1e-9 * max(1.0, float(np.max(np.abs(A))))
+    T, Z, k = scipy.linalg.schur(A, output="real", sort=lambda re, im: re > tol)
+    if k == 0:
+        return 0.0
+    Au = T[:k, :k]
+    Cu = C @ Z[:, :k]
+    X = scipy.linalg.solve_continuous_lyapunov(Au.T, np.outer(Cu, Cu) / P)
+    val = float(Cu @ np.linalg.solve(X, Cu))
+    return math.sqrt(max(val, 0.0))
+
+
+def torque_noise_limit(model: FlexibleLink, alpha: float, P: float, budget: float,
+                       *, rtol: float = 1e-6) -> tuple[float, float]:
+    """Smallest rms of e with a torque noise of intensity P and rms control torque <= ``budget``.
+
+    Full-state LQR (module docstring); returns ``(limit [rad], rms torque at it [N m])``.
+    Without a budget (``budget = inf``) the limit is 0.
+    """
+    if not (P > 0 and math.isfinite(P)):
+        raise ValueError(f"noise intensity must be > 0 and finite, got {P!r}")
+    if not budget > 0:
+        raise ValueError(f"torque budget must be > 0 N m, got {budget!r}")
+    if math.isinf(budget):
+        return 0.0, math.inf
+    A = model.A(alpha)
+    B = model.G[:, None]
+    C = model.C[0][None, :]
+    n = A.shape[0]
+    # a tiny weight on every state keeps the Riccati equation well posed (modes unobservable
+    # from theta are stable: structural damping)
+    Q0 = C.T @ C + 1e-12 * np.eye(n)
+
+    def evaluate(rho: float) -> tuple[float, float]:
+        X = scipy.linalg.solve_continuous_are(A, B, Q0, np.array([[rho]]))
+        K = (B.T @ X) / rho
+        Acl = A - B @ K
+        S = scipy.linalg.solve_continuous_lyapunov(Acl, -P * (B @ B.T))
+        return (math.sqrt(max(float((C @ S @ C.T)[0, 0]), 0.0)),
+                math.sqrt(max(float((K @ S @ K.T)[0, 0]), 0.0)))
+
+    lo, hi = 1e-12, 1e6  # torque weights: large -> little torque
+    e_hi, t_hi = evaluate(hi)
+    if t_hi > budget:
+        return e_hi, t_hi  # even a very expensive torque exceeds it: report what it gives
+    for _ in range(200):
+        mid = math.sqrt(lo * hi)
+        e, t = evaluate(mid)
+        if t > budget:
+            lo = mid
+        else:
+            hi = mid
+        if hi / lo < 1 + rtol:
+            break
+    return evaluate(hi)
