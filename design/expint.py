@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
-__all__ = ["phi_vectors", "Etdrk4"]
+__all__ = ["phi_vectors", "Etdrk4", "Etdrk4Stack"]
 
 
 def phi_vectors(A: np.ndarray, b: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
@@ -187,7 +187,7 @@ class Etdrk4:
         of ``X`` (with ``Y = self.linear(X)``) written into ``out`` (n, nb),
         which must not overlap ``X`` or ``Y``. It allocates nothing and looks
         nothing up per call (the simulator calls it once per sample); this is
-        the only implementation of the step, :meth:`advance` calls it.
+        the only use of the step formula (:func:`_stepper`) for one plant; :meth:`advance` calls it.
 
         Parameters
         ----------
@@ -198,44 +198,12 @@ class Etdrk4:
         work : ndarray, (4, nb), optional
             Scratch rows to use (default: allocated here).
         """
-        n, sel = self.W.shape[0], self.sel
         # scalars as 0-d float64 arrays: the same arithmetic as with Python floats, but
         # ~0.15 us less per ufunc call (no scalar conversion; measured, numpy 2.4)
-        sh = np.array(self.s_half)
-        c_half = np.array(self.q_half - self.s_half)
-        two_sh = np.array(2.0 * self.s_half)
         W = self.W
-        if work is None:
-            work = np.empty((4, nb))
-        # rows: N(x_n), N(a) (then N(a) + N(b)), N(c), N(b); W multiplies the first three
-        w0, w1, w2, w3 = work[0], work[1], work[2], work[3]
-        w012 = work[:3]
-        y = np.empty(nb)  # the selected state of a stage
-        tmp = np.empty(nb)
-        multiply, add, matmul = np.multiply, np.add, np.matmul
-
-        def adv(X: np.ndarray, Y: np.ndarray, out: np.ndarray) -> np.ndarray:
-            # ufuncs with a positional out (a little cheaper than out=)
-            Yh = Y[n]
-            f(X[sel], w0)                       # N(x_n)
-            multiply(w0, sh, y)
-            add(Yh, y, y)                       # a: s^T exp(hL/2) x + s_half N(x_n)
-            f(y, w1)                            # N(a)
-            multiply(w1, sh, y)
-            add(y, Yh, y)                       # b: s^T exp(hL/2) x + s_half N(a)
-            f(y, w3)                            # N(b)
-            multiply(w0, c_half, y)
-            add(Y[sel], y, y)
-            multiply(w3, two_sh, tmp)
-            add(y, tmp, y)                      # c: s^T exp(hL) x + (q_half - s_half) N(x_n)
-            #                                          + 2 s_half N(b)
-            f(y, w2)                            # N(c)
-            add(w1, w3, w1)                     # N(a) + N(b)
-            matmul(W, w012, out=out)
-            add(out, Y[:n], out)
-            return out
-
-        return adv
+        return _stepper(self.W.shape[0], self.sel, np.array(self.s_half),
+                        np.array(self.q_half - self.s_half), np.array(2.0 * self.s_half),
+                        lambda w012, out: np.matmul(W, w012, out=out), nb, f, work)
 
     def step(self, X: np.ndarray, f: Callable[[np.ndarray], np.ndarray]
              ) -> tuple[np.ndarray, np.ndarray]:
@@ -263,3 +231,113 @@ class Etdrk4:
 
         X_next = self.advance(X, Y, f_out, np.empty((4, X.shape[1])))
         return X_next, Y[self.W.shape[0] + 1:]
+
+
+def _stepper(n: int, sel: int, sh: np.ndarray, c_half: np.ndarray, two_sh: np.ndarray,
+             combine: Callable[[np.ndarray, np.ndarray], None], nb: int,
+             f: Callable[[np.ndarray, np.ndarray], None], work: np.ndarray | None
+             ) -> Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]:
+    """The ETDRK4 step (Cox & Matthews eq. 26-29), written once for :class:`Etdrk4` and
+    :class:`Etdrk4Stack`.
+
+    ``sh``, ``c_half``, ``two_sh`` are ``s_half``, ``q_half - s_half`` and ``2 s_half``:
+    0-d arrays (one plant) or (nb,) arrays (one plant per run); ``combine(w012, out)``
+    writes ``W [N(x_n), N(a) + N(b), N(c)]`` into ``out`` (n, nb).
+    """
+    if work is None:
+        work = np.empty((4, nb))
+    # rows: N(x_n), N(a) (then N(a) + N(b)), N(c), N(b); W multiplies the first three
+    w0, w1, w2, w3 = work[0], work[1], work[2], work[3]
+    w012 = work[:3]
+    y = np.empty(nb)  # the selected state of a stage
+    tmp = np.empty(nb)
+    multiply, add = np.multiply, np.add
+
+    def adv(X: np.ndarray, Y: np.ndarray, out: np.ndarray) -> np.ndarray:
+        # ufuncs with a positional out (a little cheaper than out=)
+        Yh = Y[n]
+        f(X[sel], w0)                       # N(x_n)
+        multiply(w0, sh, y)
+        add(Yh, y, y)                       # a: s^T exp(hL/2) x + s_half N(x_n)
+        f(y, w1)                            # N(a)
+        multiply(w1, sh, y)
+        add(y, Yh, y)                       # b: s^T exp(hL/2) x + s_half N(a)
+        f(y, w3)                            # N(b)
+        multiply(w0, c_half, y)
+        add(Y[sel], y, y)
+        multiply(w3, two_sh, tmp)
+        add(y, tmp, y)                      # c: s^T exp(hL) x + (q_half - s_half) N(x_n)
+        #                                          + 2 s_half N(b)
+        f(y, w2)                            # N(c)
+        add(w1, w3, w1)                     # N(a) + N(b)
+        combine(w012, out)
+        add(out, Y[:n], out)
+        return out
+
+    return adv
+
+
+@dataclass(frozen=True, eq=False)
+class Etdrk4Stack:
+    """ETDRK4 steps of ``nb`` different linear parts, one per column (one plant per run).
+
+    The step is :class:`Etdrk4`'s, with every matrix and scalar per run:
+    column ``b`` of a step of the stack applies ``steps[b]`` to column ``b`` of
+    ``X``. Built with :meth:`of`. The products are ``einsum`` contractions
+    instead of one matrix product, so a column agrees with its own
+    :class:`Etdrk4` to rounding (not bit for bit; tests/unit/test_simulate.py).
+
+    Attributes
+    ----------
+    h : float
+        Step [s] (the same for every run).
+    sel : int
+        Index of the state the forcing depends on (the same for every run).
+    P : ndarray, (n + 1 + m, n, nb)
+        ``steps[b].P`` in ``P[:, :, b]``.
+    W : ndarray, (n, 3, nb)
+        ``steps[b].W`` in ``W[:, :, b]``.
+    s_half, q_half : ndarray, (nb,)
+    """
+
+    h: float
+    sel: int
+    P: np.ndarray
+    W: np.ndarray
+    s_half: np.ndarray
+    q_half: np.ndarray
+
+    @classmethod
+    def of(cls, steps: list[Etdrk4]) -> Etdrk4Stack:
+        """Stack single-plant steppers of one size, step and selected state."""
+        if not steps:
+            raise ValueError("Etdrk4Stack.of needs at least one stepper")
+        h, sel, shape = steps[0].h, steps[0].sel, steps[0].P.shape
+        for i, st in enumerate(steps):
+            if st.h != h or st.sel != sel or st.P.shape != shape:
+                raise ValueError(f"stepper {i} has h = {st.h!r}, sel = {st.sel!r}, P {st.P.shape}; "
+                                 f"expected {h!r}, {sel!r}, {shape} like stepper 0")
+        return cls(h=h, sel=sel, P=np.stack([st.P for st in steps], axis=-1),
+                   W=np.stack([st.W for st in steps], axis=-1),
+                   s_half=np.array([st.s_half for st in steps]),
+                   q_half=np.array([st.q_half for st in steps]))
+
+    @property
+    def n_states(self) -> int:
+        """State dimension n."""
+        return self.W.shape[0]
+
+    def linear(self, X: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """Column ``b`` of the result is ``P[:, :, b] @ X[:, b]``, (n + 1 + m, nb)."""
+        return np.einsum("ijb,jb->ib", self.P, X, out=out)
+
+    def stepper(self, nb: int, f: Callable[[np.ndarray, np.ndarray], None], *,
+                work: np.ndarray | None = None
+                ) -> Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]:
+        """As :meth:`Etdrk4.stepper`; ``nb`` must equal the number of stacked plants."""
+        if nb != self.W.shape[2]:
+            raise ValueError(f"Etdrk4Stack holds {self.W.shape[2]} plants, got a batch of {nb}")
+        W = self.W
+        return _stepper(self.W.shape[0], self.sel, self.s_half, self.q_half - self.s_half,
+                        2.0 * self.s_half,
+                        lambda w012, out: np.einsum("ikb,kb->ib", W, w012, out=out), nb, f, work)

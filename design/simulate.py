@@ -44,19 +44,25 @@ Several policies
     :func:`simulate_blocks` runs batches with different policies side by side
     in one loop (each block bit for bit its own :func:`simulate` call); for
     small batches most of a step's cost is per-call overhead, paid once then.
+Several plants
+    :func:`simulate_plants` gives every run its own plant (a Monte Carlo over
+    EI, rho, tip mass, ...): the same loop, with the step's matrix products
+    replaced by per-run contractions (:class:`design.expint.Etdrk4Stack`); a
+    run agrees with :func:`simulate` on its own plant to rounding.
 """
 
 from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-from design.expint import Etdrk4
+from design.expint import Etdrk4, Etdrk4Stack
 from design.params import SimulationParams
 from design.plant import FlexibleLink
 from design.sensor import band_limited_white_noise, derivative_filter_coefficients, noise_index
@@ -70,6 +76,7 @@ __all__ = [
     "reference",
     "simulate",
     "simulate_blocks",
+    "simulate_plants",
     "closed_loop_integrator",
 ]
 
@@ -344,6 +351,47 @@ def _output_rows(model: FlexibleLink, sim: SimulationParams) -> np.ndarray:
     return C
 
 
+@dataclass(frozen=True, eq=False)
+class _PlantStack:
+    """One plant per run (for :func:`simulate_plants`): what the loop asks of a model."""
+
+    models: tuple[FlexibleLink, ...]
+
+    @property
+    def n_states(self) -> int:
+        return self.models[0].n_states
+
+    @property
+    def theta_dot_index(self) -> int:
+        return self.models[0].theta_dot_index
+
+    @property
+    def disturbance(self):
+        return self.models[0].disturbance
+
+
+def _integrator(model: FlexibleLink | _PlantStack, h: float, sim: SimulationParams
+                ) -> Etdrk4 | Etdrk4Stack:
+    """The stepper of ``model`` over ``h`` with the output and check rows of ``sim``; for a
+    stack, each distinct plant object's stepper is built once."""
+    if isinstance(model, FlexibleLink):
+        return closed_loop_integrator(model, h, _output_rows(model, sim))
+    built: dict[int, Etdrk4] = {}
+    for m in model.models:
+        if id(m) not in built:
+            built[id(m)] = closed_loop_integrator(m, h, _output_rows(m, sim))
+    return Etdrk4Stack.of([built[id(m)] for m in model.models])
+
+
+def _linear_into(integ: Etdrk4 | Etdrk4Stack) -> Callable[[np.ndarray, np.ndarray], None]:
+    """``linear(X, Y)``: writes ``P X`` (every linear product of a step) into ``Y``."""
+    if isinstance(integ, Etdrk4Stack):
+        P = integ.P
+        return lambda X, Y: np.einsum("ijb,jb->ib", P, X, out=Y)
+    P, matmul = integ.P, np.matmul
+    return lambda X, Y: matmul(P, X, out=Y)
+
+
 # --------------------------------------------------------------------------- simulate
 def simulate(
     model: FlexibleLink,
@@ -456,6 +504,78 @@ def simulate_blocks(
                      blocks=slices)
 
 
+def simulate_plants(
+    models: Sequence[Sequence[FlexibleLink]],
+    policies: list[Policy],
+    alphas: list[ArrayLike],
+    reference: str,
+    sim: SimulationParams,
+    *,
+    noise: bool = False,
+    seeds: list[ArrayLike] | None = None,
+    record_every: int = 1,
+    progress: bool = False,
+) -> list[SimResult]:
+    """Blocks of runs with one plant per run and one policy per block, in one loop.
+
+    Parameters
+    ----------
+    models : list of sequences of FlexibleLink
+        ``models[i][j]`` is the plant of run ``j`` of block ``i``; every plant has
+        the same number of modes and the same disturbance (only alpha varies,
+        per run). Passing the same object for several runs builds its stepper once.
+    policies : list of Policy
+        One per block.
+    alphas : list of array_like
+        The disturbance parameter of each run of each block [s/rad].
+    reference, sim, noise, record_every, progress
+        As for :func:`simulate`.
+    seeds : list of array_like of int, optional
+        Noise seed of each run of each block (``np.random.default_rng(seed)``);
+        default: each block's ``SeedSequence(sim.seed).spawn(nb_i)``.
+
+    Returns
+    -------
+    list of SimResult
+        One per block. Run ``j`` of block ``i`` agrees with ``simulate(models[i][j],
+        policies[i], [alphas[i][j]], ...)`` to rounding (the products are per-run
+        contractions instead of one matrix product).
+
+    Raises
+    ------
+    ValueError
+        On mismatched lengths, plants of different structure or disturbance, or
+        any argument :func:`simulate` rejects.
+    """
+    if not (len(models) == len(policies) == len(alphas)) or not policies:
+        raise ValueError(f"need one plant list and one alpha array per policy, got {len(models)} plant "
+                         f"lists, {len(policies)} policies and {len(alphas)} alpha arrays")
+    flat: list[FlexibleLink] = []
+    for i, (ms, a) in enumerate(zip(models, alphas, strict=True)):
+        ms = list(ms)
+        if len(ms) != np.size(a):
+            raise ValueError(f"block {i}: {len(ms)} plants for {np.size(a)} alphas; need one each")
+        flat += ms
+    for j, m in enumerate(flat):
+        if not isinstance(m, FlexibleLink):
+            raise TypeError(f"models: plant {j} must be a FlexibleLink, got {type(m).__name__}")
+        if m.n_modes != flat[0].n_modes or m.disturbance != flat[0].disturbance:
+            raise ValueError(f"models: plant {j} has {m.n_modes} modes and {m.disturbance}; every plant "
+                             f"needs those of plant 0 ({flat[0].n_modes}, {flat[0].disturbance})")
+    stack = _PlantStack(tuple(flat))
+    blocks = [_alphas(a, flat[0]) for a in alphas]
+    bounds = np.cumsum([0] + [b.size for b in blocks])
+    slices = [slice(int(lo), int(hi)) for lo, hi in zip(bounds[:-1], bounds[1:], strict=True)]
+    all_seeds = None
+    if seeds is not None:
+        if len(seeds) != len(blocks):
+            raise ValueError(f"need one seed array per block, got {len(seeds)} for {len(blocks)} blocks")
+        all_seeds = np.concatenate([np.asarray(sd).reshape(-1) for sd in seeds])
+    return _simulate(stack, _Stacked(policies, slices), np.concatenate(blocks), reference, sim,
+                     noise=noise, seeds=all_seeds, x0=None, record_every=record_every,
+                     progress=progress, blocks=slices)
+
+
 class _Stacked:
     """Policies side by side on consecutive column blocks (for :func:`simulate_blocks`)."""
 
@@ -535,7 +655,7 @@ def _simulate(
 ) -> list[SimResult]:
     """:func:`simulate`; with ``blocks``, the result split into those runs, and (with noise)
     each block's default seeds those of a separate call (``SeedSequence(seed).spawn(nb_i)``)."""
-    if not isinstance(model, FlexibleLink):
+    if not isinstance(model, (FlexibleLink, _PlantStack)):
         raise TypeError(f"model must be a FlexibleLink, got {type(model).__name__}")
     if not isinstance(sim, SimulationParams):
         raise TypeError(f"sim must be a SimulationParams, got {type(sim).__name__}")
@@ -583,8 +703,9 @@ def _simulate(
 
     # ---- integrator and forcing
     n_sub = max(1, math.ceil(h / sim.max_step_s - 1e-9))
-    integ = closed_loop_integrator(model, h / n_sub, _output_rows(model, sim))
+    integ = _integrator(model, h / n_sub, sim)
     P = integ.P
+    linear = _linear_into(integ)
     dist = model.disturbance
     neg_alpha = -a_run
     # scalars of the loop as 0-d float64 arrays: the same arithmetic as with Python floats,
@@ -646,7 +767,7 @@ def _simulate(
     chk = Y_chk.reshape(-1)  # a view (whole rows of a C-ordered array)
     X_next = np.empty((n, nb))
     X_sub = np.empty((n, nb)) if n_sub > 1 else None
-    matmul, dot, errstate, add_reduce = np.matmul, np.dot, np.errstate, np.add.reduce
+    dot, errstate, add_reduce = np.dot, np.errstate, np.add.reduce
     isfinite = math.isfinite
     refs = _reference_samples(reference, n_steps, fs)[1]
     jl = jidx.tolist() if (noise_theta is not None or noise_torque is not None) else None
@@ -655,7 +776,7 @@ def _simulate(
     X_ok = X  # last state of each run that passed the check
     y_f = X[tdi].copy()
     with errstate(over="ignore", invalid="ignore"):
-        matmul(P, X, out=Y)
+        linear(X, Y)
         # sum of squares of the check rows: <= 1 implies every |entry| <= 1 (in floating
         # point too: the terms are >= 0), so the exact check below is needed only if not
         ss = dot(chk, chk)
@@ -718,9 +839,9 @@ def _simulate(
             X_next = advance(X, Y, X_next)
             if X_sub is not None:
                 for _ in range(n_sub - 1):
-                    matmul(P, X_next, out=Y)
+                    linear(X_next, Y)
                     X_next, X_sub = advance(X_next, Y, X_sub), X_next
-            matmul(P, X_next, out=Y)
+            linear(X_next, Y)
             ss = dot(chk, chk)
         X, X_next = X_next, X
         if bar is not None and (k + 1) % 1000 == 0:

@@ -460,3 +460,51 @@ def test_simulate_blocks_rejects_mismatched_input():
         simulate_blocks(MODEL4, [PD(), PD()], [[0.0, 0.1]], "sine", sim)
     with pytest.raises(ValueError, match="policy 1 returned tau of shape"):
         simulate_blocks(MODEL4, [PD(), WrongShape()], [[0.0, 0.1], [0.2, 0.3]], "sine", sim)
+
+
+# --------------------------------------------------------------------------- one plant per run
+def test_simulate_plants_matches_each_plant_alone_to_rounding():
+    # Reference: simulate() on each run's own plant (one GEMM per step there, a per-run
+    # einsum contraction here: the same arithmetic summed in another order). Plants of
+    # different stiffness, tip mass and damping; two blocks with different policies; noise
+    # with explicit seeds; one run (zero gains, alpha = -1) that escapes at 3.5 s.
+    from design.controllers import make_controller
+    from design.params import Study
+    from design.simulate import simulate_plants
+
+    study = Study()
+    sim = SimulationParams(horizon_s=4.0)
+    plants = [build_model(PlantParams(EI=ei, m=m, zeta=z), discretisation=DiscretisationParams(n_modes=4))
+              for ei, m, z in ((2.0, 0.6, 0.0), (1.7, 0.7, 0.01), (2.3, 0.5, 0.02))]
+    pols = [make_controller(study, "corrected", "hybrid"), PD(kp=[20.0, 0.0], kd=[6.0, 0.0])]
+    models = [plants, [plants[1], plants[0]]]
+    alphas = [[0.3, -0.5, 1.0], [0.2, -1.0]]
+    seeds = [np.array([11, 12, 13]), np.array([14, 15])]
+    got = simulate_plants(models, pols, alphas, "sine", sim, noise=True, seeds=seeds)
+    assert got[1].diverged.tolist() == [False, True]
+    for i, (ms, pol) in enumerate(zip(models, pols, strict=True)):
+        for j, m in enumerate(ms):
+            one = PD(kp=pol.kp[j], kd=pol.kd[j]) if isinstance(pol, PD) else pol
+            alone = simulate(m, one, [alphas[i][j]], "sine", sim, noise=True, seeds=seeds[i][j:j + 1])
+            assert got[i].diverged[j] == alone.diverged[0]
+            if alone.diverged[0]:
+                assert got[i].t_diverged[j] == alone.t_diverged[0]
+                continue
+            scale = np.max(np.abs(alone.x_final))
+            np.testing.assert_allclose(got[i].x_final[j], alone.x_final[0], rtol=0, atol=1e-11 * scale)
+            np.testing.assert_allclose(got[i].theta[j], alone.theta[0], rtol=0, atol=1e-11)
+            np.testing.assert_allclose(got[i].tau[j], alone.tau[0], rtol=0, atol=1e-9)
+            np.testing.assert_array_equal(got[i].noise[j], alone.noise[0])  # same stream, exactly
+
+
+def test_simulate_plants_rejects_mismatched_plants():
+    from design.simulate import simulate_plants
+
+    sim = SimulationParams(horizon_s=0.01)
+    m2 = build_model(discretisation=DiscretisationParams(n_modes=2))
+    with pytest.raises(ValueError, match="block 0: 1 plants for 2 alphas"):
+        simulate_plants([[MODEL4]], [PD()], [[0.0, 0.1]], "sine", sim)
+    with pytest.raises(ValueError, match="plant 1 has 2 modes"):
+        simulate_plants([[MODEL4, m2]], [PD()], [[0.0, 0.1]], "sine", sim)
+    with pytest.raises(TypeError, match="plant 0 must be a FlexibleLink"):
+        simulate_plants([["x"]], [PD()], [[0.0]], "sine", sim)
