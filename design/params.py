@@ -27,6 +27,10 @@ __all__ = [
     "SimulationParams",
     "SweepParams",
     "CertificateParams",
+    "UncertainParam",
+    "MonteCarloParams",
+    "ClusterParams",
+    "DISTRIBUTIONS",
     "Study",
     "load_config",
     "study_from_dict",
@@ -467,6 +471,227 @@ class CertificateParams:
         check_range("certificates.qsr_nu", self.qsr_nu, 0, 1, lo_open=True)
 
 
+#: Distributions of an uncertain parameter and the keys each one takes.
+DISTRIBUTIONS: dict[str, tuple[str, ...]] = {
+    "uniform": ("low", "high"),
+    "normal": ("mean", "std"),
+    "truncnormal": ("mean", "std", "low", "high"),
+}
+#: Uncertain parameters other than the plant's fields (which are all allowed).
+_MC_EXTRA = ("alpha",)
+
+
+@dataclass(frozen=True)
+class UncertainParam:
+    """One uncertain parameter of the Monte Carlo study and its distribution.
+
+    Attributes
+    ----------
+    name : str
+        ``"alpha"`` (the disturbance parameter, s/rad) or a field of
+        :class:`PlantParams` (``EI``, ``rho``, ``m``, ``I_h``, ``L``, ``zeta``, ...),
+        in that field's unit.
+    distribution : str
+        One of :data:`DISTRIBUTIONS`: ``"uniform"`` on [low, high];
+        ``"normal"`` (mean, std), unbounded, so a draw can leave the
+        parameter's valid range (checked on the drawn samples before any run);
+        ``"truncnormal"``: the normal restricted to [low, high].
+    low, high, mean, std : float or None
+        The keys the distribution takes (None for the others).
+    """
+
+    name: str
+    distribution: str
+    low: float | None = None
+    high: float | None = None
+    mean: float | None = None
+    std: float | None = None
+
+    def __post_init__(self) -> None:
+        key = f"montecarlo.uncertain.{self.name}"
+        check_choice(f"{key}.distribution", self.distribution, tuple(DISTRIBUTIONS))
+        need = DISTRIBUTIONS[self.distribution]
+        for k in ("low", "high", "mean", "std"):
+            v = getattr(self, k)
+            given = v is not None
+            if k in need and not given:
+                raise ConfigError(f"{key}: a {self.distribution} distribution needs "
+                                  f"{', '.join(need)}; {k} is missing")
+            if k not in need and given:
+                raise ConfigError(f"{key}: a {self.distribution} distribution takes only "
+                                  f"{', '.join(need)}, got {k} = {v!r}")
+            if k in need:
+                object.__setattr__(self, k, _finite(f"{key}.{k}", v))
+        if "low" in need:
+            check_range(f"{key}.high", self.high, self.low, lo_open=True)  # empty or inverted range
+        if "std" in need:
+            check_range(f"{key}.std", self.std, 0, lo_open=True)
+        if self.distribution == "truncnormal":
+            check_range(f"{key}.mean", self.mean, self.low, self.high)
+
+    @property
+    def support(self) -> tuple[float, float]:
+        """Smallest interval holding every draw (infinite for a normal)."""
+        if self.distribution == "normal":
+            return (-math.inf, math.inf)
+        return (self.low, self.high)
+
+    @property
+    def centre(self) -> float:
+        """The nominal value the distribution is centred on (its mean or mid-range)."""
+        return self.mean if "mean" in DISTRIBUTIONS[self.distribution] else 0.5 * (self.low + self.high)
+
+
+def _uncertain_from(raw: Any) -> tuple[UncertainParam, ...]:
+    if isinstance(raw, tuple) and all(isinstance(u, UncertainParam) for u in raw):
+        items = list(raw)
+    elif isinstance(raw, dict):
+        items = []
+        for name, spec in raw.items():
+            if isinstance(spec, UncertainParam):
+                items.append(spec)
+                continue
+            if not isinstance(spec, dict):
+                raise ConfigError(f"montecarlo.uncertain.{name} must be a table such as "
+                                  f"{{distribution = \"uniform\", low = ..., high = ...}}, got {spec!r}")
+            allowed = {"distribution", "low", "high", "mean", "std"}
+            unknown = sorted(set(spec) - allowed)
+            if unknown:
+                raise ConfigError(f"unknown key(s) {', '.join(f'montecarlo.uncertain.{name}.{k}' for k in unknown)}"
+                                  f"; allowed: {', '.join(sorted(allowed))}")
+            if "distribution" not in spec:
+                raise ConfigError(f"montecarlo.uncertain.{name}.distribution is missing; one of "
+                                  f"{', '.join(map(repr, DISTRIBUTIONS))}")
+            items.append(UncertainParam(name=name, **spec))
+    else:
+        raise ConfigError(f"montecarlo.uncertain must be a table of parameters, got {raw!r}")
+    allowed_names = _MC_EXTRA + tuple(f.name for f in fields(PlantParams))
+    names = [u.name for u in items]
+    for u in items:
+        if u.name not in allowed_names:
+            raise ConfigError(f"montecarlo.uncertain.{u.name} is not an uncertain parameter; allowed: "
+                              f"{', '.join(allowed_names)}")
+    if len(set(names)) != len(names):
+        raise ConfigError(f"montecarlo.uncertain names a parameter twice: {names}")
+    # bounded supports are checked against the parameter's own valid range now;
+    # unbounded (normal) draws are checked on the samples, before any run
+    for u in items:
+        if u.name == "alpha" or u.distribution == "normal":
+            continue
+        for v in u.support:
+            try:
+                replace(PlantParams(), **{u.name: v})
+            except ConfigError as exc:
+                raise ConfigError(f"montecarlo.uncertain.{u.name} = {u.distribution}"
+                                  f"[{u.low:g}, {u.high:g}] reaches {v:g}, an invalid plant: {exc}") from None
+    order = {n: i for i, n in enumerate(allowed_names)}
+    return tuple(sorted(items, key=lambda u: order[u.name]))
+
+
+def _default_uncertain() -> tuple[UncertainParam, ...]:
+    return _uncertain_from({
+        "alpha": {"distribution": "uniform", "low": -1.0, "high": 1.0},
+        "I_h": {"distribution": "uniform", "low": 0.45, "high": 0.55},
+        "EI": {"distribution": "uniform", "low": 1.7, "high": 2.3},
+        "rho": {"distribution": "uniform", "low": 0.18, "high": 0.22},
+        "m": {"distribution": "uniform", "low": 0.48, "high": 0.72},
+        "zeta": {"distribution": "uniform", "low": 0.0, "high": 0.02},
+    })
+
+
+@dataclass(frozen=True)
+class MonteCarloParams:
+    """The Monte Carlo robustness study (stage ``montecarlo``): what is uncertain and how much.
+
+    Every run ``i`` draws its uncertain parameters and its noise seed from
+    ``np.random.SeedSequence(seed, spawn_key=(i, ...))`` alone, so a run does
+    not depend on which worker runs it, nor on ``n_samples``.
+
+    Attributes
+    ----------
+    n_samples : int
+        Sampled plants (each with its own alpha and noise seed); every
+        controller runs on each, so the study has ``n_samples x controllers`` runs.
+    seed : int
+        Study seed of the samples and of the noise.
+    uncertain : tuple of UncertainParam
+        The uncertainty set, from the TOML table ``[montecarlo.uncertain]``,
+        e.g. ``EI = {distribution = "uniform", low = 1.7, high = 2.3}``.
+        Parameters not named keep their ``[plant]`` / nominal value.
+    reference : str
+        Reference trajectory (``"sine"``, ``"square"``, ...; design/simulate.py).
+    noise : bool
+        Inject the measurement noise of ``[simulation]`` (its own stream per sample).
+    horizon_s : float
+        Simulated time per run [s]; the sample rate is ``simulation.sample_rate_hz``.
+    record_every : int
+        Metrics are computed on every ``record_every``-th controller sample
+        (10: 100 Hz at 1 kHz); divergence is checked at every sample.
+    runs_per_task : int
+        Samples per task (each task simulates them for every controller in one
+        batched call). Fixes the partition of the work, so results do not depend
+        on the number of workers.
+    worst_runs : int
+        Rows of the worst-runs table, and starting points of the worst-case search.
+    """
+
+    n_samples: int = 300
+    seed: int = 20201
+    uncertain: tuple[UncertainParam, ...] = field(default_factory=_default_uncertain)
+    reference: str = "sine"
+    noise: bool = True
+    horizon_s: float = 20.0
+    record_every: int = 10
+    runs_per_task: int = 150
+    worst_runs: int = 5
+
+    def __post_init__(self) -> None:
+        check_int("montecarlo.n_samples", self.n_samples, 1, 10**8)
+        check_int("montecarlo.seed", self.seed, 0)
+        object.__setattr__(self, "uncertain", _uncertain_from(self.uncertain))
+        check_choice("montecarlo.reference", self.reference, ("sine", "square", "square_wave", "step", "zero"))
+        if not isinstance(self.noise, bool):
+            raise ConfigError(f"montecarlo.noise must be true or false, got {self.noise!r}")
+        check_range("montecarlo.horizon_s", self.horizon_s, 0, 1e4, lo_open=True, unit="s")
+        check_int("montecarlo.record_every", self.record_every, 1, 10**6)
+        check_int("montecarlo.runs_per_task", self.runs_per_task, 1, 10**5)
+        check_int("montecarlo.worst_runs", self.worst_runs, 1, 1000)
+
+    def param(self, name: str) -> UncertainParam | None:
+        """The uncertain parameter called ``name``, or None if it is not uncertain."""
+        return next((u for u in self.uncertain if u.name == name), None)
+
+
+@dataclass(frozen=True)
+class ClusterParams:
+    """Where the Monte Carlo runs execute. Not part of any stage's cache key: it cannot change a result.
+
+    Attributes
+    ----------
+    scheduler : str
+        ``""``: a local Dask cluster (``n_workers`` processes, one thread each);
+        ``"serial"``: in this process, no Dask; ``"tcp://host:port"``: an
+        existing Dask scheduler. The ``--scheduler`` option and the environment
+        variable ``FLEXSTUDY_SCHEDULER`` take precedence, in that order.
+    n_workers : int
+        Local worker processes; 0 = one per core.
+    connect_timeout_s : float
+        How long to try to reach an existing scheduler [s].
+    """
+
+    scheduler: str = ""
+    n_workers: int = 0
+    connect_timeout_s: float = 5.0
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.scheduler, str) or not (
+                self.scheduler in ("", "serial") or "://" in self.scheduler):
+            raise ConfigError(f"cluster.scheduler must be '', 'serial' or an address such as "
+                              f"'tcp://host:8786', got {self.scheduler!r}")
+        check_int("cluster.n_workers", self.n_workers, 0, 4096)
+        check_range("cluster.connect_timeout_s", self.connect_timeout_s, 0, 600, lo_open=True, unit="s")
+
+
 @dataclass(frozen=True)
 class Study:
     """A whole study: one section per stage family; each defaults to the paper."""
@@ -480,6 +705,8 @@ class Study:
     simulation: SimulationParams = field(default_factory=SimulationParams)
     sweep: SweepParams = field(default_factory=SweepParams)
     certificates: CertificateParams = field(default_factory=CertificateParams)
+    montecarlo: MonteCarloParams = field(default_factory=MonteCarloParams)
+    cluster: ClusterParams = field(default_factory=ClusterParams)
     name: str = "paper"
 
     def __post_init__(self) -> None:
@@ -487,6 +714,13 @@ class Study:
         if s.alpha_min < d.alpha_min or s.alpha_max > d.alpha_max:
             raise ConfigError(
                 f"sweep alpha range [{s.alpha_min:g}, {s.alpha_max:g}] must lie inside "
+                f"disturbance alpha range [{d.alpha_min:g}, {d.alpha_max:g}]"
+            )
+        a = self.montecarlo.param("alpha")
+        if a is not None and a.distribution != "normal" and (
+                a.low < d.alpha_min or a.high > d.alpha_max):
+            raise ConfigError(
+                f"montecarlo.uncertain.alpha range [{a.low:g}, {a.high:g}] must lie inside "
                 f"disturbance alpha range [{d.alpha_min:g}, {d.alpha_max:g}]"
             )
 
@@ -511,6 +745,8 @@ _SECTIONS: dict[str, type] = {
     "simulation": SimulationParams,
     "sweep": SweepParams,
     "certificates": CertificateParams,
+    "montecarlo": MonteCarloParams,
+    "cluster": ClusterParams,
 }
 
 
@@ -525,7 +761,10 @@ def _section_from_dict(name: str, cls: type, raw: Any) -> Any:
             f"allowed in [{name}]: {', '.join(sorted(allowed))}"
         )
     kwargs = {k: (tuple(v) if isinstance(v, list) else v) for k, v in raw.items()}
-    return cls(**kwargs)
+    try:
+        return cls(**kwargs)
+    except TypeError as exc:  # e.g. a table where a number belongs
+        raise ConfigError(f"[{name}]: {exc}") from None
 
 
 def study_from_dict(raw: dict[str, Any]) -> Study:

@@ -32,6 +32,10 @@ def _parser() -> argparse.ArgumentParser:
         sp.add_argument("--config", default=DEFAULT_CONFIG, help="study TOML (default: %(default)s)")
         sp.add_argument("--out", default="reports", help="report directory (default: %(default)s)")
         sp.add_argument("--force", action="store_true", help="run even if the stamp is up to date")
+        sp.add_argument("--scheduler", default=None,
+                        help="where the Monte Carlo runs execute: 'serial', a Dask scheduler address "
+                             "tcp://host:port, or '' for a local cluster (default: $FLEXSTUDY_SCHEDULER, "
+                             "else [cluster] scheduler in the config, else a local cluster)")
 
     sub.add_parser("list", help="list the stages")
     r = sub.add_parser("run", help="run one stage (and nothing else)")
@@ -62,9 +66,10 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out)
     try:
         if args.cmd == "run":
-            pipeline.run_stage(args.stage, study, out, force=args.force, progress=progress)
+            pipeline.run_stage(args.stage, study, out, force=args.force, progress=progress,
+                               scheduler=args.scheduler)
         elif args.cmd == "all":
-            pipeline.run_all(study, out, force=args.force, progress=progress)
+            pipeline.run_all(study, out, force=args.force, progress=progress, scheduler=args.scheduler)
         elif args.cmd == "check":
             from verify.gate import check
 

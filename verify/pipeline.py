@@ -97,13 +97,19 @@ STAGES: dict[str, StageSpec] = {
                    "simulation", "sweep"),
                   upstream=("certificates",),
                   doc="alpha sweep: poles, closed-loop H-inf norm, tracking, divergence"),
+        StageSpec("montecarlo", "verify.stage_montecarlo:run",
+                  ("plant", "disturbance", "discretisation", "fuzzy", "weighting", "controller",
+                   "simulation", "certificates", "montecarlo"),
+                  doc="Monte Carlo over uncertain plants and noise (Dask), worst case beyond sampling"),
     ]
 }
+#: Config sections that say how to run, never what is computed: in no stage's key.
+EXECUTION_SECTIONS = ("cluster",)
 # The report reads every table and prints values of every config section.
 STAGES["report"] = StageSpec(
     "report",
     "verify.report:run",
-    tuple(f.name for f in dataclasses.fields(Study) if f.name != "name"),
+    tuple(f.name for f in dataclasses.fields(Study) if f.name not in ("name",) + EXECUTION_SECTIONS),
     upstream=tuple(STAGES),
     doc="assemble reports/README.md and report.html from the tables",
 )
@@ -111,11 +117,17 @@ STAGES["report"] = StageSpec(
 
 @dataclass
 class StageContext:
-    """What a stage sees: the study, the report directory, upstream tables."""
+    """What a stage sees: the study, the report directory, upstream tables.
+
+    ``scheduler`` is where parallel work runs (``--scheduler``; see
+    :func:`verify.montecarlo.resolve_scheduler`); like ``progress`` it cannot
+    change an output, so it is not part of the stage key.
+    """
 
     study: Study
     out: Path
     progress: bool = False
+    scheduler: str | None = None
     _cache: dict[str, Any] = field(default_factory=dict)
 
     def table(self, relpath: str) -> pd.DataFrame:
@@ -241,7 +253,7 @@ def stage_key(spec: StageSpec, study: Study, out: Path) -> str:
 
 def run_stage(
     name: str, study: Study, out: str | Path, *, force: bool = False, progress: bool = False,
-    log: Callable[[str], None] = lambda s: print(s, file=sys.stderr),
+    log: Callable[[str], None] = lambda s: print(s, file=sys.stderr), scheduler: str | None = None,
 ) -> bool:
     """Run stage ``name`` unless it is up to date; return True if it ran.
 
@@ -272,7 +284,8 @@ def run_stage(
         return False
     log(f"[{name}] running")
     t0 = time.perf_counter()
-    artefacts = _load(spec.target)(StageContext(study=study, out=out, progress=progress))
+    artefacts = _load(spec.target)(StageContext(study=study, out=out, progress=progress,
+                                                scheduler=scheduler))
     hashes = {}
     for rel in sorted(artefacts):
         hashes[rel] = write_atomic(out / rel, _serialise(artefacts[rel]))
@@ -302,9 +315,9 @@ def stage_order(names: list[str] | None = None) -> list[str]:
 
 
 def run_all(study: Study, out: str | Path, *, force: bool = False, progress: bool = False,
-            stages: list[str] | None = None) -> list[str]:
+            stages: list[str] | None = None, scheduler: str | None = None) -> list[str]:
     """Run every stage (or those needed for ``stages``); return those that ran."""
     return [
         n for n in stage_order(stages)
-        if run_stage(n, study, out, force=force, progress=progress)
+        if run_stage(n, study, out, force=force, progress=progress, scheduler=scheduler)
     ]

@@ -222,6 +222,56 @@ def _sweep_section(doc: Document, ctx: StageContext) -> None:
     })
 
 
+def _divergence_sentence(r) -> str:
+    """'P(divergence) <= x with 95 % confidence over N runs' for one summary row."""
+    return (f"P(divergence) ≤ {fmt(r.upper95_one_sided, 3)} with 95 % confidence over {int(r.n_runs)} runs "
+            f"({int(r.n_diverged)} diverged; two-sided 95 % Clopper–Pearson interval "
+            f"[{fmt(r.ci95_low, 3)}, {fmt(r.ci95_high, 3)}])")
+
+
+def _montecarlo_section(doc: Document, ctx: StageContext) -> None:
+    if not _has(ctx, "tables/montecarlo_summary.csv"):
+        return
+    s: Study = ctx.study
+    mc = s.montecarlo
+    summ = ctx.table("tables/montecarlo_summary.csv")
+    doc.h(1, "Monte Carlo robustness over uncertain plants and noise")
+    unc = ", ".join(
+        f"{u.name} ~ {u.distribution}" + (f"[{fmt(u.low)}, {fmt(u.high)}]" if u.low is not None else "")
+        + (f"(mean {fmt(u.mean)}, std {fmt(u.std)})" if u.mean is not None else "")
+        for u in mc.uncertain)
+    doc.p(
+        f"{mc.n_samples} samples of the uncertainty set {unc}, each with its own noise stream "
+        f"({'noise on' if mc.noise else 'no noise'}), reference `{mc.reference}`, {fmt(mc.horizon_s)} s at "
+        f"{fmt(s.simulation.sample_rate_hz)} Hz; every controller runs on every sample (paired runs). "
+        f"Each run's draws come from (seed {mc.seed}, sample index) alone, so the table is the same "
+        f"serially or on any Dask cluster. Metrics over every {mc.record_every}-th sample; one row per run "
+        "in `tables/montecarlo.csv`."
+    )
+    doc.ul([f"**{r.controller}**: {_divergence_sentence(r)}." for r in summ.itertuples()])
+    doc.table(summ, "`tables/montecarlo_summary.csv`: divergence counts and Clopper–Pearson bounds "
+              "(beta quantiles, scipy.stats).")
+    q = ctx.table("tables/montecarlo_quantiles.csv")
+    doc.table(q, "`tables/montecarlo_quantiles.csv`: quantiles of each metric over the runs that did not "
+              "diverge (e [rad], torque [N m], tip deflection [m]).")
+    w = ctx.table("tables/montecarlo_worst_runs.csv")
+    cols = [c for c in w.columns if c not in ("noise_seed", "std_error")]
+    doc.table(w[cols], "`tables/montecarlo_worst_runs.csv`: the worst runs of each controller (diverged "
+              "first, earliest first; then largest max |e|).")
+    wc = ctx.table("tables/montecarlo_worstcase.csv")
+    doc.p("Beyond the samples: the largest real part of the linearised closed loop's poles over the "
+          "uncertainty box, one direction at a time (others nominal) and jointly, searched from the worst "
+          "samples. α enters affinely, so its direction is decided by a polytopic LMI with an exact "
+          "re-check; the plant parameters by a grid and a bounded search with a stated margin (not a proof).")
+    doc.table(wc[["controller", "direction", "box", "verdict", "alpha_lmi"]],
+              "`tables/montecarlo_worstcase.csv`: one verdict per controller and direction.")
+    _figs(doc, ctx, "montecarlo", {
+        "montecarlo_ecdf": "ECDF of the tracking error per controller; a diverged run never enters the "
+                           "curve, so each curve ends at 1 − P̂(divergence).",
+        "montecarlo_failures": "Where the runs diverge: α against EI and against the tip mass.",
+    })
+
+
 def build(ctx: StageContext) -> Document:
     """The whole report as a :class:`Document`."""
     s = ctx.study
@@ -237,6 +287,7 @@ def build(ctx: StageContext) -> Document:
     _claims_section(doc, ctx)
     _certificates_section(doc, ctx)
     _sweep_section(doc, ctx)
+    _montecarlo_section(doc, ctx)
     doc.h(1, "Where the paper is inconsistent")
     doc.table(pd.DataFrame(INCONSISTENCIES, columns=["where", "the paper", "issue / our reading"]))
     doc.h(1, "Reproducibility")
@@ -279,6 +330,10 @@ def _abstract(doc: Document, ctx: StageContext) -> None:
                 f"stable at {int(r.unstable_alphas)} of {int(r['of'])} α grid points ({r.unstable_range}; "
                 f"largest growth rate {fmt(r.max_growth_sampled_1_s, 3)} 1/s): with no structural damping "
                 "the ZOH lag destabilises an undamped flexible mode (`tables/sampled.csv`).")
+    if _has(ctx, "tables/montecarlo_summary.csv"):
+        summ = ctx.table("tables/montecarlo_summary.csv")
+        items.append("Monte Carlo over the uncertain plant and the noise: " + "; ".join(
+            f"{r.controller}: {_divergence_sentence(r)}" for r in summ.itertuples()) + ".")
     doc.ul(items)
 
 

@@ -1,0 +1,243 @@
+"""Monte Carlo study (issue 11): config, sampling, statistics, one task, worst case.
+
+References: the Clopper-Pearson definition through scipy's binomial CDF and
+its closed form at k = 0 (Clopper & Pearson 1934); Kolmogorov-Smirnov tests
+against the declared distributions; the single-run simulator on a plant built
+from the drawn parameters; python-control's poles of the linearised loop.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import scipy.stats
+
+from design.controllers import closed_loop_linear
+from design.params import ConfigError, MonteCarloParams, Study, UncertainParam, study_from_dict
+from design.plant import build_model
+from design.simulate import simulate
+from verify import montecarlo as mcmod
+from verify.montecarlo import (
+    check_samples,
+    clopper_pearson,
+    draw_samples,
+    run_montecarlo,
+    run_task,
+    task_ranges,
+    upper_bound,
+)
+
+
+def _uncertain(**specs):
+    return {"montecarlo": {"uncertain": specs}}
+
+
+# --------------------------------------------------------------------------- config
+BAD = [
+    ({"montecarlo": {"n_samples": -5}}, r"montecarlo\.n_samples must be an integer in \[1, 100000000\], got -5"),
+    ({"montecarlo": {"n_samples": 0}}, r"montecarlo\.n_samples must be an integer in \[1"),
+    ({"montecarlo": {"samples": 10}}, r"unknown key\(s\) montecarlo\.samples"),
+    (_uncertain(EI={"distribution": "uniform", "low": 2.0, "high": 2.0}),
+     r"montecarlo\.uncertain\.EI\.high must be in \(2, inf\], got 2\.0"),  # empty range
+    (_uncertain(EI={"distribution": "uniform", "low": 2.3, "high": 1.7}),
+     r"montecarlo\.uncertain\.EI\.high must be in \(2\.3, inf\], got 1\.7"),  # inverted range
+    (_uncertain(EI={"distribution": "gauss", "mean": 2.0, "std": 0.1}),
+     r"montecarlo\.uncertain\.EI\.distribution must be one of 'uniform', 'normal', 'truncnormal', got 'gauss'"),
+    (_uncertain(EI={"distribution": "normal", "mean": 2.0}), r"montecarlo\.uncertain\.EI: a normal distribution "
+     r"needs mean, std; std is missing"),
+    (_uncertain(EI={"distribution": "normal", "mean": 2.0, "std": 0.1, "low": 1.0}),
+     r"takes only mean, std, got low = 1\.0"),
+    (_uncertain(EI={"distribution": "normal", "mean": 2.0, "std": -0.1}), r"montecarlo\.uncertain\.EI\.std must be in \(0"),
+    (_uncertain(EI={"distribution": "uniform", "low": 1.0, "high": 2.0, "sigma": 1}),
+     r"unknown key\(s\) montecarlo\.uncertain\.EI\.sigma"),
+    (_uncertain(EI={"low": 1.0, "high": 2.0}), r"montecarlo\.uncertain\.EI\.distribution is missing"),
+    (_uncertain(Ei={"distribution": "uniform", "low": 1.0, "high": 2.0}),
+     r"montecarlo\.uncertain\.Ei is not an uncertain parameter; allowed: alpha, I_h, EI"),
+    (_uncertain(EI={"distribution": "uniform", "low": -1.0, "high": 2.0}),
+     r"montecarlo\.uncertain\.EI = uniform\[-1, 2\] reaches -1, an invalid plant: plant\.EI must be in \(0, inf\]"),
+    (_uncertain(zeta={"distribution": "truncnormal", "mean": 0.5, "std": 0.1, "low": 0.0, "high": 1.0}),
+     r"reaches 1, an invalid plant: plant\.zeta must be in \[0, 1\)"),
+    (_uncertain(m={"distribution": "truncnormal", "mean": 2.0, "std": 0.1, "low": 0.0, "high": 1.0}),
+     r"montecarlo\.uncertain\.m\.mean must be in \[0, 1\]"),
+    (_uncertain(alpha={"distribution": "uniform", "low": -2.0, "high": 1.0}),
+     r"montecarlo\.uncertain\.alpha range \[-2, 1\] must lie inside disturbance alpha range \[-1, 1\]"),
+    (_uncertain(EI=3.0), r"montecarlo\.uncertain\.EI must be a table"),
+    ({"montecarlo": {"reference": "triangle"}}, r"montecarlo\.reference must be one of"),
+    ({"montecarlo": {"runs_per_task": 0}}, r"montecarlo\.runs_per_task must be an integer in \[1"),
+    ({"cluster": {"scheduler": "localhost"}}, r"cluster\.scheduler must be '', 'serial' or an address"),
+    ({"cluster": {"n_workers": -1}}, r"cluster\.n_workers must be an integer in \[0, 4096\], got -1"),
+]
+
+
+@pytest.mark.parametrize(("raw", "match"), BAD)
+def test_bad_montecarlo_config_is_a_clear_error(raw, match):
+    with pytest.raises(ConfigError, match=match):
+        study_from_dict(raw)
+
+
+def test_normal_draw_making_an_invalid_plant_fails_before_any_run(monkeypatch):
+    # EI ~ normal(2, 1.5): about 9 % of draws are negative
+    study = study_from_dict(_uncertain(EI={"distribution": "normal", "mean": 2.0, "std": 1.5}))
+    study = study.replace(montecarlo=dataclasses.replace(study.montecarlo, n_samples=50),
+                          cluster=dataclasses.replace(study.cluster, scheduler="serial"))
+
+    def no_work(*a, **k):
+        raise AssertionError("a run started")
+
+    monkeypatch.setattr(mcmod, "run_task", no_work)
+    with pytest.raises(ConfigError, match=r"montecarlo\.uncertain\.EI \(normal\) makes sample \d+ an invalid plant: "
+                                          r"plant\.EI must be in \(0, inf\] N m\^2, got -"):
+        run_montecarlo(study)
+
+
+def test_normal_alpha_outside_the_disturbance_range_fails_before_any_run():
+    study = study_from_dict(_uncertain(alpha={"distribution": "normal", "mean": 0.0, "std": 1.0}))
+    s = draw_samples(study.montecarlo, range(100))
+    with pytest.raises(ConfigError, match=r"montecarlo\.uncertain\.alpha \(normal\) draws .* outside the "
+                                          r"disturbance range \[-1, 1\]"):
+        check_samples(study, s)
+
+
+def test_paper_config_declares_the_default_uncertainty_set():
+    from design.params import load_config
+
+    s = load_config("configs/paper.toml")
+    assert s.montecarlo == MonteCarloParams()
+    assert [u.name for u in s.montecarlo.uncertain] == ["alpha", "I_h", "EI", "rho", "m", "zeta"]
+
+
+# --------------------------------------------------------------------------- sampling
+def test_a_sample_depends_on_seed_and_index_only():
+    mc = MonteCarloParams(n_samples=1000)
+    full = draw_samples(mc, range(1000))
+    part = draw_samples(dataclasses.replace(mc, n_samples=7), [3, 998, 5])
+    for name in full.values:
+        np.testing.assert_array_equal(part.values[name], full.values[name][[3, 998, 5]])
+    np.testing.assert_array_equal(part.noise_seed, full.noise_seed[[3, 998, 5]])
+    # removing a parameter from the set leaves the others' draws unchanged
+    fewer = dataclasses.replace(mc, uncertain=tuple(u for u in mc.uncertain if u.name != "EI"))
+    s2 = draw_samples(fewer, range(1000))
+    assert "EI" not in s2.values
+    np.testing.assert_array_equal(s2.values["m"], full.values["m"])
+    # and another seed gives other draws
+    other = draw_samples(dataclasses.replace(mc, seed=mc.seed + 1), range(1000))
+    assert not np.array_equal(other.values["m"], full.values["m"])
+    assert len(set(full.noise_seed.tolist())) == 1000
+
+
+@pytest.mark.parametrize(("spec", "dist"), [
+    (UncertainParam("EI", "uniform", low=1.7, high=2.3), scipy.stats.uniform(1.7, 0.6)),
+    (UncertainParam("EI", "normal", mean=2.0, std=0.1), scipy.stats.norm(2.0, 0.1)),
+    (UncertainParam("m", "truncnormal", mean=0.6, std=0.2, low=0.5, high=0.8),
+     scipy.stats.truncnorm(-0.5, 1.0, loc=0.6, scale=0.2)),
+])
+def test_draws_follow_the_declared_distribution(spec, dist):
+    mc = MonteCarloParams(n_samples=4000, uncertain=(spec,))
+    v = draw_samples(mc, range(4000)).values[spec.name]
+    assert scipy.stats.kstest(v, dist.cdf).pvalue > 1e-3  # deterministic: fixed seed
+    lo, hi = spec.support
+    assert v.min() >= lo and v.max() <= hi
+
+
+def test_tasks_partition_the_samples():
+    mc = MonteCarloParams(n_samples=10, runs_per_task=4)
+    assert task_ranges(mc) == [(0, 4), (4, 8), (8, 10)]
+
+
+# --------------------------------------------------------------------------- statistics
+@pytest.mark.parametrize(("k", "n"), [(0, 10), (1, 10), (3, 300), (81, 300), (299, 300), (300, 300)])
+def test_clopper_pearson_matches_its_definition(k, n):
+    lo, hi = clopper_pearson(k, n)
+    # definition: P(X >= k | lo) = 0.025 and P(X <= k | hi) = 0.025, X ~ Bin(n, p)
+    if k > 0:
+        assert scipy.stats.binom.sf(k - 1, n, lo) == pytest.approx(0.025, rel=1e-7)
+    else:
+        assert lo == 0.0
+    if k < n:
+        assert scipy.stats.binom.cdf(k, n, hi) == pytest.approx(0.025, rel=1e-7)
+        assert scipy.stats.binom.cdf(k, n, upper_bound(k, n)) == pytest.approx(0.05, rel=1e-7)
+    else:
+        assert hi == 1.0 and upper_bound(k, n) == 1.0
+    assert lo <= k / n <= hi
+
+
+def test_clopper_pearson_closed_form_at_zero_failures():
+    # k = 0: (1 - p)^n = 0.025 (two-sided) and 0.05 (one-sided)
+    for n in (1, 30, 1000):
+        assert clopper_pearson(0, n)[1] == pytest.approx(1 - 0.025 ** (1 / n), rel=1e-10)
+        assert upper_bound(0, n) == pytest.approx(1 - 0.05 ** (1 / n), rel=1e-10)
+
+
+@pytest.mark.parametrize(("k", "n", "conf"), [(-1, 10, 0.95), (11, 10, 0.95), (0, 0, 0.95), (1, 10, 1.0)])
+def test_clopper_pearson_rejects_bad_counts(k, n, conf):
+    with pytest.raises(ValueError, match="must be"):
+        clopper_pearson(k, n, conf)
+
+
+# --------------------------------------------------------------------------- one task
+SMALL = Study().replace(montecarlo=MonteCarloParams(n_samples=6, runs_per_task=3, horizon_s=1.0,
+                                                    record_every=1, worst_runs=2))
+
+
+def test_a_task_is_the_single_run_simulator_on_the_drawn_plant():
+    df = run_task(SMALL, 2, 5)
+    ctrls = mcmod.montecarlo_controllers(SMALL)
+    assert df["sample"].tolist() == [2, 2, 2, 3, 3, 3, 4, 4, 4]
+    assert df.controller.tolist() == list(ctrls) * 3
+    s = draw_samples(SMALL.montecarlo, [3])
+    plant = dataclasses.replace(SMALL.plant, **{k: float(v[0]) for k, v in s.values.items() if k != "alpha"})
+    model = build_model(plant, SMALL.disturbance, SMALL.discretisation)
+    sim = dataclasses.replace(SMALL.simulation, horizon_s=1.0)
+    for label, ctrl in ctrls.items():
+        r = simulate(model, ctrl, s.values["alpha"], "sine", sim, noise=True, seeds=s.noise_seed)
+        row = df[(df["sample"] == 3) & (df.controller == label)].iloc[0]
+        assert bool(row.diverged) == bool(r.diverged[0])
+        if r.diverged[0]:
+            continue
+        e = r.theta_ref - r.theta[0]
+        assert row.mean_abs_error == pytest.approx(np.mean(np.abs(e)), rel=1e-9)
+        assert row.std_error == pytest.approx(np.std(e), rel=1e-9)
+        assert row.max_abs_error == pytest.approx(np.max(np.abs(e)), rel=1e-9)
+        assert row.rms_torque == pytest.approx(np.sqrt(np.mean(r.tau[0] ** 2)), rel=1e-9)
+        assert row.max_tip_deflection == pytest.approx(np.max(np.abs(r.tip[0])), rel=1e-9)
+        assert row.EI == plant.EI and row.alpha == s.values["alpha"][0]
+
+
+def test_serial_run_is_reproducible_and_ordered():
+    study = SMALL.replace(cluster=dataclasses.replace(SMALL.cluster, scheduler="serial"))
+    a, b = run_montecarlo(study), run_montecarlo(study)
+    assert a.equals(b)
+    assert a["sample"].tolist() == sorted(a["sample"].tolist()) and len(a) == 18
+
+
+# --------------------------------------------------------------------------- worst case
+def test_gridded_bound_covers_the_maximum_of_a_smooth_function():
+    from verify.worstcase import gridded_bound
+
+    x = np.linspace(0.0, 1.0, 17)
+    for c in (0.3, 0.51, 0.97):
+        f = -((x - c) ** 2)
+        b = gridded_bound(f)
+        assert b >= 0.0  # the true maximum, between grid points
+        assert b <= f.max() + 0.1  # and not absurdly loose
+    assert gridded_bound(np.full(5, -1.0)) == -1.0  # a constant is bounded exactly
+
+
+def test_alpha_direction_verdicts_against_the_poles():
+    # corrected hybrid: LMI-certified on [-1, 1] (also a required certificate of the study);
+    # paper hybrid: a counter-example whose poles python-control confirms
+    from verify.worstcase import box_of, worst_direction
+
+    study = Study()
+    ctrls = mcmod.montecarlo_controllers(study)
+    box = box_of(study)
+    ok = worst_direction(study, ctrls["corrected/hybrid"], box, "alpha")
+    assert ok["verdict"] == "certified" and ok["worst_abscissa_1_s"] < 0
+    bad = worst_direction(study, ctrls["paper/hybrid"], box, "alpha")
+    assert bad["verdict"].startswith("counter-example at alpha = ")
+    a = float(bad["at"].split("=")[1])
+    model = build_model(study.plant, study.disturbance, study.discretisation)
+    poles = closed_loop_linear(model, ctrls["paper/hybrid"], a).poles()
+    assert np.max(poles.real) >= 0 and np.max(poles.real) == pytest.approx(bad["worst_abscissa_1_s"], rel=1e-6)

@@ -1,0 +1,387 @@
+"""Monte Carlo robustness over uncertain plants and noise: sampling, tasks, execution (issue 11).
+
+A study of ``montecarlo.n_samples`` samples; sample ``i`` is a plant (the
+``[plant]`` section with its uncertain fields replaced by draws), an alpha and a
+noise seed, all drawn from ``np.random.SeedSequence(montecarlo.seed,
+spawn_key=(i,))`` alone (:func:`draw_samples`). Every controller of
+:func:`montecarlo_controllers` runs on every sample with the same noise stream
+(common random numbers, so the controllers are compared on paired runs).
+
+The work is cut into tasks of ``montecarlo.runs_per_task`` consecutive samples;
+a task builds its plants (once per distinct plant: an alpha- or noise-only
+study builds one) and simulates all its runs in one batched call
+(:func:`design.simulate.simulate_plants`). Because a task's result depends only
+on its sample range, the table is the same whether the tasks run in this
+process, on a local Dask cluster or on a remote one, in whatever order, and
+when a task is retried after its worker died (tests/unit/test_montecarlo.py).
+
+Execution (:func:`run_montecarlo`): ``"serial"`` (this process), a
+``LocalCluster`` (default: one single-threaded worker process per core) or an
+existing scheduler ``tcp://host:port``, chosen by the ``--scheduler`` option,
+else the environment variable :data:`SCHEDULER_ENV`, else ``[cluster]
+scheduler`` in the config. :class:`~design.params.ClusterParams` is in no
+stage's cache key: where the runs execute cannot change a number.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import functools
+import math
+import os
+import sys
+import warnings
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, fields, replace
+
+import numpy as np
+import pandas as pd
+import scipy.special
+import scipy.stats
+
+from design.controllers import Controller, make_controller
+from design.params import ConfigError, MonteCarloParams, PlantParams, Study, UncertainParam
+from design.plant import FlexibleLink, build_model
+from design.simulate import simulate_plants
+
+__all__ = [
+    "SCHEDULER_ENV",
+    "SLOTS",
+    "METRICS",
+    "COLUMNS",
+    "SchedulerError",
+    "Samples",
+    "montecarlo_controllers",
+    "draw_samples",
+    "task_ranges",
+    "run_task",
+    "resolve_scheduler",
+    "run_montecarlo",
+    "clopper_pearson",
+    "upper_bound",
+]
+
+#: Environment variable naming the Dask scheduler (``serial``, ``tcp://host:port``).
+SCHEDULER_ENV = "FLEXSTUDY_SCHEDULER"
+#: Uncertain parameters in the order of their words in a sample's seed state (word 0 is
+#: the noise seed, word 1 + k belongs to SLOTS[k]): alpha, then every PlantParams field.
+SLOTS: tuple[str, ...] = ("alpha",) + tuple(f.name for f in fields(PlantParams))
+#: Per-run metrics, in column order.
+METRICS = ("mean_abs_error", "std_error", "max_abs_error", "rms_torque", "max_tip_deflection")
+
+
+class SchedulerError(RuntimeError):
+    """The Dask scheduler cannot be reached or the cluster cannot be started."""
+
+
+def montecarlo_controllers(study: Study) -> dict[str, Controller]:
+    """The controllers of the Monte Carlo study, keyed by label; the first is the recommended design.
+
+    The one place that says which designs are sampled: today the corrected
+    hybrid (recommended), the paper's hybrid as printed, and the corrected
+    sliding-mode controller alone.
+    """
+    return {
+        "corrected/hybrid": make_controller(study, "corrected", "hybrid"),
+        "paper/hybrid": make_controller(study, "paper", "hybrid"),
+        "corrected/smc": make_controller(study, "corrected", "smc"),
+    }
+
+
+@functools.lru_cache(maxsize=2)
+def _controllers(study: Study) -> tuple[tuple[str, Controller], ...]:
+    """:func:`montecarlo_controllers`, built once per process (a worker runs many tasks)."""
+    return tuple(montecarlo_controllers(study).items())
+
+
+#: Columns of montecarlo.csv after the uncertain parameters (which follow ``sample, controller``).
+COLUMNS = ("noise_seed", "diverged", "t_diverged") + METRICS
+
+
+# --------------------------------------------------------------------------- sampling
+@dataclass(frozen=True)
+class Samples:
+    """Drawn samples ``index[0] .. index[-1]``.
+
+    Attributes
+    ----------
+    index : ndarray of int64, (n,)
+        Sample indices.
+    values : dict of str to ndarray, (n,)
+        Draws of every uncertain parameter, in ``montecarlo.uncertain`` order
+        (alpha in s/rad, plant fields in their units).
+    noise_seed : ndarray of uint64, (n,)
+        Seed of each sample's measurement-noise stream.
+    """
+
+    index: np.ndarray
+    values: dict[str, np.ndarray]
+    noise_seed: np.ndarray
+
+
+def _uniform_words(seed: int, indices: np.ndarray, n_words: int) -> np.ndarray:
+    """(n, n_words) uint64: ``SeedSequence(seed, spawn_key=(i,)).generate_state(n_words)`` per i."""
+    out = np.empty((indices.size, n_words), dtype=np.uint64)
+    for r, i in enumerate(indices.tolist()):
+        out[r] = np.random.SeedSequence(seed, spawn_key=(i,)).generate_state(n_words, np.uint64)
+    return out
+
+
+def _transform(u: UncertainParam, q: np.ndarray) -> np.ndarray:
+    """Inverse CDF of ``u``'s distribution at probabilities ``q`` in (0, 1)."""
+    if u.distribution == "uniform":
+        return u.low + (u.high - u.low) * q
+    if u.distribution == "normal":
+        return u.mean + u.std * scipy.special.ndtri(q)
+    a, b = (u.low - u.mean) / u.std, (u.high - u.mean) / u.std
+    return np.clip(scipy.stats.truncnorm.ppf(q, a, b, loc=u.mean, scale=u.std), u.low, u.high)
+
+
+def draw_samples(mc: MonteCarloParams, indices: np.ndarray | range) -> Samples:
+    """The samples ``indices`` of the study: each from its own seed state (module docstring).
+
+    A sample's draws depend on ``mc.seed``, its index and its parameter's
+    distribution only, never on ``n_samples``, the other parameters or the
+    order in which samples are drawn.
+    """
+    idx = np.asarray(indices, dtype=np.int64).reshape(-1)
+    words = _uniform_words(mc.seed, idx, 1 + len(SLOTS))
+    # 53 random bits -> (0, 1), never 0 or 1 (the normal's inverse CDF is finite there)
+    q = ((words[:, 1:] >> np.uint64(11)).astype(np.float64) + 0.5) * 2.0**-53
+    values = {u.name: _transform(u, q[:, SLOTS.index(u.name)]) for u in mc.uncertain}
+    return Samples(idx, values, words[:, 0].copy())
+
+
+def check_samples(study: Study, s: Samples) -> None:
+    """Raise :class:`ConfigError` naming the parameter and sample if a draw makes an invalid run.
+
+    Every sample's plant is built as a :class:`PlantParams` (its own validation)
+    and every alpha is checked against the disturbance's range, before any run.
+    """
+    d = study.disturbance
+    if "alpha" in s.values:
+        a = s.values["alpha"]
+        bad = np.nonzero(~((a >= d.alpha_min) & (a <= d.alpha_max)))[0]
+        if bad.size:
+            j = int(bad[0])
+            u = study.montecarlo.param("alpha")
+            raise ConfigError(
+                f"montecarlo.uncertain.alpha ({u.distribution}) draws {a[j]:.6g} s/rad at sample "
+                f"{int(s.index[j])} ({bad.size} of {a.size} samples), outside the disturbance range "
+                f"[{d.alpha_min:g}, {d.alpha_max:g}]; narrow the distribution or use a truncnormal")
+    names = [n for n in s.values if n != "alpha"]
+    for j in range(s.index.size):
+        try:
+            replace(study.plant, **{n: float(s.values[n][j]) for n in names})
+        except ConfigError as exc:
+            bad_name = next((n for n in names if f"plant.{n} " in str(exc)), names[0] if names else "?")
+            u = study.montecarlo.param(bad_name)
+            raise ConfigError(f"montecarlo.uncertain.{bad_name} ({u.distribution if u else '?'}) makes "
+                              f"sample {int(s.index[j])} an invalid plant: {exc}") from None
+
+
+def task_ranges(mc: MonteCarloParams) -> list[tuple[int, int]]:
+    """Sample ranges ``[start, stop)`` of the tasks: fixed by the config, not by the cluster."""
+    k = mc.runs_per_task
+    return [(a, min(a + k, mc.n_samples)) for a in range(0, mc.n_samples, k)]
+
+
+# --------------------------------------------------------------------------- one task
+@functools.lru_cache(maxsize=64)
+def _model(plant: PlantParams, study: Study) -> FlexibleLink:
+    return build_model(plant, study.disturbance, study.discretisation)
+
+
+def _run_metrics(theta_ref: np.ndarray, theta: np.ndarray, tau: np.ndarray, tip: np.ndarray,
+                 diverged: np.ndarray) -> dict[str, np.ndarray]:
+    """The metrics of :data:`METRICS` per run (rows) over the recorded samples; NaN if diverged."""
+    e = theta_ref[None, :] - theta
+    ok = ~diverged
+    out = {k: np.full(theta.shape[0], np.nan) for k in METRICS}
+    if ok.any():
+        eo = e[ok]
+        out["mean_abs_error"][ok] = np.mean(np.abs(eo), axis=1)
+        out["std_error"][ok] = np.std(eo, axis=1)
+        out["max_abs_error"][ok] = np.max(np.abs(eo), axis=1)
+        out["rms_torque"][ok] = np.sqrt(np.mean(tau[ok] ** 2, axis=1))
+        out["max_tip_deflection"][ok] = np.max(np.abs(tip[ok]), axis=1)
+    return out
+
+
+def run_task(study: Study, start: int, stop: int) -> pd.DataFrame:
+    """Simulate samples ``[start, stop)`` under every controller; rows ordered (sample, controller).
+
+    Pure: the result depends on ``study``, ``start`` and ``stop`` only.
+    """
+    mc = study.montecarlo
+    s = draw_samples(mc, range(start, stop))
+    ctrls = _controllers(study)
+    plant_names = [n for n in s.values if n != "alpha"]
+    models = []
+    for j in range(s.index.size):
+        p = replace(study.plant, **{n: float(s.values[n][j]) for n in plant_names}) if plant_names \
+            else study.plant
+        models.append(_model(p, study))
+    nominal_alpha = 0.5 * (study.disturbance.alpha_min + study.disturbance.alpha_max)
+    alphas = s.values.get("alpha", np.full(s.index.size, nominal_alpha))
+    sim = replace(study.simulation, horizon_s=mc.horizon_s)
+    k = len(ctrls)
+    with warnings.catch_warnings(), np.errstate(all="ignore"):
+        warnings.simplefilter("ignore", RuntimeWarning)  # diverging runs are expected
+        res = simulate_plants([models] * k, [c for _, c in ctrls], [alphas] * k, mc.reference, sim,
+                              noise=mc.noise, seeds=[s.noise_seed] * k, record_every=mc.record_every)
+    blocks = []
+    for (label, _), r in zip(ctrls, res, strict=True):
+        met = _run_metrics(r.theta_ref, r.theta, r.tau, r.tip, r.diverged)
+        cols = {"sample": s.index, "controller": label}
+        cols.update({n: s.values[n] for n in s.values})
+        cols.update(noise_seed=s.noise_seed, diverged=r.diverged, t_diverged=r.t_diverged, **met)
+        blocks.append(pd.DataFrame(cols))
+    df = pd.concat(blocks, ignore_index=True)
+    order = {label: i for i, (label, _) in enumerate(ctrls)}
+    df["_c"] = df.controller.map(order)
+    return df.sort_values(["sample", "_c"], kind="stable").drop(columns="_c").reset_index(drop=True)
+
+
+# --------------------------------------------------------------------------- execution
+def resolve_scheduler(study: Study, cli: str | None = None) -> tuple[str, str]:
+    """``(scheduler, where it came from)``: the CLI option, else $FLEXSTUDY_SCHEDULER, else the config.
+
+    ``""`` means a local cluster, ``"serial"`` this process, else an address.
+    """
+    if cli:
+        return cli, "--scheduler"
+    env = os.environ.get(SCHEDULER_ENV, "")
+    if env:
+        return env, f"${SCHEDULER_ENV}"
+    return study.cluster.scheduler, "config [cluster] scheduler"
+
+
+@contextlib.contextmanager
+def _client(study: Study, scheduler: str, source: str) -> Iterator:
+    """A ``distributed.Client`` on ``scheduler`` (a new LocalCluster for ``""``), closed on exit."""
+    import logging
+
+    from distributed import Client, LocalCluster
+
+    if scheduler:
+        timeout = study.cluster.connect_timeout_s
+        try:
+            client = Client(scheduler, timeout=f"{timeout}s", set_as_default=False)
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise SchedulerError(f"cannot reach the Dask scheduler {scheduler!r} (from {source}) within "
+                                 f"{timeout:g} s: {type(exc).__name__}: {exc}".splitlines()[0]) from None
+        try:
+            yield client
+        finally:
+            client.close()
+        return
+    n = study.cluster.n_workers or os.cpu_count() or 1
+    try:
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                               dashboard_address=None, silence_logs=logging.ERROR)
+    except (OSError, RuntimeError) as exc:
+        raise SchedulerError(f"cannot start a local Dask cluster of {n} workers: {exc}") from None
+    client = Client(cluster, set_as_default=False)
+    try:
+        yield client
+    finally:
+        client.close()
+        cluster.close()
+
+
+def run_montecarlo(study: Study, *, scheduler: str | None = None, progress: bool = False,
+                   on_submitted: Callable[[object, list], None] | None = None) -> pd.DataFrame:
+    """All runs of ``study.montecarlo``: one row per (sample, controller), canonical order.
+
+    Parameters
+    ----------
+    study : Study
+    scheduler : str, optional
+        ``"serial"``, ``""`` (local cluster) or ``tcp://host:port``; overrides the
+        environment and the config (see :func:`resolve_scheduler`).
+    progress : bool
+        Show a tqdm progress bar (runs done).
+    on_submitted : callable, optional
+        ``on_submitted(client, futures)`` once the tasks are submitted to Dask
+        (tests use it to kill a worker mid-run).
+
+    Raises
+    ------
+    ConfigError
+        If a drawn sample makes an invalid plant or alpha (before any run).
+    SchedulerError
+        If the scheduler cannot be reached or the cluster cannot start.
+    """
+    mc = study.montecarlo
+    check_samples(study, draw_samples(mc, range(mc.n_samples)))  # every draw, before any work
+    ranges = task_ranges(mc)
+    where, source = resolve_scheduler(study, scheduler)
+    n_ctrl = len(montecarlo_controllers(study)) if where != "serial" else len(_controllers(study))
+    bar = None
+    if progress:
+        from tqdm import tqdm
+        bar = tqdm(total=mc.n_samples * n_ctrl, unit="run", desc="montecarlo", file=sys.stderr)
+    parts: dict[int, pd.DataFrame] = {}
+    try:
+        if where == "serial":
+            for k, (a, b) in enumerate(ranges):
+                parts[k] = run_task(study, a, b)
+                if bar is not None:
+                    bar.update(len(parts[k]))
+        else:
+            from distributed import as_completed
+
+            with _client(study, where, source) as client:
+                futures = [client.submit(run_task, study, a, b, key=f"montecarlo-{k}-{a}-{b}-"
+                                         f"{_study_token(study)}", retries=2)
+                           for k, (a, b) in enumerate(ranges)]
+                index = {f.key: k for k, f in enumerate(futures)}
+                if on_submitted is not None:
+                    on_submitted(client, futures)
+                for fut, df in as_completed(futures, with_results=True, loop=client.loop):
+                    parts[index[fut.key]] = df
+                    if bar is not None:
+                        bar.update(len(df))
+    finally:
+        if bar is not None:
+            bar.close()
+    return pd.concat([parts[k] for k in range(len(ranges))], ignore_index=True)
+
+
+def _study_token(study: Study) -> str:
+    import hashlib
+    import json
+
+    return hashlib.sha256(json.dumps(dataclasses.asdict(study), sort_keys=True, default=str).encode()
+                          ).hexdigest()[:16]
+
+
+# --------------------------------------------------------------------------- statistics
+def clopper_pearson(k: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
+    """Two-sided Clopper-Pearson interval for a binomial proportion (k successes in n trials).
+
+    ``[B(a/2; k, n-k+1), B(1-a/2; k+1, n-k)]`` with ``B`` the beta quantile and
+    ``a = 1 - confidence``; 0 and 1 at the ends (Clopper & Pearson, Biometrika 1934).
+    """
+    _check_counts(k, n, confidence)
+    a = 1.0 - confidence
+    lo = 0.0 if k == 0 else float(scipy.stats.beta.ppf(a / 2, k, n - k + 1))
+    hi = 1.0 if k == n else float(scipy.stats.beta.ppf(1 - a / 2, k + 1, n - k))
+    return lo, hi
+
+
+def upper_bound(k: int, n: int, confidence: float = 0.95) -> float:
+    """One-sided Clopper-Pearson upper bound: P <= this with ``confidence`` (beta quantile)."""
+    _check_counts(k, n, confidence)
+    return 1.0 if k == n else float(scipy.stats.beta.ppf(confidence, k + 1, n - k))
+
+
+def _check_counts(k: int, n: int, confidence: float) -> None:
+    if not (isinstance(n, (int, np.integer)) and n >= 1):
+        raise ValueError(f"n must be an integer >= 1, got {n!r}")
+    if not (isinstance(k, (int, np.integer)) and 0 <= k <= n):
+        raise ValueError(f"k must be an integer in [0, n = {n}], got {k!r}")
+    if not (0 < confidence < 1) or not math.isfinite(confidence):
+        raise ValueError(f"confidence must be in (0, 1), got {confidence!r}")
