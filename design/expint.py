@@ -149,6 +149,11 @@ class Etdrk4:
         """State dimension n."""
         return self.W.shape[0]
 
+    @property
+    def n_rows(self) -> int:
+        """Rows of :meth:`linear`'s result, n + 1 + m."""
+        return self.P.shape[0]
+
     def linear(self, X: np.ndarray) -> np.ndarray:
         """``P @ X``: rows ``exp(h L) X``, ``s^T exp(h L / 2) X`` and ``C X``, (n + 1 + m, nb)."""
         return self.P @ X
@@ -277,15 +282,23 @@ def _stepper(n: int, sel: int, sh: np.ndarray, c_half: np.ndarray, two_sh: np.nd
     return adv
 
 
+def _grouped(A: np.ndarray, groups: int) -> np.ndarray:
+    """View of (r, groups * npl) columns as (npl, r, groups): plant-major, for a stacked matmul."""
+    r = A.shape[0]
+    return A.reshape(r, groups, A.shape[1] // groups).transpose(2, 0, 1)
+
+
 @dataclass(frozen=True, eq=False)
 class Etdrk4Stack:
-    """ETDRK4 steps of ``nb`` different linear parts, one per column (one plant per run).
+    """ETDRK4 steps of ``npl`` different linear parts (one plant per run), in ``groups`` repeats.
 
-    The step is :class:`Etdrk4`'s, with every matrix and scalar per run:
-    column ``b`` of a step of the stack applies ``steps[b]`` to column ``b`` of
-    ``X``. Built with :meth:`of`. The products are ``einsum`` contractions
-    instead of one matrix product, so a column agrees with its own
+    The batch has ``groups * npl`` columns; column ``c npl + p`` belongs to plant
+    ``p`` (block ``c`` of :func:`design.simulate.simulate_plants`, e.g. one
+    controller per block on the same plants). The step is :class:`Etdrk4`'s with
+    every matrix and scalar per plant; the products are stacked matrix products,
+    one small (rows, n) @ (n, groups) per plant, so a column agrees with its own
     :class:`Etdrk4` to rounding (not bit for bit; tests/unit/test_simulate.py).
+    Built with :meth:`of`.
 
     Attributes
     ----------
@@ -293,51 +306,79 @@ class Etdrk4Stack:
         Step [s] (the same for every run).
     sel : int
         Index of the state the forcing depends on (the same for every run).
-    P : ndarray, (n + 1 + m, n, nb)
-        ``steps[b].P`` in ``P[:, :, b]``.
-    W : ndarray, (n, 3, nb)
-        ``steps[b].W`` in ``W[:, :, b]``.
-    s_half, q_half : ndarray, (nb,)
+    groups : int
+        Repeats of the plant list along the batch.
+    P : ndarray, (npl, n + 1 + m, n)
+        ``steps[p].P`` in ``P[p]``.
+    W : ndarray, (npl, n, 3)
+        ``steps[p].W`` in ``W[p]``.
+    s_half, q_half : ndarray, (npl,)
     """
 
     h: float
     sel: int
+    groups: int
     P: np.ndarray
     W: np.ndarray
     s_half: np.ndarray
     q_half: np.ndarray
 
     @classmethod
-    def of(cls, steps: list[Etdrk4]) -> Etdrk4Stack:
+    def of(cls, steps: list[Etdrk4], groups: int = 1) -> Etdrk4Stack:
         """Stack single-plant steppers of one size, step and selected state."""
         if not steps:
             raise ValueError("Etdrk4Stack.of needs at least one stepper")
+        if not (isinstance(groups, int) and groups >= 1):
+            raise ValueError(f"groups must be an integer >= 1, got {groups!r}")
         h, sel, shape = steps[0].h, steps[0].sel, steps[0].P.shape
         for i, st in enumerate(steps):
             if st.h != h or st.sel != sel or st.P.shape != shape:
                 raise ValueError(f"stepper {i} has h = {st.h!r}, sel = {st.sel!r}, P {st.P.shape}; "
                                  f"expected {h!r}, {sel!r}, {shape} like stepper 0")
-        return cls(h=h, sel=sel, P=np.stack([st.P for st in steps], axis=-1),
-                   W=np.stack([st.W for st in steps], axis=-1),
+        return cls(h=h, sel=sel, groups=groups, P=np.stack([st.P for st in steps]),
+                   W=np.stack([st.W for st in steps]),
                    s_half=np.array([st.s_half for st in steps]),
                    q_half=np.array([st.q_half for st in steps]))
 
     @property
     def n_states(self) -> int:
         """State dimension n."""
-        return self.W.shape[0]
+        return self.W.shape[1]
+
+    @property
+    def n_rows(self) -> int:
+        """Rows of ``linear``'s result, n + 1 + m."""
+        return self.P.shape[1]
+
+    @property
+    def nb(self) -> int:
+        """Columns of the batch, groups * npl."""
+        return self.groups * self.P.shape[0]
 
     def linear(self, X: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-        """Column ``b`` of the result is ``P[:, :, b] @ X[:, b]``, (n + 1 + m, nb)."""
-        return np.einsum("ijb,jb->ib", self.P, X, out=out)
+        """Column ``c npl + p`` of the result is ``P[p] @ X[:, c npl + p]``, (n + 1 + m, nb).
+
+        ``X`` must be C-contiguous (n, nb); so must ``out`` if given.
+        """
+        out = np.empty((self.n_rows, X.shape[1])) if out is None else out
+        np.matmul(self.P, _grouped(X, self.groups), out=_grouped(out, self.groups))
+        return out
 
     def stepper(self, nb: int, f: Callable[[np.ndarray, np.ndarray], None], *,
                 work: np.ndarray | None = None
                 ) -> Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]:
-        """As :meth:`Etdrk4.stepper`; ``nb`` must equal the number of stacked plants."""
-        if nb != self.W.shape[2]:
-            raise ValueError(f"Etdrk4Stack holds {self.W.shape[2]} plants, got a batch of {nb}")
-        W = self.W
-        return _stepper(self.W.shape[0], self.sel, self.s_half, self.q_half - self.s_half,
-                        2.0 * self.s_half,
-                        lambda w012, out: np.einsum("ikb,kb->ib", W, w012, out=out), nb, f, work)
+        """As :meth:`Etdrk4.stepper`; ``nb`` must equal :attr:`nb` (``out`` C-contiguous)."""
+        if nb != self.nb:
+            raise ValueError(f"Etdrk4Stack holds {self.nb} runs, got a batch of {nb}")
+        W, g = self.W, self.groups
+        if work is None:
+            work = np.empty((4, nb))
+        w012 = _grouped(work[:3], g)  # a view of the rows the step combines, made once
+        sh = np.tile(self.s_half, g)
+        qh = np.tile(self.q_half, g)
+        matmul = np.matmul
+
+        def combine(rows: np.ndarray, out: np.ndarray) -> None:
+            matmul(W, w012, out=_grouped(out, g))
+
+        return _stepper(self.W.shape[1], self.sel, sh, qh - sh, 2.0 * sh, combine, nb, f, work)

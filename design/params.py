@@ -635,14 +635,14 @@ class MonteCarloParams:
         Rows of the worst-runs table, and starting points of the worst-case search.
     """
 
-    n_samples: int = 300
+    n_samples: int = 600
     seed: int = 20201
     uncertain: tuple[UncertainParam, ...] = field(default_factory=_default_uncertain)
     reference: str = "sine"
     noise: bool = True
     horizon_s: float = 20.0
     record_every: int = 10
-    runs_per_task: int = 150
+    runs_per_task: int = 300
     worst_runs: int = 5
 
     def __post_init__(self) -> None:

@@ -47,8 +47,8 @@ Several policies
 Several plants
     :func:`simulate_plants` gives every run its own plant (a Monte Carlo over
     EI, rho, tip mass, ...): the same loop, with the step's matrix products
-    replaced by per-run contractions (:class:`design.expint.Etdrk4Stack`); a
-    run agrees with :func:`simulate` on its own plant to rounding.
+    replaced by stacked per-plant products (:class:`design.expint.Etdrk4Stack`);
+    a run agrees with :func:`simulate` on its own plant to rounding.
 """
 
 from __future__ import annotations
@@ -353,21 +353,23 @@ def _output_rows(model: FlexibleLink, sim: SimulationParams) -> np.ndarray:
 
 @dataclass(frozen=True, eq=False)
 class _PlantStack:
-    """One plant per run (for :func:`simulate_plants`): what the loop asks of a model."""
+    """One plant per run (for :func:`simulate_plants`): the plant list, repeated ``groups`` times
+    along the batch (run ``c len(plants) + p`` has plant ``p``)."""
 
-    models: tuple[FlexibleLink, ...]
+    plants: tuple[FlexibleLink, ...]
+    groups: int = 1
 
     @property
     def n_states(self) -> int:
-        return self.models[0].n_states
+        return self.plants[0].n_states
 
     @property
     def theta_dot_index(self) -> int:
-        return self.models[0].theta_dot_index
+        return self.plants[0].theta_dot_index
 
     @property
     def disturbance(self):
-        return self.models[0].disturbance
+        return self.plants[0].disturbance
 
 
 def _integrator(model: FlexibleLink | _PlantStack, h: float, sim: SimulationParams
@@ -377,19 +379,48 @@ def _integrator(model: FlexibleLink | _PlantStack, h: float, sim: SimulationPara
     if isinstance(model, FlexibleLink):
         return closed_loop_integrator(model, h, _output_rows(model, sim))
     built: dict[int, Etdrk4] = {}
-    for m in model.models:
+    for m in model.plants:
         if id(m) not in built:
             built[id(m)] = closed_loop_integrator(m, h, _output_rows(m, sim))
-    return Etdrk4Stack.of([built[id(m)] for m in model.models])
+    return Etdrk4Stack.of([built[id(m)] for m in model.plants], groups=model.groups)
 
 
 def _linear_into(integ: Etdrk4 | Etdrk4Stack) -> Callable[[np.ndarray, np.ndarray], None]:
-    """``linear(X, Y)``: writes ``P X`` (every linear product of a step) into ``Y``."""
-    if isinstance(integ, Etdrk4Stack):
-        P = integ.P
-        return lambda X, Y: np.einsum("ijb,jb->ib", P, X, out=Y)
-    P, matmul = integ.P, np.matmul
-    return lambda X, Y: matmul(P, X, out=Y)
+    """``linear(X, Y)``: writes ``P X`` (every linear product of a step) into ``Y``.
+
+    For a stack, the rows that are the same for every plant (the angle, rate and
+    check rows) are one matrix product for the whole batch; the per-plant rows
+    (exp(hL), the half-step row, the tip) stacked per-plant products.
+    """
+    if not isinstance(integ, Etdrk4Stack):
+        P, matmul = integ.P, np.matmul
+        return lambda X, Y: matmul(P, X, out=Y)
+    P, g = integ.P, integ.groups  # P: (npl, rows, n)
+    same = np.all(P == P[:1], axis=(0, 2))
+    lead = int(np.argmax(same)) if same.any() else P.shape[1]  # per-plant prefix
+    Pl = np.ascontiguousarray(P[:, :lead])
+    later = [r for r in range(lead, P.shape[1]) if not same[r]]
+    Pr = np.ascontiguousarray(P[:, later])
+    shared = np.nonzero(same)[0]
+    Ps = np.ascontiguousarray(P[0, shared])
+    buf = np.empty((len(later), integ.nb))
+    buf_s = np.empty((shared.size, integ.nb))
+    matmul = np.matmul
+
+    def grouped(A: np.ndarray) -> np.ndarray:
+        return A.reshape(A.shape[0], g, A.shape[1] // g).transpose(2, 0, 1)
+
+    def linear(X: np.ndarray, Y: np.ndarray) -> None:
+        Xg = grouped(X)
+        matmul(Pl, Xg, out=grouped(Y[:lead]))
+        if later:
+            matmul(Pr, Xg, out=grouped(buf))
+            Y[later] = buf
+        if shared.size:
+            matmul(Ps, X, out=buf_s)
+            Y[shared] = buf_s
+
+    return linear
 
 
 # --------------------------------------------------------------------------- simulate
@@ -515,6 +546,7 @@ def simulate_plants(
     seeds: list[ArrayLike] | None = None,
     record_every: int = 1,
     progress: bool = False,
+    on_record: Callable[[int, np.ndarray, np.ndarray, np.ndarray], None] | None = None,
 ) -> list[SimResult]:
     """Blocks of runs with one plant per run and one policy per block, in one loop.
 
@@ -523,7 +555,8 @@ def simulate_plants(
     models : list of sequences of FlexibleLink
         ``models[i][j]`` is the plant of run ``j`` of block ``i``; every plant has
         the same number of modes and the same disturbance (only alpha varies,
-        per run). Passing the same object for several runs builds its stepper once.
+        per run). Passing the same object for several runs builds its stepper once;
+        the same object for every run takes the one-plant path of :func:`simulate`.
     policies : list of Policy
         One per block.
     alphas : list of array_like
@@ -533,13 +566,22 @@ def simulate_plants(
     seeds : list of array_like of int, optional
         Noise seed of each run of each block (``np.random.default_rng(seed)``);
         default: each block's ``SeedSequence(sim.seed).spawn(nb_i)``.
+    on_record : callable, optional
+        ``on_record(k, outputs, theta_dot_m, tau)`` at every ``record_every``-th
+        sample ``k`` instead of recording it: ``outputs`` (3, nb_total) are the
+        rows theta [rad], theta_dot [rad/s], tip deflection [m]; ``theta_dot_m``
+        and ``tau`` (nb_total,) what the policies saw and returned; runs in block
+        order. Read-only views, valid during the call only; a diverged run reads
+        0 from its divergence on. The results then hold no samples (``t`` and
+        every time series are empty): for statistics over long runs or large
+        batches in constant memory.
 
     Returns
     -------
     list of SimResult
         One per block. Run ``j`` of block ``i`` agrees with ``simulate(models[i][j],
-        policies[i], [alphas[i][j]], ...)`` to rounding (the products are per-run
-        contractions instead of one matrix product).
+        policies[i], [alphas[i][j]], ...)`` to rounding (the products are stacked
+        per-plant products instead of one matrix product).
 
     Raises
     ------
@@ -562,7 +604,15 @@ def simulate_plants(
         if m.n_modes != flat[0].n_modes or m.disturbance != flat[0].disturbance:
             raise ValueError(f"models: plant {j} has {m.n_modes} modes and {m.disturbance}; every plant "
                              f"needs those of plant 0 ({flat[0].n_modes}, {flat[0].disturbance})")
-    stack = _PlantStack(tuple(flat))
+    # one plant for every run (an alpha- or noise-only study): the one-plant path, one matrix product;
+    # the same plant list in every block (one block per controller): its products grouped per plant
+    if all(m is flat[0] for m in flat):
+        stack = flat[0]
+    elif all(len(ms) == len(models[0]) and all(a is b for a, b in zip(ms, models[0], strict=True))
+             for ms in models):
+        stack = _PlantStack(tuple(models[0]), groups=len(models))
+    else:
+        stack = _PlantStack(tuple(flat))
     blocks = [_alphas(a, flat[0]) for a in alphas]
     bounds = np.cumsum([0] + [b.size for b in blocks])
     slices = [slice(int(lo), int(hi)) for lo, hi in zip(bounds[:-1], bounds[1:], strict=True)]
@@ -573,7 +623,7 @@ def simulate_plants(
         all_seeds = np.concatenate([np.asarray(sd).reshape(-1) for sd in seeds])
     return _simulate(stack, _Stacked(policies, slices), np.concatenate(blocks), reference, sim,
                      noise=noise, seeds=all_seeds, x0=None, record_every=record_every,
-                     progress=progress, blocks=slices)
+                     progress=progress, blocks=slices, on_record=on_record)
 
 
 class _Stacked:
@@ -652,9 +702,12 @@ def _simulate(
     record_every: int,
     progress: bool,
     blocks: list[slice] | None = None,
+    on_record: Callable[[int, np.ndarray, np.ndarray, np.ndarray], None] | None = None,
 ) -> list[SimResult]:
     """:func:`simulate`; with ``blocks``, the result split into those runs, and (with noise)
-    each block's default seeds those of a separate call (``SeedSequence(seed).spawn(nb_i)``)."""
+    each block's default seeds those of a separate call (``SeedSequence(seed).spawn(nb_i)``).
+    With ``on_record``, the recorded samples go to it instead of the result (see
+    :func:`simulate_plants`)."""
     if not isinstance(model, (FlexibleLink, _PlantStack)):
         raise TypeError(f"model must be a FlexibleLink, got {type(model).__name__}")
     if not isinstance(sim, SimulationParams):
@@ -704,7 +757,6 @@ def _simulate(
     # ---- integrator and forcing
     n_sub = max(1, math.ceil(h / sim.max_step_s - 1e-9))
     integ = _integrator(model, h / n_sub, sim)
-    P = integ.P
     linear = _linear_into(integ)
     dist = model.disturbance
     neg_alpha = -a_run
@@ -733,7 +785,7 @@ def _simulate(
                          f"got {getattr(z, 'shape', type(z))}")
 
     # ---- records, (nt, ..., nb) buffers returned transposed
-    nt = n_steps // rec + 1
+    nt = n_steps // rec + 1 if on_record is None else 0
     # np.full touches every page now: first-touch page faults inside the loop
     # cost more than the integrator itself (measured ~14 us per array per step).
     # theta_m and the noise are rebuilt after the loop from theta and the noise table.
@@ -761,7 +813,7 @@ def _simulate(
     # the output and check rows) is written in place, the plant state alternates between
     # two buffers (three with sub-steps), so X_ok (the previous state) survives until the
     # next check. Arrays handed to the policy (theta_m, theta_dot_m) are new every sample.
-    Y = np.empty((P.shape[0], nb))
+    Y = np.empty((integ.n_rows, nb))
     Y_out = Y[n + 1:n + 4]  # theta, theta_dot, tip
     Y_chk = Y[n + 4:n + 7]  # divergence check rows: |row x| <= 1 when healthy
     chk = Y_chk.reshape(-1)  # a view (whole rows of a C-ordered array)
@@ -825,10 +877,13 @@ def _simulate(
             tau = np.where(bad, 0.0, tau)
 
         if k % rec == 0:
-            j = k // rec
-            R_out[j] = Y_out
-            R_m[j, 0] = tdm
-            R_m[j, 1] = tau
+            if on_record is None:
+                j = k // rec
+                R_out[j] = Y_out
+                R_m[j, 0] = tdm
+                R_m[j, 1] = tau
+            else:
+                on_record(k, Y_out, tdm, tau)
         if k == n_steps:
             break
 
@@ -854,7 +909,7 @@ def _simulate(
     diverged = k_div >= 0
     t_div = np.where(diverged, k_div / fs, np.nan)
     theta = R_out[:, 0]
-    if noise_theta is not None or noise_torque is not None:
+    if (noise_theta is not None or noise_torque is not None) and nt:
         R_noise = (noise_theta if noise_theta is not None else noise_torque)[jidx[::rec]]
     else:
         R_noise = np.zeros((nt, nb))
@@ -866,9 +921,9 @@ def _simulate(
         for arr in (R_out[:, :, i], R_m[:, :, i], R_noise[:, i], theta_m[:, i]):
             arr[j0:] = np.nan
     res = SimResult(
-        t=t_grid[::rec].copy(),
+        t=t_grid[::rec][:nt].copy(),
         theta=theta.T,
-        theta_ref=np.asarray(ref.r)[::rec].copy(),
+        theta_ref=np.asarray(ref.r)[::rec][:nt].copy(),
         theta_m=theta_m.T,
         tau=R_m[:, 1].T,
         tip=R_out[:, 2].T,

@@ -43,7 +43,7 @@ import scipy.stats
 from design.controllers import Controller, make_controller
 from design.params import ConfigError, MonteCarloParams, PlantParams, Study, UncertainParam
 from design.plant import FlexibleLink, build_model
-from design.simulate import simulate_plants
+from design.simulate import reference, simulate_plants
 
 __all__ = [
     "SCHEDULER_ENV",
@@ -193,20 +193,48 @@ def _model(plant: PlantParams, study: Study) -> FlexibleLink:
     return build_model(plant, study.disturbance, study.discretisation)
 
 
-def _run_metrics(theta_ref: np.ndarray, theta: np.ndarray, tau: np.ndarray, tip: np.ndarray,
-                 diverged: np.ndarray) -> dict[str, np.ndarray]:
-    """The metrics of :data:`METRICS` per run (rows) over the recorded samples; NaN if diverged."""
-    e = theta_ref[None, :] - theta
-    ok = ~diverged
-    out = {k: np.full(theta.shape[0], np.nan) for k in METRICS}
-    if ok.any():
-        eo = e[ok]
-        out["mean_abs_error"][ok] = np.mean(np.abs(eo), axis=1)
-        out["std_error"][ok] = np.std(eo, axis=1)
-        out["max_abs_error"][ok] = np.max(np.abs(eo), axis=1)
-        out["rms_torque"][ok] = np.sqrt(np.mean(tau[ok] ** 2, axis=1))
-        out["max_tip_deflection"][ok] = np.max(np.abs(tip[ok]), axis=1)
-    return out
+class _Accumulator:
+    """Running sums of the per-run metrics, fed by ``simulate_plants(on_record=...)``.
+
+    Over the recorded samples k: e_k = theta_d(t_k) - theta_k; mean |e|, std(e)
+    (population, from the sums of e and e^2), max |e|, rms torque, max |tip|.
+    Constant memory per run, whatever the horizon.
+    """
+
+    def __init__(self, nb: int, theta_ref: np.ndarray) -> None:
+        self.r = theta_ref
+        self.n = 0
+        self.s_abs, self.s_e, self.s_e2, self.s_tau2 = (np.zeros(nb) for _ in range(4))
+        self.m_abs, self.m_tip = np.zeros(nb), np.zeros(nb)
+        self._e, self._t = np.empty(nb), np.empty(nb)
+
+    def __call__(self, k: int, out: np.ndarray, theta_dot_m: np.ndarray, tau: np.ndarray) -> None:
+        e, t = self._e, self._t
+        np.subtract(self.r[k], out[0], e)
+        self.s_e += e
+        np.multiply(e, e, t)
+        self.s_e2 += t
+        np.abs(e, e)
+        self.s_abs += e
+        np.maximum(self.m_abs, e, out=self.m_abs)
+        np.multiply(tau, tau, t)
+        self.s_tau2 += t
+        np.abs(out[2], t)
+        np.maximum(self.m_tip, t, out=self.m_tip)
+        self.n += 1
+
+    def metrics(self, sl: slice, diverged: np.ndarray) -> dict[str, np.ndarray]:
+        """The metrics of :data:`METRICS` for the runs ``sl``; NaN where ``diverged``."""
+        n = self.n
+        mean = self.s_e[sl] / n
+        vals = {
+            "mean_abs_error": self.s_abs[sl] / n,
+            "std_error": np.sqrt(np.maximum(self.s_e2[sl] / n - mean * mean, 0.0)),
+            "max_abs_error": self.m_abs[sl].copy(),
+            "rms_torque": np.sqrt(self.s_tau2[sl] / n),
+            "max_tip_deflection": self.m_tip[sl].copy(),
+        }
+        return {k: np.where(diverged, np.nan, v) for k, v in vals.items()}
 
 
 def run_task(study: Study, start: int, stop: int) -> pd.DataFrame:
@@ -226,14 +254,17 @@ def run_task(study: Study, start: int, stop: int) -> pd.DataFrame:
     nominal_alpha = 0.5 * (study.disturbance.alpha_min + study.disturbance.alpha_max)
     alphas = s.values.get("alpha", np.full(s.index.size, nominal_alpha))
     sim = replace(study.simulation, horizon_s=mc.horizon_s)
-    k = len(ctrls)
+    k, nb = len(ctrls), s.index.size
+    n_steps = round(mc.horizon_s * sim.sample_rate_hz)
+    acc = _Accumulator(k * nb, reference(mc.reference, np.arange(n_steps + 1) / sim.sample_rate_hz).r)
     with warnings.catch_warnings(), np.errstate(all="ignore"):
         warnings.simplefilter("ignore", RuntimeWarning)  # diverging runs are expected
         res = simulate_plants([models] * k, [c for _, c in ctrls], [alphas] * k, mc.reference, sim,
-                              noise=mc.noise, seeds=[s.noise_seed] * k, record_every=mc.record_every)
+                              noise=mc.noise, seeds=[s.noise_seed] * k, record_every=mc.record_every,
+                              on_record=acc)
     blocks = []
-    for (label, _), r in zip(ctrls, res, strict=True):
-        met = _run_metrics(r.theta_ref, r.theta, r.tau, r.tip, r.diverged)
+    for b, ((label, _), r) in enumerate(zip(ctrls, res, strict=True)):
+        met = acc.metrics(slice(b * nb, (b + 1) * nb), r.diverged)
         cols = {"sample": s.index, "controller": label}
         cols.update({n: s.values[n] for n in s.values})
         cols.update(noise_seed=s.noise_seed, diverged=r.diverged, t_diverged=r.t_diverged, **met)

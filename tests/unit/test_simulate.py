@@ -463,11 +463,13 @@ def test_simulate_blocks_rejects_mismatched_input():
 
 
 # --------------------------------------------------------------------------- one plant per run
-def test_simulate_plants_matches_each_plant_alone_to_rounding():
-    # Reference: simulate() on each run's own plant (one GEMM per step there, a per-run
-    # einsum contraction here: the same arithmetic summed in another order). Plants of
-    # different stiffness, tip mass and damping; two blocks with different policies; noise
-    # with explicit seeds; one run (zero gains, alpha = -1) that escapes at 3.5 s.
+@pytest.mark.parametrize("grouped", [False, True])
+def test_simulate_plants_matches_each_plant_alone_to_rounding(grouped):
+    # Reference: simulate() on each run's own plant (one GEMM per step there, stacked
+    # per-plant products here: the same arithmetic summed in another order). Plants of
+    # different stiffness, tip mass and damping; two blocks with different policies (the
+    # same plant list in both: the grouped layout; or not); noise with explicit seeds; one
+    # run (zero gains, alpha = -1) that escapes at 3.5 s.
     from design.controllers import make_controller
     from design.params import Study
     from design.simulate import simulate_plants
@@ -476,12 +478,18 @@ def test_simulate_plants_matches_each_plant_alone_to_rounding():
     sim = SimulationParams(horizon_s=4.0)
     plants = [build_model(PlantParams(EI=ei, m=m, zeta=z), discretisation=DiscretisationParams(n_modes=4))
               for ei, m, z in ((2.0, 0.6, 0.0), (1.7, 0.7, 0.01), (2.3, 0.5, 0.02))]
-    pols = [make_controller(study, "corrected", "hybrid"), PD(kp=[20.0, 0.0], kd=[6.0, 0.0])]
-    models = [plants, [plants[1], plants[0]]]
-    alphas = [[0.3, -0.5, 1.0], [0.2, -1.0]]
-    seeds = [np.array([11, 12, 13]), np.array([14, 15])]
+    if grouped:
+        pols = [make_controller(study, "corrected", "hybrid"), PD(kp=[20.0, 0.0, 20.0], kd=[6.0, 0.0, 6.0])]
+        models = [plants, plants]
+        alphas = [[0.3, -0.5, 1.0], [0.2, -1.0, 0.5]]
+        seeds = [np.array([11, 12, 13]), np.array([14, 15, 16])]
+    else:
+        pols = [make_controller(study, "corrected", "hybrid"), PD(kp=[20.0, 0.0], kd=[6.0, 0.0])]
+        models = [plants, [plants[1], plants[0]]]
+        alphas = [[0.3, -0.5, 1.0], [0.2, -1.0]]
+        seeds = [np.array([11, 12, 13]), np.array([14, 15])]
     got = simulate_plants(models, pols, alphas, "sine", sim, noise=True, seeds=seeds)
-    assert got[1].diverged.tolist() == [False, True]
+    assert got[1].diverged.tolist()[:2] == [False, True]
     for i, (ms, pol) in enumerate(zip(models, pols, strict=True)):
         for j, m in enumerate(ms):
             one = PD(kp=pol.kp[j], kd=pol.kd[j]) if isinstance(pol, PD) else pol

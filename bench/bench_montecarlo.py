@@ -1,0 +1,174 @@
+"""Benchmark of the Monte Carlo stage (issue 11): runs/s serial, on 1 and on 2 Dask workers.
+
+    .venv/bin/python bench/bench_montecarlo.py [--tasks 4] [--runs-per-task 150] [--horizon 20]
+
+The study is configs/paper.toml's ``[montecarlo]`` set (every run its own plant:
+alpha, I_h, EI, rho, tip mass and zeta drawn; noise on; 3 controllers; 20 s at
+1 kHz). Measured in one run, on the same tasks:
+
+1. serial: the tasks one after another in this process (controllers built first);
+2. a LocalCluster of 1 worker process, then of 2 (one thread each); each cluster
+   is started and warmed (one tiny task per worker, so imports and controller
+   builds are not timed) before its clock starts.
+
+Printed: runs/s each way, scaling efficiency ``rate(2) / (2 rate(1))`` (and against
+serial), task overhead ``(wall(1 worker) - wall(serial)) / tasks``, cluster
+start-up; then where a step's time goes (policy, per-plant products, the rest)
+against the arithmetic of the loop. The last line holds key=value pairs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import sys
+import time
+import warnings
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+from design.params import load_config  # noqa: E402
+from design.plant import build_model  # noqa: E402
+from design.simulate import simulate_plants  # noqa: E402
+from verify import montecarlo as M  # noqa: E402
+
+
+class ZeroPolicy:
+    """tau = 0: times the engine without a controller."""
+
+    n_states = 0
+
+    def initial_state(self, nb):
+        return np.zeros((nb, 0))
+
+    def __call__(self, t, theta_m, theta_dot_m, ref, z):
+        return np.zeros(theta_m.shape), z
+
+
+def _study(args):
+    s = load_config(args.config)
+    mc = dataclasses.replace(s.montecarlo, n_samples=args.tasks * args.runs_per_task,
+                             runs_per_task=args.runs_per_task, horizon_s=args.horizon)
+    return s.replace(montecarlo=mc)
+
+
+def time_serial(study) -> float:
+    M._controllers(study)  # built once per process, as on a worker
+    t0 = time.perf_counter()
+    for a, b in M.task_ranges(study.montecarlo):
+        M.run_task(study, a, b)
+    return time.perf_counter() - t0
+
+
+def timed_task(study, a: int, b: int) -> tuple[float, float, int]:
+    """:func:`verify.montecarlo.run_task` with its own wall and CPU time, measured on the worker."""
+    t0, c0 = time.perf_counter(), time.process_time()
+    df = M.run_task(study, a, b)
+    return time.perf_counter() - t0, time.process_time() - c0, len(df)
+
+
+def time_cluster(study, n_workers: int) -> tuple[float, float, float, float]:
+    """(wall of the tasks on a warmed LocalCluster, summed in-task wall, summed in-task CPU,
+    start-up and warm-up time)."""
+    import logging
+
+    from distributed import Client, LocalCluster, wait
+
+    t0 = time.perf_counter()
+    cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
+                           dashboard_address=None, silence_logs=logging.ERROR)
+    client = Client(cluster)
+    try:
+        tiny = study.replace(montecarlo=dataclasses.replace(study.montecarlo, horizon_s=0.01))
+        workers = list(client.scheduler_info()["workers"])
+        wait([client.submit(M.run_task, tiny, 0, 1, workers=[w], pure=False) for w in workers])
+        t_start = time.perf_counter() - t0
+        t1 = time.perf_counter()
+        futs = [client.submit(timed_task, study, a, b, pure=False) for a, b in M.task_ranges(study.montecarlo)]
+        wait(futs)
+        res = [f.result() for f in futs]
+        return time.perf_counter() - t1, sum(r[0] for r in res), sum(r[1] for r in res), t_start
+    finally:
+        client.close()
+        cluster.close()
+
+
+def split(study, nb: int, steps: int = 2000) -> dict[str, float]:
+    """ns per run per step: full loop, engine with tau = 0, policies alone, per-plant products."""
+    sim = dataclasses.replace(study.simulation, horizon_s=steps / study.simulation.sample_rate_hz)
+    ctrls = [c for _, c in M._controllers(study)]
+    s = M.draw_samples(study.montecarlo, range(nb))
+    plants = [build_model(dataclasses.replace(study.plant, **{k: float(v[j]) for k, v in s.values.items()
+                                                               if k != "alpha"}),
+                          study.disturbance, study.discretisation) for j in range(nb)]
+    a = s.values["alpha"]
+    k = len(ctrls)
+    out = {}
+    warnings.simplefilter("ignore", RuntimeWarning)
+    with np.errstate(all="ignore"):
+        for name, pols, ms in (("full", ctrls, [plants] * k), ("zero_policy", [ZeroPolicy()] * k, [plants] * k),
+                               ("one_plant", ctrls, [[plants[0]] * nb] * k)):
+            best = np.inf
+            for _ in range(2):
+                t0 = time.perf_counter()
+                simulate_plants(ms, pols, [a] * k, "sine", sim, noise=True, seeds=[s.noise_seed] * k,
+                                on_record=lambda *x: None)
+                best = min(best, time.perf_counter() - t0)
+            out[name] = 1e9 * best / steps / (k * nb)
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--config", default="configs/paper.toml")
+    ap.add_argument("--tasks", type=int, default=4)
+    ap.add_argument("--runs-per-task", type=int, default=500)
+    ap.add_argument("--horizon", type=float, default=20.0)
+    args = ap.parse_args(argv)
+    study = _study(args)
+    n_runs = study.montecarlo.n_samples * len(M.montecarlo_controllers(study))
+    fs = study.simulation.sample_rate_hz
+    print(f"montecarlo: {args.tasks} tasks x {args.runs_per_task} samples x 3 controllers = {n_runs} runs of "
+          f"{args.horizon:g} s at {fs:g} Hz, every run its own plant; load average before: "
+          f"{os.getloadavg()[0]:.2f} (other processes share these {os.cpu_count()} cores)")
+    t_serial = time_serial(study)
+    t1, w1, c1, s1 = time_cluster(study, 1)
+    t2, w2, c2, s2 = time_cluster(study, 2)
+    load = os.getloadavg()[0]
+    r0, r1, r2 = n_runs / t_serial, n_runs / t1, n_runs / t2
+    overhead = (t1 - w1) / args.tasks  # scheduling, transfer, result handling: wall not spent in tasks
+    task_s = w1 / args.tasks
+    print(f"{'mode':<12}{'wall s':>9}{'runs/s':>9}{'in tasks s':>12}{'task CPU s':>12}{'start-up s':>12}")
+    print(f"{'serial':<12}{t_serial:>9.2f}{r0:>9.1f}{'-':>12}{'-':>12}{'-':>12}")
+    print(f"{'1 worker':<12}{t1:>9.2f}{r1:>9.1f}{w1:>12.2f}{c1:>12.2f}{s1:>12.2f}")
+    print(f"{'2 workers':<12}{t2:>9.2f}{r2:>9.1f}{w2:>12.2f}{c2:>12.2f}{s2:>12.2f}")
+    eff = r2 / (2 * r1)
+    print(f"scaling efficiency at 2 workers: {100 * eff:.1f} % of 2 x 1 worker ({100 * r2 / (2 * r0):.1f} % of "
+          f"2 x serial); a task's own wall time grows {w2 / w1:.2f}x on 2 workers (CPU {c2 / c1:.2f}x: shared "
+          f"cores, caches and the other load); task overhead {1e3 * overhead:.0f} ms per task of {task_s:.2f} s "
+          f"({100 * overhead / task_s:.1f} %); load average after: {load:.2f}")
+    sp = split(study, args.runs_per_task)
+    per_run_ms = sp["full"] * fs * args.horizon / 1e6
+    print(f"where a step goes (ns per run per step, batch of 3 x {args.runs_per_task}): full {sp['full']:.0f}; "
+          f"engine with tau = 0 {sp['zero_policy']:.0f} (so the 3 policies ~{sp['full'] - sp['zero_policy']:.0f}); "
+          f"all runs on one plant (one GEMM instead of per-plant contractions) {sp['one_plant']:.0f}")
+    # arithmetic of one run per step (N = 4: n = 10 states): per-plant rows 12 x 10 and shared
+    # rows 5 x 10 multiply-adds, the ETDRK4 combination 10 x 3, four forcing evaluations (1 exp
+    # each) and ~12 scalar operations; the hybrid policy ~60 operations and 9 exp/tanh
+    flops = 2 * (12 * 10 + 5 * 10 + 10 * 3) + 4 * 4 + 12 + 60
+    print(f"arithmetic: ~{flops} flops + ~13 exp/tanh per run per step = "
+          f"{flops * fs * args.horizon / 1e6:.1f} Mflop per {args.horizon:g} s run; at the measured "
+          f"{per_run_ms:.2f} ms/run that is {flops / sp['full']:.2f} Gflop/s, about "
+          f"{sp['full'] / (flops / 8.0):.0f}x the time of 8 Gflop/s (one AVX-512 core's vectorised "
+          f"numpy-level throughput on such short rows)")
+    print(f"mc_runs_per_s_serial={r0:.1f} mc_runs_per_s_1w={r1:.1f} mc_runs_per_s_2w={r2:.1f} "
+          f"mc_efficiency_2w={eff:.3f} mc_task_overhead_ms={1e3 * overhead:.0f} "
+          f"mc_task_overhead_pct={100 * overhead / task_s:.1f} mc_ns_per_run_step={sp['full']:.0f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
