@@ -12,9 +12,11 @@ alpha, I_h, EI, rho, tip mass and zeta drawn; noise on; 3 controllers; 20 s at
    builds are not timed) before its clock starts.
 
 Printed: runs/s each way, scaling efficiency ``rate(2) / (2 rate(1))`` (and against
-serial), task overhead ``(wall(1 worker) - wall(serial)) / tasks``, cluster
-start-up; then where a step's time goes (policy, per-plant products, the rest)
-against the arithmetic of the loop. The last line holds key=value pairs.
+serial), the CPU-time efficiency (a task's CPU time on 1 worker over on 2: what
+the efficiency would be if nothing else used the cores), task overhead (wall on
+1 worker minus the time spent inside the tasks, per task), cluster start-up;
+then where a step's time goes (policy, per-plant products, the rest) against
+the arithmetic of the loop. The last line holds key=value pairs.
 """
 
 from __future__ import annotations
@@ -56,7 +58,7 @@ def _study(args):
 
 
 def time_serial(study) -> float:
-    M._controllers(study)  # built once per process, as on a worker
+    M.cached_controllers(study)  # built once per process, as on a worker
     t0 = time.perf_counter()
     for a, b in M.task_ranges(study.montecarlo):
         M.run_task(study, a, b)
@@ -99,7 +101,7 @@ def time_cluster(study, n_workers: int) -> tuple[float, float, float, float]:
 def split(study, nb: int, steps: int = 2000) -> dict[str, float]:
     """ns per run per step: full loop, engine with tau = 0, policies alone, per-plant products."""
     sim = dataclasses.replace(study.simulation, horizon_s=steps / study.simulation.sample_rate_hz)
-    ctrls = [c for _, c in M._controllers(study)]
+    ctrls = [c for _, c in M.cached_controllers(study)]
     s = M.draw_samples(study.montecarlo, range(nb))
     plants = [build_model(dataclasses.replace(study.plant, **{k: float(v[j]) for k, v in s.values.items()
                                                                if k != "alpha"}),
@@ -125,11 +127,11 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--config", default="configs/paper.toml")
     ap.add_argument("--tasks", type=int, default=4)
-    ap.add_argument("--runs-per-task", type=int, default=500)
+    ap.add_argument("--runs-per-task", type=int, default=300)
     ap.add_argument("--horizon", type=float, default=20.0)
     args = ap.parse_args(argv)
     study = _study(args)
-    n_runs = study.montecarlo.n_samples * len(M.montecarlo_controllers(study))
+    n_runs = study.montecarlo.n_samples * len(M.cached_controllers(study))
     fs = study.simulation.sample_rate_hz
     print(f"montecarlo: {args.tasks} tasks x {args.runs_per_task} samples x 3 controllers = {n_runs} runs of "
           f"{args.horizon:g} s at {fs:g} Hz, every run its own plant; load average before: "
@@ -165,7 +167,7 @@ def main(argv: list[str] | None = None) -> int:
           f"{sp['full'] / (flops / 8.0):.0f}x the time of 8 Gflop/s (one AVX-512 core's vectorised "
           f"numpy-level throughput on such short rows)")
     print(f"mc_runs_per_s_serial={r0:.1f} mc_runs_per_s_1w={r1:.1f} mc_runs_per_s_2w={r2:.1f} "
-          f"mc_efficiency_2w={eff:.3f} mc_task_overhead_ms={1e3 * overhead:.0f} "
+          f"mc_efficiency_2w={eff:.3f} mc_cpu_efficiency_2w={c1 / c2:.3f} mc_task_overhead_ms={1e3 * overhead:.0f} "
           f"mc_task_overhead_pct={100 * overhead / task_s:.1f} mc_ns_per_run_step={sp['full']:.0f}")
     return 0
 

@@ -2,7 +2,9 @@
 
 1. ``bench/bench_simulate.py``: the batched simulator against
    ``control.input_output_response`` and ``solve_ivp`` on the same closed loop.
-2. The whole job: wall time of a cold ``make report`` (outputs removed, .venv in
+2. ``bench/bench_montecarlo.py``: Monte Carlo runs per second serially, on 1 and
+   on 2 Dask workers, scaling efficiency, task overhead, where a step's time goes.
+3. The whole job: wall time of a cold ``make report`` (outputs removed, .venv in
    place) and of a warm one (nothing changed), with the per-stage breakdown
    taken from the stage runner's log, and the time per sweep point.
 """
@@ -33,6 +35,21 @@ def bench_simulator() -> dict[str, str]:
     print(out.stdout, end="")
     last = [ln for ln in out.stdout.splitlines() if "=" in ln]
     return _kv(last[-1]) if last else {}
+
+
+def bench_montecarlo() -> dict[str, str]:
+    script = ROOT / "bench" / "bench_montecarlo.py"
+    out = subprocess.run([sys.executable, str(script)], cwd=ROOT, capture_output=True, text=True, check=True)
+    print()
+    print(out.stdout, end="")
+    last = [ln for ln in out.stdout.splitlines() if ln.startswith("mc_")]
+    kv = _kv(last[-1]) if last else {}
+    if kv:
+        print(f"montecarlo: serial {kv['mc_runs_per_s_serial']} runs/s, 1 worker {kv['mc_runs_per_s_1w']}, "
+              f"2 workers {kv['mc_runs_per_s_2w']} (efficiency {float(kv['mc_efficiency_2w']):.0%}, "
+              f"CPU-time efficiency {float(kv['mc_cpu_efficiency_2w']):.0%}), task overhead "
+              f"{kv['mc_task_overhead_ms']} ms ({kv['mc_task_overhead_pct']} %)")
+    return kv
 
 
 def bench_report(config: str = "configs/paper.toml") -> dict[str, str]:
@@ -70,6 +87,7 @@ def bench_report(config: str = "configs/paper.toml") -> dict[str, str]:
 def main() -> int:
     kv: dict[str, str] = {}
     kv.update(bench_simulator())
+    kv.update(bench_montecarlo())
     kv.update(bench_report())
     print("\n" + " ".join(f"{k}={v}" for k, v in kv.items()))
     return 0

@@ -53,6 +53,7 @@ __all__ = [
     "SchedulerError",
     "Samples",
     "montecarlo_controllers",
+    "cached_controllers",
     "draw_samples",
     "task_ranges",
     "run_task",
@@ -90,8 +91,9 @@ def montecarlo_controllers(study: Study) -> dict[str, Controller]:
 
 
 @functools.lru_cache(maxsize=2)
-def _controllers(study: Study) -> tuple[tuple[str, Controller], ...]:
-    """:func:`montecarlo_controllers`, built once per process (a worker runs many tasks)."""
+def cached_controllers(study: Study) -> tuple[tuple[str, Controller], ...]:
+    """:func:`montecarlo_controllers` as (label, controller) pairs, built once per process (a
+    worker runs many tasks; the corrected designs take about a second to synthesise)."""
     return tuple(montecarlo_controllers(study).items())
 
 
@@ -244,7 +246,7 @@ def run_task(study: Study, start: int, stop: int) -> pd.DataFrame:
     """
     mc = study.montecarlo
     s = draw_samples(mc, range(start, stop))
-    ctrls = _controllers(study)
+    ctrls = cached_controllers(study)
     plant_names = [n for n in s.values if n != "alpha"]
     models = []
     for j in range(s.index.size):
@@ -349,7 +351,7 @@ def run_montecarlo(study: Study, *, scheduler: str | None = None, progress: bool
     check_samples(study, draw_samples(mc, range(mc.n_samples)))  # every draw, before any work
     ranges = task_ranges(mc)
     where, source = resolve_scheduler(study, scheduler)
-    n_ctrl = len(montecarlo_controllers(study)) if where != "serial" else len(_controllers(study))
+    n_ctrl = len(cached_controllers(study))
     bar = None
     if progress:
         from tqdm import tqdm

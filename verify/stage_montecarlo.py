@@ -37,8 +37,8 @@ import pandas as pd  # noqa: E402
 from design.params import Study  # noqa: E402
 from verify.montecarlo import (  # noqa: E402
     METRICS,
+    cached_controllers,
     clopper_pearson,
-    montecarlo_controllers,
     run_montecarlo,
     upper_bound,
 )
@@ -110,7 +110,7 @@ def figure_ecdf(runs: pd.DataFrame):
         ax.set_ylabel("fraction of runs", fontsize=8)
         ax.set_ylim(0, 1.02)
         ax.grid(alpha=0.3)
-        ax.tick_params(labelsize=7)
+        ax.tick_params(which="both", labelsize=7)
         ax.legend(fontsize=6, loc="lower right")
     fig.suptitle("Monte Carlo: ECDF of the tracking error (diverged runs never reach the curve)", fontsize=10)
     fig.tight_layout()
@@ -153,7 +153,7 @@ def run(ctx: StageContext) -> dict:
     names = _params(study)
     starts = {label: [dict(zip(names, r, strict=True)) for r in g[names].itertuples(index=False)]
               for label, g in worst.groupby("controller", sort=False)}
-    wc = worstcase_table(study, montecarlo_controllers(study), starts)
+    wc = worstcase_table(study, dict(cached_controllers(study)), starts)
     return {
         "tables/montecarlo.csv": runs,
         "tables/montecarlo_summary.csv": summary_table(runs),
