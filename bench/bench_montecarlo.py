@@ -127,7 +127,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--config", default="configs/paper.toml")
     ap.add_argument("--tasks", type=int, default=4)
-    ap.add_argument("--runs-per-task", type=int, default=300)
+    ap.add_argument("--runs-per-task", type=int, default=500)
     ap.add_argument("--horizon", type=float, default=20.0)
     args = ap.parse_args(argv)
     study = _study(args)

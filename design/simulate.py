@@ -388,37 +388,28 @@ def _integrator(model: FlexibleLink | _PlantStack, h: float, sim: SimulationPara
 def _linear_into(integ: Etdrk4 | Etdrk4Stack) -> Callable[[np.ndarray, np.ndarray], None]:
     """``linear(X, Y)``: writes ``P X`` (every linear product of a step) into ``Y``.
 
-    For a stack, the rows that are the same for every plant (the angle, rate and
-    check rows) are one matrix product for the whole batch; the per-plant rows
-    (exp(hL), the half-step row, the tip) stacked per-plant products.
+    For a stack, rows from the last per-plant row on (the check rows) are one matrix
+    product for the whole batch; the rows up to it (exp(hL), the half-step row, angle,
+    rate, tip) stacked per-plant products.
     """
     if not isinstance(integ, Etdrk4Stack):
         P, matmul = integ.P, np.matmul
         return lambda X, Y: matmul(P, X, out=Y)
     P, g = integ.P, integ.groups  # P: (npl, rows, n)
-    same = np.all(P == P[:1], axis=(0, 2))
-    lead = int(np.argmax(same)) if same.any() else P.shape[1]  # per-plant prefix
-    Pl = np.ascontiguousarray(P[:, :lead])
-    later = [r for r in range(lead, P.shape[1]) if not same[r]]
-    Pr = np.ascontiguousarray(P[:, later])
-    shared = np.nonzero(same)[0]
-    Ps = np.ascontiguousarray(P[0, shared])
-    buf = np.empty((len(later), integ.nb))
-    buf_s = np.empty((shared.size, integ.nb))
+    differs = np.nonzero(~np.all(P == P[:1], axis=(0, 2)))[0]
+    hi = int(differs[-1]) + 1 if differs.size else 0  # rows [hi, rows) are the same for every plant
+    Pl = np.ascontiguousarray(P[:, :hi])
+    Ps = np.ascontiguousarray(P[0, hi:])
     matmul = np.matmul
 
     def grouped(A: np.ndarray) -> np.ndarray:
         return A.reshape(A.shape[0], g, A.shape[1] // g).transpose(2, 0, 1)
 
     def linear(X: np.ndarray, Y: np.ndarray) -> None:
-        Xg = grouped(X)
-        matmul(Pl, Xg, out=grouped(Y[:lead]))
-        if later:
-            matmul(Pr, Xg, out=grouped(buf))
-            Y[later] = buf
-        if shared.size:
-            matmul(Ps, X, out=buf_s)
-            Y[shared] = buf_s
+        if hi:
+            matmul(Pl, grouped(X), out=grouped(Y[:hi]))
+        if hi < Y.shape[0]:
+            matmul(Ps, X, out=Y[hi:])
 
     return linear
 
