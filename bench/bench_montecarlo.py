@@ -1,6 +1,6 @@
 """Benchmark of the Monte Carlo stage (issue 11): runs/s serial, on 1 and on 2 Dask workers.
 
-    .venv/bin/python bench/bench_montecarlo.py [--tasks 4] [--runs-per-task 150] [--horizon 20]
+    .venv/bin/python bench/bench_montecarlo.py [--tasks 4] [--samples-per-task 150] [--horizon 20]
 
 The study is configs/paper.toml's ``[montecarlo]`` set (every run its own plant:
 alpha, I_h, EI, rho, tip mass and zeta drawn; noise on; 3 controllers; 20 s at
@@ -52,8 +52,8 @@ class ZeroPolicy:
 
 def _study(args):
     s = load_config(args.config)
-    mc = dataclasses.replace(s.montecarlo, n_samples=args.tasks * args.runs_per_task,
-                             runs_per_task=args.runs_per_task, horizon_s=args.horizon)
+    mc = dataclasses.replace(s.montecarlo, n_samples=args.tasks * args.samples_per_task,
+                             samples_per_task=args.samples_per_task, horizon_s=args.horizon)
     return s.replace(montecarlo=mc)
 
 
@@ -127,13 +127,13 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--config", default="configs/paper.toml")
     ap.add_argument("--tasks", type=int, default=4)
-    ap.add_argument("--runs-per-task", type=int, default=500)
+    ap.add_argument("--samples-per-task", type=int, default=500)
     ap.add_argument("--horizon", type=float, default=20.0)
     args = ap.parse_args(argv)
     study = _study(args)
     n_runs = study.montecarlo.n_samples * len(M.cached_controllers(study))
     fs = study.simulation.sample_rate_hz
-    print(f"montecarlo: {args.tasks} tasks x {args.runs_per_task} samples x 3 controllers = {n_runs} runs of "
+    print(f"montecarlo: {args.tasks} tasks x {args.samples_per_task} samples x 3 controllers = {n_runs} runs of "
           f"{args.horizon:g} s at {fs:g} Hz, every run its own plant; load average before: "
           f"{os.getloadavg()[0]:.2f} (other processes share these {os.cpu_count()} cores)")
     t_serial = time_serial(study)
@@ -152,9 +152,9 @@ def main(argv: list[str] | None = None) -> int:
           f"2 x serial); a task's own wall time grows {w2 / w1:.2f}x on 2 workers (CPU {c2 / c1:.2f}x: shared "
           f"cores, caches and the other load); task overhead {1e3 * overhead:.0f} ms per task of {task_s:.2f} s "
           f"({100 * overhead / task_s:.1f} %); load average after: {load:.2f}")
-    sp = split(study, args.runs_per_task)
+    sp = split(study, args.samples_per_task)
     per_run_ms = sp["full"] * fs * args.horizon / 1e6
-    print(f"where a step goes (ns per run per step, batch of 3 x {args.runs_per_task}): full {sp['full']:.0f}; "
+    print(f"where a step goes (ns per run per step, batch of 3 x {args.samples_per_task}): full {sp['full']:.0f}; "
           f"engine with tau = 0 {sp['zero_policy']:.0f} (so the 3 policies ~{sp['full'] - sp['zero_policy']:.0f}); "
           f"all runs on one plant (one GEMM instead of per-plant contractions) {sp['one_plant']:.0f}")
     # arithmetic of one run per step (N = 4: n = 10 states): per-plant rows 12 x 10 and shared

@@ -617,7 +617,8 @@ class MonteCarloParams:
     uncertain : tuple of UncertainParam
         The uncertainty set, from the TOML table ``[montecarlo.uncertain]``,
         e.g. ``EI = {distribution = "uniform", low = 1.7, high = 2.3}``.
-        Parameters not named keep their ``[plant]`` / nominal value.
+        Plant fields not named keep their ``[plant]`` value; alpha, if not
+        named, is the midpoint of ``[disturbance]``'s alpha range.
     reference : str
         Reference trajectory (``"sine"``, ``"square"``, ...; design/simulate.py).
     noise : bool
@@ -627,7 +628,7 @@ class MonteCarloParams:
     record_every : int
         Metrics are computed on every ``record_every``-th controller sample
         (10: 100 Hz at 1 kHz); divergence is checked at every sample.
-    runs_per_task : int
+    samples_per_task : int
         Samples per task (each task simulates them for every controller in one
         batched call). Fixes the partition of the work, so results do not depend
         on the number of workers.
@@ -642,7 +643,7 @@ class MonteCarloParams:
     noise: bool = True
     horizon_s: float = 20.0
     record_every: int = 10
-    runs_per_task: int = 300
+    samples_per_task: int = 300
     worst_runs: int = 5
 
     def __post_init__(self) -> None:
@@ -654,7 +655,7 @@ class MonteCarloParams:
             raise ConfigError(f"montecarlo.noise must be true or false, got {self.noise!r}")
         check_range("montecarlo.horizon_s", self.horizon_s, 0, 1e4, lo_open=True, unit="s")
         check_int("montecarlo.record_every", self.record_every, 1, 10**6)
-        check_int("montecarlo.runs_per_task", self.runs_per_task, 1, 10**5)
+        check_int("montecarlo.samples_per_task", self.samples_per_task, 1, 10**5)
         check_int("montecarlo.worst_runs", self.worst_runs, 1, 1000)
 
     def param(self, name: str) -> UncertainParam | None:

@@ -7,7 +7,7 @@ spawn_key=(i,))`` alone (:func:`draw_samples`). Every controller of
 :func:`montecarlo_controllers` runs on every sample with the same noise stream
 (common random numbers, so the controllers are compared on paired runs).
 
-The work is cut into tasks of ``montecarlo.runs_per_task`` consecutive samples;
+The work is cut into tasks of ``montecarlo.samples_per_task`` consecutive samples;
 a task builds its plants (once per distinct plant: an alpha- or noise-only
 study builds one) and simulates all its runs in one batched call
 (:func:`design.simulate.simulate_plants`). Because a task's result depends only
@@ -185,7 +185,7 @@ def check_samples(study: Study, s: Samples) -> None:
 
 def task_ranges(mc: MonteCarloParams) -> list[tuple[int, int]]:
     """Sample ranges ``[start, stop)`` of the tasks: fixed by the config, not by the cluster."""
-    k = mc.runs_per_task
+    k = mc.samples_per_task
     return [(a, min(a + k, mc.n_samples)) for a in range(0, mc.n_samples, k)]
 
 

@@ -26,7 +26,7 @@ from verify.montecarlo import SCHEDULER_ENV, SchedulerError, run_montecarlo
 
 DASK = Path(sys.executable).with_name("dask")
 STUDY = Study().replace(
-    montecarlo=MonteCarloParams(n_samples=8, runs_per_task=2, horizon_s=1.0, worst_runs=1),
+    montecarlo=MonteCarloParams(n_samples=8, samples_per_task=2, horizon_s=1.0, worst_runs=1),
     cluster=ClusterParams(scheduler="serial"),
 )
 

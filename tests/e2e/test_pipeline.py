@@ -139,3 +139,18 @@ def test_stampcheck_drops_stamps_of_lost_or_edited_outputs(two_runs, tmp_path):
     with (c / "tables" / "claims.csv").open("a") as f:
         f.write("edited\n")
     assert sorted(p.stem for p in stale_stamps(c)) == ["model", "simulate"]
+
+
+def test_report_has_the_montecarlo_section_from_its_tables(two_runs):
+    import pandas as pd
+
+    a, _ = two_runs
+    text = (a / "README.md").read_text()
+    summ = pd.read_csv(a / "tables" / "montecarlo_summary.csv")
+    runs = pd.read_csv(a / "tables" / "montecarlo.csv")
+    assert len(runs) == 12 * 3 and list(summ.controller) == list(dict.fromkeys(runs.controller))
+    for r in summ.itertuples():
+        assert r.n_diverged == runs[runs.controller == r.controller].diverged.sum()
+    assert "## Monte Carlo robustness over uncertain plants and noise" in text
+    assert text.count(f"with 95 % confidence over {int(summ.n_runs.iloc[0])} runs") >= len(summ)
+    assert "figures/montecarlo_ecdf.png" in text and "figures/montecarlo_failures.png" in text

@@ -65,7 +65,7 @@ BAD = [
      r"montecarlo\.uncertain\.alpha range \[-2, 1\] must lie inside disturbance alpha range \[-1, 1\]"),
     (_uncertain(EI=3.0), r"montecarlo\.uncertain\.EI must be a table"),
     ({"montecarlo": {"reference": "triangle"}}, r"montecarlo\.reference must be one of"),
-    ({"montecarlo": {"runs_per_task": 0}}, r"montecarlo\.runs_per_task must be an integer in \[1"),
+    ({"montecarlo": {"samples_per_task": 0}}, r"montecarlo\.samples_per_task must be an integer in \[1"),
     ({"cluster": {"scheduler": "localhost"}}, r"cluster\.scheduler must be '', 'serial' or an address"),
     ({"cluster": {"n_workers": -1}}, r"cluster\.n_workers must be an integer in \[0, 4096\], got -1"),
 ]
@@ -142,7 +142,7 @@ def test_draws_follow_the_declared_distribution(spec, dist):
 
 
 def test_tasks_partition_the_samples():
-    mc = MonteCarloParams(n_samples=10, runs_per_task=4)
+    mc = MonteCarloParams(n_samples=10, samples_per_task=4)
     assert task_ranges(mc) == [(0, 4), (4, 8), (8, 10)]
 
 
@@ -177,7 +177,7 @@ def test_clopper_pearson_rejects_bad_counts(k, n, conf):
 
 
 # --------------------------------------------------------------------------- one task
-SMALL = Study().replace(montecarlo=MonteCarloParams(n_samples=6, runs_per_task=3, horizon_s=1.0,
+SMALL = Study().replace(montecarlo=MonteCarloParams(n_samples=6, samples_per_task=3, horizon_s=1.0,
                                                     record_every=1, worst_runs=2))
 
 
