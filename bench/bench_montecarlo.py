@@ -30,24 +30,18 @@ import warnings
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
+from pathlib import Path  # noqa: E402
+
 import numpy as np  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from bench_simulate import ZeroPolicy  # noqa: E402
 
 from design.params import load_config  # noqa: E402
 from design.plant import build_model  # noqa: E402
 from design.simulate import simulate_plants  # noqa: E402
 from verify import montecarlo as M  # noqa: E402
-
-
-class ZeroPolicy:
-    """tau = 0: times the engine without a controller."""
-
-    n_states = 0
-
-    def initial_state(self, nb):
-        return np.zeros((nb, 0))
-
-    def __call__(self, t, theta_m, theta_dot_m, ref, z):
-        return np.zeros(theta_m.shape), z
 
 
 def _study(args):
