@@ -141,11 +141,27 @@ def _transform(u: UncertainParam, q: np.ndarray) -> np.ndarray:
 
 
 def draw_samples(mc: MonteCarloParams, indices: np.ndarray | range) -> Samples:
-    """The samples ``indices`` of the study: each from its own seed state (module docstring).
+    """The samples ``indices`` of the study, each from its own seed state.
 
-    A sample's draws depend on ``mc.seed``, its index and its parameter's
-    distribution only, never on ``n_samples``, the other parameters or the
-    order in which samples are drawn.
+    Sample ``i`` takes the words of ``SeedSequence(mc.seed, spawn_key=(i,))
+    .generate_state(1 + len(SLOTS))``: word 0 is its noise seed, word ``1 + k``
+    gives 53 random bits, a probability ``q`` in (0, 1), for parameter
+    ``SLOTS[k]``, whose draw is its distribution's inverse CDF at ``q``. So a
+    draw depends on ``mc.seed``, the index and that parameter's distribution
+    only: never on ``n_samples``, the other parameters, or the order or place
+    (worker) in which samples are drawn.
+
+    Parameters
+    ----------
+    mc : MonteCarloParams
+    indices : array_like of int or range
+        Sample indices (>= 0).
+
+    Returns
+    -------
+    Samples
+        Draws in each parameter's unit (alpha [s/rad], plant fields as in
+        :class:`~design.params.PlantParams`).
     """
     idx = np.asarray(indices, dtype=np.int64).reshape(-1)
     words = _uniform_words(mc.seed, idx, 1 + len(SLOTS))
@@ -156,10 +172,17 @@ def draw_samples(mc: MonteCarloParams, indices: np.ndarray | range) -> Samples:
 
 
 def check_samples(study: Study, s: Samples) -> None:
-    """Raise :class:`ConfigError` naming the parameter and sample if a draw makes an invalid run.
+    """Check that every drawn sample makes a valid run.
 
     Every sample's plant is built as a :class:`PlantParams` (its own validation)
-    and every alpha is checked against the disturbance's range, before any run.
+    and every alpha is checked against the disturbance's range.
+
+    Raises
+    ------
+    ConfigError
+        Naming the parameter (``montecarlo.uncertain.EI``), its distribution,
+        the first offending sample and the plant's own message (value, allowed
+        range, unit).
     """
     d = study.disturbance
     if "alpha" in s.values:
@@ -240,11 +263,30 @@ class _Accumulator:
 
 
 def run_task(study: Study, start: int, stop: int) -> pd.DataFrame:
-    """Simulate samples ``[start, stop)`` under every controller; rows ordered (sample, controller).
+    """Simulate samples ``[start, stop)`` under every controller in one batched call.
 
-    Pure: the result depends on ``study``, ``start`` and ``stop`` only.
+    Pure: the result depends on ``study``, ``start`` and ``stop`` only (what a
+    Dask worker runs, and re-runs after a failure).
+
+    Parameters
+    ----------
+    study : Study
+    start, stop : int
+        Sample range, ``0 <= start < stop <= study.montecarlo.n_samples``.
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per (sample, controller), in that order: ``sample``,
+        ``controller``, the drawn parameters, ``noise_seed``, ``diverged``,
+        ``t_diverged`` [s] (NaN if not), then :data:`METRICS` over the samples
+        recorded every ``montecarlo.record_every`` (NaN if diverged):
+        mean |e| and max |e| [rad] with e = theta_d - theta, std(e) [rad],
+        rms torque [N m], max |tip deflection| [m].
     """
     mc = study.montecarlo
+    if not (0 <= start < stop <= mc.n_samples):
+        raise ValueError(f"task range [{start}, {stop}) must lie in [0, {mc.n_samples}) and be non-empty")
     s = draw_samples(mc, range(start, stop))
     ctrls = cached_controllers(study)
     plant_names = [n for n in s.values if n != "alpha"]
@@ -279,9 +321,17 @@ def run_task(study: Study, start: int, stop: int) -> pd.DataFrame:
 
 # --------------------------------------------------------------------------- execution
 def resolve_scheduler(study: Study, cli: str | None = None) -> tuple[str, str]:
-    """``(scheduler, where it came from)``: the CLI option, else $FLEXSTUDY_SCHEDULER, else the config.
+    """Where the runs execute, and which setting said so.
 
-    ``""`` means a local cluster, ``"serial"`` this process, else an address.
+    Precedence: ``cli`` (the ``--scheduler`` option), else the environment
+    variable :data:`SCHEDULER_ENV`, else ``study.cluster.scheduler``.
+
+    Returns
+    -------
+    (str, str)
+        ``""`` (a local cluster), ``"serial"`` (this process) or an address
+        ``tcp://host:port``; and ``"--scheduler"``, ``"$FLEXSTUDY_SCHEDULER"``
+        or ``"config [cluster] scheduler"`` for error messages.
     """
     if cli:
         return cli, "--scheduler"

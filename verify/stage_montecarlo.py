@@ -43,7 +43,7 @@ from verify.montecarlo import (  # noqa: E402
     upper_bound,
 )
 from verify.pipeline import StageContext  # noqa: E402
-from verify.worstcase import worstcase_table  # noqa: E402
+from verify.worstcase import box_of, worstcase_table  # noqa: E402
 
 CONFIDENCE = 0.95
 QUANTILES = (0.05, 0.5, 0.95, 0.99)
@@ -148,6 +148,7 @@ def figure_failures(runs: pd.DataFrame, study: Study):
 def run(ctx: StageContext) -> dict:
     """Stage entry point."""
     study = ctx.study
+    box_of(study)  # a worst-case box that leaves the valid plants is an error before any run
     runs = run_montecarlo(study, scheduler=ctx.scheduler, progress=ctx.progress)
     worst = worst_runs(runs, study.montecarlo.worst_runs)
     names = _params(study)

@@ -41,7 +41,7 @@ import pandas as pd
 import scipy.optimize
 
 from design.controllers import Controller, closed_loop_affine, closed_loop_linear
-from design.params import Study, UncertainParam
+from design.params import ConfigError, Study, UncertainParam
 from design.plant import FlexibleLink, build_model
 from verify import lmi
 from verify.exact import check_certificate
@@ -73,12 +73,26 @@ class Box:
 
 
 def box_of(study: Study) -> Box:
-    """The box of ``study.montecarlo.uncertain``: the support, or mean +- 3 std for a normal."""
+    """The box of ``study.montecarlo.uncertain``: the support, or mean +- 3 std for a normal.
+
+    Raises
+    ------
+    ConfigError
+        If a corner of a plant parameter's box is not a valid plant (a normal whose
+        mean - 3 std is negative, say), naming the parameter.
+    """
     names, lo, hi = [], [], []
     for u in study.montecarlo.uncertain:
         a, b = _interval(u)
         if u.name == "alpha":
             a, b = max(a, study.disturbance.alpha_min), min(b, study.disturbance.alpha_max)
+        else:
+            for v in (a, b):
+                try:
+                    replace(study.plant, **{u.name: v})
+                except ConfigError as exc:
+                    raise ConfigError(f"montecarlo.uncertain.{u.name}: the worst-case box [{a:.6g}, {b:.6g}] "
+                                      f"(mean +- {NORMAL_SIGMAS:g} std) reaches an invalid plant: {exc}") from None
         names.append(u.name)
         lo.append(a)
         hi.append(b)

@@ -241,3 +241,18 @@ def test_alpha_direction_verdicts_against_the_poles():
     model = build_model(study.plant, study.disturbance, study.discretisation)
     poles = closed_loop_linear(model, ctrls["paper/hybrid"], a).poles()
     assert np.max(poles.real) >= 0 and np.max(poles.real) == pytest.approx(bad["worst_abscissa_1_s"], rel=1e-6)
+
+
+def test_worst_case_box_leaving_the_valid_plants_fails_before_any_run(monkeypatch, tmp_path):
+    from verify import stage_montecarlo
+    from verify.pipeline import StageContext
+
+    study = study_from_dict(_uncertain(EI={"distribution": "normal", "mean": 2.0, "std": 0.8}))
+
+    def no_work(*a, **k):
+        raise AssertionError("a run started")
+
+    monkeypatch.setattr(stage_montecarlo, "run_montecarlo", no_work)
+    with pytest.raises(ConfigError, match=r"montecarlo\.uncertain\.EI: the worst-case box \[-0\.4, 4\.4\] \(mean \+- 3 "
+                                          r"std\) reaches an invalid plant: plant\.EI must be in \(0, inf\]"):
+        stage_montecarlo.run(StageContext(study=study, out=tmp_path))
