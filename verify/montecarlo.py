@@ -333,7 +333,7 @@ def resolve_scheduler(study: Study, cli: str | None = None) -> tuple[str, str]:
         ``tcp://host:port``; and ``"--scheduler"``, ``"$FLEXSTUDY_SCHEDULER"``
         or ``"config [cluster] scheduler"`` for error messages.
     """
-    if cli:
+    if cli is not None:
         return cli, "--scheduler"
     env = os.environ.get(SCHEDULER_ENV, "")
     if env:
