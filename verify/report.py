@@ -261,9 +261,10 @@ def _montecarlo_section(doc: Document, ctx: StageContext) -> None:
     wc = ctx.table("tables/montecarlo_worstcase.csv")
     doc.p("Beyond the samples: the largest real part of the linearised closed loop's poles over the "
           "uncertainty box, one direction at a time (others nominal) and jointly, searched from the worst "
-          "samples. α enters affinely, so its direction is decided by a polytopic LMI with an exact "
-          "re-check; the plant parameters by a grid and a bounded search with a stated margin (not a proof).")
-    doc.table(wc[["controller", "direction", "box", "verdict", "alpha_lmi"]],
+          "samples (`worst_sampled_1_s`: the largest value among those samples). α enters affinely, so its "
+          "direction is decided by a polytopic LMI with an exact re-check; the plant parameters by a grid "
+          "and a bounded search with a stated margin (not a proof).")
+    doc.table(wc[["controller", "direction", "box", "verdict", "worst_sampled_1_s", "alpha_lmi"]],
               "`tables/montecarlo_worstcase.csv`: one verdict per controller and direction.")
     _figs(doc, ctx, "montecarlo", {
         "montecarlo_ecdf": "ECDF of the tracking error per controller; a diverged run never enters the "

@@ -56,7 +56,7 @@ SLOPE_SAFETY = 2.0
 #: Half-width, in standard deviations, of a normal parameter's box.
 NORMAL_SIGMAS = 3.0
 COLUMNS = ["controller", "direction", "box", "verdict", "worst_abscissa_1_s", "at", "method",
-           "grid_bound_1_s", "alpha_lmi"]
+           "grid_bound_1_s", "worst_sampled_1_s", "alpha_lmi"]
 
 
 @dataclass(frozen=True)
@@ -230,7 +230,12 @@ def worst_direction(study: Study, ctrl: Controller, box: Box, name: str) -> dict
 
 
 def worst_joint(study: Study, ctrl: Controller, box: Box, starts: Sequence[dict[str, float]]) -> dict:
-    """The verdict row for the joint box: Nelder-Mead (bounded) from ``starts`` and the centre."""
+    """The verdict row for the joint box: Nelder-Mead (bounded) from ``starts`` and the centre.
+
+    ``starts`` are points of the box (the worst Monte Carlo samples); the row also
+    gives the largest abscissa among them (``worst_sampled_1_s``), which the search
+    can only improve on.
+    """
     names = box.names
     span = np.where(box.hi > box.lo, box.hi - box.lo, 1.0)
 
@@ -242,6 +247,7 @@ def worst_joint(study: Study, ctrl: Controller, box: Box, starts: Sequence[dict[
         return -abscissa(study, ctrl, point_of(z))
 
     z0s = [np.full(len(names), 0.5)]
+    sampled = [abscissa(study, ctrl, dict(s)) for s in starts]
     for s in starts:
         z0s.append(np.clip((np.array([s[n] for n in names]) - box.lo) / span, 0.0, 1.0))
     best_z, best = z0s[0], -math.inf
@@ -253,6 +259,7 @@ def worst_joint(study: Study, ctrl: Controller, box: Box, starts: Sequence[dict[
     point = point_of(best_z)
     row = {"direction": "all (joint box)", "box": "; ".join(f"{n} {box.text(n)}" for n in names),
            "worst_abscissa_1_s": best, "at": _fmt_point(point), "grid_bound_1_s": math.nan,
+           "worst_sampled_1_s": max(sampled) if sampled else math.nan,
            "method": f"Nelder-Mead (bounded) from {len(z0s)} starts (box centre + worst samples)"}
     plant_point = {k: v for k, v in point.items() if k != "alpha"}
     if "alpha" in names:

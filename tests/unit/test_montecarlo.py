@@ -256,3 +256,20 @@ def test_worst_case_box_leaving_the_valid_plants_fails_before_any_run(monkeypatc
     with pytest.raises(ConfigError, match=r"montecarlo\.uncertain\.EI: the worst-case box \[-0\.4, 4\.4\] \(mean \+- 3 "
                                           r"std\) reaches an invalid plant: plant\.EI must be in \(0, inf\]"):
         stage_montecarlo.run(StageContext(study=study, out=tmp_path))
+
+
+def test_joint_search_improves_on_its_starting_samples():
+    from verify.worstcase import box_of, worst_joint
+
+    study = Study()
+    ctrl = mcmod.montecarlo_controllers(study)["corrected/hybrid"]
+    s = draw_samples(study.montecarlo, range(3))
+    starts = [{k: float(v[j]) for k, v in s.values.items()} for j in range(3)]
+    row = worst_joint(study, ctrl, box_of(study), starts)
+    assert row["worst_abscissa_1_s"] >= row["worst_sampled_1_s"]
+    # the reported point reproduces the reported abscissa (python-control's poles, a second method)
+    point = dict(kv.split(" = ") for kv in row["at"].split(", "))
+    plant = dataclasses.replace(study.plant, **{k: float(v) for k, v in point.items() if k != "alpha"})
+    model = build_model(plant, study.disturbance, study.discretisation)
+    poles = closed_loop_linear(model, ctrl, float(point["alpha"])).poles()
+    assert np.max(poles.real) == pytest.approx(row["worst_abscissa_1_s"], rel=1e-3)
