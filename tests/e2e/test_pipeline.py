@@ -154,3 +154,13 @@ def test_report_has_the_montecarlo_section_from_its_tables(two_runs):
     assert "## Monte Carlo robustness over uncertain plants and noise" in text
     assert text.count(f"with 95 % confidence over {int(summ.n_runs.iloc[0])} runs") >= len(summ)
     assert "figures/montecarlo_ecdf.png" in text and "figures/montecarlo_failures.png" in text
+
+
+def test_where_the_runs_execute_is_in_no_stage_key(two_runs):
+    from design.params import ClusterParams
+
+    a, _ = two_runs
+    study = load_config(REDUCED)
+    pipeline.run_all(study, a)  # back to this config (another test changed the sweep)
+    moved = study.replace(cluster=ClusterParams(scheduler="tcp://10.0.0.1:8786", n_workers=7, connect_timeout_s=1.0))
+    assert pipeline.run_all(moved, a) == []  # nothing re-runs (and no scheduler is contacted)
