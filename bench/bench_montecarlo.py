@@ -151,15 +151,20 @@ def main(argv: list[str] | None = None) -> int:
     print(f"where a step goes (ns per run per step, batch of 3 x {args.samples_per_task}): full {sp['full']:.0f}; "
           f"engine with tau = 0 {sp['zero_policy']:.0f} (so the 3 policies ~{sp['full'] - sp['zero_policy']:.0f}); "
           f"all runs on one plant (one GEMM instead of per-plant contractions) {sp['one_plant']:.0f}")
-    # arithmetic of one run per step (N = 4: n = 10 states): per-plant rows 12 x 10 and shared
-    # rows 5 x 10 multiply-adds, the ETDRK4 combination 10 x 3, four forcing evaluations (1 exp
-    # each) and ~12 scalar operations; the hybrid policy ~60 operations and 9 exp/tanh
-    flops = 2 * (12 * 10 + 5 * 10 + 10 * 3) + 4 * 4 + 12 + 60
-    print(f"arithmetic: ~{flops} flops + ~13 exp/tanh per run per step = "
-          f"{flops * fs * args.horizon / 1e6:.1f} Mflop per {args.horizon:g} s run; at the measured "
-          f"{per_run_ms:.2f} ms/run that is {flops / sp['full']:.2f} Gflop/s, about "
-          f"{sp['full'] / (flops / 8.0):.0f}x the time of 8 Gflop/s (one AVX-512 core's vectorised "
-          f"numpy-level throughput on such short rows)")
+    # arithmetic of one run per step (N = 4 modes: n = 10 states), counted from the code:
+    # per-plant rows 14 x 10 and shared check rows 3 x 10 multiply-adds, the stage combination
+    # 10 x 3 and the add of exp(hL) x (10), four forcing evaluations (3 flops + 1 exp each) and
+    # ~10 stage operations, the sensor and filter (~5), the divergence check (~6), and the three
+    # policies' mean (~90 flops and ~7 exp/tanh: memberships, centre averages, surface, sat)
+    flops = 2 * (14 * 10 + 3 * 10 + 10 * 3) + 10 + 4 * 3 + 10 + 5 + 6 + 90
+    trans = 4 + 7
+    mflop = flops * fs * args.horizon / 1e6
+    print(f"arithmetic: ~{flops} flops + ~{trans} exp/tanh per run per step = {mflop:.1f} Mflop per "
+          f"{args.horizon:g} s run; measured {per_run_ms:.2f} ms/run = {flops / sp['full']:.2f} Gflop/s. "
+          f"Compiled code at ~10 Gflop/s (a fraction of one AVX-512 core's peak) would need "
+          f"{mflop / 10:.2f} ms: the engine is {per_run_ms / (mflop / 10):.1f}x from that limit, lost to "
+          f"numpy's per-call overhead (~60 array operations per step and block) and to streaming "
+          f"every (n, nb) temporary through memory, and ~40 % of it is the controllers")
     print(f"mc_runs_per_s_serial={r0:.1f} mc_runs_per_s_1w={r1:.1f} mc_runs_per_s_2w={r2:.1f} "
           f"mc_efficiency_2w={eff:.3f} mc_cpu_efficiency_2w={c1 / c2:.3f} mc_task_overhead_ms={1e3 * overhead:.0f} "
           f"mc_task_overhead_pct={100 * overhead / task_s:.1f} mc_ns_per_run_step={sp['full']:.0f}")
