@@ -562,7 +562,8 @@ def simulate_plants(
         sample ``k`` instead of recording it: ``outputs`` (3, nb_total) are the
         rows theta [rad], theta_dot [rad/s], tip deflection [m]; ``theta_dot_m``
         and ``tau`` (nb_total,) what the policies saw and returned; runs in block
-        order. Read-only views, valid during the call only; a diverged run reads
+        order. Views into the loop's buffers: read them during the call, never
+        write or keep them. A diverged run reads
         0 from its divergence on. The results then hold no samples (``t`` and
         every time series are empty): for statistics over long runs or large
         batches in constant memory.

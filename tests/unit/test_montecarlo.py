@@ -273,3 +273,16 @@ def test_joint_search_improves_on_its_starting_samples():
     model = build_model(plant, study.disturbance, study.discretisation)
     poles = closed_loop_linear(model, ctrl, float(point["alpha"])).poles()
     assert np.max(poles.real) == pytest.approx(row["worst_abscissa_1_s"], rel=1e-3)
+
+
+def test_scheduler_precedence_is_option_then_environment_then_config(monkeypatch):
+    from design.params import ClusterParams
+    from verify.montecarlo import SCHEDULER_ENV, resolve_scheduler
+
+    study = Study().replace(cluster=ClusterParams(scheduler="tcp://cfg:1"))
+    monkeypatch.delenv(SCHEDULER_ENV, raising=False)
+    assert resolve_scheduler(study) == ("tcp://cfg:1", "config [cluster] scheduler")
+    monkeypatch.setenv(SCHEDULER_ENV, "tcp://env:2")
+    assert resolve_scheduler(study) == ("tcp://env:2", "$FLEXSTUDY_SCHEDULER")
+    assert resolve_scheduler(study, "serial") == ("serial", "--scheduler")
+    assert resolve_scheduler(study, "") == ("", "--scheduler")  # '' forces a local cluster
