@@ -69,13 +69,10 @@ def timed_task(study, a: int, b: int) -> tuple[float, float, int]:
 def time_cluster(study, n_workers: int) -> tuple[float, float, float, float]:
     """(wall of the tasks on a warmed LocalCluster, summed in-task wall, summed in-task CPU,
     start-up and warm-up time)."""
-    import logging
-
-    from distributed import Client, LocalCluster, wait
+    from distributed import Client, wait
 
     t0 = time.perf_counter()
-    cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
-                           dashboard_address=None, silence_logs=logging.ERROR)
+    cluster = M.local_cluster(n_workers)  # the stage's own local cluster
     client = Client(cluster)
     try:
         tiny = study.replace(montecarlo=dataclasses.replace(study.montecarlo, horizon_s=0.01))

@@ -58,6 +58,7 @@ __all__ = [
     "task_ranges",
     "run_task",
     "resolve_scheduler",
+    "local_cluster",
     "run_montecarlo",
     "clopper_pearson",
     "upper_bound",
@@ -341,12 +342,26 @@ def resolve_scheduler(study: Study, cli: str | None = None) -> tuple[str, str]:
     return study.cluster.scheduler, "config [cluster] scheduler"
 
 
+def local_cluster(n_workers: int):
+    """A ``distributed.LocalCluster`` of ``n_workers`` single-threaded worker processes.
+
+    No dashboard, and the workers' statistical profiler off: it samples every
+    thread every 10 ms and costs the simulating thread a few per cent (measured).
+    """
+    import logging
+
+    import dask
+    from distributed import LocalCluster
+
+    with dask.config.set({"distributed.worker.profile.enabled": False}):
+        return LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
+                            dashboard_address=None, silence_logs=logging.ERROR)
+
+
 @contextlib.contextmanager
 def _client(study: Study, scheduler: str, source: str) -> Iterator:
     """A ``distributed.Client`` on ``scheduler`` (a new LocalCluster for ``""``), closed on exit."""
-    import logging
-
-    from distributed import Client, LocalCluster
+    from distributed import Client
 
     if scheduler:
         timeout = study.cluster.connect_timeout_s
@@ -362,8 +377,7 @@ def _client(study: Study, scheduler: str, source: str) -> Iterator:
         return
     n = study.cluster.n_workers or os.cpu_count() or 1
     try:
-        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                               dashboard_address=None, silence_logs=logging.ERROR)
+        cluster = local_cluster(n)
     except (OSError, RuntimeError) as exc:
         raise SchedulerError(f"cannot start a local Dask cluster of {n} workers: {exc}") from None
     client = Client(cluster, set_as_default=False)
