@@ -16,11 +16,13 @@ PIP := $(PY) -m pip --disable-pip-version-check
 CONFIG ?= configs/paper.toml
 REPORTS ?= reports
 STAMPS := $(REPORTS)/.stamps
+# where the Monte Carlo runs execute (empty: $$FLEXSTUDY_SCHEDULER, else the config, else a local cluster)
+SCHEDULER ?=
 SRC := $(shell find design verify -name '*.py' 2>/dev/null | sort)
 export OPENBLAS_NUM_THREADS ?= 1
 export OMP_NUM_THREADS ?= 1
 
-.PHONY: all report test verify bench lint venv lock clean-report help
+.PHONY: all report montecarlo test verify bench lint venv lock clean-report help
 all: report
 
 help:
@@ -28,6 +30,7 @@ help:
 	@echo "make test     run the test suite (includes the certificate gate)"
 	@echo "make verify   fail if a required certificate does not hold (make exits 2;"
 	@echo "              python -m verify check itself exits 1, or 2 on an error)"
+	@echo "make montecarlo  the Monte Carlo stage alone (SCHEDULER=serial|tcp://host:port)"
 	@echo "make bench    run the benchmarks"
 	@echo "make lock     re-resolve $(LOCK) from pyproject.toml (LOCK_FLAGS=--upgrade for newest)"
 	@echo "variables: CONFIG=$(CONFIG) REPORTS=$(REPORTS)"
@@ -64,7 +67,7 @@ $(CONFIG):
 # $(1) = stage, $(2) = upstream stages.
 define stage_rule
 $(STAMPS)/$(1).json: $(VENV_OK) $(CONFIG) $(SRC) $(foreach u,$(2),$(STAMPS)/$(u).json)
-	$(PY) -m verify run $(1) --config $(CONFIG) --out $(REPORTS)
+	$(PY) -m verify run $(1) --config $(CONFIG) --out $(REPORTS) $(if $(SCHEDULER),--scheduler $(SCHEDULER))
 endef
 # STAGES-BEGIN (kept equal to verify.pipeline.STAGES by a test)
 $(eval $(call stage_rule,model,))
@@ -75,8 +78,9 @@ $(eval $(call stage_rule,certificates,design))
 $(eval $(call stage_rule,truncation,design))
 $(eval $(call stage_rule,sweep,certificates design))
 $(eval $(call stage_rule,limit,sweep))
+$(eval $(call stage_rule,montecarlo,design))
 # listed longest chain first, so that make -j2 starts design -> certificates (-> sweep) at once
-$(eval $(call stage_rule,report,certificates simulate sweep limit truncation model fuzzy design))
+$(eval $(call stage_rule,report,certificates simulate sweep limit montecarlo truncation model fuzzy design))
 # STAGES-END
 
 REPORT_TARGET := $(STAMPS)/report.json
@@ -85,6 +89,10 @@ REPORT_TARGET := $(STAMPS)/report.json
 report: $(VENV_OK)
 	@$(PY) -m verify.stampcheck $(REPORTS)
 	@$(MAKE) --no-print-directory -j2 $(REPORT_TARGET)
+
+montecarlo: $(VENV_OK)
+	@$(PY) -m verify.stampcheck $(REPORTS)
+	@$(MAKE) --no-print-directory $(STAMPS)/montecarlo.json
 
 # The gate exits 1 when a required certificate does not hold; GNU make reports
 # any failed recipe as "Error 1" and itself always exits 2 then.

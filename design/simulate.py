@@ -44,19 +44,25 @@ Several policies
     :func:`simulate_blocks` runs batches with different policies side by side
     in one loop (each block bit for bit its own :func:`simulate` call); for
     small batches most of a step's cost is per-call overhead, paid once then.
+Several plants
+    :func:`simulate_plants` gives every run its own plant (a Monte Carlo over
+    EI, rho, tip mass, ...): the same loop, with the step's matrix products
+    replaced by stacked per-plant products (:class:`design.expint.Etdrk4Stack`);
+    a run agrees with :func:`simulate` on its own plant to rounding.
 """
 
 from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-from design.expint import Etdrk4
+from design.expint import Etdrk4, Etdrk4Stack
 from design.params import MAX_STEPS, SimulationParams
 from design.plant import FlexibleLink
 from design.sensor import band_limited_white_noise, derivative_filter_coefficients, noise_index
@@ -70,6 +76,7 @@ __all__ = [
     "reference",
     "simulate",
     "simulate_blocks",
+    "simulate_plants",
     "closed_loop_integrator",
 ]
 
@@ -344,6 +351,69 @@ def _output_rows(model: FlexibleLink, sim: SimulationParams) -> np.ndarray:
     return C
 
 
+@dataclass(frozen=True, eq=False)
+class _PlantStack:
+    """One plant per run (for :func:`simulate_plants`): the plant list, repeated ``groups`` times
+    along the batch (run ``c len(plants) + p`` has plant ``p``)."""
+
+    plants: tuple[FlexibleLink, ...]
+    groups: int = 1
+
+    @property
+    def n_states(self) -> int:
+        return self.plants[0].n_states
+
+    @property
+    def theta_dot_index(self) -> int:
+        return self.plants[0].theta_dot_index
+
+    @property
+    def disturbance(self):
+        return self.plants[0].disturbance
+
+
+def _integrator(model: FlexibleLink | _PlantStack, h: float, sim: SimulationParams
+                ) -> Etdrk4 | Etdrk4Stack:
+    """The stepper of ``model`` over ``h`` with the output and check rows of ``sim``; for a
+    stack, each distinct plant object's stepper is built once."""
+    if isinstance(model, FlexibleLink):
+        return closed_loop_integrator(model, h, _output_rows(model, sim))
+    built: dict[int, Etdrk4] = {}
+    for m in model.plants:
+        if id(m) not in built:
+            built[id(m)] = closed_loop_integrator(m, h, _output_rows(m, sim))
+    return Etdrk4Stack.of([built[id(m)] for m in model.plants], groups=model.groups)
+
+
+def _linear_into(integ: Etdrk4 | Etdrk4Stack) -> Callable[[np.ndarray, np.ndarray], None]:
+    """``linear(X, Y)``: writes ``P X`` (every linear product of a step) into ``Y``.
+
+    For a stack, rows from the last per-plant row on (the check rows) are one matrix
+    product for the whole batch; the rows up to it (exp(hL), the half-step row, angle,
+    rate, tip) stacked per-plant products.
+    """
+    if not isinstance(integ, Etdrk4Stack):
+        P, matmul = integ.P, np.matmul
+        return lambda X, Y: matmul(P, X, out=Y)
+    P, g = integ.P, integ.groups  # P: (npl, rows, n)
+    differs = np.nonzero(~np.all(P == P[:1], axis=(0, 2)))[0]
+    hi = int(differs[-1]) + 1 if differs.size else 0  # rows [hi, rows) are the same for every plant
+    Pl = np.ascontiguousarray(P[:, :hi])
+    Ps = np.ascontiguousarray(P[0, hi:])
+    matmul = np.matmul
+
+    def grouped(A: np.ndarray) -> np.ndarray:
+        return A.reshape(A.shape[0], g, A.shape[1] // g).transpose(2, 0, 1)
+
+    def linear(X: np.ndarray, Y: np.ndarray) -> None:
+        if hi:
+            matmul(Pl, grouped(X), out=grouped(Y[:hi]))
+        if hi < Y.shape[0]:
+            matmul(Ps, X, out=Y[hi:])
+
+    return linear
+
+
 # --------------------------------------------------------------------------- simulate
 def simulate(
     model: FlexibleLink,
@@ -456,6 +526,98 @@ def simulate_blocks(
                      blocks=slices)
 
 
+def simulate_plants(
+    models: Sequence[Sequence[FlexibleLink]],
+    policies: list[Policy],
+    alphas: list[ArrayLike],
+    reference: str,
+    sim: SimulationParams,
+    *,
+    noise: bool = False,
+    seeds: list[ArrayLike] | None = None,
+    record_every: int = 1,
+    progress: bool = False,
+    on_record: Callable[[int, np.ndarray, np.ndarray, np.ndarray], None] | None = None,
+) -> list[SimResult]:
+    """Blocks of runs with one plant per run and one policy per block, in one loop.
+
+    Parameters
+    ----------
+    models : list of sequences of FlexibleLink
+        ``models[i][j]`` is the plant of run ``j`` of block ``i``; every plant has
+        the same number of modes and the same disturbance (only alpha varies,
+        per run). Passing the same object for several runs builds its stepper once;
+        the same object for every run takes the one-plant path of :func:`simulate`.
+    policies : list of Policy
+        One per block.
+    alphas : list of array_like
+        The disturbance parameter of each run of each block [s/rad].
+    reference, sim, noise, record_every, progress
+        As for :func:`simulate`.
+    seeds : list of array_like of int, optional
+        Noise seed of each run of each block (``np.random.default_rng(seed)``);
+        default: each block's ``SeedSequence(sim.seed).spawn(nb_i)``.
+    on_record : callable, optional
+        ``on_record(k, outputs, theta_dot_m, tau)`` at every ``record_every``-th
+        sample ``k`` instead of recording it: ``outputs`` (3, nb_total) are the
+        rows theta [rad], theta_dot [rad/s], tip deflection [m]; ``theta_dot_m``
+        and ``tau`` (nb_total,) what the policies saw and returned; runs in block
+        order. Views into the loop's buffers: read them during the call, never
+        write or keep them. A diverged run reads
+        0 from its divergence on. The results then hold no samples (``t`` and
+        every time series are empty): for statistics over long runs or large
+        batches in constant memory.
+
+    Returns
+    -------
+    list of SimResult
+        One per block. Run ``j`` of block ``i`` agrees with ``simulate(models[i][j],
+        policies[i], [alphas[i][j]], ...)`` to rounding (the products are stacked
+        per-plant products instead of one matrix product).
+
+    Raises
+    ------
+    ValueError
+        On mismatched lengths, plants of different structure or disturbance, or
+        any argument :func:`simulate` rejects.
+    """
+    if not (len(models) == len(policies) == len(alphas)) or not policies:
+        raise ValueError(f"need one plant list and one alpha array per policy, got {len(models)} plant "
+                         f"lists, {len(policies)} policies and {len(alphas)} alpha arrays")
+    flat: list[FlexibleLink] = []
+    for i, (ms, a) in enumerate(zip(models, alphas, strict=True)):
+        ms = list(ms)
+        if len(ms) != np.size(a):
+            raise ValueError(f"block {i}: {len(ms)} plants for {np.size(a)} alphas; need one each")
+        flat += ms
+    for j, m in enumerate(flat):
+        if not isinstance(m, FlexibleLink):
+            raise TypeError(f"models: plant {j} must be a FlexibleLink, got {type(m).__name__}")
+        if m.n_modes != flat[0].n_modes or m.disturbance != flat[0].disturbance:
+            raise ValueError(f"models: plant {j} has {m.n_modes} modes and {m.disturbance}; every plant "
+                             f"needs those of plant 0 ({flat[0].n_modes}, {flat[0].disturbance})")
+    # one plant for every run (an alpha- or noise-only study): the one-plant path, one matrix product;
+    # the same plant list in every block (one block per controller): its products grouped per plant
+    if all(m is flat[0] for m in flat):
+        stack = flat[0]
+    elif all(len(ms) == len(models[0]) and all(a is b for a, b in zip(ms, models[0], strict=True))
+             for ms in models):
+        stack = _PlantStack(tuple(models[0]), groups=len(models))
+    else:
+        stack = _PlantStack(tuple(flat))
+    blocks = [_alphas(a, flat[0]) for a in alphas]
+    bounds = np.cumsum([0] + [b.size for b in blocks])
+    slices = [slice(int(lo), int(hi)) for lo, hi in zip(bounds[:-1], bounds[1:], strict=True)]
+    all_seeds = None
+    if seeds is not None:
+        if len(seeds) != len(blocks):
+            raise ValueError(f"need one seed array per block, got {len(seeds)} for {len(blocks)} blocks")
+        all_seeds = np.concatenate([np.asarray(sd).reshape(-1) for sd in seeds])
+    return _simulate(stack, _Stacked(policies, slices), np.concatenate(blocks), reference, sim,
+                     noise=noise, seeds=all_seeds, x0=None, record_every=record_every,
+                     progress=progress, blocks=slices, on_record=on_record)
+
+
 class _Stacked:
     """Policies side by side on consecutive column blocks (for :func:`simulate_blocks`)."""
 
@@ -532,10 +694,13 @@ def _simulate(
     record_every: int,
     progress: bool,
     blocks: list[slice] | None = None,
+    on_record: Callable[[int, np.ndarray, np.ndarray, np.ndarray], None] | None = None,
 ) -> list[SimResult]:
     """:func:`simulate`; with ``blocks``, the result split into those runs, and (with noise)
-    each block's default seeds those of a separate call (``SeedSequence(seed).spawn(nb_i)``)."""
-    if not isinstance(model, FlexibleLink):
+    each block's default seeds those of a separate call (``SeedSequence(seed).spawn(nb_i)``).
+    With ``on_record``, the recorded samples go to it instead of the result (see
+    :func:`simulate_plants`)."""
+    if not isinstance(model, (FlexibleLink, _PlantStack)):
         raise TypeError(f"model must be a FlexibleLink, got {type(model).__name__}")
     if not isinstance(sim, SimulationParams):
         raise TypeError(f"sim must be a SimulationParams, got {type(sim).__name__}")
@@ -589,8 +754,8 @@ def _simulate(
         raise ValueError(f"simulation.max_step_s = {sim.max_step_s!r} s needs {n_sub_f:.3g} sub-steps per "
                          f"sample, {n_steps * n_sub_f:.3g} in all; allowed at most {MAX_STEPS:.0e}")
     n_sub = max(1, math.ceil(h / sim.max_step_s - 1e-9))
-    integ = closed_loop_integrator(model, h / n_sub, _output_rows(model, sim))
-    P = integ.P
+    integ = _integrator(model, h / n_sub, sim)
+    linear = _linear_into(integ)
     dist = model.disturbance
     neg_alpha = -a_run
     # scalars of the loop as 0-d float64 arrays: the same arithmetic as with Python floats,
@@ -618,7 +783,7 @@ def _simulate(
                          f"got {getattr(z, 'shape', type(z))}")
 
     # ---- records, (nt, ..., nb) buffers returned transposed
-    nt = n_steps // rec + 1
+    nt = n_steps // rec + 1 if on_record is None else 0
     # np.full touches every page now: first-touch page faults inside the loop
     # cost more than the integrator itself (measured ~14 us per array per step).
     # theta_m and the noise are rebuilt after the loop from theta and the noise table.
@@ -646,13 +811,13 @@ def _simulate(
     # the output and check rows) is written in place, the plant state alternates between
     # two buffers (three with sub-steps), so X_ok (the previous state) survives until the
     # next check. Arrays handed to the policy (theta_m, theta_dot_m) are new every sample.
-    Y = np.empty((P.shape[0], nb))
+    Y = np.empty((integ.n_rows, nb))
     Y_out = Y[n + 1:n + 4]  # theta, theta_dot, tip
     Y_chk = Y[n + 4:n + 7]  # divergence check rows: |row x| <= 1 when healthy
     chk = Y_chk.reshape(-1)  # a view (whole rows of a C-ordered array)
     X_next = np.empty((n, nb))
     X_sub = np.empty((n, nb)) if n_sub > 1 else None
-    matmul, dot, errstate, add_reduce = np.matmul, np.dot, np.errstate, np.add.reduce
+    dot, errstate, add_reduce = np.dot, np.errstate, np.add.reduce
     isfinite = math.isfinite
     refs = _reference_samples(reference, n_steps, fs)[1]
     jl = jidx.tolist() if (noise_theta is not None or noise_torque is not None) else None
@@ -661,7 +826,7 @@ def _simulate(
     X_ok = X  # last state of each run that passed the check
     y_f = X[tdi].copy()
     with errstate(over="ignore", invalid="ignore"):
-        matmul(P, X, out=Y)
+        linear(X, Y)
         # sum of squares of the check rows: <= 1 implies every |entry| <= 1 (in floating
         # point too: the terms are >= 0), so the exact check below is needed only if not
         ss = dot(chk, chk)
@@ -710,10 +875,13 @@ def _simulate(
             tau = np.where(bad, 0.0, tau)
 
         if k % rec == 0:
-            j = k // rec
-            R_out[j] = Y_out
-            R_m[j, 0] = tdm
-            R_m[j, 1] = tau
+            if on_record is None:
+                j = k // rec
+                R_out[j] = Y_out
+                R_m[j, 0] = tdm
+                R_m[j, 1] = tau
+            else:
+                on_record(k, Y_out, tdm, tau)
         if k == n_steps:
             break
 
@@ -724,9 +892,9 @@ def _simulate(
             X_next = advance(X, Y, X_next)
             if X_sub is not None:
                 for _ in range(n_sub - 1):
-                    matmul(P, X_next, out=Y)
+                    linear(X_next, Y)
                     X_next, X_sub = advance(X_next, Y, X_sub), X_next
-            matmul(P, X_next, out=Y)
+            linear(X_next, Y)
             ss = dot(chk, chk)
         X, X_next = X_next, X
         if bar is not None and (k + 1) % 1000 == 0:
@@ -739,7 +907,7 @@ def _simulate(
     diverged = k_div >= 0
     t_div = np.where(diverged, k_div / fs, np.nan)
     theta = R_out[:, 0]
-    if noise_theta is not None or noise_torque is not None:
+    if (noise_theta is not None or noise_torque is not None) and nt:
         R_noise = (noise_theta if noise_theta is not None else noise_torque)[jidx[::rec]]
     else:
         R_noise = np.zeros((nt, nb))
@@ -751,9 +919,9 @@ def _simulate(
         for arr in (R_out[:, :, i], R_m[:, :, i], R_noise[:, i], theta_m[:, i]):
             arr[j0:] = np.nan
     res = SimResult(
-        t=t_grid[::rec].copy(),
+        t=t_grid[::rec][:nt].copy(),
         theta=theta.T,
-        theta_ref=np.asarray(ref.r)[::rec].copy(),
+        theta_ref=np.asarray(ref.r)[::rec][:nt].copy(),
         theta_m=theta_m.T,
         tau=R_m[:, 1].T,
         tip=R_out[:, 2].T,

@@ -117,13 +117,20 @@ STAGES: dict[str, StageSpec] = {
                   ("plant", "disturbance", "discretisation", "simulation", "design", "sweep"),
                   upstream=("sweep",),
                   doc="the H2/LQG lower bound on the rms tracking error under noise, and our ratio to it"),
+        StageSpec("montecarlo", "verify.stage_montecarlo:run",
+                  ("plant", "disturbance", "discretisation", "fuzzy", "weighting", "controller",
+                   "simulation", "certificates", "montecarlo", "design"),
+                  upstream=("design",),
+                  doc="Monte Carlo over uncertain plants and noise (Dask), worst case beyond sampling"),
     ]
 }
+#: Config sections that say how to run, never what is computed: in no stage's key.
+EXECUTION_SECTIONS = ("cluster",)
 # The report reads every table and prints values of every config section.
 STAGES["report"] = StageSpec(
     "report",
     "verify.report:run",
-    tuple(f.name for f in dataclasses.fields(Study) if f.name != "name"),
+    tuple(f.name for f in dataclasses.fields(Study) if f.name not in ("name",) + EXECUTION_SECTIONS),
     upstream=tuple(STAGES),
     doc="assemble reports/README.md and report.html from the tables",
 )
@@ -131,11 +138,17 @@ STAGES["report"] = StageSpec(
 
 @dataclass
 class StageContext:
-    """What a stage sees: the study, the report directory, upstream tables."""
+    """What a stage sees: the study, the report directory, upstream tables.
+
+    ``scheduler`` is where parallel work runs (``--scheduler``; see
+    :func:`verify.montecarlo.resolve_scheduler`); like ``progress`` it cannot
+    change an output, so it is not part of the stage key.
+    """
 
     study: Study
     out: Path
     progress: bool = False
+    scheduler: str | None = None
     _cache: dict[str, Any] = field(default_factory=dict)
 
     def table(self, relpath: str) -> pd.DataFrame:
@@ -267,7 +280,7 @@ def stage_key(spec: StageSpec, study: Study, out: Path) -> str:
 
 def run_stage(
     name: str, study: Study, out: str | Path, *, force: bool = False, progress: bool = False,
-    log: Callable[[str], None] = lambda s: print(s, file=sys.stderr),
+    log: Callable[[str], None] = lambda s: print(s, file=sys.stderr), scheduler: str | None = None,
 ) -> bool:
     """Run stage ``name`` unless it is up to date; return True if it ran.
 
@@ -301,7 +314,8 @@ def run_stage(
         return False
     log(f"[{name}] running")
     t0 = time.perf_counter()
-    artefacts = _load(spec.target)(StageContext(study=study, out=out, progress=progress))
+    artefacts = _load(spec.target)(StageContext(study=study, out=out, progress=progress,
+                                                scheduler=scheduler))
     # From here on the outputs change: the old stamp no longer describes them.
     stamp_path.unlink(missing_ok=True)
     _log_removed(remove_stale_temps(out / rel for rel in artefacts), name, out, log)
@@ -339,9 +353,9 @@ def stage_order(names: list[str] | None = None) -> list[str]:
 
 
 def run_all(study: Study, out: str | Path, *, force: bool = False, progress: bool = False,
-            stages: list[str] | None = None) -> list[str]:
+            stages: list[str] | None = None, scheduler: str | None = None) -> list[str]:
     """Run every stage (or those needed for ``stages``); return those that ran."""
     return [
         n for n in stage_order(stages)
-        if run_stage(n, study, out, force=force, progress=progress)
+        if run_stage(n, study, out, force=force, progress=progress, scheduler=scheduler)
     ]
