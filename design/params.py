@@ -559,14 +559,19 @@ class SimulationParams:
 
 @dataclass(frozen=True)
 class SweepParams:
-    """The alpha sweep: ``n_alpha`` evenly spaced values over [alpha_min, alpha_max]."""
+    """The alpha sweep: ``n_alpha`` evenly spaced values over [alpha_min, alpha_max].
+
+    ``noise_seeds`` noise seeds per alpha for the optimised designs under noise.
+    """
 
     n_alpha: int = 201
     alpha_min: float = -1.0
     alpha_max: float = 1.0
+    noise_seeds: int = 20
 
     def __post_init__(self) -> None:
         check_int("sweep.n_alpha", self.n_alpha, 1, 100000)
+        check_int("sweep.noise_seeds", self.noise_seeds, 1, 10000)
         lo = check_range("sweep.alpha_min", self.alpha_min)
         check_range("sweep.alpha_max", self.alpha_max, lo, lo_open=True)
 

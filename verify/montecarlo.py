@@ -41,7 +41,7 @@ import scipy.special
 import scipy.stats
 
 from design import registry
-from design.controllers import Controller, make_controller
+from design.controllers import Controller
 from design.params import ConfigError, MonteCarloParams, PlantParams, Study, UncertainParam
 from design.plant import FlexibleLink, build_model
 from design.simulate import reference, simulate_plants

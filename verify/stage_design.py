@@ -134,7 +134,10 @@ def run(ctx: StageContext) -> dict:
     """Stage entry point."""
     study = ctx.study
     designs = _designs(study, ctx.progress)
-    values = {k: {n: float(v) for n, v in d.values.items()} for k, d in designs.items()}
+    # six significant digits: what is written is the design (every later stage builds it from
+    # these numbers), and solver noise in the last digits does not reach the report
+    values = {k: {n: float(f"{v:.6g}") for n, v in d.values.items()} for k, d in designs.items()}
+    designs = {k: replace(d, values=values[k]) for k, d in designs.items()}
     return {
         "tables/design.json": json.dumps(values, indent=1, sort_keys=True) + "\n",
         "tables/design.csv": design_rows(study, designs),

@@ -23,10 +23,15 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
+import warnings  # noqa: E402
+from dataclasses import replace  # noqa: E402
+
+from design import registry  # noqa: E402
 from design.controllers import closed_loop_linear, make_controller  # noqa: E402
 from design.plant import build_model  # noqa: E402
 from design.readings import reading_plant  # noqa: E402
 from design.simulate import simulate, simulate_blocks  # noqa: E402
+from verify.metrics import tracking_metrics  # noqa: E402
 from verify.norms import hinf_norm, is_asymptotically_stable  # noqa: E402
 from verify.pipeline import StageContext  # noqa: E402
 
@@ -34,9 +39,14 @@ READINGS = ("paper", "corrected")
 CONTROLLERS = ("smc", "hinf", "hybrid")
 REFERENCES = ("sine", "square")
 COLUMNS = [
-    "reading", "controller", "reference", "alpha", "ol_max_real", "cl_max_real", "cl_stable",
-    "hinf_w_to_e", "mse", "mean_abs_error", "max_abs_error", "rms_torque", "diverged", "t_diverged", "status",
+    "reading", "controller", "reference", "noise", "alpha", "ol_max_real", "cl_max_real", "cl_stable",
+    "hinf_w_to_e", "n_runs", "n_diverged", "mse", "mean_abs_error", "std_error", "max_abs_error",
+    "rms_torque", "diverged", "t_diverged", "status",
 ]
+#: The designs swept under noise (design.registry labels), every alpha, ``sweep.noise_seeds`` seeds.
+NOISY = ("optimised/hybrid", "optimised/smc")
+#: alpha values per simulated batch of the noisy sweep (memory: ~20 alphas x 20 seeds per call).
+_NOISE_CHUNK = 20
 
 
 def alphas(study) -> np.ndarray:
@@ -65,13 +75,68 @@ def _tracking(res) -> dict[str, np.ndarray]:
     e = res.theta_ref[None, :] - res.theta
     ok = ~res.diverged
     nan = np.full(len(ok), np.nan)
-    out = {k: nan.copy() for k in ("mse", "mean_abs_error", "max_abs_error", "rms_torque")}
+    out = {k: nan.copy() for k in ("mse", "mean_abs_error", "std_error", "max_abs_error", "rms_torque")}
     if ok.any():
-        out["mse"][ok] = np.mean(e[ok] ** 2, axis=1)
-        out["mean_abs_error"][ok] = np.mean(np.abs(e[ok]), axis=1)
-        out["max_abs_error"][ok] = np.max(np.abs(e[ok]), axis=1)
-        out["rms_torque"][ok] = np.sqrt(np.mean(res.tau[ok] ** 2, axis=1))
+        m = tracking_metrics(e[ok], res.tau[ok])
+        for k in out:
+            out[k][ok] = m[k]
+    out["n_runs"] = np.ones(len(ok), dtype=int)
+    out["n_diverged"] = res.diverged.astype(int)
     return out
+
+
+def noisy_rows(study, designs: dict, progress: bool = False) -> pd.DataFrame:
+    """The optimised designs under noise: every alpha, ``sweep.noise_seeds`` seeds, both readings.
+
+    Seeds are ``SeedSequence(simulation.seed).spawn`` of each batch (per alpha chunk, a fixed
+    function of the chunk), so rows are reproducible; metrics pool the seeds of an alpha:
+    ``mse`` and ``rms_torque`` are means of the per-run values (rms), ``mean_abs_error`` the
+    mean of the per-run means, ``std_error`` the pooled standard deviation; a diverged seed is
+    counted in ``n_diverged`` and left out of the metrics.
+    """
+    grid = alphas(study)
+    ns = study.sweep.noise_seeds
+    rows = []
+    combos = [(lab, ref, non) for lab in NOISY for ref in REFERENCES for non in ("theta", "torque")]
+    bar = tqdm(total=len(combos) * len(grid), desc="noisy sweep", disable=not progress, unit="alpha")
+    for label in NOISY:
+        reading, kind = label.split("/")
+        model = registry.model_for(study, label)
+        ctrl = registry.build(study, label, designs)
+        for ref in REFERENCES:
+            for non in ("theta", "torque"):
+                sim = replace(study.simulation, noise_on=non)
+                for c0 in range(0, grid.size, _NOISE_CHUNK):
+                    chunk = grid[c0:c0 + _NOISE_CHUNK]
+                    run_a = np.repeat(chunk, ns)
+                    seeds = np.random.SeedSequence([study.simulation.seed, c0, ns]).generate_state(
+                        run_a.size)
+                    with warnings.catch_warnings(), np.errstate(all="ignore"):
+                        warnings.simplefilter("ignore", RuntimeWarning)
+                        res = simulate(model, ctrl, run_a, ref, sim, noise=True,
+                                       seeds=seeds.astype(np.int64), record_every=10)
+                    e = res.theta_ref[None, :] - res.theta
+                    for j, a in enumerate(chunk):
+                        sel = slice(j * ns, (j + 1) * ns)
+                        div = res.diverged[sel]
+                        ok = ~div
+                        row = {"reading": reading, "controller": kind, "reference": ref, "noise": non,
+                               "alpha": float(a), "n_runs": ns, "n_diverged": int(div.sum()),
+                               "diverged": bool(div.any()), "status": "ok"}
+                        if ok.any():
+                            m = tracking_metrics(e[sel][ok], res.tau[sel][ok])
+                            mse = float(np.mean(m["mse"]))
+                            mean_e = float(np.mean(m["mean_error"]))
+                            row.update(mse=mse, mean_abs_error=float(np.mean(m["mean_abs_error"])),
+                                       std_error=float(np.sqrt(max(mse - mean_e**2, 0.0))),
+                                       max_abs_error=float(np.max(m["max_abs_error"])),
+                                       rms_torque=float(np.sqrt(np.mean(m["rms_torque"] ** 2))))
+                        t_div = res.t_diverged[sel][div]
+                        row["t_diverged"] = float(np.min(t_div)) if t_div.size else np.nan
+                        rows.append(row)
+                    bar.update(len(chunk))
+    bar.close()
+    return pd.DataFrame(rows).reindex(columns=COLUMNS)
 
 
 def sweep_table(study, progress: bool = False) -> pd.DataFrame:
@@ -91,8 +156,8 @@ def sweep_table(study, progress: bool = False) -> pd.DataFrame:
         except (ValueError, RuntimeError) as exc:  # e.g. an uncertified synthesis: rows, not a crash
             nan = np.full(len(grid), np.nan)
             parts[(reading, kind)] = [pd.DataFrame({
-                "reading": reading, "controller": kind, "reference": ref, "alpha": grid,
-                **{c: nan for c in COLUMNS[4:-1]}, "cl_stable": False, "diverged": False,
+                "reading": reading, "controller": kind, "reference": ref, "noise": "none", "alpha": grid,
+                **{c: nan for c in COLUMNS[5:-1]}, "cl_stable": False, "diverged": False,
                 "status": f"controller not built: {type(exc).__name__}: {exc}".splitlines()[0],
             }) for ref in REFERENCES]
             bar.update(len(REFERENCES) + 1)
@@ -113,13 +178,14 @@ def sweep_table(study, progress: bool = False) -> pd.DataFrame:
                            for k in keys]
             for (reading_, kind), res in zip(keys, results, strict=True):
                 parts.setdefault((reading_, kind), []).append(pd.DataFrame({
-                    "reading": reading_, "controller": kind, "reference": ref, "alpha": grid,
+                    "reading": reading_, "controller": kind, "reference": ref, "noise": "none",
+                    "alpha": grid,
                     **lin[(reading_, kind)], **_tracking(res),
                     "diverged": res.diverged, "t_diverged": res.t_diverged, "status": "ok",
                 }))
                 bar.update()
     bar.close()
-    df = pd.concat([f for combo in combos for f in parts[combo]], ignore_index=True)[COLUMNS]
+    df = pd.concat([f for combo in combos for f in parts[combo]], ignore_index=True).reindex(columns=COLUMNS)
     return df.sort_values(["reading", "controller", "reference", "alpha"], kind="stable").reset_index(drop=True)
 
 
@@ -195,5 +261,30 @@ def figures(df: pd.DataFrame, study, certified: dict) -> dict:
 
 def run(ctx: StageContext) -> dict:
     """Stage entry point."""
-    df = sweep_table(ctx.study, progress=ctx.progress)
-    return {"tables/sweep.csv": df, **figures(df, ctx.study, _certified(ctx))}
+    clean = sweep_table(ctx.study, progress=ctx.progress)
+    noisy = noisy_rows(ctx.study, ctx.json("tables/design.json"), progress=ctx.progress)
+    df = pd.concat([clean, noisy], ignore_index=True)[COLUMNS]
+    df = df.sort_values(["reading", "controller", "reference", "noise", "alpha"], kind="stable"
+                        ).reset_index(drop=True)
+    return {"tables/sweep.csv": df, **figures(clean, ctx.study, _certified(ctx)),
+            "figures/sweep_noise.png": noise_figure(noisy)}
+
+
+def noise_figure(noisy: pd.DataFrame):
+    """rms tracking error under noise against alpha, the optimised pair, both readings."""
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), sharey=True)
+    for ax, ref in zip(axes, REFERENCES, strict=True):
+        for (ctrl, non), g in noisy[noisy.reference == ref].groupby(["controller", "noise"], sort=True):
+            rms = np.sqrt(g.mse)
+            line, = ax.semilogy(g.alpha, rms, label=f"optimised {ctrl}, noise on {non}")
+            bad = g[g.n_diverged > 0]
+            if len(bad):
+                ax.plot(bad.alpha, np.full(len(bad), np.nanmax(rms) if np.isfinite(rms).any() else 1.0),
+                        "x", color=line.get_color(), ms=5)
+        ax.set_title(f"{ref} reference under noise (x: a seed diverged)", fontsize=10)
+        ax.set_xlabel("α [s/rad]")
+        ax.grid(True, lw=0.3)
+    axes[0].set_ylabel("rms tracking error [rad]")
+    axes[0].legend(fontsize=8)
+    fig.tight_layout()
+    return fig
