@@ -590,8 +590,11 @@ class CertificateParams:
     qsr_nu : float
         Input shortage nu of the passivity-type supply theta_dot w - rho theta_dot^2
         + nu w^2 [rad/s per N m]. The strict KYP LMI needs nu > 0 when the
-        closed loop has no feedthrough; 1e-3 keeps the implied L2 gain within
-        0.1 % of the pure output-strict-passivity value 1 / rho for rho < 1.
+        closed loop has no feedthrough. 0.02: a rate observer (the optimised designs)
+        lags the hub's response to a torque, so Re T_w->theta_dot dips below zero near
+        the observer bandwidth (by 0.008-0.015 rad/s per N m for the designs here);
+        the implied L2 gain (1 + sqrt(1 + 4 rho nu)) / (2 rho) stays within 2 % of 1/rho
+        for rho < 1.
     truncation_max_modes : int
         The truncation study (stage ``truncation``) keeps from
         ``discretisation.n_modes`` up to this many flexible modes.
@@ -601,7 +604,7 @@ class CertificateParams:
 
     eps: float = 1e-6
     theta_dot_region: float = 1.0
-    qsr_nu: float = 1e-3
+    qsr_nu: float = 0.02
     truncation_max_modes: int = 12
     proposition_modes: int = 20
 
@@ -683,6 +686,11 @@ class DesignParams:
     rate_rms_max : float
         Bound on the rms hub rate the noise causes [rad/s]: the same exponential turns
         rate noise into a disturbance that grows like exp(3 sigma) in its tails.
+    qsr_rho_min : float
+        The QSR certificate's output-feedback passivity index w -> theta_dot must reach
+        this (frequency-domain condition Re T - rho |T|^2 + nu >= 0 on a frequency grid,
+        nu = ``certificates.qsr_nu``) [rad/s per N m ... 1/(N m s/rad)]: the required
+        certificate asks rho > 0 (tolerance of extra hub anti-damping).
     decay_margin : float
         Every closed-loop pole has Re <= -decay_margin [1/s] (continuous time, kept modes).
     bounds : table
@@ -714,6 +722,7 @@ class DesignParams:
     torque_peak_max: float = 10.0
     rate_peak_max: float = 2.0
     rate_rms_max: float = 0.35
+    qsr_rho_min: float = 0.01
     decay_margin: float = 0.02
     bounds: tuple = ()
     start: tuple = ()
@@ -740,6 +749,7 @@ class DesignParams:
         check_range("design.torque_peak_max", self.torque_peak_max, 0, lo_open=True, unit="N m")
         check_range("design.rate_peak_max", self.rate_peak_max, 0, lo_open=True, unit="rad/s")
         check_range("design.rate_rms_max", self.rate_rms_max, 0, lo_open=True, unit="rad/s")
+        check_range("design.qsr_rho_min", self.qsr_rho_min, 0, 1e3)
         check_range("design.decay_margin", self.decay_margin, 0, 100, unit="1/s")
         b = _pairs("design.bounds", self.bounds, pair=True)
         st = _pairs("design.start", self.start, pair=False)

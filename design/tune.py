@@ -215,13 +215,23 @@ def linear_cost(study: Study, ctrl: ObservedController, model: FlexibleLink, spe
     # the constraint grid: the objective's alphas and the interval ends, finer
     cgrid = np.linspace(d.alpha_min, d.alpha_max, spec.n_alpha_constraint)
     abscissa = -math.inf
+    qsr = -math.inf
+    nu = study.certificates.qsr_nu
+    wgrid = np.logspace(-2, 3, 80)
     for a in cgrid:
-        A = closed_loop_linear(model, ctrl, float(a)).A
+        cl0 = closed_loop_linear(model, ctrl, float(a))
+        A = cl0.A
         abscissa = max(abscissa, float(np.max(np.linalg.eigvals(A).real)))
+        # the QSR certificate's frequency-domain condition, w -> theta_dot:
+        # Re T - rho |T|^2 + nu >= 0 at every frequency, with rho >= qsr_rho_min
+        iw_, io_ = cl0.input_labels.index("w"), cl0.output_labels.index("theta_dot")
+        T = np.array([cl0.C[io_] @ np.linalg.solve(1j * w_ * np.eye(A.shape[0]) - A, cl0.B[:, iw_])
+                      for w_ in wgrid])
+        qsr = max(qsr, float(np.max(spec.qsr_rho_min * np.abs(T) ** 2 - nu - T.real)) / nu)
     if not abscissa < 0:
         return {"objective": math.inf, "abscissa": abscissa, "torque_rms": math.inf, "zone": math.inf,
                 "step_peak_torque": math.inf, "step_peak_rate": math.inf, "rate_rms": math.inf,
-                "rows": [], "stable": False}
+                "qsr_excess": math.inf, "rows": [], "stable": False}
     for a in grid:
         cl = closed_loop_linear(model, ctrl, float(a), noise_input=True)
         A, B, C, D = cl.A, cl.B, cl.C, cl.D
@@ -288,7 +298,7 @@ def linear_cost(study: Study, ctrl: ObservedController, model: FlexibleLink, spe
                          "cost": cost})
     return {"objective": total / max(len(rows), 1), "abscissa": abscissa, "torque_rms": worst_tau,
             "zone": zone, "step_peak_torque": peak_tau, "step_peak_rate": peak_rate,
-            "rate_rms": worst_rate, "rows": rows, "stable": True}
+            "rate_rms": worst_rate, "qsr_excess": qsr, "rows": rows, "stable": True}
 
 
 def equivalent_gain(values: dict, sigma_S: float, phi: float) -> float:
@@ -339,7 +349,8 @@ def _combine(a: dict, b: dict) -> dict:
         return {**b, "rows": a["rows"] + b["rows"]}
     out = dict(a)
     out["objective"] = 0.5 * (a["objective"] + b["objective"])
-    for k in ("abscissa", "torque_rms", "step_peak_torque", "step_peak_rate", "rate_rms", "zone"):
+    for k in ("abscissa", "torque_rms", "step_peak_torque", "step_peak_rate", "rate_rms", "zone",
+              "qsr_excess"):
         out[k] = max(a[k], b[k])
     out["rows"] = a["rows"] + [{**r, "branch": "smc"} for r in b["rows"]]
     return out
@@ -366,7 +377,7 @@ class _Model(ca.Callback):
         return ca.Sparsity.dense(self._n, 1)
 
     def get_sparsity_out(self, i):
-        return ca.Sparsity.dense(7, 1)
+        return ca.Sparsity.dense(8, 1)
 
     def eval(self, arg):
         x = np.asarray(arg[0]).ravel()
@@ -421,8 +432,10 @@ def optimise(study: Study, kind: str, *, spec: DesignParams | None = None,
         prt = pr / spec.rate_peak_max - 1.0 if math.isfinite(pr) else big
         rr = r.get("rate_rms", math.inf)
         rrt = rr / spec.rate_rms_max - 1.0 if math.isfinite(rr) else big
+        qx = r.get("qsr_excess", math.inf)
+        qx = qx if math.isfinite(qx) else big
         # objective in log scale: it spans decades over the box
-        return np.array([math.log(obj), absc, tq, fix, ptq, prt, rrt])
+        return np.array([math.log(obj), absc, tq, fix, ptq, prt, rrt, qx])
 
     # the equivalent gain is a variable of its own, tied to the others by the fixed point
     glo, ghi = math.log(1e-6 * bmap["gain"][0]), math.log(bmap["gain"][1])
@@ -450,17 +463,20 @@ def optimise(study: Study, kind: str, *, spec: DesignParams | None = None,
     best = None
     tried = []
     for xs in starts:
-        sol = solver(x0=xs, lbx=lo, ubx=hi, lbg=[-np.inf, -np.inf, 0.0, -np.inf, -np.inf, -np.inf],
-                     ubg=[0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+        # the inequality constraints aim 1 % inside their bounds: finite-difference IPOPT ends
+        # within its own tolerance of the boundary, which may be on the wrong side
+        sol = solver(x0=xs, lbx=lo, ubx=hi, lbg=[-np.inf, -np.inf, 0.0, -np.inf, -np.inf, -np.inf, -np.inf],
+                     ubg=[-0.01 * spec.decay_margin, -0.01 * spec.torque_rms_max, 0.0, -0.01, -0.01,
+                          -0.01, -0.01])
         stats = solver.stats()
         status = str(stats.get("return_status", "unknown"))
         zs = np.asarray(sol["x"]).ravel()
         g = evaluate(zs)
         # an iteration limit with every constraint met is a feasible design (its status says
         # it is not a proven local optimum); any other failure is no design
-        ok = (status in ACCEPTED_STATUS and bool(np.all(g[[1, 2, 4, 5, 6]] <= FEAS_TOL))
+        ok = (status in ACCEPTED_STATUS and bool(np.all(g[[1, 2, 4, 5, 6, 7]] <= FEAS_TOL))
               and abs(g[3]) <= FEAS_TOL)
-        tried.append((status, float(np.exp(g[0])), float(np.max(np.append(g[[1, 2, 4, 5, 6]],
+        tried.append((status, float(np.exp(g[0])), float(np.max(np.append(g[[1, 2, 4, 5, 6, 7]],
                                                                               abs(g[3]))))))
         if ok and (best is None or g[0] < best[1][0]):
             best = (zs, g, status, int(stats.get("iter_count", -1)))
@@ -469,7 +485,7 @@ def optimise(study: Study, kind: str, *, spec: DesignParams | None = None,
         # constraints are maxima over alpha, hence kinked); every point it evaluated is cached,
         # so the best feasible one it visited is a design that meets every constraint
         feas = [(r_g[0], z) for z, r_g in ((np.array(k), evaluate(np.array(k))) for k in list(cache))
-                if np.all(r_g[[1, 2, 4, 5, 6]] <= FEAS_TOL) and abs(r_g[3]) <= FEAS_TOL]
+                if np.all(r_g[[1, 2, 4, 5, 6, 7]] <= FEAS_TOL) and abs(r_g[3]) <= FEAS_TOL]
         if feas:
             feas.sort(key=lambda t: t[0])
             zs = feas[0][1]
@@ -495,6 +511,8 @@ def optimise(study: Study, kind: str, *, spec: DesignParams | None = None,
         active.append(f"peak step rate <= {spec.rate_peak_max:g} rad/s")
     if g[6] > -1e-4:
         active.append(f"rms noise rate <= {spec.rate_rms_max:g} rad/s")
+    if g[7] > -1e-4:
+        active.append(f"QSR passivity index >= {spec.qsr_rho_min:g}")
     metrics = cache[tuple(np.round(zs, 14))]
     metrics = {**metrics, "starts": tried}
     return TunedDesign(kind, vals, float(metrics["objective"]), status, iters,
@@ -518,7 +536,7 @@ def _sobol_starts(evaluate, lo: np.ndarray, hi: np.ndarray, spec: DesignParams,
         z = lo[:n] + u * (hi[:n] - lo[:n])
         z = np.append(z, z[names.index("gain")])
         g = evaluate(z)
-        if np.isfinite(g[0]) and g[1] <= 0 and g[2] <= 0 and g[4] <= 0 and g[5] <= 0 and g[6] <= 0:
+        if np.isfinite(g[0]) and np.all(g[[1, 2, 4, 5, 6, 7]] <= 0):
             scored.append((float(g[0]), tuple(z)))
     scored.sort()
     return [np.array(z) for _, z in scored[: spec.extra_starts]]

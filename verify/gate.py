@@ -54,12 +54,12 @@ def check(study: Study, out: str | Path, *, progress: bool = False,
     int
         0 if every required certificate holds, else 1.
     """
-    from verify.pipeline import run_stage
+    from verify.pipeline import run_all
 
     stream = stream or sys.stdout
     out = Path(out)
     try:
-        run_stage("certificates", study, out, progress=progress)
+        run_all(study, out, progress=progress, stages=["certificates"])
     except Exception as exc:  # any failure to produce the table is a failed gate
         return _fail(f"the certificates stage did not run: {type(exc).__name__}: {exc}", stream)
     try:

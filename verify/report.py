@@ -12,6 +12,7 @@ import json
 import numpy as np
 import pandas as pd
 
+from design import registry
 from design.params import Study
 from verify.document import Document, fmt
 from verify.paper_issues import INCONSISTENCIES
@@ -273,6 +274,121 @@ def _montecarlo_section(doc: Document, ctx: StageContext) -> None:
     })
 
 
+def _truncation_section(doc: Document, ctx: StageContext) -> None:
+    if not _has(ctx, "tables/truncation.csv"):
+        return
+    s: Study = ctx.study
+    tr = ctx.table("tables/truncation.csv")
+    res = ctx.table("tables/residual.csv")
+    mg = ctx.table("tables/mode_growth.csv")
+    d = s.disturbance
+    doc.h(1, "The modes the model leaves out")
+    doc.p(
+        "Every certificate above is posed on a model that keeps N flexible modes; the arm has infinitely "
+        "many. The reduced model keeps the hub-beam system's own first N modes exactly (pinned basis), so "
+        "what it leaves out is exactly the remaining modes, which act on the loop only through the hub: "
+        "from the hub torque to the hub rate they are output-strictly passive with index δ ≥ "
+        "2 ζ ω_{N+1} / (1/I_h − 1/J) (the hub participations of all modes sum to 1/I_h; "
+        "`verify/truncation.py`). The truncation-robust certificates close the kept loop through that "
+        "port and hold for the link with *every* mode, under the damping assumption. The table gives, for "
+        "every controller, the worst growth rate over α as the kept modes grow (mesh refined so the highest "
+        "kept mode is converged to 1e-6), in continuous time and sampled."
+    )
+    rec = registry.spec(registry.RECOMMENDED)
+    show = tr[(tr.controller.isin(["hybrid", "smc"]))]
+    cols = ["reading", "controller", "damping", "n_modes", "n_elements", "omega_N_rad_s", "max_re_1_s",
+            "unstable_alpha", "sampled_max_growth_1_s", "sampled_unstable_alpha"]
+    doc.table(show[cols], "`tables/truncation.csv` (hybrid and sliding mode; the full table has every "
+              "controller)")
+    r0 = res.iloc[0]
+    doc.p(f"Residual bound for the recommended design's plant ({r0.damping}): with N = {int(r0.n_modes)} the "
+          f"omitted modes' passivity index is proven ≥ δ = {fmt(r0.delta_proven, 3)} N m s/rad "
+          f"(ω_N+1 ≥ {fmt(r0.omega_next_lower_rad_s, 6)} rad/s from the characteristic equation); the FE "
+          f"participations estimate it at {fmt(r0.delta_estimate, 3)} (`tables/residual.csv`). The kept loop "
+          f"needs δ above its high-frequency shortage, the hub anti-damping c − bα = "
+          f"{fmt(d.c - d.b * d.alpha_min, 3)} N m s/rad at α = {fmt(d.alpha_min)}.")
+    undamped = mg[mg.damping.str.startswith("zeta=0 ")]
+    grow = undamped[undamped.growth_computed_1_s > 0]
+    i0 = int(grow["mode"].min()) if len(grow) else None
+    doc.h(2, "Proposition 1: without damping no rolled-off controller stabilises the beam")
+    doc.p(
+        "Let ζ = 0 and c − bα > 0 (α < c/b). For any linear controller whose transfer function K(s) from "
+        "the measured angle to the torque is proper (every real derivative is filtered; a zero-order hold "
+        "is too), the rate impedance Z(s) = K(s)/s has Re Z(jω) → 0 as ω → ∞. A flexible mode i of "
+        "frequency ω_i and hub participation θ_i then moves, to first order in θ_i², to the growth rate "
+        "σ_i = θ_i²/2 [(c − bα) − Re Z(jω_i)] − ζ_i ω_i: with ζ = 0 the bracket tends to c − bα > 0 while "
+        "θ_i² > 0 for every mode, so all modes beyond some i₀ grow — the closed loop of the arm with all its "
+        "modes is unstable, however many modes a model keeps. With structural damping ζ_i ω_i grows with "
+        "the mode and wins. The table and figure compute it for the recommended design at "
+        f"α = {fmt(d.alpha_min)} with {int(mg['mode'].max())} modes: eigenvalues against the prediction"
+        + (f"; undamped, every mode from i₀ = {i0} on grows." if i0 else "; no mode grows undamped here.")
+    )
+    doc.p("**So every certificate for the real arm rests on the damping assumption**: "
+          f"{res.damping.iloc[0]} (`plant.zeta`), with no damping the omitted modes are lossless and nothing "
+          "can be certified.")
+    doc.table(mg[["damping", "mode", "omega_rad_s", "theta_i2", "re_Z", "growth_computed_1_s",
+                  "growth_predicted_1_s"]], "`tables/mode_growth.csv`: growth rate of each flexible mode, "
+              "computed (eigenvalues) and predicted (first order; inaccurate for the dominant first mode, "
+              "where θ_i² is not small).")
+    _figs(doc, ctx, "truncation", {
+        "truncation": "Worst growth rate over α against the kept modes, continuous time and sampled.",
+        "mode_growth": "Proposition 1: growth rate of each mode of the recommended design's loop.",
+    })
+
+
+def _design_section(doc: Document, ctx: StageContext) -> None:
+    if not _has(ctx, "tables/design.csv"):
+        return
+    s: Study = ctx.study
+    dz = ctx.table("tables/design.csv")
+    chk = ctx.table("tables/design_check.csv")
+    doc.h(1, "Design by optimisation under the paper's noise")
+    doc.p(
+        "The corrected hybrid diverges under the paper's noise (a filtered derivative of a 0.1 rad "
+        "held noise is a rate noise of ~1 rad/s, and d grows like exp(θ̇) at α = −1). The optimised designs "
+        "put a rate observer in front of the controller and choose the sliding slope λ, the switching gain k "
+        "(over eq. 17's minimum), the boundary-layer gain k/φ, the observer bandwidth and (hybrid) the "
+        "H∞ branch's scale by casadi/IPOPT on a linear covariance model of the loop under the noise, with "
+        "the switching term statistically linearised (describing function), subject to a decay margin, "
+        "torque, rate and passivity limits (`design/tune.py`). The sliding mode gets the same method, "
+        "objective and constraints."
+    )
+    doc.table(dz, "`tables/design.csv`: every design variable (with its bounds and whether active), the "
+              "objective, the solver, each constraint")
+    g = (chk.groupby(["kind", "reference", "noise_on"], sort=True)
+         .agg(runs=("n_runs", "sum"), diverged=("diverged", "sum"), worst_rms_error=("rms_error", "max"),
+              worst_rms_torque=("rms_torque", "max")).reset_index())
+    doc.table(g, f"Re-check by simulation with fresh seeds (`tables/design_check.csv`, "
+              f"{s.design.check_seeds} seeds at {s.design.check_alphas} values of α).")
+
+
+def _limit_section(doc: Document, ctx: StageContext) -> None:
+    if not _has(ctx, "tables/limit.csv"):
+        return
+    lim = ctx.table("tables/limit.csv")
+    s: Study = ctx.study
+    doc.h(1, "The limit: how well can any linear controller track under this noise?")
+    doc.p(
+        "With the reference known in advance and α known, the smallest steady-state rms tracking error of "
+        "any LTI controller is the Kalman-filter error of the hub angle (cheap control): on the anti-damped "
+        "modes it is non-zero, elsewhere zero; on the rigid link it is √(2pP), p = (c − bα)/J "
+        "(`verify/limit.py`). With the noise on the hub torque instead and the angle measured exactly the "
+        "limit is 0. Our optimised designs' rms error on the noisy sine, pooled over the seeds of the sweep, "
+        "and the ratio to the flexible-model limit:"
+    )
+    pick = lim[lim.alpha.isin([s.sweep.alpha_min, 0.0, s.sweep.alpha_max])]
+    doc.table(pick, "`tables/limit.csv` at α ∈ {−1, 0, 1} (ratio blank where the limit is 0)")
+    th = lim[lim.noise_on == "theta"]
+    finite = th[th.ratio_hybrid.notna()]
+    if len(finite):
+        w = finite.loc[finite.limit_flexible_rad.idxmax()]
+        doc.p(f"At α = {fmt(w.alpha)}, where the limit is largest ({fmt(w.limit_flexible_rad, 3)} rad), the "
+              f"optimised hybrid is {fmt(w.ratio_hybrid, 3)} times the limit (target 1.5: "
+              f"{'met' if w.ratio_hybrid <= 1.5 else 'not met'}); the paper's 0.02 ± 0.01 rad is "
+              f"{'below' if w.limit_flexible_rad > 0.02 else 'above'} the limit there.")
+    _figs(doc, ctx, "limit", {"limit": "The limit against α and our optimised designs (simulated)."})
+
+
 def build(ctx: StageContext) -> Document:
     """The whole report as a :class:`Document`."""
     s = ctx.study
@@ -286,8 +402,11 @@ def build(ctx: StageContext) -> Document:
     _fuzzy_section(doc, ctx)
     _controllers_section(doc, ctx)
     _claims_section(doc, ctx)
+    _design_section(doc, ctx)
     _certificates_section(doc, ctx)
+    _truncation_section(doc, ctx)
     _sweep_section(doc, ctx)
+    _limit_section(doc, ctx)
     _montecarlo_section(doc, ctx)
     doc.h(1, "Where the paper is inconsistent")
     doc.table(pd.DataFrame(INCONSISTENCIES, columns=["where", "the paper", "issue / our reading"]))
@@ -297,40 +416,101 @@ def build(ctx: StageContext) -> Document:
     return doc
 
 
+def _holds(x) -> bool:
+    return str(x) in ("yes", "True")
+
+
 def _abstract(doc: Document, ctx: StageContext) -> None:
-    doc.h(1, "Findings")
+    s: Study = ctx.study
+    d = s.disturbance
     cl = ctx.table("tables/claims.csv")
     est = ctx.table("tables/fuzzy_estimator.csv")
     cert = ctx.table("tables/certificates.csv")
-    intu = est[(est.variant == "intuitive_sigma2")].iloc[0]
+    req = cert[cert.required.astype(str) == "yes"]
+    held = int(req.holds.map(_holds).sum())
+    rec = registry.RECOMMENDED
     items = []
-    for r in ("paper", "corrected"):
+    # the noise result for the recommended design, from the noisy sweep
+    noisy = None
+    if _has(ctx, "tables/sweep.csv"):
+        sw = ctx.table("tables/sweep.csv")
+        if "noise" in sw:
+            r_, k_ = rec.split("/")
+            noisy = sw[(sw.reading == r_) & (sw.controller == k_) & (sw.noise != "none")]
+    verdict = (f"**Verdict**: the paper's design, as printed, is neither certified nor robust to its own "
+               f"noise; the study's recommended design ({rec}) has {held} of {len(req)} required certificates "
+               "holding")
+    if noisy is not None and len(noisy):
+        nd = int(noisy.n_diverged.sum())
+        runs = int(noisy.n_runs.sum())
+        verdict += (f", and under the paper's noise {nd} of {runs} runs diverge over the α sweep "
+                    f"({noisy.alpha.nunique()} values of α, both references, both noise readings)")
+    verdict += (f" -- every certificate for the real arm resting on the structural damping assumption "
+                f"ζ = {fmt(s.plant.zeta)}.")
+    doc.h(1, "Findings")
+    doc.p(verdict)
+    for r in ("paper", "corrected", "optimised"):
         col = f"holds_{r}"
         if col in cl:
             c = cl[col].value_counts()
-            items.append(f"Of the paper's {len(cl)} Section V claims, under the **{r}** reading "
-                         f"{int(c.get('yes', 0))} hold, {int(c.get('partly', 0))} partly and "
-                         f"{int(c.get('no', 0))} do not (`tables/claims.csv`).")
-    items.append(f"The intuitive fuzzy estimator's worst error over α ∈ [−1, 1] is {fmt(intu.max_abs_error)} N m, "
-                 f"against the paper's switching gain k = 0.4 (eq. 17); the best any θ̇-only estimator can do is "
-                 f"{fmt(intu.lower_bound_max)} N m, which the optimised estimators reach.")
-    req = cert[cert.required.astype(str).isin(["yes", "True"])]
-    held = req.holds.astype(str).isin(["yes", "True"]).sum()
-    paper_rows = cert[cert.reading == "paper"]
-    items.append(f"{int(held)} of {len(req)} required certificates hold (exactly re-checked); of the "
-                 f"{len(paper_rows)} certificates attempted for the paper reading, "
-                 f"{int(paper_rows.holds.astype(str).isin(['yes', 'True']).sum())} hold.")
+            items.append(f"Claims of Section V under the **{r}** {'reading' if r != 'optimised' else 'designs'}: "
+                         f"{int(c.get('yes', 0))} hold, {int(c.get('partly', 0))} partly, {int(c.get('no', 0))} "
+                         f"do not, {int(c.get('n/a', 0))} not applicable (`tables/claims.csv`).")
+    gb = ctx.table("tables/gain_bound.csv")
+    ks = gb[(gb.part == "true_set") & (gb.step == "Routh-Hurwitz closed form")
+            & (gb.controller == "paper/hinf K*S")]
+    if len(ks) and pd.notna(ks.value.iloc[0]):
+        items.append(f"The paper's ‖K‖ ≤ 0.22 (eq. 30) points the wrong way: on the rigid link the H∞ branch "
+                     f"K·S is robustly stabilising exactly for K > {fmt(ks.value.iloc[0], 6)} -- a *lower* bound, "
+                     f"the derivative gain must exceed the largest anti-damping b + c = {fmt(d.b + d.c)} "
+                     "N m s/rad (`tables/gain_bound.csv`).")
+    intu = est[(est.variant == "intuitive_sigma2")].iloc[0]
+    mm = est[est.variant.str.startswith("minimax") & (est.alpha_range == est.alpha_range.iloc[0])]
+    items.append(f"The intuitive fuzzy estimator (with our reconstruction of the missing Table 2) misses d by up "
+                 f"to {fmt(intu.max_abs_error)} N m over α ∈ [−1, 1], above the paper's k = 0.4 (eq. 17); no "
+                 f"θ̇-only estimator can beat {fmt(intu.lower_bound_max)} N m on the design grid, and the "
+                 f"minimax-optimised ones reach it ({fmt(mm.max_abs_error.max())} N m).")
+    items.append(f"Required certificates ({held} of {len(req)} hold, exactly re-checked): "
+                 + "; ".join(f"{r.kind} {'holds' if _holds(r.holds) else 'FAILS'}" for r in req.itertuples())
+                 + ". They cover the link with every omitted mode and the sampled loop the simulator runs.")
+    if _has(ctx, "tables/mode_growth.csv"):
+        mg = ctx.table("tables/mode_growth.csv")
+        und = mg[mg.damping.str.startswith("zeta=0 ") & (mg.growth_computed_1_s > 0)]
+        if len(und):
+            items.append(f"Proposition 1: with ζ = 0 and the hub anti-damped (α < c/b = {fmt(d.c / d.b)}) no "
+                         "controller whose rate gain rolls off can stabilise the beam: for the recommended "
+                         f"design every mode from {int(und['mode'].min())} on grows (up to "
+                         f"{fmt(und.growth_computed_1_s.max(), 3)} 1/s). Every certificate for the real arm "
+                         "therefore rests on the damping assumption.")
+    if noisy is not None and len(noisy):
+        sine = noisy[(noisy.reference == "sine") & (noisy.noise == "theta")]
+        if len(sine):
+            items.append(f"Under the paper's noise (on the angle, sine) the recommended design's mean |e| is "
+                         f"{fmt(sine.mean_abs_error.min(), 3)}–{fmt(sine.mean_abs_error.max(), 3)} rad over α "
+                         f"(std {fmt(sine.std_error.min(), 3)}–{fmt(sine.std_error.max(), 3)}), against the "
+                         "paper's 0.02 ± 0.01 rad (`tables/sweep.csv`, `tables/limit.csv`).")
+    if _has(ctx, "tables/limit.csv"):
+        lim = ctx.table("tables/limit.csv")
+        th = lim[lim.noise_on == "theta"]
+        top = th.loc[th.limit_flexible_rad.idxmax()]
+        items.append(f"The limit: no linear controller, even one knowing α, can track the sine under that noise "
+                     f"better than {fmt(top.limit_flexible_rad, 3)} rad rms at α = {fmt(top.alpha)}; the limit "
+                     f"is 0 where the plant is not anti-damped (α ≥ c/b). Ours there: "
+                     f"{fmt(top.ratio_hybrid, 3)} times the limit.")
     if _has(ctx, "tables/sampled.csv"):
         sd = _sampled_summary(ctx)
-        rec = sd[(sd.reading == "corrected") & (sd.controller == "hybrid")]
-        if len(rec):
-            r = rec.iloc[0]
-            items.append(
-                "These certificates are for the continuous-time loop. Sampled at "
-                f"{fmt(ctx.study.simulation.sample_rate_hz)} Hz the recommended corrected hybrid is not "
-                f"stable at {int(r.unstable_alphas)} of {int(r['of'])} α grid points ({r.unstable_range}; "
-                f"largest growth rate {fmt(r.max_growth_sampled_1_s, 3)} 1/s): with no structural damping "
-                "the ZOH lag destabilises an undamped flexible mode (`tables/sampled.csv`).")
+        r_, k_ = rec.split("/")
+        row = sd[(sd.reading == r_) & (sd.controller == k_)]
+        if len(row):
+            r = row.iloc[0]
+            if int(r.unstable_alphas):
+                items.append(f"Sampled at {fmt(s.simulation.sample_rate_hz)} Hz the recommended design is not "
+                             f"stable at {int(r.unstable_alphas)} of {int(r['of'])} α grid points "
+                             f"({r.unstable_range}; largest growth rate {fmt(r.max_growth_sampled_1_s, 3)} 1/s).")
+            else:
+                items.append(f"Sampled at {fmt(s.simulation.sample_rate_hz)} Hz the recommended design is stable "
+                             f"at every α (largest growth rate on the grid {fmt(r.max_growth_sampled_1_s, 3)} "
+                             "1/s), and proved so over the whole interval (`sampled_robust_stability`).")
     if _has(ctx, "tables/montecarlo_summary.csv"):
         summ = ctx.table("tables/montecarlo_summary.csv")
         items.append("Monte Carlo over the uncertain plant and the noise: " + "; ".join(

@@ -62,7 +62,7 @@ def limit_table(study, sweep: pd.DataFrame) -> pd.DataFrame:
                 lf = torque_noise_limit(flex, float(a), P, budget)[0]
             row = {"alpha": float(a), "noise_on": non, "limit_rigid_rad": lr, "limit_flexible_rad": lf}
             for kind in ("hybrid", "smc"):
-                g = sub[(sub["controller"] == kind) & np.isclose(sub["alpha"], a)]
+                g = sub[(sub["controller"] == kind) & np.isclose(sub["alpha"], a, rtol=0, atol=1e-12)]
                 ours = float(np.sqrt(g["mse"].iloc[0])) if len(g) and np.isfinite(g["mse"].iloc[0]) \
                     else math.nan
                 row[f"ours_{kind}_rad"] = ours

@@ -43,8 +43,10 @@ COLUMNS = [
     "hinf_w_to_e", "n_runs", "n_diverged", "mse", "mean_abs_error", "std_error", "max_abs_error",
     "rms_torque", "diverged", "t_diverged", "status",
 ]
-#: The designs swept under noise (design.registry labels), every alpha, ``sweep.noise_seeds`` seeds.
-NOISY = ("optimised/hybrid", "optimised/smc")
+#: The designs swept under noise (design.registry labels) with ``sweep.noise_seeds`` seeds: the
+#: recommended design at every alpha, on both references; its comparison (the sliding mode with the
+#: same design budget) on every 10th alpha, on the sine (the paper's Fig. 7 comparison).
+NOISY = {"optimised/hybrid": (1, ("sine", "square")), "optimised/smc": (10, ("sine",))}
 #: alpha values per simulated batch of the noisy sweep (memory: ~20 alphas x 20 seeds per call).
 _NOISE_CHUNK = 20
 
@@ -94,22 +96,23 @@ def noisy_rows(study, designs: dict, progress: bool = False) -> pd.DataFrame:
     mean of the per-run means, ``std_error`` the pooled standard deviation; a diverged seed is
     counted in ``n_diverged`` and left out of the metrics.
     """
-    grid = alphas(study)
+    full = alphas(study)
     ns = study.sweep.noise_seeds
     rows = []
-    combos = [(lab, ref, non) for lab in NOISY for ref in REFERENCES for non in ("theta", "torque")]
-    bar = tqdm(total=len(combos) * len(grid), desc="noisy sweep", disable=not progress, unit="alpha")
-    for label in NOISY:
+    total = sum(len(full[::step]) * len(refs) * 2 for step, refs in NOISY.values())
+    bar = tqdm(total=total, desc="noisy sweep", disable=not progress, unit="alpha")
+    for label, (step, refs) in NOISY.items():
         reading, kind = label.split("/")
         model = registry.model_for(study, label)
         ctrl = registry.build(study, label, designs)
-        for ref in REFERENCES:
+        grid = full[::step] if full[::step][-1] == full[-1] else np.append(full[::step], full[-1])
+        for ref in refs:
             for non in ("theta", "torque"):
                 sim = replace(study.simulation, noise_on=non)
                 for c0 in range(0, grid.size, _NOISE_CHUNK):
                     chunk = grid[c0:c0 + _NOISE_CHUNK]
                     run_a = np.repeat(chunk, ns)
-                    seeds = np.random.SeedSequence([study.simulation.seed, c0, ns]).generate_state(
+                    seeds = np.random.SeedSequence([study.simulation.seed, step, c0, ns]).generate_state(
                         run_a.size)
                     with warnings.catch_warnings(), np.errstate(all="ignore"):
                         warnings.simplefilter("ignore", RuntimeWarning)
