@@ -485,10 +485,10 @@ def test_unbuildable_controller_gives_failed_rows_and_a_failing_gate(monkeypatch
 
     real = sc.registry.build
 
-    def fake(study, label):
+    def fake(study, label, designs=None):
         if label.startswith("corrected/"):
             raise RuntimeError("H-infinity synthesis not certified: status 'solver error'")
-        return real(study, label)
+        return real(study, label, designs)
 
     monkeypatch.setattr(sc.registry, "build", fake)
     study = study_from_dict({"discretisation": {"n_elements": 6, "n_modes": 1}})

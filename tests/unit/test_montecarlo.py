@@ -184,7 +184,8 @@ SMALL = Study().replace(montecarlo=MonteCarloParams(n_samples=6, samples_per_tas
 def test_a_task_is_the_single_run_simulator_on_the_drawn_plant():
     df = run_task(SMALL, 2, 5)
     ctrls = mcmod.montecarlo_controllers(SMALL)
-    assert df["sample"].tolist() == [2, 2, 2, 3, 3, 3, 4, 4, 4]
+    k = len(ctrls)
+    assert df["sample"].tolist() == [2] * k + [3] * k + [4] * k
     assert df.controller.tolist() == list(ctrls) * 3
     s = draw_samples(SMALL.montecarlo, [3])
     plant = dataclasses.replace(SMALL.plant, **{k: float(v[0]) for k, v in s.values.items() if k != "alpha"})
@@ -209,7 +210,8 @@ def test_serial_run_is_reproducible_and_ordered():
     study = SMALL.replace(cluster=dataclasses.replace(SMALL.cluster, scheduler="serial"))
     a, b = run_montecarlo(study), run_montecarlo(study)
     assert a.equals(b)
-    assert a["sample"].tolist() == sorted(a["sample"].tolist()) and len(a) == 18
+    n_ctrl = len(mcmod.montecarlo_controllers(study))
+    assert a["sample"].tolist() == sorted(a["sample"].tolist()) and len(a) == 6 * n_ctrl
 
 
 # --------------------------------------------------------------------------- worst case
@@ -226,8 +228,8 @@ def test_gridded_bound_covers_the_maximum_of_a_smooth_function():
 
 
 def test_alpha_direction_verdicts_against_the_poles():
-    # corrected hybrid: LMI-certified on [-1, 1] (also a required certificate of the study);
-    # paper hybrid: a counter-example whose poles python-control confirms
+    # corrected hybrid: LMI-certified on [-1, 1] (damped link); paper hybrid on the undamped link
+    # (the paper's beam): a counter-example whose poles python-control confirms
     from verify.worstcase import box_of, worst_direction
 
     study = Study()
@@ -235,6 +237,8 @@ def test_alpha_direction_verdicts_against_the_poles():
     box = box_of(study)
     ok = worst_direction(study, ctrls["corrected/hybrid"], box, "alpha")
     assert ok["verdict"] == "certified" and ok["worst_abscissa_1_s"] < 0
+    study = Study(plant=Study().plant.undamped())
+    box = box_of(study)
     bad = worst_direction(study, ctrls["paper/hybrid"], box, "alpha")
     assert bad["verdict"].startswith("counter-example at alpha = ")
     a = float(bad["at"].split("=")[1])

@@ -358,10 +358,10 @@ def test_sampled_rows_agree_with_their_table_and_a_failed_controller_is_a_row(mo
 
     real = sc.registry.build
 
-    def fake(study, label):
+    def fake(study, label, designs=None):
         if label == "corrected/hinf":
             raise RuntimeError("H-infinity synthesis not certified: status 'solver error'")
-        return real(study, label)
+        return real(study, label, designs)
 
     monkeypatch.setattr(sc.registry, "build", fake)
     small = replace(STUDY, simulation=STUDY.simulation)
@@ -390,6 +390,8 @@ def test_sampled_rows_agree_with_their_table_and_a_failed_controller_is_a_row(mo
             ends = np.sort(np.c_[c.alpha - c.radius, c.alpha + c.radius], axis=0)
             assert np.all(ends[1:, 0] <= ends[:-1, 1] + 1e-12)
     rec = df[(df.reading == "corrected") & (df.controller == "hybrid")].iloc[0]
-    assert rec.holds == "yes" and rec.required == "yes"
+    assert rec.holds == "yes" and rec.required == "no"  # required: the optimised design (no values here)
+    opt = df[(df.reading == "optimised") & (df.controller == "hybrid")].iloc[0]
+    assert opt.holds == "no" and opt.required == "yes" and "design values" in opt.certificate
     paper = df[df.reading == "paper"]
     assert (paper.holds == "no").all()  # the undamped link at 1 kHz

@@ -31,7 +31,7 @@ from verify.sampled import sampled_closed_loop
 
 warnings.filterwarnings("ignore", message="Solution may be inaccurate")
 STUDY = load_config("configs/paper.toml")
-LABEL = registry.RECOMMENDED  # "corrected/hybrid"
+LABEL = "corrected/hybrid"  # the recommended design when these tests were written (issue 9)
 
 
 # --------------------------------------------------------------------------- a constructed family

@@ -44,7 +44,7 @@ from verify.norms import hinf_norm
 warnings.filterwarnings("ignore", message="Solution may be inaccurate")
 STUDY = load_config("configs/paper.toml")  # zeta = 0.005 modal (the corrected reading's assumption)
 STUDY0 = replace(STUDY, plant=STUDY.plant.undamped())
-LABEL = registry.RECOMMENDED  # "corrected/hybrid"
+LABEL = "corrected/hybrid"  # the recommended design when these tests were written (issue 9)
 D = STUDY.disturbance
 GRID = np.linspace(D.alpha_min, D.alpha_max, 41)
 PI0 = np.array([[0.0, 0.5], [0.5, 0.0]])  # v y_r over [y_r; v]
