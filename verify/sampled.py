@@ -1,6 +1,6 @@
 """Sampled-data linearisation of the simulated closed loop (ZOH, discrete derivative filter).
 
-The LMI certificates (:mod:`verify.stage_certificates`) are posed on the
+The LMI certificates (:mod:`verify.stages.certificates`) are posed on the
 continuous-time linearisation :func:`design.controllers.closed_loop_linear`,
 which ignores the sampling. The simulator (:func:`design.simulate.simulate`)
 runs the controller at ``f_s = sim.sample_rate_hz`` with a zero-order hold and

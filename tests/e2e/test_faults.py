@@ -37,7 +37,7 @@ FAKE_OUTPUTS = {"tables/a.csv": "a\n1\n", "tables/b.csv": "b\n2\n", "figures/c.t
 # figures/c.txt, has landed, the second, tables/a.csv, is half-written).
 CHILD = textwrap.dedent("""
     import os, signal, sys
-    import verify.stage_model as sm
+    import verify.stages.model as sm
     from verify.__main__ import main
 
     sig, out, config, outputs = int(sys.argv[1]), sys.argv[2], sys.argv[3], eval(sys.argv[4])
@@ -64,7 +64,7 @@ def _temps(d: Path) -> list[str]:
 
 
 def _fake_stage(monkeypatch) -> None:
-    import verify.stage_model as sm
+    import verify.stages.model as sm
 
     monkeypatch.setattr(sm, "run", lambda ctx: dict(FAKE_OUTPUTS))
 

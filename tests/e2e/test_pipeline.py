@@ -75,7 +75,7 @@ def test_interrupted_stage_leaves_no_stamp_and_no_partial_table(tmp_path, monkey
     study = load_config(REDUCED)
     pipeline.run_stage("model", study, tmp_path)
     before = _hashes(tmp_path)
-    import verify.stage_model as sm
+    import verify.stages.model as sm
 
     def boom(ctx):
         raise KeyboardInterrupt

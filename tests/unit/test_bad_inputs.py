@@ -140,7 +140,7 @@ def test_the_simulator_refuses_an_unbounded_sub_step_count_it_is_handed():
 def test_b_zero_makes_the_lower_bound_ratio_undefined_not_a_division_by_zero():
     # with b = 0 the disturbance a + c theta_dot has no alpha term: the best
     # estimator is exact, the lower bound 0, the ratio objective / bound undefined
-    from verify.stage_fuzzy import optimisation_table
+    from verify.stages.fuzzy import optimisation_table
 
     fz = FuzzyParams(grid_theta_dot=11, grid_alpha=3)
     r = SimpleNamespace(kind="minimax", widths="fixed", status="Solve_Succeeded", success=True,

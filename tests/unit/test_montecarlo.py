@@ -248,7 +248,7 @@ def test_alpha_direction_verdicts_against_the_poles():
 
 
 def test_worst_case_box_leaving_the_valid_plants_fails_before_any_run(monkeypatch, tmp_path):
-    from verify import stage_montecarlo
+    from verify.stages import montecarlo as stage_montecarlo
     from verify.pipeline import StageContext
 
     study = study_from_dict(_uncertain(EI={"distribution": "normal", "mean": 2.0, "std": 0.8}))

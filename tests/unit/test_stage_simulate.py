@@ -7,7 +7,7 @@ import pytest
 
 from design.simulate import SimResult
 from verify.io import canonical_csv
-from verify.stage_simulate import (
+from verify.stages.simulate import (
     ALPHAS,
     CLAIMS,
     TRACK_COLS,

@@ -52,11 +52,8 @@ _NOISE_CHUNK = 20
 
 
 def alphas(study) -> np.ndarray:
-    """The sweep grid (n_alpha evenly spaced values, endpoints included)."""
-    s = study.sweep
-    if s.n_alpha == 1:
-        return np.array([s.alpha_min])
-    return np.linspace(s.alpha_min, s.alpha_max, s.n_alpha)
+    """The sweep grid (:meth:`design.params.SweepParams.grid`)."""
+    return study.sweep.grid()
 
 
 def _linear_rows(model, ctrl, grid) -> dict[str, np.ndarray]:
@@ -205,7 +202,7 @@ def _certified(ctx: StageContext) -> dict[tuple[str, str], str]:
         cert = ctx.table("tables/certificates.csv")
     except (FileNotFoundError, OSError):
         return {}
-    # the whole-interval certificate for the link with all its modes (verify/stage_certificates.py)
+    # the whole-interval certificate for the link with all its modes (verify/stages/certificates.py)
     rs = cert[(cert["kind"] == "truncation_robust_stability") & (cert.holds.astype(str) == "yes")]
     return {(r, c): str(g.alpha_range.iloc[0]) for (r, c), g in rs.groupby(["reading", "controller"])}
 

@@ -33,7 +33,6 @@ from design import registry  # noqa: E402
 from design.plant import build_model  # noqa: E402
 from verify.limit import measurement_noise_limit, torque_noise_limit  # noqa: E402
 from verify.pipeline import StageContext  # noqa: E402
-from verify.sweep import alphas  # noqa: E402
 
 __all__ = ["COLUMNS", "limit_table", "run"]
 
@@ -43,7 +42,7 @@ COLUMNS = ["alpha", "noise_on", "limit_rigid_rad", "limit_flexible_rad", "ours_h
 
 def limit_table(study, sweep: pd.DataFrame) -> pd.DataFrame:
     """tables/limit.csv (module docstring)."""
-    grid = alphas(study)
+    grid = study.sweep.grid()
     plant = registry.plant_for(study, registry.RECOMMENDED)
     flex = build_model(plant, study.disturbance, study.discretisation)
     rigid = build_model(plant, study.disturbance, replace(study.discretisation, n_modes=0))
