@@ -572,6 +572,8 @@ class SweepParams:
     def __post_init__(self) -> None:
         check_int("sweep.n_alpha", self.n_alpha, 1, 100000)
         check_int("sweep.noise_seeds", self.noise_seeds, 1, 10000)
+        lo = check_range("sweep.alpha_min", self.alpha_min)
+        check_range("sweep.alpha_max", self.alpha_max, lo, lo_open=True)
 
     def grid(self) -> Any:
         """The sweep's alpha values (numpy array, endpoints included) [s/rad]."""
@@ -580,8 +582,6 @@ class SweepParams:
         if self.n_alpha == 1:
             return np.array([self.alpha_min])
         return np.linspace(self.alpha_min, self.alpha_max, self.n_alpha)
-        lo = check_range("sweep.alpha_min", self.alpha_min)
-        check_range("sweep.alpha_max", self.alpha_max, lo, lo_open=True)
 
 
 @dataclass(frozen=True)

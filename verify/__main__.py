@@ -108,6 +108,11 @@ def _main(argv: list[str] | None) -> int:
     progress = sys.stderr.isatty() and not os.environ.get("CI")
     out = Path(args.out)
     try:
+        if args.cmd in ("run", "all") and args.scheduler not in (None, "", "serial") and (
+                args.cmd == "all" or args.stage == "montecarlo"):
+            from verify.montecarlo import check_scheduler
+
+            check_scheduler(study, args.scheduler)
         if args.cmd == "run":
             pipeline.run_stage(args.stage, study, out, force=args.force, progress=progress,
                                scheduler=args.scheduler)

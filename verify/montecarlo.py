@@ -370,6 +370,16 @@ def local_cluster(n_workers: int):
                             dashboard_address=None, silence_logs=logging.ERROR)
 
 
+def check_scheduler(study: Study, cli: str | None = None) -> None:
+    """Fail fast (SchedulerError, within ``cluster.connect_timeout_s``) if a given scheduler is
+    unreachable -- before any stage runs, so an unreachable cluster is not found out after the
+    upstream stages' minutes of work."""
+    where, source = resolve_scheduler(study, cli)
+    if where and where != "serial":
+        with _client(study, where, source):
+            pass
+
+
 @contextlib.contextmanager
 def _client(study: Study, scheduler: str, source: str) -> Iterator:
     """A ``distributed.Client`` on ``scheduler`` (a new LocalCluster for ``""``), closed on exit."""

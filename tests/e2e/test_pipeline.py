@@ -148,7 +148,9 @@ def test_report_has_the_montecarlo_section_from_its_tables(two_runs):
     text = (a / "README.md").read_text()
     summ = pd.read_csv(a / "tables" / "montecarlo_summary.csv")
     runs = pd.read_csv(a / "tables" / "montecarlo.csv")
-    assert len(runs) == 12 * 3 and list(summ.controller) == list(dict.fromkeys(runs.controller))
+    from verify.montecarlo import LABELS
+
+    assert len(runs) == 12 * len(LABELS) and list(summ.controller) == list(dict.fromkeys(runs.controller))
     for r in summ.itertuples():
         assert r.n_diverged == runs[runs.controller == r.controller].diverged.sum()
     assert "## Monte Carlo robustness over uncertain plants and noise" in text

@@ -463,7 +463,7 @@ def test_gate_on_the_default_configuration(tmp_path):
 
 def test_stage_turns_a_missing_solver_into_rows_that_do_not_hold(monkeypatch):
     from design.controllers import make_controller
-    from verify.stages import certificates as stage_certificates as sc
+    from verify.stages import certificates as sc
 
     monkeypatch.setattr(lmi, "SOLVERS", ("NO_SUCH_SOLVER", "SCS"))
     rigid = build_model(STUDY.plant, STUDY.disturbance, replace(STUDY.discretisation, n_modes=0))

@@ -354,7 +354,7 @@ def test_damping_makes_the_sampled_loop_decay():
 
 
 def test_sampled_rows_agree_with_their_table_and_a_failed_controller_is_a_row(monkeypatch):
-    from verify.stages import certificates as stage_certificates as sc
+    from verify.stages import certificates as sc
 
     real = sc.registry.build
 

@@ -90,8 +90,6 @@ def design_rows(study: Study, designs: dict[str, TunedDesign]) -> pd.DataFrame:
         rows.append({"kind": kind, "quantity": "equivalent_gain", "value": m["gain_equivalent"],
                      "note": "describing-function gain of k sat(S/phi) under the noise [N m s/rad] "
                              f"(nominal k/phi = {d.values['gain']:.4g})"})
-        rows.append({"kind": kind, "quantity": "seconds", "value": round(d.seconds, 0),
-                     "note": "wall time of the optimisation (rounded; varies between machines)"})
     return pd.DataFrame(rows, columns=DESIGN_COLUMNS)
 
 
@@ -134,6 +132,9 @@ def run(ctx: StageContext) -> dict:
     """Stage entry point."""
     study = ctx.study
     designs = _designs(study, ctx.progress)
+    if ctx.progress:  # wall time is not reproducible: a message, never a table cell
+        for k, d in designs.items():
+            print(f"  design {k}: {d.seconds:.1f} s, IPOPT {d.status}", flush=True)
     # six significant digits: what is written is the design (every later stage builds it from
     # these numbers), and solver noise in the last digits does not reach the report
     values = {k: {n: float(f"{v:.6g}") for n, v in d.values.items()} for k, d in designs.items()}
