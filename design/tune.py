@@ -225,8 +225,14 @@ def linear_cost(study: Study, ctrl: ObservedController, model: FlexibleLink, spe
         # the QSR certificate's frequency-domain condition, w -> theta_dot:
         # Re T - rho |T|^2 + nu >= 0 at every frequency, with rho >= qsr_rho_min
         iw_, io_ = cl0.input_labels.index("w"), cl0.output_labels.index("theta_dot")
+        # lightly damped resonances are narrow (width ~ 2 zeta omega): add each closed-loop
+        # pole's frequency and its half-power points to the log grid
+        lam = np.linalg.eigvals(A)
+        lam = lam[lam.imag > 0]
+        wres = np.concatenate([lam.imag, lam.imag + lam.real, lam.imag - lam.real])
+        wall = np.concatenate([wgrid, wres[wres > 0]])
         T = np.array([cl0.C[io_] @ np.linalg.solve(1j * w_ * np.eye(A.shape[0]) - A, cl0.B[:, iw_])
-                      for w_ in wgrid])
+                      for w_ in wall])
         qsr = max(qsr, float(np.max(spec.qsr_rho_min * np.abs(T) ** 2 - nu - T.real)) / nu)
     if not abscissa < 0:
         return {"objective": math.inf, "abscissa": abscissa, "torque_rms": math.inf, "zone": math.inf,

@@ -230,11 +230,17 @@ class TruncationCertificate:
 
 
 def _port_polytope(model: FlexibleLink, ctrl: Controller, inputs: list[str], outputs: list[str],
-                   name: str) -> lmi.Polytope:
+                   name: str, lo: float | None = None, hi: float | None = None) -> lmi.Polytope:
     d = model.disturbance
+    lo = d.alpha_min if lo is None else lo
+    hi = d.alpha_max if hi is None else hi
     return lmi.polytope_from_function(
-        lambda a: closed_loop_linear(model, ctrl, a, residual_port=True), d.alpha_min, d.alpha_max,
+        lambda a: closed_loop_linear(model, ctrl, a, residual_port=True), lo, hi,
         inputs=inputs, outputs=outputs, io_affine=True, name=name)
+
+
+#: Sub-interval counts tried in turn when one storage for the whole alpha interval fails.
+SPLITS = (1, 2, 4, 8)
 
 
 def _residual_terms(n_out: int, n_in: int, i_yr: int, i_v: int, delta: float) -> np.ndarray:
@@ -331,6 +337,12 @@ def high_frequency_shortage(model: FlexibleLink, ctrl: Controller) -> tuple[floa
 
 def _certify_one(model, ctrl, kind, res, head, *, eps, qsr_nu, sector, r, solvers
                  ) -> TruncationCertificate:
+    """One kind over the whole interval; failing that, on 2, 4, 8 sub-intervals.
+
+    One storage for the whole interval proves the claim also for a time-varying alpha;
+    one per sub-interval (each a polytope of its own) proves it for every constant alpha,
+    which is what the paper's uncertain parameter is. The text says which.
+    """
     d = model.disturbance
     delta = res.delta
     need, a_need = high_frequency_shortage(model, ctrl)
@@ -341,8 +353,36 @@ def _certify_one(model, ctrl, kind, res, head, *, eps, qsr_nu, sector, r, solver
             f"above the kept loop's high-frequency shortage {_g(need)} N m s/rad (c - b alpha plus the "
             f"controller's direct rate gain, at alpha = {a_need:g}): no storage can exist; more damping "
             f"(plant.zeta) or a tighter residual bound is needed", res)
+    last = None
+    for k in SPLITS:
+        edges = np.linspace(d.alpha_min, d.alpha_max, k + 1)
+        pieces = [_certify_piece(model, ctrl, kind, res, head, float(edges[i]), float(edges[i + 1]),
+                                 eps=eps, qsr_nu=qsr_nu, sector=sector, r=r, solvers=solvers)
+                  for i in range(k)]
+        bad = [p for p in pieces if not p.holds]
+        if not bad:
+            vals = [p.value for p in pieces if p.value is not None]
+            value = (min(vals) if kind == "qsr_passivity" else max(vals)) if vals else None
+            worst = min(pieces, key=lambda p: p.checked.margin)
+            if k == 1:
+                return pieces[0]
+            text = pieces[0].text.split(": ", 1)[0] + (
+                f": on {k} sub-intervals of alpha, each with its own storage (for every constant alpha "
+                f"in [{d.alpha_min:g}, {d.alpha_max:g}]); worst over them: "
+                + ("gamma = " if kind == "bounded_real" else "rho = " if kind == "qsr_passivity"
+                   else "nu* = " if kind == "robust_stability" else "") + (_g(value) if value is not None else "")
+                + (" -- " + pieces[0].text.split(": ", 1)[1] if kind == "circle_sector" else ""))
+            return TruncationCertificate(kind, worst.checked, True, value, text, res)
+        last = bad[0]
+    return last
+
+
+def _certify_piece(model, ctrl, kind, res, head, lo, hi, *, eps, qsr_nu, sector, r, solvers
+                   ) -> TruncationCertificate:
+    d = model.disturbance
+    delta = res.delta
     if kind == "robust_stability":
-        poly = _port_polytope(model, ctrl, ["v"], [RESIDUAL_OUTPUT], f"{ctrl.name} v->y_r")
+        poly = _port_polytope(model, ctrl, ["v"], [RESIDUAL_OUTPUT], f"{ctrl.name} v->y_r", lo, hi)
         Pi0 = np.array([[0.0, 0.5], [0.5, 0.0]])
         Pnu = np.array([[0.0, 0.0], [0.0, 1.0]])
         # the shortage the kept loop needs (for the report) ...
@@ -355,11 +395,11 @@ def _certify_one(model, ctrl, kind, res, head, *, eps, qsr_nu, sector, r, solver
                                       solvers=solvers)
         chk = check_certificate(cert)
         text = (f"{head}: the kept loop is dissipative w.r.t. v y_r + delta v^2, so V + E_residual "
-                f"decreases: asymptotically stable for every alpha in [{d.alpha_min:g}, {d.alpha_max:g}] "
+                f"decreases: asymptotically stable for every alpha in [{lo:g}, {hi:g}] "
                 f"(kept loop needs an index nu* = {_g(nu_star)})")
         value = nu_star
     elif kind == "bounded_real":
-        poly = _port_polytope(model, ctrl, ["w", "v"], ["e", RESIDUAL_OUTPUT], f"{ctrl.name} w,v->e,y_r")
+        poly = _port_polytope(model, ctrl, ["w", "v"], ["e", RESIDUAL_OUTPUT], f"{ctrl.name} w,v->e,y_r", lo, hi)
         Pi0 = np.diag([-1.0, 0.0, 0.0, 0.0])
         Pg = np.zeros((4, 4))
         Pg[2, 2] = 1.0
@@ -375,7 +415,7 @@ def _certify_one(model, ctrl, kind, res, head, *, eps, qsr_nu, sector, r, solver
                 f"gamma^2 w^2 - e^2 + lambda (v y_r + delta v^2))")
     elif kind == "qsr_passivity":
         poly = _port_polytope(model, ctrl, ["w", "v"], ["theta_dot", RESIDUAL_OUTPUT],
-                              f"{ctrl.name} w,v->theta_dot,y_r")
+                              f"{ctrl.name} w,v->theta_dot,y_r", lo, hi)
         Pi0 = np.zeros((4, 4))
         Pi0[0, 2] = Pi0[2, 0] = 0.5  # theta_dot w
         Pi0[2, 2] = qsr_nu
@@ -394,9 +434,11 @@ def _certify_one(model, ctrl, kind, res, head, *, eps, qsr_nu, sector, r, solver
                 f"rho theta_dot^2 + nu w^2 with rho = {_g(rho)}, nu = {_g(qsr_nu)}: L2 gain "
                 f"w -> theta_dot <= {_g(gain)}")
     elif kind == "circle_sector":
+        # the sector over the whole interval (a sub-interval's is narrower, but one sector for all
+        # pieces keeps the claim about one nonlinearity class)
         k1, k2 = sector if sector is not None else lmi.exp_term_sector(d.b, r, d.alpha_min, d.alpha_max)
         poly = _port_polytope(model, ctrl, ["w", "v"], ["theta_dot", RESIDUAL_OUTPUT],
-                              f"{ctrl.name} phi,v->theta_dot,y_r")
+                              f"{ctrl.name} phi,v->theta_dot,y_r", lo, hi)
         Pi0 = np.zeros((4, 4))
         Pi0[0, 0] = k1 * k2
         Pi0[0, 2] = Pi0[2, 0] = -0.5 * (k1 + k2)
