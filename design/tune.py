@@ -4,7 +4,7 @@ What is optimised
 -----------------
 The corrected hybrid (equivalent-control sliding mode + synthesised H-infinity
 lag, fuzzy estimator and normalised weights) behind a rate observer
-(:mod:`design.observer`), with four design variables (``DesignParams.variables``):
+(:mod:`design.observer`), with five design variables (:data:`VARIABLES`; bounds and start in ``[design]``):
 
 * ``lam`` -- the sliding slope lambda of S = e_dot + lambda e [1/s];
 * ``k_ratio`` -- the switching gain k of k sat(S/phi) over the paper's eq. 17 minimum
@@ -15,7 +15,8 @@ lag, fuzzy estimator and normalised weights) behind a rate observer
 * ``hinf_scale`` -- factor on the synthesised H-infinity branch's output [-].
 
 The pure sliding mode gets the same budget: the same observer, the same
-objective and constraints, and its own ``lam``, ``gain``, ``observer_bandwidth``.
+objective and constraints, and its own ``lam``, ``k_ratio``, ``gain``,
+``observer_bandwidth`` (it has no H-infinity branch).
 
 The model the optimiser sees
 ----------------------------
@@ -25,10 +26,13 @@ values of alpha over the interval, under each noise reading:
 
 * measurement noise on theta (input ``n``) or a hub-torque noise (input ``w``):
   Simulink's band-limited white noise of power P held over Ts, modelled by the
-  shaping filter ``1 / (1 + (Ts/2) s + (Ts^2/12) s^2)`` driven by white noise of
-  intensity P, which has the held noise's variance P/Ts exactly and its spectrum
-  P sinc^2(omega Ts/2) to O(omega^2) (its poles: 34.6 rad/s, damping 0.87 at Ts = 0.1 s);
-  the stationary covariance is a Lyapunov equation;
+  first-order shaping filter ``1 / (1 + (Ts/2) s)`` driven by white noise of intensity
+  P (:func:`noise_shaping`): it has the held noise's variance P/Ts and its spectral
+  density P at omega = 0 exactly; above 2/Ts it keeps more power than the held noise's
+  P sinc^2(omega Ts/2), and below it less. The stationary covariance is a Lyapunov
+  equation; against the exact sampled-data covariance of the held noise, the variance of
+  e it gives is 0.91--0.99 of the truth on the start and optimised designs (within 15 %,
+  tested in ``tests/unit/test_tune.py``): slightly optimistic;
 * the sine reference: the disturbance the fuzzy estimator leaves,
   ``d(cos t; alpha) - d_hat(cos t)``, as a periodic hub torque through the closed
   loop's frequency response (harmonics 0..8 of 1 rad/s);
@@ -37,22 +41,33 @@ values of alpha over the interval, under each noise reading:
   constant ``d(0; alpha) - d_hat(0)`` it holds against.
 
 Objective: the mean over alpha and noise readings of ``weight_sine * MSE_sine +
-weight_square * MSE_square`` [rad^2]. Constraints: every closed-loop pole at every
-alpha of the constraint grid has Re <= -``decay_margin``; the rms noise torque is
-at most ``torque_rms_max`` under each reading; and three standard deviations of the
-sliding variable S under noise fit in the boundary layer phi -- outside it
-k sat(S/phi) saturates and the linear model (hence the design) no longer describes
-the loop, so without this constraint the optimiser drives k/phi to its bound and
-designs a relay it cannot see. Solved by casadi/IPOPT (limited-memory
+weight_square * MSE_square`` [rad^2], each MSE including the noise variance of e.
+Constraints (``[design]`` of the config), at every alpha of the constraint grid:
+every closed-loop pole has Re <= -``decay_margin``; under each noise reading the rms
+noise torque is at most ``torque_rms_max`` and the rms hub rate at most
+``rate_rms_max``; along the unit step the peak torque and hub rate stay within
+``torque_peak_max`` and ``rate_peak_max``; the closed loop from the hub disturbance to
+the hub rate keeps the QSR index ``qsr_rho_min`` (the frequency-domain form of the
+truncation-robust QSR certificate at ``certificates.qsr_nu``). The switching term
+k sat(S/phi) enters through its random-input describing function
+(:func:`equivalent_gain`) at the rms sliding variable the noise causes: the gain the
+loop sees is a variable of its own, tied by an equality constraint to the
+describing-function gain it produces (a fixed point) -- with the nominal gain k/phi
+instead, the optimiser drives k/phi to its bound and designs a relay it cannot see.
+The hybrid counts twice, at theta_dot = 0 and as its own sliding-mode branch.
+Solved by casadi/IPOPT (:func:`solve_nlp`: limited-memory
 Hessian, derivatives by casadi's finite differences through a ``casadi.Callback``:
-the model is numerical linear algebra, not a symbolic expression). The result is
-then re-checked by simulation with fresh noise seeds (:func:`recheck`), and certified
-in the certificates stage like any other design.
+the model is numerical linear algebra, not a symbolic expression), from several
+starts. The result is then re-checked by simulation with fresh noise seeds (the
+design stage), and certified in the certificates stage like any other design.
 
-Why this and not a simulator-in-the-loop NLP or an LMI synthesis: one evaluation
-of the linear model costs ~5 ms against ~4 ms *per run* of the simulator (the
-objective needs ~10^2 runs), and the LMI route (mixed H2/H-infinity synthesis)
-designs a different, full-order controller rather than the paper's hybrid.
+Why this and not a simulator-in-the-loop NLP or an LMI synthesis: the linear model
+is deterministic and smooth in the design variables, so finite-difference gradients
+mean something (one evaluation: ~0.2 s here, 5 frequency sweeps and 6 Lyapunov solves,
+twice for the hybrid), whereas a simulated objective carries the Monte-Carlo error of
+its seeds, which a finite-difference step of size h amplifies by 1/h; the simulator
+re-checks the optimum instead. The LMI route (mixed H2/H-infinity synthesis) designs a
+different, full-order controller rather than the paper's hybrid.
 """
 
 from __future__ import annotations
@@ -73,7 +88,7 @@ from design.plant import FlexibleLink, build_model
 from design.readings import READINGS, reading_plant
 
 __all__ = ["VARIABLES", "TunedDesign", "build_tuned", "linear_cost", "optimise", "noise_shaping",
-           "disturbance_residual", "DesignError"]
+           "disturbance_residual", "DesignError", "solve_nlp", "NLPSolution"]
 
 #: Design variables per controller kind.
 VARIABLES = {"hybrid": ("lam", "k_ratio", "gain", "observer_bandwidth", "hinf_scale"),
@@ -364,13 +379,12 @@ def _combine(a: dict, b: dict) -> dict:
 
 # --------------------------------------------------------------------------- the NLP
 class _Model(ca.Callback):
-    """casadi Callback: [log variables, log g_eq] -> [log objective, abscissa + margin, torque
-    excess, log g_eq - log (describing-function gain)]."""
+    """casadi Callback around a numerical function z -> [f, g_1, ..., g_m] (finite differences)."""
 
-    def __init__(self, evaluate, n: int):
+    def __init__(self, evaluate, n: int, m: int):
         ca.Callback.__init__(self)
         self._evaluate = evaluate
-        self._n = n
+        self._n, self._m = n, m
         self.construct("design_model", {"enable_fd": True, "fd_method": "forward"})
 
     def get_n_in(self):
@@ -383,11 +397,130 @@ class _Model(ca.Callback):
         return ca.Sparsity.dense(self._n, 1)
 
     def get_sparsity_out(self, i):
-        return ca.Sparsity.dense(8, 1)
+        return ca.Sparsity.dense(self._m + 1, 1)
 
     def eval(self, arg):
         x = np.asarray(arg[0]).ravel()
         return [ca.DM(self._evaluate(x))]
+
+
+@dataclass(frozen=True)
+class NLPSolution:
+    """What :func:`solve_nlp` found.
+
+    Attributes
+    ----------
+    z : ndarray or None
+        The best accepted point (None: none found).
+    values : ndarray
+        ``evaluate(z)``: the objective, then the constraints.
+    status : str
+        IPOPT's return status of the run that found ``z`` (with "; best feasible point
+        visited" when it came from the fallback).
+    iterations : int
+        IPOPT iterations of that run (-1 for the fallback).
+    tried : list of tuple
+        (status, objective, worst constraint violation) per start.
+    """
+
+    z: np.ndarray
+    values: np.ndarray
+    status: str
+    iterations: int
+    tried: list
+
+
+def _violation(g: np.ndarray, lbg: np.ndarray, ubg: np.ndarray) -> float:
+    """Worst violation of lbg <= g <= ubg (inf for a non-finite g)."""
+    if not np.all(np.isfinite(g)):
+        return math.inf
+    up = np.where(np.isfinite(ubg), g - ubg, -math.inf)
+    down = np.where(np.isfinite(lbg), lbg - g, -math.inf)
+    return float(np.max(np.concatenate([[0.0], up, down])))
+
+
+def solve_nlp(evaluate, lo: np.ndarray, hi: np.ndarray, starts: list[np.ndarray], *,
+              lbg: np.ndarray, ubg: np.ndarray, aim_lbg: np.ndarray | None = None,
+              aim_ubg: np.ndarray | None = None, max_iter: int = 40, tol: float = 1e-6,
+              feas_tol: float = FEAS_TOL) -> NLPSolution:
+    """Minimise ``evaluate(z)[0]`` over ``lo <= z <= hi`` subject to ``lbg <= evaluate(z)[1:] <= ubg``.
+
+    IPOPT (limited-memory Hessian, forward finite differences through a casadi Callback)
+    runs from every point of ``starts``, aiming at ``aim_lbg <= g <= aim_ubg`` (tighter
+    bounds: a finite-difference IPOPT ends within its own tolerance of a boundary, possibly
+    on the wrong side). A run's point is accepted if its status is in
+    :data:`ACCEPTED_STATUS` and it meets ``lbg - feas_tol <= g <= ubg + feas_tol``; the best
+    accepted point wins. If no run ends accepted, the best feasible point any run
+    *evaluated* is returned (``evaluate`` is called through a cache that keeps them all).
+
+    Parameters
+    ----------
+    evaluate : callable
+        ``z -> [f, g_1, ..., g_m]`` (finite floats; return a large number for a failed
+        evaluation rather than inf or nan, which IPOPT cannot step from).
+    lo, hi : ndarray
+        Bounds on z.
+    starts : list of ndarray
+        Start points (clipped to the bounds).
+    lbg, ubg : ndarray
+        Bounds on the constraints for acceptance (``-inf`` / ``inf`` for one-sided ones).
+    aim_lbg, aim_ubg : ndarray, optional
+        The bounds IPOPT is given (default: ``lbg`` and ``ubg``).
+    max_iter, tol : int, float
+        IPOPT's ``max_iter`` and ``tol``.
+    feas_tol : float
+        Constraint violation accepted at a solution.
+
+    Returns
+    -------
+    NLPSolution
+        With ``z = None`` when no feasible point was found (``tried`` says what each run
+        ended with; the caller names what failed).
+    """
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    lbg, ubg = np.asarray(lbg, float), np.asarray(ubg, float)
+    aim_lbg = lbg if aim_lbg is None else np.asarray(aim_lbg, float)
+    aim_ubg = ubg if aim_ubg is None else np.asarray(aim_ubg, float)
+    cache: dict[tuple, np.ndarray] = {}
+
+    def cached(z: np.ndarray) -> np.ndarray:
+        key = tuple(np.round(np.asarray(z, float).ravel(), 14))
+        if key not in cache:
+            cache[key] = np.asarray(evaluate(np.array(key)), float)
+        return cache[key]
+
+    n, m = lo.size, lbg.size
+    fn = _Model(cached, n, m)
+    z = ca.MX.sym("z", n)
+    out = fn(z)
+    nlp = {"x": z, "f": out[0], "g": out[1:]}
+    opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
+            "ipopt.hessian_approximation": "limited-memory", "ipopt.max_iter": int(max_iter),
+            "ipopt.tol": float(tol), "ipopt.acceptable_tol": 1e-4}
+    solver = ca.nlpsol("design", "ipopt", nlp, opts)
+    best: NLPSolution | None = None
+    tried = []
+    for xs in starts:
+        xs = np.clip(np.asarray(xs, float), lo, hi)
+        sol = solver(x0=xs, lbx=lo, ubx=hi, lbg=aim_lbg, ubg=aim_ubg)
+        stats = solver.stats()
+        status = str(stats.get("return_status", "unknown"))
+        zs = np.asarray(sol["x"]).ravel()
+        v = cached(zs)
+        viol = _violation(v[1:], lbg, ubg)
+        tried.append((status, float(v[0]), viol))
+        if status in ACCEPTED_STATUS and viol <= feas_tol and (best is None or v[0] < best.values[0]):
+            best = NLPSolution(zs, v, status, int(stats.get("iter_count", -1)), tried)
+    if best is None:
+        feas = sorted(((v[0], k) for k, v in cache.items() if _violation(v[1:], lbg, ubg) <= feas_tol),
+                      key=lambda t: t[0])
+        if feas:
+            zs = np.array(feas[0][1])
+            last = tried[-1][0] if tried else "no start"
+            best = NLPSolution(zs, cache[feas[0][1]], f"{last}; best feasible point visited", -1, tried)
+    if best is None:
+        return NLPSolution(None, None, "no feasible point", -1, tried)
+    return replace(best, tried=tried)
 
 
 def optimise(study: Study, kind: str, *, spec: DesignParams | None = None,
@@ -395,10 +528,10 @@ def optimise(study: Study, kind: str, *, spec: DesignParams | None = None,
     """Optimise the design variables of ``kind`` (module docstring).
 
     Variables are scaled to log space (every one is positive) so that IPOPT sees
-    O(1) steps; bounds from ``spec``. IPOPT runs from ``spec.start``, from the best
-    points of a Sobol sample (:func:`_sobol_starts`) and from ``also_from`` (design
-    values; missing variables take ``spec.start``'s) if given -- the design stage starts
-    the hybrid also from the optimised sliding mode, its own branch.
+    O(1) steps; bounds from ``spec``. IPOPT runs (:func:`solve_nlp`) from ``spec.start``,
+    from the best points of a Sobol sample (:func:`_sobol_starts`) and from ``also_from``
+    (design values; missing variables take ``spec.start``'s) if given -- the design stage
+    starts the hybrid also from the optimised sliding mode, its own branch.
 
     Raises
     ------
@@ -417,7 +550,7 @@ def optimise(study: Study, kind: str, *, spec: DesignParams | None = None,
     cache: dict[tuple, dict] = {}
     big = 1e3
 
-    def evaluate(z: np.ndarray) -> np.ndarray:
+    def result(z: np.ndarray) -> dict:
         key = tuple(np.round(z, 14))
         if key not in cache:
             vals = dict(zip(names, np.exp(z[:-1]), strict=True))
@@ -426,80 +559,58 @@ def optimise(study: Study, kind: str, *, spec: DesignParams | None = None,
             except (ValueError, RuntimeError, np.linalg.LinAlgError) as exc:
                 cache[key] = {"objective": math.inf, "abscissa": math.inf, "torque_rms": math.inf,
                               "gain_fixed_point": math.nan, "error": str(exc)}
-        r = cache[key]
-        obj = r["objective"] if math.isfinite(r["objective"]) else big
-        absc = r["abscissa"] + spec.decay_margin if math.isfinite(r["abscissa"]) else big
-        tq = r["torque_rms"] - spec.torque_rms_max if math.isfinite(r["torque_rms"]) else big
+        return cache[key]
+
+    def finite(x: float, f) -> float:
+        return f(x) if math.isfinite(x) else big
+
+    def evaluate(z: np.ndarray) -> np.ndarray:
+        r = result(z)
         gfp = r["gain_fixed_point"]
         fix = (z[-1] - math.log(gfp)) if (math.isfinite(gfp) and gfp > 0) else big
-        pt = r.get("step_peak_torque", math.inf)
-        pr = r.get("step_peak_rate", math.inf)
-        ptq = pt / spec.torque_peak_max - 1.0 if math.isfinite(pt) else big
-        prt = pr / spec.rate_peak_max - 1.0 if math.isfinite(pr) else big
-        rr = r.get("rate_rms", math.inf)
-        rrt = rr / spec.rate_rms_max - 1.0 if math.isfinite(rr) else big
-        qx = r.get("qsr_excess", math.inf)
-        qx = qx if math.isfinite(qx) else big
         # objective in log scale: it spans decades over the box
-        return np.array([math.log(obj), absc, tq, fix, ptq, prt, rrt, qx])
+        return np.array([
+            finite(r["objective"], math.log),
+            finite(r["abscissa"], lambda v: v + spec.decay_margin),
+            finite(r["torque_rms"], lambda v: v / spec.torque_rms_max - 1.0),
+            fix,
+            finite(r.get("step_peak_torque", math.inf), lambda v: v / spec.torque_peak_max - 1.0),
+            finite(r.get("step_peak_rate", math.inf), lambda v: v / spec.rate_peak_max - 1.0),
+            finite(r.get("rate_rms", math.inf), lambda v: v / spec.rate_rms_max - 1.0),
+            finite(r.get("qsr_excess", math.inf), lambda v: v),
+        ])
 
+    # constraint order of evaluate(): decay, rms torque, fixed point (equality), peak torque,
+    # peak rate, rms rate, QSR; the inequalities aim 1 % inside their bounds
+    inf = np.inf
+    lbg = np.array([-inf, -inf, 0.0, -inf, -inf, -inf, -inf])
+    ubg = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+    aim_ubg = np.array([-0.01 * spec.decay_margin, -0.01, 0.0, -0.01, -0.01, -0.01, -0.01])
     # the equivalent gain is a variable of its own, tied to the others by the fixed point
     glo, ghi = math.log(1e-6 * bmap["gain"][0]), math.log(bmap["gain"][1])
     lo, hi = np.append(lo, glo), np.append(hi, ghi)
     x0 = np.append(x0, x0[names.index("gain")])
-    fn = _Model(evaluate, len(names) + 1)
-    z = ca.MX.sym("z", len(names) + 1)
-    out = fn(z)
-    nlp = {"x": z, "f": out[0], "g": out[1:]}
-    opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
-            "ipopt.hessian_approximation": "limited-memory", "ipopt.max_iter": spec.max_iter,
-            "ipopt.tol": spec.tol, "ipopt.acceptable_tol": 1e-4}
-    solver = ca.nlpsol("design", "ipopt", nlp, opts)
     t0 = time.perf_counter()
     g_start = evaluate(x0)
-    if not np.isfinite(g_start[0]) or g_start[1] > 0:
+    if not result(x0)["abscissa"] < -spec.decay_margin:
         raise DesignError(f"the start point {dict(zip(names, np.exp(x0[:-1]), strict=True))} of the "
                           f"{kind} design is not stable with margin {spec.decay_margin:g} 1/s "
-                          "(design.start): choose a stabilising start")
+                          f"(max Re = {g_start[1] - spec.decay_margin:.4g} 1/s; design.start): "
+                          "choose a stabilising start")
     starts = [x0] + _sobol_starts(evaluate, lo, hi, spec, names)
     if also_from is not None:
         v = {**smap, **{k: also_from[k] for k in names if k in also_from}}
         z1 = np.log([min(max(v[n], bmap[n][0]), bmap[n][1]) for n in names])
         starts.append(np.append(z1, z1[names.index("gain")]))
-    best = None
-    tried = []
-    for xs in starts:
-        # the inequality constraints aim 1 % inside their bounds: finite-difference IPOPT ends
-        # within its own tolerance of the boundary, which may be on the wrong side
-        sol = solver(x0=xs, lbx=lo, ubx=hi, lbg=[-np.inf, -np.inf, 0.0, -np.inf, -np.inf, -np.inf, -np.inf],
-                     ubg=[-0.01 * spec.decay_margin, -0.01 * spec.torque_rms_max, 0.0, -0.01, -0.01,
-                          -0.01, -0.01])
-        stats = solver.stats()
-        status = str(stats.get("return_status", "unknown"))
-        zs = np.asarray(sol["x"]).ravel()
-        g = evaluate(zs)
-        # an iteration limit with every constraint met is a feasible design (its status says
-        # it is not a proven local optimum); any other failure is no design
-        ok = (status in ACCEPTED_STATUS and bool(np.all(g[[1, 2, 4, 5, 6, 7]] <= FEAS_TOL))
-              and abs(g[3]) <= FEAS_TOL)
-        tried.append((status, float(np.exp(g[0])), float(np.max(np.append(g[[1, 2, 4, 5, 6, 7]],
-                                                                              abs(g[3]))))))
-        if ok and (best is None or g[0] < best[1][0]):
-            best = (zs, g, status, int(stats.get("iter_count", -1)))
-    if best is None:
-        # IPOPT's finite-difference steps can end a little outside the feasible set (the
-        # constraints are maxima over alpha, hence kinked); every point it evaluated is cached,
-        # so the best feasible one it visited is a design that meets every constraint
-        feas = [(r_g[0], z) for z, r_g in ((np.array(k), evaluate(np.array(k))) for k in list(cache))
-                if np.all(r_g[[1, 2, 4, 5, 6, 7]] <= FEAS_TOL) and abs(r_g[3]) <= FEAS_TOL]
-        if feas:
-            feas.sort(key=lambda t: t[0])
-            zs = feas[0][1]
-            best = (zs, evaluate(zs), f"{tried[-1][0]}; best feasible point visited", -1)
-    if best is None:
+    sol = solve_nlp(evaluate, lo, hi, starts, lbg=lbg, ubg=ubg, aim_ubg=aim_ubg,
+                    max_iter=spec.max_iter, tol=spec.tol)
+    # the objective is optimised in log scale; report it in rad^2
+    tried = [(s, math.exp(f) if f < big else math.inf, v) for s, f, v in sol.tried]
+    if sol.z is None:
         raise DesignError(f"IPOPT found no feasible point of the {kind} design problem from "
-                          f"{len(starts)} starts (status, objective, constraint violation): {tried}")
-    zs, g, status, iters = best
+                          f"{len(starts)} starts (status, objective [rad^2], worst constraint violation "
+                          f"[relative]): {[(s, float(f'{f:.4g}'), float(f'{v:.4g}')) for s, f, v in tried]}")
+    zs, g = sol.z, sol.values[1:]
     vals = dict(zip(names, (float(v) for v in np.exp(zs[:-1])), strict=True))
     active = []
     for i, n in enumerate(names):
@@ -507,21 +618,15 @@ def optimise(study: Study, kind: str, *, spec: DesignParams | None = None,
             active.append(f"{n} >= {bmap[n][0]:g}")
         if abs(zs[i] - hi[i]) < 1e-6 * max(1.0, abs(hi[i])):
             active.append(f"{n} <= {bmap[n][1]:g}")
-    if g[1] > -1e-4:
-        active.append(f"decay margin {spec.decay_margin:g} 1/s")
-    if g[2] > -1e-4 * spec.torque_rms_max:
-        active.append(f"rms noise torque <= {spec.torque_rms_max:g} N m")
-    if g[4] > -1e-4:
-        active.append(f"peak step torque <= {spec.torque_peak_max:g} N m")
-    if g[5] > -1e-4:
-        active.append(f"peak step rate <= {spec.rate_peak_max:g} rad/s")
-    if g[6] > -1e-4:
-        active.append(f"rms noise rate <= {spec.rate_rms_max:g} rad/s")
-    if g[7] > -1e-4:
-        active.append(f"QSR passivity index >= {spec.qsr_rho_min:g}")
-    metrics = cache[tuple(np.round(zs, 14))]
-    metrics = {**metrics, "starts": tried}
-    return TunedDesign(kind, vals, float(metrics["objective"]), status, iters,
+    labels = (f"decay margin {spec.decay_margin:g} 1/s", f"rms noise torque <= {spec.torque_rms_max:g} N m",
+              None, f"peak step torque <= {spec.torque_peak_max:g} N m",
+              f"peak step rate <= {spec.rate_peak_max:g} rad/s", f"rms noise rate <= {spec.rate_rms_max:g} rad/s",
+              f"QSR passivity index >= {spec.qsr_rho_min:g}")
+    for gi, label in zip(g, labels, strict=True):
+        if label is not None and gi > -1e-4 * (spec.decay_margin if label.startswith("decay") else 1.0):
+            active.append(label)
+    metrics = {**result(zs), "starts": tried}
+    return TunedDesign(kind, vals, float(metrics["objective"]), sol.status, sol.iterations,
                        tuple(active), metrics, time.perf_counter() - t0)
 
 
