@@ -498,6 +498,10 @@ class SimulationParams:
         band-limited white noise block, so variance = 0.001 / 0.1 = 0.01 rad^2.
     noise_on : str
         ``"theta"`` (measured angle, default) or ``"torque"``.
+    torque_noise_power : float, optional
+        Power of the noise when it is read as a hub torque [N^2 m^2 s]; default (None):
+        ``noise_power``, the paper's one number for both readings. A plant with another
+        torque scale (configs/quanser_rfl.toml) scales it by its inertia ratio squared.
     derivative_tau : float
         Time constant of the filtered derivative giving theta_dot [s].
     seed : int
@@ -516,6 +520,7 @@ class SimulationParams:
     noise_power: float = 0.001
     noise_sample_time: float = 0.1
     noise_on: str = "theta"
+    torque_noise_power: float | None = None
     derivative_tau: float = 0.01
     seed: int = 0
     max_step_s: float = 1e-3
@@ -528,6 +533,8 @@ class SimulationParams:
         check_range("simulation.noise_power", self.noise_power, 0)
         check_range("simulation.noise_sample_time", self.noise_sample_time, 0, lo_open=True, unit="s")
         check_choice("simulation.noise_on", self.noise_on, ("theta", "torque"))
+        if self.torque_noise_power is not None:
+            check_range("simulation.torque_noise_power", self.torque_noise_power, 0, unit="N^2 m^2 s")
         check_range("simulation.derivative_tau", self.derivative_tau, 0, unit="s")
         check_int("simulation.seed", self.seed, 0)
         check_range("simulation.max_step_s", self.max_step_s, 0, 1, lo_open=True, unit="s")
@@ -549,6 +556,13 @@ class SimulationParams:
                 f"allowed at most {MAX_STEPS:.0e}: max_step_s must be >= "
                 f"{self.horizon_s / MAX_STEPS:.3g} s"
             )
+
+    def power_of(self, reading: str) -> float:
+        """Noise power of ``reading`` (``"theta"`` [rad^2 s] or ``"torque"`` [N^2 m^2 s])."""
+        check_choice("noise reading", reading, ("theta", "torque"))
+        if reading == "torque" and self.torque_noise_power is not None:
+            return float(self.torque_noise_power)
+        return float(self.noise_power)
 
     @property
     def steps_per_run(self) -> float:
@@ -620,7 +634,7 @@ class CertificateParams:
         check_range("certificates.eps", self.eps, 0, 1, lo_open=True)
         check_range("certificates.theta_dot_region", self.theta_dot_region, 0, 100, lo_open=True,
                     unit="rad/s")
-        check_range("certificates.qsr_nu", self.qsr_nu, 0, 1, lo_open=True)
+        check_range("certificates.qsr_nu", self.qsr_nu, 0, 1e6, lo_open=True, unit="rad/s per N m")
         check_int("certificates.truncation_max_modes", self.truncation_max_modes, 1, 24)
         check_int("certificates.proposition_modes", self.proposition_modes, 2, 40)
 

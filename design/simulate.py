@@ -735,7 +735,7 @@ def _simulate(
         else:
             seed_list = _seeds(seeds, nb, sim)
         vals = band_limited_white_noise(seed_list, int(jidx[-1]) + 1,
-                                        sim.noise_power, sim.noise_sample_time)
+                                        sim.power_of(sim.noise_on), sim.noise_sample_time)
         if sim.noise_on == "theta":
             noise_theta = vals
         else:

@@ -99,6 +99,8 @@ VARIABLES = {"hybrid": ("lam", "k_ratio", "gain", "observer_bandwidth", "hinf_sc
 #: units: the torque, rate and peak constraints are scaled by their bounds, the fixed point is
 #: a log ratio).
 FEAS_TOL = 1e-4
+#: A constraint within this fraction of its bound counts as active (the NLP aims 1 % inside).
+ACTIVE_TOL = 0.02
 #: IPOPT statuses whose point is accepted when it meets every constraint.
 ACCEPTED_STATUS = ("Solve_Succeeded", "Solved_To_Acceptable_Level", "Maximum_Iterations_Exceeded")
 
@@ -219,7 +221,6 @@ def linear_cost(study: Study, ctrl: ObservedController, model: FlexibleLink, spe
     sim = study.simulation
     grid = np.linspace(d.alpha_min, d.alpha_max, spec.n_alpha) if alphas is None else alphas
     As, Bs, Cs = noise_shaping(sim.noise_sample_time)
-    P = sim.noise_power
     t = np.linspace(0.0, 2 * np.pi, 256, endpoint=False)
     harmonics = np.arange(0, 9)
     rows, total = [], 0.0
@@ -296,7 +297,7 @@ def linear_cost(study: Study, ctrl: ObservedController, model: FlexibleLink, spe
             ns = As.shape[0]
             Aa = np.block([[A, np.outer(B[:, j_in], Cs[0])], [np.zeros((ns, n)), As]])
             Ba = np.vstack([np.zeros((n, 1)), Bs])
-            X = _stationary(Aa, Ba, P)
+            X = _stationary(Aa, Ba, sim.power_of(reading))
             Ce = np.concatenate([C[ie], D[ie, j_in] * Cs[0]])
             Ct = np.concatenate([C[it], D[it, j_in] * Cs[0]])
             var_e = float(Ce @ X @ Ce)
@@ -622,8 +623,9 @@ def optimise(study: Study, kind: str, *, spec: DesignParams | None = None,
               None, f"peak step torque <= {spec.torque_peak_max:g} N m",
               f"peak step rate <= {spec.rate_peak_max:g} rad/s", f"rms noise rate <= {spec.rate_rms_max:g} rad/s",
               f"QSR passivity index >= {spec.qsr_rho_min:g}")
+    # IPOPT aims 1 % inside each bound (aim_ubg): a constraint within 2 % of its bound is active
     for gi, label in zip(g, labels, strict=True):
-        if label is not None and gi > -1e-4 * (spec.decay_margin if label.startswith("decay") else 1.0):
+        if label is not None and gi > -ACTIVE_TOL * (spec.decay_margin if label.startswith("decay") else 1.0):
             active.append(label)
     metrics = {**result(zs), "starts": tried}
     return TunedDesign(kind, vals, float(metrics["objective"]), sol.status, sol.iterations,

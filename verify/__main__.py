@@ -20,6 +20,12 @@ import signal
 import sys
 from pathlib import Path
 
+# The study's matrices are small (tens of states): a multi-threaded BLAS only adds contention
+# (measured: an LQG bisection 10x slower with the default threads on a loaded 2-core machine).
+# Set before numpy is imported; an explicit setting in the environment wins.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
 DEFAULT_CONFIG = "configs/paper.toml"
 EXIT_GATE_FAILED = 1
 EXIT_ERROR = 2

@@ -26,6 +26,19 @@ row C_u) the steady error covariance is X^-1 with ``A_u' X + X A_u = C_u' C_u / 
 
 non-zero exactly where the plant is anti-damped (alpha < c/b) and 0 elsewhere.
 
+*Measurement noise with the torque budget* the designs must respect (rms noise torque
+<= ``design.torque_rms_max``): min E[e^2] subject to E[tau^2] <= budget^2 over all
+stabilising LTI controllers. In the Youla parameter both are convex quadratics, so
+Lagrange duality is exact and the minimiser is the LQG controller of
+E[e^2 + rho tau^2] at the rho where the budget is met (bisection on rho). The Kalman
+filter needs a process noise for a stabilising Riccati solution: eps = 1e-14 P on every
+state (``KALMAN_EPS``), which raises the limit by a relative ~1e-6 (measured against
+eps -> 0 with the separation formula). Smaller eps is worse, not better: the estimator's
+rigid-body error mode then decays at ~eps^(1/4) and the closed-loop Lyapunov equation
+loses accuracy (measured: 5e-4 relative at 1e-20, 19 % at 1e-18); at 1e-14 the
+closed-loop covariance and the separation formula tr(Q S) + tr(X L V L') agree to 1e-9
+(tested). At rho -> 0 the budgeted limit tends to the free limit above.
+
 *Torque noise* (a hub torque w of intensity P, theta measured exactly): the state
 is reconstructible exactly, and with unlimited torque the error can be made as
 small as one likes: the free limit is 0. With the torque budget the designs must
@@ -43,7 +56,11 @@ import scipy.linalg
 
 from design.plant import FlexibleLink
 
-__all__ = ["measurement_noise_limit", "torque_noise_limit", "rigid_closed_form"]
+__all__ = ["measurement_noise_limit", "measurement_noise_limit_budget", "lqg_rms", "torque_noise_limit",
+           "rigid_closed_form"]
+
+#: Process noise of the Kalman filter relative to the measurement noise (module docstring).
+KALMAN_EPS = 1e-14
 
 
 def rigid_closed_form(J: float, b: float, c: float, alpha: float, P: float) -> float:
@@ -75,6 +92,70 @@ def measurement_noise_limit(model: FlexibleLink, alpha: float, P: float) -> floa
     X = scipy.linalg.solve_continuous_lyapunov(Au.T, np.outer(Cu, Cu) / P)
     val = float(Cu @ np.linalg.solve(X, Cu))
     return math.sqrt(max(val, 0.0))
+
+
+def lqg_rms(A: np.ndarray, B: np.ndarray, C: np.ndarray, P: float, rho: float
+            ) -> tuple[float, float]:
+    """(rms e [rad], rms tau [N m]) of the LQG loop minimising E[e^2 + rho tau^2].
+
+    Plant ``x' = A x + B tau + eps``, ``theta_m = C x + n`` with n of intensity P and a
+    process noise of intensity ``KALMAN_EPS * P`` on every state; e = -C x (the
+    reference cancelled by feedforward). Computed from the closed loop's stationary
+    covariance (plant and estimator states).
+    """
+    n = A.shape[0]
+    S = scipy.linalg.solve_continuous_are(A.T, C.T, KALMAN_EPS * P * np.eye(n), np.array([[P]]))
+    L = S @ C.T / P
+    X = scipy.linalg.solve_continuous_are(A, B, C.T @ C + 1e-12 * np.eye(n), np.array([[rho]]))
+    K = (B.T @ X) / rho
+    # closed loop [x, x_hat], driven by the measurement noise and the tiny process noise
+    Acl = np.block([[A, -B @ K], [L @ C, A - B @ K - L @ C]])
+    Bn = np.vstack([np.zeros((n, 1)), L])
+    W = P * (Bn @ Bn.T)
+    W[:n, :n] += KALMAN_EPS * P * np.eye(n)
+    Sig = scipy.linalg.solve_continuous_lyapunov(Acl, -W)
+    e2 = float((C @ Sig[:n, :n] @ C.T)[0, 0])
+    t2 = float((K @ Sig[n:, n:] @ K.T)[0, 0])
+    return math.sqrt(max(e2, 0.0)), math.sqrt(max(t2, 0.0))
+
+
+def measurement_noise_limit_budget(model: FlexibleLink, alpha: float, P: float, budget: float,
+                                   *, rtol: float = 1e-6) -> tuple[float, float]:
+    """Smallest rms of e under measurement noise with rms control torque <= ``budget``.
+
+    LQG (module docstring); returns ``(limit [rad], rms torque at it [N m])``. With
+    ``budget = inf`` this is :func:`measurement_noise_limit` (and the torque is inf).
+
+    Raises
+    ------
+    ValueError
+        For a non-positive noise intensity or budget.
+    """
+    if not (P > 0 and math.isfinite(P)):
+        raise ValueError(f"noise intensity must be > 0 and finite, got {P!r}")
+    if not budget > 0:
+        raise ValueError(f"torque budget must be > 0 N m, got {budget!r}")
+    if math.isinf(budget):
+        return measurement_noise_limit(model, alpha, P), math.inf
+    A, B, C = model.A(alpha), model.G[:, None], model.C[0][None, :]
+
+    def evaluate(rho: float) -> tuple[float, float]:
+        return lqg_rms(A, B, C, P, rho)
+
+    lo, hi = 1e-14, 1e8  # torque weights: large -> little torque
+    e_hi, t_hi = evaluate(hi)
+    if t_hi > budget:
+        return e_hi, t_hi  # even a very expensive torque exceeds it: report what it gives
+    for _ in range(200):
+        mid = math.sqrt(lo * hi)
+        e, t = evaluate(mid)
+        if t > budget:
+            lo = mid
+        else:
+            hi = mid
+        if hi / lo < 1 + rtol:
+            break
+    return evaluate(hi)
 
 
 def torque_noise_limit(model: FlexibleLink, alpha: float, P: float, budget: float,

@@ -22,7 +22,13 @@ import scipy.optimize
 from design.params import Study
 from design.plant import build_model
 from design.readings import reading_plant
-from verify.limit import measurement_noise_limit, torque_noise_limit
+from verify.limit import (
+    KALMAN_EPS,
+    lqg_rms,
+    measurement_noise_limit,
+    measurement_noise_limit_budget,
+    torque_noise_limit,
+)
 
 STUDY = Study()
 P = STUDY.simulation.noise_power
@@ -120,6 +126,60 @@ def test_torque_limit_is_a_lower_bound_over_static_state_feedback(alpha):
     assert e == pytest.approx(lim, rel=1e-3)
 
 
+@pytest.mark.parametrize("n_modes, alpha, rho", [(0, -1.0, 1e-3), (0, 0.0, 1.0), (2, -1.0, 1e-2)])
+def test_lqg_loop_cost_is_the_separation_formula(n_modes, alpha, rho):
+    # two methods for the optimal LQG cost E[e^2 + rho tau^2]: the closed-loop covariance
+    # (lqg_rms) and the separation formula tr(Q S) + tr(X L V L') with python-control's
+    # Kalman filter (lqe) and regulator (lqr)
+    m = _model(n_modes)
+    A, B, C = m.A(alpha), m.G[:, None], m.C[[0]]
+    n = A.shape[0]
+    e, t = lqg_rms(A, B, C, P, rho)
+    Q = C.T @ C + 1e-12 * np.eye(n)
+    # slycot's Hamiltonian solver refuses some near-marginal problems; scipy's generalised-
+    # eigenvalue solver accepts them (the formula, not the solver, is the second method)
+    L, S, _ = control.lqe(A, np.eye(n), C, KALMAN_EPS * P * np.eye(n), np.array([[P]]), method="scipy")
+    K, X, _ = control.lqr(A, B, Q, np.array([[rho]]))
+    J = float(np.trace(Q @ S) + np.trace(X @ L @ np.array([[P]]) @ L.T))
+    assert e**2 + rho * t**2 == pytest.approx(J, rel=1e-8)
+
+
+def test_budget_limit_between_the_free_limit_and_a_cheaper_budget():
+    m = _model(4)
+    free = measurement_noise_limit(m, -1.0, P)
+    b2, t2 = measurement_noise_limit_budget(m, -1.0, P, 2.0)
+    b05, t05 = measurement_noise_limit_budget(m, -1.0, P, 0.5)
+    assert t2 == pytest.approx(2.0, rel=1e-4) and t05 == pytest.approx(0.5, rel=1e-4)
+    assert free < b2 < b05  # less torque, more error; never below the free limit
+    big, _ = measurement_noise_limit_budget(m, -1.0, P, 1e3)
+    assert big == pytest.approx(free, rel=1e-3)
+
+
+def test_budget_limit_beats_random_observer_based_controllers_within_budget():
+    # any observer-based controller (gains K, L) meeting the budget does no better
+    m = _model(0)
+    A, B, C = m.A(-1.0), m.G[:, None], m.C[[0]]
+    lim, _ = measurement_noise_limit_budget(m, -1.0, P, 0.3)
+    rng = np.random.default_rng(11)
+    K0 = np.asarray(control.lqr(A, B, C.T @ C, np.array([[1.0]]))[0])
+    L0 = np.asarray(control.lqe(A, np.eye(2), C, 1e-6 * np.eye(2), np.array([[P]]))[0])
+    n_ok = 0
+    for _ in range(400):
+        K = K0 * np.exp(rng.normal(0, 1.5, K0.shape))
+        L = L0 * np.exp(rng.normal(0, 1.5, L0.shape))
+        Acl = np.block([[A, -B @ K], [L @ C, A - B @ K - L @ C]])
+        if np.max(np.linalg.eigvals(Acl).real) >= 0:
+            continue
+        Bn = np.vstack([np.zeros((2, 1)), L])
+        Sig = scipy.linalg.solve_continuous_lyapunov(Acl, -P * Bn @ Bn.T)
+        e = math.sqrt((C @ Sig[:2, :2] @ C.T).item())
+        t = math.sqrt((K @ Sig[2:, 2:] @ K.T).item())
+        if t <= 0.3:
+            n_ok += 1
+            assert e >= lim * (1 - 1e-6)
+    assert n_ok > 20
+
+
 def test_limit_rejects_bad_input():
     m = _model(0)
     with pytest.raises(ValueError, match="noise intensity"):
@@ -127,3 +187,5 @@ def test_limit_rejects_bad_input():
     with pytest.raises(ValueError, match="torque budget"):
         torque_noise_limit(m, 0.0, P, 0.0)
     assert torque_noise_limit(m, 0.0, P, math.inf) == (0.0, math.inf)
+    with pytest.raises(ValueError, match="torque budget"):
+        measurement_noise_limit_budget(m, 0.0, P, -1.0)

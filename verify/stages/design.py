@@ -82,7 +82,11 @@ def design_rows(study: Study, designs: dict[str, TunedDesign]) -> pd.DataFrame:
                 ("step_peak_rate", m["step_peak_rate"], 0.0, spec.rate_peak_max, "rad/s",
                  "peak hub rate of the unit-step response", "peak step rate"),
                 ("rate_rms", m["rate_rms"], 0.0, spec.rate_rms_max, "rad/s",
-                 "rms hub rate caused by the noise", "rms noise rate")]
+                 "rms hub rate caused by the noise", "rms noise rate"),
+                ("qsr_excess", m["qsr_excess"], -math.inf, 0.0, "-",
+                 f"max over frequency of (rho_min |T|^2 - nu - Re T) / nu for T: w -> theta_dot "
+                 f"(<= 0: QSR index rho_min = {spec.qsr_rho_min:g} at nu = {study.certificates.qsr_nu:g})",
+                 "QSR passivity index")]
         for q, v, lo, hi, unit, what, tag in cons:
             act = any(a.startswith(tag) for a in d.active)
             rows.append({"kind": kind, "quantity": q, "value": v, "lower_bound": lo, "upper_bound": hi,

@@ -13,7 +13,13 @@ Outputs
 -------
 tables/limit.csv
     ``alpha, noise_on, limit_rigid_rad, limit_flexible_rad, ours_hybrid_rad, ours_smc_rad,
-    ratio_hybrid, ratio_smc`` (ratio blank where the limit is 0: no finite ratio).
+    ratio_hybrid, ratio_smc, limit_budget_rad, ratio_hybrid_budget, ratio_smc_budget``
+    (ratio blank where the limit is 0: no finite ratio). ``limit_*`` without budget: any
+    torque; ``limit_budget_rad``: the flexible limit with the designs' own torque budget
+    (rms noise torque <= ``design.torque_rms_max``), the fair comparator. ``clean_*``: the
+    design's rms error on the noise-free sine (the deterministic part: the estimator's
+    residual of d(theta_dot; alpha), which the limit -- knowing alpha -- cancels);
+    ``noise_part_*``: sqrt(mse under noise - noise-free mse), the noise's share.
 figures/limit.png
 """
 
@@ -31,13 +37,19 @@ import pandas as pd  # noqa: E402
 
 from design import registry  # noqa: E402
 from design.plant import build_model  # noqa: E402
-from verify.limit import measurement_noise_limit, torque_noise_limit  # noqa: E402
+from verify.limit import (  # noqa: E402
+    measurement_noise_limit,
+    measurement_noise_limit_budget,
+    torque_noise_limit,
+)
 from verify.pipeline import StageContext  # noqa: E402
 
 __all__ = ["COLUMNS", "limit_table", "run"]
 
 COLUMNS = ["alpha", "noise_on", "limit_rigid_rad", "limit_flexible_rad", "ours_hybrid_rad",
-           "ours_smc_rad", "ratio_hybrid", "ratio_smc"]
+           "ours_smc_rad", "ratio_hybrid", "ratio_smc", "limit_budget_rad", "ratio_hybrid_budget",
+           "ratio_smc_budget", "clean_hybrid_rad", "noise_part_hybrid_rad", "clean_smc_rad",
+           "noise_part_smc_rad"]
 
 
 def limit_table(study, sweep: pd.DataFrame) -> pd.DataFrame:
@@ -46,20 +58,25 @@ def limit_table(study, sweep: pd.DataFrame) -> pd.DataFrame:
     plant = registry.plant_for(study, registry.RECOMMENDED)
     flex = build_model(plant, study.disturbance, study.discretisation)
     rigid = build_model(plant, study.disturbance, replace(study.discretisation, n_modes=0))
-    P = study.simulation.noise_power
     budget = study.design.torque_rms_max
-    noisy = sweep[(sweep["reading"] == "optimised") & (sweep["reference"] == "sine")]
+    sine = sweep[(sweep["reading"] == "optimised") & (sweep["reference"] == "sine")]
+    noisy, clean = sine[sine["noise"] != "none"], sine[sine["noise"] == "none"]
     rows = []
     for non in ("theta", "torque"):
         sub = noisy[noisy["noise"] == non]
+        P = study.simulation.power_of(non)
         for a in grid:
             if non == "theta":
                 lr = measurement_noise_limit(rigid, float(a), P)
                 lf = measurement_noise_limit(flex, float(a), P)
+                lb = measurement_noise_limit_budget(flex, float(a), P, budget, rtol=1e-4)[0] \
+                    if lf > 0 else 0.0
             else:
                 lr = torque_noise_limit(rigid, float(a), P, budget)[0]
                 lf = torque_noise_limit(flex, float(a), P, budget)[0]
-            row = {"alpha": float(a), "noise_on": non, "limit_rigid_rad": lr, "limit_flexible_rad": lf}
+                lb = lf  # the torque-noise limit is the budgeted one (free: 0)
+            row = {"alpha": float(a), "noise_on": non, "limit_rigid_rad": lr, "limit_flexible_rad": lf,
+                   "limit_budget_rad": lb}
             for kind in ("hybrid", "smc"):
                 g = sub[(sub["controller"] == kind) & np.isclose(sub["alpha"], a, rtol=0, atol=1e-12)]
                 ours = float(np.sqrt(g["mse"].iloc[0])) if len(g) and np.isfinite(g["mse"].iloc[0]) \
@@ -67,6 +84,15 @@ def limit_table(study, sweep: pd.DataFrame) -> pd.DataFrame:
                 row[f"ours_{kind}_rad"] = ours
                 # a limit below 1 micro-radian is 0 for this purpose: no finite ratio
                 row[f"ratio_{kind}"] = ours / lf if lf > 1e-6 and math.isfinite(ours) else math.nan
+                row[f"ratio_{kind}_budget"] = ours / lb if lb > 1e-6 and math.isfinite(ours) else math.nan
+                c = clean[(clean["controller"] == kind) & np.isclose(clean["alpha"], a, rtol=0, atol=1e-12)]
+                cl = float(np.sqrt(c["mse"].iloc[0])) if len(c) and np.isfinite(c["mse"].iloc[0]) \
+                    else math.nan
+                row[f"clean_{kind}_rad"] = cl
+                # the noise's share: mse under noise minus the noise-free mse (the two add for a
+                # loop that is linear in the noise; 0 if the seeds' average falls below it)
+                row[f"noise_part_{kind}_rad"] = math.sqrt(max(ours**2 - cl**2, 0.0)) \
+                    if math.isfinite(ours) and math.isfinite(cl) else math.nan
             rows.append(row)
     return pd.DataFrame(rows, columns=COLUMNS)
 
@@ -78,8 +104,15 @@ def _figure(df: pd.DataFrame):
         ax.semilogy(g.alpha, np.maximum(g.limit_flexible_rad, 1e-7), "k-", lw=2,
                     label="limit, any LTI controller (flexible)")
         ax.semilogy(g.alpha, np.maximum(g.limit_rigid_rad, 1e-7), "k:", lw=1, label="limit (rigid)")
-        ax.semilogy(g.alpha, g.ours_hybrid_rad, label="optimised hybrid (simulated)")
-        ax.semilogy(g.alpha, g.ours_smc_rad, label="optimised sliding mode (simulated)")
+        if non == "theta":
+            ax.semilogy(g.alpha, np.maximum(g.limit_budget_rad, 1e-7), "k--", lw=1,
+                        label="limit with the designs' torque budget")
+        ax.semilogy(g.alpha, g.ours_hybrid_rad, color="tab:blue", label="optimised hybrid (simulated)")
+        ax.semilogy(g.alpha, g.noise_part_hybrid_rad, color="tab:blue", ls=":", lw=1,
+                    label="  its noise part")
+        sm = g[np.isfinite(g.ours_smc_rad)]
+        ax.semilogy(sm.alpha, sm.ours_smc_rad, "o-", ms=3, color="tab:orange",
+                    label="optimised sliding mode (simulated)")
         ax.axhline(0.02, color="tab:red", lw=0.8, ls="--", label="paper: 0.02 (hybrid)")
         ax.set_title(f"noise on {non}: rms tracking error, sine", fontsize=10)
         ax.set_xlabel("α [s/rad]")

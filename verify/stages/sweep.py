@@ -139,6 +139,26 @@ def noisy_rows(study, designs: dict, progress: bool = False) -> pd.DataFrame:
     return pd.DataFrame(rows).reindex(columns=COLUMNS)
 
 
+def clean_optimised_rows(study, designs: dict) -> pd.DataFrame:
+    """The optimised designs without noise on the grids of :data:`NOISY`, both references:
+    what of their error under noise is the noise's (the limit stage subtracts these)."""
+    full = alphas(study)
+    parts = []
+    for label, (step, _refs) in NOISY.items():
+        reading, kind = label.split("/")
+        model = registry.model_for(study, label)
+        ctrl = registry.build(study, label, designs)
+        grid = full[::step] if full[::step][-1] == full[-1] else np.append(full[::step], full[-1])
+        lin = _linear_rows(model, ctrl, grid)
+        for ref in REFERENCES:
+            res = simulate(model, ctrl, grid, ref, study.simulation, record_every=10)
+            parts.append(pd.DataFrame({
+                "reading": reading, "controller": kind, "reference": ref, "noise": "none",
+                "alpha": grid, **lin, **_tracking(res), "diverged": res.diverged,
+                "t_diverged": res.t_diverged, "status": "ok"}))
+    return pd.concat(parts, ignore_index=True).reindex(columns=COLUMNS)
+
+
 def sweep_table(study, progress: bool = False) -> pd.DataFrame:
     """Run the sweep and return the long table (columns :data:`COLUMNS`)."""
     models = {r: build_model(reading_plant(study, r), study.disturbance, study.discretisation)
@@ -262,8 +282,9 @@ def figures(df: pd.DataFrame, study, certified: dict) -> dict:
 def run(ctx: StageContext) -> dict:
     """Stage entry point."""
     clean = sweep_table(ctx.study, progress=ctx.progress)
-    noisy = noisy_rows(ctx.study, ctx.json("tables/design.json"), progress=ctx.progress)
-    df = pd.concat([clean, noisy], ignore_index=True)[COLUMNS]
+    designs = ctx.json("tables/design.json")
+    noisy = noisy_rows(ctx.study, designs, progress=ctx.progress)
+    df = pd.concat([clean, clean_optimised_rows(ctx.study, designs), noisy], ignore_index=True)[COLUMNS]
     df = df.sort_values(["reading", "controller", "reference", "noise", "alpha"], kind="stable"
                         ).reset_index(drop=True)
     return {"tables/sweep.csv": df, **figures(clean, ctx.study, _certified(ctx)),
