@@ -99,6 +99,10 @@ VARIABLES = {"hybrid": ("lam", "k_ratio", "gain", "observer_bandwidth", "hinf_sc
 #: units: the torque, rate and peak constraints are scaled by their bounds, the fixed point is
 #: a log ratio).
 FEAS_TOL = 1e-4
+#: The constraints of the design NLP, in the order of its constraint vector (the config keys).
+CONSTRAINTS = ("design.decay_margin", "design.torque_rms_max", "describing-function fixed point",
+               "design.torque_peak_max", "design.rate_peak_max", "design.rate_rms_max",
+               "design.qsr_rho_min")
 #: A constraint within this fraction of its bound counts as active (the NLP aims 1 % inside).
 ACTIVE_TOL = 0.02
 #: IPOPT statuses whose point is accepted when it meets every constraint.
@@ -431,13 +435,18 @@ class NLPSolution:
     tried: list
 
 
-def _violation(g: np.ndarray, lbg: np.ndarray, ubg: np.ndarray) -> float:
-    """Worst violation of lbg <= g <= ubg (inf for a non-finite g)."""
-    if not np.all(np.isfinite(g)):
-        return math.inf
+def _violations(g: np.ndarray, lbg: np.ndarray, ubg: np.ndarray) -> np.ndarray:
+    """Violation of each constraint of lbg <= g <= ubg (0 where met, inf where g is not finite)."""
+    g = np.asarray(g, float)
     up = np.where(np.isfinite(ubg), g - ubg, -math.inf)
     down = np.where(np.isfinite(lbg), lbg - g, -math.inf)
-    return float(np.max(np.concatenate([[0.0], up, down])))
+    v = np.maximum(np.maximum(up, down), 0.0)
+    return np.where(np.isfinite(g), v, math.inf)
+
+
+def _violation(g: np.ndarray, lbg: np.ndarray, ubg: np.ndarray) -> float:
+    """Worst violation of lbg <= g <= ubg (inf for a non-finite g)."""
+    return float(np.max(_violations(g, lbg, ubg), initial=0.0))
 
 
 def solve_nlp(evaluate, lo: np.ndarray, hi: np.ndarray, starts: list[np.ndarray], *,
@@ -594,7 +603,7 @@ def optimise(study: Study, kind: str, *, spec: DesignParams | None = None,
     t0 = time.perf_counter()
     g_start = evaluate(x0)
     if not result(x0)["abscissa"] < -spec.decay_margin:
-        raise DesignError(f"the start point {dict(zip(names, np.exp(x0[:-1]), strict=True))} of the "
+        raise DesignError(f"the start point { {n: float(f'{v:.6g}') for n, v in zip(names, np.exp(x0[:-1]), strict=True)} } of the "
                           f"{kind} design is not stable with margin {spec.decay_margin:g} 1/s "
                           f"(max Re = {g_start[1] - spec.decay_margin:.4g} 1/s; design.start): "
                           "choose a stabilising start")
@@ -605,12 +614,44 @@ def optimise(study: Study, kind: str, *, spec: DesignParams | None = None,
         starts.append(np.append(z1, z1[names.index("gain")]))
     sol = solve_nlp(evaluate, lo, hi, starts, lbg=lbg, ubg=ubg, aim_ubg=aim_ubg,
                     max_iter=spec.max_iter, tol=spec.tol)
+    if sol.z is None:
+        # phase 1 (as in any SQP/interior-point code's restoration): find a feasible point
+        # by minimising the squared violations of the inequality limits, keeping the decay
+        # margin and the fixed point as constraints; then optimise from where it ends
+        ineq = [1, 3, 4, 5, 6]  # of the constraint vector: torque, peaks, rms rate, QSR
+
+        def violation(z: np.ndarray) -> np.ndarray:
+            v = evaluate(z)
+            g = v[1:]
+            excess = np.maximum(g[ineq] - aim_ubg[ineq], 0.0)
+            return np.array([float(np.sum(excess**2)), g[0], g[2]])
+
+        feas = solve_nlp(violation, lo, hi, starts, lbg=np.array([-inf, 0.0]),
+                         ubg=np.array([0.0, 0.0]), aim_ubg=np.array([aim_ubg[0], 0.0]),
+                         max_iter=spec.max_iter, tol=spec.tol)
+        if feas.z is not None and feas.values[0] <= FEAS_TOL**2:
+            sol2 = solve_nlp(evaluate, lo, hi, [feas.z], lbg=lbg, ubg=ubg, aim_ubg=aim_ubg,
+                             max_iter=spec.max_iter, tol=spec.tol)
+            sol = replace(sol2, tried=sol.tried + [("phase 1: " + feas.status, big, 0.0)] + sol2.tried) \
+                if sol2.z is not None else replace(sol, tried=sol.tried + sol2.tried)
     # the objective is optimised in log scale; report it in rad^2
     tried = [(s, math.exp(f) if f < big else math.inf, v) for s, f, v in sol.tried]
     if sol.z is None:
-        raise DesignError(f"IPOPT found no feasible point of the {kind} design problem from "
-                          f"{len(starts)} starts (status, objective [rad^2], worst constraint violation "
-                          f"[relative]): {[(s, float(f'{f:.4g}'), float(f'{v:.4g}')) for s, f, v in tried]}")
+        # name what failed: the constraints each start ended violating
+        ends = []
+        for s_, f_, v_ in tried:
+            ends.append(f"{s_} (objective {f_:.4g} rad^2, worst violation {v_:.3g})")
+        worst = {}
+        for z_ in starts:
+            viol = _violations(evaluate(z_)[1:], lbg, ubg)
+            for i in np.flatnonzero(viol > FEAS_TOL):
+                worst[CONSTRAINTS[i]] = max(worst.get(CONSTRAINTS[i], 0.0), float(viol[i]))
+        raise DesignError(
+            f"IPOPT found no feasible point of the {kind} design problem from {len(starts)} start(s): "
+            + "; ".join(ends)
+            + (". Violated at the start(s) (relative): "
+               + ", ".join(f"{k} by {v:.3g}" for k, v in sorted(worst.items())) if worst else "")
+            + ". Widen design.bounds or relax the [design] limits")
     zs, g = sol.z, sol.values[1:]
     vals = dict(zip(names, (float(v) for v in np.exp(zs[:-1])), strict=True))
     active = []
@@ -636,7 +677,10 @@ def _sobol_starts(evaluate, lo: np.ndarray, hi: np.ndarray, spec: DesignParams,
                   names: tuple[str, ...]) -> list[np.ndarray]:
     """The best ``spec.extra_starts`` stable points of a scrambled Sobol sample of the log box.
 
-    Deterministic (fixed seed); each point's equivalent gain starts at its nominal gain.
+    Best: feasible points by objective first, then the others by their worst constraint
+    violation (IPOPT can start outside the feasible set; it cannot start from an unstable
+    loop, where the model is undefined). The fixed point is left out of the ranking: each
+    point's equivalent gain starts at its nominal gain. Deterministic (fixed seed).
     """
     from scipy.stats import qmc
 
@@ -644,12 +688,15 @@ def _sobol_starts(evaluate, lo: np.ndarray, hi: np.ndarray, spec: DesignParams,
         return []
     n = len(names)
     pts = qmc.Sobol(d=n, scramble=True, seed=12345).random(spec.sobol_points)
+    inequalities = [1, 2, 4, 5, 6, 7]  # evaluate()'s entries besides the objective and fixed point
     scored = []
     for u in pts:
         z = lo[:n] + u * (hi[:n] - lo[:n])
         z = np.append(z, z[names.index("gain")])
         g = evaluate(z)
-        if np.isfinite(g[0]) and np.all(g[[1, 2, 4, 5, 6, 7]] <= 0):
-            scored.append((float(g[0]), tuple(z)))
+        if not (np.isfinite(g[0]) and g[1] <= 0):
+            continue  # not stable with the decay margin
+        viol = float(np.max(np.maximum(g[inequalities], 0.0)))
+        scored.append((viol > 0, viol, float(g[0]), tuple(z)))
     scored.sort()
-    return [np.array(z) for _, z in scored[: spec.extra_starts]]
+    return [np.array(t[-1]) for t in scored[: spec.extra_starts]]
