@@ -63,6 +63,7 @@ from design.readings import damping_label  # noqa: E402
 from design.simulate import simulate  # noqa: E402
 from verify import lmi  # noqa: E402
 from verify.exact import CheckedCertificate, check_certificate  # noqa: E402
+from verify.figstyle import FIGURE_WIDTH_IN, legible  # noqa: E402
 from verify.gain_bound import gain_bound_table  # noqa: E402
 from verify.metrics import substantiation_curve  # noqa: E402
 from verify.norms import hinf_norm  # noqa: E402
@@ -400,29 +401,42 @@ def eq26_runs(study: Study) -> tuple[pd.DataFrame, dict]:
     return pd.DataFrame(rows), curves
 
 
+@legible
 def _eq26_figure(df: pd.DataFrame, curves: dict):
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
+    """Left: eq. 26 along every run; right: the counter-example, each quantity on its own axis."""
+    fig = plt.figure(figsize=(FIGURE_WIDTH_IN, 6.4))
+    grid = fig.add_gridspec(2, 2)
+    left = fig.add_subplot(grid[:, 0])
     for (ref, a), (t, cur, _, _) in curves.items():
-        axes[0].plot(t, cur, lw=1, label=f"{ref}, alpha = {a:g}")
-    axes[0].set_xlabel("t [s]")
-    axes[0].set_ylabel("eq. 26: int(theta^2 + tau^2) - theta^2/2")
-    axes[0].set_yscale("symlog", linthresh=1e-3)
-    axes[0].set_title("paper hybrid: eq. 26 along the runs")
-    axes[0].legend(fontsize=7)
+        left.plot(t, cur, label=f"{ref}, α = {a:g}")
+    left.set_xlabel("t [s]")
+    left.set_ylabel("eq. 26 value [mixed units: rad² s + N² m² s − rad²]")
+    left.set_yscale("symlog", linthresh=1e-3)
+    left.set_title("paper hybrid: eq. 26 along the runs\n(symmetric log, linear within ±1e-3)")
+    left.legend()
     ce = df[df["counter_example"]]
+    top, bottom = fig.add_subplot(grid[0, 1]), fig.add_subplot(grid[1, 1])
     if len(ce):
         r = ce.iloc[0]
         t, cur, th, td = curves[(r["reference"], r["alpha"])]
-        axes[1].semilogy(t, np.abs(th) + 1e-12, label="|theta| [rad]")
-        axes[1].semilogy(t, np.abs(td) + 1e-12, label="|theta_dot| [rad/s]")
-        axes[1].semilogy(t, np.maximum(cur, 1e-12), label="eq. 26 curve (> 0)")
-        axes[1].axvline(r["t_diverged"], color="k", ls="--", lw=0.8,
-                        label="divergence (|theta_dot| > theta_dot_max)")
-        axes[1].set_title(f"counter-example: paper hybrid, {r['reference']}, alpha = {r['alpha']:g}")
-        axes[1].set_xlabel("t [s]")
-        axes[1].legend(fontsize=7)
+        top.semilogy(t, np.abs(th), color="tab:blue", label="|θ| [rad]")
+        rate = top.twinx()
+        rate.semilogy(t, np.abs(td), color="tab:orange", label="|θ̇| [rad/s]")
+        top.set_ylabel("|θ| [rad]", color="tab:blue")
+        rate.set_ylabel("|θ̇| [rad/s]", color="tab:orange")
+        rate.grid(False)
+        bottom.plot(t, cur, color="k", label="eq. 26 value")
+        bottom.set_yscale("symlog", linthresh=1e-3)
+        bottom.set_ylabel("eq. 26 value [mixed units]")
+        bottom.set_xlabel("t [s]")
+        for ax in (top, bottom):
+            ax.axvline(r["t_diverged"], color="tab:red", ls="--", lw=1.0)
+        bottom.text(r["t_diverged"], 0.5, " diverges", color="tab:red", transform=bottom.get_xaxis_transform())
+        top.set_title(f"counter-example: paper hybrid, {r['reference']}, α = {r['alpha']:g}:\n"
+                      f"the run diverges at {r['t_diverged']:.3g} s, the curve stays ≥ {r['eq26_min']:.3g}")
     else:
-        axes[1].text(0.5, 0.5, "no diverging run with a positive curve", ha="center")
+        top.text(0.5, 0.5, "no diverging run with a positive curve", ha="center", transform=top.transAxes)
+        bottom.set_visible(False)
     fig.tight_layout()
     return fig
 

@@ -48,6 +48,7 @@ from design.fuzzy import (  # noqa: E402
     sup_abs_error,
 )
 from design.params import DisturbanceParams, FuzzyParams, WeightingParams  # noqa: E402
+from verify.figstyle import FIGURE_WIDTH_IN, legible  # noqa: E402
 from verify.pipeline import StageContext  # noqa: E402
 
 #: Section V: "k is obtained from (17) as k_min = 0.4".
@@ -168,15 +169,21 @@ def optimisation_table(variants: list[dict], fuzzy: FuzzyParams,
 
 
 # --------------------------------------------------------------------------- figures
+def _mu(x: float) -> str:
+    """A membership value for a title: 3 significant figures, 'below 1e-3' when it is ~0."""
+    return f"{x:.3g}" if x >= 1e-3 else f"{x:.0e} (≈ 0: neighbours do not overlap)"
+
+
+@legible
 def memberships_figure(fuzzy: FuzzyParams):
     """Input memberships for both readings of the paper's "variance 0.02"."""
     x = np.linspace(fuzzy.theta_dot_min - 0.3, fuzzy.theta_dot_max + 0.3, 1201)
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.4), sharey=True)
+    fig, axes = plt.subplots(1, 2, figsize=(FIGURE_WIDTH_IN, 3.8), sharey=True)
     for ax, reading in zip(axes, ("sigma2", "sigma"), strict=True):
         est = intuitive_estimator(replace(fuzzy, variance_reading=reading))
         mu = est.memberships(x)
         for i, lab in enumerate(rule_labels(est.n_rules)):
-            ax.plot(x, mu[:, i], lw=1.2, label=lab)
+            ax.plot(x, mu[:, i], label=lab)
         if est.n_rules > 1:
             half = 0.5 * (est.centres[1] - est.centres[0])
             cross = float(np.exp(-half**2 / (2 * est.sigmas[0] ** 2)))
@@ -184,12 +191,11 @@ def memberships_figure(fuzzy: FuzzyParams):
             cross = float("nan")
         ax.axvspan(x[0], fuzzy.theta_dot_min, color="0.9")
         ax.axvspan(fuzzy.theta_dot_max, x[-1], color="0.9")
-        ax.set_title(f"{reading}: sigma = {est.sigmas[0]:.4g} rad/s, "
-                     f"neighbours cross at mu = {cross:.3g}", fontsize=9)
-        ax.set_xlabel("theta_dot [rad/s] (grey: clamped)")
-        ax.grid(True, lw=0.3)
-    axes[0].set_ylabel("membership")
-    axes[1].legend(fontsize=7, ncol=2)
+        name = "σ² = 0.02" if reading == "sigma2" else "σ = 0.02"
+        ax.set_title(f"{name}: σ = {est.sigmas[0]:.3g} rad/s\nneighbours cross at μ = {_mu(cross)}")
+        ax.set_xlabel("θ̇ [rad/s] (grey: input clamped)")
+    axes[0].set_ylabel("membership μ [-]")
+    axes[1].legend(ncol=2, loc="upper right")
     fig.tight_layout()
     return fig
 
@@ -197,11 +203,12 @@ def memberships_figure(fuzzy: FuzzyParams):
 def _panels(n: int):
     cols = 3
     rows = int(np.ceil(n / cols))
-    fig, axes = plt.subplots(rows, cols, figsize=(12, 3.2 * rows), sharex=True, sharey=True,
+    fig, axes = plt.subplots(rows, cols, figsize=(FIGURE_WIDTH_IN, 3.3 * rows), sharex=True, sharey=True,
                              squeeze=False)
     return fig, axes.ravel()
 
 
+@legible
 def estimates_figure(variants: list[dict], fuzzy: FuzzyParams, disturbance: DisturbanceParams,
                      *, error: bool):
     """d and d_hat (``error=False``) or d - d_hat (``error=True``) against theta_dot."""
@@ -212,58 +219,63 @@ def estimates_figure(variants: list[dict], fuzzy: FuzzyParams, disturbance: Dist
     fig, axes = _panels(len(variants))
     for ax, v in zip(axes, variants, strict=False):
         est = v["estimator"]
-        ax.set_title(v["variant"], fontsize=9)
-        ax.grid(True, lw=0.3)
+        ax.set_title(v["variant"].replace("_", " "))
         if est is None:
-            ax.text(0.5, 0.5, v["status"], ha="center", transform=ax.transAxes, fontsize=7)
+            ax.text(0.5, 0.5, v["status"], ha="center", transform=ax.transAxes)
             continue
         dh = est(td)
         if error:
             ax.fill_between(td, env.min(axis=1) - dh, env.max(axis=1) - dh, color="0.88",
-                            label="alpha in range")
+                            label="α over its range")
             for j, a in enumerate(ALPHAS_PLOT):
-                ax.plot(td, d[:, j] - dh, lw=1.1, label=f"alpha = {a:g}")
+                ax.plot(td, d[:, j] - dh, label=f"α = {a:g}")
             for s in (1, -1):
-                ax.axhline(s * PAPER_K_MIN, color="r", lw=0.8, ls="--",
-                           label="k = 0.4" if s > 0 else None)
+                ax.axhline(s * PAPER_K_MIN, color="r", lw=0.9, ls="--",
+                           label=f"±k = ±{PAPER_K_MIN:g} (eq. 17)" if s > 0 else None)
         else:
             ax.fill_between(td, env.min(axis=1), env.max(axis=1), color="0.88",
-                            label="d, alpha in range")
+                            label="d, α over its range")
             for j, a in enumerate(ALPHAS_PLOT):
-                ax.plot(td, d[:, j], lw=0.9, ls="--", label=f"d, alpha = {a:g}")
-            ax.plot(td, dh, "k", lw=1.6, label="d_hat")
+                ax.plot(td, d[:, j], lw=1.0, ls="--", label=f"d, α = {a:g}")
+            ax.plot(td, dh, "k", lw=1.8, label="d̂ (estimate)")
     for ax in axes[len(variants):]:
         ax.set_visible(False)
-    axes[0].legend(fontsize=6)
-    for ax in axes:
-        ax.set_xlabel("theta_dot [rad/s]")
-    axes[0].set_ylabel("d - d_hat [N m]" if error else "torque [N m]")
-    fig.tight_layout()
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=len(labels), frameon=False)
+    ncols = 3
+    for k, ax in enumerate(axes[:len(variants)]):
+        if k >= len(variants) - ncols:
+            ax.set_xlabel("θ̇ [rad/s]")
+        if k % ncols == 0:
+            ax.set_ylabel("d − d̂ [N m]" if error else "d, d̂ [N m]")
+    fig.tight_layout(rect=(0, 0.06, 1, 1))
     return fig
 
 
+@legible
 def weights_figure(weighting: WeightingParams, fuzzy: FuzzyParams):
     """omega_sf, omega_if and k_s, k_i against theta_dot, d_hat = intuitive estimate."""
     td = np.linspace(fuzzy.theta_dot_min - 0.2, fuzzy.theta_dot_max + 0.2, 801)
     dh = intuitive_estimator(fuzzy)(td)
     raw = paper_weights(replace(weighting, normalise=False), fuzzy)
     nrm = paper_weights(replace(weighting, normalise=True), fuzzy)
-    fig, axes = plt.subplots(1, 3, figsize=(12, 3.4), sharex=True)
+    fig, axes = plt.subplots(1, 3, figsize=(FIGURE_WIDTH_IN, 3.8), sharex=True)
     om_s, om_i = raw.omegas(td)
-    axes[0].plot(td, om_s, label="omega_sf")
-    axes[0].plot(td, om_i, label="omega_if")
-    axes[0].set_title("eq. 22, Table 3 rules", fontsize=9)
+    axes[0].plot(td, om_s, label="ω_sf")
+    axes[0].plot(td, om_i, label="ω_if")
+    axes[0].set_title("eq. 22 with Table 3's rules")
+    axes[0].set_ylabel("synaptic weight ω [-]")
     for ax, w, title in ((axes[1], raw, "paper: k = f (unnormalised)"),
                          (axes[2], nrm, "normalised: k_s + k_i = 1")):
         ks, ki = w(td, dh)
         ax.plot(td, ks, label="k_s")
         ax.plot(td, ki, label="k_i")
-        ax.plot(td, ks + ki, "k:", lw=0.9, label="k_s + k_i")
-        ax.set_title(title + ", d_hat intuitive", fontsize=9)
+        ax.plot(td, ks + ki, "k:", label="k_s + k_i")
+        ax.set_title(title + "\n(d̂: intuitive estimator)")
+    axes[1].set_ylabel("weight k [-]")
     for ax in axes:
-        ax.set_xlabel("theta_dot [rad/s]")
-        ax.grid(True, lw=0.3)
-        ax.legend(fontsize=7)
+        ax.set_xlabel("θ̇ [rad/s]")
+        ax.legend()
     fig.tight_layout()
     return fig
 

@@ -37,6 +37,7 @@ import pandas as pd  # noqa: E402
 
 from design import registry  # noqa: E402
 from design.plant import build_model  # noqa: E402
+from verify.figstyle import FIGURE_WIDTH_IN, legible  # noqa: E402
 from verify.limit import (  # noqa: E402
     measurement_noise_limit,
     measurement_noise_limit_budget,
@@ -97,28 +98,33 @@ def limit_table(study, sweep: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=COLUMNS)
 
 
+@legible
 def _figure(df: pd.DataFrame):
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), sharey=True)
+    fig, axes = plt.subplots(1, 2, figsize=(FIGURE_WIDTH_IN, 4.2), sharey=True)
     for ax, non in zip(axes, ("theta", "torque"), strict=True):
         g = df[df.noise_on == non]
         ax.semilogy(g.alpha, np.maximum(g.limit_flexible_rad, 1e-7), "k-", lw=2,
                     label="limit, any LTI controller (flexible)")
-        ax.semilogy(g.alpha, np.maximum(g.limit_rigid_rad, 1e-7), "k:", lw=1, label="limit (rigid)")
+        ax.semilogy(g.alpha, np.maximum(g.limit_rigid_rad, 1e-7), "k:", lw=1.2, label="limit (rigid link)")
         if non == "theta":
-            ax.semilogy(g.alpha, np.maximum(g.limit_budget_rad, 1e-7), "k--", lw=1,
+            ax.semilogy(g.alpha, np.maximum(g.limit_budget_rad, 1e-7), "k--", lw=1.2,
                         label="limit with the designs' torque budget")
-        ax.semilogy(g.alpha, g.ours_hybrid_rad, color="tab:blue", label="optimised hybrid (simulated)")
-        ax.semilogy(g.alpha, g.noise_part_hybrid_rad, color="tab:blue", ls=":", lw=1,
-                    label="  its noise part")
+        if np.isfinite(g.ours_hybrid_rad).any():
+            ax.semilogy(g.alpha, g.ours_hybrid_rad, color="tab:blue", marker="o", ms=3,
+                        label="optimised hybrid (simulated)")
+        if np.isfinite(g.noise_part_hybrid_rad).any():
+            ax.semilogy(g.alpha, g.noise_part_hybrid_rad, color="tab:blue", ls=":",
+                        label="  its noise part")
         sm = g[np.isfinite(g.ours_smc_rad)]
-        ax.semilogy(sm.alpha, sm.ours_smc_rad, "o-", ms=3, color="tab:orange",
-                    label="optimised sliding mode (simulated)")
-        ax.axhline(0.02, color="tab:red", lw=0.8, ls="--", label="paper: 0.02 (hybrid)")
-        ax.set_title(f"noise on {non}: rms tracking error, sine", fontsize=10)
+        if len(sm):
+            ax.semilogy(sm.alpha, sm.ours_smc_rad, "o-", ms=3, color="tab:orange",
+                        label="optimised sliding mode (simulated)")
+        ax.axhline(0.02, color="tab:red", lw=0.9, ls="--", label="paper: 0.02 rad (hybrid)")
+        ax.set_title("noise on the " + ("measured angle θ" if non == "theta" else "hub torque τ")
+                     + ": rms error, sine")
         ax.set_xlabel("α [s/rad]")
-        ax.grid(True, lw=0.3)
-    axes[0].set_ylabel("rms error [rad] (limit 0 drawn at 1e-7)")
-    axes[0].legend(fontsize=7)
+    axes[0].set_ylabel("rms tracking error [rad]\n(a limit of 0 drawn at 1e-7)")
+    axes[0].legend(loc="lower left")
     fig.tight_layout()
     return fig
 

@@ -27,6 +27,7 @@ import pandas as pd  # noqa: E402
 from design.params import DiscretisationParams  # noqa: E402
 from design.plant import build_model, clamped_frequencies, paper_eq30_tf, pinned_frequencies  # noqa: E402
 from verify.beam_exact import clamped_exact, pinned_exact  # noqa: E402
+from verify.figstyle import FIGURE_WIDTH_IN, legible  # noqa: E402
 from verify.pipeline import StageContext  # noqa: E402
 
 N_MODES_TABLE = 5
@@ -110,22 +111,23 @@ def _pole_rows(model: str, alpha: float, coeff: float, poles: np.ndarray) -> lis
     ]
 
 
+@legible
 def convergence_figure(conv: pd.DataFrame):
     """Log-log plot of FE frequency error vs element count."""
-    fig, axes = plt.subplots(1, 2, figsize=(9, 3.6), sharey=True)
+    fig, axes = plt.subplots(1, 2, figsize=(FIGURE_WIDTH_IN, 4.0), sharey=True)
     for ax, bc in zip(axes, ("clamped", "pinned"), strict=True):
         sub = conv[conv.boundary == bc]
         for k, g in sub.groupby("mode"):
             g = g[g.rel_error > 0]
-            ax.loglog(g.n_elements, g.rel_error, "o-", ms=3, label=f"mode {k}")
+            ax.loglog(g.n_elements, g.rel_error, "o-", ms=4, label=f"mode {k}")
         n = np.array(MESHES, dtype=float)
-        ax.loglog(n, 0.5 * (n / n[0]) ** -4, "k--", lw=0.8, label="slope -4")
+        ax.loglog(n, 0.5 * (n / n[0]) ** -4, "k--", lw=1.0, label="slope −4 (h⁴)")
         ax.set_title(f"{bc} hub")
-        ax.set_xlabel("elements")
+        ax.set_xlabel("Hermite-cubic elements [-]")
         ax.grid(True, which="both", lw=0.3)
-    axes[0].set_ylabel("relative frequency error")
-    axes[1].legend(fontsize=7)
-    fig.suptitle("Hermite-cubic FE vs exact characteristic roots")
+    axes[0].set_ylabel("relative frequency error [-]")
+    axes[1].legend()
+    fig.suptitle("Finite elements against the exact roots of the characteristic equations")
     fig.tight_layout()
     return fig
 

@@ -35,6 +35,7 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
 from design.params import Study  # noqa: E402
+from verify.figstyle import FIGURE_WIDTH_IN, legible  # noqa: E402
 from verify.montecarlo import (  # noqa: E402
     METRICS,
     cached_controllers,
@@ -95,9 +96,10 @@ def _params(study: Study) -> list[str]:
     return [u.name for u in study.montecarlo.uncertain]
 
 
+@legible
 def figure_ecdf(runs: pd.DataFrame):
     """ECDF of mean |e| per controller; a diverged run counts as +inf (the curve stops below 1)."""
-    fig, axs = plt.subplots(1, 2, figsize=(10, 3.8))
+    fig, axs = plt.subplots(1, 2, figsize=(FIGURE_WIDTH_IN, 4.2), sharey=True)
     for ax, metric, xl in ((axs[0], "mean_abs_error", "mean |e| [rad]"),
                            (axs[1], "max_abs_error", "max |e| [rad]")):
         for label in runs.controller.unique():
@@ -107,42 +109,49 @@ def figure_ecdf(runs: pd.DataFrame):
                 y = np.arange(1, v.size + 1) / len(g)
                 ax.step(v, y, where="post", label=f"{label} ({int(g.diverged.sum())} of {len(g)} diverged)")
         ax.set_xscale("log")
-        ax.set_xlabel(xl, fontsize=8)
-        ax.set_ylabel("fraction of runs", fontsize=8)
+        ax.set_xlabel(xl)
         ax.set_ylim(0, 1.02)
-        ax.grid(alpha=0.3)
-        ax.tick_params(which="both", labelsize=7)
-        ax.legend(fontsize=6, loc="lower right")
-    fig.suptitle("Monte Carlo: ECDF of the tracking error (diverged runs never reach the curve)", fontsize=10)
+    axs[0].set_ylabel("fraction of runs [-]")
+    axs[0].legend(loc="upper left")
+    fig.suptitle("Monte Carlo: ECDF of the tracking error (diverged runs never reach the curve)")
     fig.tight_layout()
     return fig
 
 
+@legible
 def figure_failures(runs: pd.DataFrame, study: Study):
     """Where runs diverge: alpha against EI and against the tip mass, per controller."""
     labels = list(runs.controller.unique())
     pairs = [("alpha", "EI"), ("alpha", "m")]
-    fig, axs = plt.subplots(len(pairs), len(labels), figsize=(3.6 * len(labels), 3.2 * len(pairs)),
-                            squeeze=False)
+    fig, axs = plt.subplots(len(pairs), len(labels), figsize=(FIGURE_WIDTH_IN, 3.0 * len(pairs) + 0.6),
+                            squeeze=False, sharex=True, sharey="row")
     have = set(_params(study))
+    units = {"alpha": "α [s/rad]", "EI": "EI [N m²]", "m": "tip mass m [kg]"}
     for j, label in enumerate(labels):
         g = runs[runs.controller == label]
         for i, (x, y) in enumerate(pairs):
             ax = axs[i, j]
             if not {x, y} <= have:
-                ax.text(0.5, 0.5, f"{x} or {y} not uncertain", ha="center", transform=ax.transAxes, fontsize=8)
+                ax.text(0.5, 0.5, f"{x} or {y}\nnot uncertain", ha="center", transform=ax.transAxes)
                 continue
             ok, bad = g[~g.diverged], g[g.diverged]
-            ax.plot(ok[x], ok[y], ".", color="0.6", ms=3, label=f"ok ({len(ok)})")
-            ax.plot(bad[x], bad[y], "x", color="tab:red", ms=4, label=f"diverged ({len(bad)})")
-            ax.set_xlabel(f"{x} [s/rad]" if x == "alpha" else x, fontsize=8)
-            ax.set_ylabel({"EI": "EI [N m^2]", "m": "tip mass m [kg]"}.get(y, y), fontsize=8)
-            ax.set_title(label, fontsize=9)
-            ax.tick_params(labelsize=7)
-            ax.legend(fontsize=6, loc="best")
-            ax.grid(alpha=0.3)
-    fig.suptitle("Monte Carlo: where the runs diverge", fontsize=10)
-    fig.tight_layout()
+            ax.plot(ok[x], ok[y], ".", color="0.55", ms=4, label="ok")
+            if len(bad):
+                ax.plot(bad[x], bad[y], "x", color="tab:red", ms=5, label="diverged")
+            ax.set_title(f"{label}: {len(bad)} of {len(g)} diverged" if i == 0 else "")
+            if i == len(pairs) - 1:
+                ax.set_xlabel(units.get(x, x))
+            if j == 0:
+                ax.set_ylabel(units.get(y, y))
+    handles, names = axs[0, 0].get_legend_handles_labels()
+    for ax in axs.ravel():
+        h, n = ax.get_legend_handles_labels()
+        if len(h) > len(handles):
+            handles, names = h, n
+    if handles:
+        fig.legend(handles, names, loc="lower center", ncol=len(names), frameon=False)
+    fig.suptitle("Monte Carlo: where the runs diverge")
+    fig.tight_layout(rect=(0, 0.05, 1, 1))
     return fig
 
 

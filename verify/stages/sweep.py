@@ -31,6 +31,7 @@ from design.controllers import closed_loop_linear, make_controller  # noqa: E402
 from design.plant import build_model  # noqa: E402
 from design.readings import reading_plant  # noqa: E402
 from design.simulate import simulate, simulate_blocks  # noqa: E402
+from verify.figstyle import FIGURE_WIDTH_IN, legible  # noqa: E402
 from verify.metrics import tracking_metrics  # noqa: E402
 from verify.norms import hinf_norm, is_asymptotically_stable  # noqa: E402
 from verify.pipeline import StageContext  # noqa: E402
@@ -227,53 +228,67 @@ def _certified(ctx: StageContext) -> dict[tuple[str, str], str]:
     return {(r, c): str(g.alpha_range.iloc[0]) for (r, c), g in rs.groupby(["reading", "controller"])}
 
 
+#: Symmetric-log threshold of the spectral-abscissa axis [1/s]: loops within 1e-4 1/s of the axis
+#: (a lightly damped mode) would otherwise sit flat on zero.
+_LINTHRESH = 1e-6
+
+
+@legible
 def figures(df: pd.DataFrame, study, certified: dict) -> dict:
     """Stability margin / H-inf norm and tracking error against alpha."""
     grid = np.sort(df.alpha.unique())
     out = {}
-    fig, axes = plt.subplots(2, len(READINGS), figsize=(10, 6.2), sharex=True, squeeze=False)
+    fig, axes = plt.subplots(2, len(READINGS), figsize=(FIGURE_WIDTH_IN, 7.6), sharex=True, squeeze=False)
     for j, reading in enumerate(READINGS):
         sub = df[(df.reading == reading) & (df.reference == REFERENCES[0])]
         for kind, g in sub.groupby("controller", sort=True):
             cert = certified.get((reading, kind))
-            tag = f" (certified with all modes on α ∈ {cert})" if cert else ""
-            axes[0, j].plot(g.alpha, g.cl_max_real, label=f"{kind}{tag}")
+            tag = f" (certified, all modes,\nα ∈ {cert})" if cert else ""
+            line, = axes[0, j].plot(g.alpha, g.cl_max_real, marker=".", label=f"{kind}{tag}")
             h = g.hinf_w_to_e.where(np.isfinite(g.hinf_w_to_e))
-            axes[1, j].semilogy(g.alpha, h, label=kind)
+            if h.notna().any():
+                axes[1, j].semilogy(g.alpha, h, marker=".", color=line.get_color(), label=kind)
+            else:
+                axes[1, j].plot([], [], color=line.get_color(), label=f"{kind}: not stable at any α")
         axes[0, j].plot(sub.alpha.unique(), df[df.reading == reading].groupby("alpha").ol_max_real.first(),
-                        "k:", lw=1, label="open loop")
-        axes[0, j].axhline(0, color="k", lw=0.5)
+                        "k:", lw=1.2, label="open loop")
+        axes[0, j].axhline(0, color="k", lw=0.6)
+        axes[0, j].set_yscale("symlog", linthresh=_LINTHRESH)
         axes[0, j].set_title(f"{reading} reading")
-        axes[0, j].set_ylabel("largest real part of poles [1/s]")
-        axes[1, j].set_ylabel("closed-loop H∞ norm w→e [rad/(N m)]")
         axes[1, j].set_xlabel("α [s/rad]")
         for ax in axes[:, j]:
             _shade(ax, study, grid)
-            ax.grid(True, lw=0.3)
-        axes[0, j].legend(fontsize=7)
-    fig.suptitle("α sweep: linearised closed loop (shaded: anti-damped α < c/b; gaps: not stable)")
+        axes[0, j].legend(loc="lower left")
+        axes[1, j].legend(loc="best")
+    axes[0, 0].set_ylabel("largest real part of the\nclosed-loop poles [1/s]")
+    axes[1, 0].set_ylabel("closed-loop H∞ norm w → e\n[rad/(N m)]")
+    fig.suptitle("α sweep, linearised closed loop (shaded: anti-damped α < c/b; gaps: not stable)\n"
+                 f"top: symmetric log axis, linear within ±{_LINTHRESH:g} 1/s")
     fig.tight_layout()
     out["figures/sweep_stability.png"] = fig
 
-    fig, axes = plt.subplots(len(REFERENCES), len(READINGS), figsize=(10, 6.2), sharex=True, squeeze=False)
+    fig, axes = plt.subplots(len(REFERENCES), len(READINGS), figsize=(FIGURE_WIDTH_IN, 7.2), sharex=True,
+                             squeeze=False)
     for i, ref in enumerate(REFERENCES):
         for j, reading in enumerate(READINGS):
             ax = axes[i, j]
             sub = df[(df.reading == reading) & (df.reference == ref)]
+            top = np.nanmax(sub.mse) if np.isfinite(sub.mse).any() else 1.0
             for kind, g in sub.groupby("controller", sort=True):
-                line, = ax.semilogy(g.alpha, g.mse, label=kind)
                 div = g[g.diverged.astype(bool)]
+                finite = np.isfinite(g.mse).any()
+                line, = ax.semilogy(g.alpha, g.mse, marker=".", label=kind if finite else None)
                 if len(div):
-                    ax.plot(div.alpha, np.full(len(div), ax.get_ylim()[1] if len(g.mse.dropna()) else 1.0),
-                            "x", color=line.get_color(), ms=4)
+                    ax.plot(div.alpha, np.full(len(div), top), "x", color=line.get_color(), ms=6,
+                            label=None if finite else f"{kind}: diverged at every α")
             _shade(ax, study, grid)
             ax.set_title(f"{reading}, {ref} reference")
-            ax.set_ylabel("tracking MSE [rad²]")
-            ax.grid(True, lw=0.3)
+            if j == 0:
+                ax.set_ylabel("tracking MSE [rad²]")
             if i == len(REFERENCES) - 1:
                 ax.set_xlabel("α [s/rad]")
-            ax.legend(fontsize=7)
-    fig.suptitle("α sweep: nonlinear closed-loop tracking (×: diverged)")
+            ax.legend(loc="best")
+    fig.suptitle("α sweep, nonlinear closed loop (×: diverged within the horizon)")
     fig.tight_layout()
     out["figures/sweep_tracking.png"] = fig
     return out
@@ -291,21 +306,24 @@ def run(ctx: StageContext) -> dict:
             "figures/sweep_noise.png": noise_figure(noisy)}
 
 
+@legible
 def noise_figure(noisy: pd.DataFrame):
     """rms tracking error under noise against alpha, the optimised pair, both readings."""
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), sharey=True)
+    fig, axes = plt.subplots(1, 2, figsize=(FIGURE_WIDTH_IN, 4.2), sharey=True)
     for ax, ref in zip(axes, REFERENCES, strict=True):
         for (ctrl, non), g in noisy[noisy.reference == ref].groupby(["controller", "noise"], sort=True):
             rms = np.sqrt(g.mse)
-            line, = ax.semilogy(g.alpha, rms, label=f"optimised {ctrl}, noise on {non}")
+            finite = np.isfinite(rms).any()
+            lab = f"optimised {ctrl}, noise on {'θ' if non == 'theta' else 'τ' if non == 'torque' else non}"
+            line, = ax.semilogy(g.alpha, rms, marker=".", label=lab if finite else None)
             bad = g[g.n_diverged > 0]
             if len(bad):
-                ax.plot(bad.alpha, np.full(len(bad), np.nanmax(rms) if np.isfinite(rms).any() else 1.0),
-                        "x", color=line.get_color(), ms=5)
-        ax.set_title(f"{ref} reference under noise (x: a seed diverged)", fontsize=10)
+                ax.plot(bad.alpha, np.full(len(bad), np.nanmax(rms) if finite else 1.0),
+                        "x", color=line.get_color(), ms=6, label=None if finite else lab + ": diverged")
+        ax.set_title(f"{ref} reference under noise (×: a seed diverged)")
         ax.set_xlabel("α [s/rad]")
-        ax.grid(True, lw=0.3)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(loc="best")
     axes[0].set_ylabel("rms tracking error [rad]")
-    axes[0].legend(fontsize=8)
     fig.tight_layout()
     return fig

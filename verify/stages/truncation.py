@@ -26,12 +26,14 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+from matplotlib.ticker import MaxNLocator  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
 from design import registry  # noqa: E402
 from design.params import Study  # noqa: E402
 from design.readings import damping_label, reading_plant  # noqa: E402
+from verify.figstyle import FIGURE_WIDTH_IN, legible  # noqa: E402
 from verify.pipeline import StageContext  # noqa: E402
 from verify.truncation import growth_by_mode, residual_bound, truncation_table  # noqa: E402
 
@@ -90,41 +92,43 @@ def residual_rows(study: Study) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+@legible
 def _figure_truncation(df: pd.DataFrame):
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), sharex=True)
+    fig, axes = plt.subplots(1, 2, figsize=(FIGURE_WIDTH_IN, 4.6), sharex=True, sharey=True)
     for (reading, ctrl, damp), g in df.groupby(["reading", "controller", "damping"], sort=True):
         if ctrl.endswith("_K2"):
             continue
-        style = "-" if reading == "corrected" else "--"
+        style = "-" if reading != "paper" else "--"
         lab = f"{reading} {ctrl} ({damp})"
-        axes[0].plot(g["n_modes"], g["max_re_1_s"], style, marker="o", ms=3, label=lab)
-        axes[1].plot(g["n_modes"], g["sampled_max_growth_1_s"], style, marker="o", ms=3, label=lab)
+        axes[0].plot(g["n_modes"], g["max_re_1_s"], style, marker="o", ms=4, label=lab)
+        axes[1].plot(g["n_modes"], g["sampled_max_growth_1_s"], style, marker="o", ms=4, label=lab)
     for ax, title in zip(axes, ("continuous time", "sampled at the study's rate"), strict=True):
         ax.axhline(0.0, color="k", lw=0.8)
         ax.set_yscale("symlog", linthresh=1e-6)
-        ax.set_xlabel("kept flexible modes N")
-        ax.set_ylabel("worst growth rate over alpha [1/s]")
+        ax.set_xlabel("kept flexible modes N [-]")
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.set_title(title)
-        ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=7, loc="lower left")
-    fig.suptitle("Above 0: unstable for some alpha. Symmetric-log axis (linear within ±1e-6 1/s).")
-    fig.tight_layout()
+    axes[0].set_ylabel("worst growth rate over α [1/s]")
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=3, frameon=False)
+    fig.suptitle("Above 0: unstable for some α (symmetric log axis, linear within ±1e-6 1/s)")
+    fig.tight_layout(rect=(0, 0.015 + 0.045 * ((len(labels) + 2) // 3), 1, 1))
     return fig
 
 
+@legible
 def _figure_growth(df: pd.DataFrame):
-    fig, ax = plt.subplots(figsize=(7.5, 4.2))
+    fig, ax = plt.subplots(figsize=(FIGURE_WIDTH_IN * 0.8, 4.4))
     for damp, g in df.groupby("damping", sort=True):
-        ax.plot(g["mode"], g["growth_computed_1_s"], "o", ms=4, label=f"computed ({damp})")
-        ax.plot(g["mode"], g["growth_predicted_1_s"], "-", lw=1, label=f"first-order prediction ({damp})")
+        ax.plot(g["mode"], g["growth_computed_1_s"], "o", ms=5, label=f"computed ({damp})")
+        ax.plot(g["mode"], g["growth_predicted_1_s"], "-", label=f"first-order prediction ({damp})")
     ax.axhline(0.0, color="k", lw=0.8)
     ax.set_yscale("symlog", linthresh=1e-8)
-    ax.set_xlabel("flexible mode i")
-    ax.set_ylabel("growth rate of mode i [1/s]")
-    ax.set_title(f"Recommended design at alpha = {df['alpha'].iloc[0]:g}: every high mode grows "
-                 "without damping", fontsize=9)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    ax.set_xlabel("flexible mode i [-]")
+    ax.set_ylabel("growth rate of mode i [1/s]\n(symmetric log, linear within ±1e-8)")
+    ax.set_title(f"Recommended design at α = {df['alpha'].iloc[0]:g}: every high mode grows "
+                 "without damping")
+    ax.legend()
     fig.tight_layout()
     return fig
 
