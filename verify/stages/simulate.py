@@ -20,8 +20,12 @@ tables/tracking.csv
     with a diverged seed) has ``diverged = True`` and blank metrics.
 tables/claims.csv
     Each claim of Section V, the paper's value, ours per reading, and
-    ``holds`` (yes/partly/no/n/a) by the rule in the ``rule`` column. The
-    rules are fixed in :data:`CLAIMS` and do not look at any result.
+    ``holds`` (yes/partly/no/n/a) by the rule in the ``rule`` column, which
+    is assembled from the thresholds and policies the evaluator uses
+    (:attr:`Claim.rule`; its clauses also in ``test``, ``on_diverged``,
+    ``aggregation``, ``stand_in``, ``not_counted``). The rules are fixed in
+    :data:`CLAIMS` and do not look at any result. ``counted = no`` (C08):
+    a claim whose verdict certifies nothing, with its own verdict words.
 tables/controllers.csv
     kp, kd and the constants of every controller, with the largest real part
     of the linearised closed loop over an alpha grid (rigid and N-mode).
@@ -30,6 +34,10 @@ tables/readings.csv
 tables/hinf_design.csv
     The synthesised H-infinity controller of the corrected reading: gains and
     gamma (LMI bound, and python-control at each vertex).
+tables/deflection.csv
+    Per batch and alpha: the largest tip deflection |w(L, t)| and whether it
+    leaves the small-deflection range of the beam model,
+    |w(L)| > :data:`SMALL_DEFLECTION_FRACTION` L (and when).
 figures/fig6_<reading>.png, figures/fig7_<reading>.png, figures/tip_<reading>.png
 """
 
@@ -47,14 +55,15 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from design.controllers import Controller, closed_loop_linear, make_controller  # noqa: E402
+from design import registry  # noqa: E402
+from design.controllers import Controller, closed_loop_linear  # noqa: E402
 from design.fuzzy import intuitive_estimator, optimal_estimator  # noqa: E402
 from design.params import DiscretisationParams, Study  # noqa: E402
 from design.plant import FlexibleLink, build_model  # noqa: E402
-from design import registry  # noqa: E402
 from design.readings import READINGS as _READING_DEFS  # noqa: E402
 from design.readings import choices, reading_plant  # noqa: E402
-from design.simulate import SimResult, simulate, simulate_blocks  # noqa: E402
+from design.simulate import SQUARE_FREQUENCY_HZ, SimResult, simulate, simulate_blocks  # noqa: E402
+from verify.figstyle import FIGURE_WIDTH_IN, legible  # noqa: E402
 from verify.metrics import substantiation_curve  # noqa: E402
 from verify.pipeline import StageContext  # noqa: E402
 
@@ -291,9 +300,34 @@ def hinf_table(ctrls: dict, study: Study) -> pd.DataFrame:
 
 
 # --------------------------------------------------------------------------- claims
+#: How a per-alpha test counts an alpha at which a run diverged (:data:`ON_DIVERGED`).
+WORST, MISSING = "worst", "missing"
+#: The text of each divergence policy, printed in every rule that uses it; :func:`_val` implements it.
+ON_DIVERGED = {
+    WORST: ("a run that diverged within the horizon counts as the worst possible value (an infinite "
+            "error, MSE or torque jump, an eq. 26 minimum of minus infinity): it fails an accuracy test "
+            "and loses a comparison; if both compared runs diverged the test fails"),
+    MISSING: ("an alpha at which a compared run diverged cannot be evaluated and counts as missing, so the "
+              "verdict is then at most partly"),
+}
+#: How the per-alpha results become a verdict (:func:`_verdict`), printed in every per-alpha rule.
+VERDICT_RULE = ("verdict over alpha in {-1, 0, 1}: yes if the test holds at every alpha, partly if at some "
+                "(or at every alpha that can be evaluated while another is missing), no if at none, n/a if "
+                "none can be evaluated; a failed batch makes its alpha missing")
+#: Verdict words of a claim that does not count in the tallies (:attr:`Claim.counted`).
+UNCOUNTED_WORDS = {"yes": "observed", "partly": "partly observed", "no": "not observed"}
+#: What stands in for the paper's gain K = 0.22 (and K = 2) in the readings that have no such gain.
+STAND_IN = {
+    "corrected": f"the synthesised H-infinity branch at scale 1 for K = {K_PAPER:g} and at scale "
+                 f"{K_OUT:g}/{K_PAPER:g} = {K_OUT / K_PAPER:.3g} for K = {K_OUT:g}",
+    "optimised": "the optimised hybrid's H-infinity branch (the optimised pair has no K = 2 variant)",
+}
+
+
 def _verdict(flags: list[bool | None]) -> str:
     """yes if it holds at every alpha, partly if at some (or at all evaluable ones while some
-    alpha could not be evaluated), no if at none, n/a if no alpha could be evaluated."""
+    alpha could not be evaluated), no if at none, n/a if no alpha could be evaluated
+    (:data:`VERDICT_RULE`)."""
     f = [x for x in flags if x is not None]
     if not f:
         return "n/a"
@@ -306,21 +340,63 @@ def _per_alpha(vals: dict[float, str]) -> str:
     return "; ".join(f"a={a:+g}: {v}" for a, v in vals.items())
 
 
-def _g(x: float) -> str:
-    return "diverged" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.4g}"
+def _g(x: float | None) -> str:
+    if x is None or (isinstance(x, float) and math.isnan(x)):
+        return "n/a"
+    return "diverged" if isinstance(x, float) and math.isinf(x) else f"{x:.4g}"
 
 
 @dataclass(frozen=True)
 class Claim:
-    """A claim of Section V and the rule that decides it (fixed before any run)."""
+    """A claim of Section V and the rule that decides it (fixed before any run).
+
+    The printed rule (:attr:`rule`) is assembled from the same fields the
+    evaluator reads: ``test`` (formatted with ``params``, the thresholds the
+    evaluator uses), the divergence policy ``on_diverged`` (applied by
+    :func:`_val`) and, per alpha, :data:`VERDICT_RULE` (:func:`_verdict`).
+    """
 
     cid: str
     claim: str
     where: str
     paper_value: str
-    rule: str
-    evaluate: Callable[[dict], tuple[str, str]]
+    test: str
+    evaluate: Callable[[dict, str, Claim], tuple[str, str]]
     per_alpha: bool = True
+    on_diverged: str | None = WORST
+    params: dict = field(default_factory=dict)
+    #: False for a claim whose verdict certifies nothing: reported, never tallied.
+    counted: bool = True
+    not_counted_because: str = ""
+    #: True for a claim about the paper's gain K = 0.22: other readings test a stand-in (n/a).
+    paper_gain: bool = False
+
+    def rule_parts(self) -> dict[str, str]:
+        """The rule's clauses by role (blank when they do not apply), in the order printed."""
+        shown = {k: _intervals(v) if isinstance(v, list) else v for k, v in self.params.items()}
+        stand_in = ""
+        if self.paper_gain:
+            stand_in = (f"only the paper reading has a gain K = {K_PAPER:g}: under the other readings the "
+                        "verdict is n/a and the value column gives the same test on a stand-in (corrected: "
+                        f"{STAND_IN['corrected']}; optimised: {STAND_IN['optimised']})")
+        not_counted = ""
+        if not self.counted:
+            not_counted = (f"not counted in the tallies ({self.not_counted_because}); verdict words "
+                           + ", ".join(UNCOUNTED_WORDS.values()))
+        return {"test": self.test.format(**shown),
+                "on_diverged": ON_DIVERGED[self.on_diverged] if self.on_diverged else "",
+                "aggregation": VERDICT_RULE if self.per_alpha else "",
+                "stand_in": stand_in, "not_counted": not_counted}
+
+    @property
+    def rule(self) -> str:
+        """The whole rule, as printed in ``tables/claims.csv``."""
+        return "; ".join(v for v in self.rule_parts().values() if v)
+
+
+def _intervals(windows: list[tuple[float, float]]) -> str:
+    """``[(8, 10), (18, 20)]`` as ``[8, 10) and [18, 20)``."""
+    return " and ".join(f"[{lo:g}, {'inf' if math.isinf(hi) else f'{hi:g}'})" for lo, hi in windows)
 
 
 def _m(ctx: dict, reading: str, label: str, ref: str, noise: bool, alpha: float) -> dict:
@@ -330,41 +406,81 @@ def _m(ctx: dict, reading: str, label: str, ref: str, noise: bool, alpha: float)
     return metrics(b, alpha)
 
 
+def _val(m: dict, key: str, policy: str | None) -> float | None:
+    """Metric ``key`` of a run under the divergence ``policy`` (:data:`ON_DIVERGED`).
+
+    None (missing) for a failed or absent batch and, under MISSING, for a
+    diverged run; +inf for a diverged run under WORST.
+    """
+    if m.get("status") != "ok":
+        return None
+    if m["diverged"]:
+        return math.inf if policy == WORST else None
+    return float(m[key])
+
+
 def _ok_result(ctx, reading, label, ref, noise):
     b = ctx["batches"].get((reading, label, ref, noise))
     return b if b is not None and b.result is not None else None
 
 
-def _c_estimator(ctx, reading):
-    est = ctx["estimators"][reading]
+def _abscissa(ctx: dict, reading: str, label: str, alpha: float) -> float | None:
+    """Largest real part of the linearised N-mode closed loop at ``alpha`` [1/s], or None."""
+    ctrl = ctx.get("ctrls", {}).get((reading, label))
+    model = ctx.get("models", {}).get(reading)
+    if ctrl is None or model is None or isinstance(ctrl, str):
+        return None
+    return float(np.max(np.real(closed_loop_linear(model, ctrl, alpha).poles())))
+
+
+def _estimator_of(ctx: dict, reading: str):
+    est = ctx["estimators"].get(reading)
+    if est is None:  # the optimised designs: the estimator their hybrid uses
+        ctrl = ctx.get("ctrls", {}).get((reading, "hybrid"))
+        est = getattr(ctrl, "estimator", None)
+    return est
+
+
+def _c_estimator(ctx, reading, c):
+    est = _estimator_of(ctx, reading)
+    if est is None:
+        return "n/a (no estimator)", "n/a"
     dist = ctx["study"].disturbance
     al = np.linspace(dist.alpha_min, dist.alpha_max, 201)
     out = {}
-    for w in (1.0, 0.1):
+    for w in (c.params["wide_rad_s"], c.params["narrow_rad_s"]):
         td = np.linspace(-w, w, 4001)
         d = dist.a + dist.b * np.exp(-al[None, :] * td[:, None]) + dist.c * td[:, None]
         out[w] = float(np.max(np.abs(d - est(td)[:, None])))
-    holds = "yes" if out[1.0] < 0.4 else ("partly" if out[0.1] < 0.4 else "no")
-    return f"sup|d-d_hat| = {out[1.0]:.4g} (|theta_dot|<=1), {out[0.1]:.4g} (<=0.1) N m", holds
+    k = c.params["k_Nm"]
+    wide, narrow = out[c.params["wide_rad_s"]], out[c.params["narrow_rad_s"]]
+    holds = "yes" if wide < k else ("partly" if narrow < k else "no")
+    return (f"sup|d-d_hat| = {wide:.4g} (|theta_dot|<={c.params['wide_rad_s']:g}), {narrow:.4g} "
+            f"(<={c.params['narrow_rad_s']:g}) N m", holds)
 
 
-def _tracks_fail(m):  # H-inf alone "cannot track" at this alpha
-    return m["diverged"] or m["mean_abs_error"] > 0.1
-
-
-def _c_hinf_alone(ctx, reading):
-    ms = {a: _m(ctx, reading, "hinf", "sine", False, a) for a in ALPHAS}
-    if all(m["status"] != "ok" for m in ms.values()):
+def _c_hinf_alone(ctx, reading, c):
+    thr = c.params["mean_abs_error_rad"]
+    vals, flags = {}, []
+    for a in ALPHAS:
+        e = _val(_m(ctx, reading, "hinf", "sine", False, a), "mean_abs_error", c.on_diverged)
+        re_ = _abscissa(ctx, reading, "hinf", a)
+        if e is None:
+            flags.append(None)
+            vals[a] = "n/a"
+            continue
+        flags.append(bool(e > thr or (re_ is not None and re_ >= 0.0)))
+        vals[a] = f"{_g(e)}" + (f", max Re {re_:.3g} 1/s" if re_ is not None else "")
+    if all(v == "n/a" for v in vals.values()):
         return "n/a", "n/a"
-    val = _per_alpha({a: _g(m["mean_abs_error"]) for a, m in ms.items()})
-    return "mean|e| " + val, _verdict([_tracks_fail(m) for m in ms.values()])
+    return "mean|e| " + _per_alpha(vals), _verdict(flags)
 
 
-def _c_k2_unstable(ctx, reading):
+def _c_k2_unstable(ctx, reading, c):
     s2 = ctx["stab"].get((reading, "hybrid_K2"))
     s1 = ctx["stab"].get((reading, "hybrid"))
     if s1 is None or s2 is None:
-        return "n/a", "n/a"
+        return "n/a (no K = 2 variant)", "n/a"
     val = (f"max Re (rigid, alpha grid): K=0.22: {s1['max_re_rigid']:.4g}, "
            f"K=2: {s2['max_re_rigid']:.4g} 1/s")
     if s2["max_re_rigid"] < 0:
@@ -372,155 +488,157 @@ def _c_k2_unstable(ctx, reading):
     return val, "yes" if s1["max_re_rigid"] < 0 else "partly"
 
 
-def _better(m_a, m_b):
-    """True if run a tracks better (lower mean|e|) than run b; diverged is worst."""
-    if m_a["status"] != "ok" or m_b["status"] != "ok":
-        return None
-    if m_a["diverged"]:
-        return False
-    if m_b["diverged"]:
-        return True
-    return m_a["mean_abs_error"] < m_b["mean_abs_error"]
+def _c_k022_better(ctx, reading, c):
+    vals, flags = {}, []
+    for a in ALPHAS:
+        x = _val(_m(ctx, reading, "hybrid", "sine", False, a), "mean_abs_error", c.on_diverged)
+        y = _val(_m(ctx, reading, "hybrid_K2", "sine", False, a), "mean_abs_error", c.on_diverged)
+        if x is None or y is None:
+            flags.append(None)
+            vals[a] = "n/a"
+            continue
+        flags.append(bool(x < y))
+        vals[a] = f"{_g(x)} vs {_g(y)}"
+    if all(v == "n/a" for v in vals.values()):
+        return "n/a (no K = 2 variant)", "n/a"
+    return "mean|e| K=0.22 vs K=2: " + _per_alpha(vals), _verdict(flags)
 
 
-def _c_k022_better(ctx, reading):
-    ms = {a: (_m(ctx, reading, "hybrid", "sine", False, a), _m(ctx, reading, "hybrid_K2", "sine",
-                                                               False, a)) for a in ALPHAS}
-    val = _per_alpha({a: f"{_g(x['mean_abs_error'])} vs {_g(y['mean_abs_error'])}"
-                      for a, (x, y) in ms.items()})
-    return "mean|e| K=0.22 vs K=2: " + val, _verdict([_better(x, y) for x, y in ms.values()])
+def _windows(c: Claim) -> list[tuple[float, float]]:
+    return [tuple(w) for w in c.params["windows_s"]]
 
 
-def _late_max_abs(b: Batch, alpha: float, t0: float) -> float | None:
-    rows = b.rows_of(alpha)
-    if b.result.diverged[rows].any():
-        return None
-    e = _error(b, rows)
-    return float(np.abs(e[:, b.result.t >= t0]).max())
-
-
-def _c_hybrid_sine(ctx, reading):
-    b = _ok_result(ctx, reading, "hybrid", "sine", False)
-    if b is None:
-        return "n/a", "n/a"
-    v = {a: _late_max_abs(b, a, 5.0) for a in ALPHAS}
-    return ("max|e| for t>=5 s " + _per_alpha({a: _g(x) for a, x in v.items()}),
-            _verdict([x is not None and x < 0.1 for x in v.values()]))
-
-
-def _c_hybrid_square(ctx, reading):
-    b = _ok_result(ctx, reading, "hybrid", "square", False)
+def _window_max_abs_error(ctx, reading, ref, c) -> tuple[str, str]:
+    """max |e| inside the claim's time windows (clipped to the horizon), per alpha."""
+    b = _ok_result(ctx, reading, "hybrid", ref, False)
     if b is None:
         return "n/a", "n/a"
     t = b.result.t
-    win = ((t >= 8.0) & (t < 10.0)) | ((t >= 18.0) & (t < 20.0))
-    v = {}
+    win = np.zeros(t.shape, dtype=bool)
+    for lo, hi in _windows(c):
+        win |= (t >= lo) & (t < hi)
+    if not win.any():
+        return f"n/a: the {t[-1]:.3g} s horizon ends before the windows", "n/a"
+    thr = c.params["max_abs_error_rad"]
+    vals, flags = {}, []
     for a in ALPHAS:
         rows = b.rows_of(a)
-        v[a] = None if b.result.diverged[rows].any() else float(np.abs(_error(b, rows)[:, win]).max())
-    return ("max|e| in the 2 s before each edge " + _per_alpha({a: _g(x) for a, x in v.items()}),
-            _verdict([x is not None and x < 0.05 for x in v.values()]))
+        x = math.inf if b.result.diverged[rows].any() else float(np.abs(_error(b, rows)[:, win]).max())
+        flags.append(bool(x < thr))
+        vals[a] = _g(x)
+    return "max|e| in the windows " + _per_alpha(vals), _verdict(flags)
 
 
-def _c_torque_smooth(ctx, reading):
+def _c_hybrid_sine(ctx, reading, c):
+    return _window_max_abs_error(ctx, reading, "sine", c)
+
+
+def _c_hybrid_square(ctx, reading, c):
+    return _window_max_abs_error(ctx, reading, "square", c)
+
+
+def _c_torque_smooth(ctx, reading, c):
     b = _ok_result(ctx, reading, "hybrid", "sine", False)
     if b is None:
         return "n/a", "n/a"
-    v = {}
+    vals, flags = {}, []
     for a in ALPHAS:
         rows = b.rows_of(a)
         if b.result.diverged[rows].any():
-            v[a] = None
-            continue
-        tau = b.result.tau[rows[0]]
-        v[a] = float(np.abs(np.diff(tau)).max() / (tau.max() - tau.min()))
-    return ("max|dtau| / range " + _per_alpha({a: _g(x) for a, x in v.items()}),
-            _verdict([x is not None and x <= 0.01 for x in v.values()]))
+            x = math.inf
+        else:
+            tau = b.result.tau[rows[0]]
+            x = float(np.abs(np.diff(tau)).max() / (tau.max() - tau.min()))
+        flags.append(bool(x <= c.params["fraction"]))
+        vals[a] = _g(x)
+    return "max|dtau| / range " + _per_alpha(vals), _verdict(flags)
 
 
-def _c_substantiation(ctx, reading):
+def _c_substantiation(ctx, reading, c):
     b = _ok_result(ctx, reading, "hybrid", "sine", False)
     if b is None:
         return "n/a", "n/a"
-    v = {}
+    vals, flags = {}, []
     for a in ALPHAS:
         i = b.rows_of(a)[0]
         r = b.result
-        v[a] = None if r.diverged[i] else float(substantiation_curve(r.t, r.theta[i], r.tau[i]).min())
-    return ("min_t of eq. 26 " + _per_alpha({a: _g(x) for a, x in v.items()}),
-            _verdict([x is not None and x >= 0.0 for x in v.values()]))
+        x = -math.inf if r.diverged[i] else float(substantiation_curve(r.t, r.theta[i], r.tau[i]).min())
+        flags.append(bool(x >= 0.0))
+        vals[a] = "diverged" if math.isinf(x) else f"{x:.4g}"
+    return "min_t of eq. 26 " + _per_alpha(vals), _verdict(flags)
 
 
-def _c_smc_vulnerable(ctx, reading):
-    v, f = {}, []
+def _c_smc_vulnerable(ctx, reading, c):
+    vals, flags = {}, []
     for a in ALPHAS:
-        mn, mc = _m(ctx, reading, "smc", "sine", True, a), _m(ctx, reading, "smc", "sine", False, a)
-        if mn["status"] != "ok" or mc["status"] != "ok":
-            f.append(None)
-            v[a] = "n/a"
-        elif mn["diverged"] or mc["diverged"]:
-            f.append(bool(mn["diverged"] and not mc["diverged"]))
-            v[a] = "diverged"
-        else:
-            ratio = mn["mse"] / mc["mse"]
-            f.append(ratio >= 2.0)
-            v[a] = f"{ratio:.4g}"
-    return "MSE(noise)/MSE(clean) " + _per_alpha(v), _verdict(f)
+        n = _val(_m(ctx, reading, "smc", "sine", True, a), "mse", c.on_diverged)
+        k = _val(_m(ctx, reading, "smc", "sine", False, a), "mse", c.on_diverged)
+        if n is None or k is None:
+            flags.append(None)
+            vals[a] = "n/a"
+            continue
+        if math.isinf(k):  # the clean run diverged: noise cannot make it worse (both: the test fails)
+            flags.append(False)
+            vals[a] = "clean run diverged"
+            continue
+        ratio = n / k
+        flags.append(bool(ratio >= c.params["ratio"]))
+        vals[a] = "noisy run diverged" if math.isinf(ratio) else f"{ratio:.4g}"
+    return "MSE(noise)/MSE(clean) " + _per_alpha(vals), _verdict(flags)
 
 
-def _c_error_value(label, mean_ref, std_ref):
-    def ev(ctx, reading):
-        v, f = {}, []
+def _c_error_value(label):
+    def ev(ctx, reading, c):
+        mean_ref, std_ref, tol = c.params["mean_rad"], c.params["std_rad"], c.params["rel_tol"]
+        vals, flags = {}, []
         for a in ALPHAS:
             m = _m(ctx, reading, label, "sine", True, a)
-            if m["status"] != "ok" or m["diverged"]:
-                f.append(None if m["status"] != "ok" else False)
-                v[a] = "diverged" if m["diverged"] else "n/a"
+            e = _val(m, "mean_abs_error", c.on_diverged)
+            if e is None:
+                flags.append(None)
+                vals[a] = "n/a"
                 continue
-            v[a] = (f"{m['mean_abs_error']:.3g} +- {m['std_error']:.3g} "
-                    f"(signed mean {m['mean_error']:.3g})")
-            f.append(abs(m["mean_abs_error"] - mean_ref) <= 0.5 * mean_ref
-                     and abs(m["std_error"] - std_ref) <= 0.5 * std_ref)
-        return "mean|e| +- std(e): " + _per_alpha(v), _verdict(f)
+            if math.isinf(e):
+                flags.append(False)
+                vals[a] = "diverged"
+                continue
+            vals[a] = (f"{m['mean_abs_error']:.3g} +- {m['std_error']:.3g} "
+                       f"(signed mean {m['mean_error']:.3g})")
+            flags.append(abs(m["mean_abs_error"] - mean_ref) <= tol * mean_ref
+                         and abs(m["std_error"] - std_ref) <= tol * std_ref)
+        return "mean|e| +- std(e): " + _per_alpha(vals), _verdict(flags)
     return ev
 
 
-def _pair(ctx, reading, a, noise=True):
-    return (_m(ctx, reading, "hybrid", "sine", noise, a), _m(ctx, reading, "smc", "sine", noise, a))
-
-
-def _c_hybrid_lower_error(ctx, reading):
-    v, f = {}, []
+def _c_hybrid_lower_error(ctx, reading, c):
+    vals, flags = {}, []
     for a in ALPHAS:
-        h, s = _pair(ctx, reading, a)
-        if h["status"] != "ok" or s["status"] != "ok":
-            f.append(None)
-            v[a] = "n/a"
+        h = {k: _val(_m(ctx, reading, "hybrid", "sine", True, a), k, c.on_diverged)
+             for k in ("mse", "std_error", "mean_abs_error")}
+        s = {k: _val(_m(ctx, reading, "smc", "sine", True, a), k, c.on_diverged)
+             for k in ("mse", "std_error", "mean_abs_error")}
+        if None in h.values() or None in s.values():
+            flags.append(None)
+            vals[a] = "n/a"
             continue
-        if h["diverged"] or s["diverged"]:
-            f.append(bool(s["diverged"] and not h["diverged"]))
-            v[a] = "diverged"
-            continue
-        v[a] = f"MSE {h['mse']:.3g} vs {s['mse']:.3g}"
-        f.append(h["mse"] < s["mse"] and h["std_error"] < s["std_error"]
-                 and h["mean_abs_error"] < s["mean_abs_error"])
-    return "hybrid vs SMC with noise: " + _per_alpha(v), _verdict(f)
+        flags.append(all(h[k] < s[k] for k in h))
+        vals[a] = f"MSE {_g(h['mse'])} vs {_g(s['mse'])}"
+    return "hybrid vs SMC with noise: " + _per_alpha(vals), _verdict(flags)
 
 
-def _c_less_sensitive(ctx, reading):
-    v, f = {}, []
+def _c_less_sensitive(ctx, reading, c):
+    vals, flags = {}, []
     for a in ALPHAS:
-        hn, sn = _pair(ctx, reading, a, True)
-        hc, sc = _pair(ctx, reading, a, False)
-        ms = (hn, sn, hc, sc)
-        if any(m["status"] != "ok" for m in ms) or any(m["diverged"] for m in ms):
-            f.append(None)
-            v[a] = "n/a (diverged or failed)"
+        hn, hc = (_val(_m(ctx, reading, "hybrid", "sine", nz, a), "mse", c.on_diverged) for nz in (True, False))
+        sn, sc = (_val(_m(ctx, reading, "smc", "sine", nz, a), "mse", c.on_diverged) for nz in (True, False))
+        if None in (hn, hc, sn, sc):
+            flags.append(None)
+            vals[a] = "n/a (diverged or failed)"
             continue
-        dh, ds = hn["mse"] - hc["mse"], sn["mse"] - sc["mse"]
-        v[a] = f"dMSE {dh:.3g} vs {ds:.3g}"
-        f.append(dh < ds)
-    return "hybrid vs SMC: " + _per_alpha(v), _verdict(f)
+        dh, ds = hn - hc, sn - sc
+        vals[a] = f"dMSE {dh:.3g} vs {ds:.3g}"
+        flags.append(bool(dh < ds))
+    return "hybrid vs SMC: " + _per_alpha(vals), _verdict(flags)
 
 
 def _noise_torque_rms(ctx, reading, label, a):
@@ -530,25 +648,25 @@ def _noise_torque_rms(ctx, reading, label, a):
         return None
     rn, rc = bn.rows_of(a), bc.rows_of(a)
     if bn.result.diverged[rn].any() or bc.result.diverged[rc].any():
-        return None
+        return None  # MISSING (the rule's divergence policy)
     d = bn.result.tau[rn] - bc.result.tau[rc[0]][None, :]
     return float(np.sqrt(np.mean(d**2)))
 
 
-def _c_low_pass(ctx, reading):
-    v, f = {}, []
+def _c_low_pass(ctx, reading, c):
+    vals, flags = {}, []
     for a in ALPHAS:
         h, s = _noise_torque_rms(ctx, reading, "hybrid", a), _noise_torque_rms(ctx, reading, "smc", a)
         if h is None or s is None:
-            f.append(None)
-            v[a] = "n/a"
+            flags.append(None)
+            vals[a] = "n/a"
             continue
-        v[a] = f"{h:.4g} vs {s:.4g} N m"
-        f.append(h < s)
-    return "rms noise torque hybrid vs SMC " + _per_alpha(v), _verdict(f)
+        vals[a] = f"{h:.4g} vs {s:.4g} N m"
+        flags.append(h < s)
+    return "rms noise torque hybrid vs SMC " + _per_alpha(vals), _verdict(flags)
 
 
-def _c_robust(ctx, reading):
+def _c_robust(ctx, reading, c):
     s = ctx["stab"].get((reading, "hybrid"))
     b = _ok_result(ctx, reading, "hybrid", "sine", False)
     bq = _ok_result(ctx, reading, "hybrid", "square", False)
@@ -561,203 +679,298 @@ def _c_robust(ctx, reading):
     return val, "yes" if lin_ok and sim_ok else ("partly" if lin_ok or sim_ok else "no")
 
 
+_H = 0.5 / SQUARE_FREQUENCY_HZ  # half-period of the square pulse [s]: its edges are at k _H
+
 #: Every claim of Section V with its rule (fixed here, before any result is seen).
 CLAIMS: tuple[Claim, ...] = (
     Claim("C01", "Fuzzy estimation error is bounded in the vicinity of the origin", "Sec. V, Fig. 6a",
           "bounded (figure)",
-          "yes if sup|d - d_hat| over |theta_dot| <= 1 rad/s, alpha in [-1,1] is < 0.4 N m (the "
-          "paper's k, eq. 17); partly if only over |theta_dot| <= 0.1; else no", _c_estimator, per_alpha=False),
+          "yes if sup|d - d_hat| over |theta_dot| <= {wide_rad_s:g} rad/s and alpha in [-1, 1] is < {k_Nm:g} "
+          "N m (the paper's k, eq. 17); partly if only over |theta_dot| <= {narrow_rad_s:g} rad/s; else no "
+          "(the estimator of the reading's hybrid controller)",
+          _c_estimator, per_alpha=False, on_diverged=None,
+          params={"wide_rad_s": 1.0, "narrow_rad_s": 0.1, "k_Nm": 0.4}),
     Claim("C02", "The linear H-infinity controller alone cannot properly stabilise/track",
           "Sec. V, Fig. 6b", "cannot track",
-          "fails at alpha if diverged or mean|e| > 0.1 rad on the clean sine; yes if it fails at "
-          "every alpha in {-1,0,1}, partly if at some, no if at none", _c_hinf_alone),
+          "the H-infinity controller alone fails at alpha if its run on the clean sine diverged or has "
+          "mean|e| > {mean_abs_error_rad:g} rad, or its linearised N-mode closed loop is not asymptotically "
+          "stable at alpha (largest real part >= 0: it diverges over a horizon longer than the simulated "
+          "one); the claim holds at alpha if it fails there",
+          _c_hinf_alone, params={"mean_abs_error_rad": 0.1}),
     Claim("C03", "||K|| <= 0.22 is required: K = 2 is outside the stabilising range",
           "eq. 30, Sec. V, Fig. 6c", "K <= 0.22",
-          "yes if the linearised rigid hybrid loop (with derivative filter) is unstable at some "
-          "alpha of a 41-point grid on [-1,1] with K = 2 and stable at all with K = 0.22; no if "
-          "stable at all with K = 2; else partly", _c_k2_unstable, per_alpha=False),
+          "yes if the linearised rigid hybrid loop (with derivative filter) is unstable at some alpha of a "
+          "{grid}-point grid on [-1, 1] with K = 2 and stable at all with K = 0.22; no if stable at all "
+          "with K = 2; else partly",
+          _c_k2_unstable, per_alpha=False, on_diverged=None, params={"grid": STAB_GRID}, paper_gain=True),
     Claim("C04", "K = 0.22 tracks more efficiently than K = 2", "Sec. V, Fig. 6c-d",
           "K=0.22 better",
-          "better at alpha = lower mean|e| on the clean sine (a diverged run is worst); yes if "
-          "better at every alpha in {-1,0,1}, partly if at some, no if at none", _c_k022_better),
+          "holds at alpha if the hybrid with K = 0.22 has a lower mean|e| on the clean sine than with K = 2",
+          _c_k022_better, paper_gain=True),
     Claim("C05", "The hybrid controller appropriately tracks the sinusoidal reference",
           "Sec. V, Fig. 6d", "tracks",
-          "tracks at alpha if not diverged and max|e| < 0.1 rad for t >= 5 s; yes/partly/no = "
-          "at all/some/no alpha in {-1,0,1}", _c_hybrid_sine),
+          "holds at alpha if max|e| < {max_abs_error_rad:g} rad for t in {windows_s} s (clean sine); n/a if "
+          "the horizon ends before the window",
+          _c_hybrid_sine, params={"max_abs_error_rad": 0.1, "windows_s": [(5.0, math.inf)]}),
     Claim("C06", "The hybrid controller appropriately tracks the square pulse", "Sec. V, Fig. 6e",
           "tracks",
-          "tracks at alpha if not diverged and |e| < 0.05 rad in [8,10) s and [18,20) s (the 2 s "
-          "before each edge); yes/partly/no = at all/some/no alpha", _c_hybrid_square),
+          "holds at alpha if |e| < {max_abs_error_rad:g} rad in the 2 s before each edge of the pulse, "
+          "t in {windows_s} s (clean square pulse); n/a if the horizon ends before them",
+          _c_hybrid_square, params={"max_abs_error_rad": 0.05,
+                                    "windows_s": [(_H - 2.0, _H), (2 * _H - 2.0, 2 * _H)]}),
     Claim("C07", "The total torque changes smoothly without drastic switching", "Sec. V, Fig. 6f",
           "smooth",
-          "smooth at alpha if max_k |tau_k+1 - tau_k| <= 1 % of (max tau - min tau) on the clean "
-          "sine at the sample rate; yes/partly/no = at all/some/no alpha", _c_torque_smooth),
+          "holds at alpha if max_k |tau_k+1 - tau_k| <= {fraction:.0%} of (max tau - min tau) on the clean "
+          "sine at the sample rate",
+          _c_torque_smooth, params={"fraction": 0.01}),
     Claim("C08", "The stability substantiation curve (eq. 26, M = 1) is positive", "Sec. V, Fig. 6g",
           "positive, growing",
-          "positive at alpha if not diverged and int_0^t (theta^2 + tau^2) - theta^2/2 >= 0 at "
-          "every sample (hybrid, clean sine); yes/partly/no = at all/some/no alpha. Positivity of "
-          "this curve is not a stability certificate", _c_substantiation),
+          "holds at alpha if int_0^t (theta^2 + tau^2) - theta^2/2 >= 0 at every sample (hybrid, clean "
+          "sine)",
+          _c_substantiation, counted=False,
+          not_counted_because="the curve is >= 0 along diverging runs too, so its positivity certifies "
+                              "nothing; see eq. 23-26 among the inconsistencies"),
     Claim("C09", "Pure SMC is vulnerable to noise", "Sec. V, Fig. 7a", "vulnerable",
-          "vulnerable at alpha if the noise at least doubles the MSE of pure SMC on the sine; "
-          "yes/partly/no = at all/some/no alpha", _c_smc_vulnerable),
+          "holds at alpha if the noise multiplies the MSE of pure SMC on the sine by at least {ratio:g} "
+          "(pooled seeds; a run that diverges only with noise has an infinite ratio)",
+          _c_smc_vulnerable, params={"ratio": 2.0}),
     Claim("C10", "Pure SMC tracking error with noise is 0.04 +- 0.03", "Sec. V text",
           "0.04 +- 0.03",
-          "matches at alpha if |mean|e| - 0.04| <= 0.02 and |std(e) - 0.03| <= 0.015 (within "
-          "50 %), pooled seeds; yes/partly/no = at all/some/no alpha",
-          _c_error_value("smc", 0.04, 0.03)),
+          "holds at alpha if mean|e| is within {rel_tol:.0%} of {mean_rad:g} rad and std(e) within "
+          "{rel_tol:.0%} of {std_rad:g} rad (pure SMC, noisy sine, pooled seeds)",
+          _c_error_value("smc"), params={"mean_rad": 0.04, "std_rad": 0.03, "rel_tol": 0.5}),
     Claim("C11", "Hybrid tracking error with noise is 0.02 +- 0.01", "Sec. V text", "0.02 +- 0.01",
-          "matches at alpha if |mean|e| - 0.02| <= 0.01 and |std(e) - 0.01| <= 0.005 (within "
-          "50 %), pooled seeds; yes/partly/no = at all/some/no alpha",
-          _c_error_value("hybrid", 0.02, 0.01)),
+          "holds at alpha if mean|e| is within {rel_tol:.0%} of {mean_rad:g} rad and std(e) within "
+          "{rel_tol:.0%} of {std_rad:g} rad (hybrid, noisy sine, pooled seeds)",
+          _c_error_value("hybrid"), params={"mean_rad": 0.02, "std_rad": 0.01, "rel_tol": 0.5}),
     Claim("C12", "With noise the hybrid has less error (mean, std, MSE) than pure SMC",
           "Sec. V, Fig. 7c-f", "hybrid lower",
-          "at alpha if mean|e|, std(e) and MSE are all lower for the hybrid (pooled seeds; a "
-          "diverged SMC with a finite hybrid counts as lower); yes/partly/no over alpha",
+          "holds at alpha if mean|e|, std(e) and MSE are all lower for the hybrid than for pure SMC (noisy "
+          "sine, pooled seeds)",
           _c_hybrid_lower_error),
     Claim("C13", "The hybrid is less sensitive to noise than pure SMC", "Sec. V, Fig. 7a-b",
           "less sensitive",
-          "at alpha if MSE(noise) - MSE(clean) is smaller for the hybrid; yes/partly/no over alpha",
-          _c_less_sensitive),
+          "holds at alpha if MSE(noise) - MSE(clean) is smaller for the hybrid than for pure SMC (sine)",
+          _c_less_sensitive, on_diverged=MISSING),
     Claim("C14", "The hybrid acts like a low-pass filter on the noise", "Sec. V text",
           "low-pass",
-          "at alpha if rms(tau_noise - tau_clean) is smaller for the hybrid than for pure SMC; "
-          "yes/partly/no over alpha", _c_low_pass),
+          "holds at alpha if rms(tau_noise - tau_clean) is smaller for the hybrid than for pure SMC (sine)",
+          _c_low_pass, on_diverged=MISSING),
     Claim("C15", "K = 0.22 is a robust gain: the hybrid is stable for all alpha in [-1, 1]",
           "eq. 30, Sec. V", "stable",
-          "yes if the linearised rigid hybrid loop is stable on a 41-point alpha grid and no "
-          "simulated hybrid run (sine, square, clean) diverges; partly if one of the two; else no",
-          _c_robust, per_alpha=False),
+          "yes if the linearised rigid hybrid loop is stable on a {grid}-point alpha grid and no simulated "
+          "hybrid run (sine, square, clean) diverges; partly if one of the two; else no",
+          _c_robust, per_alpha=False, on_diverged=None, params={"grid": STAB_GRID}, paper_gain=True),
 )
 
 
-#: Appended to every per-alpha rule: how an alpha that cannot be evaluated is counted.
-NA_NOTE = (" [an alpha that cannot be evaluated (diverged or failed run) counts as missing: "
-           "the verdict is then at most partly]")
-
-
 def claims_table(ctx: dict) -> pd.DataFrame:
+    """One row per claim: its rule (:attr:`Claim.rule`), our value and verdict per reading."""
     rows = []
     for c in CLAIMS:
-        rule = c.rule + (NA_NOTE if c.per_alpha else "")
         row = {"claim_id": c.cid, "claim": c.claim, "where": c.where, "paper_value": c.paper_value,
-               "rule": rule}
+               "rule": c.rule}
         for reading in READINGS:
             try:
-                val, holds = c.evaluate(ctx, reading)
+                val, holds = c.evaluate(ctx, reading, c)
             except Exception as exc:  # a claim that cannot be evaluated is a row, not a crash
                 val, holds = f"error: {type(exc).__name__}: {exc}".splitlines()[0][:200], "n/a"
+            if c.paper_gain and reading != "paper":
+                val = f"stand-in, not K = {K_PAPER:g} ({STAND_IN[reading]}): {val}; as a test of it: {holds}"
+                holds = "n/a"
+            if not c.counted:
+                holds = UNCOUNTED_WORDS.get(holds, holds)
             row[f"ours_{reading}"] = val
             row[f"holds_{reading}"] = holds
+        row.update(c.rule_parts())
+        row["counted"] = "yes" if c.counted else "no"
         rows.append(row)
     return pd.DataFrame(rows)
 
 
+# --------------------------------------------------------------------------- deflection
+#: The beam model is a small-deflection (linear Euler-Bernoulli) model: a run whose tip deflection
+#: exceeds this fraction of the link length has left the range where it describes the arm.
+SMALL_DEFLECTION_FRACTION = 0.1
+DEFLECTION_COLS = ["reading", "controller", "reference", "noise", "alpha", "n_runs", "L_m", "limit_m",
+                   "max_abs_tip_m", "max_abs_tip_over_L", "leaves_range", "t_leaves_s"]
+
+
+def _tip_excursion(b: Batch, alpha: float, limit: float) -> tuple[float, float]:
+    """(max |w(L, t)| over the runs at ``alpha`` before any divergence [m], first time it exceeds
+    ``limit`` [s] or NaN)."""
+    r = b.result
+    w = np.abs(r.tip[b.rows_of(alpha)])
+    if not np.isfinite(w).any():
+        return math.nan, math.nan
+    over = np.nonzero((w > limit).any(axis=0))[0]
+    return float(np.nanmax(w)), float(r.t[over[0]]) if over.size else math.nan
+
+
+def deflection_table(batches: dict, plants: dict) -> pd.DataFrame:
+    """Largest tip deflection of every simulated batch and whether it leaves the model's range.
+
+    ``plants``: reading -> :class:`design.params.PlantParams` (the link length L).
+    """
+    rows = []
+    for (reading, label, ref, noise), b in batches.items():
+        L = float(plants[reading].L)
+        limit = SMALL_DEFLECTION_FRACTION * L
+        for a in ALPHAS:
+            mx, t_out = (math.nan, math.nan) if b.result is None else _tip_excursion(b, a, limit)
+            rows.append({"reading": reading, "controller": label, "reference": ref, "noise": noise,
+                         "alpha": a, "n_runs": b.n_seeds, "L_m": L, "limit_m": limit, "max_abs_tip_m": mx,
+                         "max_abs_tip_over_L": mx / L, "leaves_range": bool(mx > limit),
+                         "t_leaves_s": t_out})
+    return pd.DataFrame(rows, columns=DEFLECTION_COLS)
+
+
 # --------------------------------------------------------------------------- figures
-_ALPHA_STYLE = {-1.0: ("tab:red", "alpha = -1"), 1.0: ("tab:blue", "alpha = +1")}
+_ALPHA_STYLE = {-1.0: ("tab:red", "α = −1"), 1.0: ("tab:blue", "α = +1")}
 _STEP = 10  # plot every 10th sample
+#: A diverged run visible for less than this fraction of the horizon gets no legend entry (a note instead).
+_VISIBLE = 0.1
+#: (quantity, y-axis label) of each tracking panel.
+_WHAT = {"theta": "θ [rad]", "error": "e = θ_d − θ [rad]", "tau": "τ [N m]", "tip": "w(L, t) [m]",
+         "eq26": "eq. 26 value [mixed units]"}
 
 
-def _plot_tracking(ax, b: Batch | None, title: str, *, what: str = "theta") -> None:
-    ax.set_title(title, fontsize=9)
+def _series(r: SimResult, i: int, what: str) -> np.ndarray:
+    if what == "theta":
+        return r.theta[i]
+    if what == "error":
+        return r.theta_ref - r.theta[i]
+    if what == "tau":
+        return r.tau[i]
+    if what == "tip":
+        return r.tip[i]
+    return substantiation_curve(r.t, r.theta[i], r.tau[i])
+
+
+def _plot_tracking(ax, b: Batch | None, title: str, *, what: str = "theta", limit_m: float | None = None
+                   ) -> None:
+    """One panel of Fig. 6/7: ``what`` against t for alpha = -1 and +1.
+
+    A diverged run is drawn up to its divergence; if that is too short to see, it gets a note in
+    the panel instead of a legend entry. With ``limit_m`` a run whose tip leaves the small-deflection
+    range (|w(L)| > limit_m) says so in its legend entry (and the tip panel draws the limits).
+    """
+    ax.set_title(title)
+    ax.set_ylabel(_WHAT[what])
+    ax.set_xlabel("t [s]")
     if b is None or b.result is None:
         ax.text(0.5, 0.5, "not available", ha="center", transform=ax.transAxes)
         return
     r = b.result
     t = r.t[::_STEP]
+    notes = []
     if what == "theta":
-        ax.plot(t, r.theta_ref[::_STEP], "k--", lw=1.0, label="theta_d")
+        ax.plot(t, r.theta_ref[::_STEP], "k--", lw=1.0, label="θ_d (reference)")
+    if what == "tip" and limit_m is not None:
+        for s in (1, -1):
+            ax.axhline(s * limit_m, color="0.4", ls=":", lw=1.0,
+                       label=f"|w(L)| = {SMALL_DEFLECTION_FRACTION:g} L (model's range)" if s > 0 else None)
     for a in FIG_ALPHAS:
         i = b.rows_of(a)[0]
         col, lab = _ALPHA_STYLE[a]
+        if limit_m is not None:
+            over = np.nonzero(np.abs(r.tip[i]) > limit_m)[0]
+            if over.size:
+                lab += f", |w(L)| > {SMALL_DEFLECTION_FRACTION:g} L from {r.t[over[0]]:.2g} s"
         if r.diverged[i]:
-            lab += f" (diverged at {r.t_diverged[i]:.3g} s)"
-        if what == "theta":
-            y = r.theta[i]
-        elif what == "error":
-            y = r.theta_ref - r.theta[i]
-        elif what == "tau":
-            y = r.tau[i]
-        elif what == "tip":
-            y = r.tip[i]
-        elif what == "eq26":
-            y = substantiation_curve(r.t, r.theta[i], r.tau[i])
-        ax.plot(t, y[::_STEP], color=col, lw=0.9, label=lab)
-    ax.set_xlabel("t [s]", fontsize=8)
-    ax.tick_params(labelsize=7)
-    ax.legend(fontsize=6, loc="best")
-    ax.grid(alpha=0.3)
+            lab += f", diverged at {r.t_diverged[i]:.2g} s"
+            if r.t_diverged[i] < _VISIBLE * r.t[-1]:
+                notes.append(lab + " (not visible)")
+                lab = None
+        y = _series(r, i, what)
+        ax.plot(t, y[::_STEP], color=col, lw=1.1, label=lab, zorder=3 if a < 0 else 2)
+    if notes:
+        ax.text(0.02, 0.03, "\n".join(notes), transform=ax.transAxes, va="bottom",
+                bbox={"facecolor": "white", "alpha": 0.8, "lw": 0})
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(loc="best")
 
 
 def _plot_mse_samples(ax, b: Batch | None, title: str) -> None:
-    ax.set_title(title, fontsize=9)
+    ax.set_title(title)
+    ax.set_xlabel("t [s] (1 s windows)")
+    ax.set_ylabel("MSE [rad²]")
     if b is None or b.result is None:
         ax.text(0.5, 0.5, "not available", ha="center", transform=ax.transAxes)
         return
     r = b.result
-    n_win = int(round(r.t[-1]))
-    edges = np.searchsorted(r.t, np.arange(n_win + 1))
+    n_win = max(int(round(r.t[-1])), 1)
+    edges = np.searchsorted(r.t, np.linspace(0.0, r.t[-1], n_win + 1))
+    drawn = False
     for a in FIG_ALPHAS:
         col, lab = _ALPHA_STYLE[a]
         rows = b.rows_of(a)
         e = r.theta_ref[None, :] - r.theta[rows]
-        mse = np.array([[np.mean(e[s, edges[j]:edges[j + 1]] ** 2) for j in range(n_win)]
-                        for s in range(rows.size)])
-        centres = np.arange(n_win) + 0.5
-        for s in range(rows.size):
-            ax.plot(centres, mse[s], ".", color=col, ms=2, alpha=0.5)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN windows of diverged seeds
+            mse = np.array([[np.mean(e[s, edges[j]:edges[j + 1]] ** 2) for j in range(n_win)]
+                            for s in range(rows.size)])
             mean = np.nanmean(mse, axis=0)
-        ax.plot(centres, mean, "-", color=col, lw=1.0,
-                label=f"{lab}: mean over {rows.size} seeds")
-    ax.set_yscale("log")
-    ax.set_xlabel("t [s] (1 s windows)", fontsize=8)
-    ax.set_ylabel("MSE [rad^2]", fontsize=8)
-    ax.tick_params(labelsize=7)
-    ax.legend(fontsize=6)
-    ax.grid(alpha=0.3)
+        centres = 0.5 * (r.t[edges[:-1]] + r.t[edges[1:]])
+        for s in range(rows.size):
+            ax.plot(centres, mse[s], ".", color=col, ms=3, alpha=0.5)
+        n_div = int(r.diverged[rows].sum())
+        if np.isfinite(mean).any():
+            ax.plot(centres, mean, "-", color=col, lw=1.2, label=f"{lab}: mean over {rows.size} seeds"
+                    + (f" ({n_div} diverged)" if n_div else ""))
+            drawn = True
+        else:
+            ax.text(0.02, 0.9 if a < 0 else 0.8, f"{lab}: all {rows.size} seeds diverged", color=col,
+                    transform=ax.transAxes)
+    if drawn:
+        ax.set_yscale("log")
+        ax.legend()
 
 
-def figure6(batches: dict, reading: str):
-    fig, axs = plt.subplots(3, 2, figsize=(10, 10))
+@legible
+def figure6(batches: dict, reading: str, limit_m: float | None = None):
+    fig, axs = plt.subplots(3, 2, figsize=(FIGURE_WIDTH_IN, 10.5))
     g = batches.get
-    _plot_tracking(axs[0, 0], g((reading, "hinf", "sine", False)), "6b  H-inf alone, sine")
+    kw = {"limit_m": limit_m}
+    _plot_tracking(axs[0, 0], g((reading, "hinf", "sine", False)), "6b  H∞ alone, sine", **kw)
     _plot_tracking(axs[0, 1], g((reading, "hybrid_K2", "sine", False)),
-                   "6c  hybrid, K = 2" + (" (synthesised x 2/0.22)" if reading == "corrected" else ""))
+                   "6c  hybrid, K = 2" + (" (synthesised ×2/0.22)" if reading == "corrected" else ""), **kw)
     _plot_tracking(axs[1, 0], g((reading, "hybrid", "sine", False)), "6d  hybrid, K = 0.22, sine"
-                   if reading == "paper" else "6d  hybrid, sine")
-    _plot_tracking(axs[1, 1], g((reading, "hybrid", "square", False)), "6e  hybrid, square pulse")
-    _plot_tracking(axs[2, 0], g((reading, "hybrid", "sine", False)), "6f  total torque [N m]",
-                   what="tau")
+                   if reading == "paper" else "6d  hybrid, sine", **kw)
+    _plot_tracking(axs[1, 1], g((reading, "hybrid", "square", False)), "6e  hybrid, square pulse", **kw)
+    _plot_tracking(axs[2, 0], g((reading, "hybrid", "sine", False)), "6f  total torque, sine",
+                   what="tau", **kw)
     _plot_tracking(axs[2, 1], g((reading, "hybrid", "sine", False)),
-                   "6g  eq. 26: int(theta^2 + tau^2) - theta^2/2", what="eq26")
-    fig.suptitle(f"Fig. 6 equivalents, reading '{reading}' (theta [rad])", fontsize=11)
+                   "6g  eq. 26: ∫(θ² + τ²) dt − θ²/2", what="eq26", **kw)
+    fig.suptitle(f"Fig. 6 equivalents, reading “{reading}”")
     fig.tight_layout()
     return fig
 
 
-def figure7(batches: dict, reading: str):
-    fig, axs = plt.subplots(3, 2, figsize=(10, 10))
+@legible
+def figure7(batches: dict, reading: str, limit_m: float | None = None):
+    fig, axs = plt.subplots(3, 2, figsize=(FIGURE_WIDTH_IN, 10.5))
     s = batches.get((reading, "smc", "sine", True))
     h = batches.get((reading, "hybrid", "sine", True))
-    _plot_tracking(axs[0, 0], s, "7a  pure SMC with noise (seed 0)")
-    _plot_tracking(axs[0, 1], h, "7b  hybrid with noise (seed 0)")
-    _plot_tracking(axs[1, 0], s, "7c  pure SMC error e [rad]", what="error")
-    _plot_tracking(axs[1, 1], h, "7d  hybrid error e [rad]", what="error")
-    _plot_mse_samples(axs[2, 0], s, "7e  pure SMC: MSE samples")
-    _plot_mse_samples(axs[2, 1], h, "7f  hybrid: MSE samples")
-    fig.suptitle(f"Fig. 7 equivalents, reading '{reading}'", fontsize=11)
+    kw = {"limit_m": limit_m}
+    _plot_tracking(axs[0, 0], s, "7a  pure SMC with noise (seed 0)", **kw)
+    _plot_tracking(axs[0, 1], h, "7b  hybrid with noise (seed 0)", **kw)
+    _plot_tracking(axs[1, 0], s, "7c  pure SMC: tracking error", what="error", **kw)
+    _plot_tracking(axs[1, 1], h, "7d  hybrid: tracking error", what="error", **kw)
+    _plot_mse_samples(axs[2, 0], s, "7e  pure SMC: MSE per second")
+    _plot_mse_samples(axs[2, 1], h, "7f  hybrid: MSE per second")
+    fig.suptitle(f"Fig. 7 equivalents, reading “{reading}”")
     fig.tight_layout()
     return fig
 
 
-def figure_tip(batches: dict, reading: str):
-    fig, axs = plt.subplots(1, 2, figsize=(10, 3.8))
-    _plot_tracking(axs[0], batches.get((reading, "hybrid", "sine", False)),
-                   "hybrid, sine: tip deflection w(L, t) [m]", what="tip")
-    _plot_tracking(axs[1], batches.get((reading, "hybrid", "square", False)),
-                   "hybrid, square: tip deflection w(L, t) [m]", what="tip")
-    fig.suptitle(f"Tip deflection (not shown in the paper), reading '{reading}'", fontsize=11)
+@legible
+def figure_tip(batches: dict, reading: str, limit_m: float | None = None):
+    fig, axs = plt.subplots(1, 2, figsize=(FIGURE_WIDTH_IN, 4.0))
+    for ax, ref in zip(axs, ("sine", "square"), strict=True):
+        _plot_tracking(ax, batches.get((reading, "hybrid", ref, False)), f"hybrid, {ref}", what="tip",
+                       limit_m=limit_m)
+    fig.suptitle(f"Tip deflection (not shown in the paper), reading “{reading}”")
     fig.tight_layout()
     return fig
 
@@ -776,7 +989,8 @@ def run(ctx: StageContext) -> dict:
             if not isinstance(c, str)}
     ests = {"paper": intuitive_estimator(study.fuzzy),
             "corrected": optimal_estimator(study.fuzzy, study.disturbance, "minimax").estimator}
-    cctx = {"batches": batches, "stab": stab, "study": study, "estimators": ests}
+    cctx = {"batches": batches, "stab": stab, "study": study, "estimators": ests, "ctrls": ctrls,
+            "models": models}
     out = {
         "tables/tracking.csv": tracking_table(batches),
         "tables/claims.csv": claims_table(cctx),
@@ -784,8 +998,10 @@ def run(ctx: StageContext) -> dict:
         "tables/readings.csv": readings_table(study),
         "tables/hinf_design.csv": hinf_table(ctrls, study),
     }
+    out["tables/deflection.csv"] = deflection_table(batches, plant)
     for reading in READINGS:
-        out[f"figures/fig6_{reading}.png"] = figure6(batches, reading)
-        out[f"figures/fig7_{reading}.png"] = figure7(batches, reading)
-        out[f"figures/tip_{reading}.png"] = figure_tip(batches, reading)
+        lim = SMALL_DEFLECTION_FRACTION * plant[reading].L
+        out[f"figures/fig6_{reading}.png"] = figure6(batches, reading, lim)
+        out[f"figures/fig7_{reading}.png"] = figure7(batches, reading, lim)
+        out[f"figures/tip_{reading}.png"] = figure_tip(batches, reading, lim)
     return out
