@@ -42,8 +42,10 @@ $(VENV_OK): $(LOCK) pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	@echo "installing dependencies from $(LOCK) into $(VENV) (about a minute)..."
 	@$(PIP) install -q --require-hashes -r $(LOCK)
+	@echo "installing the project itself (editable)..."
 	@$(PIP) install -q --no-deps --no-build-isolation -e .
 	@touch $@
+	@echo "$(VENV) is ready"
 
 # pip-compile (pip-tools) in a venv of its own, so that the project's venv
 # holds exactly the lock. It reads pip's configured indexes, so the hashes are
@@ -65,9 +67,14 @@ $(CONFIG):
 # Pipeline stages: each target is the stage's stamp; the stage itself skips
 # its work when the hash of what it reads is unchanged (verify/pipeline.py).
 # $(1) = stage, $(2) = upstream stages.
+# Under `make -j2` two stages run at once; `report` runs make with
+# --output-sync=line, so each recipe line's output appears whole when that line
+# ends: the first line announces the stage at once, the stage's own messages
+# follow as one block when it finishes (never interleaved with the other stage).
 define stage_rule
 $(STAMPS)/$(1).json: $(VENV_OK) $(CONFIG) $(SRC) $(foreach u,$(2),$(STAMPS)/$(u).json)
-	$(PY) -m verify run $(1) --config $(CONFIG) --out $(REPORTS) $(if $(SCHEDULER),--scheduler $(SCHEDULER))
+	@echo "[$(1)] started"
+	@$(PY) -m verify run $(1) --config $(CONFIG) --out $(REPORTS) $(if $(SCHEDULER),--scheduler $(SCHEDULER))
 endef
 # STAGES-BEGIN (kept equal to verify.pipeline.STAGES by a test)
 $(eval $(call stage_rule,model,))
@@ -88,7 +95,8 @@ REPORT_TARGET := $(STAMPS)/report.json
 # stage then keeps BLAS to one thread so the two do not oversubscribe.
 report: $(VENV_OK)
 	@$(PY) -m verify.stampcheck $(REPORTS)
-	@$(MAKE) --no-print-directory -j2 $(REPORT_TARGET)
+	@$(MAKE) --no-print-directory -j2 --output-sync=line $(REPORT_TARGET)
+	@echo "report: $(abspath $(REPORTS))/report.html (open in a browser) and $(abspath $(REPORTS))/README.md"
 
 montecarlo: $(VENV_OK)
 	@$(PY) -m verify.stampcheck $(REPORTS)
