@@ -115,6 +115,10 @@ HEADERS = {
     "limit_rigid_rad": "limit, rigid [rad]", "limit_flexible_rad": "limit, flexible [rad]",
     "ours_hybrid_rad": "optimised hybrid [rad]", "ours_smc_rad": "optimised sliding mode [rad]",
     "ratio_hybrid": "hybrid / limit", "ratio_smc": "sliding mode / limit",
+    "limit_budget_rad": "limit, torque budget [rad]", "ratio_hybrid_budget": "hybrid / budget limit",
+    "ratio_smc_budget": "sliding mode / budget limit", "clean_hybrid_rad": "hybrid, no noise [rad]",
+    "noise_part_hybrid_rad": "hybrid, noise part [rad]", "clean_smc_rad": "sliding mode, no noise [rad]",
+    "noise_part_smc_rad": "sliding mode, noise part [rad]",
     # Monte Carlo
     "p_diverged": "P̂(divergence)", "ci95_low": "95 % CI low", "ci95_high": "95 % CI high",
     "upper95_one_sided": "one-sided 95 % bound", "median_t_diverged_s": "median t of divergence [s]",
@@ -507,7 +511,7 @@ def _verdict_and_findings(doc: Document, ctx: StageContext, table: _Tables) -> N
         "re-check)"
         + (". Not holding: " + "; ".join(f"`{r.kind}` ({_reason(r.certificate)})"
                                           for r in fails.itertuples()) if len(fails) else "")
-        + f" ({_link('certificates')}).")
+        + f"; see {_link('certificates')}.")
     ss = _sampled_sentence(ctx, rec_r, rec_k)
     if ss:
         items.append(ss)
@@ -1026,10 +1030,18 @@ def _limit_section(doc: Document, ctx: StageContext, table: _Tables) -> None:
     finite = th[th.ratio_hybrid.notna()]
     if len(finite):
         w = finite.loc[finite.limit_flexible_rad.idxmax()]
-        doc.p(f"At α = {_n(w.alpha)}, where the limit is largest ({_n(w.limit_flexible_rad, 3)} rad), the optimised "
-              f"hybrid is {_n(w.ratio_hybrid, 3)} times the limit (target 1.5: "
-              f"{'met' if w.ratio_hybrid <= 1.5 else 'not met'}); the paper's 0.02 ± 0.01 rad is "
-              f"{'below' if w.limit_flexible_rad > 0.02 else 'above'} the limit there.")
+        text = (f"At α = {_n(w.alpha)}, where the limit is largest ({_n(w.limit_flexible_rad, 3)} rad), the "
+                f"optimised hybrid is {_n(w.ratio_hybrid, 3)} times the limit (target 1.5: "
+                f"{'met' if w.ratio_hybrid <= 1.5 else 'not met'}); the paper's 0.02 ± 0.01 rad is "
+                f"{'below' if w.limit_flexible_rad > 0.02 else 'above'} the limit there.")
+        if "limit_budget_rad" in w and pd.notna(w.limit_budget_rad):
+            text += (f" With the designs' own torque budget the limit is {_n(w.limit_budget_rad, 3)} rad, and the "
+                     f"hybrid {_n(w.ratio_hybrid_budget, 3)} times it.")
+        if "clean_hybrid_rad" in w and pd.notna(w.clean_hybrid_rad):
+            text += (f" Without noise the hybrid's rms error there is already {_n(w.clean_hybrid_rad, 3)} rad (the "
+                     "estimator's residual of d, which the limit, knowing α, cancels); the noise adds "
+                     f"{_n(w.noise_part_hybrid_rad, 3)} rad in quadrature.")
+        doc.p(text)
     _figs(doc, ctx, "limit", {"limit": "The limit against α and our optimised designs (simulated)."})
 
 
