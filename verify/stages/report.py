@@ -434,11 +434,15 @@ def _verdict_and_findings(doc: Document, ctx: StageContext, table: _Tables) -> N
             nd = int(g.n_diverged.sum())
             sine = g[(g.reference == "sine") & (g.noise == "theta") & (g.n_diverged == 0)]
             runs = int(g.n_runs.sum())
-            noise_part = (", under the paper's noise "
-                          + (f"diverges in {nd} of {runs} runs" if nd else "never diverges on the α sweep")
+            noise_part = ("; under the paper's noise it "
+                          + (f"diverges in {nd} of {runs} runs of the α sweep" if nd
+                             else f"never diverges in {runs} runs of the α sweep")
                           + (f" and tracks the sine to a mean |e| of {_n(sine.mean_abs_error.min(), 3)}–"
-                             f"{_n(sine.mean_abs_error.max(), 3)} rad (the paper claims 0.02 rad)"
-                             if len(sine) else ""))
+                             f"{_n(sine.mean_abs_error.max(), 3)} rad where it does not (the paper claims 0.02 rad)"
+                             if len(sine) and nd else
+                             f" and tracks the sine to a mean |e| of {_n(sine.mean_abs_error.min(), 3)}–"
+                             f"{_n(sine.mean_abs_error.max(), 3)} rad (the paper claims 0.02 rad)" if len(sine)
+                             else ""))
     zeta = _n(s.plant.zeta)
     damping = (f"every certificate for the real arm rests on an assumed structural damping ζ = {zeta}"
                if s.plant.zeta > 0 else "with no structural damping (ζ = 0) nothing can be certified for the "
