@@ -16,6 +16,8 @@ from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 __all__ = [
     "ConfigError",
     "PlantParams",
@@ -275,10 +277,69 @@ class DisturbanceParams:
         """Return ``alpha`` if it lies in ``[alpha_min, alpha_max]``, else raise."""
         return check_range(name, alpha, self.alpha_min, self.alpha_max, unit="s/rad")
 
+    # The disturbance and its linearisation are written here once; the plant, the simulator,
+    # the fuzzy design, the tuning model, the stages and the benchmarks all call these. ``xp``
+    # is the array namespace of ``exp`` (numpy by default; ``casadi`` for symbolic inputs):
+    # the same formula for both, not a second copy.
+    def torque(self, theta_dot: Any, alpha: Any, xp: Any = None) -> Any:
+        """d(theta_dot; alpha) = a + b exp(-alpha theta_dot) + c theta_dot [N m] (eq. 4, 28).
+
+        Parameters
+        ----------
+        theta_dot : float or array_like
+            Hub rate [rad/s].
+        alpha : float or array_like
+            Uncertainty parameter [s/rad]; broadcast against ``theta_dot``.
+        xp : module, optional
+            Namespace providing ``exp`` (default numpy; e.g. ``casadi``).
+
+        Examples
+        --------
+        >>> d = DisturbanceParams()
+        >>> float(d.torque(0.0, 0.5))  # a + b at rest, whatever alpha
+        0.4
+        >>> round(float(d.torque(1.0, 0.0)), 12)  # a + b + c
+        0.42
+        """
+        return self.held_forcing(0.0, theta_dot, alpha, xp) + self.c * theta_dot
+
+    def held_forcing(self, tau: Any, theta_dot: Any, alpha: Any, xp: Any = None) -> Any:
+        """``(tau + a) + b exp(-alpha theta_dot)`` [N m]: ``tau + d - c theta_dot``.
+
+        The torque along the input column that remains once the alpha-free linear
+        part ``c theta_dot`` of d is put into the state matrix (what the simulator's
+        exponential integrator and the benchmarks' candidates integrate as forcing).
+        With ``tau = 0`` it is ``d - c theta_dot`` (then ``tau + a`` is ``a`` exactly).
+        """
+        exp = (xp or np).exp
+        return (tau + self.a) + self.b * exp(-alpha * theta_dot)
+
+    def slope(self, alpha: Any) -> Any:
+        """dd/dtheta_dot at theta_dot = 0: ``c - b alpha`` [N m s/rad] (eq. 18).
+
+        Positive means the linearised disturbance feeds energy in (anti-damping).
+
+        Examples
+        --------
+        >>> DisturbanceParams().slope(-1.0)  # the most anti-damping end: b + c
+        0.22
+        """
+        return self.c - self.b * alpha
+
+    def slope_affine(self) -> tuple[float, float]:
+        """``(s0, s1)`` with ``slope(alpha) = s0 + alpha s1`` exactly: ``(c, -b)``."""
+        return self.c, -self.b
+
+    @property
+    def offset(self) -> float:
+        """d at theta_dot = 0, ``a + b`` [N m] (the constant of eq. 18; not an input)."""
+        return self.a + self.b
+
     @property
     def alpha_antidamped(self) -> float:
         """alpha below which the linearised theta_dot coefficient c - b alpha is > 0."""
         return self.c / self.b if self.b > 0 else math.inf
+
 
 
 @dataclass(frozen=True)

@@ -345,9 +345,8 @@ class FlexibleLink:
         return C
 
     def disturbance_torque(self, theta_dot: np.ndarray, alpha: np.ndarray) -> np.ndarray:
-        """d(theta_dot; alpha) = a + b exp(-alpha theta_dot) + c theta_dot [N m] (eq. 4)."""
-        p = self.disturbance
-        return p.a + p.b * np.exp(-alpha * theta_dot) + p.c * theta_dot
+        """d(theta_dot; alpha) [N m] (eq. 4): :meth:`DisturbanceParams.torque`."""
+        return self.disturbance.torque(theta_dot, alpha)
 
     def rhs(self, x: np.ndarray, tau: np.ndarray, alpha: np.ndarray) -> np.ndarray:
         """Nonlinear right-hand side, batched over leading axes.
@@ -365,11 +364,9 @@ class FlexibleLink:
         return x @ self.F.T + np.asarray(u)[..., None] * self.G
 
     def damping_coefficient(self, alpha: float) -> float:
-        """theta_dot coefficient of the linearised disturbance, c - b alpha [N m s/rad].
-
-        Positive means the disturbance feeds energy in (anti-damping).
-        """
-        return self.disturbance.c - self.disturbance.b * alpha
+        """theta_dot coefficient of the linearised disturbance, c - b alpha [N m s/rad]
+        (:meth:`DisturbanceParams.slope`). Positive means the disturbance feeds energy in."""
+        return self.disturbance.slope(alpha)
 
     def A(self, alpha: float) -> np.ndarray:
         """Linearised state matrix at theta_dot = 0 (eq. 18): F + G (c - b alpha) e_td^T."""
@@ -381,13 +378,13 @@ class FlexibleLink:
         """``(A0, A1)`` with ``A(alpha) = A0 + alpha A1`` exactly."""
         A0 = self.A(0.0)
         A1 = np.zeros_like(A0)
-        A1[:, self.theta_dot_index] = -self.disturbance.b * self.G
+        A1[:, self.theta_dot_index] = self.disturbance.slope_affine()[1] * self.G
         return A0, A1
 
     @property
     def offset_torque(self) -> float:
         """Constant part of the linearised disturbance, a + b [N m] (eq. 18)."""
-        return self.disturbance.a + self.disturbance.b
+        return self.disturbance.offset
 
     def linearise(self, alpha: float, *, disturbance_input: bool = False) -> control.StateSpace:
         """Linearisation about theta_dot = 0 (eq. 18) as a ``control.StateSpace``.
@@ -507,7 +504,7 @@ def rigid_tf(plant: PlantParams, disturbance: DisturbanceParams, alpha: float) -
     J = I_h + rho L^3/3 + m L^2:  theta/tau = 1 / (J s^2 + (b alpha - c) s).
     """
     J = plant.J_rigid
-    return control.tf([1.0], [J, disturbance.b * alpha - disturbance.c, 0.0])
+    return control.tf([1.0], [J, -disturbance.slope(alpha), 0.0])
 
 
 def paper_eq30_tf(alpha: float, disturbance: DisturbanceParams | None = None) -> control.TransferFunction:
@@ -517,4 +514,4 @@ def paper_eq30_tf(alpha: float, disturbance: DisturbanceParams | None = None) ->
     0.02 = c, i.e. ``s / (s^2 + b alpha - c)``.
     """
     d = disturbance or DisturbanceParams()
-    return control.tf([1.0, 0.0], [1.0, 0.0, d.b * alpha - d.c])
+    return control.tf([1.0, 0.0], [1.0, 0.0, -d.slope(alpha)])
