@@ -63,7 +63,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from design.expint import Etdrk4, Etdrk4Stack
-from design.params import MAX_STEPS, SimulationParams
+from design.params import MAX_STEPS, DisturbanceParams, SimulationParams
 from design.plant import FlexibleLink
 from design.sensor import band_limited_white_noise, derivative_filter_coefficients, noise_index
 
@@ -78,6 +78,7 @@ __all__ = [
     "simulate_blocks",
     "simulate_plants",
     "closed_loop_integrator",
+    "check_policy_timing",
 ]
 
 #: Names accepted by :func:`reference`.
@@ -260,6 +261,46 @@ class SimResult:
 
 
 # --------------------------------------------------------------------------- validation
+def check_policy_timing(policy: Policy, sim: SimulationParams) -> None:
+    """Refuse a policy built for another sample period or derivative filter than ``sim``'s.
+
+    The sample period and the filter constant tau_f have one owner, the simulation section:
+    a policy that was built from one (such as :class:`design.controllers.Controller`, which
+    discretises its states with the period and is linearised with tau_f) declares them as
+    ``sample_period`` [s] and ``derivative_tau`` [s], and the simulator and the sampled-data
+    map (:func:`verify.sampled.sampled_closed_loop`) check them here. A policy without these
+    attributes is taken as built for ``sim``.
+
+    Raises
+    ------
+    ValueError
+        If a declared value differs from ``sim``'s (relative 1e-12); the message names both.
+
+    Examples
+    --------
+    >>> from types import SimpleNamespace
+    >>> sim = SimulationParams()  # 1 kHz, tau_f = 0.01 s
+    >>> check_policy_timing(SimpleNamespace(sample_period=1e-3, derivative_tau=0.01), sim)
+    >>> check_policy_timing(SimpleNamespace(sample_period=1e-2), sim)
+    Traceback (most recent call last):
+    ...
+    ValueError: the policy was built for a sample period of 0.01 s, but simulation.sample_rate_hz = 1000 Hz gives 0.001 s: build it from the same simulation section
+    """
+    h = 1.0 / float(sim.sample_rate_hz)
+    for name, want, what in (("sample_period", h, f"simulation.sample_rate_hz = {sim.sample_rate_hz:g} "
+                                                   f"Hz gives {h:g} s"),
+                             ("derivative_tau", float(sim.derivative_tau),
+                              f"simulation.derivative_tau = {sim.derivative_tau:g} s")):
+        got = getattr(policy, name, None)
+        if got is None:
+            continue
+        got = float(got)
+        if not math.isclose(got, want, rel_tol=1e-12, abs_tol=1e-300):
+            label = "a sample period" if name == "sample_period" else "a derivative filter tau_f"
+            raise ValueError(f"the policy was built for {label} of {got:g} s, but {what}: build it "
+                             "from the same simulation section")
+
+
 def _alphas(alphas: ArrayLike, model: FlexibleLink) -> np.ndarray:
     try:
         a = np.asarray(alphas, dtype=float)
@@ -330,7 +371,8 @@ def closed_loop_integrator(model: FlexibleLink, h: float, C: np.ndarray | None =
         :meth:`Etdrk4.linear`).
     """
     F, G, tdi = model.F, model.G, model.theta_dot_index
-    L = F + model.disturbance.c * np.outer(G, np.eye(model.n_states)[tdi])
+    c = model.disturbance.slope_affine()[0]  # the alpha-free part of the slope c - b alpha
+    L = F + c * np.outer(G, np.eye(model.n_states)[tdi])
     return Etdrk4.build(L, G, tdi, h, C=C)
 
 
@@ -625,6 +667,7 @@ class _Stacked:
         for p in policies:
             if not callable(p) or not hasattr(p, "initial_state"):
                 raise TypeError("policy must be callable and have initial_state(nb) and n_states")
+        self.policies = tuple(policies)
         # (policy, columns, its state count, its expected tau and state shapes, a stateless z)
         self.parts = [(p, sl, int(p.n_states), (sl.stop - sl.start,),
                        (sl.stop - sl.start, int(p.n_states)), np.zeros((sl.stop - sl.start, 0)))
@@ -681,6 +724,291 @@ def _block(res: SimResult, sl: slice, theta_noise: bool) -> SimResult:
     )
 
 
+# --------------------------------------------------------------------------- the loop's parts
+def _check_run(model: FlexibleLink | _PlantStack, policy: Policy, alphas: ArrayLike,
+               sim: SimulationParams, x0: ArrayLike | None, record_every: int
+               ) -> tuple[np.ndarray, int, int, np.ndarray]:
+    """Validated (alphas, n_steps, record_every, initial state (n, nb)) of a run."""
+    if not isinstance(model, (FlexibleLink, _PlantStack)):
+        raise TypeError(f"model must be a FlexibleLink, got {type(model).__name__}")
+    if not isinstance(sim, SimulationParams):
+        raise TypeError(f"sim must be a SimulationParams, got {type(sim).__name__}")
+    if not callable(policy) or not hasattr(policy, "initial_state"):
+        raise TypeError("policy must be callable and have initial_state(nb) and n_states")
+    for p in policy.policies if isinstance(policy, _Stacked) else (policy,):
+        check_policy_timing(p, sim)
+    a_run = _alphas(alphas, model)
+    n_steps = _n_steps(sim)
+    if isinstance(record_every, bool) or not isinstance(record_every, (int, np.integer)) \
+            or record_every < 1:
+        raise ValueError(f"record_every must be an integer >= 1, got {record_every!r}")
+    X = _x0(x0, a_run.size, model.n_states)
+    if np.any(np.abs(X[0]) > sim.theta_max) or np.any(np.abs(X[model.theta_dot_index]) > sim.theta_dot_max):
+        raise ValueError("x0 must lie inside the divergence bounds |theta| <= simulation.theta_max"
+                         " and |theta_dot| <= simulation.theta_dot_max")
+    return a_run, n_steps, int(record_every), X
+
+
+def _noise_table(sim: SimulationParams, noise: bool, seeds: ArrayLike | None, nb: int,
+                 n_steps: int, blocks: list[slice] | None
+                 ) -> tuple[np.ndarray | None, np.ndarray | None, np.ndarray | None]:
+    """(angle noise, torque noise, sample -> noise row index): the band-limited white noise of
+    ``sim`` (:func:`design.sensor.band_limited_white_noise`), one column per run, or Nones."""
+    h = 1.0 / float(sim.sample_rate_hz)
+    if not noise:
+        if seeds is not None:
+            _seeds(seeds, nb, sim)  # validated all the same
+        return None, None, None
+    if sim.noise_sample_time < h * (1.0 - 1e-9):
+        raise ValueError(f"simulation.noise_sample_time ({sim.noise_sample_time!r} s) must "
+                         f"not be shorter than the sample period ({h!r} s)")
+    jidx = noise_index(n_steps, float(sim.sample_rate_hz), sim.noise_sample_time)
+    if blocks is not None and seeds is None:
+        seed_list = [q for sl in blocks for q in _seeds(None, sl.stop - sl.start, sim)]
+    else:
+        seed_list = _seeds(seeds, nb, sim)
+    vals = band_limited_white_noise(seed_list, int(jidx[-1]) + 1, sim.noise_power, sim.noise_sample_time)
+    return (vals, None, jidx) if sim.noise_on == "theta" else (None, vals, jidx)
+
+
+class _Sensor:
+    """What the policy is given at sample k.
+
+    ``theta_m = theta + n_k`` (angle noise, else theta itself); ``theta_dot_m`` the discrete
+    filtered derivative ``y_k = a_f y_k-1 + b_f (theta_m,k - theta_m,k-1)``
+    (:func:`design.sensor.derivative_filter_coefficients`), started at the true rate, or the
+    true rate when ``tau_f = 0``. Both are read-only arrays, new every sample.
+    """
+
+    def __init__(self, sim: SimulationParams, X0: np.ndarray, tdi: int,
+                 noise_theta: np.ndarray | None, jidx: np.ndarray | None) -> None:
+        h = 1.0 / float(sim.sample_rate_hz)
+        self.tau_f = float(sim.derivative_tau)
+        self.fa, self.fb = (np.array(c) for c in (derivative_filter_coefficients(h, self.tau_f)
+                                                  if self.tau_f > 0 else (0.0, 0.0)))
+        self.tdi, self.noise = tdi, noise_theta
+        self.jl = jidx.tolist() if noise_theta is not None else None
+        self.y_f = X0[tdi].copy()
+        self.prev: np.ndarray | None = None
+
+    def __call__(self, k: int, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        thm = X[0] + self.noise[self.jl[k]] if self.noise is not None else X[0].copy()
+        if self.tau_f > 0.0:
+            if k:
+                d = thm - self.prev
+                d *= self.fb
+                y_f = self.y_f * self.fa
+                y_f += d  # a_f y_f + b_f (thm - thm_prev)
+                self.y_f = y_f
+            tdm = self.y_f
+        else:
+            tdm = X[self.tdi].copy()
+        self.prev = thm
+        thm.setflags(write=False)
+        tdm.setflags(write=False)
+        return thm, tdm
+
+
+def _held_forcing(dist: DisturbanceParams, alphas: np.ndarray
+                  ) -> tuple[Callable[[np.ndarray, np.ndarray], None], Callable[[np.ndarray], None]]:
+    """``(forcing, hold)``: the integrator's forcing along G and the zero-order hold of tau.
+
+    ``forcing(theta_dot, out)`` writes :meth:`~design.params.DisturbanceParams.held_forcing`,
+    ``(tau + a) + b exp(-alpha theta_dot)``, into ``out`` in place, for the torque last given
+    to ``hold(tau)`` (``c theta_dot`` is in the integrator's linear part,
+    :func:`closed_loop_integrator`). The operations and their order are the definition's, so
+    the values are too (tests/unit/test_simulate.py compares the two on random inputs).
+    """
+    neg_alpha = -alphas
+    # scalars of the loop as 0-d float64 arrays: the same arithmetic as with Python floats,
+    # ~0.15 us less per ufunc call (measured, numpy 2.4)
+    a_d, b_d = np.array(float(dist.a)), np.array(float(dist.b))
+    tpa = np.zeros(alphas.size)  # tau_k + a, updated every sample
+    multiply, exp, add = np.multiply, np.exp, np.add
+
+    def hold(tau: np.ndarray) -> None:
+        add(tau, a_d, out=tpa)
+
+    if b_d != 0.0:
+        def forcing(y: np.ndarray, out: np.ndarray) -> None:
+            multiply(y, neg_alpha, out)  # positional out: a little cheaper than out=
+            exp(out, out)
+            multiply(out, b_d, out)
+            add(out, tpa, out)
+    else:
+        def forcing(y: np.ndarray, out: np.ndarray) -> None:
+            out[...] = tpa
+    return forcing, hold
+
+
+class _Step:
+    """One sample of the plant with the torque held: ``n_sub`` ETDRK4 steps, then ``Y = P x``.
+
+    ``Y`` holds every linear product of a step: the integrator's rows, then the output rows
+    (theta, theta_dot, tip) and the divergence check rows of :func:`_output_rows`. The state
+    alternates between two buffers (three with sub-steps), so the previous state survives
+    until the next check.
+    """
+
+    def __init__(self, model: FlexibleLink | _PlantStack, sim: SimulationParams, nb: int,
+                 forcing: Callable[[np.ndarray, np.ndarray], None]) -> None:
+        h = 1.0 / float(sim.sample_rate_hz)
+        n_steps = _n_steps(sim)
+        # SimulationParams refuses such a config already; this keeps a hand-built one from a
+        # loop of ~h / max_step_s sub-steps per sample that would never end
+        n_sub_f = max(1.0, h / sim.max_step_s)
+        if n_steps * n_sub_f > MAX_STEPS:
+            raise ValueError(f"simulation.max_step_s = {sim.max_step_s!r} s needs {n_sub_f:.3g} sub-steps "
+                             f"per sample, {n_steps * n_sub_f:.3g} in all; allowed at most {MAX_STEPS:.0e}")
+        self.n_sub = max(1, math.ceil(h / sim.max_step_s - 1e-9))
+        integ = _integrator(model, h / self.n_sub, sim)
+        self.linear = _linear_into(integ)
+        self.advance = integ.stepper(nb, forcing)
+        n = model.n_states
+        self.Y = np.empty((integ.n_rows, nb))
+        self.outputs = self.Y[n + 1:n + 4]  # theta, theta_dot, tip
+        self.checks = self.Y[n + 4:n + 7]  # divergence check rows: |row x| <= 1 when healthy
+        self.spare = np.empty((n, nb))
+        self.sub = np.empty((n, nb)) if self.n_sub > 1 else None
+
+    def __call__(self, X: np.ndarray) -> np.ndarray:
+        """x_k+1 from x_k (whose ``Y`` is current), and its ``Y``; ``X``'s buffer is the next spare.
+
+        Run with over/invalid ignored: a diverging run may overflow here; it is caught by the
+        check on ``Y`` before anything sees it.
+        """
+        advance, linear, Y = self.advance, self.linear, self.Y
+        X_next = advance(X, Y, self.spare)
+        if self.sub is not None:
+            X_sub = self.sub
+            for _ in range(self.n_sub - 1):
+                linear(X_next, Y)
+                X_next, X_sub = advance(X_next, Y, X_sub), X_next
+            self.sub = X_sub
+        linear(X_next, Y)
+        self.spare = X
+        return X_next
+
+
+class _Divergence:
+    """The divergence check and the parking of diverged runs (module docstring).
+
+    A run fails at sample k when a check row of ``Y`` exceeds 1 in magnitude (or is not
+    finite), or when the policy's torque for it is not finite. It is then parked: zero state,
+    zero torque from then on; ``k_div`` is the sample, ``x_final`` the last state that passed.
+    """
+
+    def __init__(self, checks: np.ndarray, nb: int, n: int) -> None:
+        self.checks = checks
+        self.flat = checks.reshape(-1)  # a view (whole rows of a C-ordered array)
+        self.k_div = np.full(nb, -1, dtype=np.int64)
+        self.x_final = np.empty((nb, n))
+        self.active = np.ones(nb, dtype=bool)
+        self.parked = np.zeros(0, dtype=np.int64)
+
+    def sum_sq(self) -> float:
+        """Sum of squares of the check rows: <= 1 implies every |entry| <= 1 (in floating point
+        too: the terms are >= 0), so the exact check is needed only if not."""
+        return np.dot(self.flat, self.flat)
+
+    def _fail(self, bad: np.ndarray, k: int, X_ok: np.ndarray) -> None:
+        idx = np.nonzero(bad & self.active)[0]
+        self.k_div[idx] = k
+        self.x_final[idx] = X_ok[:, idx].T
+        self.active[idx] = False
+        self.parked = np.nonzero(~self.active)[0]
+
+    def _park(self, X: np.ndarray, Y: np.ndarray) -> None:
+        X[:, self.parked] = 0.0
+        Y[:, self.parked] = 0.0
+
+    def check_state(self, k: int, ss: float, X: np.ndarray, Y: np.ndarray, X_ok: np.ndarray) -> None:
+        """Park the runs that fail the state check at sample k (``ss`` from :meth:`sum_sq`)."""
+        if self.parked.size:
+            self._park(X, Y)
+        if not ss <= 1.0 and not np.abs(self.checks).max() <= 1.0:  # NaN-safe: False on NaN
+            ok = np.all(np.abs(self.checks) <= 1.0, axis=0)
+            self._fail(~ok, k, X_ok)
+            self._park(X, Y)
+
+    def check_torque(self, k: int, tau: np.ndarray, X: np.ndarray) -> np.ndarray:
+        """Zero torque for parked runs; a run whose torque is not finite fails at sample k."""
+        if self.parked.size:
+            tau = np.where(self.active, tau, 0.0)
+        if not math.isfinite(np.add.reduce(tau)):
+            bad = ~np.isfinite(tau)
+            self._fail(bad, k, X)
+            tau = np.where(bad, 0.0, tau)
+        return tau
+
+
+def _call_policy(policy: Policy, k: int, fs: float, thm: np.ndarray, tdm: np.ndarray,
+                 ref: RefSample, z: np.ndarray, z_shape: tuple[int, int]
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """``tau_k, z_k+1 = policy(t_k, theta_m, theta_dot_m, ref_k, z_k)``, shapes checked."""
+    tau, z = policy(k / fs, thm, tdm, ref, z)
+    tau = np.asarray(tau, dtype=float)
+    if tau.shape != z_shape[:1]:
+        raise ValueError(f"policy returned tau of shape {tau.shape} at t = {k / fs:g} s, "
+                         f"expected ({z_shape[0]},)")
+    if getattr(z, "shape", None) != z_shape:
+        raise ValueError(f"policy returned a state of shape {getattr(z, 'shape', type(z))} "
+                         f"at t = {k / fs:g} s, expected {z_shape}")
+    return tau, z
+
+
+class _Recorder:
+    """Every ``rec``-th sample into (nt, ..., nb) buffers (returned transposed), or to
+    ``on_record``; :meth:`result` assembles the :class:`SimResult`."""
+
+    def __init__(self, n_steps: int, rec: int, nb: int, on_record: Callable | None) -> None:
+        self.rec, self.on_record = rec, on_record
+        self.nt = n_steps // rec + 1 if on_record is None else 0
+        # np.full touches every page now: first-touch page faults inside the loop
+        # cost more than the integrator itself (measured ~14 us per array per step).
+        # theta_m and the noise are rebuilt after the loop from theta and the noise table.
+        self.R_out = np.full((self.nt, 3, nb), np.nan)  # theta, theta_dot, tip
+        self.R_m = np.full((self.nt, 2, nb), np.nan)  # theta_dot_m, tau
+
+    def __call__(self, k: int, outputs: np.ndarray, tdm: np.ndarray, tau: np.ndarray) -> None:
+        if self.on_record is None:
+            j = k // self.rec
+            self.R_out[j] = outputs
+            self.R_m[j, 0] = tdm
+            self.R_m[j, 1] = tau
+        else:
+            self.on_record(k, outputs, tdm, tau)
+
+    def result(self, div: _Divergence, X: np.ndarray, fs: float, n_steps: int, ref: RefSample,
+               alphas: np.ndarray, noise_theta: np.ndarray | None, noise_torque: np.ndarray | None,
+               jidx: np.ndarray | None) -> SimResult:
+        """The result; samples at and after a run's divergence NaN in every recorded array."""
+        rec, nt, R_out, R_m = self.rec, self.nt, self.R_out, self.R_m
+        nb = alphas.size
+        div.x_final[div.active] = X.T[div.active]
+        diverged = div.k_div >= 0
+        t_div = np.where(diverged, div.k_div / fs, np.nan)
+        theta = R_out[:, 0]
+        if (noise_theta is not None or noise_torque is not None) and nt:
+            R_noise = (noise_theta if noise_theta is not None else noise_torque)[jidx[::rec]]
+        else:
+            R_noise = np.zeros((nt, nb))
+        # the same float operation as in the sensor, so theta_m is bit-identical to what the policy
+        # saw; without angle noise theta_m is theta itself (one array, not a copy)
+        theta_m = theta + R_noise if noise_theta is not None else theta
+        for i in np.nonzero(diverged)[0]:
+            j0 = -(-int(div.k_div[i]) // rec)  # first record index with sample k >= k_div
+            for arr in (R_out[:, :, i], R_m[:, :, i], R_noise[:, i], theta_m[:, i]):
+                arr[j0:] = np.nan
+        t_grid = np.arange(n_steps + 1) / fs
+        return SimResult(
+            t=t_grid[::rec][:nt].copy(), theta=theta.T, theta_ref=np.asarray(ref.r)[::rec][:nt].copy(),
+            theta_m=theta_m.T, tau=R_m[:, 1].T, tip=R_out[:, 2].T, diverged=diverged,
+            t_diverged=t_div, x_final=div.x_final, theta_dot=R_out[:, 1].T, theta_dot_m=R_m[:, 0].T,
+            noise=R_noise.T, alpha=alphas.copy(),
+        )
+
+
 def _simulate(
     model: FlexibleLink,
     policy: Policy,
@@ -700,239 +1028,54 @@ def _simulate(
     each block's default seeds those of a separate call (``SeedSequence(seed).spawn(nb_i)``).
     With ``on_record``, the recorded samples go to it instead of the result (see
     :func:`simulate_plants`)."""
-    if not isinstance(model, (FlexibleLink, _PlantStack)):
-        raise TypeError(f"model must be a FlexibleLink, got {type(model).__name__}")
-    if not isinstance(sim, SimulationParams):
-        raise TypeError(f"sim must be a SimulationParams, got {type(sim).__name__}")
-    if not callable(policy) or not hasattr(policy, "initial_state"):
-        raise TypeError("policy must be callable and have initial_state(nb) and n_states")
-    a_run = _alphas(alphas, model)
-    nb = a_run.size
-    n, tdi = model.n_states, model.theta_dot_index
-    fs = float(sim.sample_rate_hz)
-    h = 1.0 / fs
-    n_steps = _n_steps(sim)
-    if isinstance(record_every, bool) or not isinstance(record_every, (int, np.integer)) \
-            or record_every < 1:
-        raise ValueError(f"record_every must be an integer >= 1, got {record_every!r}")
-    rec = int(record_every)
-    X = _x0(x0, nb, n)
-    if np.any(np.abs(X[0]) > sim.theta_max) or np.any(np.abs(X[tdi]) > sim.theta_dot_max):
-        raise ValueError("x0 must lie inside the divergence bounds |theta| <= simulation.theta_max"
-                         " and |theta_dot| <= simulation.theta_dot_max")
-    t_grid = np.arange(n_steps + 1) / fs
-    ref = _reference_samples(reference, n_steps, fs)[0]
-
-    # ---- sensor
-    noise_theta = noise_torque = None
-    if noise:
-        if sim.noise_sample_time < h * (1.0 - 1e-9):
-            raise ValueError(f"simulation.noise_sample_time ({sim.noise_sample_time!r} s) must "
-                             f"not be shorter than the sample period ({h!r} s)")
-        jidx = noise_index(n_steps, fs, sim.noise_sample_time)
-        if blocks is not None and seeds is None:
-            seed_list = [q for sl in blocks for q in _seeds(None, sl.stop - sl.start, sim)]
-        else:
-            seed_list = _seeds(seeds, nb, sim)
-        vals = band_limited_white_noise(seed_list, int(jidx[-1]) + 1,
-                                        sim.noise_power, sim.noise_sample_time)
-        if sim.noise_on == "theta":
-            noise_theta = vals
-        else:
-            noise_torque = vals
-    elif seeds is not None:
-        _seeds(seeds, nb, sim)
-    tau_f = float(sim.derivative_tau)
-    fa, fb = (np.array(c) for c in (derivative_filter_coefficients(h, tau_f) if tau_f > 0
-                                    else (0.0, 0.0)))
-
-    # ---- integrator and forcing
-    # SimulationParams refuses such a config already; this keeps a hand-built one from a
-    # loop of ~h / max_step_s sub-steps per sample that would never end
-    n_sub_f = max(1.0, h / sim.max_step_s)
-    if n_steps * n_sub_f > MAX_STEPS:
-        raise ValueError(f"simulation.max_step_s = {sim.max_step_s!r} s needs {n_sub_f:.3g} sub-steps per "
-                         f"sample, {n_steps * n_sub_f:.3g} in all; allowed at most {MAX_STEPS:.0e}")
-    n_sub = max(1, math.ceil(h / sim.max_step_s - 1e-9))
-    integ = _integrator(model, h / n_sub, sim)
-    linear = _linear_into(integ)
-    dist = model.disturbance
-    neg_alpha = -a_run
-    # scalars of the loop as 0-d float64 arrays: the same arithmetic as with Python floats,
-    # ~0.15 us less per ufunc call (measured, numpy 2.4)
-    a_d, b_d = np.array(float(dist.a)), np.array(float(dist.b))
-    tpa = np.zeros(nb)  # tau_k + a, updated every sample
-
-    multiply, exp, add = np.multiply, np.exp, np.add
-    if b_d != 0.0:
-        def forcing(y: np.ndarray, out: np.ndarray) -> None:
-            multiply(y, neg_alpha, out)  # positional out: a little cheaper than out=
-            exp(out, out)
-            multiply(out, b_d, out)
-            add(out, tpa, out)
-    else:
-        def forcing(y: np.ndarray, out: np.ndarray) -> None:
-            out[...] = tpa
-
-    advance = integ.stepper(nb, forcing)
-    # ---- policy
+    a_run, n_steps, rec, X = _check_run(model, policy, alphas, sim, x0, record_every)
+    nb, n, fs = a_run.size, model.n_states, float(sim.sample_rate_hz)
+    ref, refs = _reference_samples(reference, n_steps, fs)
+    noise_theta, noise_torque, jidx = _noise_table(sim, noise, seeds, nb, n_steps, blocks)
+    sensor = _Sensor(sim, X, model.theta_dot_index, noise_theta, jidx)
+    jl = jidx.tolist() if jidx is not None else None  # sample -> row of the noise table
+    forcing, hold = _held_forcing(model.disturbance, a_run)
+    step = _Step(model, sim, nb, forcing)
+    Y, outputs = step.Y, step.outputs
     z = policy.initial_state(nb)
     z_shape = (nb, int(policy.n_states))
     if getattr(z, "shape", None) != z_shape:
         raise ValueError(f"policy.initial_state({nb}) must have shape {z_shape}, "
                          f"got {getattr(z, 'shape', type(z))}")
-
-    # ---- records, (nt, ..., nb) buffers returned transposed
-    nt = n_steps // rec + 1 if on_record is None else 0
-    # np.full touches every page now: first-touch page faults inside the loop
-    # cost more than the integrator itself (measured ~14 us per array per step).
-    # theta_m and the noise are rebuilt after the loop from theta and the noise table.
-    R_out = np.full((nt, 3, nb), np.nan)  # theta, theta_dot, tip
-    R_m = np.full((nt, 2, nb), np.nan)  # theta_dot_m, tau
-    k_div = np.full(nb, -1, dtype=np.int64)
-    x_final = np.empty((nb, n))
-    active = np.ones(nb, dtype=bool)
-    parked = np.zeros(0, dtype=np.int64)
-
-    def fail(bad: np.ndarray, k: int, X_ok: np.ndarray) -> None:
-        nonlocal parked
-        idx = np.nonzero(bad & active)[0]
-        k_div[idx] = k
-        x_final[idx] = X_ok[:, idx].T
-        active[idx] = False
-        parked = np.nonzero(~active)[0]
-
+    record = _Recorder(n_steps, rec, nb, on_record)
+    div = _Divergence(step.checks, nb, n)
     bar = None
     if progress:
         from tqdm import tqdm
         bar = tqdm(total=n_steps, unit="step", desc=f"simulate nb={nb}")
 
-    # ---- the loop. Every buffer is allocated here: Y = P X (all linear work of a step and
-    # the output and check rows) is written in place, the plant state alternates between
-    # two buffers (three with sub-steps), so X_ok (the previous state) survives until the
-    # next check. Arrays handed to the policy (theta_m, theta_dot_m) are new every sample.
-    Y = np.empty((integ.n_rows, nb))
-    Y_out = Y[n + 1:n + 4]  # theta, theta_dot, tip
-    Y_chk = Y[n + 4:n + 7]  # divergence check rows: |row x| <= 1 when healthy
-    chk = Y_chk.reshape(-1)  # a view (whole rows of a C-ordered array)
-    X_next = np.empty((n, nb))
-    X_sub = np.empty((n, nb)) if n_sub > 1 else None
-    dot, errstate, add_reduce = np.dot, np.errstate, np.add.reduce
-    isfinite = math.isfinite
-    refs = _reference_samples(reference, n_steps, fs)[1]
-    jl = jidx.tolist() if (noise_theta is not None or noise_torque is not None) else None
-    nb_shape = (nb,)
-    thm_prev = None
+    errstate = np.errstate
     X_ok = X  # last state of each run that passed the check
-    y_f = X[tdi].copy()
     with errstate(over="ignore", invalid="ignore"):
-        linear(X, Y)
-        # sum of squares of the check rows: <= 1 implies every |entry| <= 1 (in floating
-        # point too: the terms are >= 0), so the exact check below is needed only if not
-        ss = dot(chk, chk)
+        step.linear(X, Y)
+        ss = div.sum_sq()
     for k in range(n_steps + 1):
-        if parked.size:
-            X[:, parked] = 0.0
-            Y[:, parked] = 0.0
-        if not ss <= 1.0 and not np.abs(Y_chk).max() <= 1.0:  # NaN-safe: False on NaN
-            ok = np.all(np.abs(Y_chk) <= 1.0, axis=0)
-            fail(~ok, k, X_ok)
-            X[:, parked] = 0.0
-            Y[:, parked] = 0.0
+        div.check_state(k, ss, X, Y, X_ok)
         X_ok = X
-        if noise_theta is not None:
-            thm = X[0] + noise_theta[jl[k]]
-        else:
-            thm = X[0].copy()
-        if tau_f > 0.0:
-            if k:
-                d = thm - thm_prev
-                d *= fb
-                y_f = y_f * fa
-                y_f += d  # fa y_f + fb (thm - thm_prev)
-            tdm = y_f
-        else:
-            tdm = X[tdi].copy()
-        thm_prev = thm
-        thm.setflags(write=False)
-        tdm.setflags(write=False)
-
-        tau, z = policy(k / fs, thm, tdm, refs[k], z)
-        tau = np.asarray(tau, dtype=float)
-        if tau.shape != nb_shape:
-            raise ValueError(f"policy returned tau of shape {tau.shape} at t = {k / fs:g} s, "
-                             f"expected ({nb},)")
-        if getattr(z, "shape", None) != z_shape:
-            raise ValueError(f"policy returned a state of shape {getattr(z, 'shape', type(z))} "
-                             f"at t = {k / fs:g} s, expected {z_shape}")
+        thm, tdm = sensor(k, X)
+        tau, z = _call_policy(policy, k, fs, thm, tdm, refs[k], z, z_shape)
         if noise_torque is not None:
-            tau = tau + noise_torque[jl[k]]
-        if parked.size:
-            tau = np.where(active, tau, 0.0)
-        if not isfinite(add_reduce(tau)):
-            bad = ~np.isfinite(tau)
-            fail(bad, k, X)
-            tau = np.where(bad, 0.0, tau)
-
+            tau = tau + noise_torque[jl[k]]  # torque noise, held like tau
+        tau = div.check_torque(k, tau, X)
         if k % rec == 0:
-            if on_record is None:
-                j = k // rec
-                R_out[j] = Y_out
-                R_m[j, 0] = tdm
-                R_m[j, 1] = tau
-            else:
-                on_record(k, Y_out, tdm, tau)
+            record(k, outputs, tdm, tau)
         if k == n_steps:
             break
-
-        np.add(tau, a_d, out=tpa)
-        # Only the integrator runs with over/invalid ignored: a diverging run may
-        # overflow here; it is caught by the check on Y before anything sees it.
+        hold(tau)
         with errstate(over="ignore", invalid="ignore"):
-            X_next = advance(X, Y, X_next)
-            if X_sub is not None:
-                for _ in range(n_sub - 1):
-                    linear(X_next, Y)
-                    X_next, X_sub = advance(X_next, Y, X_sub), X_next
-            linear(X_next, Y)
-            ss = dot(chk, chk)
-        X, X_next = X_next, X
+            X = step(X)
+            ss = div.sum_sq()
         if bar is not None and (k + 1) % 1000 == 0:
             bar.update(1000)
     if bar is not None:
         bar.update(n_steps - bar.n)
         bar.close()
-
-    x_final[active] = X.T[active]
-    diverged = k_div >= 0
-    t_div = np.where(diverged, k_div / fs, np.nan)
-    theta = R_out[:, 0]
-    if (noise_theta is not None or noise_torque is not None) and nt:
-        R_noise = (noise_theta if noise_theta is not None else noise_torque)[jidx[::rec]]
-    else:
-        R_noise = np.zeros((nt, nb))
-    # the same float operation as in the loop, so theta_m is bit-identical to what the policy saw;
-    # without angle noise theta_m is theta itself (one array, not a copy)
-    theta_m = theta + R_noise if noise_theta is not None else theta
-    for i in np.nonzero(diverged)[0]:
-        j0 = -(-int(k_div[i]) // rec)  # first record index with sample k >= k_div
-        for arr in (R_out[:, :, i], R_m[:, :, i], R_noise[:, i], theta_m[:, i]):
-            arr[j0:] = np.nan
-    res = SimResult(
-        t=t_grid[::rec][:nt].copy(),
-        theta=theta.T,
-        theta_ref=np.asarray(ref.r)[::rec][:nt].copy(),
-        theta_m=theta_m.T,
-        tau=R_m[:, 1].T,
-        tip=R_out[:, 2].T,
-        diverged=diverged,
-        t_diverged=t_div,
-        x_final=x_final,
-        theta_dot=R_out[:, 1].T,
-        theta_dot_m=R_m[:, 0].T,
-        noise=R_noise.T,
-        alpha=a_run.copy(),
-    )
+    res = record.result(div, X, fs, n_steps, ref, a_run, noise_theta, noise_torque, jidx)
     if blocks is None:
         return [res]
     return [_block(res, sl, noise_theta is not None) for sl in blocks]
