@@ -39,10 +39,9 @@ import control
 import numpy as np
 
 from design.fuzzy import (
+    FusedFuzzy,
     FuzzyEstimator,
     NeuroFuzzyWeights,
-    _log_memberships_rows,
-    _rows_constants,
     _scalar,
     intuitive_estimator,
     optimal_estimator,
@@ -221,83 +220,11 @@ def _split_overrides(reading: Reading, overrides: dict[str, Any]
     return ctrl, read
 
 
-@dataclass(frozen=True, eq=False)
-class FusedFuzzy:
-    """d_hat (eq. 11) and (k_s, k_i) (eq. 20-22) from one membership evaluation.
-
-    Valid when the estimator and the weighting use the same input sets (centres,
-    widths, universe), as in the paper (eq. 29, 31). The Gaussian memberships
-    mu_l(clip(theta_dot)) are evaluated once and one product with
-    ``[y, p_s, p_i, 1]`` gives the three centre averages (eq. 11, 22); eq. 21 is
-    then f = tanh(omega d_hat / 2), as in :class:`NeuroFuzzyWeights`. The
-    memberships are used unshifted (the centre average is invariant to a common
-    factor) only if :meth:`build` proves that the largest membership on the
-    universe never falls below 1e-200 (no 0/0); otherwise
-    :meth:`FuzzyEstimator.memberships` with its max-shift is used. A unit test
-    checks the result against the two separate calls. Hot path: no validation.
-    """
-
-    estimator: FuzzyEstimator
-    P: np.ndarray  # (n, 4): consequents of d_hat, omega_sf, omega_if, and ones
-    normalise: bool
-    shift_free: bool
-    _c: np.ndarray = field(repr=False)  # centres, (n, 1)
-    _nhp: np.ndarray = field(repr=False)  # -1/(2 sigma^2), (n, 1) or 0-d
-
-    @staticmethod
-    def build(est: FuzzyEstimator, wts: NeuroFuzzyWeights) -> FusedFuzzy | None:
-        """The fused evaluator, or None if the two systems' input sets differ."""
-        same = (est.centres.shape == wts.centres.shape and np.array_equal(est.centres, wts.centres)
-                and np.array_equal(est.sigmas, wts.sigmas) and est.x_min == wts.x_min
-                and est.x_max == wts.x_max)
-        if not same:
-            return None
-        P = np.column_stack([est.consequents, wts.omega_s, wts.omega_i, np.ones(est.n_rules)])
-        nhp = -0.5 / est.sigmas**2
-        # worst point of the universe for the largest membership: the ends and the
-        # midpoints of adjacent centres (max_l mu_l is piecewise unimodal between them)
-        c = np.sort(est.centres)
-        pts = np.concatenate([[est.x_min, est.x_max], 0.5 * (c[1:] + c[:-1])])
-        pts = np.clip(pts, est.x_min, est.x_max)
-        dense = np.linspace(est.x_min, est.x_max, 2001)
-        pts = np.concatenate([pts, dense])
-        log_max = np.max((pts[:, None] - est.centres) ** 2 * nhp, axis=1)
-        shift_free = bool(np.min(log_max) > math.log(1e-200))
-        return FusedFuzzy(est, P, wts.normalise, shift_free, *_rows_constants(est.centres, nhp))
-
-    def __call__(self, theta_dot: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(d_hat [N m], k_s, k_i) at theta_dot [rad/s] (1-D), each of theta_dot's shape."""
-        if self.shift_free:
-            # memberships rules-first, (n, nb); (z.T @ P) equals the (nb, n) @ P of the
-            # generic layout bit for bit (same BLAS product; measured), written as (4, nb) rows
-            lo, hi = self.estimator._bounds
-            u = np.maximum(theta_dot, lo)
-            np.minimum(u, hi, out=u)  # clip
-            z = _log_memberships_rows(u, self._c, self._nhp)
-            np.exp(z, z)
-            v = np.empty((4, z.shape[1]))
-            np.matmul(z.T, self.P, out=v.T)
-        else:
-            v = (self.estimator.memberships(theta_dot, normalised=True) @ self.P).T
-        v = np.divide(v[:3], v[3], v[:3])  # d_hat, omega_sf, omega_if
-        dh = v[0]
-        f = np.multiply(_HALF, v[1:])
-        np.multiply(f, dh, f)
-        np.tanh(f, f)  # eq. 21: tanh(omega d_hat / 2)
-        fs, fi = f[0], f[1]
-        if not self.normalise:
-            return dh, fs, fi
-        tot = fs + fi
-        ok = tot != 0
-        ks = np.where(ok, fs, v[1]) / np.where(ok, tot, v[1] + v[2])
-        return dh, ks, 1.0 - ks
-
-
 # --------------------------------------------------------------------------- branches
 # constants of the hot-path closures are read-only 0-d arrays (design.fuzzy._scalar): the
 # same arithmetic as Python floats, less overhead per ufunc call
 _const = _scalar
-_ONE, _MINUS_ONE, _HALF = _const(1.0), _const(-1.0), _const(0.5)
+_ONE, _MINUS_ONE = _const(1.0), _const(-1.0)
 
 
 def _sat(x: np.ndarray) -> np.ndarray:
@@ -319,6 +246,213 @@ def _surface(thm: np.ndarray, tdm: np.ndarray, ref: Any, lam: float
     S = lam * e
     S += ed
     return e, ed, S
+
+
+@dataclass(frozen=True, eq=False)
+class _Branch:
+    """One branch of the torque law: its hot-path function, linearisation and constants.
+
+    ``tau_s(thm, tdm, ref, dh) -> (tau_s, e, e_dot, S)`` for a sliding-mode branch,
+    ``tau_inf(thm, e, e_dot, S, ref, dh, z) -> (tau_inf, z_next)`` for an H-infinity branch.
+    """
+
+    torque: Callable
+    linear: LinearController
+    gains: dict[str, float]
+    n_states: int = 0
+    design: HinfDesign | None = None
+
+
+def _resolve(reading: str | Reading, overrides: dict[str, Any], study: Study
+             ) -> tuple[Reading, ControllerParams]:
+    """The reading with its overrides applied, and the controller section with its own."""
+    if isinstance(reading, Reading):
+        rd = reading
+    elif reading in READINGS:
+        rd = READINGS[reading]
+    else:
+        raise ValueError(f"unknown reading {reading!r}; known: {', '.join(map(repr, READINGS))}")
+    ctrl_over, read_over = _split_overrides(rd, overrides)
+    if read_over:
+        rd = replace(rd, **read_over)
+    used = controller_fields_used(rd)
+    unused = sorted(set(ctrl_over) - set(used))
+    if unused:
+        raise ValueError(f"override(s) {', '.join(map(repr, unused))} not used by reading "
+                         f"{rd.name!r} (it uses {', '.join(used)})")
+    return rd, (replace(study.controller, **ctrl_over) if ctrl_over else study.controller)
+
+
+def _estimator(study: Study, rd: Reading, kind: str) -> FuzzyEstimator | None:
+    """The fuzzy estimator of eq. 11 if the controller uses d_hat, else None."""
+    use_s, use_i = kind != "hinf", kind != "smc"
+    need = kind == "hybrid" or (use_s and rd.smc_law == "equivalent") or (
+        use_i and rd.hinf == "synthesised" and rd.hinf_feedforward)
+    if not need:
+        return None
+    if rd.estimator == "intuitive":
+        return intuitive_estimator(study.fuzzy)
+    res = optimal_estimator(study.fuzzy, study.disturbance, "minimax")
+    if not res.success:
+        raise RuntimeError(f"minimax estimator not found: {res.status}")
+    return res.estimator
+
+
+def _smc_printed(cp_: ControllerParams, lam: float) -> _Branch:
+    """Eq. 16 as printed: tau_s = S - k sat(S / phi)."""
+    k = float(cp_.k)
+    phi = float(cp_.boundary_layer)
+    c_lam, c_inv_phi, c_k = _const(lam), _const(1.0 / phi), _const(k)
+
+    def tau_s(thm, tdm, ref, dh):
+        e, ed, S = _surface(thm, tdm, ref, c_lam)
+        return np.subtract(S, _k_sat(S, c_inv_phi, c_k)), e, ed, S
+
+    g = 1.0 - k / phi  # linear zone |S| < phi
+    return _Branch(tau_s, _static(-g * lam, -g, 0.0), {"k": k, "phi": phi})
+
+
+def _smc_equivalent(study: Study, rd: Reading, cp_: ControllerParams, lam: float,
+                    est: FuzzyEstimator, d0: float, d1: float) -> _Branch:
+    """Equivalent control: tau_s = J_hat (theta_d_ddot + lam e_dot) - d_hat + k sat(S / phi)."""
+    J = float(study.plant.J_rigid)
+    gains: dict[str, float] = {}
+    if rd.switching_gain == "eq17":
+        dist = study.disturbance
+        bound = sup_abs_error(est, dist, dist.alpha_min, dist.alpha_max)
+        k = (1.0 + rd.switching_margin) * bound
+        gains["sup_estimation_error"] = bound
+    else:
+        k = float(cp_.k)
+    phi = k / (lam * J) if rd.boundary_layer == "balance" else float(cp_.boundary_layer)
+    if not phi > 0:
+        raise ValueError(f"boundary layer phi = {phi!r} rad/s must be > 0 (k = {k!r})")
+    inv_phi = 1.0 / phi
+    Jl = J * lam
+    c_lam, c_inv_phi, c_k, c_J, c_Jl = (_const(v) for v in (lam, inv_phi, k, J, Jl))
+
+    def tau_s(thm, tdm, ref, dh):
+        e, ed, S = _surface(thm, tdm, ref, c_lam)
+        out = c_Jl * ed
+        out += c_J * ref.r_ddot
+        out -= dh
+        out += _k_sat(S, c_inv_phi, c_k)  # J r_ddot + J lam e_dot - d_hat + k sat(S / phi)
+        return out, e, ed, S
+
+    gains.update(J_hat=J, k=k, phi=phi)
+    return _Branch(tau_s, _static(-(k / phi) * lam, -(Jl + d1 + k / phi), -d0), gains)
+
+
+def _hinf_static(cp_: ControllerParams, lam: float) -> _Branch:
+    """The paper's static gain K times e, -theta, S or e_dot (``controller.K_multiplies``)."""
+    K = float(cp_.K_hinf)
+    which = cp_.K_multiplies
+    c_K, c_mK = _const(K), _const(-K)
+
+    def tau_inf(thm, e, ed, S, ref, dh, z):
+        if which == "e":
+            return c_K * e, z
+        if which == "-theta":
+            return c_mK * thm, z
+        if which == "S":
+            return c_K * S, z
+        return c_K * ed, z
+
+    lin = _static(*{"e": (-K, 0.0), "-theta": (-K, 0.0), "S": (-K * lam, -K),
+                    "e_dot": (0.0, -K)}[which])
+    return _Branch(tau_inf, lin, {"K": K})
+
+
+def _hinf_synthesised(study: Study, rd: Reading, d0: float, d1: float, h: float) -> _Branch:
+    """The synthesised controller (:mod:`design.hinf`): v_dot = k_e e + k_ed e_dot + k_v v, held
+    over a sample (exact discretisation at period ``h``); tau_inf = [J_hat theta_d_ddot - d_hat]
+    + hinf_scale v."""
+    design = hinf_design(study, rd, d1)
+    if not design.certified:
+        raise RuntimeError(f"H-infinity synthesis not certified: status {design.status!r}, "
+                           f"max LMI eigenvalue {design.max_lmi_eig:.3g}")
+    J = float(study.plant.J_rigid)
+    ke, ked, kv = (float(v) for v in design.K)
+    ad = math.exp(kv * h)
+    bd = math.expm1(kv * h) / kv
+    scale = float(rd.hinf_scale)
+    ff = rd.hinf_feedforward
+    c_ke, c_ked, c_ad, c_bd, c_scale, c_J = (_const(v) for v in (ke, ked, ad, bd, scale, J))
+
+    def tau_inf(thm, e, ed, S, ref, dh, z):
+        v = z[:, 0]
+        u = c_ke * e
+        u += c_ked * ed
+        u *= c_bd
+        z_next = c_ad * v
+        z_next += u  # ad v + bd (k_e e + k_ed e_dot)
+        out = c_scale * v
+        if ff:
+            out += c_J * ref.r_ddot - dh
+        return out, z_next[:, None]
+
+    lin = LinearController(np.array([[kv]]), np.array([[-ke, -ked]]), np.array([[scale]]),
+                           np.array([[0.0, -d1 if ff else 0.0]]), -d0 if ff else 0.0)
+    gains = dict(k_e=ke, k_ed=ked, k_v=kv, hinf_scale=scale, gamma=design.gamma,
+                 gamma_vertex_lo=design.vertex_gamma[0], gamma_vertex_hi=design.vertex_gamma[1],
+                 hinf_kp=design.kp, hinf_kd=design.kd)
+    return _Branch(tau_inf, lin, gains, n_states=1, design=design)
+
+
+def _smc_step(s: _Branch, est: FuzzyEstimator | None) -> Callable:
+    """tau = tau_s."""
+    tau_s = s.torque
+
+    def step(thm, tdm, ref, z):
+        dh = est(tdm) if est is not None else None
+        return tau_s(thm, tdm, ref, dh)[0], z
+    return step
+
+
+def _hinf_step(i: _Branch, est: FuzzyEstimator | None, rd: Reading, lam: float) -> Callable:
+    """tau = tau_inf."""
+    tau_inf, c_lam = i.torque, _const(lam)
+
+    def step(thm, tdm, ref, z):
+        e, ed, S = _surface(thm, tdm, ref, c_lam)
+        dh = est(tdm) if (est is not None and rd.hinf_feedforward) else None
+        return tau_inf(thm, e, ed, S, ref, dh, z)
+    return step
+
+
+def _hybrid(study: Study, rd: Reading, s: _Branch, i: _Branch, est: FuzzyEstimator, d0: float
+            ) -> tuple[Callable, LinearController, NeuroFuzzyWeights, dict[str, float]]:
+    """tau = k_s tau_s + k_i tau_inf (eq. 20), (k_s, k_i) = weights(theta_dot_m, d_hat) (eq. 21-22):
+    the step, its linearisation (the weights' value and slope at the origin), the weights and
+    their constants."""
+    wts = paper_weights(replace(study.weighting, normalise=rd.normalise_weights), study.fuzzy)
+    tau_s, tau_inf = s.torque, i.torque
+    fused = FusedFuzzy.build(est, wts)
+    if fused is not None:
+        def step(thm, tdm, ref, z):
+            dh, ks, ki = fused(tdm)
+            ts, e, ed, S = tau_s(thm, tdm, ref, dh)
+            ti, z_next = tau_inf(thm, e, ed, S, ref, dh, z)
+            ts *= ks
+            ts += ki * ti  # k_s tau_s + k_i tau_inf (eq. 20)
+            return ts, z_next
+    else:
+        def step(thm, tdm, ref, z):
+            dh = est(tdm)
+            ts, e, ed, S = tau_s(thm, tdm, ref, dh)
+            ti, z_next = tau_inf(thm, e, ed, S, ref, dh, z)
+            ks, ki = wts(tdm, dh)
+            return ks * ts + ki * ti, z_next
+
+    ks0, ki0 = (float(v) for v in wts(0.0, d0))
+    dks = _slope(lambda x: wts(x, est(x))[0])
+    dki = _slope(lambda x: wts(x, est(x))[1])
+    lin_s, lin_inf = s.linear, i.linear
+    Dk = ks0 * lin_s.Dk + ki0 * lin_inf.Dk
+    Dk = Dk + np.array([[0.0, lin_s.tau0 * dks + lin_inf.tau0 * dki]])
+    lin = LinearController(lin_inf.Ak, lin_inf.Bk, ki0 * lin_inf.Ck, Dk,
+                           ks0 * lin_s.tau0 + ki0 * lin_inf.tau0)
+    return step, lin, wts, dict(k_s0=ks0, k_i0=ki0, dk_s0=dks, dk_i0=dki)
 
 
 def make_controller(study: Study, reading: str | Reading, kind: str, **overrides: Any) -> Controller:
@@ -350,205 +484,54 @@ def make_controller(study: Study, reading: str | Reading, kind: str, **overrides
         not use (e.g. ``K_hinf`` under ``corrected``, whose gain is synthesised).
     RuntimeError
         If the optimal estimator or the H-infinity synthesis fails.
+
+    Examples
+    --------
+    >>> from design.params import Study
+    >>> c = make_controller(Study(), "paper", "smc")
+    >>> c.name, c.n_states, round(c.kd, 6)  # eq. 16 in its linear zone: kd = 1 - k / phi
+    ('paper/smc', 0, 0.6)
     """
     if not isinstance(study, Study):
         raise TypeError(f"study must be a Study, got {type(study).__name__}")
-    if isinstance(reading, Reading):
-        rd = reading
-    elif reading in READINGS:
-        rd = READINGS[reading]
-    else:
-        raise ValueError(f"unknown reading {reading!r}; known: {', '.join(map(repr, READINGS))}")
+    if not (isinstance(reading, Reading) or reading in READINGS):
+        _resolve(reading, {}, study)  # raises the documented ValueError
     if kind not in KINDS:
         raise ValueError(f"unknown controller kind {kind!r}; known: {', '.join(map(repr, KINDS))}")
-    ctrl_over, read_over = _split_overrides(rd, overrides)
-    if read_over:
-        rd = replace(rd, **read_over)
-    used = controller_fields_used(rd)
-    unused = sorted(set(ctrl_over) - set(used))
-    if unused:
-        raise ValueError(f"override(s) {', '.join(map(repr, unused))} not used by reading "
-                         f"{rd.name!r} (it uses {', '.join(used)})")
-    cp_ = replace(study.controller, **ctrl_over) if ctrl_over else study.controller
+    rd, cp_ = _resolve(reading, overrides, study)
     h = 1.0 / study.simulation.sample_rate_hz
     lam = float(cp_.lam)
-    J = float(study.plant.J_rigid)
-    use_s, use_i = kind != "hinf", kind != "smc"
-    need_est = kind == "hybrid" or (use_s and rd.smc_law == "equivalent") or (
-        use_i and rd.hinf == "synthesised" and rd.hinf_feedforward)
     gains: dict[str, float] = {"lam": lam}
-
-    # ---- estimator (eq. 11)
-    est: FuzzyEstimator | None = None
-    if need_est:
-        if rd.estimator == "intuitive":
-            est = intuitive_estimator(study.fuzzy)
-        else:
-            res = optimal_estimator(study.fuzzy, study.disturbance, "minimax")
-            if not res.success:
-                raise RuntimeError(f"minimax estimator not found: {res.status}")
-            est = res.estimator
+    est = _estimator(study, rd, kind)  # eq. 11
     d0 = float(est(0.0)) if est is not None else 0.0
     d1 = _slope(est) if est is not None else 0.0
     if est is not None:
         gains.update(d_hat0=d0, d_hat_slope0=d1)
-
-    # ---- sliding-mode branch: step function and linearisation
-    tau_s: Callable | None = None
-    lin_s = _static(0.0, 0.0)
-    if not use_s:
-        pass
-    elif rd.smc_law == "printed":
-        k = float(cp_.k)
-        phi = float(cp_.boundary_layer)
-        inv_phi = 1.0 / phi
-        c_lam, c_inv_phi, c_k = _const(lam), _const(inv_phi), _const(k)
-
-        def tau_s(thm, tdm, ref, dh):
-            e, ed, S = _surface(thm, tdm, ref, c_lam)
-            return np.subtract(S, _k_sat(S, c_inv_phi, c_k)), e, ed, S
-
-        g = 1.0 - k / phi  # linear zone |S| < phi
-        lin_s = _static(-g * lam, -g, 0.0)
-    else:
-        assert est is not None
-        if rd.switching_gain == "eq17":
-            bound = sup_abs_error(est, study.disturbance, study.disturbance.alpha_min,
-                                  study.disturbance.alpha_max)
-            k = (1.0 + rd.switching_margin) * bound
-            gains["sup_estimation_error"] = bound
-        else:
-            k = float(cp_.k)
-        phi = k / (lam * J) if rd.boundary_layer == "balance" else float(cp_.boundary_layer)
-        if not phi > 0:
-            raise ValueError(f"boundary layer phi = {phi!r} rad/s must be > 0 (k = {k!r})")
-        inv_phi = 1.0 / phi
-        Jl = J * lam
-        c_lam, c_inv_phi, c_k, c_J, c_Jl = (_const(v) for v in (lam, inv_phi, k, J, Jl))
-
-        def tau_s(thm, tdm, ref, dh):
-            e, ed, S = _surface(thm, tdm, ref, c_lam)
-            out = c_Jl * ed
-            out += c_J * ref.r_ddot
-            out -= dh
-            out += _k_sat(S, c_inv_phi, c_k)  # J r_ddot + J lam e_dot - d_hat + k sat(S / phi)
-            return out, e, ed, S
-
-        lin_s = _static(-(k / phi) * lam, -(Jl + d1 + k / phi), -d0)
-        gains["J_hat"] = J
-    if use_s:
-        gains.update(k=k, phi=phi)
-
-    # ---- H-infinity branch
-    design: HinfDesign | None = None
-    n_states = 0
-    tau_inf: Callable | None = None
-    lin_inf = _static(0.0, 0.0)
-    if not use_i:
-        pass
-    elif rd.hinf == "static":
-        K = float(cp_.K_hinf)
-        which = cp_.K_multiplies
-        gains["K"] = K
-
-        c_K, c_mK = _const(K), _const(-K)
-
-        def tau_inf(thm, e, ed, S, ref, dh, z):
-            if which == "e":
-                return c_K * e, z
-            if which == "-theta":
-                return c_mK * thm, z
-            if which == "S":
-                return c_K * S, z
-            return c_K * ed, z
-
-        lin_inf = _static(*{"e": (-K, 0.0), "-theta": (-K, 0.0), "S": (-K * lam, -K),
-                            "e_dot": (0.0, -K)}[which])
-    else:
-        design = hinf_design(study, rd, d1 if est is not None else 0.0)
-        if not design.certified:
-            raise RuntimeError(f"H-infinity synthesis not certified: status {design.status!r}, "
-                               f"max LMI eigenvalue {design.max_lmi_eig:.3g}")
-        ke, ked, kv = (float(v) for v in design.K)
-        ad = math.exp(kv * h)
-        bd = math.expm1(kv * h) / kv
-        scale = float(rd.hinf_scale)
-        ff = rd.hinf_feedforward
-        n_states = 1
-
-        c_ke, c_ked, c_ad, c_bd, c_scale, c_J = (_const(v) for v in (ke, ked, ad, bd, scale, J))
-
-        def tau_inf(thm, e, ed, S, ref, dh, z):
-            v = z[:, 0]
-            u = c_ke * e
-            u += c_ked * ed
-            u *= c_bd
-            z_next = c_ad * v
-            z_next += u  # ad v + bd (k_e e + k_ed e_dot)
-            out = c_scale * v
-            if ff:
-                out += c_J * ref.r_ddot - dh
-            return out, z_next[:, None]
-
-        lin_inf = LinearController(
-            np.array([[kv]]), np.array([[-ke, -ked]]), np.array([[scale]]),
-            np.array([[0.0, -d1 if ff else 0.0]]), -d0 if ff else 0.0,
-        )
-        gains.update(k_e=ke, k_ed=ked, k_v=kv, hinf_scale=scale, gamma=design.gamma,
-                     gamma_vertex_lo=design.vertex_gamma[0], gamma_vertex_hi=design.vertex_gamma[1],
-                     hinf_kp=design.kp, hinf_kd=design.kd)
-
-    # ---- combine
+    s = i = None
+    if kind != "hinf":
+        s = _smc_printed(cp_, lam) if rd.smc_law == "printed" else \
+            _smc_equivalent(study, rd, cp_, lam, est, d0, d1)
+        gains.update(s.gains)
+    if kind != "smc":
+        i = _hinf_static(cp_, lam) if rd.hinf == "static" else _hinf_synthesised(study, rd, d0, d1, h)
+        gains.update(i.gains)
     wts: NeuroFuzzyWeights | None = None
     if kind == "smc":
-        def step(thm, tdm, ref, z):
-            dh = est(tdm) if est is not None else None
-            return tau_s(thm, tdm, ref, dh)[0], z
-        lin = lin_s
+        step, lin = _smc_step(s, est), s.linear
     elif kind == "hinf":
-        c_lam = _const(lam)
-
-        def step(thm, tdm, ref, z):
-            e, ed, S = _surface(thm, tdm, ref, c_lam)
-            dh = est(tdm) if (est is not None and rd.hinf_feedforward) else None
-            return tau_inf(thm, e, ed, S, ref, dh, z)
-        lin = lin_inf
+        step, lin = _hinf_step(i, est, rd, lam), i.linear
     else:
-        wcfg = replace(study.weighting, normalise=rd.normalise_weights)
-        wts = paper_weights(wcfg, study.fuzzy)
-        assert est is not None
-        fused = FusedFuzzy.build(est, wts)
-        if fused is not None:
-            def step(thm, tdm, ref, z):
-                dh, ks, ki = fused(tdm)
-                ts, e, ed, S = tau_s(thm, tdm, ref, dh)
-                ti, z_next = tau_inf(thm, e, ed, S, ref, dh, z)
-                ts *= ks
-                ts += ki * ti  # k_s tau_s + k_i tau_inf (eq. 20)
-                return ts, z_next
-        else:
-            def step(thm, tdm, ref, z):
-                dh = est(tdm)
-                ts, e, ed, S = tau_s(thm, tdm, ref, dh)
-                ti, z_next = tau_inf(thm, e, ed, S, ref, dh, z)
-                ks, ki = wts(tdm, dh)
-                return ks * ts + ki * ti, z_next
-
-        ks0, ki0 = (float(v) for v in wts(0.0, d0))
-        dks = _slope(lambda x: wts(x, est(x))[0])
-        dki = _slope(lambda x: wts(x, est(x))[1])
-        gains.update(k_s0=ks0, k_i0=ki0, dk_s0=dks, dk_i0=dki)
-        Dk = ks0 * lin_s.Dk + ki0 * lin_inf.Dk
-        Dk = Dk + np.array([[0.0, lin_s.tau0 * dks + lin_inf.tau0 * dki]])
-        lin = LinearController(lin_inf.Ak, lin_inf.Bk, ki0 * lin_inf.Ck, Dk,
-                               ks0 * lin_s.tau0 + ki0 * lin_inf.tau0)
+        step, lin, wts, wgains = _hybrid(study, rd, s, i, est, d0)
+        gains.update(wgains)
+    n_states = i.n_states if i is not None else 0
     if n_states != lin.n_states:  # pragma: no cover - internal consistency
         raise AssertionError("controller state count and linearisation disagree")
     dc = lin.dc_gain()
     return Controller(
         reading=rd, kind=kind, params=cp_, n_states=n_states, kp=float(-dc[0]), kd=float(-dc[1]),
         linear=lin, derivative_tau=float(study.simulation.derivative_tau), sample_period=h,
-        gains=MappingProxyType(dict(gains)), hinf=design, estimator=est, weights=wts, _step=step,
+        gains=MappingProxyType(dict(gains)), hinf=i.design if i is not None else None, estimator=est,
+        weights=wts, _step=step,
     )
 
 

@@ -21,10 +21,13 @@ hot path does no validation.
 One implementation, two uses
 ----------------------------
 The math is written once, against a tiny array namespace (:data:`_NP` for numpy,
-:data:`_CA` for casadi SX/MX), in :func:`_shifted_memberships`,
-:func:`_centre_average` and :func:`_nf_gains`. The numpy path is what the
-simulator calls; the casadi path is a ``casadi.Function`` built once from the
-same functions, and it is the one IPOPT optimises.
+:data:`_ROWS` for numpy in the rules-first layout of a batch, :data:`_CA` for casadi
+SX/MX), in :func:`_log_memberships`, :func:`_memberships`, :func:`_centre_average`,
+:func:`_eq21` and :func:`_nf_gains`. The numpy paths are what the simulator calls
+(the rules-first one for a batch, and :class:`FusedFuzzy`, which evaluates the
+memberships once for the estimate and both weights); the casadi path is a
+``casadi.Function`` built once from the same functions, and it is the one IPOPT
+optimises. Every path is the same formula; the tests compare them on random inputs.
 
 Table 2 (the rule table) is missing from the published text
 ------------------------------------------------------------
@@ -88,6 +91,7 @@ reached, and the RMS bound to within 1e-4 relative.
 from __future__ import annotations
 
 import functools
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -102,6 +106,7 @@ from design.plant import build_model
 
 __all__ = [
     "FuzzyEstimator",
+    "FusedFuzzy",
     "NeuroFuzzyWeights",
     "OptimisationResult",
     "OBJECTIVES",
@@ -133,10 +138,13 @@ _IPOPT_OPTS = {
 
 
 # --------------------------------------------------------------------------- namespaces
+# The math below is written once against these namespaces. Operations ending in "_" may
+# overwrite their first argument, which the math passes only when it is a temporary of its
+# own; numpy then computes in place (the same values as allocating, fewer allocations in the
+# simulator's per-sample path), casadi builds the same expression either way.
 class _NP:
     """numpy: rules on the last axis, inputs of any shape."""
 
-    exp = staticmethod(np.exp)
     tanh = staticmethod(np.tanh)
     where = staticmethod(np.where)
 
@@ -148,6 +156,26 @@ class _NP:
     @staticmethod
     def rules(x: Any) -> Any:
         return x[..., None]
+
+    @staticmethod
+    def sub(a: Any, b: Any) -> Any:
+        return np.subtract(a, b)
+
+    @staticmethod
+    def sub_(a: Any, b: Any) -> Any:
+        return np.subtract(a, b, out=a)
+
+    @staticmethod
+    def square_(a: Any) -> Any:
+        return np.multiply(a, a, out=a)
+
+    @staticmethod
+    def mul_(a: Any, b: Any) -> Any:
+        return np.multiply(a, b, out=a)
+
+    @staticmethod
+    def exp_(a: Any) -> Any:
+        return np.exp(a, out=a)
 
     @staticmethod
     def rmax(z: Any) -> Any:
@@ -162,12 +190,38 @@ class _NP:
         return w @ y
 
 
+class _ROWS(_NP):
+    """numpy, rules first: a 1-D batch ``u`` (nb,) against ``centres`` as an (n, 1) column
+    (:func:`_rows_constants`), so every array is (n, nb) and every ufunc's inner loop runs over
+    the batch instead of over the n rules (~2x faster at n = 7, nb = 201: the simulator's
+    per-sample call). The reductions are over axis 0; ``dot`` copies ``w`` into (nb, n) C order
+    first, because BLAS's matrix-vector product rounds differently in the other layout."""
+
+    @staticmethod
+    def rules(x: Any) -> Any:
+        return x
+
+    @staticmethod
+    def rmax(z: Any) -> Any:
+        return np.maximum.reduce(z, axis=0)
+
+    @staticmethod
+    def rsum(w: Any) -> Any:
+        return np.add.reduce(w, axis=0)
+
+    @staticmethod
+    def dot(w: Any, y: Any) -> Any:
+        wc = np.empty(w.shape[::-1])
+        np.copyto(wc.T, w)
+        return wc @ y
+
+
 class _CA:
     """casadi: a scalar input, rules along a column vector."""
 
-    exp = staticmethod(ca.exp)
     tanh = staticmethod(ca.tanh)
     where = staticmethod(ca.if_else)
+    exp_ = staticmethod(ca.exp)
 
     @staticmethod
     def clip(x: Any, lo: Any, hi: Any) -> Any:
@@ -176,6 +230,20 @@ class _CA:
     @staticmethod
     def rules(x: Any) -> Any:
         return x
+
+    @staticmethod
+    def sub(a: Any, b: Any) -> Any:
+        return a - b
+
+    sub_ = sub
+
+    @staticmethod
+    def square_(a: Any) -> Any:
+        return a**2
+
+    @staticmethod
+    def mul_(a: Any, b: Any) -> Any:
+        return a * b
 
     rmax = staticmethod(ca.mmax)
     rsum = staticmethod(ca.sum1)
@@ -193,23 +261,7 @@ def _neg_half_precision(sigmas: Any) -> Any:
 
 def _log_memberships(ns: Any, u: Any, centres: Any, nhp: Any) -> Any:
     """log mu_l(u) = -(u - c_l)^2 / (2 sigma_l^2) of the Gaussian sets (eq. 11)."""
-    return (ns.rules(u) - centres) ** 2 * nhp
-
-
-def _log_memberships_rows(u: np.ndarray, centres_col: np.ndarray, nhp: np.ndarray) -> np.ndarray:
-    """:func:`_log_memberships` of a 1-D batch ``u`` (nb,), laid out rules-first: (n, nb).
-
-    The same floating-point operations on the same operands as the generic
-    numpy form (``_log_memberships(_NP, u, ...)`` is this array transposed, bit
-    for bit; tests/unit/test_fuzzy.py checks it), but every ufunc's inner loop
-    runs over the batch instead of over the n rules: ~2x faster at n = 7,
-    nb = 201, which matters in the simulator's per-sample path. ``nhp`` is the
-    (n, 1) column of -1/(2 sigma^2), or a 0-d array when all widths are equal.
-    """
-    z = np.subtract(u, centres_col)
-    np.multiply(z, z, z)
-    np.multiply(z, nhp, z)
-    return z
+    return ns.mul_(ns.square_(ns.sub(ns.rules(u), centres)), nhp)
 
 
 def _scalar(x: float) -> np.ndarray:
@@ -222,7 +274,7 @@ def _scalar(x: float) -> np.ndarray:
 
 def _rows_constants(centres: np.ndarray, nhp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(centres as an (n, 1) column, nhp as a column or, when all widths are equal, a 0-d
-    array) for :func:`_log_memberships_rows`."""
+    array): the constants of the :class:`_ROWS` layout."""
     c = np.array(centres, dtype=float)[:, None]
     c.setflags(write=False)
     if np.all(nhp == nhp[0]):
@@ -232,16 +284,38 @@ def _rows_constants(centres: np.ndarray, nhp: np.ndarray) -> tuple[np.ndarray, n
     return c, col
 
 
+def _memberships(ns: Any, x: Any, lo: Any, hi: Any, centres: Any, nhp: Any, *,
+                 shift: bool = True) -> Any:
+    """mu_l(clip(x)) of eq. 11; with ``shift``, divided by their largest one (max-shift: the
+    largest is exactly 1, so a centre average never divides 0 by 0)."""
+    z = _log_memberships(ns, ns.clip(x, lo, hi), centres, nhp)
+    if shift:
+        z = ns.sub_(z, ns.rmax(z))
+    return ns.exp_(z)
+
+
 def _shifted_memberships(ns: Any, x: Any, lo: Any, hi: Any, centres: Any, nhp: Any) -> Any:
     """Memberships of clip(x) divided by their largest one (max-shift): max = 1."""
-    z = _log_memberships(ns, ns.clip(x, lo, hi), centres, nhp)
-    return ns.exp(z - ns.rmax(z))
+    return _memberships(ns, x, lo, hi, centres, nhp, shift=True)
 
 
 def _centre_average(ns: Any, x: Any, lo: Any, hi: Any, centres: Any, nhp: Any, y: Any) -> Any:
     """Centre-average defuzzifier with product inference, eq. 11 / eq. 22."""
     w = _shifted_memberships(ns, x, lo, hi, centres, nhp)
     return ns.dot(w, y) / ns.rsum(w)
+
+
+def _eq21(ns: Any, om_s: Any, om_i: Any, d_hat: Any, normalise: bool) -> tuple[Any, Any]:
+    """(k_s, k_i) from the weights omega_sf, omega_if of eq. 22 and d_hat (eq. 20-21)."""
+    f_s = ns.tanh(0.5 * om_s * d_hat)                # eq. 21: (1 - e^-z)/(1 + e^-z) = tanh(z/2)
+    f_i = ns.tanh(0.5 * om_i * d_hat)
+    if not normalise:
+        return f_s, f_i
+    tot = f_s + f_i
+    ok = tot != 0
+    # f_s + f_i = 0 only at omega d_hat = 0; there the ratio's limit is omega_s/(omega_s+omega_i)
+    k_s = ns.where(ok, f_s, om_s) / ns.where(ok, tot, om_s + om_i)
+    return k_s, 1.0 - k_s
 
 
 def _nf_gains(
@@ -253,15 +327,7 @@ def _nf_gains(
     den = ns.rsum(w)
     om_s = ns.dot(w, p_s) / den                      # eq. 22, omega_sf
     om_i = ns.dot(w, p_i) / den                      # eq. 22, omega_if (Table 3 rules)
-    f_s = ns.tanh(0.5 * om_s * d_hat)                # eq. 21: (1 - e^-z)/(1 + e^-z) = tanh(z/2)
-    f_i = ns.tanh(0.5 * om_i * d_hat)
-    if not normalise:
-        return f_s, f_i
-    tot = f_s + f_i
-    ok = tot != 0
-    # f_s + f_i = 0 only at omega d_hat = 0; there the ratio's limit is omega_s/(omega_s+omega_i)
-    k_s = ns.where(ok, f_s, om_s) / ns.where(ok, tot, om_s + om_i)
-    return k_s, 1.0 - k_s
+    return _eq21(ns, om_s, om_i, d_hat, normalise)
 
 
 @functools.cache
@@ -377,17 +443,8 @@ class FuzzyEstimator:
         if x.ndim != 1:
             return _centre_average(_NP, x, self.x_min, self.x_max, self.centres, self._nhp,
                                    self.consequents)
-        # A batch (the simulator's call): _centre_average's operations in the rules-first
-        # layout, bit for bit the same result. The max, the shift, exp and the sum run on
-        # (n, nb) rows; w @ y needs w as (nb, n) in C order (BLAS's matrix-vector product
-        # rounds differently in the other layout), so w is copied there.
-        lo, hi = self._bounds
-        z = _log_memberships_rows(np.minimum(np.maximum(x, lo), hi), *self._rows)
-        z -= np.maximum.reduce(z, axis=0)
-        np.exp(z, out=z)
-        w = np.empty(z.shape[::-1])
-        np.copyto(w.T, z)
-        return np.divide(w @ self.consequents, np.add.reduce(z, axis=0))
+        # a batch (the simulator's call): the same formula in the rules-first layout
+        return _centre_average(_ROWS, x, *self._bounds, *self._rows, self.consequents)
 
     def memberships(self, theta_dot: ArrayLike, *, normalised: bool = False) -> np.ndarray:
         """Memberships mu_l(clip(theta_dot)), shape ``theta_dot.shape + (n,)``.
@@ -396,11 +453,8 @@ class FuzzyEstimator:
         which sum to 1 (computed with the max-shift, so never 0/0).
         """
         x = np.asarray(theta_dot, dtype=float)
-        if normalised:
-            w = _shifted_memberships(_NP, x, self.x_min, self.x_max, self.centres, self._nhp)
-            return w / w.sum(axis=-1, keepdims=True)
-        u = _NP.clip(x, self.x_min, self.x_max)
-        return np.exp(_log_memberships(_NP, u, self.centres, self._nhp))
+        w = _memberships(_NP, x, self.x_min, self.x_max, self.centres, self._nhp, shift=normalised)
+        return w / w.sum(axis=-1, keepdims=True) if normalised else w
 
     def casadi_function(self) -> ca.Function:
         """The same eq. 11 as a ``casadi.Function`` ``d_hat(theta_dot)`` of a scalar.
@@ -844,3 +898,56 @@ def paper_weights(weighting: WeightingParams, fuzzy: FuzzyParams) -> NeuroFuzzyW
         x_max=fuzzy.theta_dot_max,
         normalise=weighting.normalise,
     )
+
+
+# --------------------------------------------------------------------------- both at once
+@dataclass(frozen=True, eq=False)
+class FusedFuzzy:
+    """d_hat (eq. 11) and (k_s, k_i) (eq. 20-22) from one membership evaluation.
+
+    Valid when the estimator and the weighting use the same input sets (centres,
+    widths, universe), as in the paper (eq. 29, 31). The memberships are those of
+    :func:`_memberships` (the one eq. 11), evaluated once in the rules-first layout; one
+    product with ``[y, p_s, p_i, 1]`` gives the three centre averages (eq. 11, 22) and their
+    common denominator, and :func:`_eq21` the weights, as in :class:`NeuroFuzzyWeights`. The
+    memberships are used unshifted (the centre average is invariant to a common factor) only
+    if :meth:`build` proves that the largest membership on the universe never falls below
+    1e-200 (no 0/0); otherwise the max-shifted ones are. Hot path: no validation.
+    tests/unit/test_fuzzy.py checks it against :class:`FuzzyEstimator` and
+    :class:`NeuroFuzzyWeights` (the generic layout) on random rule tables and inputs.
+    """
+
+    estimator: FuzzyEstimator
+    P: np.ndarray  # (n, 4): consequents of d_hat, omega_sf, omega_if, and ones
+    normalise: bool
+    shift_free: bool
+
+    @staticmethod
+    def build(est: FuzzyEstimator, wts: NeuroFuzzyWeights) -> FusedFuzzy | None:
+        """The fused evaluator, or None if the two systems' input sets differ."""
+        same = (est.centres.shape == wts.centres.shape and np.array_equal(est.centres, wts.centres)
+                and np.array_equal(est.sigmas, wts.sigmas) and est.x_min == wts.x_min
+                and est.x_max == wts.x_max)
+        if not same:
+            return None
+        P = np.column_stack([est.consequents, wts.omega_s, wts.omega_i, np.ones(est.n_rules)])
+        # worst point of the universe for the largest membership: the ends and the
+        # midpoints of adjacent centres (max_l mu_l is piecewise unimodal between them)
+        c = np.sort(est.centres)
+        pts = np.concatenate([[est.x_min, est.x_max], 0.5 * (c[1:] + c[:-1])])
+        pts = np.clip(pts, est.x_min, est.x_max)
+        pts = np.concatenate([pts, np.linspace(est.x_min, est.x_max, 2001)])
+        log_max = np.max(_log_memberships(_NP, pts, est.centres, est._nhp), axis=1)
+        shift_free = bool(np.min(log_max) > math.log(1e-200))
+        return FusedFuzzy(est, P, wts.normalise, shift_free)
+
+    def __call__(self, theta_dot: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(d_hat [N m], k_s, k_i) at theta_dot [rad/s] (1-D), each of theta_dot's shape."""
+        est = self.estimator
+        w = _memberships(_ROWS, theta_dot, *est._bounds, *est._rows, shift=not self.shift_free)
+        # (w.T @ P) equals the (nb, n) @ P of the generic layout bit for bit (the same BLAS
+        # matrix product; measured), written as (4, nb) rows
+        v = np.empty((4, w.shape[1]))
+        np.matmul(w.T, self.P, out=v.T)
+        v = np.divide(v[:3], v[3], v[:3])  # d_hat (eq. 11), omega_sf, omega_if (eq. 22)
+        return (v[0], *_eq21(_NP, v[1], v[2], v[0], self.normalise))
