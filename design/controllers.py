@@ -38,6 +38,7 @@ from typing import Any
 import control
 import numpy as np
 
+from design.affine import coefficients
 from design.fuzzy import (
     FusedFuzzy,
     FuzzyEstimator,
@@ -196,8 +197,8 @@ def hinf_design(study: Study, reading: Reading, d_hat_slope: float) -> HinfDesig
     """
     dist = study.disturbance
     s = d_hat_slope if reading.hinf_feedforward else 0.0
-    a_lo = dist.c - dist.b * dist.alpha_max - s
-    a_hi = dist.c - dist.b * dist.alpha_min - s
+    a_lo = dist.slope(dist.alpha_max) - s
+    a_hi = dist.slope(dist.alpha_min) - s
     spec = HinfSpec(
         J=study.plant.J_rigid, damping=(a_lo, a_hi), error_scale=reading.error_scale,
         torque_scale=reading.torque_scale, torque_rate_scale=reading.torque_rate_scale,
@@ -603,10 +604,8 @@ def closed_loop_linear(model: FlexibleLink, controller: Controller, alpha: float
 def closed_loop_affine(model: FlexibleLink, controller: Controller) -> tuple[np.ndarray, np.ndarray]:
     """``(A0, A1)`` with closed-loop state matrix ``A(alpha) = A0 + alpha A1``."""
     lo, hi = model.disturbance.alpha_min, model.disturbance.alpha_max
-    A_lo = _closed_loop_matrices(model, controller, lo)[0]
-    A_hi = _closed_loop_matrices(model, controller, hi)[0]
-    A1 = (A_hi - A_lo) / (hi - lo)
-    return A_lo - lo * A1, A1
+    return coefficients(_closed_loop_matrices(model, controller, lo)[0],
+                        _closed_loop_matrices(model, controller, hi)[0], lo, hi)
 
 
 def _closed_loop_matrices(model: FlexibleLink, controller: Controller, alpha: float, *,

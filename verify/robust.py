@@ -35,6 +35,8 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
+from design.affine import interpolate
+
 __all__ = [
     "hurwitz",
     "crossings",
@@ -134,7 +136,7 @@ def robustly_hurwitz(A_lo: np.ndarray, A_hi: np.ndarray, alpha_lo: float,
     s = crossings(A_lo, A_hi)
     if s.size:
         a = alpha(float(s[0]))
-        ab = float(np.max(np.linalg.eigvals(A_lo + s[0] * (A_hi - A_lo)).real))
+        ab = float(np.max(np.linalg.eigvals(interpolate(A_lo, A_hi, float(s[0]), 0.0, 1.0)).real))
         return RobustVerdict(False, a, ab, f"eigenvalue crosses the imaginary axis at alpha = {a:.9g}")
     if ab_lo >= ab_hi:
         return RobustVerdict(True, alpha_lo, ab_lo, "no crossing in the interval")

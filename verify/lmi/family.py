@@ -17,6 +17,7 @@ import control
 import numpy as np
 import scipy.linalg
 
+from design.affine import interpolate
 from verify.norms import SystemDimensionError, as_statespace, check_matrices
 
 __all__ = ["AFFINE_RTOL", "NotAffineError", "Polytope", "coordinates", "polytope",
@@ -92,10 +93,7 @@ class Polytope:
         return f"[{self.alpha_lo:g}, {self.alpha_hi:g}]"
 
     def _interp(self, lo: np.ndarray, hi: np.ndarray | None, alpha: float) -> np.ndarray:
-        if hi is None or self.alpha_hi == self.alpha_lo:
-            return lo.copy()
-        s = (alpha - self.alpha_lo) / (self.alpha_hi - self.alpha_lo)
-        return (1 - s) * lo + s * hi
+        return interpolate(lo, hi, alpha, self.alpha_lo, self.alpha_hi)
 
     def A(self, alpha: float) -> np.ndarray:
         """A(alpha) by affine interpolation (float)."""
