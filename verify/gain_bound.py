@@ -41,7 +41,8 @@ from design.controllers import Controller, closed_loop_linear, make_controller
 from design.params import Study
 from design.plant import FlexibleLink, build_model, paper_eq30_tf
 from design.readings import reading_plant
-from verify.norms import NORM_RTOL, hinf_norm, linf_norm
+from verify import lmi
+from verify.norms import NORM_RTOL, hinf_norm, linf_norm, sup_hinf_norm
 from verify.robust import Interval, format_set, gain_set, rigid_pd_gain_set, robustly_hurwitz
 
 __all__ = ["COLUMNS", "eq30_rows", "true_set_rows", "closed_loop_rows", "gain_bound_table",
@@ -248,20 +249,10 @@ def true_set_rows(study: Study, models: dict[str, tuple[FlexibleLink, FlexibleLi
 # --------------------------------------------------------------------------- closed-loop norms
 def _sup_norm(model: FlexibleLink, ctrl: Controller, grid: np.ndarray) -> tuple[float, float, str]:
     """sup over grid of ||w -> e||_H-inf (closed loop evaluated by affine interpolation)."""
-    lo, hi = float(grid[0]), float(grid[-1])
-    s_lo = closed_loop_linear(model, ctrl, lo)
-    s_hi = closed_loop_linear(model, ctrl, hi)
-    ie, iw = s_lo.output_labels.index("e"), s_lo.input_labels.index("w")
-    B, C = s_lo.B[:, [iw]], s_lo.C[[ie], :]
-    worst, arg, unstable = 0.0, lo, []
-    for a in grid:
-        s = (a - lo) / (hi - lo) if hi > lo else 0.0
-        A = (1 - s) * s_lo.A + s * s_hi.A
-        h = hinf_norm(control.ss(A, B, C, 0.0), on_unstable="inf")
-        if math.isinf(h):
-            unstable.append(float(a))
-        if h > worst:
-            worst, arg = h, float(a)
+    poly = lmi.polytope_from_function(lambda a: closed_loop_linear(model, ctrl, a), float(grid[0]),
+                                      float(grid[-1]), inputs="w", outputs="e", coords="none")
+    sup = sup_hinf_norm(poly.ss, grid)
+    worst, arg, unstable = sup.value, sup.alpha, sup.unstable
     if unstable:
         txt = f"not asymptotically stable at {len(unstable)} of {len(grid)} alphas " \
               f"(alpha in [{min(unstable):g}, {max(unstable):g}])"

@@ -33,7 +33,9 @@ from __future__ import annotations
 
 import math
 import warnings
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import control
 import numpy as np
@@ -52,6 +54,8 @@ __all__ = [
     "stability_report",
     "is_asymptotically_stable",
     "hinf_norm",
+    "SupNorm",
+    "sup_hinf_norm",
     "linf_norm",
     "peak_gain",
 ]
@@ -426,6 +430,51 @@ def hinf_norm(
     if mini.nstates == 0:
         return float(np.linalg.norm(mini.D, 2)) if mini.D.size else 0.0
     return _peak(mini, method, rtol)
+
+
+@dataclass(frozen=True)
+class SupNorm:
+    """Result of :func:`sup_hinf_norm`.
+
+    Attributes
+    ----------
+    value : float
+        The largest H-infinity norm over the grid (inf if a member is not asymptotically stable).
+    alpha : float
+        Where it is attained (the first grid point of the maximum).
+    unstable : tuple of float
+        The grid points whose member is not asymptotically stable.
+    """
+
+    value: float
+    alpha: float
+    unstable: tuple[float, ...]
+
+
+def sup_hinf_norm(family: Callable[[float], Any], alphas: Sequence[float], **kwargs: Any) -> SupNorm:
+    """sup over ``alphas`` of :func:`hinf_norm` of ``family(alpha)`` (inf where not stable).
+
+    The one place the study takes a norm's supremum over alpha: the gain-bound table, the
+    certificates stage (the bounded-real bisection's start) and :func:`verify.api.certify`.
+    ``kwargs`` go to :func:`hinf_norm` (``on_unstable`` is ``"inf"``).
+
+    Examples
+    --------
+    >>> import control
+    >>> sup_hinf_norm(lambda a: control.tf([1], [1, 2 + a]), [0.0, 1.0, 2.0])
+    SupNorm(value=0.5, alpha=0.0, unstable=())
+    """
+    grid = [float(a) for a in alphas]
+    if not grid:
+        raise ValueError("alphas must not be empty")
+    worst, arg, unstable = 0.0, grid[0], []
+    for a in grid:
+        h = hinf_norm(family(a), on_unstable="inf", **kwargs)
+        if math.isinf(h):
+            unstable.append(a)
+        if h > worst:
+            worst, arg = h, a
+    return SupNorm(worst, arg, tuple(unstable))
 
 
 def linf_norm(sys, *, method: str = "slycot", rtol: float = NORM_RTOL,

@@ -65,7 +65,7 @@ from verify import lmi  # noqa: E402
 from verify.exact import CheckedCertificate, check_certificate  # noqa: E402
 from verify.gain_bound import gain_bound_table  # noqa: E402
 from verify.metrics import substantiation_curve  # noqa: E402
-from verify.norms import hinf_norm  # noqa: E402
+from verify.norms import sup_hinf_norm  # noqa: E402
 from verify.pipeline import StageContext  # noqa: E402
 from verify.required import COLUMNS, required_set  # noqa: E402
 from verify.sampled import sampled_growth  # noqa: E402
@@ -144,9 +144,7 @@ def _error_row(kind: str, title: str, model_label: str, label: str, exc: BaseExc
 
 
 def _sup_norm(poly: lmi.Polytope, n: int = NORM_GRID) -> float:
-    vals = [hinf_norm(poly.ss(a), on_unstable="inf")
-            for a in np.linspace(poly.alpha_lo, poly.alpha_hi, n)]
-    return float(max(vals))
+    return sup_hinf_norm(poly.ss, np.linspace(poly.alpha_lo, poly.alpha_hi, n)).value
 
 
 def _solvers() -> tuple[tuple[str, ...], str]:
