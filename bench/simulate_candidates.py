@@ -81,13 +81,13 @@ def _scheme(model, alphas, sim, name, sub=1):
     integ = closed_loop_integrator(model, h)
     d = model.disturbance
     tdi = model.theta_dot_index
-    L = integ_L = model.F + d.c * np.outer(model.G, np.eye(model.n_states)[tdi])
+    L = integ_L = model.F + d.slope_affine()[0] * np.outer(model.G, np.eye(model.n_states)[tdi])
     from design.expint import phi_vectors
 
     E, (p1, p2, _p3) = phi_vectors(h * integ_L, model.G, 3)
 
     def N(y, tau):
-        return tau + d.a + d.b * np.exp(-alphas * y)
+        return d.held_forcing(tau, y, alphas)
 
     def advance(X, tau):
         for _ in range(sub):
@@ -215,7 +215,7 @@ def _casadi_step_time(model: FlexibleLink, nb: int, n_calls: int = 1000) -> dict
     Y = ca.mtimes(ca.DM(integ.P), x)
 
     def f(y):
-        return tau + d.a + d.b * ca.exp(-al * y)
+        return d.held_forcing(tau, y, al, ca)
 
     sh, qh = integ.s_half, integ.q_half
     Nu = f(x[sel])

@@ -101,8 +101,7 @@ import numpy as np
 import scipy.optimize
 from numpy.typing import ArrayLike
 
-from design.params import DiscretisationParams, DisturbanceParams, FuzzyParams, WeightingParams
-from design.plant import build_model
+from design.params import DisturbanceParams, FuzzyParams, WeightingParams
 
 __all__ = [
     "FuzzyEstimator",
@@ -525,12 +524,10 @@ def intuitive_estimator(fuzzy: FuzzyParams) -> FuzzyEstimator:
 # --------------------------------------------------------------------------- disturbance and errors
 def disturbance_grid(disturbance: DisturbanceParams, theta_dot: ArrayLike,
                      alpha: ArrayLike) -> np.ndarray:
-    """d(theta_dot_i, alpha_j) [N m] of eq. 4/28 from the plant model, shape (n_td, n_alpha)."""
-    link = build_model(disturbance=disturbance,
-                       discretisation=DiscretisationParams(n_elements=1, n_modes=0))
+    """d(theta_dot_i, alpha_j) [N m] of eq. 4/28 (:meth:`DisturbanceParams.torque`), (n_td, n_alpha)."""
     td = np.asarray(theta_dot, dtype=float)
     al = np.asarray(alpha, dtype=float)
-    return link.disturbance_torque(td[:, None], al[None, :])
+    return disturbance.torque(td[:, None], al[None, :])
 
 
 def design_grid(fuzzy: FuzzyParams, alpha_min: float, alpha_max: float

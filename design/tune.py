@@ -176,8 +176,7 @@ def noise_shaping(sample_time: float) -> tuple[np.ndarray, np.ndarray, np.ndarra
 def disturbance_residual(study: Study, ctrl: ObservedController, alpha: float, theta_dot: np.ndarray
                          ) -> np.ndarray:
     """d(theta_dot; alpha) - d_hat(theta_dot) [N m], what the estimator leaves of eq. 4."""
-    p = study.disturbance
-    d = p.a + p.b * np.exp(-alpha * theta_dot) + p.c * theta_dot
+    d = study.disturbance.torque(theta_dot, alpha)
     est = ctrl.estimator
     return d - (est(theta_dot) if est is not None else 0.0)
 

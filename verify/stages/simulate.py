@@ -342,7 +342,7 @@ def _c_estimator(ctx, reading):
     out = {}
     for w in (1.0, 0.1):
         td = np.linspace(-w, w, 4001)
-        d = dist.a + dist.b * np.exp(-al[None, :] * td[:, None]) + dist.c * td[:, None]
+        d = dist.torque(td[:, None], al[None, :])
         out[w] = float(np.max(np.abs(d - est(td)[:, None])))
     holds = "yes" if out[1.0] < 0.4 else ("partly" if out[0.1] < 0.4 else "no")
     return f"sup|d-d_hat| = {out[1.0]:.4g} (|theta_dot|<=1), {out[0.1]:.4g} (<=0.1) N m", holds
