@@ -66,7 +66,7 @@ from numpy.typing import ArrayLike
 from design.params import SimulationParams
 from design.plant import FlexibleLink
 from design.sensor import derivative_filter_coefficients
-from design.simulate import Policy, RefSample
+from design.simulate import Policy, RefSample, check_policy_timing
 
 __all__ = [
     "FD_STEP",
@@ -268,10 +268,13 @@ def sampled_closed_loop(model: FlexibleLink, ctrl: Policy, alpha: float, sim: Si
     TypeError
         If ``model`` or ``sim`` is not of the expected kind.
     ValueError
-        For ``alpha`` outside the model's range or a policy that is not smooth
-        at the origin (see :func:`policy_jacobian`).
+        For ``alpha`` outside the model's range, a policy that is not smooth
+        at the origin (see :func:`policy_jacobian`), or a policy built for another
+        sample period or derivative filter than ``sim``'s
+        (:func:`design.simulate.check_policy_timing`).
     """
     _check(model, sim)
+    check_policy_timing(ctrl, sim)  # the period and tau_f are the simulation's, not a second copy
     J = policy_jacobian(ctrl) if jacobian is None else jacobian
     nz = J.n_z
     if nz != _check_policy(ctrl):

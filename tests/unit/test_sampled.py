@@ -201,9 +201,10 @@ def test_growth_tends_to_the_continuous_abscissa_as_the_rate_grows(alpha):
     ctrl = make_controller(STUDY, "corrected", "smc")  # static: no rate in its gains
     ct = np.max(np.linalg.eigvals(closed_loop_linear(FLEX, ctrl, alpha).A).real)
     rates = (1e3, 4e3, 16e3, 64e3)
-    g = np.array([sampled_growth(FLEX, ctrl, [alpha],
-                                 replace(STUDY.simulation, sample_rate_hz=f, horizon_s=1.0))[0]
-                  for f in rates])
+    sims = [replace(STUDY.simulation, sample_rate_hz=f, horizon_s=1.0) for f in rates]
+    # the controller is built for each rate (the sample period has one owner, the simulation)
+    g = np.array([sampled_growth(FLEX, make_controller(STUDY.replace(simulation=sim), "corrected", "smc"),
+                                 [alpha], sim)[0] for sim in sims])
     dev = g - ct
     assert abs(dev[0]) > 1e-4  # the effect is not negligible at the study's rate
     ratios = dev[:-1] / dev[1:]
