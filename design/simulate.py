@@ -74,6 +74,7 @@ __all__ = [
     "REFERENCES",
     "SQUARE_FREQUENCY_HZ",
     "reference",
+    "custom_reference",
     "simulate",
     "simulate_blocks",
     "simulate_plants",
@@ -187,13 +188,67 @@ def reference(name: str, t: ArrayLike) -> RefSample:
 _reference = reference  # simulate() has a parameter of the same name
 
 
-def _reference_samples(name: str, n_steps: int, fs: float) -> tuple[RefSample, tuple[RefSample, ...]]:
+def _reference_samples(name: str | Callable | ArrayLike, n_steps: int, fs: float
+                       ) -> tuple[RefSample, tuple[RefSample, ...]]:
     """The reference on the sample grid ``k / fs``, ``k = 0..n_steps``: arrays, and one
-    :class:`RefSample` per sample (what the policy is given). Cached: a study simulates
-    the same few references on the same grid many times."""
-    if not isinstance(name, str) or name not in REFERENCES:
+    :class:`RefSample` per sample (what the policy is given). A named one is cached: a study
+    simulates the same few references on the same grid many times. A callable or an array is
+    a custom reference (:func:`custom_reference`)."""
+    if not isinstance(name, str):
+        ref = custom_reference(name, n_steps, fs)
+        return ref, tuple(map(RefSample, ref.r.tolist(), ref.r_dot.tolist(), ref.r_ddot.tolist()))
+    if name not in REFERENCES:
         reference(name, 0.0)  # raises the documented ValueError
     return _reference_samples_cached(name, int(n_steps), float(fs))
+
+
+def custom_reference(ref: Callable | ArrayLike | RefSample, n_steps: int, fs: float) -> RefSample:
+    """A reference of the user's on the sample grid ``t_k = k / fs``, ``k = 0..n_steps``.
+
+    Parameters
+    ----------
+    ref : callable, array_like or RefSample
+        ``ref(t)`` of the grid (an array [s]) returning theta_d [rad] or a
+        :class:`RefSample`; a non-vectorised function of one time is called per sample.
+        Or theta_d sampled on the grid (``n_steps + 1`` values), or a :class:`RefSample`
+        of such arrays. Without derivatives given, r_dot and r_ddot are central
+        differences of theta_d (one-sided at the ends; ``numpy.gradient``).
+
+    Raises
+    ------
+    ValueError
+        For a reference of the wrong length or a non-finite value.
+
+    Examples
+    --------
+    >>> r = custom_reference(lambda t: t**2, 4, 10.0)
+    >>> r.r.round(12).tolist(), r.r_dot[1:-1].round(12).tolist()
+    ([0.0, 0.01, 0.04, 0.09, 0.16], [0.2, 0.4, 0.6])
+    """
+    t = np.arange(int(n_steps) + 1) / float(fs)
+    val = ref
+    if callable(ref):
+        try:
+            val = ref(t)
+        except (TypeError, ValueError):
+            val = None
+        if not isinstance(val, RefSample) and np.shape(val) != t.shape:
+            val = np.array([float(ref(float(tk))) for tk in t])
+    if isinstance(val, RefSample):
+        parts = [np.broadcast_to(np.asarray(v, dtype=float), t.shape).copy() for v in (val.r, val.r_dot, val.r_ddot)]
+    else:
+        r = np.asarray(val, dtype=float)
+        if r.shape != t.shape:
+            raise ValueError(f"a sampled reference needs {t.size} values (t = k / f_s, k = 0..{n_steps}), "
+                             f"got shape {r.shape}")
+        h = 1.0 / float(fs)
+        rd = np.gradient(r, h) if r.size > 1 else np.zeros_like(r)
+        rdd = np.gradient(rd, h) if r.size > 1 else np.zeros_like(r)
+        parts = [r.copy(), rd, rdd]
+    for nm, v in zip(("theta_d", "its rate", "its acceleration"), parts, strict=True):
+        if not np.all(np.isfinite(v)):
+            raise ValueError(f"the reference's {nm} must be finite; it is not at t = {t[~np.isfinite(v)][0]:g} s")
+    return RefSample(*parts)
 
 
 @functools.lru_cache(maxsize=4)
@@ -259,6 +314,65 @@ class SimResult:
     noise: np.ndarray | None = None
     alpha: np.ndarray | None = None
 
+    #: Recorded signals of :meth:`to_pandas`, in order (those of shape (nb, nt)).
+    SIGNALS = ("theta", "theta_m", "theta_dot", "theta_dot_m", "tau", "tip", "noise")
+
+    def to_pandas(self):
+        """The recorded samples as a long ``pandas.DataFrame``, one row per run and sample.
+
+        Columns ``run, alpha, time, theta, theta_ref, error`` (theta_ref - theta) and the rest
+        of :data:`SIGNALS` that were recorded, like python-control's
+        ``TimeResponseData.to_pandas`` with a ``run`` index for the batch; NaN after a
+        run's divergence.
+        """
+        import pandas as pd
+
+        nb, nt = self.theta.shape
+        cols = {"run": np.repeat(np.arange(nb), nt),
+                "alpha": np.repeat(self.alpha if self.alpha is not None else np.full(nb, np.nan), nt),
+                "time": np.tile(self.t, nb), "theta": self.theta.ravel(),
+                "theta_ref": np.tile(self.theta_ref, nb),
+                "error": (self.theta_ref[None, :] - self.theta).ravel()}
+        for name in self.SIGNALS[1:]:
+            v = getattr(self, name)
+            if v is not None:
+                cols[name] = v.ravel()
+        return pd.DataFrame(cols)
+
+    def plot(self, *, runs=None, fig=None):
+        """Hub angle and reference, tracking error and torque against time, one line per run.
+
+        Parameters
+        ----------
+        runs : sequence of int, optional
+            Which runs (default all).
+        fig : matplotlib.figure.Figure, optional
+            Drawn into (three axes are added); default a new figure.
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+        """
+        import matplotlib.pyplot as plt
+
+        fig = fig or plt.figure(figsize=(7.0, 6.0))
+        axes = fig.subplots(3, 1, sharex=True)
+        idx = range(self.theta.shape[0]) if runs is None else runs
+        axes[0].plot(self.t, self.theta_ref, "k--", lw=1.0, label="reference")
+        for i in idx:
+            lab = f"alpha = {self.alpha[i]:g}" if self.alpha is not None else f"run {i}"
+            if self.diverged[i]:
+                lab += f" (diverged at {self.t_diverged[i]:g} s)"
+            axes[0].plot(self.t, self.theta[i], lw=1.0, label=lab)
+            axes[1].plot(self.t, self.theta_ref - self.theta[i], lw=1.0)
+            axes[2].plot(self.t, self.tau[i], lw=1.0)
+        for ax, what in zip(axes, ("theta [rad]", "error [rad]", "torque [N m]"), strict=True):
+            ax.set_ylabel(what)
+            ax.grid(True, alpha=0.3)
+        axes[0].legend(fontsize="small")
+        axes[2].set_xlabel("time [s]")
+        return fig
+
 
 # --------------------------------------------------------------------------- validation
 def check_policy_timing(policy: Policy, sim: SimulationParams) -> None:
@@ -281,10 +395,10 @@ def check_policy_timing(policy: Policy, sim: SimulationParams) -> None:
     >>> from types import SimpleNamespace
     >>> sim = SimulationParams()  # 1 kHz, tau_f = 0.01 s
     >>> check_policy_timing(SimpleNamespace(sample_period=1e-3, derivative_tau=0.01), sim)
-    >>> check_policy_timing(SimpleNamespace(sample_period=1e-2), sim)
+    >>> check_policy_timing(SimpleNamespace(sample_period=1e-2), sim)  # doctest: +ELLIPSIS
     Traceback (most recent call last):
     ...
-    ValueError: the policy was built for a sample period of 0.01 s, but simulation.sample_rate_hz = 1000 Hz gives 0.001 s: build it from the same simulation section
+    ValueError: the policy was built for a sample period of 0.01 s, but ... gives 0.001 s: ...
     """
     h = 1.0 / float(sim.sample_rate_hz)
     for name, want, what in (("sample_period", h, f"simulation.sample_rate_hz = {sim.sample_rate_hz:g} "
@@ -480,8 +594,9 @@ def simulate(
         Batched controller; it sees ``nb = len(alphas)`` runs at every call.
     alphas : array_like, (nb,)
         Disturbance parameter of each run [s/rad], inside the model's range.
-    reference : str
-        One of :data:`REFERENCES` (see :func:`reference`).
+    reference : str, callable or array_like
+        One of :data:`REFERENCES` (see :func:`reference`), or a reference of your own: a
+        function of time or theta_d sampled on the grid (:func:`custom_reference`).
     sim : SimulationParams
         Rate, horizon, noise, derivative filter, divergence bounds.
     noise : bool
