@@ -480,7 +480,7 @@ def test_unbuildable_controller_gives_failed_rows_and_a_failing_gate(monkeypatch
     import io
 
     import verify.stages.certificates as sc
-    from design.params import Study, study_from_dict
+    from design.params import study_from_dict
     from verify.gate import evaluate
 
     real = sc.registry.build
@@ -492,11 +492,17 @@ def test_unbuildable_controller_gives_failed_rows_and_a_failing_gate(monkeypatch
 
     monkeypatch.setattr(sc.registry, "build", fake)
     study = study_from_dict({"discretisation": {"n_elements": 6, "n_modes": 1}})
-    assert isinstance(study, Study)
     rows = pd.DataFrame(sc.certificate_rows(study))
     corr = rows[rows.reading == "corrected"]
     assert len(corr) > 0 and (corr.holds == "no").all()
     assert corr.certificate.str.contains("could not be built").all()
+    # each failed row names the exception, and the failure stays with the controllers that
+    # failed: the paper reading's rows are computed (no "could not be built") and were solved
+    assert corr.certificate.str.contains("RuntimeError: H-infinity synthesis not certified").all()
+    paper = rows[rows.reading == "paper"]
+    assert len(paper) > 0 and not paper.certificate.str.contains("could not be built").any()
+    kept = paper[~paper.kind.str.startswith("truncation_")]  # (truncation: refused, no damping)
+    assert len(kept) > 0 and (kept.solver != "n/a").all()
     from verify.required import REQUIRED_KINDS
 
     req = rows[rows.required == "yes"]

@@ -299,17 +299,41 @@ def test_policy_protocol_and_shapes():
     assert make_controller(STUDY, "paper", "hybrid").n_states == 0
 
 
-def test_readings_document_every_choice():
+def test_readings_table_states_what_the_built_controllers_use():
+    # the readings table (tables/readings.csv) is documentation that can drift: each number it
+    # states is checked against the controller actually built from that reading
+    ks = {name: make_controller(STUDY, name, "hybrid") for name in READINGS}
     for name, rd in READINGS.items():
-        ch = choices(rd, STUDY.controller)
-        params = [c.parameter for c in ch]
-        assert len(params) == len(set(params))
-        for c in ch:
-            assert c.justification.endswith(".") and len(c.justification) > 20, c
+        ch = {c.parameter: c.value for c in choices(rd, STUDY.controller)}
+        ctrl = ks[name]
         used = {"paper": {"k", "boundary_layer", "K_hinf", "K_multiplies"},
                 "corrected": {"switching_margin", "boundary_layer", "pole_radius", "error_scale",
                               "torque_rate_scale", "hinf_feedforward"}}[name]
-        assert used <= set(params)
+        assert used <= set(ch)
+        assert float(ch["lam"]) == pytest.approx(ctrl.gains["lam"], rel=1e-6)
+        assert ch["normalise_weights"] == str(ctrl.weights.normalise)
+        assert ch["estimator"] == rd.estimator
+        if name == "paper":
+            assert float(ch["k"]) == pytest.approx(ctrl.gains["k"], rel=1e-6)
+            assert float(ch["boundary_layer"]) == pytest.approx(ctrl.gains["phi"], rel=1e-6)
+            assert float(ch["K_hinf"]) == pytest.approx(ctrl.gains["K"], rel=1e-6)
+            # K multiplies e = r - theta: the H-inf branch's linear gain on theta is -K
+            hinf = make_controller(STUDY, name, "hinf")
+            assert ch["K_multiplies"] == "e"
+            np.testing.assert_allclose(hinf.linear.Dk, [[-ctrl.gains["K"], 0.0]])
+            np.testing.assert_array_equal(ctrl.estimator.consequents,
+                                          intuitive_estimator(STUDY.fuzzy).consequents)
+        else:
+            # k = (1 + margin) sup|d - d_hat| (eq. 17), phi = k / (lam J_hat) (balance)
+            margin = ctrl.gains["k"] / ctrl.gains["sup_estimation_error"] - 1.0
+            assert float(ch["switching_margin"]) == pytest.approx(margin, rel=1e-5)
+            assert ctrl.gains["phi"] == pytest.approx(ctrl.gains["k"] / (ctrl.gains["lam"] * J), rel=1e-12)
+            assert ch["hinf_feedforward"] == str(ctrl.reading.hinf_feedforward)
+            for key in ("error_scale", "torque_rate_scale", "pole_radius"):  # "0.02 rad" etc.
+                assert float(ch[key].split()[0]) == pytest.approx(getattr(ctrl.hinf.spec, key), rel=1e-6)
+            np.testing.assert_array_equal(
+                ctrl.estimator.consequents,
+                optimal_estimator(STUDY.fuzzy, STUDY.disturbance, "minimax").estimator.consequents)
 
 
 @pytest.mark.parametrize("args, kwargs, match", [

@@ -465,34 +465,77 @@ def test_design_fuzzy_does_not_import_verify():
     assert not [m for m in names if m.split(".")[0] == "verify"]
 
 
-# --------------------------------------------------------------------------- batch layout
-@pytest.mark.parametrize("widths", ["equal", "different"])
-def test_batch_layout_is_the_generic_formula_bit_for_bit(widths):
-    # FuzzyEstimator(1-D batch) and FusedFuzzy compute memberships rules-first (n, nb)
-    # for speed; the reference is the generic rules-last formula of design.fuzzy
-    # (_centre_average, and exp(log memberships) @ P): the results must be identical.
-    from design.controllers import FusedFuzzy
+# --------------------------------------------------------------------------- fast paths
+# The fast paths (a 1-D batch in the rules-first layout; FusedFuzzy's one membership
+# evaluation for d_hat and both weights) are the one eq. 11 evaluated in another namespace.
+# They are checked against the generic rules-last evaluation (a 2-D input) and against the
+# naive formula, on random rule tables and inputs: to rounding, not to the bit.
+@st.composite
+def _rule_tables(draw, *, equal_widths: bool | None = None):
+    n = draw(st.integers(1, 12))
+    c = np.sort(np.array(draw(st.lists(st.floats(-2, 2), min_size=n, max_size=n, unique=True))))
+    same = draw(st.booleans()) if equal_widths is None else equal_widths
+    s = np.full(n, draw(st.floats(0.05, 1.0))) if same else np.array(
+        draw(st.lists(st.floats(0.05, 1.0), min_size=n, max_size=n)))
+    y = np.array(draw(st.lists(st.floats(-1, 1), min_size=n, max_size=n)))
+    lo = float(c[0]) - draw(st.floats(0.0, 0.5))
+    hi = max(float(c[-1]) + draw(st.floats(0.0, 0.5)), lo + 0.1)
+    return c, s, y, lo, hi
 
-    rng = np.random.default_rng(7)
-    c = np.linspace(-1, 1, 7)
-    s = np.full(7, 0.1414) if widths == "equal" else rng.uniform(0.08, 0.3, 7)
-    y = rng.uniform(0.3, 0.7, 7)
-    est = FuzzyEstimator(c, s, y, -1.0, 1.0)
-    wts = NeuroFuzzyWeights(c, s, rng.uniform(0, 20, 7), rng.uniform(0, 20, 7), -1.0, 1.0,
+
+def _inputs(seed: int, nb: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    return rng.uniform(-3, 3, nb) * 10.0 ** rng.integers(-4, 1, nb)
+
+
+@settings(max_examples=80, deadline=None)
+@given(_rule_tables(), st.integers(0, 2**31), st.integers(1, 300))
+def test_batch_fast_path_is_the_generic_formula(table, seed, nb):
+    c, s, y, lo, hi = table
+    est = FuzzyEstimator(c, s, y, lo, hi)
+    x = _inputs(seed, nb)
+    fast = est(x)                       # 1-D: the rules-first layout
+    generic = est(x[:, None])[:, 0]     # 2-D: the generic rules-last layout
+    np.testing.assert_allclose(fast, generic, rtol=1e-13, atol=1e-15)
+    # and the naive formula wherever no membership underflows
+    u = np.clip(x, lo, hi)
+    ok = np.min((u[:, None] - c) ** 2 / (2 * s**2), axis=1) < 300
+    np.testing.assert_allclose(fast[ok], _naive(est, x[ok]), rtol=1e-11, atol=1e-14)
+
+
+@settings(max_examples=80, deadline=None)
+@given(_rule_tables(), st.integers(0, 2**31), st.integers(1, 300), st.booleans())
+def test_fused_fuzzy_is_the_estimator_and_the_weights(table, seed, nb, normalise):
+    from design.fuzzy import FusedFuzzy
+
+    c, s, y, lo, hi = table
+    rng = np.random.default_rng(seed)
+    est = FuzzyEstimator(c, s, y, lo, hi)
+    wts = NeuroFuzzyWeights(c, s, rng.uniform(0, 20, c.size), rng.uniform(0, 20, c.size), lo, hi,
+                            normalise=normalise)
+    fused = FusedFuzzy.build(est, wts)
+    assert fused is not None
+    x = _inputs(seed + 1, nb)
+    dh, ks, ki = fused(x)
+    want_dh = est(x[:, None])[:, 0]
+    want_ks, want_ki = wts(x[:, None], want_dh[:, None])
+    np.testing.assert_allclose(dh, want_dh, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(ks, want_ks[:, 0], rtol=1e-11, atol=1e-13)
+    np.testing.assert_allclose(ki, want_ki[:, 0], rtol=1e-11, atol=1e-13)
+
+
+def test_fused_fuzzy_uses_the_shift_when_memberships_can_underflow():
+    # sets 0.5 apart with sigma = 0.005: between centres every membership is ~exp(-1250) = 0,
+    # so the unshifted centre average would be 0/0; the fused path must shift then
+    from design.fuzzy import FusedFuzzy
+
+    c = np.array([-0.5, 0.0, 0.5])
+    est = FuzzyEstimator(c, np.full(3, 0.005), [0.1, 0.2, 0.3], -0.5, 0.5)
+    wts = NeuroFuzzyWeights(c, np.full(3, 0.005), [1.0, 2.0, 3.0], [3.0, 2.0, 1.0], -0.5, 0.5,
                             normalise=True)
     fused = FusedFuzzy.build(est, wts)
-    assert fused is not None and fused.shift_free
-    for nb in (1, 2, 3, 30, 201, 1000):
-        x = rng.uniform(-1.5, 1.5, nb) * 10.0 ** rng.integers(-4, 1)
-        ref = F._centre_average(F._NP, x, est.x_min, est.x_max, est.centres, est._nhp, y)
-        np.testing.assert_array_equal(est(x), ref)
-        u = np.minimum(np.maximum(x, est.x_min), est.x_max)
-        v = np.exp(F._log_memberships(F._NP, u, est.centres, est._nhp)) @ fused.P
-        v = v[:, :3] / v[:, 3:]
-        f = np.tanh(0.5 * v[:, 1:] * v[:, :1])
-        ks = np.where(f.sum(axis=1) != 0, f[:, 0], v[:, 1]) / np.where(
-            f.sum(axis=1) != 0, f[:, 0] + f[:, 1], v[:, 1] + v[:, 2])
-        dh, ks_f, ki_f = fused(x)
-        np.testing.assert_array_equal(dh, v[:, 0])
-        np.testing.assert_array_equal(ks_f, ks)
-        np.testing.assert_array_equal(ki_f, 1.0 - ks)
+    assert not fused.shift_free
+    x = np.array([-0.26, 0.24, 0.3])  # nearest centres: -0.5, 0.0, 0.5
+    dh, ks, ki = fused(x)
+    np.testing.assert_allclose(dh, [0.1, 0.2, 0.3], rtol=1e-12)
+    assert np.all(np.isfinite(ks)) and np.allclose(ks + ki, 1.0)

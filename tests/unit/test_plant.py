@@ -194,12 +194,25 @@ def test_root_moment_output_satisfies_hub_equation():
     assert (m.C @ x)[3] == pytest.approx(lhs, rel=1e-3)
 
 
-def test_rigid_model_is_same_code_path():
+@pytest.mark.parametrize("alpha", [-1.0, 0.05, 1.0])
+def test_rigid_model_matches_the_hand_derived_rigid_link(alpha):
+    # N = 0 is the same code as the flexible model; its theta/tau must be the rigid link of
+    # eq. 8 by hand: J theta'' = tau + (c - b alpha) theta', J = I_h + rho L^3 / 3 + m L^2
+    # (from the paper's numbers, not PlantParams.J_rigid), i.e. 1 / (J s^2 - (c - b alpha) s);
+    # the disturbance input w enters exactly like tau
     m = build_model(PAPER, DIST, DiscretisationParams(n_modes=0))
-    assert m.n_states == 2 and m.M.shape == (1, 1)
-    sys = m.linearise(0.5)
-    assert sys.noutputs == 4 and sys.ninputs == 1
-    assert m.linearise(0.5, disturbance_input=True).ninputs == 2
+    J = 0.5 + 0.2 * 1.0**3 / 3 + 0.6 * 1.0**2  # paper eq. 27: I_h, rho, L, m
+    assert (PAPER.I_h, PAPER.rho, PAPER.L, PAPER.m) == (0.5, 0.2, 1.0, 0.6)
+    k = DIST.c - DIST.b * alpha
+    sys = m.linearise(alpha, disturbance_input=True)
+    for w in (0.03, 0.7, 11.0):
+        s = 1j * w
+        want = 1.0 / (J * s**2 - k * s)
+        G = sys(s)
+        assert G[0, 0] == pytest.approx(want, rel=1e-12)  # theta / tau
+        assert G[1, 0] == pytest.approx(s * want, rel=1e-12)  # theta_dot / tau
+        assert G[0, 1] == pytest.approx(want, rel=1e-12)  # theta / w
+        assert abs(G[2, 0]) == 0.0 and abs(G[3, 0]) == 0.0  # no tip deflection, no root moment
 
 
 def test_quanser_config_reproduces_its_published_frequency():

@@ -78,7 +78,29 @@ def test_verdict_rule(flags, verdict):
     assert _verdict(flags) == verdict
 
 
-def test_claims_have_unique_ids_and_rules():
+def test_claims_have_unique_ids():
     ids = [c.cid for c in CLAIMS]
-    assert len(ids) == len(set(ids)) >= 12
-    assert all(len(c.rule) > 30 and c.paper_value for c in CLAIMS)
+    assert len(ids) == len(set(ids)) >= 15
+    assert ids == sorted(ids)
+
+
+_C04_BUG = pytest.mark.xfail(strict=True, reason="bug: _c_k022_better reads mean_abs_error of a missing "
+                             "batch (see tests/unit/test_claim_evaluators.py)")
+
+
+@pytest.mark.parametrize("cid", [pytest.param(c.cid, marks=_C04_BUG) if c.cid == "C04" else c.cid
+                                 for c in CLAIMS])
+def test_claim_without_runs_is_na_not_an_error(cid):
+    # every claim is decided by its evaluator from runs alone: with no run at all it says n/a
+    # (C01 reads only the estimator: a zero estimate misses d by > 0.4 N m, "no"), never
+    # falls into the table's error path; tests/unit/test_claim_evaluators.py gives each verdict
+    from design.params import Study
+    from verify.stages.simulate import claims_table
+
+    ctx = {"batches": {}, "stab": {}, "estimators": {r: (lambda td: np.zeros(np.shape(td)))
+                                                     for r in ("paper", "corrected", "optimised")},
+           "study": Study()}
+    row = claims_table(ctx).set_index("claim_id").loc[cid]
+    for r in ("paper", "corrected", "optimised"):
+        assert not str(row[f"ours_{r}"]).startswith("error"), (r, row[f"ours_{r}"])
+        assert row[f"holds_{r}"] == ("no" if cid == "C01" else "n/a"), r
