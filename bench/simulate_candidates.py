@@ -159,6 +159,8 @@ def _numba_engine():
                 for i in range(nb):
                     Y[r, i] += p * X[jj, i]
         for i in range(nb):
+            # DisturbanceParams.held_forcing, compiled: numba cannot call the method (a twin of
+            # the one definition, for this benchmark candidate only)
             na = neg_alpha[i]
             t = tau[i] + a
             Nu = t + b * math.exp(na * X[sel, i])

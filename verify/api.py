@@ -55,6 +55,7 @@ from design.simulate import Policy, SimResult
 from design.simulate import simulate as _simulate
 from verify import lmi
 from verify.exact import check_certificate
+from verify.lmi.solver import bisect
 from verify.norms import sup_hinf_norm
 from verify.sampled_certificate import certify_sampled_loop
 from verify.truncation import certify as certify_truncation
@@ -477,11 +478,7 @@ def _bisect(certified: Callable[[float], bool], max_scale: float, tol: float) ->
         return max_scale, math.inf
     if not certified(tol):  # (not at 0: a single system is not an interval for every kind)
         return 0.0, tol
-    lo, hi = tol, max_scale
-    while hi - lo > tol:
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if certified(mid) else (lo, mid)
-    return lo, hi
+    return bisect(certified, tol, max_scale, max_iter=200, stop=lambda g, b: b - g <= tol)
 
 
 def robustness_margin(controller: Any, plant: FlexibleLink | None = None, *,

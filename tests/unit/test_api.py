@@ -216,3 +216,16 @@ def test_api_may_import_both_but_design_never_imports_it():
         mods += [a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names]
         assert not [m for m in mods if m.split(".")[0] == "verify"], path.name
     assert dataclasses.is_dataclass(api.LoopCertificate)
+
+
+def test_study_controller_and_its_lti_linearisation_get_the_same_certificate():
+    # a registry label is certified through its linearisation; wrapping that linearisation as
+    # a python-control system must give the same bounded-real bound (the two paths agree)
+    from design import registry
+
+    ctrl = registry.build(STUDY, "corrected/hybrid")
+    lin = ctrl.linear
+    K = control.ss(lin.Ak, lin.Bk, lin.Ck, lin.Dk)
+    a, b = (api.certify(c, RIGID, kinds=("bounded_real",))[0] for c in ("corrected/hybrid", K))
+    assert a.holds and b.holds and a.controller == "corrected/hybrid"
+    assert a.bound == pytest.approx(b.bound, rel=1e-6)

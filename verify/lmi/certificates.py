@@ -21,6 +21,7 @@ from verify.lmi.solver import (
     _optimise,
     _solve,
     _usable,
+    bisect,
 )
 from verify.norms import SystemDimensionError
 
@@ -208,15 +209,7 @@ def hinf_norm_lmi(
         if hi > 1e12:
             raise ValueError("no gamma <= 1e12 satisfies the bounded-real LMI: the system is not "
                              "asymptotically stable (or its norm exceeds 1e12)")
-    for _ in range(max_iter):
-        if hi - lo <= rtol * hi:
-            break
-        mid = 0.5 * (lo + hi)
-        if feasible(mid):
-            hi = mid
-        else:
-            lo = mid
-    return hi
+    return bisect(feasible, hi, lo, max_iter=max_iter, stop=lambda g, b: g - b <= rtol * g)[0]
 
 
 def qsr_dissipativity(

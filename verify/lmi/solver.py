@@ -32,7 +32,7 @@ from verify.lmi.conditions import CONDITIONS
 from verify.lmi.family import Polytope
 
 __all__ = ["SOLVERS", "DEFAULT_EPS", "SolverUnavailableError", "Certificate", "FloatCheck",
-           "float_check", "solve_problem", "deferred_interrupts"]
+           "float_check", "solve_problem", "deferred_interrupts", "bisect"]
 
 SOLVERS: tuple[str, ...] = ("CLARABEL", "SCS")
 #: Default strictness margin (``CertificateParams.eps``).
@@ -263,6 +263,29 @@ def _usable(c: Certificate) -> bool:
     return c.solver_ok and float_check(c).passed
 
 
+def bisect(ok: Callable[[float], bool], good: float, bad: float, *, max_iter: int,
+           stop: Callable[[float, float], bool]) -> tuple[float, float]:
+    """Halve ``[good, bad]`` (``ok(good)``, not ``ok(bad)``; either order) until ``stop(good, bad)``
+    or ``max_iter`` halvings: the one bisection of the package (bounds of certificates, the LMI
+    H-infinity norm, :func:`verify.api.robustness_margin`).
+
+    Examples
+    --------
+    >>> g, b = bisect(lambda x: x * x <= 2.0, 1.0, 2.0, max_iter=60, stop=lambda g, b: b - g < 1e-9)
+    >>> round(g, 8)
+    1.41421356
+    """
+    for _ in range(max_iter):
+        if stop(good, bad):
+            break
+        mid = 0.5 * (good + bad)
+        if ok(mid):
+            good = mid
+        else:
+            bad = mid
+    return good, bad
+
+
 def _optimise(
     fixed: Callable[[float, Sequence[str]], Certificate],
     direct: Callable[[Sequence[str]], Certificate] | None,
@@ -324,14 +347,8 @@ def _optimise(
                 bad, step = x, 2 * step
         if good is None:
             return fixed(x0, solvers)
-        for _ in range(max_iter):
-            if good - bad <= rtol * abs(good) + atol:
-                break
-            mid = 0.5 * (good + bad)
-            if ok(mid):
-                good = mid
-            else:
-                bad = mid
+        good, _ = bisect(ok, good, bad, max_iter=max_iter,
+                         stop=lambda g, b: g - b <= rtol * abs(g) + atol)
         return fixed(good, solvers)
     good = bad = None
     if ok(x0):
@@ -359,14 +376,8 @@ def _optimise(
             bad, step = x, 2 * step
     if good is None:
         return fixed(x0 if floor is None else max(x0, floor), solvers)
-    for _ in range(max_iter):
-        if bad - good <= rtol * max(abs(good), abs(bad)) + atol:
-            break
-        mid = 0.5 * (good + bad)
-        if ok(mid):
-            good = mid
-        else:
-            bad = mid
+    good, _ = bisect(ok, good, bad, max_iter=max_iter,
+                     stop=lambda g, b: b - g <= rtol * max(abs(g), abs(b)) + atol)
     return fixed(good, solvers)
 
 
