@@ -137,7 +137,8 @@ _IPOPT_OPTS = {
 
 
 # --------------------------------------------------------------------------- namespaces
-# The math below is written once against these namespaces. Operations ending in "_" may
+# Namespace twins (the same few operations, each for its array library; the duplicate
+# checker sees their alike shapes): the math below is written once against them. Operations ending in "_" may
 # overwrite their first argument, which the math passes only when it is a temporary of its
 # own; numpy then computes in place (the same values as allocating, fewer allocations in the
 # simulator's per-sample path), casadi builds the same expression either way.

@@ -147,3 +147,15 @@ def figure_png(fig) -> bytes:
     fig.savefig(buf, format="png", dpi=110, metadata={"Software": None})
     plt.close(fig)
     return buf.getvalue()
+
+
+def finish_alpha_axes(fig, axes, ylabel: str, legend_fontsize: float):
+    """A row of plots against alpha: x label and a light grid on each axis, the y label and
+    the legend on the first, tight layout (the sweep and limit stages' figures)."""
+    for ax in axes:
+        ax.set_xlabel("α [s/rad]")
+        ax.grid(True, lw=0.3)
+    axes[0].set_ylabel(ylabel)
+    axes[0].legend(fontsize=legend_fontsize)
+    fig.tight_layout()
+    return fig

@@ -31,6 +31,7 @@ import pandas as pd  # noqa: E402
 
 from design import registry  # noqa: E402
 from design.plant import build_model  # noqa: E402
+from verify.io import finish_alpha_axes  # noqa: E402
 from verify.limit import measurement_noise_limit, torque_noise_limit  # noqa: E402
 from verify.pipeline import StageContext  # noqa: E402
 
@@ -82,12 +83,7 @@ def _figure(df: pd.DataFrame):
         ax.semilogy(g.alpha, g.ours_smc_rad, label="optimised sliding mode (simulated)")
         ax.axhline(0.02, color="tab:red", lw=0.8, ls="--", label="paper: 0.02 (hybrid)")
         ax.set_title(f"noise on {non}: rms tracking error, sine", fontsize=10)
-        ax.set_xlabel("α [s/rad]")
-        ax.grid(True, lw=0.3)
-    axes[0].set_ylabel("rms error [rad] (limit 0 drawn at 1e-7)")
-    axes[0].legend(fontsize=7)
-    fig.tight_layout()
-    return fig
+    return finish_alpha_axes(fig, axes, "rms error [rad] (limit 0 drawn at 1e-7)", 7)
 
 
 def run(ctx: StageContext) -> dict:

@@ -31,6 +31,7 @@ from design.controllers import closed_loop_linear, make_controller  # noqa: E402
 from design.plant import build_model  # noqa: E402
 from design.readings import reading_plant  # noqa: E402
 from design.simulate import simulate, simulate_blocks  # noqa: E402
+from verify.io import finish_alpha_axes  # noqa: E402
 from verify.metrics import tracking_metrics  # noqa: E402
 from verify.norms import hinf_norm, is_asymptotically_stable  # noqa: E402
 from verify.pipeline import StageContext  # noqa: E402
@@ -282,9 +283,4 @@ def noise_figure(noisy: pd.DataFrame):
                 ax.plot(bad.alpha, np.full(len(bad), np.nanmax(rms) if np.isfinite(rms).any() else 1.0),
                         "x", color=line.get_color(), ms=5)
         ax.set_title(f"{ref} reference under noise (x: a seed diverged)", fontsize=10)
-        ax.set_xlabel("α [s/rad]")
-        ax.grid(True, lw=0.3)
-    axes[0].set_ylabel("rms tracking error [rad]")
-    axes[0].legend(fontsize=8)
-    fig.tight_layout()
-    return fig
+    return finish_alpha_axes(fig, axes, "rms tracking error [rad]", 8)
