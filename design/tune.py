@@ -197,8 +197,7 @@ def noise_shaping(sample_time: float) -> tuple[np.ndarray, np.ndarray, np.ndarra
 def disturbance_residual(study: Study, ctrl: ObservedController, alpha: float, theta_dot: np.ndarray
                          ) -> np.ndarray:
     """d(theta_dot; alpha) - d_hat(theta_dot) [N m], what the estimator leaves of eq. 4."""
-    p = study.disturbance
-    d = p.a + p.b * np.exp(-alpha * theta_dot) + p.c * theta_dot
+    d = study.disturbance.torque(theta_dot, alpha)
     est = ctrl.estimator
     return d - (est(theta_dot) if est is not None else 0.0)
 
@@ -603,7 +602,8 @@ def optimise(study: Study, kind: str, *, spec: DesignParams | None = None,
     t0 = time.perf_counter()
     g_start = evaluate(x0)
     if not result(x0)["abscissa"] < -spec.decay_margin:
-        raise DesignError(f"the start point { {n: float(f'{v:.6g}') for n, v in zip(names, np.exp(x0[:-1]), strict=True)} } of the "
+        start = {n: float(f"{v:.6g}") for n, v in zip(names, np.exp(x0[:-1]), strict=True)}
+        raise DesignError(f"the start point {start} of the "
                           f"{kind} design is not stable with margin {spec.decay_margin:g} 1/s "
                           f"(max Re = {g_start[1] - spec.decay_margin:.4g} 1/s; design.start): "
                           "choose a stabilising start")

@@ -63,7 +63,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 import pandas as pd
 
-from design.controllers import Controller, RESIDUAL_OUTPUT, closed_loop_linear
+from design.controllers import RESIDUAL_OUTPUT, Controller, closed_loop_linear
 from design.params import DiscretisationParams, PlantParams, Study
 from design.plant import (
     FlexibleLink,
@@ -289,7 +289,6 @@ def certify(model: FlexibleLink, ctrl: Controller, kinds: tuple[str, ...] = KIND
         ``holds = False`` and the reason, never an exception.
     """
     res = residual if residual is not None else residual_bound(model.plant, model.n_modes)
-    d = model.disturbance
     out: list[TruncationCertificate] = []
     why_not = ""
     if model.basis != "pinned":

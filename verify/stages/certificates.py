@@ -46,7 +46,6 @@ from __future__ import annotations
 import math
 import time
 import warnings
-from dataclasses import replace
 
 import matplotlib
 
@@ -58,7 +57,7 @@ import pandas as pd  # noqa: E402
 from design import registry  # noqa: E402
 from design.controllers import Controller, closed_loop_linear  # noqa: E402
 from design.params import Study  # noqa: E402
-from design.plant import FlexibleLink, build_model  # noqa: E402
+from design.plant import FlexibleLink  # noqa: E402
 from design.readings import damping_label  # noqa: E402
 from design.simulate import simulate  # noqa: E402
 from verify import lmi  # noqa: E402
@@ -66,7 +65,7 @@ from verify.exact import CheckedCertificate, check_certificate  # noqa: E402
 from verify.figstyle import FIGURE_WIDTH_IN, legible  # noqa: E402
 from verify.gain_bound import gain_bound_table  # noqa: E402
 from verify.metrics import substantiation_curve  # noqa: E402
-from verify.norms import hinf_norm  # noqa: E402
+from verify.norms import sup_hinf_norm  # noqa: E402
 from verify.pipeline import StageContext  # noqa: E402
 from verify.required import COLUMNS, required_set  # noqa: E402
 from verify.sampled import sampled_growth  # noqa: E402
@@ -145,9 +144,7 @@ def _error_row(kind: str, title: str, model_label: str, label: str, exc: BaseExc
 
 
 def _sup_norm(poly: lmi.Polytope, n: int = NORM_GRID) -> float:
-    vals = [hinf_norm(poly.ss(a), on_unstable="inf")
-            for a in np.linspace(poly.alpha_lo, poly.alpha_hi, n)]
-    return float(max(vals))
+    return sup_hinf_norm(poly.ss, np.linspace(poly.alpha_lo, poly.alpha_hi, n)).value
 
 
 def _solvers() -> tuple[tuple[str, ...], str]:
@@ -456,7 +453,8 @@ def _paper_rows(study: Study, eq26: pd.DataFrame) -> list[dict]:
         margin = math.nan
     na = "n/a: not an LMI"
     return [
-        {"kind": "paper_eq26", "certificate": f"paper eq. 23-26 dissipativity with supply eq. 24, M = 1 -- does not hold: {why}",
+        {"kind": "paper_eq26",
+         "certificate": f"paper eq. 23-26 dissipativity with supply eq. 24, M = 1 -- does not hold: {why}",
          "model": model_label(registry.model_for(study, "paper/hybrid"), study.simulation.derivative_tau),
          "controller": "hybrid",
          "reading": "paper", "alpha_range": rng, "solver": "n/a", "solver_status": "n/a",

@@ -39,8 +39,8 @@ from verify.figstyle import FIGURE_WIDTH_IN, legible  # noqa: E402
 from verify.montecarlo import (  # noqa: E402
     METRICS,
     cached_controllers,
-    designs_key,
     clopper_pearson,
+    designs_key,
     run_montecarlo,
     upper_bound,
 )

@@ -450,7 +450,7 @@ def _c_estimator(ctx, reading, c):
     out = {}
     for w in (c.params["wide_rad_s"], c.params["narrow_rad_s"]):
         td = np.linspace(-w, w, 4001)
-        d = dist.a + dist.b * np.exp(-al[None, :] * td[:, None]) + dist.c * td[:, None]
+        d = dist.torque(td[:, None], al[None, :])
         out[w] = float(np.max(np.abs(d - est(td)[:, None])))
     k = c.params["k_Nm"]
     wide, narrow = out[c.params["wide_rad_s"]], out[c.params["narrow_rad_s"]]

@@ -18,13 +18,13 @@ from __future__ import annotations
 import matplotlib
 
 matplotlib.use("Agg")
+import warnings  # noqa: E402
+from dataclasses import replace  # noqa: E402
+
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 from tqdm import tqdm  # noqa: E402
-
-import warnings  # noqa: E402
-from dataclasses import replace  # noqa: E402
 
 from design import registry  # noqa: E402
 from design.controllers import closed_loop_linear, make_controller  # noqa: E402
