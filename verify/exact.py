@@ -15,6 +15,13 @@ the solver's tolerances. This module turns it into a proof:
    LDL^T factorisation without pivoting in rationals: M > 0 iff every pivot
    d_k = det(M_k) / det(M_{k-1}) is > 0 (Sylvester's criterion).
 
+Parameters whose float value is a rounding of an exact one (the sector product
+k1 k2) are taken exactly (``Certificate.exact``); a printed bound can replace the
+solver's value (``substitute``: gamma rounded up, rho down, the printed sector), and
+every matrix can be asked to exceed a printed margin (``margin``, ``neg_margin``), so
+the check proves what a table prints (:mod:`verify.proofs` stores exactly these
+values for the gate).
+
 The proof is for the system matrices as stored in floating point (the FE
 model is itself a float approximation). A certificate *holds* only when this
 exact check passes, the solver status is ``optimal`` and the float re-check
@@ -24,7 +31,7 @@ passes (:func:`check_certificate`).
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from fractions import Fraction
 from typing import Any
@@ -45,6 +52,10 @@ __all__ = [
     "leading_minors",
     "ExactCheck",
     "exact_check",
+    "exact_values",
+    "build_conditions",
+    "check_conditions",
+    "prove",
     "CheckedCertificate",
     "check_certificate",
     "ROUND_BITS",
@@ -190,10 +201,22 @@ def _as_mat(x: Any) -> QMat:
 
 
 def _scalar_or_mat(x: Any) -> Any:
-    """Values for the builders: matrices as QMat, scalars as fmpq."""
+    """Values for the builders: matrices as QMat, scalars as fmpq (floats and Fractions exactly)."""
     if isinstance(x, (QMat, fmpq)):
         return x
-    arr = np.asarray(x, dtype=float)
+    if isinstance(x, Fraction):
+        return to_fmpq(x)
+    if isinstance(x, fmpq_mat):
+        return QMat(x)
+    arr = np.asarray(x)
+    if arr.dtype == object:  # exact entries (Fractions, ints)
+        arr = np.atleast_2d(arr)
+        M = fmpq_mat(arr.shape[0], arr.shape[1])
+        for i in range(arr.shape[0]):
+            for j in range(arr.shape[1]):
+                M[i, j] = to_fmpq(arr[i, j])
+        return QMat(M) if np.asarray(x).ndim else M[0, 0]
+    arr = arr.astype(float)
     if arr.ndim == 0:
         return to_fmpq(float(arr))
     return QMat(rational_matrix(np.atleast_2d(arr)))
@@ -316,7 +339,8 @@ def is_positive_definite(M: fmpq_mat) -> tuple[bool, str]:
     piv = ldl_pivots(M)
     if len(piv) < n or piv[-1] <= 0:
         k = len(piv) - 1
-        return False, f"LDL' pivot {k + 1} of {n} is {float(piv[-1]):.3g} <= 0"
+        # the pivot's value is a diagnostic of the solver's point, not reproducible: not printed
+        return False, f"LDL' pivot {k + 1} of {n} is not > 0"
     return True, ""
 
 
@@ -338,10 +362,20 @@ class ExactCheck:
     n_matrices: int = 0
 
 
-def _rational_values(cert: Certificate, bits: int) -> dict[str, Any]:
+def exact_values(cert: Certificate, *, bits: int = ROUND_BITS,
+                 substitute: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """The rational values the exact check builds the conditions from.
+
+    Fixed parameters exactly (``cert.exact`` overrides a parameter whose float
+    value is a rounding of an exact one, e.g. the sector product k1 k2);
+    decision variables rounded to ``bits``-bit dyadics (matrices symmetrised);
+    ``substitute`` replaces a value by a printed bound (e.g. gamma by the
+    outward-rounded gamma the table prints), so the check proves the printed claim.
+    """
     vals: dict[str, Any] = {}
+    exact = dict(getattr(cert, "exact", {}) or {})
     for k, v in cert.params.items():
-        vals[k] = _scalar_or_mat(v)
+        vals[k] = _scalar_or_mat(exact.get(k, v))
     for k, v in cert.variables.items():
         arr = np.asarray(v, dtype=float)
         if arr.ndim == 0:
@@ -350,10 +384,90 @@ def _rational_values(cert: Certificate, bits: int) -> dict[str, Any]:
             vals[k] = round_dyadic(f, q)
         else:
             vals[k] = QMat(rational_matrix(arr, bits=bits, symmetric=arr.shape[0] == arr.shape[1]))
+    for k, v in (substitute or {}).items():
+        if k not in vals:
+            raise ValueError(f"cannot substitute {k!r}: the certificate has no value of that name")
+        vals[k] = _scalar_or_mat(v)
     return vals
 
 
-def exact_check(cert: Certificate, *, bits: int = ROUND_BITS) -> ExactCheck:
+def _shifted(M: fmpq_mat, m: fmpq) -> fmpq_mat:
+    if m == 0:
+        return M
+    S = fmpq_mat(M)
+    for i in range(S.nrows()):
+        S[i, i] -= m
+    return S
+
+
+def build_conditions(condition: str, data: Mapping[str, Any], values: Mapping[str, Any]
+                     ) -> list[tuple[str, fmpq_mat, str]]:
+    """The exact matrices ``(label, M, role)`` of ``condition`` (see :func:`prove`).
+
+    Raises
+    ------
+    ValueError, TypeError, KeyError, ZeroDivisionError, AttributeError
+        If the condition cannot be built from these data and values.
+    """
+    if condition not in CONDITIONS:
+        raise KeyError(f"unknown condition {condition!r}")
+    out = []
+    for label, M, role in CONDITIONS[condition](ExactOps, data, values):
+        if not isinstance(M, QMat):
+            raise TypeError(f"{label}: not an exact matrix ({type(M).__name__})")
+        out.append((label, M.m, role))
+    return out
+
+
+def check_conditions(conds: Sequence[tuple[str, fmpq_mat, str]], *, margin: Any = 0,
+                     neg_margin: Any = 0) -> ExactCheck:
+    """Prove every matrix of :func:`build_conditions` ``- margin I`` positive definite.
+
+    A negated LMI (role ``"neg"``) is shifted by ``max(margin, neg_margin)``.
+    """
+    m, t = to_fmpq(margin), to_fmpq(neg_margin)
+    for k, (label, M, role) in enumerate(conds):
+        shift = max(m, t) if role == "neg" else m
+        ok, why = is_positive_definite(_shifted(M, shift))
+        if not ok:
+            what = f" - {float(shift):.3g} I" if shift != 0 else ""
+            return ExactCheck(False, f"{label}{what}: {why}", k)
+    return ExactCheck(True, "", len(conds))
+
+
+def prove(condition: str, data: Mapping[str, Any], values: Mapping[str, Any], *,
+          margin: Any = 0, neg_margin: Any = 0) -> ExactCheck:
+    """Build the conditions of ``condition`` exactly and prove each positive definite.
+
+    Parameters
+    ----------
+    condition : str
+        Key of :data:`verify.lmi.CONDITIONS`.
+    data : mapping
+        The system matrices (floats, converted exactly; ``T`` inverted exactly).
+    values : mapping
+        Rational values (``fmpq``, :class:`QMat`) of every parameter and variable.
+    margin : rational, optional
+        Prove every matrix ``>= margin I`` strictly (``M - margin I > 0``).
+    neg_margin : rational, optional
+        Prove every negated LMI (role ``"neg"``) ``- neg_margin I > 0`` (e.g. the
+        maximised margin t of a stability certificate).
+
+    Returns
+    -------
+    ExactCheck
+        Never raises on bad input: an unbuildable condition is a failed check.
+    """
+    try:
+        conds = build_conditions(condition, data, values)
+    except (ValueError, TypeError, KeyError, ZeroDivisionError, AttributeError) as exc:
+        return ExactCheck(False, f"cannot build the exact matrices: {type(exc).__name__}: {exc}")
+    return check_conditions(conds, margin=margin, neg_margin=neg_margin)
+
+
+def exact_check(cert: Certificate, *, bits: int = ROUND_BITS,
+                substitute: Mapping[str, Any] | None = None, margin: Any = 0,
+                neg_margin: Any = 0) -> ExactCheck:
     """Prove (or refute) the certificate's conditions in exact rational arithmetic.
 
     Parameters
@@ -362,6 +476,8 @@ def exact_check(cert: Certificate, *, bits: int = ROUND_BITS) -> ExactCheck:
         From :mod:`verify.lmi`; needs the solver's variables.
     bits : int
         Bits kept when rounding the decision variables.
+    substitute, margin, neg_margin
+        See :func:`exact_values` and :func:`prove`.
 
     Returns
     -------
@@ -372,15 +488,10 @@ def exact_check(cert: Certificate, *, bits: int = ROUND_BITS) -> ExactCheck:
     if not cert.variables:
         return ExactCheck(False, f"no solution to check (solver status {cert.status!r})")
     try:
-        vals = _rational_values(cert, bits)
-        conds = CONDITIONS[cert.kind](ExactOps, cert.data, vals)
+        vals = exact_values(cert, bits=bits, substitute=substitute)
     except (ValueError, ZeroDivisionError) as exc:
         return ExactCheck(False, f"cannot build the exact matrices: {exc}")
-    for k, (label, M, _) in enumerate(conds):
-        ok, why = is_positive_definite(M.m)
-        if not ok:
-            return ExactCheck(False, f"{label}: {why}", k)
-    return ExactCheck(True, "", len(conds))
+    return prove(cert.kind, cert.data, vals, margin=margin, neg_margin=neg_margin)
 
 
 @dataclass(frozen=True)

@@ -67,7 +67,7 @@ where the certificate has no other objective (then P <= I fixes the scale).
 Decision matrices are ``cp.Variable((n, n), symmetric=True)`` and every LMI is
 symmetrised explicitly before ``>>`` (cvxpy's ``X >> 0`` on a non-symmetric
 expression silently constrains only its symmetric part). Solvers are pinned:
-Clarabel first, SCS as a second opinion; any status other than ``optimal``
+Clarabel alone (no second opinion: :mod:`verify.lmi.solver` says why); any status other than ``optimal``
 (including ``optimal_inaccurate``) is "not certified". A solver's answer is
 only a candidate: :func:`float_check` and :func:`verify.exact.exact_check`
 re-check it, and a certificate holds only when the exact check passes.
@@ -101,7 +101,7 @@ from verify.lmi.family import (
     polytope_from_function,
     single_system,
 )
-from verify.lmi.sector import exp_term_sector, invariant_level
+from verify.lmi.sector import Sector, exp_term_sector, exp_term_sector_exact, invariant_level, printed_sector
 from verify.lmi.solver import (
     DEFAULT_EPS,
     SOLVERS,
@@ -142,6 +142,9 @@ __all__ = [
     "max_symmetric_sector",
     "supply_certificate",
     "exp_term_sector",
+    "exp_term_sector_exact",
+    "printed_sector",
+    "Sector",
     "invariant_level",
     "float_check",
     "FloatCheck",

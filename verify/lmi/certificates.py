@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
+from fractions import Fraction
+from typing import Any
 
 import numpy as np
 
@@ -27,6 +29,11 @@ from verify.norms import SystemDimensionError
 __all__ = ["unstable_vertex", "quadratic_stability", "pdlf_stability", "robust_stability",
            "bounded_real", "hinf_norm_lmi", "qsr_dissipativity", "passivity_indices",
            "sector_certificate", "max_symmetric_sector", "supply_certificate"]
+
+
+def _statuses(c: Certificate) -> str:
+    """``"CLARABEL: optimal"`` (every solver tried, statuses only), else the status."""
+    return "; ".join(f"{s}: {st}" for s, st, _ in c.opinions) or c.status
 
 
 def unstable_vertex(poly: Polytope) -> str:
@@ -61,7 +68,7 @@ def quadratic_stability(
     eps : float
         Margin of P.
     solvers : sequence of str
-        Clarabel first, SCS as second opinion by default.
+        Tried in turn (default :data:`verify.lmi.SOLVERS`: Clarabel alone).
     margin : float, optional
         Fixed margin t (feasibility problem) instead of maximising it.
     """
@@ -134,8 +141,9 @@ def robust_stability(
     p = pdlf_stability(poly, eps=eps, solvers=solvers)
     if _usable(p) and p.bound is not None and p.bound >= eps:
         return p
-    reason = (f"no common quadratic Lyapunov function ({q.opinions_text() or q.status}) and no "
-              f"parameter-dependent one ({p.opinions_text() or p.status})")
+    # statuses only: the solvers' objective values are diagnostics (Certificate.opinions)
+    reason = (f"no common quadratic Lyapunov function ({_statuses(q)}) and no "
+              f"parameter-dependent one ({_statuses(p)})")
     return Certificate(**{**p.__dict__, "reason": reason})
 
 
@@ -300,9 +308,12 @@ def sector_certificate(
     if not (math.isfinite(k1) and math.isfinite(k2) and k1 <= k2):
         raise ValueError(f"sector needs finite k1 <= k2, found [{k1}, {k2}]")
     n = poly.n
+    # the floats k1 * k2 and k1 + k2 are roundings: the exact check uses the exact ones, so it
+    # proves the sector [k1, k2] itself
     c = _solve("sector", poly, variables={"P": (n, n)},
                params={"k1k2": k1 * k2, "k1pk2": k1 + k2},
-               objective=None, extra=None, eps=eps, solvers=solvers, margin=eps)
+               objective=None, extra=None, eps=eps, solvers=solvers, margin=eps,
+               exact={"k1k2": Fraction(k1) * Fraction(k2), "k1pk2": Fraction(k1) + Fraction(k2)})
     why = unstable_vertex(poly) if k1 * k2 <= 0 else ""  # then A'P + PA < k1 k2 C'C <= 0
     return Certificate(**{**c.__dict__, "bound": None, "bound_name": "",
                           "reason": why or c.reason})
@@ -354,6 +365,7 @@ def supply_certificate(
     eps: float = DEFAULT_EPS,
     solvers: Sequence[str] = SOLVERS,
     start: float | None = None,
+    exact: Mapping[str, Any] | None = None,
 ) -> Certificate:
     """Dissipativity w.r.t. the supply ``s = [y; u]' Pi [y; u]``, ``Pi = Pi0 + sum_k v_k Pi_k``.
 
@@ -382,6 +394,9 @@ def supply_certificate(
         Upper bounds on variables (keeps an optimisation bounded).
     start : float, optional
         Starting value for the bisection fallback of an objective.
+    exact : mapping, optional
+        Exact rational values of parameters (``Pi0``, a ``Pi_<name>`` or a ``fixed``
+        scalar) whose float value is a rounding (:attr:`Certificate.exact`).
 
     Returns
     -------
@@ -418,7 +433,8 @@ def supply_certificate(
     def solve_with(params_extra: dict, var_names: tuple, obj, slv, margin):
         shapes = {"P": (n, n), **{k: () for k in var_names}}
         return _solve("supply", poly, variables=shapes, params={**mats, **flags, **fixed, **params_extra},
-                      objective=obj, extra=extra_for(var_names), eps=eps, solvers=slv, margin=margin)
+                      objective=obj, extra=extra_for(var_names), eps=eps, solvers=slv, margin=margin,
+                      exact=exact)
 
     if objective is None:
         c = solve_with({}, variables, None, solvers, eps)

@@ -1,10 +1,42 @@
 """Solving a certificate: the solver driver, the certificate record and the float re-check.
 
-Solvers are pinned (Clarabel first, SCS as a second opinion) with pinned
-settings; any status other than ``optimal`` (``optimal_inaccurate`` included)
-is "not certified". A solver's answer is only a candidate: :func:`float_check`
-re-checks it with ``numpy.linalg.eigvalsh`` and :func:`verify.exact.exact_check`
-proves it in rationals.
+The solver is pinned (Clarabel) with pinned settings; any status other than
+``optimal`` (``optimal_inaccurate`` included) is "not certified". A solver's
+answer is only a candidate: :func:`float_check` re-checks it with
+``numpy.linalg.eigvalsh`` and :func:`verify.exact.exact_check` proves it in
+rationals -- the proof, whatever solver found the point.
+
+No second opinion
+-----------------
+SCS used to be run after Clarabel as a "second opinion". It was not one: with
+the pinned settings (eps_abs = eps_rel = 1e-7, 2000 iterations) it returned
+``optimal_inaccurate`` on nearly every problem of the study, and its status
+changed with the SCS release (3.3.1 vs 3.3.2) and the BLAS kernel, so the
+tables were not reproducible. Measured on the recommended design's kept-mode
+problems (14 states, paper config), each a feasibility problem at the bound
+Clarabel certified (status, wall time):
+
+=================  ==============  ===============  ===============  ==================
+problem            pinned          1e-7, 1e5 it     1e-9, 1e5 it     1e-7, 1e5, no acc.
+=================  ==============  ===============  ===============  ==================
+stability at t*    inaccurate 0.5  optimal 23 s     inaccurate 40 s  inaccurate 73 s
+bounded-real at g  inaccurate 1.6  inaccurate 73 s  inaccurate 46 s  inaccurate 16 s
+QSR at rho*        inaccurate 0.2  optimal 0.9 s    inaccurate 10 s  optimal 1.5 s
+sector             optimal 0.0     optimal          optimal          optimal
+=================  ==============  ===============  ===============  ==================
+
+(eps 1e-5 reaches ``optimal`` on the bounded-real problem, but its point then
+fails the exact check: a loose first-order solution is no opinion on a certificate
+that holds with margin 1e-6.) No setting makes SCS reach ``optimal`` on every
+problem, the ones that get there take up to 20-70 s each (the stage poses some 40
+certificates, each one solve or a bisection of many), and no other installed solver
+(SCIPY, HIGHS, OSQP) handles semidefinite constraints. So there is **no** second
+opinion: Clarabel proposes, the exact rational check decides. Independent numbers
+are checked where they belong, in the tests (the bounded-real gamma against two
+H-infinity norm algorithms, passivity indices and sectors against closed forms).
+A caller may still pass ``solvers=("CLARABEL", "SCS")``: the first solver with
+status ``optimal`` is recorded, every status goes to ``Certificate.opinions`` (the
+stage writes them to its log, not its tables).
 
 Faults are never results: SIGINT and SIGTERM are held back while a solver runs
 (SCS would otherwise catch Ctrl-C itself and report ``solver_error``) and
@@ -21,7 +53,7 @@ import threading
 import warnings
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import cvxpy as cp
@@ -34,7 +66,8 @@ from verify.lmi.family import Polytope
 __all__ = ["SOLVERS", "DEFAULT_EPS", "SolverUnavailableError", "Certificate", "FloatCheck",
            "float_check", "solve_problem", "deferred_interrupts"]
 
-SOLVERS: tuple[str, ...] = ("CLARABEL", "SCS")
+#: Solvers tried in turn (Clarabel alone: see "No second opinion" in the module docstring).
+SOLVERS: tuple[str, ...] = ("CLARABEL",)
 #: Default strictness margin (``CertificateParams.eps``).
 DEFAULT_EPS = 1e-6
 #: Settings per solver (pinned so that results do not drift with cvxpy defaults).
@@ -124,6 +157,10 @@ class Certificate:
     reason : str
         Why it is not certified (empty when the solver status is optimal).
     polytope_name, alpha_range : str
+    exact : dict
+        Exact rational values (``fractions.Fraction`` scalars, or object arrays of them)
+        of parameters whose float value in ``params`` is a rounding: the exact check
+        uses these (e.g. the sector product k1 k2 of two floats).
     """
 
     kind: str
@@ -139,6 +176,7 @@ class Certificate:
     reason: str = ""
     polytope_name: str = ""
     alpha_range: str = ""
+    exact: Mapping[str, Any] = field(default_factory=dict)
 
     @property
     def solver_ok(self) -> bool:
@@ -189,6 +227,7 @@ def _solve(
     eps: float,
     solvers: Sequence[str],
     margin: float | None = None,
+    exact: Mapping[str, Any] | None = None,
 ) -> Certificate:
     """Pose and solve one certificate with each solver in turn.
 
@@ -245,7 +284,7 @@ def _solve(
         s, status, _ = opinions[0]
         reason = f"not certified: {s} status {status!r}"
         return Certificate(kind, data, dict(params), {}, eps, s, status, None, bound_name,
-                           tuple(opinions), reason, poly.name, poly.alpha_range)
+                           tuple(opinions), reason, poly.name, poly.alpha_range, dict(exact or {}))
     s, status, value, vals = recorded
     if margin is not None and objective is None:
         value = float(margin)
@@ -253,7 +292,7 @@ def _solve(
     if s != solvers[0]:
         reason = f"primary solver {solvers[0]} status {opinions[0][1]!r}; answer from {s}"
     return Certificate(kind, data, dict(params), vals, eps, s, status, value, bound_name,
-                       tuple(opinions), reason, poly.name, poly.alpha_range)
+                       tuple(opinions), reason, poly.name, poly.alpha_range, dict(exact or {}))
 
 
 
