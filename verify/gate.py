@@ -1,33 +1,69 @@
-"""CI gate: ``python -m verify check`` fails unless every required certificate holds.
+"""CI gate: ``python -m verify check`` fails unless every required certificate holds -- and is proved.
 
 :func:`check` runs the ``certificates`` stage into the report directory (the
-runner skips it when its stamp is up to date), reads
-``tables/certificates.csv`` and returns 1 if
+runner skips it when its stamp is up to date), then :func:`verify_report` judges
+what is on disk without a solver and without trusting the table:
 
-* the stage cannot be run or the table cannot be read or has other columns,
-* the table does not contain exactly the required certificates of
-  :func:`verify.required.required_set` (none may go missing or be relabelled),
-* a row claims to hold without passing re-checks, or
-* a required certificate does not hold;
+1. the table (:func:`evaluate`): the expected columns; exactly the required
+   certificates of :func:`verify.required.required_set` -- derived from the study
+   definition, not from the ``required`` column -- each once, marked required and
+   holding; no other row marked required; a holding row with passing re-checks;
+2. every row that says it holds has a proof artefact (:mod:`verify.proofs`) that
+   * re-runs: the exact check of every proof passes from the artefact alone
+     (:func:`verify.proofs.check_artefact`), at the printed margin and with the
+     printed bounds substituted;
+   * is about the row: the same kind, controller, model and interval;
+   * is about the study: the row's model and controller are rebuilt from the
+     study (:mod:`verify.rows`), and the artefact's system data must equal their
+     linearised loop (relative :data:`DATA_RTOL`); the fixed parameters (supply
+     weights, nu, the residual index delta, the sector) are re-derived and must be
+     equal exactly; for sampled rows the cells must cover the interval and each
+     cell's T~ and delta are re-derived (:mod:`verify.sampled_certificate`);
+   * says what the row says: the certificate text is rendered again from the
+     artefact's fields (:func:`verify.claims.render`) and must equal the table's,
+     each printed bound must be the value the proof substituted, and the derived
+     numbers (an L2 gain, a growth rate) are recomputed from the proved ones;
+   and the table's ``margin``, ``exact_check`` (and for sampled rows the rows of
+   ``tables/sampled_cells.csv``) must agree with it.
 
-it prints each required certificate with PASS/FAIL and, for a failure, the
-solver status and the float and exact re-check results. Otherwise it returns 0.
+It prints each required certificate with PASS/FAIL and every problem found, and
+returns 1 if there is any, else 0. Nothing here solves an optimisation problem
+for a proof; rebuilding the study's controllers runs the corrected reading's
+H-infinity *synthesis* (the design, a 3-state LMI), which is compared to tolerance.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
+import json
+import math
 import sys
+from collections.abc import Mapping
+from fractions import Fraction
 from pathlib import Path
-from typing import TextIO
+from typing import Any, TextIO
 
+import numpy as np
 import pandas as pd
 
 from design.params import Study
 
-__all__ = ["check", "evaluate", "TABLE"]
+__all__ = ["check", "evaluate", "verify_report", "verify_proofs", "TABLE", "CELLS", "DATA_RTOL"]
 
 #: The table the gate reads, relative to the report directory.
 TABLE = "tables/certificates.csv"
+#: The cells table of the sampled-data certificates.
+CELLS = "tables/sampled_cells.csv"
+#: Relative tolerance (to each matrix's largest entry) between a proof's system data and the
+#: study's model rebuilt by the gate. The artefact proves the loop as it was when the stage
+#: ran; rebuilt on another BLAS kernel the loop differs by the H-infinity synthesis' solver
+#: noise (measured: 1.7e-8 relative, OPENBLAS_CORETYPE=Sandybridge vs SkylakeX, the
+#: corrected reading's rigid loop), while a proof about another system differs by far more
+#: (another controller, mode count, damping or interval: 1e-3 and up).
+DATA_RTOL = 1e-6
+#: Relative slack on the proof's own float allowances when re-deriving a cell's T~.
+CELL_RTOL = 1e-9
 
 
 def _fail(msg: str, stream: TextIO) -> int:
@@ -52,7 +88,7 @@ def check(study: Study, out: str | Path, *, progress: bool = False,
     Returns
     -------
     int
-        0 if every required certificate holds, else 1.
+        0 if every required certificate holds and every holding row is proved, else 1.
     """
     from verify.pipeline import run_all
 
@@ -62,14 +98,46 @@ def check(study: Study, out: str | Path, *, progress: bool = False,
         run_all(study, out, progress=progress, stages=["certificates"])
     except Exception as exc:  # any failure to produce the table is a failed gate
         return _fail(f"the certificates stage did not run: {type(exc).__name__}: {exc}", stream)
+    return verify_report(study, out, stream=stream)
+
+
+def verify_report(study: Study, out: str | Path, *, stream: TextIO | None = None,
+                  cache: dict | None = None) -> int:
+    """The gate's verdict on a report directory as it is on disk (no stage is run).
+
+    ``cache`` (optional, for tests that judge many variants of one report): results
+    of :func:`verify_proofs` per row, keyed by everything they depend on.
+
+    Returns
+    -------
+    int
+        0 if the table passes :func:`evaluate` and every holding row is proved by its
+        artefact (:func:`verify_proofs`); else 1.
+    """
+    stream = stream or sys.stdout
+    out = Path(out)
     try:
         df = pd.read_csv(out / TABLE, dtype=str, keep_default_na=False)
     except (OSError, ValueError) as exc:
         return _fail(f"cannot read {TABLE}: {exc}", stream)
-    return evaluate(df, stream=stream)
+    try:
+        designs = json.loads((out / "tables" / "design.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        return _fail(f"cannot read tables/design.json (the designs the rows are about): {exc}", stream)
+    try:
+        cells = pd.read_csv(out / CELLS, dtype=str, keep_default_na=False)
+    except (OSError, ValueError):
+        cells = None
+    from verify.required import COLUMNS
+
+    if list(df.columns) != list(COLUMNS):
+        return _fail(f"{TABLE} has columns {list(df.columns)}, expected {list(COLUMNS)}", stream)
+    problems = verify_proofs(study, out, df, designs, cells, cache=cache)
+    return evaluate(df, stream=stream, problems=problems)
 
 
-def evaluate(df: pd.DataFrame, *, stream: TextIO | None = None) -> int:
+def evaluate(df: pd.DataFrame, *, stream: TextIO | None = None,
+             problems: Mapping[str, list[str]] | None = None) -> int:
     """The gate's verdict on a certificates table (all cells as strings).
 
     The required set is derived from the study definition
@@ -77,7 +145,9 @@ def evaluate(df: pd.DataFrame, *, stream: TextIO | None = None) -> int:
     column: every required (kind, controller) must appear exactly once, be marked
     required, and hold; no other row may be marked required; and a row that says
     it holds must carry passing re-checks (``float_check`` and ``exact_check``
-    "pass", solver status ``optimal`` for a solved LMI).
+    "pass", solver status ``optimal`` for a solved LMI). ``problems`` (row key
+    ``"<kind>|<reading>/<controller>"`` -> messages, from :func:`verify_proofs`)
+    fail the rows they name.
 
     Returns
     -------
@@ -87,6 +157,8 @@ def evaluate(df: pd.DataFrame, *, stream: TextIO | None = None) -> int:
     from verify.required import COLUMNS, required_set
 
     stream = stream or sys.stdout
+    judged = problems is not None
+    problems = dict(problems or {})
     if list(df.columns) != list(COLUMNS):
         return _fail(f"{TABLE} has columns {list(df.columns)}, expected {list(COLUMNS)}", stream)
     bad_flags = df[~df["required"].isin(["yes", "no"]) | ~df["holds"].isin(["yes", "no"])]
@@ -94,6 +166,9 @@ def evaluate(df: pd.DataFrame, *, stream: TextIO | None = None) -> int:
         return _fail(f"{len(bad_flags)} row(s) with holds/required not yes/no", stream)
     code = 0
     key = df["kind"] + "|" + df["reading"] + "/" + df["controller"]
+    for k, n in key.value_counts().items():
+        if n > 1:
+            code = _fail(f"row {k.replace('|', ' of ')} appears {n} times in {TABLE}", stream)
     want = {f"{k}|{lab}" for k, lab in required_set()}
     for k in sorted(want):
         n = int((key == k).sum())
@@ -118,9 +193,12 @@ def evaluate(df: pd.DataFrame, *, stream: TextIO | None = None) -> int:
             code = _fail(f"row {r['kind']} of {r['reading']}/{r['controller']} says it holds but its "
                          f"checks do not (solver {r['solver_status']}, float {r['float_check']}, "
                          f"exact {r['exact_check'][:60]})", stream)
+    for k in sorted(problems):
+        for msg in problems[k]:
+            code = _fail(f"row {k.replace('|', ' of ')}: {msg}", stream)
     req = df[key.isin(want)]
-    for _, r in req.iterrows():
-        ok = r["holds"] == "yes"
+    for i, r in req.iterrows():
+        ok = r["holds"] == "yes" and not problems.get(key[i])
         head = f"{'PASS' if ok else 'FAIL'}  {r['kind']}: {r['reading']}/{r['controller']} on " \
                f"{r['model']}, alpha in {r['alpha_range']}: {r['certificate']}"
         print(head, file=stream)
@@ -129,7 +207,477 @@ def evaluate(df: pd.DataFrame, *, stream: TextIO | None = None) -> int:
             print(f"      solver {r['solver']} status {r['solver_status']}; float check: "
                   f"{r['float_check']}; exact check: {r['exact_check']}", file=stream)
     others = df[~key.isin(want) & (df["holds"] == "no")]
+    proved = ""
+    if judged:
+        n = int((df["holds"] == "yes").sum()) - len({k for k in problems if problems[k]})
+        proved = f" {n} holding row(s) proved by their artefacts;"
     print(f"verify check: {'OK' if code == 0 else 'FAIL'}: {len(req)} required certificate(s) of "
-          f"{len(want)}, {int((req['holds'] == 'yes').sum())} hold; {len(others)} other row(s) do not "
-          "hold (reported, not gated)", file=stream)
+          f"{len(want)}, {int((req['holds'] == 'yes').sum())} hold;{proved} {len(others)} other row(s) "
+          "do not hold (reported, not gated)", file=stream)
     return code
+
+
+# --------------------------------------------------------------------------- the proofs
+class _Mismatch(Exception):
+    """A proof artefact that does not prove its row (the message says how)."""
+
+
+def _need(cond: bool, msg: str) -> None:
+    if not cond:
+        raise _Mismatch(msg)
+
+
+class _Study:
+    """The study's controllers and models, built once per label for the gate."""
+
+    def __init__(self, study: Study, designs: Any):
+        self.study, self.designs = study, designs
+        self._ctrl: dict[str, Any] = {}
+        self._model: dict[tuple[str, str], Any] = {}
+
+    def ctrl(self, label: str):
+        from design import registry
+
+        if label not in self._ctrl:
+            self._ctrl[label] = registry.build(self.study, label, self.designs)
+        return self._ctrl[label]
+
+    def model(self, kind: str, label: str):
+        from verify.rows import row_model
+
+        k = ("rigid" if kind == "rigid_robust_stability" else "flex", label)
+        if k not in self._model:
+            self._model[k] = row_model(self.study, kind, label)
+        return self._model[k]
+
+
+def verify_proofs(study: Study, out: str | Path, df: pd.DataFrame, designs: Any,
+                  cells: pd.DataFrame | None = None, *, cache: dict | None = None
+                  ) -> dict[str, list[str]]:
+    """Check every holding row of ``df`` against its proof artefact and the study.
+
+    ``cache``: a dict reused across calls; a row whose inputs (the row, its artefact's
+    bytes, its cells, the study and the designs) are unchanged is not checked again.
+
+    Returns
+    -------
+    dict
+        Row key ``"<kind>|<reading>/<controller>"`` -> problems (only rows with some).
+        Never raises: an unreadable or malformed artefact, or a study that cannot be
+        rebuilt, is a problem of the row.
+    """
+    from verify.rows import proof_path
+
+    out = Path(out)
+    ctx = _Study(study, designs)
+    found: dict[str, list[str]] = {}
+    context = hashlib.sha256(json.dumps([dataclasses.asdict(study), designs], sort_keys=True,
+                                        default=str).encode()).hexdigest()
+    for _, r in df[df["holds"] == "yes"].iterrows():
+        key = f"{r['kind']}|{r['reading']}/{r['controller']}"
+        try:
+            path = proof_path(r["kind"], r["reading"], r["controller"])
+        except ValueError as exc:
+            found[key] = [f"no proof artefact can be named for it: {exc}"]
+            continue
+        try:
+            raw = (out / path).read_bytes()
+        except OSError:
+            found[key] = [f"says it holds but has no proof artefact ({path} is missing)"]
+            continue
+        ck = None
+        if cache is not None:
+            mine = b"" if cells is None else cells[(cells["controller"] == r["controller"])
+                                                   & (cells["reading"] == r["reading"])].to_csv().encode()
+            ck = (tuple(r), hashlib.sha256(raw).hexdigest(), hashlib.sha256(mine).hexdigest(), context)
+            if ck in cache:
+                if cache[ck]:
+                    found[key] = list(cache[ck])
+                continue
+        msgs = _check_row(ctx, r, raw, path, cells)
+        if msgs:
+            found[key] = msgs
+        if ck is not None:
+            cache[ck] = tuple(msgs)
+    return found
+
+
+def _check_row(ctx: _Study, r: pd.Series, raw: bytes, path: str, cells: pd.DataFrame | None
+               ) -> list[str]:
+    from verify import proofs
+
+    try:
+        art = proofs.loads(raw)
+    except proofs.ProofFormatError as exc:
+        return [f"{path}: {exc}"]
+    try:
+        _verify_row(ctx, r, art, cells)
+    except _Mismatch as exc:
+        return [f"{path} does not prove it: {exc}"]
+    except (proofs.ProofFormatError, KeyError, TypeError, ValueError, IndexError,
+            AttributeError, ZeroDivisionError, ArithmeticError, RuntimeError,
+            np.linalg.LinAlgError) as exc:
+        return [f"{path} cannot be checked: {type(exc).__name__}: {exc}"]
+    return []
+
+
+def _verify_row(ctx: _Study, r: pd.Series, art: Mapping[str, Any], cells: pd.DataFrame | None) -> None:
+    from verify import claims, lmi, proofs, rows
+
+    kind, reading, name = r["kind"], r["reading"], r["controller"]
+    label = f"{reading}/{name}"
+    study = ctx.study
+    # 1. about this row, of this study
+    want_row = {"kind": kind, "reading": reading, "controller": name, "model": r["model"],
+                "alpha_range": r["alpha_range"]}
+    _need(art.get("row") == want_row, f"it is about {art.get('row')}, the row is {want_row}")
+    _need(kind in claims.KINDS, f"kind {kind!r} has no proof (only {', '.join(claims.KINDS)} do)")
+    model = ctx.model(kind, label)
+    mlabel = rows.row_model_label(study, kind, label, model)
+    _need(r["model"] == mlabel, f"the row names the model {r['model']!r}; the study's is {mlabel!r}")
+    _need(r["alpha_range"] == rows.alpha_range(study),
+          f"alpha range {r['alpha_range']} is not the study's {rows.alpha_range(study)}")
+    # 2. the proofs re-run from the artefact alone
+    res = proofs.check_artefact(art)
+    _need(res.passed, f"its exact check fails: {res.reason}")
+    # 3. the table says what the artefact says
+    fields = art.get("text")
+    _need(isinstance(fields, Mapping) and all(isinstance(v, str) for v in fields.values()),
+          "its text fields are not strings")
+    try:
+        text = claims.render(kind, fields)
+    except KeyError as exc:
+        raise _Mismatch(f"its text fields cannot render the certificate: missing {exc}") from None
+    _need(r["certificate"] == text, "the table's certificate text is not the one its proof renders "
+          f"(table: {r['certificate'][:160]!r}; proof: {text[:160]!r})")
+    margin = proofs.q_value(art["margin"])
+    try:
+        printed = bounds_parse(r["margin"])
+    except ValueError:
+        raise _Mismatch(f"margin {r['margin']!r} is not a number") from None
+    _need(printed == proofs.fraction(margin),
+          f"the table's margin {r['margin']} is not the proved one ({float(margin):.6g})")
+    unit = "cells" if kind == "sampled_robust_stability" else "matrices"
+    _need(r["exact_check"] == f"pass ({res.n_matrices} {unit})",
+          f"exact_check {r['exact_check']!r}, the proof has {res.n_matrices} {unit}")
+    _need(r["float_check"] == "pass", f"float_check {r['float_check']!r}")
+    if kind == "sampled_robust_stability":
+        _need(r["solver_status"] == "n/a", f"solver status {r['solver_status']!r} for a sampled row")
+    else:
+        _need(r["solver"] in lmi.SOLVERS or r["solver"] in ("CLARABEL", "SCS"),
+              f"solver {r['solver']!r} is not a pinned solver")
+    # 4. the proofs are about the study's model and say what the text says
+    ctrl = ctx.ctrl(label)
+    if kind in rows.KEPT_OUTPUT:
+        _kept(study, kind, model, ctrl, fields, art["proofs"])
+    elif kind.startswith("truncation_"):
+        _truncation(study, kind[len("truncation_"):], model, ctrl, fields, art["proofs"])
+    else:
+        _sampled(study, model, ctrl, fields, art, cells, reading, name)
+
+
+def bounds_parse(text: str) -> Fraction:
+    from verify import bounds
+
+    return bounds.parse(text)
+
+
+def _q(x: Any) -> Fraction:
+    from verify import proofs
+
+    return proofs.fraction(x)
+
+
+def _same_data(data: Mapping[str, np.ndarray], poly, where: str) -> None:
+    want = poly.data()
+    _need(set(data) == set(want), f"{where}: data {sorted(data)}, the model's are {sorted(want)}")
+    for k, M in want.items():
+        A, B = np.asarray(data[k], dtype=float), np.asarray(M, dtype=float)
+        _need(A.shape == B.shape, f"{where}: {k} has shape {A.shape}, the model's {B.shape}")
+        if k == "T":
+            continue  # any invertible T: the LMI is congruent (the exact check inverts it)
+        scale = float(np.max(np.abs(B))) if B.size else 0.0
+        err = float(np.max(np.abs(A - B))) if A.size else 0.0
+        _need(err <= DATA_RTOL * max(scale, 1e-300),
+              f"{where}: {k} differs from the study's model by {err:.3g} (scale {scale:.3g}, "
+              f"tolerance {DATA_RTOL:g} relative): a proof about another system")
+
+
+def _values(piece, where: str, *, free: set[str], fixed: Mapping[str, Any]) -> dict:
+    """Decode a piece; its values must be exactly ``free`` (any) plus ``fixed`` (equal)."""
+    from verify import proofs
+    from verify.exact import QMat, _scalar_or_mat
+
+    cond, data, values, (lo, hi) = proofs.decode_piece(piece)
+    names = set(values)
+    _need(names == free | set(fixed), f"{where}: values {sorted(names)}, expected "
+          f"{sorted(free | set(fixed))}")
+    for k, want in fixed.items():
+        got, exp = values[k], _scalar_or_mat(want)
+        same = (got.m == exp.m) if isinstance(exp, QMat) and isinstance(got, QMat) else got == exp
+        _need(bool(same), f"{where}: {k} is not the study's value")
+    return {"condition": cond, "data": data, "values": values, "alpha": (_q(lo), _q(hi))}
+
+
+def _one_piece(proof: Mapping[str, Any], study: Study, where: str) -> Mapping[str, Any]:
+    d = study.disturbance
+    _need(proof.get("type") == "lmi" and len(proof.get("pieces", [])) == 1,
+          f"{where}: expected one LMI piece")
+    p = proof["pieces"][0]
+    _need(p.get("alpha") == [_qt(d.alpha_min), _qt(d.alpha_max)], f"{where}: not posed on the "
+          f"study's interval [{d.alpha_min:g}, {d.alpha_max:g}]")
+    return p
+
+
+def _qt(x: float) -> str:
+    from verify import proofs
+
+    return proofs.q_text(x)
+
+
+def _extra_proofs(proofs_: Mapping[str, Any], allowed: set[str]) -> None:
+    _need(set(proofs_) <= allowed | {"main"}, f"unexpected proofs {sorted(set(proofs_) - allowed - {'main'})}")
+
+
+def _kept(study: Study, kind: str, model, ctrl, f: Mapping[str, str], pr: Mapping[str, Any]) -> None:
+    from verify import bounds, claims, rows
+
+    d, cfg = study.disturbance, study.certificates
+    poly = rows.kept_polytope(model, ctrl, d.alpha_min, d.alpha_max, rows.KEPT_OUTPUT[kind])
+    main = pr["main"]
+    piece = _one_piece(main, study, "main")
+    cond = piece["condition"]
+    if kind in ("robust_stability", "rigid_robust_stability"):
+        free = {"quadratic_stability": {"P"}, "pdlf_stability": {"P0", "P1", "Q"}}
+        _need(cond in free, f"condition {cond!r} is not a Lyapunov certificate")
+        v = _values(piece, "main", free=free[cond], fixed={})
+        _need(f["which"] == claims.WHICH[cond], f"the text names a {f['which']!r}, the proof is {cond}")
+        _need(main.get("neg_margin") is not None and
+              _q(bounds_parse(f["t"])) == _q(_qv(main["neg_margin"])),
+              f"the printed margin t = {f['t']} is not the proved one")
+        _extra_proofs(pr, set())
+    elif kind == "bounded_real":
+        _need(cond == "bounded_real", f"condition {cond!r}")
+        v = _values(piece, "main", free={"P"}, fixed={"gamma": bounds_parse(f["gamma"])})
+        _need(f["n_grid"] == str(rows.NORM_GRID), "the norm grid is not the study's")
+        _need(f["norm"] in ("inf", "nan") or _is_number(f["norm"]), "the norm diagnostic is not a number")
+        _extra_proofs(pr, set())
+    elif kind == "qsr_passivity":
+        _need(cond == "qsr_ifofp", f"condition {cond!r}")
+        rho = bounds_parse(f["rho"])
+        _need(rho > 0, f"rho = {f['rho']} is not > 0")
+        _need(f["nu"] == f"{cfg.qsr_nu:.6g}", f"nu = {f['nu']} is not the study's {cfg.qsr_nu:.6g}")
+        v = _values(piece, "main", free={"P"}, fixed={"rho": rho, "nu": float(cfg.qsr_nu)})
+        gain = bounds.qsr_l2_gain(rho, Fraction(cfg.qsr_nu)).text
+        _need(f["gain"] == gain, f"the printed L2 gain {f['gain']} is not what rho implies ({gain})")
+        _extra_proofs(pr, set())
+    else:  # circle_sector
+        _need(cond == "sector", f"condition {cond!r}")
+        sec = _printed_sector_ok(study, f)
+        v = _values(piece, "main", free={"P"}, fixed=sec)
+        _need(f["r"] == f"{cfg.theta_dot_region:.6g}", "the region is not the study's")
+        lv = main.get("level")
+        _need(lv is not None and _q(_qv(lv["value"])) == bounds_parse(f["level"])
+              and _q(_qv(lv["r"])) == Fraction(cfg.theta_dot_region) and lv.get("residual_sum") is None,
+              "the printed invariant level is not the proved one")
+        if f["kappa"] != "nan":
+            _need("kappa" in pr, "the text prints kappa without its proof")
+            kp = bounds_parse(f["kappa"])
+            _need(kp > 0, "kappa must be > 0")
+            kpiece = _one_piece(pr["kappa"], study, "kappa")
+            kc = kpiece["condition"]
+            _need(kc in ("sector_q", "sector"), f"kappa: condition {kc!r}")
+            fixed = {"q": kp * kp} if kc == "sector_q" else {"k1k2": -kp * kp, "k1pk2": Fraction(0)}
+            kv = _values(kpiece, "kappa", free={"P"}, fixed=fixed)
+            _same_data(kv["data"], poly, "kappa")
+        _extra_proofs(pr, {"kappa"})
+    _same_data(v["data"], poly, "main")
+
+
+def _qv(s: str):
+    from verify import proofs
+
+    return proofs.q_value(s)
+
+
+def _is_number(s: str) -> bool:
+    try:
+        bounds_parse(s)
+    except ValueError:
+        return False
+    return True
+
+
+def _printed_sector_ok(study: Study, f: Mapping[str, str]) -> dict[str, Fraction]:
+    """The printed sector must contain the exponential term's (rigorous); its exact product and sum."""
+    from verify import lmi
+
+    d, r = study.disturbance, study.certificates.theta_dot_region
+    lo, hi = lmi.exp_term_sector_exact(d.b, r, d.alpha_min, d.alpha_max)
+    k1, k2 = bounds_parse(f["k1"]), bounds_parse(f["k2"])
+    _need(k1 <= lo and hi <= k2, f"the printed sector [{f['k1']}, {f['k2']}] does not contain the "
+          f"exponential term's [{float(lo):.10g}, {float(hi):.10g}]")
+    return {"k1k2": k1 * k2, "k1pk2": k1 + k2}
+
+
+def _truncation(study: Study, tkind: str, model, ctrl, f: Mapping[str, str], pr: Mapping[str, Any]) -> None:
+    from verify import bounds, lmi, truncation
+
+    d, cfg = study.disturbance, study.certificates
+    label_plant = model.plant
+    res = truncation.residual_bound(label_plant, model.n_modes)
+    head = truncation.head_fields(model, res)
+    for k, v in head.items():
+        _need(f.get(k) == v, f"the text's {k} = {f.get(k)!r} is not the study's {v!r}")
+    main = pr["main"]
+    pieces = main.get("pieces", [])
+    k = len(pieces)
+    _need(main.get("type") == "lmi" and k in truncation.SPLITS,
+          f"{k} pieces: expected one of {truncation.SPLITS}")
+    _need(f.get("pieces") == str(k), "the text's sub-interval count is not the proof's")
+    _need(f.get("alpha_min") == f"{d.alpha_min:g}" and f.get("alpha_max") == f"{d.alpha_max:g}",
+          "the text's interval is not the study's")
+    edges = np.linspace(d.alpha_min, d.alpha_max, k + 1)
+    sub: dict[str, Any] = {}
+    if tkind == "bounded_real":
+        g = bounds_parse(f["gamma"])
+        sub = {"g": g * g}
+        _need(k == 1 or f["worst"] == f["gamma"], "the worst bound printed is not the proved gamma")
+    elif tkind == "qsr_passivity":
+        rho = bounds_parse(f["rho"])
+        _need(rho > 0, f"rho = {f['rho']} is not > 0")
+        sub = {"rho": rho}
+        _need(f["nu"] == f"{cfg.qsr_nu:.6g}", "nu is not the study's")
+        gain = bounds.qsr_l2_gain(rho, Fraction(cfg.qsr_nu)).text
+        _need(f["gain"] == gain, f"the printed L2 gain {f['gain']} is not what rho implies ({gain})")
+        _need(k == 1 or f["worst"] == f["rho"], "the worst bound printed is not the proved rho")
+    elif tkind == "robust_stability":
+        _need(k > 1 or (f["lo"] == f"{d.alpha_min:g}" and f["hi"] == f"{d.alpha_max:g}"),
+              "the text's interval is not the proof's")
+        _need(k == 1 or f["worst"] == f["nu_star"], "the worst nu* printed is not the proved one")
+    else:  # circle
+        sub = {"Pi0": truncation.circle_supply(**_printed_sector_ok(study, f))}
+        _need(f["r"] == f"{cfg.theta_dot_region:.6g}", "the region is not the study's")
+        lv = main.get("level")
+        if f.get("level"):
+            _need(lv is not None and _q(_qv(lv["value"])) == bounds_parse(f["level"])
+                  and _q(_qv(lv["r"])) == Fraction(cfg.theta_dot_region)
+                  and lv.get("residual_sum") is not None
+                  and _q(_qv(lv["residual_sum"])) == Fraction(res.participation_sum),
+                  "the printed invariant level is not the proved one (or not with the study's residual)")
+    # the circle's supply weight is the printed sector's (substituted above), whatever was posed
+    sector = lmi.printed_sector(0.0, 0.0)
+    prob = truncation.piece_problem(tkind, ctrl.name, res.delta, qsr_nu=cfg.qsr_nu, sector=sector, d=d)
+    fixed = _supply_fixed(prob, sub)
+    free = {"P"} | (set(prob.variables) - set(sub))
+    polys = []
+    for i, piece in enumerate(pieces):
+        where = f"piece {i + 1} of {k}"
+        _need(piece.get("alpha") == [_qt(float(edges[i])), _qt(float(edges[i + 1]))],
+              f"{where}: not the sub-interval [{edges[i]:g}, {edges[i + 1]:g}]")
+        _need(piece.get("condition") == "supply", f"{where}: condition {piece.get('condition')!r}")
+        v = _values(piece, where, free=free, fixed=fixed)
+        poly = truncation.port_polytope(model, ctrl, list(prob.inputs), list(prob.outputs), prob.name,
+                                        float(edges[i]), float(edges[i + 1]))
+        _same_data(v["data"], poly, where)
+        polys.append(poly)
+    if tkind == "robust_stability":
+        if f["nu_star"] != "none":
+            _need("nu_star" in pr, "the text prints nu* without its proof")
+            need = truncation.piece_problem(tkind, ctrl.name, res.delta, qsr_nu=cfg.qsr_nu, sector=sector,
+                                            d=d, need=True)
+            nfixed = _supply_fixed(need, {"nu": bounds_parse(f["nu_star"])})
+            npieces = pr["nu_star"].get("pieces", [])
+            _need(len(npieces) == k, "nu*: not one piece per sub-interval")
+            for i, piece in enumerate(npieces):
+                where = f"nu* piece {i + 1} of {k}"
+                _need(piece.get("alpha") == pieces[i].get("alpha"), f"{where}: another sub-interval")
+                v = _values(piece, where, free={"P"}, fixed=nfixed)
+                _same_data(v["data"], polys[i], where)
+        _extra_proofs(pr, {"nu_star"})
+    else:
+        _extra_proofs(pr, set())
+
+
+def _supply_fixed(prob, sub: Mapping[str, Any]) -> dict[str, Any]:
+    """The values a supply piece must hold exactly: weights, flags, fixed scalars, substitutions."""
+    fixed: dict[str, Any] = {"Pi0": prob.exact.get("Pi0", prob.Pi0)}
+    for t, M in prob.terms.items():
+        fixed[f"Pi_{t}"] = M
+    for p in prob.positive:
+        fixed[f"pos_{p}"] = 1.0
+    for k, v in prob.fixed.items():
+        fixed[k] = v
+    fixed.update(sub)
+    return fixed
+
+
+def _sampled(study: Study, model, ctrl, f: Mapping[str, str], art: Mapping[str, Any],
+             cells_table: pd.DataFrame | None, reading: str, name: str) -> None:
+    from verify import bounds, proofs, rows
+    from verify.io import canonical_csv
+    from verify.sampled_certificate import (
+        LoopFamily,
+        _rounding_error_bound,
+        cell_delta,
+        lipschitz_terms,
+    )
+
+    d, sim = study.disturbance, study.simulation
+    main = art["proofs"]["main"]
+    _extra_proofs(art["proofs"], set())
+    cells = main["cells"]
+    _need(f["fs"] == f"{sim.sample_rate_hz:g}", "the sample rate is not the study's")
+    _need(f["cells"] == str(len(cells)), "the text's cell count is not the proof's")
+    # the covering: consecutive cells, exactly the interval
+    lo = [_q(_qv(c["lo"])) for c in cells]
+    hi = [_q(_qv(c["hi"])) for c in cells]
+    _need(lo[0] == Fraction(d.alpha_min) and hi[-1] == Fraction(d.alpha_max),
+          "the cells do not start and end at the study's interval")
+    for i, c in enumerate(cells):
+        a, rad = _q(_qv(c["alpha"])), _q(_qv(c["radius"]))
+        _need(lo[i] <= hi[i] and a - rad <= lo[i] and hi[i] <= a + rad,
+              f"cell {i}: [alpha - radius, alpha + radius] does not contain [lo, hi]")
+        _need(i == 0 or lo[i] == hi[i - 1], f"cell {i} does not start where cell {i - 1} ends")
+        _need(_q(_qv(c["rho2"])) >= 1, f"cell {i}: rho^2 < 1 claims less than stability")
+    # the text's diagnostics, recomputed from the cells
+    sr = max(float(_q(_qv(c["spectral_radius"]))) for c in cells)
+    _need(f["spectral_radius"] == bounds.up(sr, rows.CELL_DIGITS).text, "the spectral radius printed is not the cells'")
+    _need(f["growth_rate"] == bounds.up(math.log(sr) * sim.sample_rate_hz, 4).text,
+          "the growth rate printed is not the cells'")
+    _need(_q(_qv(art["margin"])) == min(_q(_qv(c["margin"])) for c in cells),
+          "the row's margin is not the smallest cell margin")
+    # each cell about the study's loop: T~ at the centre and delta re-derived
+    fam = LoopFamily(model, ctrl, sim)
+    fam.Sx = proofs.floats_value(main["plant_coords"])
+    for i, c in enumerate(cells):
+        S = proofs.floats_value(c["S"])
+        alpha = float(_q(_qv(c["alpha"])))
+        r_cell = float(_q(_qv(c["radius"])))
+        T = fam.matrix(alpha)
+        _need(S.shape == T.shape, f"cell {i}: coordinates of shape {S.shape}, the loop has {T.shape}")
+        Tt = np.linalg.solve(S, T @ S)
+        g1, L2, eps_fl = lipschitz_terms(fam, alpha, S, Tt, r_cell)
+        rb = _rounding_error_bound(Tt, 40)
+        Tq = proofs.mat_value(c["T"])
+        Tqf = np.array([[float(Tq[i2, j2]) for j2 in range(Tq.ncols())] for i2 in range(Tq.nrows())])
+        # T~ is the rounding of the loop's (the proof's allowances), up to the loop's own
+        # noise from machine to machine (DATA_RTOL, as for the LMI rows' data)
+        scale = float(np.max(np.abs(Tt)))
+        _need(float(np.linalg.norm(Tt - Tqf, "fro")) <= (rb + eps_fl) * (1 + CELL_RTOL) + DATA_RTOL * scale,
+              f"cell {i}: T~ is not the study's sampled loop at alpha = {alpha:.10g}")
+        sr_i = float(np.max(np.abs(np.linalg.eigvals(T))))
+        _need(abs(sr_i - float(_q(_qv(c["spectral_radius"])))) <= DATA_RTOL * sr_i,
+              f"cell {i}: the spectral radius is not the loop's")
+        delta = cell_delta(g1, L2, r_cell, eps_fl)
+        _need(float(_q(_qv(c["delta_float"]))) >= delta * (1 - DATA_RTOL)
+              and _q(_qv(c["delta"])) >= Fraction(delta + rb) * Fraction(1 - DATA_RTOL),
+              f"cell {i}: delta is below the Lipschitz bound of the study's loop")
+    if cells_table is not None:
+        mine = cells_table[(cells_table["controller"] == name) & (cells_table["reading"] == reading)]
+        want = rows.cell_table(name, reading, cells)
+        _need(canonical_csv(mine.reset_index(drop=True)).split(b"\n", 1)[1]
+              == canonical_csv(want).split(b"\n", 1)[1],
+              f"the rows of {CELLS} for this certificate are not its proof's cells")
+    else:
+        raise _Mismatch(f"{CELLS} is missing")

@@ -17,7 +17,14 @@ maps relative output paths (under the report directory) to artefacts: a
 * removes, each time it looks at a stage, the temporary files that a killed
   run (SIGKILL, power loss) left beside that stage's outputs and stamp; only
   files named after them (:func:`verify.io.remove_stale_temps`), so a stage
-  running concurrently in the same directory is never disturbed.
+  running concurrently in the same directory is never disturbed;
+* after a run, removes the outputs the stage's previous stamp listed that it no
+  longer writes (e.g. the proof artefact of a row that no longer holds), so what is
+  on disk is what the stamp describes.
+
+Outputs under ``logs/`` (:data:`LOG_DIR`) are diagnostics, not results: written
+atomically like the others, but not listed in the stamp, so they are in no stage
+key and in no comparison of outputs (a log may differ from machine to machine).
 
 Stamps live in ``<out>/.stamps/<stage>.json`` and carry no timestamps or paths.
 """
@@ -124,6 +131,8 @@ STAGES: dict[str, StageSpec] = {
                   doc="Monte Carlo over uncertain plants and noise (Dask), worst case beyond sampling"),
     ]
 }
+#: Outputs under this directory are logs: written, never hashed into a stamp.
+LOG_DIR = "logs/"
 #: Config sections that say how to run, never what is computed: in no stage's key.
 EXECUTION_SECTIONS = ("cluster",)
 # The report reads every table and prints values of every config section.
@@ -321,10 +330,24 @@ def run_stage(
     _log_removed(remove_stale_temps(out / rel for rel in artefacts), name, out, log)
     hashes = {}
     for rel in sorted(artefacts):
-        hashes[rel] = write_atomic(out / rel, _serialise(artefacts[rel]))
+        sha = write_atomic(out / rel, _serialise(artefacts[rel]))
+        if not rel.startswith(LOG_DIR):
+            hashes[rel] = sha
+    for rel in sorted(set((old or {}).get("outputs", {})) - set(artefacts)):
+        if _inside(out, rel):
+            (out / rel).unlink(missing_ok=True)
     stamp = {"stage": name, "key": key, "outputs": hashes, "versions": versions()}
     write_atomic(stamp_path, (json.dumps(stamp, indent=1, sort_keys=True) + "\n").encode())
     log(f"[{name}] wrote {len(hashes)} file(s) in {time.perf_counter() - t0:.2f} s")
+    return True
+
+
+def _inside(out: Path, rel: str) -> bool:
+    """Whether ``out / rel`` lies inside ``out`` (a stamp is data: never follow it elsewhere)."""
+    try:
+        (out / rel).resolve().relative_to(out.resolve())
+    except ValueError:
+        return False
     return True
 
 

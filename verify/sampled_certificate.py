@@ -44,22 +44,23 @@ modes are covered by the continuous-time truncation certificates, not by this on
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from typing import Protocol
 
 import numpy as np
 import scipy.linalg
-from flint import fmpq, fmpq_mat
+from flint import fmpq
 
 from design.params import SimulationParams
 from design.plant import FlexibleLink
 from design.simulate import Policy
-from verify.exact import is_positive_definite, rational_matrix
+from verify.exact import rational_matrix
 from verify.lmi.family import _real_modal_basis
+from verify.proofs import cell_mu, check_cell
 from verify.sampled import policy_jacobian, sampled_closed_loop
 
 __all__ = ["Family", "LoopFamily", "Cell", "SampledCertificate", "cover", "certify_sampled_loop",
-           "FLOAT_ALLOWANCE", "DERIVATIVE_ALLOWANCE"]
+           "cell_rationals", "lipschitz_terms", "cell_delta", "FLOAT_ALLOWANCE", "DERIVATIVE_ALLOWANCE"]
 
 #: Relative allowance for the floating-point error of T~_k (expm, coordinate change).
 FLOAT_ALLOWANCE = 1e-12
@@ -108,6 +109,12 @@ class Cell:
     lo, hi : float
         The cell's ends: consecutive cells share an end exactly (the union is the interval),
         and ``[alpha - radius, alpha + radius]`` contains ``[lo, hi]`` in exact arithmetic.
+    S : ndarray or None
+        The coordinates of the cell (T~ = S^-1 T S), float.
+    proof : tuple or None
+        ``(P, T~, delta, rho^2)`` as the exact check used them (flint rationals: P and
+        T~ rounded, delta with the rounding of T~ added): what the cell's proof artefact
+        holds (:func:`verify.proofs.check_cell`).
     """
 
     alpha: float
@@ -118,6 +125,8 @@ class Cell:
     exact: str
     lo: float = math.nan
     hi: float = math.nan
+    S: np.ndarray | None = field(default=None, compare=False, repr=False)
+    proof: tuple | None = field(default=None, compare=False, repr=False)
 
 
 @dataclass(frozen=True)
@@ -136,6 +145,9 @@ class SampledCertificate:
         The certified decay-rate margin sigma [1/s] (every T(alpha) has |lambda| < e^{-sigma h}).
     max_spectral_radius : float
         Largest spectral radius at the cell centres (float diagnostic).
+    plant_coords : ndarray or None
+        The plant coordinates S_x of the curvature bound (:class:`LoopFamily`), for the
+        proof artefact (the gate re-derives every cell's delta with them).
     """
 
     holds: bool
@@ -145,6 +157,7 @@ class SampledCertificate:
     alpha_hi: float
     decay_rate: float
     max_spectral_radius: float
+    plant_coords: np.ndarray | None = field(default=None, compare=False, repr=False)
 
     @property
     def n_cells(self) -> int:
@@ -153,27 +166,9 @@ class SampledCertificate:
 
 
 # --------------------------------------------------------------------------- exact helpers
-def _sqrt_upper(q: fmpq) -> fmpq:
-    """A rational s >= sqrt(q), q >= 0, within a relative 1e-12 of it."""
-    if q <= 0:
-        return fmpq(0)
-    s = to_q(math.sqrt(float(q)) * (1.0 + 1e-12))
-    while s * s < q:
-        s = s * fmpq(1000001, 1000000)
-    return s
-
-
 def to_q(x: float) -> fmpq:
     n, d = float(x).as_integer_ratio()
     return fmpq(n, d)
-
-
-def _frob2(M: fmpq_mat) -> fmpq:
-    s = fmpq(0)
-    for i in range(M.nrows()):
-        for j in range(M.ncols()):
-            s += M[i, j] * M[i, j]
-    return s
 
 
 def _rounding_error_bound(X: np.ndarray, bits: int) -> float:
@@ -185,23 +180,43 @@ def _rounding_error_bound(X: np.ndarray, bits: int) -> float:
     return float(X.size) ** 0.5 * 2.0 ** (q - 1) * (1.0 + 1e-12)
 
 
-def _exact_cell(P: np.ndarray, Tt: np.ndarray, delta: float, rho2: float) -> tuple[str, float]:
-    """Exact check of P > 0 and P - rho2 T'PT - mu I > 0; returns (verdict, float margin)."""
+def cell_rationals(P: np.ndarray, Tt: np.ndarray, delta: float, rho2: float) -> tuple:
+    """``(P, T~, d, rho^2)`` as rationals: P, T~ rounded, d = delta + the rounding of T~."""
     Pq = rational_matrix(P, bits=_ROUND_BITS, symmetric=True)
     Tq = rational_matrix(Tt, bits=_ROUND_BITS)
     d = to_q(delta + _rounding_error_bound(Tt, _ROUND_BITS))
     r2 = to_q(rho2 * (1.0 + 1e-15))
-    PT = Pq * Tq
-    mu = r2 * (fmpq(2) * d * _sqrt_upper(_frob2(PT)) + d * d * _sqrt_upper(_frob2(Pq)))
-    n = P.shape[0]
-    M = Pq - r2 * (Tq.transpose() * PT)
-    for i in range(n):
-        M[i, i] -= mu
-    ok, why = is_positive_definite(Pq)
-    if not ok:
-        return f"fail: P not positive definite ({why})", math.nan
-    ok, why = is_positive_definite(M)
-    return ("pass" if ok else f"fail: P - rho^2 T'PT - mu I: {why}"), float(mu)
+    return Pq, Tq, d, r2
+
+
+def _exact_cell(P: np.ndarray, Tt: np.ndarray, delta: float, rho2: float) -> tuple[str, float, tuple]:
+    """Exact check of P > 0 and P - rho2 T'PT - mu I > 0 (:func:`verify.proofs.check_cell`).
+
+    Returns the verdict, mu (float) and the rationals that were checked.
+    """
+    q = cell_rationals(P, Tt, delta, rho2)
+    ok, why = check_cell(*q)
+    return ("pass" if ok else f"fail: {why}"), float(cell_mu(*q)), q
+
+
+def lipschitz_terms(family: Family, c: float, S: np.ndarray, Tt: np.ndarray, r_cell: float
+                    ) -> tuple[float, float, float]:
+    """(g1, L2, eps_fl): slope, curvature bound and float allowance of the cell at ``c``.
+
+    ``delta(r) = g1 r + L2 r^2 / 2 + eps_fl`` bounds ``||S^-1 T(a) S - T~_k||_2`` for
+    ``|a - c| <= r`` (Taylor with a proven remainder); :func:`cover` uses it, and the
+    gate re-derives a proof's delta with it.
+    """
+    eps_fl = FLOAT_ALLOWANCE * max(1.0, float(np.linalg.norm(Tt, "fro")))
+    dT = np.linalg.solve(S, family.derivative(c) @ S)
+    g1 = float(np.linalg.norm(dT, 2)) * (1.0 + DERIVATIVE_ALLOWANCE) + 1e-300
+    L2 = family.curvature_bound(c, S, r_cell)
+    return g1, L2, eps_fl
+
+
+def cell_delta(g1: float, L2: float, r_cell: float, eps_fl: float) -> float:
+    """delta of a cell of radius ``r_cell`` (see :func:`lipschitz_terms`)."""
+    return g1 * r_cell + 0.5 * L2 * r_cell * r_cell + eps_fl
 
 
 # --------------------------------------------------------------------------- the covering
@@ -278,24 +293,21 @@ def cover(family: Family, alpha_lo: float, alpha_hi: float, h: float, *, decay_r
         S = family.coords(c, T)
         Tt = np.linalg.solve(S, T @ S)
         P, m, dmax = _lyapunov(Tt, rho)
-        eps_fl = FLOAT_ALLOWANCE * max(1.0, float(np.linalg.norm(Tt, "fro")))
+        g1, L2, eps_fl = lipschitz_terms(family, c, S, Tt, r_cell)
         room = dmax - eps_fl - _rounding_error_bound(Tt, _ROUND_BITS)
-        dT = np.linalg.solve(S, family.derivative(c) @ S)
-        g1 = float(np.linalg.norm(dT, 2)) * (1.0 + DERIVATIVE_ALLOWANCE) + 1e-300
-        L2 = family.curvature_bound(c, S, r_cell)
         if room <= 0 or not math.isfinite(L2):
             return result(False, f"at alpha = {c:.10g} the Lyapunov margin ({m:.3g}) leaves no room "
                                  f"for the floating-point allowance: not certified there")
         # delta(r) = g1 r + L2 r^2 / 2 (Taylor with a proven remainder) must fit in the room
         r_ok = (2.0 * room / (g1 + math.sqrt(g1 * g1 + 2.0 * L2 * room))) if L2 > 0 else room / g1
         if r_ok >= r_cell or b == a:
-            delta = g1 * r_cell + 0.5 * L2 * r_cell * r_cell + eps_fl
+            delta = cell_delta(g1, L2, r_cell, eps_fl)
             if exact:
-                verdict, mu = _exact_cell(P, Tt, delta, rho * rho)
+                verdict, mu, q = _exact_cell(P, Tt, delta, rho * rho)
             else:
-                verdict, mu = "not run", math.nan
+                verdict, mu, q = "not run", math.nan, None
             margin = m - (mu if math.isfinite(mu) else 0.0)
-            cells.append(Cell(c, r_cell, sr, delta, margin, verdict, a, b))
+            cells.append(Cell(c, r_cell, sr, delta, margin, verdict, a, b, S, q))
             if exact and verdict != "pass":
                 return result(False, f"cell alpha in [{a:.10g}, {b:.10g}]: exact check {verdict}")
             if b >= hi:
@@ -424,4 +436,5 @@ def certify_sampled_loop(model: FlexibleLink, ctrl: Policy, sim: SimulationParam
                                   "simulation.sample_rate_hz or keep fewer modes)",
                                   d.alpha_min, d.alpha_max, decay_rate, math.nan)
     fam = LoopFamily(model, ctrl, sim)
-    return cover(fam, d.alpha_min, d.alpha_max, fam.h, decay_rate=decay_rate, exact=exact)
+    sc = cover(fam, d.alpha_min, d.alpha_max, fam.h, decay_rate=decay_rate, exact=exact)
+    return replace(sc, plant_coords=fam.Sx)

@@ -58,12 +58,13 @@ question of Proposition 1 (:func:`growth_by_mode`).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
+from fractions import Fraction
 
 import numpy as np
 import pandas as pd
 
-from design.controllers import Controller, RESIDUAL_OUTPUT, closed_loop_linear
+from design.controllers import RESIDUAL_OUTPUT, Controller, closed_loop_linear
 from design.params import DiscretisationParams, PlantParams, Study
 from design.plant import (
     FlexibleLink,
@@ -72,7 +73,7 @@ from design.plant import (
     pinned_modes,
     resolution_error,
 )
-from verify import lmi
+from verify import bounds, claims, lmi, proofs
 from verify.beam_exact import clamped_exact, pinned_exact
 from verify.exact import CheckedCertificate, check_certificate
 
@@ -80,6 +81,14 @@ __all__ = [
     "ResidualBound",
     "residual_bound",
     "KINDS",
+    "SPLITS",
+    "Piece",
+    "PieceProblem",
+    "piece_problem",
+    "circle_supply",
+    "SECTOR_DIGITS",
+    "port_polytope",
+    "head_fields",
     "TruncationCertificate",
     "certify",
     "elements_for",
@@ -202,6 +211,31 @@ def residual_bound(plant: PlantParams, n_modes: int, *, n_elements_estimate: int
 
 # --------------------------------------------------------------------------- certificates
 @dataclass(frozen=True)
+class Piece:
+    """The certificate of one alpha sub-interval.
+
+    Attributes
+    ----------
+    lo, hi : float
+    checked : CheckedCertificate
+        The LMI candidate with its float and exact re-checks.
+    value : float or None
+        gamma, rho or nu* on this sub-interval (the solver's value).
+    need : Certificate or None
+        Robust stability: the certificate of the shortage nu* (None if not optimal).
+    level : float or None
+        Circle criterion: the invariant level of this sub-interval's storage (float).
+    """
+
+    lo: float
+    hi: float
+    checked: CheckedCertificate
+    value: float | None = None
+    need: lmi.Certificate | None = None
+    level: float | None = None
+
+
+@dataclass(frozen=True)
 class TruncationCertificate:
     """One truncation-robust certificate and its checks.
 
@@ -210,15 +244,24 @@ class TruncationCertificate:
     kind : str
         One of :data:`KINDS`.
     checked : CheckedCertificate or None
-        The LMI candidate with its float and exact re-checks (None if it could not be posed).
+        The LMI candidate with its float and exact re-checks (the sub-interval with the
+        smallest margin; None if it could not be posed).
     holds : bool
-        The exact check passed and the residual bound was usable (delta > 0).
+        Every sub-interval's exact check passed, the residual bound was usable (delta > 0)
+        and the printed bounds are proved (:func:`verify.proofs.prove_items`).
     value : float or None
         gamma (bounded-real), rho (QSR) or nu* (robust stability: the passivity shortage
-        the kept loop needs from the residual, to be compared with delta).
+        the kept loop needs from the residual, to be compared with delta): the worst over
+        the sub-intervals, as the solver found it (the text prints it rounded outward).
     text : str
         What is claimed, and why it fails when it does.
     residual : ResidualBound
+    pieces : tuple of Piece
+        One per alpha sub-interval (empty when nothing could be posed).
+    fields : dict
+        The printed fields the text is rendered from (:func:`verify.claims.render`).
+    proofs : dict
+        ``"main"`` (and ``"nu_star"``): :class:`verify.proofs.Claimed` of the printed claims.
     """
 
     kind: str
@@ -227,10 +270,14 @@ class TruncationCertificate:
     value: float | None
     text: str
     residual: ResidualBound
+    pieces: tuple[Piece, ...] = ()
+    fields: dict = field(default_factory=dict, compare=False)
+    proofs: dict = field(default_factory=dict, compare=False, repr=False)
 
 
-def _port_polytope(model: FlexibleLink, ctrl: Controller, inputs: list[str], outputs: list[str],
-                   name: str, lo: float | None = None, hi: float | None = None) -> lmi.Polytope:
+def port_polytope(model: FlexibleLink, ctrl: Controller, inputs: list[str], outputs: list[str],
+                  name: str, lo: float | None = None, hi: float | None = None) -> lmi.Polytope:
+    """The kept loop with the residual's port over [lo, hi] (default the model's interval)."""
     d = model.disturbance
     lo = d.alpha_min if lo is None else lo
     hi = d.alpha_max if hi is None else hi
@@ -252,13 +299,108 @@ def _residual_terms(n_out: int, n_in: int, i_yr: int, i_v: int, delta: float) ->
     return M
 
 
+@dataclass(frozen=True)
+class PieceProblem:
+    """The supply certificate of one kind on one sub-interval (:func:`verify.lmi.supply_certificate`).
+
+    The certificates stage poses it, the gate re-derives it to compare with a proof:
+    the channel (``inputs`` -> ``outputs`` of the port polytope), the supply weights,
+    which scalars are fixed and which are decision variables, and the exact values of
+    weights whose floats are roundings.
+    """
+
+    inputs: tuple[str, ...]
+    outputs: tuple[str, ...]
+    name: str
+    Pi0: np.ndarray
+    terms: dict
+    fixed: dict
+    variables: tuple[str, ...] = ()
+    positive: tuple[str, ...] = ()
+    objective: tuple[str, str] | None = None
+    upper: dict = field(default_factory=dict)
+    start: float | None = None
+    exact: dict = field(default_factory=dict)
+
+    def solve(self, poly: lmi.Polytope, *, eps: float, solvers) -> lmi.Certificate:
+        """Pose and solve it on ``poly``."""
+        return lmi.supply_certificate(poly, self.Pi0, self.terms, fixed=self.fixed,
+                                      variables=self.variables, positive=self.positive,
+                                      objective=self.objective, upper=self.upper, eps=eps,
+                                      solvers=solvers, start=self.start, exact=self.exact or None)
+
+
+def piece_problem(kind: str, ctrl_name: str, delta: float, *, qsr_nu: float,
+                  sector: lmi.Sector | None, d, need: bool = False) -> PieceProblem:
+    """The supply problem of ``kind`` (module docstring); ``need``: robust stability's nu* problem."""
+    if kind == "robust_stability":
+        Pi0 = np.array([[0.0, 0.5], [0.5, 0.0]])
+        Pnu = np.array([[0.0, 0.0], [0.0, 1.0]])
+        io = (("v",), (RESIDUAL_OUTPUT,), f"{ctrl_name} v->y_r")
+        if need:  # the shortage the kept loop needs (for the report) ...
+            return PieceProblem(*io, Pi0, {"nu": Pnu}, {}, ("nu",), objective=("min", "nu"),
+                                upper={"nu": 1e6}, start=max(0.1, 2.0 * (d.c - d.b * d.alpha_min)))
+        # ... and the proof at the residual's proven index
+        return PieceProblem(*io, Pi0, {"nu": Pnu}, {"nu": delta})
+    if kind == "bounded_real":
+        Pi0 = np.diag([-1.0, 0.0, 0.0, 0.0])
+        Pg = np.zeros((4, 4))
+        Pg[2, 2] = 1.0
+        return PieceProblem(("w", "v"), ("e", RESIDUAL_OUTPUT), f"{ctrl_name} w,v->e,y_r", Pi0,
+                            {"g": Pg, "lam": _residual_terms(2, 2, 1, 1, delta)}, {}, ("g", "lam"),
+                            ("lam",), ("min", "g"), {"g": 1e12, "lam": 1e8}, 1.0)
+    if kind == "qsr_passivity":
+        Pi0 = np.zeros((4, 4))
+        Pi0[0, 2] = Pi0[2, 0] = 0.5  # theta_dot w
+        Pi0[2, 2] = qsr_nu
+        Prho = np.zeros((4, 4))
+        Prho[0, 0] = -1.0
+        return PieceProblem(("w", "v"), ("theta_dot", RESIDUAL_OUTPUT), f"{ctrl_name} w,v->theta_dot,y_r",
+                            Pi0, {"rho": Prho, "lam": _residual_terms(2, 2, 1, 1, delta)}, {},
+                            ("rho", "lam"), ("lam",), ("max", "rho"), {"rho": 1e6, "lam": 1e8}, 0.1)
+    if kind == "circle_sector":
+        k1, k2 = sector.k1, sector.k2
+        Pi0 = np.zeros((4, 4))
+        Pi0[0, 0] = k1 * k2
+        Pi0[0, 2] = Pi0[2, 0] = -0.5 * (k1 + k2)
+        Pi0[2, 2] = 1.0
+        return PieceProblem(("w", "v"), ("theta_dot", RESIDUAL_OUTPUT), f"{ctrl_name} phi,v->theta_dot,y_r",
+                            Pi0, {"lam": _residual_terms(2, 2, 1, 1, delta)}, {}, ("lam",), ("lam",),
+                            None, {"lam": 1e8}, exact={"Pi0": circle_supply(**sector.posed_exact)})
+    raise ValueError(f"unknown truncation certificate kind {kind!r}; known: {', '.join(KINDS)}")
+
+
+def circle_supply(k1k2: Fraction, k1pk2: Fraction) -> np.ndarray:
+    """The circle criterion's supply weight over [theta_dot, y_r; phi, v], exactly (Fractions).
+
+    ``s = k1 k2 y^2 - (k1 + k2) y phi + phi^2 <= 0`` inside the sector (an object array
+    of Fractions: the float weight of the LMI rounds k1 k2; the exact check uses this).
+    """
+    ex = np.zeros((4, 4), dtype=object)
+    ex[:, :] = Fraction(0)
+    ex[0, 0] = Fraction(k1k2)
+    ex[0, 2] = ex[2, 0] = -Fraction(k1pk2) / 2
+    ex[2, 2] = Fraction(1)
+    return ex
+
+
+#: Digits the circle criterion's sector is printed with, tried in turn: the proof substitutes
+#: the printed (outward-rounded, so wider) sector, and needs more digits when the margin is thin.
+SECTOR_DIGITS = (6, 10, 15)
+
+
 def _g(x: float | None, d: int = 6) -> str:
     return "none" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.{d}g}"
 
 
+def head_fields(model: FlexibleLink, res: ResidualBound) -> dict[str, str]:
+    """The fields of :func:`verify.claims.truncation_head` (N, delta printed down, damping)."""
+    return {"N": str(model.n_modes), "delta": bounds.down(res.delta).text, "damping": res.damping}
+
+
 def certify(model: FlexibleLink, ctrl: Controller, kinds: tuple[str, ...] = KINDS, *,
             residual: ResidualBound | None = None, eps: float = 1e-6, qsr_nu: float = 1e-3,
-            sector: tuple[float, float] | None = None, theta_dot_region: float = 1.0,
+            sector: tuple[float, float] | lmi.Sector | None = None, theta_dot_region: float = 1.0,
             solvers=lmi.SOLVERS) -> list[TruncationCertificate]:
     """Truncation-robust certificates of the kept loop plus every omitted mode.
 
@@ -275,9 +417,11 @@ def certify(model: FlexibleLink, ctrl: Controller, kinds: tuple[str, ...] = KIND
         LMI strictness margin.
     qsr_nu : float
         Input shortage nu of the QSR supply theta_dot w - rho theta_dot^2 + nu w^2.
-    sector : (k1, k2), optional
+    sector : (k1, k2) or Sector, optional
         Sector of the exponential term on |theta_dot| <= theta_dot_region (circle
-        criterion); default :func:`verify.lmi.exp_term_sector`.
+        criterion); default :func:`verify.lmi.exp_term_sector` (rigorous). The LMI is
+        posed on it; the text prints it rounded outward, and the exact check proves the
+        printed (wider) sector (:data:`SECTOR_DIGITS`).
     theta_dot_region : float
         Half-width of the region of the sector [rad/s].
 
@@ -290,6 +434,11 @@ def certify(model: FlexibleLink, ctrl: Controller, kinds: tuple[str, ...] = KIND
     """
     res = residual if residual is not None else residual_bound(model.plant, model.n_modes)
     d = model.disturbance
+    if sector is None:
+        sector = lmi.exp_term_sector(d.b, theta_dot_region, d.alpha_min, d.alpha_max)
+    if isinstance(sector, lmi.Sector):
+        sector = (sector.k1, sector.k2)
+    sector = lmi.printed_sector(*sector)
     out: list[TruncationCertificate] = []
     why_not = ""
     if model.basis != "pinned":
@@ -302,11 +451,9 @@ def certify(model: FlexibleLink, ctrl: Controller, kinds: tuple[str, ...] = KIND
     for kind in kinds:
         if kind not in KINDS:
             raise ValueError(f"unknown truncation certificate kind {kind!r}; known: {', '.join(KINDS)}")
-        head = (f"truncation-robust {kind.replace('_', ' ')}: N = {model.n_modes} kept modes + every "
-                f"omitted mode (residual passivity index >= delta = {_g(res.delta)} N m s/rad, sum-rule "
-                f"bound, {res.damping})")
+        head = claims.truncation_head(kind, head_fields(model, res))
         if why_not:
-            out.append(TruncationCertificate(kind, None, False, None, f"{head} -- does not hold: "
+            out.append(TruncationCertificate(kind, None, False, None, f"{head}{claims.NOT_HOLD}"
                                              f"{why_not}", res))
             continue
         try:
@@ -314,7 +461,7 @@ def certify(model: FlexibleLink, ctrl: Controller, kinds: tuple[str, ...] = KIND
                                     sector=sector, r=theta_dot_region, solvers=solvers))
         except (ValueError, RuntimeError, ArithmeticError, np.linalg.LinAlgError) as exc:
             out.append(TruncationCertificate(kind, None, False, None,
-                                             f"{head} -- does not hold: {type(exc).__name__}: {exc}",
+                                             f"{head}{claims.NOT_HOLD}{type(exc).__name__}: {exc}",
                                              res))
     return out
 
@@ -349,122 +496,120 @@ def _certify_one(model, ctrl, kind, res, head, *, eps, qsr_nu, sector, r, solver
     if not delta > need:
         return TruncationCertificate(
             kind, None, False, need,
-            f"{head} -- does not hold: the residual's proven index delta = {_g(delta)} N m s/rad is not "
-            f"above the kept loop's high-frequency shortage {_g(need)} N m s/rad (c - b alpha plus the "
-            f"controller's direct rate gain, at alpha = {a_need:g}): no storage can exist; more damping "
-            f"(plant.zeta) or a tighter residual bound is needed", res)
+            f"{head}{claims.NOT_HOLD}the residual's proven index delta = {bounds.down(delta)} N m s/rad "
+            f"is not above the kept loop's high-frequency shortage {_g(need)} N m s/rad (c - b alpha "
+            f"plus the controller's direct rate gain, at alpha = {a_need:g}): no storage can exist; "
+            f"more damping (plant.zeta) or a tighter residual bound is needed", res)
     last = None
     for k in SPLITS:
         edges = np.linspace(d.alpha_min, d.alpha_max, k + 1)
-        pieces = [_certify_piece(model, ctrl, kind, res, head, float(edges[i]), float(edges[i + 1]),
-                                 eps=eps, qsr_nu=qsr_nu, sector=sector, r=r, solvers=solvers)
-                  for i in range(k)]
-        bad = [p for p in pieces if not p.holds]
-        if not bad:
-            vals = [p.value for p in pieces if p.value is not None]
-            value = (min(vals) if kind == "qsr_passivity" else max(vals)) if vals else None
-            worst = min(pieces, key=lambda p: p.checked.margin)
-            if k == 1:
-                return pieces[0]
-            text = pieces[0].text.split(": ", 1)[0] + (
-                f": on {k} sub-intervals of alpha, each with its own storage (for every constant alpha "
-                f"in [{d.alpha_min:g}, {d.alpha_max:g}]); worst over them: "
-                + ("gamma = " if kind == "bounded_real" else "rho = " if kind == "qsr_passivity"
-                   else "nu* = " if kind == "robust_stability" else "") + (_g(value) if value is not None else "")
-                + (" -- " + pieces[0].text.split(": ", 1)[1] if kind == "circle_sector" else ""))
-            return TruncationCertificate(kind, worst.checked, True, value, text, res)
-        last = bad[0]
+        pieces, bad = [], None
+        for i in range(k):
+            p = _certify_piece(model, ctrl, kind, res, float(edges[i]), float(edges[i + 1]),
+                               eps=eps, qsr_nu=qsr_nu, sector=sector, r=r, solvers=solvers)
+            pieces.append(p)
+            if not p.checked.holds and bad is None:
+                bad = p
+        if bad is None:
+            return _combine(model, kind, res, head, pieces, qsr_nu=qsr_nu, sector=sector, r=r)
+        where = f" (on [{bad.lo:g}, {bad.hi:g}], one of {k} sub-intervals)" if k > 1 else ""
+        last = TruncationCertificate(kind, bad.checked, False, bad.value,
+                                     f"{head}{claims.NOT_HOLD}{bad.checked.reason}{where}", res,
+                                     tuple(pieces))
     return last
 
 
-def _certify_piece(model, ctrl, kind, res, head, lo, hi, *, eps, qsr_nu, sector, r, solvers
-                   ) -> TruncationCertificate:
+def _combine(model, kind, res, head, pieces: list[Piece], *, qsr_nu, sector, r
+             ) -> TruncationCertificate:
+    """Every sub-interval holds: the printed bounds (outward), their proofs and the text."""
     d = model.disturbance
-    delta = res.delta
+    k = len(pieces)
+    vals = [p.value for p in pieces if p.value is not None]
+    worst = min(pieces, key=lambda p: p.checked.margin)
+    f = dict(head_fields(model, res))
+    f["pieces"] = str(k)
+    f["alpha_min"], f["alpha_max"] = f"{d.alpha_min:g}", f"{d.alpha_max:g}"
+    items = [proofs.Item(p.checked.cert, p.lo, p.hi) for p in pieces]
+    extra: dict[str, proofs.Claimed] = {}
+    level = None
+    value = None
     if kind == "robust_stability":
-        poly = _port_polytope(model, ctrl, ["v"], [RESIDUAL_OUTPUT], f"{ctrl.name} v->y_r", lo, hi)
-        Pi0 = np.array([[0.0, 0.5], [0.5, 0.0]])
-        Pnu = np.array([[0.0, 0.0], [0.0, 1.0]])
-        # the shortage the kept loop needs (for the report) ...
-        need = lmi.supply_certificate(poly, Pi0, {"nu": Pnu}, variables=["nu"],
-                                      objective=("min", "nu"), upper={"nu": 1e6}, eps=eps,
-                                      solvers=solvers, start=max(0.1, 2.0 * (d.c - d.b * d.alpha_min)))
-        nu_star = need.bound if need.solver_ok else None
-        # ... and the proof at the residual's proven index
-        cert = lmi.supply_certificate(poly, Pi0, {"nu": Pnu}, fixed={"nu": delta}, eps=eps,
-                                      solvers=solvers)
-        chk = check_certificate(cert)
-        text = (f"{head}: the kept loop is dissipative w.r.t. v y_r + delta v^2, so V + E_residual "
-                f"decreases: asymptotically stable for every alpha in [{lo:g}, {hi:g}] "
-                f"(kept loop needs an index nu* = {_g(nu_star)})")
-        value = nu_star
+        value = max(vals) if vals else None
+        f["lo"], f["hi"] = f"{pieces[0].lo:g}", f"{pieces[-1].hi:g}"
+        nu_star = bounds.up(value) if len(vals) == k else bounds.up(None)
+        if nu_star.value is not None:
+            extra["nu_star"] = proofs.prove_items(
+                [proofs.Item(p.need, p.lo, p.hi, {"nu": nu_star.value}) for p in pieces])
+            if not extra["nu_star"].passed:  # a diagnostic: printed only when proved
+                nu_star = bounds.up(None)
+                del extra["nu_star"]
+        f["nu_star"] = f["worst"] = nu_star.text
     elif kind == "bounded_real":
-        poly = _port_polytope(model, ctrl, ["w", "v"], ["e", RESIDUAL_OUTPUT], f"{ctrl.name} w,v->e,y_r", lo, hi)
-        Pi0 = np.diag([-1.0, 0.0, 0.0, 0.0])
-        Pg = np.zeros((4, 4))
-        Pg[2, 2] = 1.0
-        cert = lmi.supply_certificate(poly, Pi0, {"g": Pg, "lam": _residual_terms(2, 2, 1, 1, delta)},
-                                      variables=["g", "lam"], positive=["lam"], objective=("min", "g"),
-                                      upper={"g": 1e12, "lam": 1e8}, eps=eps, solvers=solvers,
-                                      start=1.0)
-        chk = check_certificate(cert)
-        g = cert.bound
-        gamma = math.sqrt(g) if g is not None and g > 0 else None
-        value = gamma
-        text = (f"{head}: ||T_we||_inf < gamma = {_g(gamma, 8)} for every alpha (supply "
-                f"gamma^2 w^2 - e^2 + lambda (v y_r + delta v^2))")
+        value = max(math.sqrt(v) for v in vals) if vals else None
+        gamma = bounds.up(value, 8)
+        f["gamma"] = f["worst"] = gamma.text
+        items = [proofs.Item(p.checked.cert, p.lo, p.hi, {"g": gamma.value ** 2}) for p in pieces]
     elif kind == "qsr_passivity":
-        poly = _port_polytope(model, ctrl, ["w", "v"], ["theta_dot", RESIDUAL_OUTPUT],
-                              f"{ctrl.name} w,v->theta_dot,y_r", lo, hi)
-        Pi0 = np.zeros((4, 4))
-        Pi0[0, 2] = Pi0[2, 0] = 0.5  # theta_dot w
-        Pi0[2, 2] = qsr_nu
-        Prho = np.zeros((4, 4))
-        Prho[0, 0] = -1.0
-        cert = lmi.supply_certificate(poly, Pi0, {"rho": Prho, "lam": _residual_terms(2, 2, 1, 1, delta)},
-                                      variables=["rho", "lam"], positive=["lam"],
-                                      objective=("max", "rho"), upper={"rho": 1e6, "lam": 1e8},
-                                      eps=eps, solvers=solvers, start=0.1)
+        value = min(vals) if vals else None
+        rho = bounds.down(value)
+        f["rho"] = f["worst"] = rho.text
+        f["nu"] = f"{qsr_nu:.6g}"
+        f["gain"] = bounds.qsr_l2_gain(rho.value, Fraction(qsr_nu)).text
+        items = [proofs.Item(p.checked.cert, p.lo, p.hi, {"rho": rho.value}) for p in pieces]
+    elif kind == "circle_sector":
+        f["r"] = f"{r:.6g}"
+        lv = [p.level for p in pieces]
+        if all(v is not None and v > 0 for v in lv):
+            lp = bounds.down(min(lv))
+            f["level"] = lp.text
+            level = {"value": lp, "r": r, "residual_sum": res.participation_sum}
+    margin = min(p.checked.margin for p in pieces)
+    if kind == "circle_sector":
+        for digits in SECTOR_DIGITS:  # the printed sector, as wide as its digits make it
+            sec = lmi.printed_sector(sector.k1, sector.k2, digits)
+            f["k1"], f["k2"] = sec.k1_printed.text, sec.k2_printed.text
+            sub = {"Pi0": circle_supply(**sec.printed_exact)}
+            main = proofs.prove_items([proofs.Item(p.checked.cert, p.lo, p.hi, sub) for p in pieces],
+                                      margin=margin, level=level)
+            if main.passed:
+                break
+    else:
+        main = proofs.prove_items(items, margin=margin, level=level)
+    if not main.passed:
+        return TruncationCertificate(kind, worst.checked, False, value,
+                                     f"{head}{claims.NOT_HOLD}{main.reason}", res, tuple(pieces))
+    text = claims.render(f"truncation_{kind}", f)
+    return TruncationCertificate(kind, worst.checked, True, value, text, res, tuple(pieces), f,
+                                 {"main": main, **extra})
+
+
+def _certify_piece(model, ctrl, kind, res, lo, hi, *, eps, qsr_nu, sector, r, solvers) -> Piece:
+    d = model.disturbance
+    prob = piece_problem(kind, ctrl.name, res.delta, qsr_nu=qsr_nu, sector=sector, d=d)
+    poly = port_polytope(model, ctrl, list(prob.inputs), list(prob.outputs), prob.name, lo, hi)
+    cert = prob.solve(poly, eps=eps, solvers=solvers)
+    if kind == "robust_stability":
+        need = piece_problem(kind, ctrl.name, res.delta, qsr_nu=qsr_nu, sector=sector, d=d,
+                             need=True).solve(poly, eps=eps, solvers=solvers)
+        chk = check_certificate(cert)
+        return Piece(lo, hi, chk, need.bound if need.solver_ok else None,
+                     need if need.solver_ok else None)
+    if kind == "bounded_real":
+        return Piece(lo, hi, check_certificate(cert), cert.bound)
+    if kind == "qsr_passivity":
         rho = cert.bound
         fail = "" if (rho is not None and rho > 0) else f"rho > 0 not certified (best {_g(rho)})"
-        chk = check_certificate(cert, require=fail)
-        gain = ((1 + math.sqrt(1 + 4 * rho * qsr_nu)) / (2 * rho)) if rho and rho > 0 else math.inf
-        value = rho
-        text = (f"{head}: QSR dissipativity w -> theta_dot (total hub rate), supply theta_dot w - "
-                f"rho theta_dot^2 + nu w^2 with rho = {_g(rho)}, nu = {_g(qsr_nu)}: L2 gain "
-                f"w -> theta_dot <= {_g(gain)}")
-    elif kind == "circle_sector":
-        # the sector over the whole interval (a sub-interval's is narrower, but one sector for all
-        # pieces keeps the claim about one nonlinearity class)
-        k1, k2 = sector if sector is not None else lmi.exp_term_sector(d.b, r, d.alpha_min, d.alpha_max)
-        poly = _port_polytope(model, ctrl, ["w", "v"], ["theta_dot", RESIDUAL_OUTPUT],
-                              f"{ctrl.name} phi,v->theta_dot,y_r", lo, hi)
-        Pi0 = np.zeros((4, 4))
-        Pi0[0, 0] = k1 * k2
-        Pi0[0, 2] = Pi0[2, 0] = -0.5 * (k1 + k2)
-        Pi0[2, 2] = 1.0
-        cert = lmi.supply_certificate(poly, Pi0, {"lam": _residual_terms(2, 2, 1, 1, delta)},
-                                      variables=["lam"], positive=["lam"], upper={"lam": 1e8},
-                                      eps=eps, solvers=solvers)
-        chk = check_certificate(cert)
-        level = ""
-        if chk.holds:
-            P = np.asarray(cert.variables["P"])
-            lam = float(cert.variables["lam"])
-            c_row = poly.C[0] @ poly.T
-            kept = float(c_row @ np.linalg.solve(P, c_row))
-            # |theta_dot_R|^2 <= 2 sum_{i>N} theta_i^2 E_R <= 2 (1/I_h - 1/J) (l / lam)
-            lvl = r**2 / (math.sqrt(kept) + math.sqrt(2.0 * res.participation_sum / lam)) ** 2
-            level = f", invariant set z'Pz + lambda E_residual <= {_g(lvl)}"
-        value = None
-        text = (f"{head}: circle criterion, REGIONAL (|theta_dot| <= {_g(r)} rad/s): phi = b (exp(-alpha "
-                f"theta_dot) - 1 + alpha theta_dot) in [{_g(k1)}, {_g(k2)}] for every alpha{level}")
-    else:  # pragma: no cover - guarded by certify
-        raise ValueError(kind)
-    holds = chk.holds
-    if not holds:
-        text += f" -- does not hold: {chk.reason}"
-    return TruncationCertificate(kind, chk, holds, value, text, res)
+        return Piece(lo, hi, check_certificate(cert, require=fail), rho)
+    chk = check_certificate(cert)
+    lvl = None
+    if chk.holds:
+        P = np.asarray(cert.variables["P"])
+        lam = float(cert.variables["lam"])
+        c_row = poly.C[0] @ poly.T
+        kept = float(c_row @ np.linalg.solve(P, c_row))
+        # |theta_dot_R|^2 <= 2 sum_{i>N} theta_i^2 E_R <= 2 (1/I_h - 1/J) (l / lam)
+        lvl = r**2 / (math.sqrt(kept) + math.sqrt(2.0 * res.participation_sum / lam)) ** 2
+    return Piece(lo, hi, chk, None, None, lvl)
 
 
 # --------------------------------------------------------------------------- truncation study

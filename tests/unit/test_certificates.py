@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import io
 import math
+import re
 import warnings
 from dataclasses import replace
 
@@ -415,22 +416,47 @@ def test_gain_set_locates_a_known_interval():
 
 
 # --------------------------------------------------------------------------- gate
-def test_gate_on_the_default_configuration(tmp_path):
-    """`python -m verify check` on configs/paper.toml: every required certificate holds."""
+@pytest.fixture(scope="module")
+def default_report(tmp_path_factory):
+    """`python -m verify check` on configs/paper.toml, run once for every gate test below."""
     from verify.__main__ import main
+
+    out = tmp_path_factory.mktemp("default_report")
+    assert main(["check", "--config", "configs/paper.toml", "--out", str(out)]) == 0
+    return out
+
+
+def test_gate_on_the_default_configuration(default_report):
+    """Every required certificate holds, is proved, and the table says so."""
     from verify.required import COLUMNS, required_set
 
-    assert main(["check", "--config", "configs/paper.toml", "--out", str(tmp_path)]) == 0
-    df = pd.read_csv(tmp_path / gate.TABLE, dtype=str, keep_default_na=False)
+    df = pd.read_csv(default_report / gate.TABLE, dtype=str, keep_default_na=False)
     assert list(df.columns) == COLUMNS
     req = df[df["required"] == "yes"]
     assert set(zip(req["kind"], req["reading"] + "/" + req["controller"], strict=True)) == required_set()
+    assert (req["holds"] == "yes").all()
     # the paper's own certificates are rows that do not hold
     paper = df[df["kind"].isin(["paper_eq26", "paper_eq30"])]
     assert len(paper) == 2 and (paper["holds"] == "no").all()
-    # and the gate fails when a required row is made not to hold, or disappears
+    # every holding row has its proof, and nothing else does
+    held = {proofs_path(r) for _, r in df[df["holds"] == "yes"].iterrows()}
+    on_disk = {str(p.relative_to(default_report)) for p in (default_report / "tables" / "proofs").glob("*.json")}
+    assert held == on_disk
+    # no solver diagnostics in the table: no second opinion, no float margins to many digits
+    assert not df["solver"].str.contains("second opinion").any()
+    assert df.loc[df["holds"] == "yes", "margin"].map(lambda m: len(m.split("e")[0].replace(".", "")
+                                                                     .lstrip("0")) <= 3).all()
+    assert (default_report / "logs" / "certificates.log").stat().st_size > 0
+    eq26 = pd.read_csv(default_report / "tables" / "eq26.csv")
+    assert eq26["counter_example"].any()
     buf = io.StringIO()
-    assert gate.evaluate(df, stream=buf) == 0
+    assert gate.verify_report(STUDY, default_report, stream=buf, cache=GATE_CACHE) == 0, buf.getvalue()
+
+
+def test_gate_on_tables_alone(default_report):
+    """The table-level rules of the gate (no artefacts needed to fail these)."""
+    df = pd.read_csv(default_report / gate.TABLE, dtype=str, keep_default_na=False)
+    assert gate.evaluate(df, stream=io.StringIO()) == 0
     first = df.index[df["required"] == "yes"][0]
     broken = df.copy()
     broken.loc[first, "holds"] = "no"
@@ -438,27 +464,337 @@ def test_gate_on_the_default_configuration(tmp_path):
     assert gate.evaluate(broken, stream=buf) == 1 and "FAIL" in buf.getvalue()
     assert gate.evaluate(df[df["required"] == "no"], stream=io.StringIO()) == 1
     assert gate.evaluate(df.drop(columns=["margin"]), stream=io.StringIO()) == 1
-    # forged tables: a required row that "holds" although its solver said infeasible and its
-    # re-checks failed; a required row relabelled as another kind with another row promoted
-    # to required in its place; a non-required row marked required
-    forged = df.copy()
-    lmi_req = df.index[(df["required"] == "yes") & (df["solver_status"] == "optimal")][0]
-    forged.loc[lmi_req, ["solver_status", "float_check", "exact_check"]] = [
+
+
+# --------------------------------------------------------------------------- forged reports
+GATE_CACHE: dict = {}
+REQ_BRL = ("truncation_bounded_real", "optimised", "hybrid")
+REQ_CIRCLE = ("truncation_circle_sector", "optimised", "hybrid")
+SAMPLED = ("sampled_robust_stability", "optimised", "hybrid")
+KEPT_BRL = ("bounded_real", "optimised", "hybrid")
+KEPT_QSR = ("qsr_passivity", "optimised", "hybrid")
+KEPT_CIRCLE = ("circle_sector", "optimised", "hybrid")
+OTHER_BRL = ("bounded_real", "corrected", "hybrid")
+FAILING = ("robust_stability", "paper", "hybrid")
+
+
+def proofs_path(r) -> str:
+    from verify.rows import proof_path
+
+    return proof_path(r["kind"], r["reading"], r["controller"])
+
+
+class Report:
+    """A copy of the default report to forge: its table, artefacts and cells, read and written back."""
+
+    def __init__(self, root):
+        self.root = root
+        self.df = pd.read_csv(root / gate.TABLE, dtype=str, keep_default_na=False)
+        self.cells = pd.read_csv(root / gate.CELLS, dtype=str, keep_default_na=False)
+
+    def i(self, row) -> int:
+        kind, reading, ctrl = row
+        m = self.df.index[(self.df["kind"] == kind) & (self.df["reading"] == reading)
+                          & (self.df["controller"] == ctrl)]
+        assert len(m) == 1, row
+        return m[0]
+
+    def path(self, row):
+        from verify.rows import proof_path
+
+        return self.root / proof_path(*row)
+
+    def art(self, row) -> dict:
+        from verify import proofs
+
+        return proofs.loads(self.path(row).read_bytes())
+
+    def put(self, row, art: dict, *, text: bool = True) -> None:
+        """Write an artefact back and (``text``) re-render the table's text from its fields."""
+        from verify import claims, proofs
+
+        self.path(row).write_bytes(proofs.dumps(art))
+        if text:
+            self.df.loc[self.i(row), "certificate"] = claims.render(row[0], art["text"])
+
+    def save(self) -> None:
+        from verify.io import canonical_csv
+
+        (self.root / gate.TABLE).write_bytes(canonical_csv(self.df))
+        (self.root / gate.CELLS).write_bytes(canonical_csv(self.cells))
+
+
+def _scale_matrix(m: dict, f) -> dict:
+    """An encoded matrix with every numerator mapped by ``f`` (integers)."""
+    return {**m, "rows": [" ".join(str(f(int(x))) for x in row.split(" ")) for row in m["rows"]]}
+
+
+def _f_status(rep):
+    k = rep.i(REQ_BRL)
+    rep.df.loc[k, ["solver_status", "float_check", "exact_check"]] = [
         "infeasible", "fail: no solution", "fail: no solution to check"]
-    assert gate.evaluate(forged, stream=io.StringIO()) == 1
-    relabelled = df.copy()
-    relabelled = relabelled.drop(index=first)
-    other = relabelled.index[(relabelled["required"] == "no") & (relabelled["holds"] == "yes")][0]
-    relabelled.loc[other, "required"] = "yes"
-    assert gate.evaluate(relabelled, stream=io.StringIO()) == 1
-    promoted = df.copy()
-    promoted.loc[promoted.index[promoted["required"] == "no"][0], "required"] = "yes"
-    assert gate.evaluate(promoted, stream=io.StringIO()) == 1
-    kind_swap = df.copy()
-    kind_swap.loc[first, "kind"] = "robust_stability"
-    assert gate.evaluate(kind_swap, stream=io.StringIO()) == 1
-    eq26 = pd.read_csv(tmp_path / "tables" / "eq26.csv")
-    assert eq26["counter_example"].any()
+
+
+def _f_delete_and_promote(rep):
+    rep.df = rep.df.drop(index=rep.i(REQ_CIRCLE))
+    rep.df.loc[rep.i(KEPT_CIRCLE), "required"] = "yes"
+
+
+def _f_promote(rep):
+    rep.df.loc[rep.i(KEPT_BRL), "required"] = "yes"
+
+
+def _f_relabel_kind(rep):
+    rep.df.loc[rep.i(REQ_BRL), "kind"] = "truncation_qsr_passivity"
+
+
+def _f_duplicate(rep):
+    rep.df = pd.concat([rep.df, rep.df.loc[[rep.i(KEPT_BRL)]]], ignore_index=True)
+
+
+def _f_gamma_text(rep):
+    k = rep.i(REQ_BRL)
+    g = rep.art(REQ_BRL)["text"]["gamma"]
+    rep.df.loc[k, "certificate"] = rep.df.loc[k, "certificate"].replace(f"gamma = {g}", "gamma = 0.01")
+
+
+def _f_margin_table(rep):
+    rep.df.loc[rep.i(REQ_BRL), "margin"] = "0.5"
+
+
+def _f_exact_count(rep):
+    rep.df.loc[rep.i(REQ_BRL), "exact_check"] = "pass (5 matrices)"
+
+
+def _f_failing_holds(rep):
+    rep.df.loc[rep.i(FAILING), ["holds", "solver_status", "float_check", "exact_check"]] = [
+        "yes", "optimal", "pass", "pass (3 matrices)"]
+
+
+def _f_missing(rep):
+    rep.path(REQ_BRL).unlink()
+
+
+def _f_garbage(rep):
+    rep.path(REQ_BRL).write_text("{not json")
+
+
+def _f_P(rep):
+    a = rep.art(REQ_BRL)
+    piece = a["proofs"]["main"]["pieces"][0]
+    piece["values"]["P"] = _scale_matrix(piece["values"]["P"], lambda x: -x)
+    rep.put(REQ_BRL, a, text=False)
+
+
+def _f_gamma_consistent(rep):
+    from fractions import Fraction
+
+    from verify import bounds, proofs
+
+    a = rep.art(REQ_BRL)
+    g = bounds.down(float(bounds.parse(a["text"]["gamma"])) / 2, 8)
+    a["text"]["gamma"] = g.text
+    for piece in a["proofs"]["main"]["pieces"]:
+        piece["values"]["g"] = proofs.q_text(Fraction(g.value) ** 2)
+    rep.put(REQ_BRL, a)
+
+
+def _f_margin_consistent(rep):
+    a = rep.art(REQ_BRL)
+    a["margin"] = "1/10"
+    rep.put(REQ_BRL, a, text=False)
+    rep.df.loc[rep.i(REQ_BRL), "margin"] = "0.1"
+
+
+def _f_another_controller(rep):
+    # the corrected design's (true) bounded-real proof, filed as the optimised one's
+    a = rep.art(OTHER_BRL)
+    a["row"] = {**a["row"], "reading": "optimised", "controller": "hybrid",
+                "model": rep.df.loc[rep.i(KEPT_BRL), "model"]}
+    rep.put(KEPT_BRL, a)
+    rep.df.loc[rep.i(KEPT_BRL), ["margin", "exact_check"]] = rep.df.loc[rep.i(OTHER_BRL),
+                                                                        ["margin", "exact_check"]].values
+
+
+def _f_artefact_kind(rep):
+    a = rep.art(REQ_BRL)
+    a["row"]["kind"] = "bounded_real"
+    rep.put(REQ_BRL, a, text=False)
+
+
+def _f_model_relabel(rep):
+    a = rep.art(REQ_BRL)
+    a["row"]["model"] = a["row"]["model"].replace("N=4", "N=12")
+    rep.put(REQ_BRL, a, text=False)
+    rep.df.loc[rep.i(REQ_BRL), "model"] = a["row"]["model"]
+
+
+def _f_data_more_stable(rep):
+    # B scaled by 1/2: a smaller gain, so the proof still passes -- for another system
+    a = rep.art(KEPT_BRL)
+    piece = a["proofs"]["main"]["pieces"][0]
+    piece["data"]["B"] = {**piece["data"]["B"], "den": str(2 * int(piece["data"]["B"]["den"]))}
+    rep.put(KEPT_BRL, a, text=False)
+
+
+def _f_nu(rep):
+    a = rep.art(KEPT_QSR)
+    a["proofs"]["main"]["pieces"][0]["values"]["nu"] = "1"  # a larger input excess: an easier supply
+    rep.put(KEPT_QSR, a, text=False)
+
+
+def _f_residual_index(rep):
+    # delta, the v^2 weight of the residual's supply, ten times the proven index: an easier LMI
+    a = rep.art(REQ_BRL)
+    for piece in a["proofs"]["main"]["pieces"]:
+        m = piece["values"]["Pi_lam"]
+        last = m["rows"][-1].split(" ")
+        last[-1] = str(10 * int(last[-1]))
+        m["rows"][-1] = " ".join(last)
+    rep.put(REQ_BRL, a, text=False)
+
+
+def _f_sector(rep):
+    from fractions import Fraction
+
+    from verify import proofs
+
+    a = rep.art(KEPT_CIRCLE)
+    a["text"]["k1"], a["text"]["k2"] = "-0.1", "0.1"
+    v = a["proofs"]["main"]["pieces"][0]["values"]
+    v["k1k2"], v["k1pk2"] = proofs.q_text(Fraction(-1, 100)), "0"
+    rep.put(KEPT_CIRCLE, a)
+
+
+def _f_gain(rep):
+    a = rep.art(KEPT_QSR)
+    a["text"]["gain"] = "1"
+    rep.put(KEPT_QSR, a)
+
+
+def _f_kappa(rep):
+    a = rep.art(KEPT_CIRCLE)
+    del a["proofs"]["kappa"]
+    rep.put(KEPT_CIRCLE, a, text=False)
+
+
+def _sampled_consistent(rep, a):
+    from verify import bounds, proofs
+    from verify.rows import cell_table
+
+    cells = a["proofs"]["main"]["cells"]
+    a["text"]["cells"] = str(len(cells))
+    a["margin"] = proofs.q_text(min(proofs.fraction(proofs.q_value(c["margin"])) for c in cells))
+    rep.put(SAMPLED, a)
+    k = rep.i(SAMPLED)
+    rep.df.loc[k, "exact_check"] = f"pass ({len(cells)} cells)"
+    rep.df.loc[k, "margin"] = bounds.down(proofs.fraction(proofs.q_value(a["margin"])), 3).text
+    mine = (rep.cells["controller"] == "hybrid") & (rep.cells["reading"] == "optimised")
+    new = cell_table("hybrid", "optimised", cells).astype(str)
+    rep.cells = pd.concat([rep.cells[~mine], new], ignore_index=True)
+
+
+def _f_cell_gap(rep):
+    a = rep.art(SAMPLED)
+    cells = a["proofs"]["main"]["cells"]
+    del cells[len(cells) // 2]
+    _sampled_consistent(rep, a)
+
+
+def _f_cell_delta(rep):
+    from fractions import Fraction
+
+    from verify import proofs
+
+    a = rep.art(SAMPLED)
+    c = a["proofs"]["main"]["cells"][3]
+    for k in ("delta", "delta_float"):
+        c[k] = proofs.q_text(proofs.fraction(proofs.q_value(c[k])) * Fraction(1, 2))
+    _sampled_consistent(rep, a)
+
+
+def _f_cell_T(rep):
+    # a cell whose T~ is another matrix (scaled: spectral radius smaller, proof easier)
+    a = rep.art(SAMPLED)
+    c = a["proofs"]["main"]["cells"][5]
+    c["T"] = {**c["T"], "den": str(2 * int(c["T"]["den"]))}
+    _sampled_consistent(rep, a)
+
+
+def _f_cells_table(rep):
+    m = rep.cells.index[(rep.cells["controller"] == "hybrid") & (rep.cells["reading"] == "optimised")][0]
+    rep.cells.loc[m, "margin"] = "0.9"
+
+
+FORGERIES = [
+    ("solver status and re-checks failed, holds kept", _f_status, "says it holds but its checks do not"),
+    ("required row deleted, another promoted", _f_delete_and_promote, "appears 0 time"),
+    ("non-required row marked required", _f_promote, "marked required but is not in"),
+    ("required row relabelled as another kind", _f_relabel_kind, "appears 0 time|appears 2 times"),
+    ("a row duplicated", _f_duplicate, "appears 2 times"),
+    ("gamma edited in the table text", _f_gamma_text, "not the one its proof renders"),
+    ("margin edited in the table", _f_margin_table, "margin 0.5 is not the proved one"),
+    ("exact_check count edited", _f_exact_count, "exact_check 'pass \\(5 matrices\\)'"),
+    ("a failing row says it holds", _f_failing_holds, "has no proof artefact"),
+    ("proof artefact deleted", _f_missing, "is missing"),
+    ("proof artefact not JSON", _f_garbage, "not JSON"),
+    ("decision matrix P edited", _f_P, "exact check fails"),
+    ("gamma halved in table and proof", _f_gamma_consistent, "exact check fails"),
+    ("margin raised in table and proof", _f_margin_consistent, "exact check fails"),
+    ("another controller's proof filed here", _f_another_controller, "the model's"),
+    ("proof relabelled as another kind", _f_artefact_kind, "it is about"),
+    ("model relabelled in table and proof", _f_model_relabel, "names the model"),
+    ("system data changed (still provable)", _f_data_more_stable, "a proof about another system"),
+    ("QSR input excess nu changed", _f_nu, "nu is not the study's value"),
+    ("residual index delta inflated", _f_residual_index, "Pi_lam is not the study's value"),
+    ("sector narrowed in text and proof", _f_sector, "does not contain the exponential term's"),
+    ("L2 gain understated", _f_gain, "not what rho implies"),
+    ("kappa printed without its proof", _f_kappa, "prints kappa without its proof"),
+    ("sampled cell removed (gap)", _f_cell_gap, "does not start where"),
+    ("sampled cell delta halved", _f_cell_delta, "delta is below the Lipschitz bound"),
+    ("sampled cell T~ replaced", _f_cell_T, "T~ is not the study's sampled loop"),
+    ("cells table edited", _f_cells_table, "sampled_cells.csv"),
+]
+
+
+@pytest.mark.parametrize(("what", "forge", "match"), FORGERIES, ids=[f[0] for f in FORGERIES])
+def test_gate_fails_on_a_forged_report(default_report, tmp_path, what, forge, match):
+    import re
+    import shutil
+
+    dst = tmp_path / "forged"
+    shutil.copytree(default_report, dst)
+    rep = Report(dst)
+    forge(rep)
+    rep.save()
+    buf = io.StringIO()
+    code = gate.verify_report(STUDY, dst, stream=buf, cache=GATE_CACHE)
+    out = buf.getvalue()
+    assert code == 1, f"{what}: the gate passed\n{out}"
+    assert re.search(match, out), f"{what}: expected /{match}/ in\n{out}"
+
+
+def test_check_with_a_refreshed_stamp_still_fails(default_report, tmp_path):
+    """The issue's case: the table forged and the stage's stamp refreshed to match it."""
+    import hashlib
+    import json
+    import shutil
+
+    from verify.__main__ import main
+
+    dst = tmp_path / "forged"
+    shutil.copytree(default_report, dst)
+    rep = Report(dst)
+    _f_gamma_text(rep)
+    rep.save()
+    stamp = dst / ".stamps" / "certificates.json"
+    st = json.loads(stamp.read_text())
+    for rel in st["outputs"]:  # the forger refreshes every hash, so the runner sees no change
+        st["outputs"][rel] = hashlib.sha256((dst / rel).read_bytes()).hexdigest()
+    stamp.write_text(json.dumps(st, indent=1, sort_keys=True) + "\n")
+    before = (dst / gate.TABLE).read_bytes()
+    assert main(["check", "--config", "configs/paper.toml", "--out", str(dst)]) == 1
+    assert (dst / gate.TABLE).read_bytes() == before  # the stage did not run again: the gate caught it
 
 
 def test_stage_turns_a_missing_solver_into_rows_that_do_not_hold(monkeypatch):
@@ -502,3 +838,38 @@ def test_unbuildable_controller_gives_failed_rows_and_a_failing_gate(monkeypatch
     req = rows[rows.required == "yes"]
     assert len(req) == sum(k.startswith("truncation_") for k in REQUIRED_KINDS)
     assert evaluate(rows[sc.COLUMNS].astype(str), stream=io.StringIO()) == 1
+
+
+def test_proof_artefacts_are_deterministic_and_prove_their_rows():
+    """Two runs of the same rows write the same bytes; each artefact re-checks on its own."""
+    from design.controllers import make_controller
+    from verify import proofs
+    from verify.stages import certificates as sc
+
+    rigid = build_model(STUDY.plant, STUDY.disturbance, replace(STUDY.discretisation, n_modes=0))
+    ctrl = make_controller(STUDY, "corrected", "smc")
+    a, b = {}, {}
+    rows_a = sc._kept_mode_rows(STUDY, rigid, "rigid", "corrected/smc", ctrl, full=True, out=a)
+    rows_b = sc._kept_mode_rows(STUDY, rigid, "rigid", "corrected/smc", ctrl, full=True, out=b)
+    assert rows_a == rows_b and a == b
+    held = [r for r in rows_a if r["holds"] == "yes"]
+    assert len(a) == len(held) >= 3
+    for data in a.values():
+        art = proofs.loads(data)
+        assert proofs.check_artefact(art).passed
+        # every number of a proof is an exact rational (or a row of integers): no decimals
+        assert all(re.fullmatch(r"-?\d+(/\d+)?|(-?\d+ )*-?\d+|[a-z_]+", leaf)
+                   for leaf in _leaves(art["proofs"])), "a proof holds something not exact"
+
+
+def _leaves(obj):
+    if isinstance(obj, dict):
+        for v in obj.values():
+            yield from _leaves(v)
+    elif isinstance(obj, list):
+        for v in obj:
+            yield from _leaves(v)
+    elif isinstance(obj, str):
+        yield obj
+    elif obj is not None:
+        yield str(obj)

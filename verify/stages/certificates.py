@@ -16,29 +16,43 @@ What each row proves, by ``kind`` (:data:`verify.required.KINDS`):
   bound (:mod:`verify.sampled_certificate`).
 * ``paper_eq26`` / ``paper_eq30``: the paper's own arguments, refuted.
 
-Every LMI is solved by Clarabel (SCS as second opinion) and re-checked in floats
-and in exact rational arithmetic (:mod:`verify.exact`); a row *holds* only if the
-exact check passes. Each reading's controllers are certified on that reading's
-plant: the paper reading's undamped link (as printed), the corrected reading's
-link with the damping assumption ``plant.zeta`` -- the ``model`` column names it.
-``required`` marks :func:`verify.required.required_set`; ``margin`` is positive
-when a row holds (smallest eigenvalue of the matrices that must be positive
-definite; for sampled rows the smallest exact-check margin over the cells).
+Every LMI is solved by Clarabel (no second opinion: :mod:`verify.lmi.solver` says
+why) and re-checked in floats and in exact rational arithmetic (:mod:`verify.exact`);
+a row *holds* only if the exact check passes -- with every bound its text prints
+substituted, rounded outward (:mod:`verify.bounds`), so what is printed is what was
+proved. Each reading's controllers are certified on that reading's plant: the paper
+reading's undamped link (as printed), the corrected reading's link with the damping
+assumption ``plant.zeta`` -- the ``model`` column names it. ``required`` marks
+:func:`verify.required.required_set`. ``margin`` of a row that holds is a proved
+lower bound (3 digits, rounded down) on the smallest eigenvalue of the matrices that
+must be positive definite (every one of them minus ``margin`` I is exactly positive
+definite); for sampled rows the smallest proved margin over the cells; empty for a
+row that does not hold.
 
 Outputs
 -------
 tables/certificates.csv
-    :data:`verify.required.COLUMNS`.
+    :data:`verify.required.COLUMNS`: only what is reproducible -- what was proved,
+    rounded outward, and why a row does not hold.
+tables/proofs/<row id>.json
+    Every holding row's proof (:mod:`verify.proofs`): what the gate re-checks
+    without a solver.
 tables/sampled.csv
     ``controller, reading, alpha, growth_rate_1_s, continuous_abscissa_1_s``: the
     sampled loop's growth rate max ln|lambda(T)| f_s and the continuous-time
     spectral abscissa on a 201-point alpha grid (a diagnostic beside the proof).
 tables/sampled_cells.csv
-    The cells of every sampled-data certificate (centre, radius, delta, margin, exact).
+    The cells of every holding sampled-data certificate (ends, centre, radius; the
+    spectral radius at the centre and delta rounded up to 10 digits, the proved
+    margin; from the proof artefact).
 tables/gain_bound.csv
     :mod:`verify.gain_bound`.
 tables/eq26.csv, figures/eq26.png
     The paper's eq. 26 curve along simulated runs, with its counter-example.
+logs/certificates.log
+    Solver diagnostics that depend on the BLAS kernel and the solver build (every
+    solver's status and objective to full precision, float margins, the reasons
+    with their numbers): not canonical, not in the stage's stamp.
 """
 
 from __future__ import annotations
@@ -46,7 +60,8 @@ from __future__ import annotations
 import math
 import time
 import warnings
-from dataclasses import replace
+from dataclasses import dataclass, field
+from fractions import Fraction
 
 import matplotlib
 
@@ -58,10 +73,9 @@ import pandas as pd  # noqa: E402
 from design import registry  # noqa: E402
 from design.controllers import Controller, closed_loop_linear  # noqa: E402
 from design.params import Study  # noqa: E402
-from design.plant import FlexibleLink, build_model  # noqa: E402
-from design.readings import damping_label  # noqa: E402
+from design.plant import FlexibleLink  # noqa: E402
 from design.simulate import simulate  # noqa: E402
-from verify import lmi  # noqa: E402
+from verify import bounds, claims, lmi, proofs, rows  # noqa: E402
 from verify.exact import CheckedCertificate, check_certificate  # noqa: E402
 from verify.gain_bound import gain_bound_table  # noqa: E402
 from verify.metrics import substantiation_curve  # noqa: E402
@@ -69,11 +83,12 @@ from verify.norms import hinf_norm  # noqa: E402
 from verify.pipeline import StageContext  # noqa: E402
 from verify.required import COLUMNS, required_set  # noqa: E402
 from verify.sampled import sampled_growth  # noqa: E402
-from verify.sampled_certificate import certify_sampled_loop  # noqa: E402
+from verify.sampled_certificate import SampledCertificate, certify_sampled_loop  # noqa: E402
+from verify.truncation import SECTOR_DIGITS  # noqa: E402
 from verify.truncation import certify as certify_truncation  # noqa: E402
 
-__all__ = ["COLUMNS", "CONTROLLERS", "FULL_SET", "SAMPLED_COLUMNS", "certificate_rows",
-           "sampled_rows", "eq26_runs", "run"]
+__all__ = ["COLUMNS", "CONTROLLERS", "FULL_SET", "SAMPLED_COLUMNS", "CELL_COLUMNS", "certificate_rows",
+           "sampled_rows", "eq26_runs", "run", "LOG"]
 
 #: Controllers whose kept-mode and truncation certificates are posed (robust stability for all).
 CONTROLLERS = ("paper/hybrid", "paper/hybrid_K2", "paper/smc", "paper/hinf",
@@ -82,65 +97,101 @@ CONTROLLERS = ("paper/hybrid", "paper/hybrid_K2", "paper/smc", "paper/hinf",
 #: The full set (bounded-real, QSR, circle) is posed for these.
 FULL_SET = ("paper/hybrid", "corrected/hybrid", registry.RECOMMENDED)
 EQ26_ALPHAS = (-1.0, 0.0, 1.0)
-NORM_GRID = 201
+NORM_GRID = rows.NORM_GRID
 #: Grid of the sampled-data diagnostic table.
 SAMPLED_N_ALPHA = 201
 #: Columns of tables/sampled.csv.
 SAMPLED_COLUMNS = ["controller", "reading", "alpha", "growth_rate_1_s", "continuous_abscissa_1_s"]
-CELL_COLUMNS = ["controller", "reading", "cell", "alpha_lo", "alpha_hi", "alpha", "radius",
-                "spectral_radius", "delta", "margin", "exact_check"]
+CELL_COLUMNS = rows.CELL_COLUMNS
+#: The stage's diagnostics log (relative to the report directory; not in the stamp).
+LOG = "logs/certificates.log"
+MARGIN_DIGITS = rows.MARGIN_DIGITS
+CELL_DIGITS = rows.CELL_DIGITS
+
+#: Short title of each kept-mode kind (the text of a row that does not hold).
+TITLES = {"robust_stability": "robust stability for every alpha in the interval",
+          "rigid_robust_stability": "robust stability for every alpha in the interval (rigid link)",
+          "bounded_real": "bounded-real lemma w -> e",
+          "qsr_passivity": "QSR dissipativity w -> theta_dot",
+          "circle_sector": "circle criterion (regional)"}
 
 
-def _g(x: float | None, d: int = 6) -> str:
-    if x is None:
-        return "none"
-    if isinstance(x, float) and math.isnan(x):
-        return "nan"
-    return f"{x:.{d}g}"
+@dataclass
+class _Outcome:
+    """What a certificate job found: a holding row's fields and proofs, or why not."""
 
-
-def _rng(study: Study) -> str:
-    d = study.disturbance
-    return f"[{d.alpha_min:g}, {d.alpha_max:g}]"
+    chk: CheckedCertificate | None
+    reason: str = ""
+    fields: dict = field(default_factory=dict)
+    claimed: dict = field(default_factory=dict)
+    log: list = field(default_factory=list)
 
 
 def _is_required(kind: str, label: str) -> str:
     return "yes" if (kind, label) in required_set() else "no"
 
 
-def _row(kind: str, cert_text: str, model_label: str, label: str, chk: CheckedCertificate, *,
-         extra_fail: str = "", alpha_range: str = "") -> dict:
+def _opinions(c: lmi.Certificate) -> str:
+    """Every solver's status and objective, to full precision (for the log)."""
+    parts = [f"{s}: {st}" + (f" ({c.bound_name}={obj!r})" if obj is not None else "")
+             for s, st, obj in c.opinions]
+    return "; ".join(parts) or c.status
+
+
+def _log_cert(name: str, chk: CheckedCertificate) -> list[str]:
     c = chk.cert
-    holds = chk.holds and not extra_fail
-    solver = c.solver
-    if c.opinions:
-        others = [f"{s}: {st}" for s, st, _ in c.opinions if s != c.solver]
-        if others:
-            solver += " (second opinion " + "; ".join(others) + ")"
-    fc = "pass" if chk.float_passed else f"fail: {chk.float_reason}"
-    ex = f"pass ({chk.exact.n_matrices} matrices)" if chk.exact.passed else f"fail: {chk.exact.reason}"
-    text = cert_text
-    if not holds:
-        why = extra_fail or c.reason or (f"solver status {c.status!r}" if not c.solver_ok else "") \
-            or (f"float check: {chk.float_reason}" if not chk.float_passed else "") \
-            or f"exact check: {chk.exact.reason}"
-        text += f" -- does not hold: {why}"
+    return [f"  {name}: kind {c.kind}; {_opinions(c)}; recorded {c.solver} {c.status}, bound "
+            f"{c.bound_name}={c.bound!r}; float margin {chk.margin!r}"
+            + (f" ({chk.float_reason})" if chk.float_reason else "")
+            + f"; exact {'pass' if chk.exact.passed else 'fail: ' + chk.exact.reason}"]
+
+
+def _artefact(kind: str, label: str, mlabel: str, arange: str, fields: dict, margin: bounds.Printed,
+              claimed: dict) -> bytes:
     reading, name = label.split("/", 1)
-    return {"kind": kind, "certificate": text, "model": model_label, "controller": name,
-            "reading": reading, "alpha_range": alpha_range or c.alpha_range, "solver": solver,
-            "solver_status": c.status, "margin": chk.margin, "float_check": fc, "exact_check": ex,
-            "holds": "yes" if holds else "no", "required": _is_required(kind, label)}
+    return proofs.dumps({
+        "format": proofs.FORMAT,
+        "row": {"kind": kind, "reading": reading, "controller": name, "model": mlabel,
+                "alpha_range": arange},
+        "text": fields,
+        "margin": proofs.q_text(margin.value),
+        "proofs": {k: v if isinstance(v, dict) else v.proof for k, v in claimed.items()},
+    })
+
+
+def _holding_row(kind: str, label: str, mlabel: str, arange: str, text: str, margin: bounds.Printed,
+                 n: int, *, solver: str, status: str, what: str = "matrices") -> dict:
+    reading, name = label.split("/", 1)
+    return {"kind": kind, "certificate": text, "model": mlabel, "controller": name,
+            "reading": reading, "alpha_range": arange, "solver": solver, "solver_status": status,
+            "margin": margin.text, "float_check": "pass", "exact_check": f"pass ({n} {what})",
+            "holds": "yes", "required": _is_required(kind, label)}
+
+
+def _failing_row(kind: str, title: str, label: str, mlabel: str, arange: str, reason: str,
+                 chk: CheckedCertificate | None = None, *, solver: str = "n/a",
+                 status: str | None = None) -> dict:
+    """A row that does not hold; never an exception. Only reproducible words, no solver numbers."""
+    reading, name = label.split("/", 1)
+    if chk is not None:
+        fc = "pass" if chk.float_passed else f"fail: {chk.float_reason}"
+        ex = f"pass ({chk.exact.n_matrices} matrices)" if chk.exact.passed else f"fail: {chk.exact.reason}"
+        status = chk.cert.status if status is None else status
+        solver = chk.cert.solver
+    else:
+        fc = ex = "not run"
+        status = status or f"not solved ({reason})"
+    return {"kind": kind, "certificate": f"{title}{claims.NOT_HOLD}{reason}", "model": mlabel,
+            "controller": name, "reading": reading, "alpha_range": arange, "solver": solver,
+            "solver_status": status, "margin": "", "float_check": fc, "exact_check": ex,
+            "holds": "no", "required": _is_required(kind, label)}
 
 
 def _error_row(kind: str, title: str, model_label: str, label: str, exc: BaseException | str,
                alpha_range: str) -> dict:
     """A row for a certificate that could not even be posed (never an exception)."""
     msg = exc if isinstance(exc, str) else f"{type(exc).__name__}: {exc}"
-    reading, name = label.split("/", 1)
-    return {"kind": kind, "certificate": f"{title} -- does not hold: {msg}", "model": model_label,
-            "controller": name, "reading": reading, "alpha_range": alpha_range, "solver": "n/a",
-            "solver_status": f"not solved ({msg})", "margin": math.nan, "float_check": "not run",
-            "exact_check": "not run", "holds": "no", "required": _is_required(kind, label)}
+    return _failing_row(kind, title, label, model_label, alpha_range, msg)
 
 
 def _sup_norm(poly: lmi.Polytope, n: int = NORM_GRID) -> float:
@@ -158,137 +209,200 @@ def _solvers() -> tuple[tuple[str, ...], str]:
         return lmi.SOLVERS, ""
     missing = [s for s in lmi.SOLVERS[1:] if s not in have]
     return (tuple(s for s in lmi.SOLVERS if s in have),
-            "; ".join(f"second opinion {s}: not installed" for s in missing))
+            "; ".join(f"solver {s}: not installed" for s in missing))
 
 
 def model_label(model: FlexibleLink, tau_f: float, *, omitted: bool = False, sampled: str = "") -> str:
-    """The ``model`` column: kept modes, basis, damping assumption, filter (and what else)."""
-    if model.n_modes == 0:
-        return f"rigid, tau_f={tau_f:g}"
-    txt = f"flexible N={model.n_modes} ({model.basis}), {damping_label(model.plant)}, tau_f={tau_f:g}"
-    if omitted:
-        txt += ", + every omitted mode"
-    if sampled:
-        txt += f", {sampled}"
-    return txt
+    """The ``model`` column (:func:`verify.rows.model_label`)."""
+    return rows.model_label(model, tau_f, omitted=omitted, sampled=sampled)
 
 
-def _kept_mode_rows(study: Study, model: FlexibleLink, mlabel: str, ctrl_label: str,
-                    ctrl: Controller, full: bool, rigid: bool = False) -> list[dict]:
+def _why(chk: CheckedCertificate, extra_fail: str = "") -> str:
+    c = chk.cert
+    return (extra_fail or c.reason or (f"solver status {c.status!r}" if not c.solver_ok else "")
+            or (f"float check: {chk.float_reason}" if not chk.float_passed else "")
+            or f"exact check: {chk.exact.reason}")
+
+
+def _kept_jobs(study: Study, model: FlexibleLink, ctrl_label: str, ctrl: Controller, solvers):
+    """The jobs of one controller's kept-mode (or rigid) rows: kind -> callable -> _Outcome."""
     d, cfg = study.disturbance, study.certificates
-    eps = cfg.eps
-    rng = f"[{d.alpha_min:g}, {d.alpha_max:g}]"
-    solvers, note = _solvers()
+    eps, lo, hi = cfg.eps, d.alpha_min, d.alpha_max
 
-    def f(a: float):
-        return closed_loop_linear(model, ctrl, a)
+    def poly(output: str) -> lmi.Polytope:
+        return rows.kept_polytope(model, ctrl, lo, hi, output, name=f"{ctrl_label} w->{output}")
 
-    def polys():
-        pe = lmi.polytope_from_function(f, d.alpha_min, d.alpha_max, inputs="w", outputs="e",
-                                        name=f"{ctrl_label} w->e")
-        pv = lmi.polytope_from_function(f, d.alpha_min, d.alpha_max, inputs="w",
-                                        outputs="theta_dot", name=f"{ctrl_label} w->theta_dot")
-        return pe, pv
+    def finish(chk, main: proofs.Claimed, fields: dict, log: list, **more) -> _Outcome:
+        if not main.passed:
+            return _Outcome(chk, main.reason, log=log + [f"  proof: {main.reason}"])
+        log.append(f"  proved margin {main.margin.text}"
+                   + (f", t {main.neg_margin.text}" if main.neg_margin is not None else ""))
+        return _Outcome(chk, "", fields, {"main": main, **more}, log)
 
-    def stability():
-        pe, _ = polys()
-        rs = lmi.robust_stability(pe, eps=eps, solvers=solvers)
-        which = ("common quadratic Lyapunov function" if rs.kind == "quadratic_stability"
-                 else "parameter-dependent Lyapunov function P0 + alpha P1")
-        return (f"robust stability for every alpha in the interval: {which}, margin t = "
-                f"{_g(rs.bound)}", check_certificate(rs), "")
+    def stability() -> _Outcome:
+        rs = lmi.robust_stability(poly("e"), eps=eps, solvers=solvers)
+        chk = check_certificate(rs)
+        log = _log_cert("robust stability", chk)
+        if not chk.holds:
+            return _Outcome(chk, _why(chk), log=log)
+        t = min(rs.bound, proofs.float_neg_margin(rs))
+        main = proofs.prove_items([proofs.Item(rs, lo, hi)], margin=chk.margin, neg_margin=t,
+                                  margin_digits=MARGIN_DIGITS)
+        fields = {"which": claims.WHICH[rs.kind], "t": main.neg_margin.text if main.passed else ""}
+        return finish(chk, main, fields, log)
 
-    def bounded():
-        pe, _ = polys()
+    def bounded() -> _Outcome:
+        pe = poly("e")
         norm = _sup_norm(pe)
         br = lmi.bounded_real(pe, eps=eps, solvers=solvers,
                               start=norm * 1.001 if math.isfinite(norm) else None)
-        return (f"bounded-real lemma w -> e: ||T_we||_inf < gamma = {_g(br.bound, 8)} for every "
-                f"alpha (sup over {NORM_GRID} alphas of hinf_norm: {_g(norm, 8)})",
-                check_certificate(br), "")
+        chk = check_certificate(br)
+        log = _log_cert("bounded real", chk) + [f"  sup hinf_norm over {NORM_GRID} alphas {norm!r}"]
+        if not chk.holds:
+            return _Outcome(chk, _why(chk), log=log)
+        gamma = bounds.up(br.bound, 8)
+        main = proofs.prove_items([proofs.Item(br, lo, hi, {"gamma": gamma.value})],
+                                  margin=chk.margin, margin_digits=MARGIN_DIGITS)
+        # the grid's sup is a float estimate from below of the norm: printed rounded down
+        fields = {"gamma": gamma.text, "n_grid": str(NORM_GRID), "norm": bounds.down(norm, 8).text}
+        return finish(chk, main, fields, log)
 
-    def passivity():
-        _, pv = polys()
-        qs = lmi.passivity_indices(pv, nu=cfg.qsr_nu, eps=eps, solvers=solvers)
+    def passivity() -> _Outcome:
+        qs = lmi.passivity_indices(poly("theta_dot"), nu=cfg.qsr_nu, eps=eps, solvers=solvers)
         rho = qs.bound
-        gain = ((1 + math.sqrt(1 + 4 * rho * cfg.qsr_nu)) / (2 * rho)) if rho and rho > 0 \
-            else math.inf
-        text = (f"QSR dissipativity w -> theta_dot, supply theta_dot w - rho theta_dot^2 + nu w^2 "
-                f"(output-feedback passivity index rho = {_g(rho)}, nu = {_g(cfg.qsr_nu)}): implies "
-                f"finite L2 gain w -> theta_dot <= {_g(gain)} and stability under any extra hub "
-                f"anti-damping k with k + nu k^2 <= rho")
         fail = "" if (rho is not None and rho > 0) else \
-            f"rho > 0 not certified (best certified rho = {_g(rho)})"
-        return text, check_certificate(qs), fail
+            f"rho > 0 not certified (best certified rho = {bounds.down(rho).text})"
+        chk = check_certificate(qs)
+        log = _log_cert("QSR", chk)
+        if fail or not chk.holds:
+            return _Outcome(chk, _why(chk, fail), log=log)
+        rp = bounds.down(rho)
+        main = proofs.prove_items([proofs.Item(qs, lo, hi, {"rho": rp.value})], margin=chk.margin,
+                                  margin_digits=MARGIN_DIGITS)
+        fields = {"rho": rp.text, "nu": f"{cfg.qsr_nu:.6g}",
+                  "gain": bounds.qsr_l2_gain(rp.value, Fraction(cfg.qsr_nu)).text}
+        return finish(chk, main, fields, log)
 
-    def sector():
-        _, pv = polys()
+    def sector() -> _Outcome:
+        pv = poly("theta_dot")
         r = cfg.theta_dot_region
-        k1, k2 = lmi.exp_term_sector(d.b, r, d.alpha_min, d.alpha_max)
-        sc = lmi.sector_certificate(pv, k1, k2, eps=eps, solvers=solvers)
+        sec = rows.circle_sector(study)
+        sc = lmi.sector_certificate(pv, sec.k1, sec.k2, eps=eps, solvers=solvers)
         chk = check_certificate(sc)
-        level = ""
-        if chk.holds:
-            P = np.asarray(sc.variables["P"])
-            level = (f", invariant ellipsoid z'Pz <= {_g(lmi.invariant_level(P, pv.C @ pv.T, r))}"
-                     " (z = T^-1 x)")
+        log = _log_cert("sector", chk) + [f"  posed sector [{sec.k1!r}, {sec.k2!r}]"]
+        if not chk.holds:
+            return _Outcome(chk, _why(chk), log=log)
+        P = np.asarray(sc.variables["P"])
+        lvl = bounds.down(lmi.invariant_level(P, pv.C @ pv.T, r))
+        for digits in SECTOR_DIGITS:  # the proof substitutes the printed (wider) sector
+            sec = lmi.printed_sector(sec.k1, sec.k2, digits)
+            main = proofs.prove_items([proofs.Item(sc, lo, hi, sec.printed_exact)], margin=chk.margin,
+                                      margin_digits=MARGIN_DIGITS,
+                                      level={"value": lvl, "r": r, "residual_sum": None})
+            if main.passed:
+                break
         ms = lmi.max_symmetric_sector(pv, eps=eps, solvers=solvers)
-        kmax = math.sqrt(ms.bound) if ms.bound is not None and ms.bound > 0 else math.nan
-        return (f"circle criterion, REGIONAL (|theta_dot| <= {_g(r)} rad/s, linearised "
-                f"controller): phi = b (exp(-alpha theta_dot) - 1 + alpha theta_dot) in sector "
-                f"[{_g(k1)}, {_g(k2)}] for every alpha{level}; largest certified symmetric sector "
-                f"kappa = {_g(kmax)}", chk, "")
+        mchk = check_certificate(ms)
+        log += _log_cert("largest symmetric sector", mchk)
+        kappa, more = "nan", {}
+        if mchk.holds and ms.bound is not None and ms.bound > 0:
+            kp = bounds.down(math.sqrt(ms.bound))
+            sub = ({"q": kp.value ** 2} if ms.kind == "sector_q"
+                   else {"k1k2": -kp.value ** 2, "k1pk2": Fraction(0)})
+            kc = proofs.prove_items([proofs.Item(ms, lo, hi, sub)])
+            if kc.passed:  # printed only when proved
+                kappa, more = kp.text, {"kappa": kc}
+            else:
+                log.append(f"  kappa not proved: {kc.reason}")
+        fields = {"r": f"{r:.6g}", "k1": sec.k1_printed.text, "k2": sec.k2_printed.text,
+                  "level": lvl.text, "kappa": kappa}
+        return finish(chk, main, fields, log, **more)
 
-    jobs = [("rigid_robust_stability" if rigid else "robust_stability", "robust stability", stability)]
-    if full:
-        jobs += [("bounded_real", "bounded-real lemma w -> e", bounded),
-                 ("qsr_passivity", "QSR dissipativity w -> theta_dot", passivity),
-                 ("circle_sector", "circle criterion (regional)", sector)]
-    rows = []
-    for kind, title, job in jobs:
+    return {"robust_stability": stability, "bounded_real": bounded, "qsr_passivity": passivity,
+            "circle_sector": sector}
+
+
+def _kept_mode_rows(study: Study, model: FlexibleLink, mlabel: str, ctrl_label: str,
+                    ctrl: Controller, full: bool, rigid: bool = False, *, out: dict | None = None,
+                    log: list | None = None) -> list[dict]:
+    """Rows of one controller on one model; artefacts go to ``out`` and diagnostics to ``log``."""
+    out = {} if out is None else out
+    log = [] if log is None else log
+    rng = rows.alpha_range(study)
+    solvers, note = _solvers()
+    jobs = _kept_jobs(study, model, ctrl_label, ctrl, solvers)
+    kinds = ["robust_stability"] + (["bounded_real", "qsr_passivity", "circle_sector"] if full else [])
+    result = []
+    for k in kinds:
+        kind = "rigid_robust_stability" if rigid else k
+        reading, name = ctrl_label.split("/", 1)
+        log.append(f"[{rows.row_id(kind, reading, name)}]" + (f" ({note})" if note else ""))
         try:
-            text, chk, fail = job()
+            oc = jobs[k]()
         except (ValueError, RuntimeError, ArithmeticError, np.linalg.LinAlgError) as exc:
-            rows.append(_error_row(kind, title, mlabel, ctrl_label, exc, rng))
+            log.append(f"  not posed: {type(exc).__name__}: {exc}")
+            result.append(_error_row(kind, TITLES[kind], mlabel, ctrl_label, exc, rng))
             continue
-        row = _row(kind, text, mlabel, ctrl_label, chk, extra_fail=fail)
-        if note:
-            row["solver"] += f" ({note})"
-        rows.append(row)
-    return rows
+        log += oc.log
+        if oc.reason:
+            result.append(_failing_row(kind, TITLES[kind], ctrl_label, mlabel, rng, oc.reason, oc.chk))
+            continue
+        main = oc.claimed["main"]
+        text = claims.render(kind, oc.fields)
+        result.append(_holding_row(kind, ctrl_label, mlabel, rng, text, main.margin, main.n_matrices,
+                                   solver=oc.chk.cert.solver, status=oc.chk.cert.status))
+        out[rows.proof_path(kind, reading, name)] = _artefact(kind, ctrl_label, mlabel, rng, oc.fields,
+                                                              main.margin, oc.claimed)
+    return result
 
 
 def _truncation_rows(study: Study, model: FlexibleLink, label: str, ctrl: Controller,
-                     full: bool) -> list[dict]:
+                     full: bool, *, out: dict, log: list) -> list[dict]:
     cfg = study.certificates
     kinds = ("robust_stability", "bounded_real", "qsr_passivity", "circle_sector") if full \
         else ("robust_stability",)
     solvers, note = _solvers()
-    mlabel = model_label(model, ctrl.derivative_tau, omitted=True)
-    rows = []
+    mlabel = rows.model_label(model, ctrl.derivative_tau, omitted=True)
+    rng = rows.alpha_range(study)
+    reading, name = label.split("/", 1)
+    result = []
     for tc in certify_truncation(model, ctrl, kinds, eps=cfg.eps, qsr_nu=cfg.qsr_nu,
+                                 sector=rows.circle_sector(study),
                                  theta_dot_region=cfg.theta_dot_region, solvers=solvers):
         kind = f"truncation_{tc.kind}"
-        if tc.checked is None:
-            rows.append(_error_row(kind, tc.text.split(" -- does not hold: ")[0], mlabel, label,
-                                   tc.text.split(" -- does not hold: ")[-1], _rng(study)))
+        log.append(f"[{rows.row_id(kind, reading, name)}]" + (f" ({note})" if note else ""))
+        for i, p in enumerate(tc.pieces):
+            log += _log_cert(f"piece {i + 1} [{p.lo:g}, {p.hi:g}]", p.checked)
+        title, _, why = tc.text.partition(claims.NOT_HOLD)
+        if not tc.holds:
+            log.append(f"  does not hold: {why}")
+            if tc.checked is None:
+                result.append(_error_row(kind, title, mlabel, label, why, rng))
+            else:
+                result.append(_failing_row(kind, title, label, mlabel, rng, why, tc.checked))
             continue
-        row = _row(kind, tc.text.split(" -- does not hold: ")[0], mlabel, label, tc.checked,
-                   alpha_range=_rng(study))
-        if note:
-            row["solver"] += f" ({note})"
-        rows.append(row)
-    return rows
+        main = tc.proofs["main"]
+        log.append(f"  proved margin {main.margin.text}")
+        result.append(_holding_row(kind, label, mlabel, rng, tc.text, main.margin, main.n_matrices,
+                                   solver=tc.checked.cert.solver, status=tc.checked.cert.status))
+        out[rows.proof_path(kind, reading, name)] = _artefact(kind, label, mlabel, rng, tc.fields,
+                                                              main.margin, tc.proofs)
+    return result
 
 
-def certificate_rows(study: Study, designs: dict | None = None, *, progress: bool = False
-                     ) -> list[dict]:
+def certificate_rows(study: Study, designs: dict | None = None, *, progress: bool = False,
+                     out: dict | None = None, log: list | None = None) -> list[dict]:
     """Every LMI row: kept modes, rigid link, and kept + omitted modes.
 
-    ``designs``: the optimised designs' values (``tables/design.json``).
+    ``designs``: the optimised designs' values (``tables/design.json``). Proof
+    artefacts of the holding rows are added to ``out`` (path -> bytes), diagnostics
+    to ``log`` (lines).
     """
-    rows = []
+    out = {} if out is None else out
+    log = [] if log is None else log
+    result = []
     tau_f = study.simulation.derivative_tau
+    rng = rows.alpha_range(study)
     for label in CONTROLLERS:
         full = label in FULL_SET
         flex = registry.model_for(study, label)
@@ -300,36 +414,68 @@ def certificate_rows(study: Study, designs: dict | None = None, *, progress: boo
             kinds = (["robust_stability", "bounded_real", "qsr_passivity", "circle_sector"] if full
                      else ["robust_stability"])
             for k in kinds:
-                rows.append(_error_row(k, f"{k}: the controller could not be built",
-                                       model_label(flex, tau_f), label, exc, _rng(study)))
-                rows.append(_error_row(f"truncation_{k}", f"truncation_{k}: the controller could not "
-                                       "be built", model_label(flex, tau_f, omitted=True), label, exc,
-                                       _rng(study)))
+                result.append(_error_row(k, f"{k}: the controller could not be built",
+                                         rows.model_label(flex, tau_f), label, exc, rng))
+                result.append(_error_row(f"truncation_{k}", f"truncation_{k}: the controller could not "
+                                         "be built", rows.model_label(flex, tau_f, omitted=True), label,
+                                         exc, rng))
             continue
-        rows += _kept_mode_rows(study, flex, model_label(flex, tau_f), label, ctrl, full)
+        result += _kept_mode_rows(study, flex, rows.model_label(flex, tau_f), label, ctrl, full,
+                                  out=out, log=log)
         if full:
-            rows += _kept_mode_rows(study, rigid, model_label(rigid, tau_f), label, ctrl, False,
-                                    rigid=True)
-        rows += _truncation_rows(study, flex, label, ctrl, full)
+            result += _kept_mode_rows(study, rigid, rows.model_label(rigid, tau_f), label, ctrl, False,
+                                      rigid=True, out=out, log=log)
+        result += _truncation_rows(study, flex, label, ctrl, full, out=out, log=log)
         if progress:
             print(f"  certificates {label}: {time.perf_counter() - t0:.1f} s", flush=True)
-    return rows
+    return result
 
 
-def sampled_rows(study: Study, designs: dict | None = None, *, progress: bool = False
+def _sampled_proof(sc: SampledCertificate, log: list) -> tuple[dict, bounds.Printed] | tuple[None, str]:
+    """The cells proof of a holding sampled certificate, each cell at its printed margin."""
+    cells = []
+    for k, c in enumerate(sc.cells):
+        Pq, Tq, d, r2 = c.proof
+        m = None
+        for cand in proofs.lower_candidates(c.margin, MARGIN_DIGITS):
+            ok, why = proofs.check_cell(Pq, Tq, d, r2, cand.value)
+            if ok:
+                m = cand
+                break
+        if m is None:  # pragma: no cover - the cover's own exact check passed at margin 0
+            return None, f"cell {k}: {why}"
+        cells.append({"lo": proofs.q_text(c.lo), "hi": proofs.q_text(c.hi), "alpha": proofs.q_text(c.alpha),
+                      "radius": proofs.q_text(c.radius), "spectral_radius": proofs.q_text(c.spectral_radius),
+                      "S": proofs.mat_text(c.S), "P": proofs.mat_text(Pq), "T": proofs.mat_text(Tq),
+                      "delta": proofs.q_text(d), "delta_float": proofs.q_text(c.delta),
+                      "rho2": proofs.q_text(r2), "margin": proofs.q_text(m.value)})
+        log.append(f"  cell {k} [{c.lo!r}, {c.hi!r}]: spectral radius {c.spectral_radius!r}, delta "
+                   f"{c.delta!r}, float margin {c.margin!r}, proved {m.text}")
+    low = min(proofs.fraction(proofs.q_value(c["margin"])) for c in cells)
+    return ({"type": "cells", "plant_coords": proofs.mat_text(sc.plant_coords), "cells": cells},
+            bounds.down(low, MARGIN_DIGITS))
+
+
+def sampled_rows(study: Study, designs: dict | None = None, *, progress: bool = False,
+                 out: dict | None = None, log: list | None = None
                  ) -> tuple[list[dict], pd.DataFrame, pd.DataFrame]:
     """Sampled-data certificate rows, the diagnostic grid table and the cells table."""
+    out = {} if out is None else out
+    log = [] if log is None else log
     d, sim = study.disturbance, study.simulation
     grid = np.linspace(d.alpha_min, d.alpha_max, SAMPLED_N_ALPHA)
-    rows, tables, cells = [], [], []
+    rng = rows.alpha_range(study)
+    kind = "sampled_robust_stability"
+    result, tables, cells = [], [], []
     for label in CONTROLLERS:
         reading, name = label.split("/", 1)
         model = registry.model_for(study, label)
-        mlabel = model_label(model, sim.derivative_tau, sampled=f"ZOH {sim.sample_rate_hz:g} Hz")
+        mlabel = rows.row_model_label(study, kind, label, model)
         title = (f"sampled-data robust stability at {sim.sample_rate_hz:g} Hz (ZOH, discrete "
                  "derivative filter, controller's discrete states) for every alpha in the interval")
         growth = ct = np.full(grid.size, np.nan)
         t0 = time.perf_counter()
+        log.append(f"[{rows.row_id(kind, reading, name)}]")
         try:
             ctrl = registry.build(study, label, designs)
             growth = np.round(sampled_growth(model, ctrl, grid, sim), 10)
@@ -337,38 +483,37 @@ def sampled_rows(study: Study, designs: dict | None = None, *, progress: bool = 
                            for a in grid], 10)
             sc = certify_sampled_loop(model, ctrl, sim)
         except (ValueError, RuntimeError, ArithmeticError, np.linalg.LinAlgError) as exc:
-            rows.append(_error_row("sampled_robust_stability", title, mlabel, label, exc, _rng(study)))
+            log.append(f"  not posed: {type(exc).__name__}: {exc}")
+            result.append(_error_row(kind, title, mlabel, label, exc, rng))
         else:
-            n_ok = sum(c.exact == "pass" for c in sc.cells)
-            if sc.holds:
-                margin = min(c.margin for c in sc.cells)
-                text = (f"{title}: {sc.n_cells} alpha cells, each with its own Lyapunov matrix "
-                        f"and a proven Lipschitz bound on the one-sample map, exactly re-checked "
-                        f"(largest spectral radius at a cell centre {sc.max_spectral_radius:.10g}, "
-                        f"growth rate {math.log(sc.max_spectral_radius) * sim.sample_rate_hz:.4g} 1/s)")
-                ex = f"pass ({sc.n_cells} cells)"
+            proof, margin = _sampled_proof(sc, log) if sc.holds else (None, sc.reason)
+            if proof is not None:
+                fields = {"fs": f"{sim.sample_rate_hz:g}", "cells": str(sc.n_cells),
+                          "spectral_radius": bounds.up(sc.max_spectral_radius, CELL_DIGITS).text,
+                          "growth_rate": bounds.up(math.log(sc.max_spectral_radius) * sim.sample_rate_hz,
+                                                   4).text}
+                result.append(_holding_row(kind, label, mlabel, rng, claims.render(kind, fields), margin,
+                                           sc.n_cells, solver="discrete Lyapunov (scipy) per cell",
+                                           status="n/a", what="cells"))
+                out[rows.proof_path(kind, reading, name)] = _artefact(kind, label, mlabel, rng, fields,
+                                                                      margin, {"main": proof})
+                cells.append(rows.cell_table(name, reading, proof["cells"]))
             else:
-                margin = math.nan
-                text = f"{title} -- does not hold: {sc.reason}"
-                ex = f"fail ({n_ok} of {sc.n_cells} cells passed before: {sc.reason})" if sc.cells \
-                    else f"fail: {sc.reason}"
-            rows.append({"kind": "sampled_robust_stability", "certificate": text, "model": mlabel,
-                         "controller": name, "reading": reading, "alpha_range": _rng(study),
-                         "solver": "discrete Lyapunov (scipy) per cell", "solver_status": "n/a",
-                         "margin": margin, "float_check": "pass" if sc.holds else "fail",
-                         "exact_check": ex, "holds": "yes" if sc.holds else "no",
-                         "required": _is_required("sampled_robust_stability", label)})
-            for k, c in enumerate(sc.cells):
-                cells.append({"controller": name, "reading": reading, "cell": k, "alpha_lo": c.lo,
-                              "alpha_hi": c.hi, "alpha": c.alpha,
-                              "radius": c.radius, "spectral_radius": c.spectral_radius,
-                              "delta": c.delta, "margin": c.margin, "exact_check": c.exact})
+                why = margin
+                n_ok = sum(c.exact == "pass" for c in sc.cells)
+                log.append(f"  does not hold: {why} ({n_ok} of {sc.n_cells} cells passed)")
+                row = _failing_row(kind, title, label, mlabel, rng, why,
+                                   solver="discrete Lyapunov (scipy) per cell", status="n/a")
+                row["float_check"] = "fail"
+                row["exact_check"] = (f"fail ({n_ok} of {sc.n_cells} cells passed before: {why})"
+                                      if sc.cells else f"fail: {why}")
+                result.append(row)
         tables.append(pd.DataFrame({"controller": name, "reading": reading, "alpha": grid,
                                     "growth_rate_1_s": growth, "continuous_abscissa_1_s": ct}))
         if progress:
             print(f"  sampled-data {label}: {time.perf_counter() - t0:.1f} s", flush=True)
-    return (rows, pd.concat(tables, ignore_index=True)[SAMPLED_COLUMNS],
-            pd.DataFrame(cells, columns=CELL_COLUMNS))
+    cell_df = (pd.concat(cells, ignore_index=True) if cells else pd.DataFrame(columns=CELL_COLUMNS))
+    return (result, pd.concat(tables, ignore_index=True)[SAMPLED_COLUMNS], cell_df[CELL_COLUMNS])
 
 
 def eq26_runs(study: Study) -> tuple[pd.DataFrame, dict]:
@@ -428,22 +573,22 @@ def _eq26_figure(df: pd.DataFrame, curves: dict):
 
 
 def _paper_rows(study: Study, eq26: pd.DataFrame) -> list[dict]:
-    d = study.disturbance
-    rng = f"[{d.alpha_min:g}, {d.alpha_max:g}]"
+    rng = rows.alpha_range(study)
     ce = eq26[eq26["counter_example"]]
     if len(ce):
         r = ce.iloc[0]
         why = (f"supply ||theta||^2 + ||tau||^2 >= 0 whatever the system does; the paper hybrid "
                f"run ({r['reference']}, alpha = {r['alpha']:g}) diverges at t = {r['t_diverged']:.4g} s "
                f"while the curve stays >= {r['eq26_min']:.4g}")
-        margin = float(r["eq26_min"])
+        margin = f"{float(r['eq26_min']):.10g}"
     else:
         why = "supply ||theta||^2 + ||tau||^2 >= 0 whatever the system does (no counter-example run found)"
-        margin = math.nan
+        margin = ""
     na = "n/a: not an LMI"
     return [
-        {"kind": "paper_eq26", "certificate": f"paper eq. 23-26 dissipativity with supply eq. 24, M = 1 -- does not hold: {why}",
-         "model": model_label(registry.model_for(study, "paper/hybrid"), study.simulation.derivative_tau),
+        {"kind": "paper_eq26",
+         "certificate": f"paper eq. 23-26 dissipativity with supply eq. 24, M = 1{claims.NOT_HOLD}{why}",
+         "model": rows.model_label(registry.model_for(study, "paper/hybrid"), study.simulation.derivative_tau),
          "controller": "hybrid",
          "reading": "paper", "alpha_range": rng, "solver": "n/a", "solver_status": "n/a",
          "margin": margin, "float_check": na, "exact_check": na, "holds": "no", "required": "no"},
@@ -451,7 +596,7 @@ def _paper_rows(study: Study, eq26: pd.DataFrame) -> list[dict]:
                         "s/(s^2 + 0.2 alpha - 0.02) is never asymptotically stable, its H-inf norm "
                         "is infinite and eq. 30 gives K <= 0 (see gain_bound.csv)",
          "model": "eq. 30 plant", "controller": "hinf", "reading": "paper", "alpha_range": rng,
-         "solver": "n/a", "solver_status": "n/a", "margin": 0.22, "float_check": na,
+         "solver": "n/a", "solver_status": "n/a", "margin": "0.22", "float_check": na,
          "exact_check": na, "holds": "no", "required": "no"},
     ]
 
@@ -461,23 +606,28 @@ def run(ctx: StageContext) -> dict:
     study = ctx.study
     t0 = time.perf_counter()
     designs = ctx.json("tables/design.json")
+    artefacts: dict = {}
+    log: list[str] = ["# certificates stage: solver diagnostics (not canonical: they depend on the BLAS",
+                      "# kernel and the solver build; the tables and tables/proofs/ hold what was proved)"]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)  # cvxpy "solution may be inaccurate"
-        rows = certificate_rows(study, designs, progress=ctx.progress)
-    srows, sampled, cells = sampled_rows(study, designs, progress=ctx.progress)
-    rows += srows
+        certs = certificate_rows(study, designs, progress=ctx.progress, out=artefacts, log=log)
+    srows, sampled, cells = sampled_rows(study, designs, progress=ctx.progress, out=artefacts, log=log)
+    certs += srows
     eq26, curves = eq26_runs(study)
-    rows += _paper_rows(study, eq26)
-    certs = pd.DataFrame(rows, columns=COLUMNS)
+    certs += _paper_rows(study, eq26)
+    table = pd.DataFrame(certs, columns=COLUMNS).astype({"margin": str})
     gb = gain_bound_table(study, grid=np.linspace(study.disturbance.alpha_min,
                                                   study.disturbance.alpha_max, NORM_GRID))
     if ctx.progress:
         print(f"  certificates stage: {time.perf_counter() - t0:.1f} s", flush=True)
     return {
-        "tables/certificates.csv": certs,
+        "tables/certificates.csv": table,
         "tables/gain_bound.csv": gb,
         "tables/eq26.csv": eq26,
         "tables/sampled.csv": sampled,
         "tables/sampled_cells.csv": cells,
         "figures/eq26.png": _eq26_figure(eq26, curves),
+        **artefacts,
+        LOG: "\n".join(log) + "\n",
     }
