@@ -22,7 +22,7 @@ SRC := $(shell find design verify -name '*.py' 2>/dev/null | sort)
 export OPENBLAS_NUM_THREADS ?= 1
 export OMP_NUM_THREADS ?= 1
 
-.PHONY: all report montecarlo test verify bench lint venv lock clean-report help
+.PHONY: all report montecarlo test verify bench lint venv lock golden clean-report help
 all: report
 
 help:
@@ -33,6 +33,7 @@ help:
 	@echo "make montecarlo  the Monte Carlo stage alone (SCHEDULER=serial|tcp://host:port)"
 	@echo "make bench    run the benchmarks"
 	@echo "make lock     re-resolve $(LOCK) from pyproject.toml (LOCK_FLAGS=--upgrade for newest)"
+	@echo "make golden   regenerate $(GOLDEN) (the reduced study's tables) and show the diff"
 	@echo "variables: CONFIG=$(CONFIG) REPORTS=$(REPORTS)"
 
 venv: $(VENV_OK)
@@ -107,6 +108,21 @@ bench: $(VENV_OK)
 
 lint: $(VENV_OK)
 	$(VENV)/bin/ruff check .
+
+# The reduced study's tables, regenerated from scratch, as tests/e2e/test_golden.py expects
+# them; review `git diff $(GOLDEN)` before committing. The OpenBLAS kernel is pinned (the
+# solver's path, hence an optimised bound's last digits, depends on it) to one every x86-64
+# machine with AVX2 has.
+GOLDEN := tests/data/reduced_tables
+GOLDEN_CONFIG := tests/data/reduced.toml
+GOLDEN_CORETYPE ?= Haswell
+golden: $(VENV_OK)
+	@tmp=$$(mktemp -d) && trap 'rm -rf "$$tmp"' EXIT && \
+	  OPENBLAS_CORETYPE=$(GOLDEN_CORETYPE) FLEXSTUDY_SCHEDULER=serial \
+	    $(PY) -m verify all --config $(GOLDEN_CONFIG) --out "$$tmp" && \
+	  OPENBLAS_CORETYPE=$(GOLDEN_CORETYPE) $(PY) -m verify check --config $(GOLDEN_CONFIG) --out "$$tmp" > /dev/null && \
+	  rm -rf $(GOLDEN) && mkdir -p $(GOLDEN) && cp "$$tmp"/tables/*.csv "$$tmp"/tables/*.json $(GOLDEN)/ && \
+	  git --no-pager diff --stat -- $(GOLDEN); git status --short -- $(GOLDEN)
 
 clean-report:
 	rm -rf $(STAMPS) $(REPORTS)/tables $(REPORTS)/figures $(REPORTS)/README.md $(REPORTS)/report.html
