@@ -195,8 +195,9 @@ def test_readme_library_example_runs(tmp_path, monkeypatch):
 
 
 def test_example_notebook_executes(tmp_path):
-    jupytext = pytest.importorskip("jupytext")
-    nbclient = pytest.importorskip("nbclient")
+    # in the test extra (requirements.lock): missing is a broken venv, not a reason to skip
+    import jupytext
+    import nbclient
     nb = jupytext.read(ROOT / "examples" / "certify_your_controller.md")
     nbclient.NotebookClient(nb, timeout=600, kernel_name="python3",
                             resources={"metadata": {"path": str(ROOT)}}).execute()

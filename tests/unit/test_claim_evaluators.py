@@ -52,8 +52,15 @@ def _alt(mean_abs: float, spread: float) -> np.ndarray:
     return mean_abs + spread * np.where(np.arange(T.size) % 2 == 0, 1.0, -1.0)
 
 
+def _claim(claim_fn) -> st.Claim:
+    """The claim of :data:`CLAIMS` that ``claim_fn`` evaluates (its thresholds are the claim's)."""
+    found = [c for c in st.CLAIMS if c.evaluate is claim_fn]
+    assert len(found) == 1, f"{claim_fn.__name__} evaluates {len(found)} claims"
+    return found[0]
+
+
 def _verdict(claim_fn, ctx) -> str:
-    return claim_fn(ctx, R)[1]
+    return claim_fn(ctx, R, _claim(claim_fn))[1]
 
 
 # --------------------------------------------------------------------------- C01
@@ -114,9 +121,6 @@ def test_c04_k022_better(e_022, e_2, d_2, verdict):
     assert _verdict(st._c_k022_better, ctx) == verdict
 
 
-@pytest.mark.xfail(strict=True, raises=KeyError, reason="bug: _c_k022_better reads mean_abs_error of a "
-                   "missing batch (the optimised reading has no hybrid_K2), so claims.csv shows "
-                   "'error: KeyError: ...' instead of n/a; the stage's owner fixes it")
 def test_c04_without_the_controllers_is_na():
     assert _verdict(st._c_k022_better, _ctx()) == NA
 
@@ -174,7 +178,9 @@ def test_c09_smc_vulnerable(noisy, verdict):
 # --------------------------------------------------------------------------- C10, C11
 @pytest.mark.parametrize("label, mean_ref, std_ref", [("smc", 0.04, 0.03), ("hybrid", 0.02, 0.01)])
 def test_c10_c11_error_value(label, mean_ref, std_ref):
-    ev = st._c_error_value(label, mean_ref, std_ref)
+    # C10 (SMC) and C11 (hybrid) each get their own closure of _c_error_value
+    ev = next(c.evaluate for c in st.CLAIMS if c.params.get("mean_rad") == mean_ref
+              and c.params.get("std_rad") == std_ref)
     match, off = _alt(mean_ref, std_ref), _alt(3 * mean_ref, std_ref)
     mk = lambda errs, div=(): _ctx(_batch(label, "sine", True, errs, diverged=div))  # noqa: E731
     assert _verdict(ev, mk([match] * 3)) == YES

@@ -84,12 +84,7 @@ def test_claims_have_unique_ids():
     assert ids == sorted(ids)
 
 
-_C04_BUG = pytest.mark.xfail(strict=True, reason="bug: _c_k022_better reads mean_abs_error of a missing "
-                             "batch (see tests/unit/test_claim_evaluators.py)")
-
-
-@pytest.mark.parametrize("cid", [pytest.param(c.cid, marks=_C04_BUG) if c.cid == "C04" else c.cid
-                                 for c in CLAIMS])
+@pytest.mark.parametrize("cid", [c.cid for c in CLAIMS])
 def test_claim_without_runs_is_na_not_an_error(cid):
     # every claim is decided by its evaluator from runs alone: with no run at all it says n/a
     # (C01 reads only the estimator: a zero estimate misses d by > 0.4 N m, "no"), never

@@ -70,7 +70,9 @@ def design_rows(study: Study, designs: dict[str, TunedDesign]) -> pd.DataFrame:
                      "note": "mean over alpha and noise readings of weight_sine MSE_sine + weight_square "
                              "MSE_square [rad^2], linear model"})
         rows.append({"kind": kind, "quantity": "solver_status", "value": math.nan,
-                     "note": f"IPOPT: {d.status}; {d.iterations} iterations; {len(m.get('starts', []))} "
+                     "note": f"IPOPT: {d.status}; "
+                             + (f"{d.iterations} iterations; " if d.iterations >= 0 else "")
+                             + f"{len(m.get('starts', []))} "
                              f"start(s): " + "; ".join(f"{s} (objective {o:.4g}, violation {v:.2g})"
                                                         for s, o, v in m.get("starts", []))})
         cons = [("decay_margin", -m["abscissa"], spec.decay_margin, math.inf, "1/s",
