@@ -55,6 +55,7 @@ import numpy as np
 import scipy.linalg
 
 from design.plant import FlexibleLink
+from verify.lmi.solver import bisect
 
 __all__ = ["measurement_noise_limit", "measurement_noise_limit_budget", "lqg_rms", "torque_noise_limit",
            "rigid_closed_form"]
@@ -119,6 +120,18 @@ def lqg_rms(A: np.ndarray, B: np.ndarray, C: np.ndarray, P: float, rho: float
     return math.sqrt(max(e2, 0.0)), math.sqrt(max(t2, 0.0))
 
 
+
+def _within_budget(evaluate, budget: float, lo: float, hi: float, rtol: float) -> tuple[float, float]:
+    """``evaluate(rho) -> (rms e, rms torque)`` at the smallest torque weight rho in [lo, hi]
+    whose rms torque is within ``budget`` (bisection in log rho: the torque falls as rho grows).
+    Where even ``hi`` exceeds the budget, what ``hi`` gives."""
+    e_hi, t_hi = evaluate(hi)
+    if t_hi > budget:
+        return e_hi, t_hi  # even a very expensive torque exceeds it: report what it gives
+    _, u_ok = bisect(lambda u: evaluate(math.exp(u))[1] > budget, math.log(lo), math.log(hi),
+                     max_iter=200, stop=lambda a, b: abs(b - a) < math.log1p(rtol))
+    return evaluate(math.exp(u_ok))
+
 def measurement_noise_limit_budget(model: FlexibleLink, alpha: float, P: float, budget: float,
                                    *, rtol: float = 1e-6) -> tuple[float, float]:
     """Smallest rms of e under measurement noise with rms control torque <= ``budget``.
@@ -142,20 +155,7 @@ def measurement_noise_limit_budget(model: FlexibleLink, alpha: float, P: float, 
     def evaluate(rho: float) -> tuple[float, float]:
         return lqg_rms(A, B, C, P, rho)
 
-    lo, hi = 1e-14, 1e8  # torque weights: large -> little torque
-    e_hi, t_hi = evaluate(hi)
-    if t_hi > budget:
-        return e_hi, t_hi  # even a very expensive torque exceeds it: report what it gives
-    for _ in range(200):
-        mid = math.sqrt(lo * hi)
-        e, t = evaluate(mid)
-        if t > budget:
-            lo = mid
-        else:
-            hi = mid
-        if hi / lo < 1 + rtol:
-            break
-    return evaluate(hi)
+    return _within_budget(evaluate, budget, 1e-14, 1e8, rtol)
 
 
 def torque_noise_limit(model: FlexibleLink, alpha: float, P: float, budget: float,
@@ -187,17 +187,4 @@ def torque_noise_limit(model: FlexibleLink, alpha: float, P: float, budget: floa
         return (math.sqrt(max(float((C @ S @ C.T)[0, 0]), 0.0)),
                 math.sqrt(max(float((K @ S @ K.T)[0, 0]), 0.0)))
 
-    lo, hi = 1e-12, 1e6  # torque weights: large -> little torque
-    e_hi, t_hi = evaluate(hi)
-    if t_hi > budget:
-        return e_hi, t_hi  # even a very expensive torque exceeds it: report what it gives
-    for _ in range(200):
-        mid = math.sqrt(lo * hi)
-        e, t = evaluate(mid)
-        if t > budget:
-            lo = mid
-        else:
-            hi = mid
-        if hi / lo < 1 + rtol:
-            break
-    return evaluate(hi)
+    return _within_budget(evaluate, budget, 1e-12, 1e6, rtol)

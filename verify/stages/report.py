@@ -415,7 +415,8 @@ def _verdict_and_findings(doc: Document, ctx: StageContext, table: _Tables) -> N
     # ---- verdict line
     claims_part = ("none of the paper's claims that we could test holds under the reading that implements it "
                    "as printed" if tp["yes"] == 0 else
-                   f"as printed, {tp['yes']} of the {counted} claims we could test hold ({tp['partly']} partly)")
+                   f"as printed, {tp['yes']} of the {counted} claims we could test "
+                   f"{'holds' if tp['yes'] == 1 else 'hold'} ({tp['partly']} partly)")
     sets = _gain_sets(ctx)
     ks = sets[sets.controller.str.endswith("K*S")]
     gain_part = ""
@@ -495,8 +496,10 @@ def _verdict_and_findings(doc: Document, ctx: StageContext, table: _Tables) -> N
     items.append(
         f"The paper's intuitive fuzzy estimator misses d by up to {_n(intu.max_abs_error)} N m over "
         f"α ∈ [{_n(d.alpha_min)}, {_n(d.alpha_max)}], "
-        + ("above" if intu.max_abs_error > 0.4 else "within") + " the paper's switching gain k = 0.4 (eq. 17); "
-        "that number rests on our reconstruction of the missing Table 2. No estimator that sees θ̇ alone can "
+        + ("above" if intu.max_abs_error > s.controller.k else "within")
+        + (" the paper's switching gain k = 0.4 N m (eq. 17); " if s.controller.k == 0.4 else
+           f" the config's switching gain k = {_n(s.controller.k)} N m (eq. 17); ")
+        + "that number rests on our reconstruction of the missing Table 2. No estimator that sees θ̇ alone can "
         f"do better than {_n(intu.lower_bound_max)} N m in the worst case or {_n(intu.lower_bound_rms)} N m RMS "
         f"on the {s.fuzzy.grid_theta_dot} × {s.fuzzy.grid_alpha} design grid ({_n(max_c)} and {_n(rms_c)} N m "
         "in the continuum limit). "

@@ -46,7 +46,7 @@ from __future__ import annotations
 import math
 import warnings
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import matplotlib
 
@@ -58,13 +58,14 @@ import pandas as pd  # noqa: E402
 from design import registry  # noqa: E402
 from design.controllers import Controller, closed_loop_linear  # noqa: E402
 from design.fuzzy import intuitive_estimator, optimal_estimator  # noqa: E402
-from design.params import DiscretisationParams, Study  # noqa: E402
+from design.params import Study  # noqa: E402
 from design.plant import FlexibleLink, build_model  # noqa: E402
 from design.readings import READINGS as _READING_DEFS  # noqa: E402
 from design.readings import choices, reading_plant  # noqa: E402
+from design.registry import K_OUT, K_PAPER  # noqa: E402
 from design.simulate import SQUARE_FREQUENCY_HZ, SimResult, simulate, simulate_blocks  # noqa: E402
 from verify.figstyle import FIGURE_WIDTH_IN, legible  # noqa: E402
-from verify.metrics import substantiation_curve  # noqa: E402
+from verify.metrics import substantiation_curve, tracking_metrics  # noqa: E402
 from verify.pipeline import StageContext  # noqa: E402
 
 ALPHAS = (-1.0, 0.0, 1.0)
@@ -77,17 +78,9 @@ LABELS = {"paper": ("smc", "hinf", "hybrid", "hybrid_K2"),
 FIG_ALPHAS = (-1.0, 1.0)
 N_SEEDS = 10
 STAB_GRID = 41
-#: The paper's out-of-range gain and its computed one (Fig. 6c, 6d).
-K_OUT, K_PAPER = 2.0, 0.22
-
-#: (label, kind, overrides per reading) of the simulated controllers.
-CONTROLLERS = {
-    "smc": ("smc", {"paper": {}, "corrected": {}}),
-    "hinf": ("hinf", {"paper": {}, "corrected": {}}),
-    "hybrid": ("hybrid", {"paper": {}, "corrected": {}}),
-    "hybrid_K2": ("hybrid", {"paper": {"K_hinf": K_OUT},
-                             "corrected": {"hinf_scale": K_OUT / K_PAPER}}),
-}
+#: The simulated controllers of the paper and corrected readings (built from
+#: :data:`design.registry.REGISTRY`: ``"<reading>/<name>"``).
+CONTROLLERS = ("smc", "hinf", "hybrid", "hybrid_K2")
 #: (controller label, reference, noise) of every simulated batch.
 RUNS = (
     [(c, r, False) for c in CONTROLLERS for r in ("sine", "square")]
@@ -220,14 +213,11 @@ def metrics(b: Batch, alpha: float) -> dict:
                 "t_diverged": float(np.nanmin(r.t_diverged[rows]))}
     e = _error(b, rows)
     tau = r.tau[rows]
+    # pooled over the seeds: the metrics of one run made of all of them, end to end
+    pooled = tracking_metrics(e.reshape(1, -1), tau.reshape(1, -1))
     return {
         **out,
-        "mean_error": float(e.mean()),
-        "mean_abs_error": float(np.abs(e).mean()),
-        "std_error": float(e.std()),
-        "mse": float(np.mean(e**2)),
-        "max_abs_error": float(np.abs(e).max()),
-        "rms_torque": float(np.sqrt(np.mean(tau**2))),
+        **{k: float(v[0]) for k, v in pooled.items()},
         "torque_total_variation": float(np.mean(np.abs(np.diff(tau, axis=1)).sum(axis=1))),
         "diverged": False,
         "n_diverged": 0,
@@ -452,7 +442,7 @@ def _c_estimator(ctx, reading, c):
         td = np.linspace(-w, w, 4001)
         d = dist.torque(td[:, None], al[None, :])
         out[w] = float(np.max(np.abs(d - est(td)[:, None])))
-    k = c.params["k_Nm"]
+    k = ctx["study"].controller.k
     wide, narrow = out[c.params["wide_rad_s"]], out[c.params["narrow_rad_s"]]
     holds = "yes" if wide < k else ("partly" if narrow < k else "no")
     return (f"sup|d-d_hat| = {wide:.4g} (|theta_dot|<={c.params['wide_rad_s']:g}), {narrow:.4g} "
@@ -685,11 +675,11 @@ _H = 0.5 / SQUARE_FREQUENCY_HZ  # half-period of the square pulse [s]: its edges
 CLAIMS: tuple[Claim, ...] = (
     Claim("C01", "Fuzzy estimation error is bounded in the vicinity of the origin", "Sec. V, Fig. 6a",
           "bounded (figure)",
-          "yes if sup|d - d_hat| over |theta_dot| <= {wide_rad_s:g} rad/s and alpha in [-1, 1] is < {k_Nm:g} "
-          "N m (the paper's k, eq. 17); partly if only over |theta_dot| <= {narrow_rad_s:g} rad/s; else no "
-          "(the estimator of the reading's hybrid controller)",
+          "yes if sup|d - d_hat| over |theta_dot| <= {wide_rad_s:g} rad/s and alpha in [-1, 1] is < k "
+          "(the switching gain of eq. 17, config controller.k: the paper's 0.4 N m); partly if only over "
+          "|theta_dot| <= {narrow_rad_s:g} rad/s; else no (the estimator of the reading's hybrid controller)",
           _c_estimator, per_alpha=False, on_diverged=None,
-          params={"wide_rad_s": 1.0, "narrow_rad_s": 0.1, "k_Nm": 0.4}),
+          params={"wide_rad_s": 1.0, "narrow_rad_s": 0.1}),
     Claim("C02", "The linear H-infinity controller alone cannot properly stabilise/track",
           "Sec. V, Fig. 6b", "cannot track",
           "the H-infinity controller alone fails at alpha if its run on the clean sine diverged or has "
@@ -863,7 +853,6 @@ def _plot_tracking(ax, b: Batch | None, title: str, *, what: str = "theta", limi
         return
     r = b.result
     t = r.t[::_STEP]
-    notes = []
     if what == "theta":
         ax.plot(t, r.theta_ref[::_STEP], "k--", lw=1.0, label="θ_d (reference)")
     if what == "tip" and limit_m is not None:
@@ -880,13 +869,9 @@ def _plot_tracking(ax, b: Batch | None, title: str, *, what: str = "theta", limi
         if r.diverged[i]:
             lab += f", diverged at {r.t_diverged[i]:.2g} s"
             if r.t_diverged[i] < _VISIBLE * r.t[-1]:
-                notes.append(lab + " (not visible)")
-                lab = None
+                lab += " (too early to see)"  # in the legend: a note on the axes overflows it
         y = _series(r, i, what)
         ax.plot(t, y[::_STEP], color=col, lw=1.1, label=lab, zorder=3 if a < 0 else 2)
-    if notes:
-        ax.text(0.02, 0.03, "\n".join(notes), transform=ax.transAxes, va="bottom",
-                bbox={"facecolor": "white", "alpha": 0.8, "lw": 0})
     if ax.get_legend_handles_labels()[0]:
         ax.legend(loc="best")
 
@@ -981,8 +966,8 @@ def run(ctx: StageContext) -> dict:
     study = ctx.study
     plant = {r: reading_plant(study, "corrected" if r == "optimised" else r) for r in READINGS}
     models = {r: build_model(plant[r], study.disturbance, study.discretisation) for r in READINGS}
-    rigids = {r: build_model(plant[r], study.disturbance, DiscretisationParams(
-        n_elements=study.discretisation.n_elements, n_modes=0)) for r in READINGS}
+    rigids = {r: build_model(plant[r], study.disturbance, replace(study.discretisation, n_modes=0))
+              for r in READINGS}
     designs = ctx.json("tables/design.json")
     batches, ctrls = run_all(study, models, designs)
     stab = {k: stability(models[k[0]], rigids[k[0]], c, study) for k, c in ctrls.items()
