@@ -283,6 +283,8 @@ def stage_key(spec: StageSpec, study: Study, out: Path) -> str:
         "upstream": ups,
         "code": _code_hash(spec.target.split(":")[0]),
         "versions": versions(),
+        # the solvers' path, and so an optimised bound's last digits, depend on the BLAS kernel
+        "blas_kernel": os.environ.get("OPENBLAS_CORETYPE", ""),
     }
     return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
 
