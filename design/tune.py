@@ -103,6 +103,9 @@ FEAS_TOL = 1e-4
 CONSTRAINTS = ("design.decay_margin", "design.torque_rms_max", "describing-function fixed point",
                "design.torque_peak_max", "design.rate_peak_max", "design.rate_rms_max",
                "design.qsr_rho_min")
+#: Phase 1 (feasibility restoration) starts from up to this many points of the Sobol sample,
+#: with this multiple of design.max_iter iterations.
+PHASE1_STARTS, PHASE1_ITER_FACTOR = 6, 3
 #: A constraint within this fraction of its bound counts as active (the NLP aims 1 % inside).
 ACTIVE_TOL = 0.02
 #: IPOPT statuses whose point is accepted when it meets every constraint.
@@ -626,14 +629,25 @@ def optimise(study: Study, kind: str, *, spec: DesignParams | None = None,
             excess = np.maximum(g[ineq] - aim_ubg[ineq], 0.0)
             return np.array([float(np.sum(excess**2)), g[0], g[2]])
 
-        feas = solve_nlp(violation, lo, hi, starts, lbg=np.array([-inf, 0.0]),
+        # from more of the Sobol sample than phase 2 uses (cheap: no objective to trade off),
+        # each with a longer iteration budget
+        seen = {tuple(z) for z in starts}
+        p1_starts = starts + [z for z in _sobol_starts(evaluate, lo, hi, spec, names,
+                                                        count=min(PHASE1_STARTS, spec.sobol_points))
+                              if tuple(z) not in seen]
+        feas = solve_nlp(violation, lo, hi, p1_starts, lbg=np.array([-inf, 0.0]),
                          ubg=np.array([0.0, 0.0]), aim_ubg=np.array([aim_ubg[0], 0.0]),
-                         max_iter=spec.max_iter, tol=spec.tol)
-        if feas.z is not None and feas.values[0] <= FEAS_TOL**2:
+                         max_iter=PHASE1_ITER_FACTOR * spec.max_iter, tol=spec.tol)
+        # feasible for the design problem itself (the phase-1 objective aims 1 % inside)
+        p1_viol = (_violation(evaluate(feas.z)[1:], lbg, ubg) if feas.z is not None else math.inf)
+        p1 = (f"phase 1 from {len(p1_starts)} start(s): {feas.status}", big, p1_viol)
+        if p1_viol <= FEAS_TOL:
             sol2 = solve_nlp(evaluate, lo, hi, [feas.z], lbg=lbg, ubg=ubg, aim_ubg=aim_ubg,
                              max_iter=spec.max_iter, tol=spec.tol)
-            sol = replace(sol2, tried=sol.tried + [("phase 1: " + feas.status, big, 0.0)] + sol2.tried) \
-                if sol2.z is not None else replace(sol, tried=sol.tried + sol2.tried)
+            sol = replace(sol2, tried=sol.tried + [p1] + sol2.tried) \
+                if sol2.z is not None else replace(sol, tried=sol.tried + [p1] + sol2.tried)
+        else:
+            sol = replace(sol, tried=sol.tried + [p1])
     # the objective is optimised in log scale; report it in rad^2
     tried = [(s, math.exp(f) if f < big else math.inf, v) for s, f, v in sol.tried]
     if sol.z is None:
@@ -674,8 +688,9 @@ def optimise(study: Study, kind: str, *, spec: DesignParams | None = None,
 
 
 def _sobol_starts(evaluate, lo: np.ndarray, hi: np.ndarray, spec: DesignParams,
-                  names: tuple[str, ...]) -> list[np.ndarray]:
-    """The best ``spec.extra_starts`` stable points of a scrambled Sobol sample of the log box.
+                  names: tuple[str, ...], count: int | None = None) -> list[np.ndarray]:
+    """The best ``count`` (default ``spec.extra_starts``) stable points of a scrambled Sobol
+    sample of the log box.
 
     Best: feasible points by objective first, then the others by their worst constraint
     violation (IPOPT can start outside the feasible set; it cannot start from an unstable
@@ -684,7 +699,8 @@ def _sobol_starts(evaluate, lo: np.ndarray, hi: np.ndarray, spec: DesignParams,
     """
     from scipy.stats import qmc
 
-    if spec.extra_starts == 0:
+    count = spec.extra_starts if count is None else count
+    if count == 0:
         return []
     n = len(names)
     pts = qmc.Sobol(d=n, scramble=True, seed=12345).random(spec.sobol_points)
@@ -699,4 +715,4 @@ def _sobol_starts(evaluate, lo: np.ndarray, hi: np.ndarray, spec: DesignParams,
         viol = float(np.max(np.maximum(g[inequalities], 0.0)))
         scored.append((viol > 0, viol, float(g[0]), tuple(z)))
     scored.sort()
-    return [np.array(t[-1]) for t in scored[: spec.extra_starts]]
+    return [np.array(t[-1]) for t in scored[:count]]
