@@ -33,6 +33,7 @@ Centrifugal stiffening and terms quadratic in w are neglected, as in the paper.
 from __future__ import annotations
 
 import functools
+import math
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -332,6 +333,25 @@ class FlexibleLink:
         """Input column for a hub torque (tau or d), (n_states,)."""
         nq = self.n_modes + 1
         return np.concatenate([np.zeros(nq), np.linalg.solve(self.M, np.eye(nq)[:, 0])])
+
+    def tip_for_hub_motion(self, omega: float) -> float:
+        """Steady-state tip deflection amplitude |w(L)| [m] per rad of a prescribed hub motion
+        theta = sin(omega t) (perfect tracking of a sine at ``omega`` [rad/s]).
+
+        The flexible rows of ``M q'' + D q' + K q = e_1 (tau + d)`` with theta given are
+        ``M_ff f'' + D_ff f' + K_ff f = -(M_f0 theta'' + D_f0 theta' + K_f0 theta)``; solved at
+        ``omega`` as a phasor. ``w(L)`` is the elastic deflection (``tip_row``), so a rigid
+        rotation gives 0; as omega -> 0 it tends to the static cantilever deflection under the
+        inertial load of the hub acceleration, omega^2 (m L^4 / (3 EI) + 11 rho L^5 / (120 EI)).
+        """
+        if not (math.isfinite(omega) and omega >= 0):
+            raise ValueError(f"omega must be a finite frequency >= 0 rad/s, got {omega!r}")
+        if self.n_modes == 0:
+            return 0.0
+        w2, jw = omega**2, 1j * omega
+        Z = -w2 * self.M[1:, 1:] + jw * self.D[1:, 1:] + self.K[1:, 1:]
+        f = np.linalg.solve(Z, -(-w2 * self.M[1:, 0] + jw * self.D[1:, 0] + self.K[1:, 0]))
+        return float(abs(self.tip_row[0] + self.tip_row[1:] @ f))
 
     @cached_property
     def C(self) -> np.ndarray:

@@ -8,7 +8,11 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["substantiation_curve", "tracking_metrics", "TRACKING_METRICS"]
+__all__ = ["substantiation_curve", "tracking_metrics", "TRACKING_METRICS", "SMALL_DEFLECTION_FRACTION"]
+
+#: The beam model is a small-deflection (linear Euler-Bernoulli) model: a run whose tip deflection
+#: exceeds this fraction of the link length has left the range where it describes the arm.
+SMALL_DEFLECTION_FRACTION = 0.1
 
 #: Keys of :func:`tracking_metrics`.
 TRACKING_METRICS = ("mean_error", "mean_abs_error", "std_error", "mse", "max_abs_error", "rms_torque")

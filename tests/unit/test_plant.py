@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-from design.params import DiscretisationParams, DisturbanceParams, PlantParams, load_config
+from design.params import DiscretisationParams, DisturbanceParams, PlantParams, Study, load_config
 from design.plant import (
     build_model,
     clamped_frequencies,
@@ -228,3 +228,27 @@ def test_linearise_rejects_alpha_outside_range():
         m.linearise(1.5)
     with pytest.raises(ValueError, match="alpha must be finite"):
         m.linearise(float("nan"))
+
+
+# ----------------------------------------------------------------- tip deflection of a tracked motion
+@pytest.mark.parametrize("EI, rho, m, L", [(2.0, 0.2, 0.6, 1.0), (0.10332, 0.1706, 0.0, 0.381), (5.0, 0.5, 1.5, 1.2)])
+def test_tip_for_slow_hub_motion_is_the_static_cantilever_deflection(EI, rho, m, L):
+    # theta = sin(w t), w -> 0: the link is a cantilever (clamped at the hub) loaded by its own
+    # inertia, q(x) = rho x theta_dd, and the tip mass, m L theta_dd; Euler-Bernoulli statics give
+    # the tip deflection theta_dd (m L^4 / (3 EI) + 11 rho L^5 / (120 EI)) (linearly varying load)
+    model = build_model(PlantParams(EI=EI, rho=rho, m=m, L=L), DisturbanceParams(),
+                        DiscretisationParams(n_elements=48, n_modes=6))
+    w = 1e-3
+    static = w**2 * (m * L**4 / (3 * EI) + 11 * rho * L**5 / (120 * EI))
+    assert model.tip_for_hub_motion(w) == pytest.approx(static, rel=1e-5)
+
+
+def test_tip_for_hub_motion_resonates_at_the_clamped_modes_and_is_zero_for_the_rigid_link():
+    study = Study()
+    model = build_model(study.plant, study.disturbance, DiscretisationParams(n_elements=48, n_modes=4))
+    w1 = 3.044683659  # first clamped-hub mode of the paper's link [rad/s] (characteristic equation)
+    assert model.tip_for_hub_motion(0.99 * w1) > 20 * model.tip_for_hub_motion(0.5 * w1)
+    rigid = build_model(study.plant, study.disturbance, DiscretisationParams(n_elements=48, n_modes=0))
+    assert rigid.tip_for_hub_motion(1.0) == 0.0
+    with pytest.raises(ValueError, match="omega"):
+        model.tip_for_hub_motion(-1.0)

@@ -88,6 +88,7 @@ HEADERS = {
     "ours_optimised": "ours, optimised",
     # tracking, deflection
     "mean_abs_error": "mean |e| [rad]", "beyond_small_deflection": "leaves |w(L)| ≤ 0.1 L",
+    "leaves_small_deflection": "tip leaves |w(L)| ≤ 0.1 L", "max_abs_tip_m": "max |w(L)| [m]",
     # design
     "quantity": "quantity", "lower_bound": "lower bound", "upper_bound": "upper bound", "active": "active",
     "runs": "runs", "diverged": "diverged", "worst_rms_error": "worst rms error [rad]",
@@ -349,7 +350,16 @@ def _noise_sentence(ctx: StageContext, label: str) -> str | None:
             continue
         errs.append(f"{r.reference}, noise on {'θ' if r.noise == 'theta' else 'τ'}: "
                     f"{r.mean_abs_error_range.replace(' to ', '–')} (worst at α = {_n(w.alpha, 3)})")
-    return head + ("; mean |e| of the others [rad]: " if nd else "; mean |e| [rad]: ") + "; ".join(errs)
+    out = head + ("; mean |e| of the others [rad]: " if nd else "; mean |e| [rad]: ") + "; ".join(errs)
+    if "leaves_small_deflection" in g:
+        # a row is an alpha's seeds; its tip is the largest of them (verify/stages/sweep.py)
+        flagged = g[g.leaves_small_deflection.astype("boolean").fillna(False).astype(bool)]
+        if len(g.max_abs_tip_m.dropna()):
+            out += (f". The tip leaves the small-deflection range (|w(L)| > 0.1 L) at {len(flagged)} of "
+                    f"{len(g)} (α, reference, noise) points (largest |w(L)| {_n(g.max_abs_tip_m.max(), 3)} m): "
+                    + ("those results describe the linear beam model, not the arm" if len(flagged)
+                       else "the whole sweep stays where the beam model holds"))
+    return out
 
 
 def _continuum_bounds(study: Study, n: int = 2001) -> tuple[float, float]:
@@ -549,9 +559,17 @@ def _verdict_and_findings(doc: Document, ctx: StageContext, table: _Tables) -> N
             bad = g[g.leaves_range.astype(str).isin(["True", "yes"])]
             parts.append(f"{r}: {len(bad)} of {len(g)} (largest |w(L)| {_n(g.max_abs_tip_m.max(), 3)} m on the "
                          f"{_n(g.L_m.iloc[0])} m link)")
+        # what the task itself demands: the tip under perfect tracking of the sine (sin t)
+        link = registry.model_for(ctx.study, registry.RECOMMENDED)
+        ideal = link.tip_for_hub_motion(1.0)
+        task = (f" Tracking the sine reference (1 rad at 1 rad/s) perfectly would itself bend the tip by "
+                f"{_n(ideal, 3)} m in steady state (linear model, `FlexibleLink.tip_for_hub_motion`), "
+                + (f"{_n(ideal / (lim_frac * link.plant.L), 2)} times the limit: the paper's task leaves the "
+                   "range whatever the controller." if ideal > lim_frac * link.plant.L else
+                   "within the limit: the flagged runs are the controllers' doing."))
         items.append(f"The beam model is a small-deflection model; we flag every simulated run whose tip leaves "
                      f"|w(L)| ≤ {_n(lim_frac)} L: " + "; ".join(parts) + ". Results of flagged runs describe the "
-                     "model, not the arm.")
+                     "model, not the arm." + task)
     if _has(ctx, "tables/montecarlo_summary.csv"):
         summ = ctx.table("tables/montecarlo_summary.csv")
         groups = []

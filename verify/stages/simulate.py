@@ -44,6 +44,7 @@ figures/fig6_<reading>.png, figures/fig7_<reading>.png, figures/tip_<reading>.pn
 from __future__ import annotations
 
 import math
+import textwrap
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
@@ -65,7 +66,7 @@ from design.readings import choices, reading_plant  # noqa: E402
 from design.registry import K_OUT, K_PAPER  # noqa: E402
 from design.simulate import SQUARE_FREQUENCY_HZ, SimResult, simulate, simulate_blocks  # noqa: E402
 from verify.figstyle import FIGURE_WIDTH_IN, legible  # noqa: E402
-from verify.metrics import substantiation_curve, tracking_metrics  # noqa: E402
+from verify.metrics import SMALL_DEFLECTION_FRACTION, substantiation_curve, tracking_metrics  # noqa: E402
 from verify.pipeline import StageContext  # noqa: E402
 
 ALPHAS = (-1.0, 0.0, 1.0)
@@ -779,9 +780,7 @@ def claims_table(ctx: dict) -> pd.DataFrame:
 
 
 # --------------------------------------------------------------------------- deflection
-#: The beam model is a small-deflection (linear Euler-Bernoulli) model: a run whose tip deflection
-#: exceeds this fraction of the link length has left the range where it describes the arm.
-SMALL_DEFLECTION_FRACTION = 0.1
+# SMALL_DEFLECTION_FRACTION (verify.metrics): where the small-deflection beam model ends
 DEFLECTION_COLS = ["reading", "controller", "reference", "noise", "alpha", "n_runs", "L_m", "limit_m",
                    "max_abs_tip_m", "max_abs_tip_over_L", "leaves_range", "t_leaves_s"]
 
@@ -820,6 +819,8 @@ _ALPHA_STYLE = {-1.0: ("tab:red", "α = −1"), 1.0: ("tab:blue", "α = +1")}
 _STEP = 10  # plot every 10th sample
 #: A diverged run visible for less than this fraction of the horizon gets no legend entry (a note instead).
 _VISIBLE = 0.1
+#: Legend entries longer than this go under the panel, wrapped at the second width.
+_LEGEND_INSIDE_CHARS, _LEGEND_WRAP_CHARS = 24, 44
 #: (quantity, y-axis label) of each tracking panel.
 _WHAT = {"theta": "θ [rad]", "error": "e = θ_d − θ [rad]", "tau": "τ [N m]", "tip": "w(L, t) [m]",
          "eq26": "eq. 26 value [mixed units]"}
@@ -872,8 +873,14 @@ def _plot_tracking(ax, b: Batch | None, title: str, *, what: str = "theta", limi
                 lab += " (too early to see)"  # in the legend: a note on the axes overflows it
         y = _series(r, i, what)
         ax.plot(t, y[::_STEP], color=col, lw=1.1, label=lab, zorder=3 if a < 0 else 2)
-    if ax.get_legend_handles_labels()[0]:
-        ax.legend(loc="best")
+    handles, labels = ax.get_legend_handles_labels()
+    if handles:
+        if max(len(x) for x in labels) > _LEGEND_INSIDE_CHARS:
+            # flagged runs make long entries: wrapped, under the panel, never over the data
+            ax.legend(handles, [textwrap.fill(x, _LEGEND_WRAP_CHARS) for x in labels], loc="upper center",
+                      bbox_to_anchor=(0.5, -0.2), frameon=False, borderaxespad=0.0)
+        else:
+            ax.legend(loc="best")
 
 
 def _plot_mse_samples(ax, b: Batch | None, title: str) -> None:
@@ -914,7 +921,7 @@ def _plot_mse_samples(ax, b: Batch | None, title: str) -> None:
 
 @legible
 def figure6(batches: dict, reading: str, limit_m: float | None = None):
-    fig, axs = plt.subplots(3, 2, figsize=(FIGURE_WIDTH_IN, 10.5))
+    fig, axs = plt.subplots(3, 2, figsize=(FIGURE_WIDTH_IN, 13.5), layout="constrained")
     g = batches.get
     kw = {"limit_m": limit_m}
     _plot_tracking(axs[0, 0], g((reading, "hinf", "sine", False)), "6b  H∞ alone, sine", **kw)
@@ -928,13 +935,12 @@ def figure6(batches: dict, reading: str, limit_m: float | None = None):
     _plot_tracking(axs[2, 1], g((reading, "hybrid", "sine", False)),
                    "6g  eq. 26: ∫(θ² + τ²) dt − θ²/2", what="eq26", **kw)
     fig.suptitle(f"Fig. 6 equivalents, reading “{reading}”")
-    fig.tight_layout()
     return fig
 
 
 @legible
 def figure7(batches: dict, reading: str, limit_m: float | None = None):
-    fig, axs = plt.subplots(3, 2, figsize=(FIGURE_WIDTH_IN, 10.5))
+    fig, axs = plt.subplots(3, 2, figsize=(FIGURE_WIDTH_IN, 13.5), layout="constrained")
     s = batches.get((reading, "smc", "sine", True))
     h = batches.get((reading, "hybrid", "sine", True))
     kw = {"limit_m": limit_m}
@@ -945,18 +951,16 @@ def figure7(batches: dict, reading: str, limit_m: float | None = None):
     _plot_mse_samples(axs[2, 0], s, "7e  pure SMC: MSE per second")
     _plot_mse_samples(axs[2, 1], h, "7f  hybrid: MSE per second")
     fig.suptitle(f"Fig. 7 equivalents, reading “{reading}”")
-    fig.tight_layout()
     return fig
 
 
 @legible
 def figure_tip(batches: dict, reading: str, limit_m: float | None = None):
-    fig, axs = plt.subplots(1, 2, figsize=(FIGURE_WIDTH_IN, 4.0))
+    fig, axs = plt.subplots(1, 2, figsize=(FIGURE_WIDTH_IN, 5.0), layout="constrained")
     for ax, ref in zip(axs, ("sine", "square"), strict=True):
         _plot_tracking(ax, batches.get((reading, "hybrid", ref, False)), f"hybrid, {ref}", what="tip",
                        limit_m=limit_m)
     fig.suptitle(f"Tip deflection (not shown in the paper), reading “{reading}”")
-    fig.tight_layout()
     return fig
 
 

@@ -32,7 +32,7 @@ from design.plant import build_model  # noqa: E402
 from design.readings import reading_plant  # noqa: E402
 from design.simulate import simulate, simulate_blocks  # noqa: E402
 from verify.figstyle import FIGURE_WIDTH_IN, legible  # noqa: E402
-from verify.metrics import tracking_metrics  # noqa: E402
+from verify.metrics import SMALL_DEFLECTION_FRACTION, tracking_metrics  # noqa: E402
 from verify.norms import hinf_norm, is_asymptotically_stable  # noqa: E402
 from verify.pipeline import StageContext  # noqa: E402
 
@@ -42,7 +42,7 @@ REFERENCES = ("sine", "square")
 COLUMNS = [
     "reading", "controller", "reference", "noise", "alpha", "ol_max_real", "cl_max_real", "cl_stable",
     "hinf_w_to_e", "n_runs", "n_diverged", "mse", "mean_abs_error", "std_error", "max_abs_error",
-    "rms_torque", "diverged", "t_diverged", "status",
+    "rms_torque", "max_abs_tip_m", "leaves_small_deflection", "diverged", "t_diverged", "status",
 ]
 #: The designs swept under noise (design.registry labels) with ``sweep.noise_seeds`` seeds: the
 #: recommended design at every alpha, on both references; its comparison (the sliding mode with the
@@ -76,10 +76,13 @@ def _tracking(res) -> dict[str, np.ndarray]:
     ok = ~res.diverged
     nan = np.full(len(ok), np.nan)
     out = {k: nan.copy() for k in ("mse", "mean_abs_error", "std_error", "max_abs_error", "rms_torque")}
+    tip = nan.copy()
     if ok.any():
         m = tracking_metrics(e[ok], res.tau[ok])
         for k in out:
             out[k][ok] = m[k]
+        tip[ok] = np.max(np.abs(res.tip[ok]), axis=1)
+    out["max_abs_tip_m"] = tip
     out["n_runs"] = np.ones(len(ok), dtype=int)
     out["n_diverged"] = res.diverged.astype(int)
     return out
@@ -131,7 +134,8 @@ def noisy_rows(study, designs: dict, progress: bool = False) -> pd.DataFrame:
                             row.update(mse=mse, mean_abs_error=float(np.mean(m["mean_abs_error"])),
                                        std_error=float(np.sqrt(max(mse - mean_e**2, 0.0))),
                                        max_abs_error=float(np.max(m["max_abs_error"])),
-                                       rms_torque=float(np.sqrt(np.mean(m["rms_torque"] ** 2))))
+                                       rms_torque=float(np.sqrt(np.mean(m["rms_torque"] ** 2))),
+                                       max_abs_tip_m=float(np.max(np.abs(res.tip[sel][ok]))))
                         t_div = res.t_diverged[sel][div]
                         row["t_diverged"] = float(np.min(t_div)) if t_div.size else np.nan
                         rows.append(row)
@@ -231,6 +235,8 @@ def _certified(ctx: StageContext) -> dict[tuple[str, str], str]:
 #: Symmetric-log threshold of the spectral-abscissa axis [1/s]: loops within 1e-4 1/s of the axis
 #: (a lightly damped mode) would otherwise sit flat on zero.
 _LINTHRESH = 1e-6
+#: One colour per controller in every panel (the top legend names them for both rows).
+_COLOURS = {"hinf": "tab:blue", "hybrid": "tab:orange", "smc": "tab:green"}
 
 
 @legible
@@ -238,13 +244,19 @@ def figures(df: pd.DataFrame, study, certified: dict) -> dict:
     """Stability margin / H-inf norm and tracking error against alpha."""
     grid = np.sort(df.alpha.unique())
     out = {}
-    fig, axes = plt.subplots(2, len(READINGS), figsize=(FIGURE_WIDTH_IN, 7.6), sharex=True, squeeze=False)
-    for j, reading in enumerate(READINGS):
+    if "noise" in df:
+        df = df[df.noise.fillna("none") == "none"]  # the noisy rows have their own figure
+    # the optimised designs (the recommended one among them) beside the paper's two readings
+    readings = tuple(r for r in (*READINGS, "optimised") if (df.reading == r).any())
+    fig, axes = plt.subplots(2, len(readings), figsize=(FIGURE_WIDTH_IN, 8.6), sharex=True, squeeze=False,
+                             layout="constrained")
+    for j, reading in enumerate(readings):
         sub = df[(df.reading == reading) & (df.reference == REFERENCES[0])]
         for kind, g in sub.groupby("controller", sort=True):
             cert = certified.get((reading, kind))
             tag = f" (certified, all modes,\nα ∈ {cert})" if cert else ""
-            line, = axes[0, j].plot(g.alpha, g.cl_max_real, marker=".", label=f"{kind}{tag}")
+            line, = axes[0, j].plot(g.alpha, g.cl_max_real, marker=".", label=f"{kind}{tag}",
+                                    color=_COLOURS.get(kind))
             h = g.hinf_w_to_e.where(np.isfinite(g.hinf_w_to_e))
             if h.notna().any():
                 axes[1, j].semilogy(g.alpha, h, marker=".", color=line.get_color(), label=kind)
@@ -258,26 +270,29 @@ def figures(df: pd.DataFrame, study, certified: dict) -> dict:
         axes[1, j].set_xlabel("α [s/rad]")
         for ax in axes[:, j]:
             _shade(ax, study, grid)
-        axes[0, j].legend(loc="lower left")
-        axes[1, j].legend(loc="best")
+        # under the panel: inside, the entries cover the curves they name
+        axes[0, j].legend(loc="upper center", bbox_to_anchor=(0.5, -0.05), frameon=False, fontsize="small")
+        if any(t.startswith(tuple(_COLOURS)) and t.endswith("not stable at any α")
+               for t in axes[1, j].get_legend_handles_labels()[1]):
+            axes[1, j].legend(loc="best", fontsize="small")  # the one entry with no curve
     axes[0, 0].set_ylabel("largest real part of the\nclosed-loop poles [1/s]")
     axes[1, 0].set_ylabel("closed-loop H∞ norm w → e\n[rad/(N m)]")
     fig.suptitle("α sweep, linearised closed loop (shaded: anti-damped α < c/b; gaps: not stable)\n"
                  f"top: symmetric log axis, linear within ±{_LINTHRESH:g} 1/s")
-    fig.tight_layout()
     out["figures/sweep_stability.png"] = fig
 
-    fig, axes = plt.subplots(len(REFERENCES), len(READINGS), figsize=(FIGURE_WIDTH_IN, 7.2), sharex=True,
+    fig, axes = plt.subplots(len(REFERENCES), len(readings), figsize=(FIGURE_WIDTH_IN, 7.2), sharex=True,
                              squeeze=False)
     for i, ref in enumerate(REFERENCES):
-        for j, reading in enumerate(READINGS):
+        for j, reading in enumerate(readings):
             ax = axes[i, j]
             sub = df[(df.reading == reading) & (df.reference == ref)]
             top = np.nanmax(sub.mse) if np.isfinite(sub.mse).any() else 1.0
             for kind, g in sub.groupby("controller", sort=True):
                 div = g[g.diverged.astype(bool)]
                 finite = np.isfinite(g.mse).any()
-                line, = ax.semilogy(g.alpha, g.mse, marker=".", label=kind if finite else None)
+                line, = ax.semilogy(g.alpha, g.mse, marker=".", label=kind if finite else None,
+                                    color=_COLOURS.get(kind))
                 if len(div):
                     ax.plot(div.alpha, np.full(len(div), top), "x", color=line.get_color(), ms=6,
                             label=None if finite else f"{kind}: diverged at every α")
@@ -294,15 +309,25 @@ def figures(df: pd.DataFrame, study, certified: dict) -> dict:
     return out
 
 
+def _leaves_range(study, df: pd.DataFrame) -> pd.Series:
+    """Whether a row's largest tip deflection (sampled every 10 ms, before any divergence)
+    exceeds SMALL_DEFLECTION_FRACTION of its link's length: the model no longer describes the arm."""
+    length = {r: reading_plant(study, "corrected" if r == "optimised" else r).L for r in df.reading.unique()}
+    limit = df.reading.map(length) * SMALL_DEFLECTION_FRACTION
+    return (df.max_abs_tip_m > limit).where(df.max_abs_tip_m.notna(), other=pd.NA).astype("boolean")
+
+
 def run(ctx: StageContext) -> dict:
     """Stage entry point."""
     clean = sweep_table(ctx.study, progress=ctx.progress)
     designs = ctx.json("tables/design.json")
     noisy = noisy_rows(ctx.study, designs, progress=ctx.progress)
-    df = pd.concat([clean, clean_optimised_rows(ctx.study, designs), noisy], ignore_index=True)[COLUMNS]
+    opt = clean_optimised_rows(ctx.study, designs)
+    df = pd.concat([clean, opt, noisy], ignore_index=True)[COLUMNS]
     df = df.sort_values(["reading", "controller", "reference", "noise", "alpha"], kind="stable"
                         ).reset_index(drop=True)
-    return {"tables/sweep.csv": df, **figures(clean, ctx.study, _certified(ctx)),
+    df["leaves_small_deflection"] = _leaves_range(ctx.study, df)
+    return {"tables/sweep.csv": df, **figures(pd.concat([clean, opt], ignore_index=True), ctx.study, _certified(ctx)),
             "figures/sweep_noise.png": noise_figure(noisy)}
 
 
