@@ -72,10 +72,10 @@ $(CONFIG):
 # --output-sync=line, so each recipe line's output appears whole when that line
 # ends: the first line announces the stage at once, the stage's own messages
 # follow as one block when it finishes (never interleaved with the other stage).
-# The OpenBLAS kernel is pinned as for `make golden` (a solver's path, hence an optimised
-# bound's last digits, depends on it), so that a fresh clone's report equals the committed
-# one on any x86-64 machine with AVX2; elsewhere (BLAS_CORETYPE empty) OpenBLAS chooses.
-BLAS_CORETYPE ?= $(shell grep -qw avx2 /proc/cpuinfo 2>/dev/null && echo Haswell)
+# The OpenBLAS kernel is pinned (Haswell on x86-64 with AVX2) by `python -m verify` itself
+# (verify/__main__.py): a solver's path, hence an optimised design and a bound's last digits,
+# depends on it, so every entry point -- make report, make verify, a direct call -- agrees
+# with the committed report. BLAS_CORETYPE=<kernel> overrides it here.
 define stage_rule
 $(STAMPS)/$(1).json: $(VENV_OK) $(CONFIG) $(SRC) $(foreach u,$(2),$(STAMPS)/$(u).json)
 	@echo "[$(1)] started"

@@ -26,6 +26,23 @@ from pathlib import Path
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
+
+def _has_avx2() -> bool:
+    try:
+        with open("/proc/cpuinfo", encoding="ascii", errors="replace") as f:
+            return " avx2" in f.read()
+    except OSError:
+        return False
+
+
+# One OpenBLAS kernel for every run (make report, make verify, python -m verify ...): the
+# solvers' path, and so the optimised designs and printed bounds, depend on it (measured: the
+# Quanser design and one of its certificates differ between the SkylakeX and Haswell kernels),
+# and the stage cache keys on it. Haswell runs on every x86-64 CPU with AVX2; an explicit
+# setting wins, and without AVX2 OpenBLAS chooses.
+if "OPENBLAS_CORETYPE" not in os.environ and _has_avx2():
+    os.environ["OPENBLAS_CORETYPE"] = "Haswell"
+
 DEFAULT_CONFIG = "configs/paper.toml"
 EXIT_GATE_FAILED = 1
 EXIT_ERROR = 2
