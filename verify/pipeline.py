@@ -98,7 +98,7 @@ STAGES: dict[str, StageSpec] = {
                   doc="fuzzy estimator variants, optimised consequents, eq. 17, weighting"),
         StageSpec("design", "verify.stages.design:run",
                   ("plant", "disturbance", "discretisation", "fuzzy", "weighting", "controller",
-                   "simulation", "design"),
+                   "simulation", "design", "certificates.qsr_nu"),  # the QSR constraint's nu
                   doc="optimisation-based design of the hybrid and the sliding mode under noise"),
         StageSpec("simulate", "verify.stages.simulate:run",
                   ("plant", "disturbance", "discretisation", "fuzzy", "weighting", "controller",
@@ -234,7 +234,13 @@ def _code_hash(modname: str) -> str:
 
 
 def _section_json(study: Study, names: tuple[str, ...]) -> dict[str, Any]:
-    return {n: dataclasses.asdict(study.section(n)) for n in names}
+    """The config a stage reads: whole sections (``"plant"``) or single keys of one
+    (``"certificates.qsr_nu"``), so that a stage reruns exactly when what it reads changes."""
+    out: dict[str, Any] = {}
+    for n in names:
+        sec, _, key = n.partition(".")
+        out[n] = getattr(study.section(sec), key) if key else dataclasses.asdict(study.section(sec))
+    return out
 
 
 def _stamp_path(out: Path, name: str) -> Path:
