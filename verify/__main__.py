@@ -39,8 +39,10 @@ def _has_avx2() -> bool:
 # solvers' path, and so the optimised designs and printed bounds, depend on it (measured: the
 # Quanser design and one of its certificates differ between the SkylakeX and Haswell kernels),
 # and the stage cache keys on it. Haswell runs on every x86-64 CPU with AVX2; an explicit
-# setting wins, and without AVX2 OpenBLAS chooses.
-if "OPENBLAS_CORETYPE" not in os.environ and _has_avx2():
+# setting wins, and without AVX2 OpenBLAS chooses. Only before numpy is loaded: set later (this
+# module imported by a test) it would not change this process's kernel, only its children's, and
+# a Dask worker would then compute on another kernel than its parent.
+if "OPENBLAS_CORETYPE" not in os.environ and "numpy" not in sys.modules and _has_avx2():
     os.environ["OPENBLAS_CORETYPE"] = "Haswell"
 
 DEFAULT_CONFIG = "configs/paper.toml"
