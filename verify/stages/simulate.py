@@ -62,7 +62,7 @@ from design.fuzzy import intuitive_estimator, optimal_estimator  # noqa: E402
 from design.params import Study  # noqa: E402
 from design.plant import FlexibleLink, build_model  # noqa: E402
 from design.readings import READINGS as _READING_DEFS  # noqa: E402
-from design.readings import choices, reading_plant  # noqa: E402
+from design.readings import choices  # noqa: E402
 from design.registry import K_OUT, K_PAPER  # noqa: E402
 from design.simulate import SQUARE_FREQUENCY_HZ, SimResult, simulate, simulate_blocks  # noqa: E402
 from verify.figstyle import FIGURE_WIDTH_IN, legible  # noqa: E402
@@ -968,7 +968,7 @@ def figure_tip(batches: dict, reading: str, limit_m: float | None = None):
 def run(ctx: StageContext) -> dict:
     """Simulate every (reading, controller, reference, noise) batch; tables and figures."""
     study = ctx.study
-    plant = {r: reading_plant(study, "corrected" if r == "optimised" else r) for r in READINGS}
+    plant = {r: registry.plant_for(study, f"{r}/hybrid") for r in READINGS}  # every reading has one
     models = {r: build_model(plant[r], study.disturbance, study.discretisation) for r in READINGS}
     rigids = {r: build_model(plant[r], study.disturbance, replace(study.discretisation, n_modes=0))
               for r in READINGS}

@@ -312,8 +312,9 @@ def figures(df: pd.DataFrame, study, certified: dict) -> dict:
 def _leaves_range(study, df: pd.DataFrame) -> pd.Series:
     """Whether a row's largest tip deflection (sampled every 10 ms, before any divergence)
     exceeds SMALL_DEFLECTION_FRACTION of its link's length: the model no longer describes the arm."""
-    length = {r: reading_plant(study, "corrected" if r == "optimised" else r).L for r in df.reading.unique()}
-    limit = df.reading.map(length) * SMALL_DEFLECTION_FRACTION
+    labels = df.reading + "/" + df.controller
+    length = {lab: registry.plant_for(study, lab).L for lab in labels.unique()}
+    limit = labels.map(length) * SMALL_DEFLECTION_FRACTION
     return (df.max_abs_tip_m > limit).where(df.max_abs_tip_m.notna(), other=pd.NA).astype("boolean")
 
 
