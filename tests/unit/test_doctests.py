@@ -9,7 +9,8 @@ import pytest
 
 #: Modules whose docstrings carry examples (a test below fails if one is missing here).
 MODULES = ("design.params", "design.fuzzy", "design.simulate", "design.controllers", "design.lti",
-           "design.affine", "verify.norms", "verify.lmi.solver", "verify.api", "verify.bounds")
+           "design.affine", "verify.norms", "verify.lmi.solver", "verify.api", "verify.bounds",
+           "verify.progress")
 
 
 @pytest.mark.parametrize("name", MODULES)
