@@ -16,12 +16,21 @@ form the closed-loop builder reads from :class:`design.plant.FlexibleLink`.
 Sign convention: the controller acts on the *deviation* of the measurements from the
 reference, ``tau = K [theta_m - theta_d, theta_dot_m - theta_d_dot]``; about the origin
 (theta_d = 0) it is ``tau = K [theta_m, theta_dot_m]``. A stabilising PD is then
-``K = -[kp, kd]``, i.e. ``tau = -(kp theta + kd theta_dot)`` as the study writes it.
+``K = -[kp, kd]``, i.e. ``tau = -(kp theta + kd theta_dot)`` as the study writes it. This is
+the negative of python-control's habit ``u = K (r - y)``: a K designed that way is passed as
+``-K``. The tracking error the study reports, ``e = theta_d - theta``, is python-control's
+``r - y``; the controller's input is ``theta_m - theta_d``, minus it (plus the noise).
+
+Inputs by name: a K whose inputs carry python-control's default names (``u[0]``, ``u[1]``)
+is read in that order, [angle, rate]; a K with named inputs is read by name
+(:data:`ANGLE_NAMES`, :data:`RATE_NAMES`), in any order, and any other name is refused (an
+input called ``e`` or ``error`` would leave the sign in doubt).
 """
 
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Callable
 from functools import cached_property
 from typing import Any
@@ -33,10 +42,38 @@ import scipy.linalg
 from design.controllers import LinearController
 from design.params import DisturbanceParams, SimulationParams
 
-__all__ = ["LTIController", "LinearArm", "continuous_equivalent"]
+__all__ = ["LTIController", "LinearArm", "continuous_equivalent", "ANGLE_NAMES", "RATE_NAMES"]
 
 #: Relative tolerance of the round trip continuous -> ZOH -> continuous.
 _ROUND_TRIP_RTOL = 1e-9
+#: A discrete pole this close to z = 0 is z = 0 (its continuous equivalent, ln|z| / h, would
+#: lie beyond -20 f_s and be decided by rounding).
+_ZERO_POLE = 1e-9
+#: Input names read as the angle deviation theta_m - theta_d [rad].
+ANGLE_NAMES = ("theta_m", "theta", "dtheta_m", "theta_m - theta_d")
+#: Input names read as the rate deviation theta_dot_m - theta_d_dot [rad/s].
+RATE_NAMES = ("theta_dot_m", "theta_dot", "dtheta_dot_m", "theta_dot_m - theta_d_dot")
+
+
+def _input_columns(sys: control.StateSpace) -> list[int]:
+    """Which measurement (0: angle, 1: rate) each input of ``sys`` is (module docstring)."""
+    labels = list(sys.input_labels)
+    if all(re.fullmatch(r"u\[\d+\]", lab) for lab in labels):
+        return list(range(len(labels)))
+    cols = []
+    for lab in labels:
+        if lab in ANGLE_NAMES:
+            cols.append(0)
+        elif lab in RATE_NAMES:
+            cols.append(1)
+        else:
+            raise ValueError(f"controller input {lab!r} is not a measurement this API feeds: name the inputs "
+                             f"{ANGLE_NAMES[0]!r} (theta_m - theta_d, rad) and {RATE_NAMES[0]!r} (theta_dot_m - "
+                             f"theta_d_dot, rad/s), in any order, or leave python-control's default names "
+                             f"u[0], u[1] (read in that order); got inputs {labels}")
+    if len(set(cols)) != len(cols):
+        raise ValueError(f"controller inputs {labels} name the same measurement twice")
+    return cols
 
 
 def _as_statespace(K: Any) -> control.StateSpace:
@@ -56,8 +93,9 @@ def continuous_equivalent(Ad: np.ndarray, Bd: np.ndarray, h: float) -> tuple[np.
     Raises
     ------
     ValueError
-        If that logarithm is not real or does not reproduce (Ad, Bd) to 1e-9 (e.g. an
-        eigenvalue of Ad on the negative real axis: no continuous-time ZOH equivalent).
+        If Ad has an eigenvalue within 1e-9 of z = 0, or that logarithm is not real or does not
+        reproduce (Ad, Bd) to 1e-9 (e.g. an eigenvalue of Ad on the negative real axis): no
+        continuous-time ZOH equivalent.
 
     Examples
     --------
@@ -66,6 +104,12 @@ def continuous_equivalent(Ad: np.ndarray, Bd: np.ndarray, h: float) -> tuple[np.
     (array([[-1.]]), array([[1.]]))
     """
     n, m = Bd.shape
+    if n and float(np.min(np.abs(np.linalg.eigvals(Ad)))) <= _ZERO_POLE:
+        # log(z) -> -inf: a pure delay or a backward difference; within rounding of z = 0 the
+        # logarithm would give an arbitrary pole near ln(1e-16) / h, decided by rounding
+        raise ValueError("the discrete controller has no continuous-time ZOH equivalent (a pole at z = 0, "
+                         "as of a pure delay or a backward difference); certify it with the sampled-data "
+                         "certificate only")
     E = np.zeros((n + m, n + m))
     E[:n, :n], E[:n, n:], E[n:, n:] = Ad, Bd, np.eye(m)
     L = scipy.linalg.logm(E) / h if n else np.zeros((n + m, n + m))
@@ -89,8 +133,10 @@ class LTIController:
     ----------
     K : control.StateSpace or control.TransferFunction
         One output, the torque [N m]; one input, ``theta_m - theta_d`` [rad], or two,
-        ``[theta_m - theta_d, theta_dot_m - theta_d_dot]`` [rad, rad/s]. Continuous time
-        (``dt = 0`` or None), or discrete with ``dt`` equal to the simulator's sample period.
+        ``[theta_m - theta_d, theta_dot_m - theta_d_dot]`` [rad, rad/s] (by name when named:
+        module docstring). Continuous time (``dt = 0`` or None), or discrete with ``dt``
+        equal to the simulator's sample period (``dt=True``, python-control's "unspecified",
+        is refused: the period is part of the controller).
     sim : SimulationParams
         The simulation it runs in: the sample period (ZOH of a continuous K) and the
         derivative filter tau_f of theta_dot_m, recorded as :attr:`sample_period` and
@@ -102,8 +148,13 @@ class LTIController:
     ----------
     linear : LinearController
         The continuous-time controller (K itself, or the inverse ZOH of a discrete K).
+        Reading it raises ValueError for a discrete K without a continuous-time equivalent
+        (a pole at z = 0 or on the negative real axis): only the sampled-data certificate and
+        the simulator apply to that K.
     discrete : control.StateSpace
         What the policy runs: the ZOH of a continuous K, or K itself.
+    inputs : tuple of str
+        The measurement each input of K was read as (``"theta_m"`` or ``"theta_dot_m"``).
     n_states, kp, kd, sample_period, derivative_tau, name
 
     Raises
@@ -111,8 +162,8 @@ class LTIController:
     TypeError
         If ``K`` is not a python-control LTI system.
     ValueError
-        For the wrong number of inputs or outputs, a discrete ``dt`` other than the sample
-        period, or a discrete K without a continuous-time equivalent.
+        For the wrong number of inputs or outputs, inputs named other than the measurements
+        (or one measurement twice), or a discrete ``dt`` other than the sample period.
 
     Examples
     --------
@@ -136,33 +187,53 @@ class LTIController:
             raise ValueError(f"the controller must map 1 or 2 measurements (theta_m [, theta_dot_m]) to "
                              f"1 torque, got {sys.ninputs} input(s) and {sys.noutputs} output(s)")
         h = 1.0 / float(sim.sample_rate_hz)
+        cols = _input_columns(sys)
         A, B, C, D = (np.atleast_2d(np.asarray(M, dtype=float)) for M in (sys.A, sys.B, sys.C, sys.D))
         n = A.shape[0] if A.size else 0
         A, B, C = A.reshape(n, n), B.reshape(n, sys.ninputs), C.reshape(1, n)
+        # the columns of B and D in measurement order [angle, rate]; a measurement K ignores: zero
+        B2, D2 = np.zeros((n, 2)), np.zeros((1, 2))
+        B2[:, cols], D2[:, cols] = B, D.reshape(1, sys.ninputs)
+        B, D = B2, D2
+        self.inputs = tuple(("theta_m", "theta_dot_m")[c] for c in cols)
+        self._no_continuous = ""
+        if sys.dt is True:
+            raise ValueError(f"the discrete controller has dt = True (python-control's 'unspecified'); give its "
+                             f"sample period, dt = {h:g} s (1 / simulation.sample_rate_hz): e.g. "
+                             f"z = control.tf([1, 0], [1], dt={h:g}) instead of control.tf('z')")
         if sys.dt is None or sys.dt == 0:
             Ad, Bd = _zoh(A, B, h)
             Ac, Bc = A, B
         else:
-            dt = float(sys.dt) if sys.dt is not True else h
+            dt = float(sys.dt)
             if not math.isclose(dt, h, rel_tol=1e-12):
                 raise ValueError(f"the discrete controller has dt = {dt:g} s; the simulation samples at "
                                  f"{h:g} s (simulation.sample_rate_hz = {sim.sample_rate_hz:g} Hz)")
             Ad, Bd = A, B
-            Ac, Bc = continuous_equivalent(A, B, h)
-        if sys.ninputs == 1:  # theta_m only: no gain on theta_dot_m
-            Bc, Bd, D = (np.hstack([M, np.zeros((M.shape[0], 1))]) for M in (Bc, Bd, D))
+            try:
+                Ac, Bc = continuous_equivalent(A, B, h)
+            except ValueError as exc:  # the policy still runs; the continuous kinds cannot be posed
+                Ac, Bc, self._no_continuous = None, None, str(exc)
         self.name = str(name)
         self.sample_period = h
         self.derivative_tau = float(sim.derivative_tau)
         self.n_states = n
-        self.linear = LinearController(Ac, Bc, C, D, 0.0)
+        self._linear = None if Ac is None else LinearController(Ac, Bc, C, D, 0.0)
         self.discrete = control.ss(Ad, Bd, C, D, h, inputs=["dtheta_m", "dtheta_dot_m"],
                                    outputs=["tau"], name=f"{self.name}_zoh")
-        dc = self.linear.dc_gain() if n == 0 or np.all(np.linalg.eigvals(Ac) != 0) else \
-            np.full(2, np.nan)
+        dc = np.full(2, np.nan)
+        if Ac is not None and (n == 0 or np.all(np.linalg.eigvals(Ac) != 0)):
+            dc = self._linear.dc_gain()
         self.kp, self.kd = float(-dc[0]) + 0.0, float(-dc[1]) + 0.0  # (+ 0.0: no -0.0)
         # batched products: rows are runs
         self._AdT, self._BdT, self._CT, self._D = Ad.T.copy(), Bd.T.copy(), C.T.copy(), D[0].copy()
+
+    @property
+    def linear(self) -> LinearController:
+        """The continuous-time controller (class docstring); ValueError if K has none."""
+        if self._linear is None:
+            raise ValueError(self._no_continuous)
+        return self._linear
 
     def initial_state(self, nb: int) -> np.ndarray:
         """Zero controller states, (nb, n_states)."""
@@ -179,7 +250,8 @@ class LTIController:
         return tau, z @ self._AdT + y @ self._BdT
 
     def __repr__(self) -> str:
-        return f"LTIController({self.name!r}, n_states={self.n_states}, h={self.sample_period:g} s)"
+        return (f"LTIController({self.name!r}, n_states={self.n_states}, h={self.sample_period:g} s, "
+                f"inputs={list(self.inputs)})")
 
 
 def _zoh(A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
