@@ -444,6 +444,9 @@ class FlexibleLink:
             name=f"link_N{self.n_modes}",
         )
 
+    #: python-control's (and MATLAB's) spelling of :meth:`linearise`.
+    linearize = linearise
+
 
 def build_model(
     plant: PlantParams | None = None,

@@ -267,10 +267,23 @@ class SimResult:
 
     Samples at and after a run's divergence are NaN in every recorded array.
 
+    The names of python-control's ``TimeResponseData`` work too: :attr:`time`,
+    :attr:`outputs` (``(n_outputs, n_runs, n_times)``, the runs as its traces, named by
+    :attr:`output_labels` like the outputs of the linearised closed loop,
+    :func:`design.controllers.closed_loop_linear`), :attr:`inputs` and :attr:`states`;
+    :meth:`to_timeresponse` gives the ``TimeResponseData`` itself.
+
+    Error convention: :attr:`error` (the ``error`` column, the output ``e``) is the
+    tracking error ``theta_d - theta`` [rad], python-control's ``r - y`` and the output the
+    bounded-real certificate bounds. The controller acts on the opposite sign,
+    :attr:`controller_input` = ``theta_m - theta_d`` (measurement minus reference, with the
+    noise): ``tau = K [theta_m - theta_d, theta_dot_m - theta_d_dot]``.
+
     Attributes
     ----------
     t : ndarray, (nt,)
-        Sample times [s]: ``k / f_s`` for ``k = 0, m, 2m, ...`` (``m = record_every``).
+        Sample times [s]: ``k / f_s`` for ``k = 0, m, 2m, ...`` (``m = record_every``);
+        also :attr:`time`.
     theta : ndarray, (nb, nt)
         True hub angle [rad].
     theta_ref : ndarray, (nt,)
@@ -298,6 +311,8 @@ class SimResult:
         Injected noise sample [rad or N m]; zero without noise.
     alpha : ndarray, (nb,)
         Disturbance parameter of each run [s/rad].
+    notes : tuple of str
+        What the caller found about the runs (e.g. :func:`verify.api.simulate`'s sign check).
     """
 
     t: np.ndarray
@@ -313,17 +328,197 @@ class SimResult:
     theta_dot_m: np.ndarray | None = None
     noise: np.ndarray | None = None
     alpha: np.ndarray | None = None
+    notes: tuple[str, ...] = ()
 
     #: Recorded signals of :meth:`to_pandas`, in order (those of shape (nb, nt)).
     SIGNALS = ("theta", "theta_m", "theta_dot", "theta_dot_m", "tau", "tip", "noise")
+    #: Names of :attr:`outputs` (those of the linearised closed loop, design.controllers.CL_OUTPUTS).
+    OUTPUT_LABELS = ("e", "tau", "theta", "theta_dot", "tip_deflection")
+    #: Names of :attr:`inputs`: the reference and the injected noise.
+    INPUT_LABELS = ("theta_d", "noise")
+    #: What :meth:`plot` can draw: signal -> (axis label, unit).
+    PLOTTABLE = {"theta": "hub angle theta [rad]", "error": "error theta_d - theta [rad]",
+                 "tau": "torque [N m]", "theta_dot": "hub rate theta_dot [rad/s]",
+                 "tip": "tip deflection [m]", "theta_m": "measured angle theta_m [rad]",
+                 "theta_dot_m": "measured rate theta_dot_m [rad/s]",
+                 "controller_input": "controller input theta_m - theta_d [rad]", "noise": "noise"}
+
+    # ------------------------------------------------------------------ python-control's names
+    @property
+    def time(self) -> np.ndarray:
+        """Sample times [s] (``t``), as ``TimeResponseData.time``."""
+        return self.t
+
+    @property
+    def error(self) -> np.ndarray:
+        """Tracking error ``theta_d - theta`` [rad], (nb, nt) (class docstring)."""
+        return self.theta_ref[None, :] - self.theta
+
+    @property
+    def controller_input(self) -> np.ndarray:
+        """What the controller's angle input saw, ``theta_m - theta_d`` [rad], (nb, nt)."""
+        return self.theta_m - self.theta_ref[None, :]
+
+    @property
+    def ntraces(self) -> int:
+        """Number of runs."""
+        return int(self.theta.shape[0])
+
+    @property
+    def trace_labels(self) -> list[str]:
+        """``"alpha = 0.5"`` per run (``"run i"`` without alphas)."""
+        if self.alpha is None:
+            return [f"run {i}" for i in range(self.ntraces)]
+        return [f"alpha = {a:g}" for a in self.alpha]
+
+    @property
+    def output_labels(self) -> tuple[str, ...]:
+        """Names of :attr:`outputs`."""
+        return self.OUTPUT_LABELS
+
+    @property
+    def outputs(self) -> np.ndarray:
+        """``(5, n_runs, n_times)``: e = theta_d - theta [rad], tau [N m], theta [rad],
+        theta_dot [rad/s], tip deflection [m] (:attr:`output_labels`; NaN where not recorded)."""
+        nan = np.full_like(self.theta, np.nan)
+        td = self.theta_dot if self.theta_dot is not None else nan
+        return np.stack([self.error, self.tau, self.theta, td, self.tip])
+
+    @property
+    def input_labels(self) -> tuple[str, ...]:
+        """Names of :attr:`inputs`."""
+        return self.INPUT_LABELS
+
+    @property
+    def inputs(self) -> np.ndarray:
+        """``(2, n_runs, n_times)``: the reference theta_d [rad] and the injected noise [rad or N m]."""
+        ref = np.broadcast_to(self.theta_ref, self.theta.shape)
+        noise = self.noise if self.noise is not None else np.zeros_like(self.theta)
+        return np.stack([ref, noise])
+
+    @property
+    def states(self) -> None:
+        """None: the plant's states are not recorded along the run (``x_final`` is its last
+        state), as ``TimeResponseData.states`` without ``return_x``."""
+        return None
+
+    def to_timeresponse(self):
+        """The runs as a python-control ``TimeResponseData`` (multi-trace, one trace per run),
+        for ``control.time_response_plot`` and the rest of python-control."""
+        import control
+
+        return control.TimeResponseData(self.t, self.outputs, inputs=self.inputs,
+                                        output_labels=list(self.OUTPUT_LABELS),
+                                        input_labels=list(self.INPUT_LABELS), multi_trace=True,
+                                        trace_labels=self.trace_labels, title="flexible link, closed loop",
+                                        sysname="closed loop")
+
+    # ------------------------------------------------------------------ metrics
+    def step_info(self, *, settling_threshold: float = 0.02, rise_limits: tuple[float, float] = (0.1, 0.9)):
+        """python-control's ``step_info`` of theta for every run (one row per run).
+
+        The window is from t = 0 to the reference's first change (the first half-period of a
+        square reference, the whole run for a step); the reference must be constant and
+        nonzero there, and theta is taken relative to its value at t = 0.
+
+        Returns
+        -------
+        pandas.DataFrame
+            ``run, alpha``, then ``RiseTime, SettlingTime, SettlingMin, SettlingMax, Overshoot,
+            Undershoot, Peak, PeakTime, SteadyStateValue`` ([s], [rad], [%]); NaN for a run
+            that diverged inside the window.
+
+        Raises
+        ------
+        ValueError
+            If the reference is not a step from t = 0 (e.g. the sine).
+        """
+        import control
+        import pandas as pd
+
+        r = np.asarray(self.theta_ref, dtype=float)
+        change = np.flatnonzero(r != r[0])
+        end = int(change[0]) if change.size else r.size
+        if end < 3 or r[0] == 0.0:
+            raise ValueError("step_info needs a reference that is a nonzero constant from t = 0 for at least "
+                             f"3 samples (a step or square reference); this one is {r[0]:g} rad and changes "
+                             f"after {end} sample(s)")
+        keys = ("RiseTime", "SettlingTime", "SettlingMin", "SettlingMax", "Overshoot", "Undershoot",
+                "Peak", "PeakTime", "SteadyStateValue")
+        rows = []
+        for i in range(self.ntraces):
+            y = self.theta[i, :end] - self.theta[i, 0]
+            row = {"run": i, "alpha": np.nan if self.alpha is None else float(self.alpha[i])}
+            if np.all(np.isfinite(y)):
+                info = control.step_info(y, timepts=self.t[:end] - self.t[0], final_output=r[0] - self.theta[i, 0],
+                                         SettlingTimeThreshold=settling_threshold, RiseTimeLimits=rise_limits)
+                row.update({k: float(info[k]) for k in keys})
+            else:
+                row.update(dict.fromkeys(keys, np.nan))
+            rows.append(row)
+        return pd.DataFrame(rows, columns=["run", "alpha", *keys])
+
+    def tracking_info(self):
+        """Per run: rms and largest |theta_d - theta| [rad], rms and peak |tau| [N m], and when
+        it diverged [s] (NaN: it did not); the errors over the recorded samples before any
+        divergence."""
+        import pandas as pd
+
+        e, tau = self.error, self.tau
+        rows = []
+        for i in range(self.ntraces):
+            ok = np.isfinite(e[i]) & np.isfinite(tau[i])
+            row = {"run": i, "alpha": np.nan if self.alpha is None else float(self.alpha[i])}
+            if ok.any():
+                ei, ti = e[i][ok], tau[i][ok]
+                row.update(rms_error=float(np.sqrt(np.mean(ei**2))), max_abs_error=float(np.max(np.abs(ei))),
+                           rms_torque=float(np.sqrt(np.mean(ti**2))), peak_torque=float(np.max(np.abs(ti))))
+            else:
+                row.update(dict.fromkeys(("rms_error", "max_abs_error", "rms_torque", "peak_torque"), np.nan))
+            rows.append({**row, "t_diverged": float(self.t_diverged[i])})
+        return pd.DataFrame(rows)
+
+    # ------------------------------------------------------------------ display
+    def _summary(self) -> list[str]:
+        nb, nt = self.theta.shape
+        dt = float(self.t[1] - self.t[0]) if nt > 1 else math.nan
+        head = (f"SimResult: {nb} run(s) of {float(self.t[-1]):g} s, {nt} samples each"
+                + (f" every {dt:g} s" if math.isfinite(dt) else ""))
+        if self.alpha is not None:
+            shown = ", ".join(f"{a:g}" for a in self.alpha[:8]) + (", ..." if nb > 8 else "")
+            head += f", alpha = {shown}"
+        lines = [head]
+        n_div = int(np.count_nonzero(self.diverged))
+        if n_div:
+            which = [f"{lab} at {self.t_diverged[i]:g} s" for i, lab in enumerate(self.trace_labels)
+                     if self.diverged[i]][:4]
+            lines.append(f"  {n_div} diverged: {'; '.join(which)}{' ...' if n_div > 4 else ''}")
+        ok = ~self.diverged
+        if ok.any():
+            e = self.error[ok]
+            lines.append(f"  tracking error theta_d - theta of the {int(ok.sum())} run(s) that did not diverge: "
+                         f"rms {np.sqrt(np.nanmean(e ** 2)):.4g} rad, largest {np.nanmax(np.abs(e)):.4g} rad; "
+                         f"peak torque {np.nanmax(np.abs(self.tau[ok])):.4g} N m")
+        lines += [f"  note: {n}" for n in self.notes]
+        return lines
+
+    def __repr__(self) -> str:
+        return "\n".join(self._summary())
+
+    def _repr_html_(self) -> str:
+        import html
+
+        lines = self._summary()
+        return ("<p>" + "<br>".join(html.escape(s) for s in lines) + "</p>"
+                + self.tracking_info().to_html(index=False, float_format=lambda x: f"{x:.4g}"))
 
     def to_pandas(self):
         """The recorded samples as a long ``pandas.DataFrame``, one row per run and sample.
 
-        Columns ``run, alpha, time, theta, theta_ref, error`` (theta_ref - theta) and the rest
-        of :data:`SIGNALS` that were recorded, like python-control's
-        ``TimeResponseData.to_pandas`` with a ``run`` index for the batch; NaN after a
-        run's divergence.
+        Columns ``run, alpha, time, theta, theta_ref, error`` (theta_ref - theta, i.e.
+        theta_d - theta: class docstring) and the rest of :data:`SIGNALS` that were recorded,
+        like python-control's ``TimeResponseData.to_pandas`` with a ``run`` index for the
+        batch; NaN after a run's divergence.
         """
         import pandas as pd
 
@@ -332,45 +527,61 @@ class SimResult:
                 "alpha": np.repeat(self.alpha if self.alpha is not None else np.full(nb, np.nan), nt),
                 "time": np.tile(self.t, nb), "theta": self.theta.ravel(),
                 "theta_ref": np.tile(self.theta_ref, nb),
-                "error": (self.theta_ref[None, :] - self.theta).ravel()}
+                "error": self.error.ravel()}
         for name in self.SIGNALS[1:]:
             v = getattr(self, name)
             if v is not None:
                 cols[name] = v.ravel()
         return pd.DataFrame(cols)
 
-    def plot(self, *, runs=None, fig=None):
-        """Hub angle and reference, tracking error and torque against time, one line per run.
+    def plot(self, signals: Sequence[str] = ("theta", "error", "tau"), *, runs=None, fig=None):
+        """The chosen signals against time, one axis each, one line per run.
 
         Parameters
         ----------
+        signals : sequence of str
+            Keys of :data:`PLOTTABLE`: ``"theta"`` (with the reference dashed), ``"error"``
+            (theta_d - theta), ``"tau"``, ``"theta_dot"``, ``"tip"`` (tip deflection),
+            ``"theta_m"``, ``"theta_dot_m"``, ``"controller_input"``, ``"noise"``.
         runs : sequence of int, optional
             Which runs (default all).
         fig : matplotlib.figure.Figure, optional
-            Drawn into (three axes are added); default a new figure.
+            Drawn into (one axis per signal is added); default a new figure.
 
         Returns
         -------
         matplotlib.figure.Figure
+
+        Raises
+        ------
+        ValueError
+            For an unknown or unrecorded signal.
         """
         import matplotlib.pyplot as plt
 
-        fig = fig or plt.figure(figsize=(7.0, 6.0))
-        axes = fig.subplots(3, 1, sharex=True)
+        signals = list(signals)
+        for s in signals:
+            if s not in self.PLOTTABLE:
+                raise ValueError(f"signal {s!r} cannot be plotted; choose from {', '.join(self.PLOTTABLE)}")
+            if getattr(self, s) is None:
+                raise ValueError(f"signal {s!r} was not recorded in this result")
+        if not signals:
+            raise ValueError("signals must name at least one signal")
+        fig = fig or plt.figure(figsize=(7.0, 2.0 + 1.6 * len(signals)))
+        axes = np.atleast_1d(fig.subplots(len(signals), 1, sharex=True))
         idx = range(self.theta.shape[0]) if runs is None else runs
-        axes[0].plot(self.t, self.theta_ref, "k--", lw=1.0, label="reference")
-        for i in idx:
-            lab = f"alpha = {self.alpha[i]:g}" if self.alpha is not None else f"run {i}"
-            if self.diverged[i]:
-                lab += f" (diverged at {self.t_diverged[i]:g} s)"
-            axes[0].plot(self.t, self.theta[i], lw=1.0, label=lab)
-            axes[1].plot(self.t, self.theta_ref - self.theta[i], lw=1.0)
-            axes[2].plot(self.t, self.tau[i], lw=1.0)
-        for ax, what in zip(axes, ("theta [rad]", "error [rad]", "torque [N m]"), strict=True):
-            ax.set_ylabel(what)
+        labels = self.trace_labels
+        for ax, s in zip(axes, signals, strict=True):
+            data = getattr(self, s)
+            if s == "theta":
+                ax.plot(self.t, self.theta_ref, "k--", lw=1.0, label="reference")
+            for i in idx:
+                lab = labels[i] + (f" (diverged at {self.t_diverged[i]:g} s)" if self.diverged[i] else "")
+                ax.plot(self.t, data[i], lw=1.0, label=lab)
+            ax.set_ylabel(self.PLOTTABLE[s])
             ax.grid(True, alpha=0.3)
         axes[0].legend(fontsize="small")
-        axes[2].set_xlabel("time [s]")
+        axes[-1].set_xlabel("time [s]")
         return fig
 
 
