@@ -1,21 +1,53 @@
-"""The study as a library: build an arm, certify a controller on it, simulate it (issue 13).
+"""The study as a library: build an arm, certify a controller on it, simulate it (issues 13, 21).
 
-Four steps, each one call:
+Four steps, each one call, in the idiom of python-control and MATLAB's Robust Control Toolbox:
 
 * :func:`build_plant` -- the reduced flexible-link model from a config (a TOML path, a dict,
-  a :class:`~design.params.Study`) or from parameters; ``.linearise(alpha)`` gives the
-  python-control ``StateSpace`` of eq. 18;
+  a :class:`~design.params.Study`) or from parameters: an :class:`Arm`, which remembers its
+  study (so ``certify(K, arm)`` uses the arm's sample rate, filter and certificate settings);
+  ``arm.linearize(alpha)`` is the python-control ``StateSpace`` of eq. 18;
 * :func:`certify` -- any python-control LTI controller (continuous or discrete,
-  ``StateSpace`` or ``TransferFunction``, from theta_m [and theta_dot_m] to the torque; see
-  :class:`design.lti.LTIController` for the sign convention), or one of the study's own,
-  on the study's arm or on your own alpha-family (:class:`design.lti.LinearArm`), over an
-  alpha interval, for the certificate kinds of :data:`KINDS` -> :class:`Certificates`;
+  ``StateSpace`` or ``TransferFunction``), or one of the study's own, on the study's arm or on
+  your own alpha-family (:class:`design.lti.LinearArm`), over an alpha interval, for the
+  certificate kinds of :data:`KINDS` -> :class:`Certificates`;
 * :func:`simulate` -- the nonlinear closed loop (:func:`design.simulate.simulate`) with a
   named, callable or sampled reference and any controller with the
-  :class:`design.simulate.Policy` call signature; the result has ``to_pandas()`` and
-  ``plot()``;
-* :func:`robustness_margin` -- in the style of MATLAB's ``robstab``: the largest scaling of
-  the alpha interval (and of each uncertain plant parameter) over which a certificate holds.
+  :class:`design.simulate.Policy` call signature -> :class:`design.simulate.SimResult`
+  (python-control's ``TimeResponseData`` names: ``time``, ``outputs``, ``inputs``;
+  ``to_pandas()``, ``plot()``, ``step_info()``);
+* :func:`robustness_margin` -- as MATLAB's ``robstab``: how far all the chosen uncertain
+  ranges can be scaled *jointly* with the certificate still holding, and the destabilising
+  values and frequency when a destabilising case is found -> :class:`Margin`.
+
+Sign convention
+---------------
+The controller acts on the *measurement minus the reference*::
+
+    tau = K [theta_m - theta_d, theta_dot_m - theta_d_dot]
+
+(:class:`design.lti.LTIController`). python-control's habit, ``u = K (r - y)``, is the
+negative: a K designed that way is passed as ``-K``. A stabilising PD is
+``K = -[kp, kd]``. When a loop is unstable with K and stable with -K, :func:`certify` says so
+in every failing certificate's reason and :func:`simulate` in a
+:class:`SignConventionWarning` (and ``SimResult.notes``). The inputs of K are taken by name
+when they are named (``theta_m``, ``theta_dot_m``; python-control's default ``u[0]``,
+``u[1]`` are taken in that order).
+
+Discrete controllers
+--------------------
+A discrete K must have ``dt`` equal to the simulator's sample period ``1 /
+simulation.sample_rate_hz`` (``dt=True``, "unspecified", is refused). In python-control
+0.10.2 ``control.tf("z", dt=Ts)`` raises TypeError; what works::
+
+    Ts = 1 / study.simulation.sample_rate_hz
+    z = control.tf([1, 0], [1], dt=Ts)                       # the shift operator z
+    K = -(kp + ki * Ts * z / (z - 1) + kd * (z - 1) / (Ts * z))   # a discrete PID
+    K = control.c2d(K_continuous, Ts, "tustin")              # or discretise your own
+    K = control.ss(Ad, Bd, Cd, Dd, dt=Ts)                    # or give the matrices
+
+The continuous-time certificate kinds use K's continuous-time ZOH equivalent; a discrete K
+with a pole at z = 0 or on the negative real axis (a pure backward difference) has none, and
+only ``sampled_robust_stability`` and :func:`simulate` apply to it.
 
 ``design`` never imports ``verify``; this module imports both. Each certificate here is
 posed exactly as the certificates stage poses it (:mod:`verify.lmi`, :mod:`verify.exact`,
@@ -31,12 +63,17 @@ Examples
 >>> certs = api.certify(pd_ctrl, arm, kinds=("robust_stability",))
 >>> certs.holds, certs["robust_stability"].reason
 (True, '')
+>>> print(api.certify(-pd_ctrl, arm, kinds=("robust_stability",))[0].reason)  # doctest: +ELLIPSIS
+likely a sign mistake: the loop is unstable with K ... stable with -K ...
 """
 
 from __future__ import annotations
 
 import dataclasses
+import html
+import itertools
 import math
+import warnings
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -47,22 +84,25 @@ import numpy as np
 import pandas as pd
 
 from design import registry
-from design.controllers import closed_loop_linear
+from design.controllers import closed_loop_affine, closed_loop_linear
 from design.lti import LinearArm, LTIController
-from design.params import ConfigError, Study, load_config, study_from_dict
+from design.params import ConfigError, PlantParams, Study, load_config, study_from_dict
 from design.plant import FlexibleLink, build_model
 from design.simulate import Policy, SimResult
 from design.simulate import simulate as _simulate
 from verify import lmi
 from verify.exact import check_certificate
 from verify.lmi.solver import bisect
-from verify.norms import sup_hinf_norm
+from verify.norms import STAB_TOL, peak_gain, sup_hinf_norm
+from verify.progress import AUTO_DELAY_S, bar
+from verify.progress import mode as progress_mode
+from verify.sampled import sampled_closed_loop
 from verify.sampled_certificate import certify_sampled_loop
 from verify.truncation import certify as certify_truncation
 
-__all__ = ["KINDS", "DEFAULT_KINDS", "NORM_GRID", "LoopCertificate", "Certificates", "Margin",
-           "Margins", "load_study", "build_plant", "as_controller", "certify", "simulate",
-           "robustness_margin"]
+__all__ = ["KINDS", "DEFAULT_KINDS", "NORM_GRID", "SIGN_CONVENTION", "Arm", "LoopCertificate",
+           "Certificates", "UncertainRange", "Margin", "SignConventionWarning", "load_study",
+           "build_plant", "as_controller", "certify", "simulate", "robustness_margin", "sign_hint"]
 
 #: Continuous-time certificates of the linearised loop on the kept modes (:mod:`verify.lmi`).
 LMI_KINDS = ("robust_stability", "bounded_real", "qsr_passivity", "circle_sector")
@@ -70,13 +110,25 @@ LMI_KINDS = ("robust_stability", "bounded_real", "qsr_passivity", "circle_sector
 KINDS = LMI_KINDS + ("sampled_robust_stability",) + tuple(f"truncation_{k}" for k in LMI_KINDS)
 #: What :func:`certify` poses unless told otherwise.
 DEFAULT_KINDS = LMI_KINDS + ("sampled_robust_stability",)
-#: alpha values of the sup-norm that starts the bounded-real bisection (as the stage).
+#: alpha values of the sup-norm that starts the bounded-real bisection (as the stage) and
+#: gives its lower bound.
 NORM_GRID = 21
+#: alpha values at which :func:`sign_hint` compares the loops with K and with -K.
+SIGN_GRID = 21
 #: Columns of :meth:`Certificates.to_pandas`.
-COLUMNS = ["kind", "holds", "margin", "bound", "bound_name", "alpha_lo", "alpha_hi", "controller",
-           "model", "claim", "reason"]
+COLUMNS = ["kind", "holds", "margin", "bound", "bound_name", "lower", "critical_frequency",
+           "alpha_lo", "alpha_hi", "controller", "model", "claim", "reason"]
+#: The convention in one sentence (module docstring).
+SIGN_CONVENTION = ("this API takes tau = K [theta_m - theta_d, theta_dot_m - theta_d_dot] (measurement "
+                   "minus reference), the negative of python-control's u = K (r - y): pass -K")
+#: Seconds per simulated sample and run, the estimate behind ``simulate(progress=None)`` [s].
+_SECONDS_PER_STEP_AND_RUN = 5e-6
 
 _POSING_ERRORS = (ValueError, RuntimeError, ArithmeticError, np.linalg.LinAlgError)
+
+
+class SignConventionWarning(UserWarning):
+    """A simulated loop diverged that would be stable with the controller's sign flipped."""
 
 
 # --------------------------------------------------------------------------- the arm
@@ -95,9 +147,33 @@ def load_study(config: str | Path | Mapping | Study | None = None) -> Study:
     raise TypeError(f"config must be a path, a dict, a Study or None, got {type(config).__name__}")
 
 
+@dataclass(frozen=True)
+class Arm(FlexibleLink):
+    """The study's flexible-link model together with the :class:`~design.params.Study` it was
+    built from (what :func:`build_plant` returns).
+
+    Everything of :class:`design.plant.FlexibleLink` (``linearize(alpha)``, ``omega_modes``,
+    ...), plus :attr:`study`: :func:`certify`, :func:`simulate` and :func:`robustness_margin`
+    take the sample rate, the derivative filter and the certificate settings (eps, nu of the
+    QSR supply, the circle criterion's region) from it unless given ``study=``. Its
+    ``plant``, ``disturbance`` and ``discretisation`` sections are the arm's own.
+    """
+
+    study: Study | None = dataclasses.field(default=None, compare=False)
+
+    def __repr__(self) -> str:
+        kind = f"{self.n_modes} flexible mode(s), {self.basis} basis" if self.n_modes else "rigid"
+        name = self.study.name if self.study is not None else "?"
+        d, p = self.disturbance, self.plant
+        sim = self.study.simulation if self.study is not None else None
+        at = f", simulated at {sim.sample_rate_hz:g} Hz" if sim is not None else ""
+        return (f"<Arm of study {name!r}: {kind}, L = {p.L:g} m, J = {p.J_rigid:.4g} kg m^2, "
+                f"alpha in [{d.alpha_min:g}, {d.alpha_max:g}] s/rad{at}>")
+
+
 def build_plant(config: str | Path | Mapping | Study | None = None, *, n_modes: int | None = None,
-                plant=None, disturbance=None, discretisation=None) -> FlexibleLink:
-    """The reduced flexible-link model (:func:`design.plant.build_model`).
+                plant=None, disturbance=None, discretisation=None) -> Arm:
+    """The reduced flexible-link model (:func:`design.plant.build_model`) with its study.
 
     Parameters
     ----------
@@ -110,22 +186,58 @@ def build_plant(config: str | Path | Mapping | Study | None = None, *, n_modes: 
 
     Returns
     -------
-    FlexibleLink
-        ``.linearise(alpha)`` is the python-control ``StateSpace`` of eq. 18 (input tau,
-        outputs theta, theta_dot, tip deflection, root moment).
+    Arm
+        A :class:`~design.plant.FlexibleLink` that remembers its study (``arm.study``, with
+        the sections above replaced); ``.linearize(alpha)`` is the python-control
+        ``StateSpace`` of eq. 18 (input tau, outputs theta, theta_dot, tip deflection, root
+        moment).
 
     Examples
     --------
     >>> arm = build_plant(n_modes=2)
-    >>> sys = arm.linearise(0.0)
+    >>> sys = arm.linearize(0.0)
     >>> sys.ninputs, sys.noutputs, sys.nstates
     (1, 4, 6)
+    >>> arm.study.discretisation.n_modes
+    2
     """
     study = load_study(config)
     disc = discretisation or study.discretisation
     if n_modes is not None:
         disc = dataclasses.replace(disc, n_modes=n_modes)
-    return build_model(plant or study.plant, disturbance or study.disturbance, disc)
+    link = build_model(plant or study.plant, disturbance or study.disturbance, disc)
+    return _as_arm(link, _study_of(study, link, disc))
+
+
+def _study_of(study: Study, link: FlexibleLink, disc) -> Study:
+    """``study`` with the arm's plant, disturbance and discretisation; a sweep range the new
+    alpha interval no longer contains is clipped to it (the sweep is not the arm's concern)."""
+    d, sw = link.disturbance, study.sweep
+    sweep = sw
+    if sw.alpha_min < d.alpha_min or sw.alpha_max > d.alpha_max:
+        sweep = dataclasses.replace(sw, alpha_min=max(sw.alpha_min, d.alpha_min),
+                                    alpha_max=min(sw.alpha_max, d.alpha_max))
+    try:
+        return dataclasses.replace(study, plant=link.plant, disturbance=d, discretisation=disc, sweep=sweep)
+    except ConfigError:  # an arm the study's own limits refuse (more modes than a study keeps)
+        return study
+
+
+def _as_arm(link: FlexibleLink, study: Study) -> Arm:
+    fields = {f.name: getattr(link, f.name) for f in dataclasses.fields(FlexibleLink)}
+    return Arm(**fields, study=study)
+
+
+def _arm_and_study(plant: Any, study: Any) -> tuple[Any, Study]:
+    """(model, study): an explicit ``study`` wins, else the arm's own, else the paper's."""
+    if study is not None:
+        st = load_study(study)
+    elif getattr(plant, "study", None) is not None:
+        st = plant.study
+    else:
+        st = Study()
+    model = plant if plant is not None else build_plant(st)
+    return model, st
 
 
 def as_controller(controller: Any, study: Study | None = None, *, name: str | None = None,
@@ -133,18 +245,18 @@ def as_controller(controller: Any, study: Study | None = None, *, name: str | No
     """What the study's tools take: a policy with a ``linear`` controller.
 
     A python-control LTI system becomes an :class:`~design.lti.LTIController` (discretised
-    with ``study.simulation``'s sample period, ZOH); a label of :data:`design.registry.REGISTRY`
-    (``"corrected/hybrid"``) is built for ``study`` (``designs``: the optimised designs'
-    values, ``tables/design.json``, for ``optimised/*``); a controller of the study's own
-    (or any object with ``linear`` and the :class:`~design.simulate.Policy` signature) is
-    returned as it is.
+    with ``study.simulation``'s sample period, ZOH; its inputs checked by name); a label of
+    :data:`design.registry.REGISTRY` (``"corrected/hybrid"``) is built for ``study``
+    (``designs``: the optimised designs' values, ``tables/design.json``, for
+    ``optimised/*``); a controller of the study's own (or any object with ``linear`` and the
+    :class:`~design.simulate.Policy` signature) is returned as it is.
     """
     study = study or Study()
     if isinstance(controller, (control.StateSpace, control.TransferFunction)):
         return LTIController(controller, study.simulation, name=name or "lti")
     if isinstance(controller, str):
         return registry.build(study, controller, designs)
-    if callable(controller) and hasattr(controller, "initial_state") and hasattr(controller, "linear"):
+    if callable(controller) and hasattr(controller, "initial_state") and "linear" in dir(controller):
         return controller
     raise TypeError("controller must be a control.StateSpace / TransferFunction, a registry label "
                     f"or a controller of the study, got {type(controller).__name__}")
@@ -163,7 +275,101 @@ def _with_interval(model: Any, lo: float, hi: float) -> Any:
     return dataclasses.replace(model, disturbance=dataclasses.replace(d, alpha_min=lo, alpha_max=hi))
 
 
+def _model_name(model: Any) -> str:
+    if isinstance(model, LinearArm):
+        return f"linear arm {model.name!r}"
+    return f"flexible N={model.n_modes} ({model.basis})" if model.n_modes else "rigid"
+
+
+# --------------------------------------------------------------------------- stability and sign
+def _stability(model: Any, ctrl: Any, alphas: Iterable[float], sim) -> tuple[float, float, complex, str]:
+    """How far from asymptotic stability the linearised loop is at the worst of ``alphas``.
+
+    Returns ``(measure, alpha, eigenvalue, domain)``: the continuous-time loop
+    (:func:`design.controllers.closed_loop_affine`) when the controller has a continuous-time
+    form, ``measure = max (Re lambda + STAB_TOL max(1, |lambda|))`` [1/s]; else the sampled
+    loop (:func:`verify.sampled.sampled_closed_loop`), ``measure = max |z| - 1 + STAB_TOL``.
+    ``measure >= 0``: not asymptotically stable, to within the float tolerance
+    (:data:`verify.norms.STAB_TOL`; a mode left undamped by zeta = 0 sits on the axis, and
+    rounding must not decide on which side). ``domain`` is ``"s"`` or ``"z"``.
+    """
+    alphas = [float(a) for a in alphas]
+    m = _with_interval(model, min(alphas), max(alphas))
+    try:
+        A0, A1 = closed_loop_affine(m, ctrl)
+        evals = ((a, np.linalg.eigvals(A0 + a * A1)) for a in alphas)
+        domain = "s"
+
+        def key(lam):
+            return np.real(lam) + STAB_TOL * np.maximum(1.0, np.abs(lam))
+    except ValueError:  # no continuous-time form (a discrete K with a pole at z = 0)
+        if not isinstance(m, FlexibleLink):
+            raise
+        evals = ((a, np.linalg.eigvals(sampled_closed_loop(m, ctrl, a, sim))) for a in alphas)
+        domain = "z"
+
+        def key(lam):
+            return np.abs(lam) - 1.0 + STAB_TOL
+    worst = (-math.inf, math.nan, complex(math.nan), domain)
+    for a, lam in evals:
+        if lam.size == 0:
+            continue
+        k = int(np.argmax(key(lam)))
+        if float(key(lam[k])) > worst[0]:
+            worst = (float(key(lam[k])), a, complex(lam[k]), domain)
+    return worst
+
+
+def _crossing_frequency(eig: complex, domain: str, h: float) -> float:
+    """[rad/s] of an eigenvalue on (or just past) the stability boundary."""
+    if domain == "s":
+        return abs(eig.imag)
+    return abs(math.atan2(eig.imag, eig.real)) / h
+
+
+def sign_hint(K: Any, model: Any, study: Study | None = None, alphas: Iterable[float] | None = None, *,
+              name: str = "lti") -> str:
+    """'' unless the loop is unstable with ``K`` and stable with ``-K``; then the sentence that
+    names the likely mistake (:data:`SIGN_CONVENTION`).
+
+    Parameters
+    ----------
+    K : control.StateSpace or control.TransferFunction
+    model : FlexibleLink or LinearArm
+    study : Study, optional
+        Its ``simulation`` section (sample rate, derivative filter).
+    alphas : iterable of float, optional
+        Where the loops are compared; default :data:`SIGN_GRID` points of the model's interval.
+    """
+    st = study or getattr(model, "study", None) or Study()
+    d = model.disturbance
+    a = list(alphas) if alphas is not None else list(np.linspace(d.alpha_min, d.alpha_max, SIGN_GRID))
+    try:
+        bad = _stability(model, LTIController(K, st.simulation, name=name), a, st.simulation)
+        if bad[0] < 0:
+            return ""
+        good = _stability(model, LTIController(-K, st.simulation, name=name), a, st.simulation)
+    except _POSING_ERRORS:
+        return ""
+    if good[0] >= 0:
+        return ""
+    eig = f"eigenvalue {bad[2]:.4g}" if bad[3] == "s" else f"eigenvalue z = {bad[2]:.4g}, |z| = {abs(bad[2]):.6g}"
+    return (f"likely a sign mistake: the loop is unstable with K ({eig} at alpha = {bad[1]:g}) and stable "
+            f"with -K at each of {len(a)} alphas in [{min(a):g}, {max(a):g}]; {SIGN_CONVENTION}")
+
+
 # --------------------------------------------------------------------------- certificates
+_BOUND_MEANING = {
+    "t": ("the Lyapunov LMI's margin: -(A'P + PA) >= t I with eps I <= P <= I at both alpha vertices "
+          "(common P); then V = x'Px decays at least like exp(-t time), t in 1/s"),
+    "t_pdlf": ("the margin of the parameter-dependent Lyapunov LMI (S-procedure), P(alpha) affine; "
+               "no decay-rate meaning"),
+    "gamma": "an upper bound on sup_alpha ||T_we||_inf (w: torque disturbance [N m], e = theta_d - theta [rad])",
+    "rho": "the certified output-feedback passivity index w -> theta_dot [N m s/rad]",
+    "nu_star": "the passivity shortage [rad/s per N m] the kept loop needs from the omitted modes",
+}
+
+
 @dataclass(frozen=True)
 class LoopCertificate:
     """One certificate of a closed loop.
@@ -177,20 +383,33 @@ class LoopCertificate:
         (sampled kind: every alpha cell exactly certified), and any bound requirement is met.
     margin : float
         Smallest eigenvalue of the matrices that must be positive definite (float re-check);
-        for the sampled kind the smallest cell margin. NaN when nothing was solved.
+        for the sampled kind the smallest cell margin. NaN when nothing was solved. The LMIs
+        are posed with every such matrix >= ``eps`` I and the bounds (gamma, rho) optimised,
+        so a holding certificate of those kinds shows a margin of about ``eps``: that is by
+        construction, not a near miss (:attr:`margin_text`).
     reason : str
-        Why it does not hold ('' when it does).
+        Why it does not hold ('' when it does); a likely sign mistake first (:func:`sign_hint`).
     claim : str
         What it proves when it holds.
     bound, bound_name : float or None, str
-        The optimised number: ``t`` (robust stability), ``gamma`` (bounded real, w -> e),
-        ``rho`` (QSR passivity index, w -> theta_dot), ``decay_rate`` (sampled).
+        The optimised number (:attr:`bound_meaning`): ``t`` (robust stability: the Lyapunov
+        LMI's margin), ``gamma`` (bounded real, w -> e: an upper bound), ``rho`` (QSR
+        passivity index, w -> theta_dot), ``nu_star`` (truncation robust stability). The
+        sampled kind has none (it proves |z| < 1 for every alpha).
     alpha_lo, alpha_hi : float
     controller, model : str
     detail : object
         The underlying result (:class:`verify.exact.CheckedCertificate`,
         :class:`verify.truncation.TruncationCertificate` or
         :class:`verify.sampled_certificate.SampledCertificate`).
+    eps : float
+        The LMIs' strictness margin (``certificates.eps``).
+    lower : float or None
+        ``bounded_real``: a lower bound on sup_alpha ||T_we||_inf, the peak gain of the worst of
+        :data:`NORM_GRID` alphas (attained there, as ``wcgain``'s LowerBound); ``bound`` is
+        the upper bound. None for the other kinds.
+    critical_frequency, critical_alpha : float or None
+        ``bounded_real``: where the lower bound is attained [rad/s, s/rad].
     """
 
     kind: str
@@ -205,17 +424,86 @@ class LoopCertificate:
     controller: str
     model: str
     detail: Any = dataclasses.field(default=None, repr=False, compare=False)
+    eps: float = math.nan
+    lower: float | None = None
+    critical_frequency: float | None = None
+    critical_alpha: float | None = None
+
+    @property
+    def upper(self) -> float | None:
+        """``bounded_real``: the certified upper bound gamma (= :attr:`bound`); else None."""
+        return self.bound if self.bound_name == "gamma" else None
+
+    @property
+    def bound_meaning(self) -> str:
+        """What :attr:`bound` is, in words ('' if there is none)."""
+        name = self.bound_name
+        if name == "t" and getattr(getattr(self.detail, "cert", None), "kind", "") == "pdlf_stability":
+            name = "t_pdlf"
+        return _BOUND_MEANING.get(name, "")
+
+    @property
+    def margin_text(self) -> str:
+        """How to read :attr:`margin`."""
+        m, eps = self.margin, self.eps
+        if not math.isfinite(m):
+            return "no solution was checked"
+        if self.kind == "sampled_robust_stability":
+            return (f"smallest cell margin {m:.3g}: lambda_min(P - rho^2 T'PT) - mu in the worst alpha cell "
+                    "(float; each cell's exact check proves it > 0)")
+        if not (math.isfinite(eps) and eps > 0):
+            return f"margin {m:.3g}: the smallest eigenvalue of the matrices that must be positive definite"
+        r = m / eps
+        if 0 < r < 10:
+            return (f"margin {m:.2g} = {r:.2g} eps: posed with margin eps and the bound optimised to the "
+                    "edge, a holding certificate sits at about eps by construction -- not a near miss; "
+                    "the proof is the exact rational re-check")
+        return (f"margin {m:.3g} = {r:.3g} eps: the smallest eigenvalue of the matrices that must be "
+                "positive definite")
 
     def to_pandas(self) -> pd.DataFrame:
         """One row with :data:`COLUMNS`."""
         return pd.DataFrame([{c: getattr(self, c) for c in COLUMNS}], columns=COLUMNS)
 
+    def _bound_text(self) -> str:
+        if self.bound is None or not self.bound_name:
+            return ""
+        text = f"{self.bound_name} = {self.bound:.6g}"
+        if self.lower is not None:
+            text += (f" (lower bound {self.lower:.6g} at alpha = {self.critical_alpha:g}, "
+                     f"{self.critical_frequency:.4g} rad/s)")
+        return text
+
+    def summary(self) -> str:
+        """A few lines: verdict, claim or reason, bound, margin."""
+        verdict = "holds" if self.holds else "does NOT hold"
+        lines = [f"{self.kind} {verdict} for {self.controller!r} on {self.model}, alpha in "
+                 f"[{self.alpha_lo:g}, {self.alpha_hi:g}] s/rad"]
+        lines.append(("  proves: " + self.claim) if self.holds else ("  why: " + self.reason))
+        if self._bound_text():
+            lines.append(f"  {self._bound_text()}: {self.bound_meaning}")
+        if self.holds:
+            lines.append("  " + self.margin_text)
+        return "\n".join(lines)
+
+    def __repr__(self) -> str:
+        return self.summary()
+
+    def _repr_html_(self) -> str:
+        return Certificates([self])._repr_html_()
+
 
 class Certificates(tuple):
     """The certificates of one :func:`certify` call, in the order of its ``kinds``.
 
-    Index by position or by kind (``certs["bounded_real"]``).
+    Index by position or by kind (``certs["bounded_real"]``); ``print(certs)`` gives one line
+    per certificate, a notebook a table. :attr:`sign_hint` is the likely sign mistake, if any.
     """
+
+    def __new__(cls, items: Iterable[LoopCertificate] = (), sign_hint: str = "") -> Certificates:
+        obj = super().__new__(cls, items)
+        obj.sign_hint = sign_hint
+        return obj
 
     def __getitem__(self, key: Any) -> Any:
         if isinstance(key, str):
@@ -234,6 +522,40 @@ class Certificates(tuple):
         """One row per certificate, :data:`COLUMNS`."""
         return pd.DataFrame([{c: getattr(x, c) for c in COLUMNS} for x in self], columns=COLUMNS)
 
+    def _head(self) -> str:
+        if not self:
+            return "no certificates"
+        c = self[0]
+        n = sum(x.holds for x in self)
+        return (f"Certificates of {c.controller!r} on {c.model}, alpha in [{c.alpha_lo:g}, {c.alpha_hi:g}] "
+                f"s/rad: {n} of {len(self)} hold")
+
+    def __repr__(self) -> str:
+        width = max((len(c.kind) for c in self), default=0)
+        lines = [self._head()]
+        for c in self:
+            why = c.reason.removeprefix(f"{self.sign_hint}. Details: ") if self.sign_hint else c.reason
+            what = c._bound_text() if c.holds else _shorten(why, 110)
+            lines.append(f"  {c.kind:<{width}}  {'holds' if c.holds else 'FAILS'}  {what}".rstrip())
+        if self.sign_hint:
+            lines.append("  " + self.sign_hint)
+        return "\n".join(lines)
+
+    def _repr_html_(self) -> str:
+        esc = html.escape
+        rows = "".join(
+            f"<tr><td><code>{esc(c.kind)}</code></td><td>{'holds' if c.holds else '<b>fails</b>'}</td>"
+            f"<td>{esc(c._bound_text())}</td><td>{esc(c.margin_text if c.holds else '')}</td>"
+            f"<td>{esc(c.claim if c.holds else c.reason)}</td></tr>" for c in self)
+        hint = f"<p><b>{esc(self.sign_hint)}</b></p>" if self.sign_hint else ""
+        return (f"<p>{esc(self._head())}</p>{hint}<table><thead><tr><th>kind</th><th>verdict</th>"
+                f"<th>bound</th><th>margin</th><th>claim or reason</th></tr></thead><tbody>{rows}"
+                "</tbody></table>")
+
+
+def _shorten(text: str, n: int) -> str:
+    return text if len(text) <= n else text[: n - 3].rstrip() + "..."
+
 
 def _solvers() -> tuple[str, ...]:
     import cvxpy as cp
@@ -242,27 +564,25 @@ def _solvers() -> tuple[str, ...]:
     return tuple(s for s in lmi.SOLVERS if s in have) or lmi.SOLVERS
 
 
-def _model_name(model: Any) -> str:
-    if isinstance(model, LinearArm):
-        return f"linear arm {model.name!r}"
-    return f"flexible N={model.n_modes} ({model.basis})" if model.n_modes else "rigid"
-
-
 def _lmi(kind: str, model: Any, ctrl: Any, study: Study, lo: float, hi: float,
-         solvers: tuple[str, ...]) -> tuple[Any, str, str]:
-    """(CheckedCertificate, claim, requirement failed) of one kept-mode LMI certificate."""
+         solvers: tuple[str, ...]) -> tuple[Any, str, dict]:
+    """(CheckedCertificate, claim, extra fields) of one kept-mode LMI certificate."""
     cfg, d = study.certificates, model.disturbance
     out = "e" if kind in ("robust_stability", "bounded_real") else "theta_dot"
     poly = lmi.polytope_from_function(lambda a: closed_loop_linear(model, ctrl, a), lo, hi,
                                       inputs="w", outputs=out, name=f"{ctrl.name} w->{out}")
-    fail = ""
+    fail, extra = "", {}
     if kind == "robust_stability":
         cert = lmi.robust_stability(poly, eps=cfg.eps, solvers=solvers)
         claim = "asymptotically stable for every constant alpha in the interval"
     elif kind == "bounded_real":
-        norm = sup_hinf_norm(poly.ss, np.linspace(lo, hi, NORM_GRID)).value
+        sup = sup_hinf_norm(poly.ss, np.linspace(lo, hi, NORM_GRID))
         cert = lmi.bounded_real(poly, eps=cfg.eps, solvers=solvers,
-                                start=norm * 1.001 if math.isfinite(norm) else None)
+                                start=sup.value * 1.001 if math.isfinite(sup.value) else None)
+        if math.isfinite(sup.value):
+            s = poly.ss(sup.alpha)
+            g, w = peak_gain(s.A, s.B, s.C, s.D)
+            extra = {"lower": float(g), "critical_frequency": float(w), "critical_alpha": float(sup.alpha)}
         claim = f"||T_we||_inf < gamma = {cert.bound} for every alpha (bounded-real lemma)"
     elif kind == "qsr_passivity":
         cert = lmi.passivity_indices(poly, nu=cfg.qsr_nu, eps=cfg.eps, solvers=solvers)
@@ -274,12 +594,17 @@ def _lmi(kind: str, model: Any, ctrl: Any, study: Study, lo: float, hi: float,
         cert = lmi.sector_certificate(poly, k1, k2, eps=cfg.eps, solvers=solvers)
         claim = (f"circle criterion, regional (|theta_dot| <= {cfg.theta_dot_region} rad/s): the "
                  f"exponential term in sector [{k1:.6g}, {k2:.6g}] for every alpha")
-    return check_certificate(cert, require=fail), claim, fail
+    return check_certificate(cert, require=fail), claim, extra
+
+
+_TRUNCATION_BOUND = {"robust_stability": "nu_star", "bounded_real": "gamma", "qsr_passivity": "rho",
+                     "circle_sector": ""}
 
 
 def _certificate(kind: str, model: Any, ctrl: Any, study: Study, lo: float, hi: float,
                  solvers: tuple[str, ...]) -> LoopCertificate:
-    head = dict(kind=kind, alpha_lo=lo, alpha_hi=hi, controller=ctrl.name, model=_model_name(model))
+    head = dict(kind=kind, alpha_lo=lo, alpha_hi=hi, controller=ctrl.name, model=_model_name(model),
+                eps=float(study.certificates.eps))
 
     def refused(why: str) -> LoopCertificate:
         return LoopCertificate(holds=False, margin=math.nan, bound=None, bound_name="", claim="",
@@ -287,10 +612,10 @@ def _certificate(kind: str, model: Any, ctrl: Any, study: Study, lo: float, hi: 
 
     try:
         if kind in LMI_KINDS:
-            chk, claim, _ = _lmi(kind, model, ctrl, study, lo, hi, solvers)
+            chk, claim, extra = _lmi(kind, model, ctrl, study, lo, hi, solvers)
             return LoopCertificate(holds=chk.holds, margin=chk.margin, reason=chk.reason, claim=claim,
                                    bound=chk.cert.bound, bound_name=chk.cert.bound_name, detail=chk,
-                                   **head)
+                                   **head, **extra)
         if not isinstance(model, FlexibleLink):
             return refused(f"{kind} needs the study's flexible-link model, not a {type(model).__name__}")
         if lo == hi:
@@ -298,18 +623,22 @@ def _certificate(kind: str, model: Any, ctrl: Any, study: Study, lo: float, hi: 
         if kind == "sampled_robust_stability":
             sc = certify_sampled_loop(model, ctrl, study.simulation)
             margin = min((c.margin for c in sc.cells), default=math.nan) if sc.holds else math.nan
-            return LoopCertificate(holds=sc.holds, margin=margin, reason=sc.reason, bound=sc.decay_rate,
-                                   bound_name="decay_rate", detail=sc,
+            rho = (f"; largest spectral radius at the cell centres {sc.max_spectral_radius:.6g} (float)"
+                   if math.isfinite(sc.max_spectral_radius) else "")
+            return LoopCertificate(holds=sc.holds, margin=margin, reason=sc.reason, bound=None,
+                                   bound_name="", detail=sc,
                                    claim=(f"the sampled loop at {study.simulation.sample_rate_hz:g} Hz "
-                                          f"(ZOH) is stable for every alpha ({sc.n_cells} cells)"), **head)
+                                          f"(ZOH) has every eigenvalue inside the unit circle for every "
+                                          f"alpha ({sc.n_cells} cells){rho}"), **head)
         cfg = study.certificates
-        (tc,) = certify_truncation(model, ctrl, (kind.removeprefix("truncation_"),), eps=cfg.eps,
-                                   qsr_nu=cfg.qsr_nu, theta_dot_region=cfg.theta_dot_region,
-                                   solvers=solvers)
+        sub = kind.removeprefix("truncation_")
+        (tc,) = certify_truncation(model, ctrl, (sub,), eps=cfg.eps, qsr_nu=cfg.qsr_nu,
+                                   theta_dot_region=cfg.theta_dot_region, solvers=solvers)
         chk = tc.checked
         reason = "" if tc.holds else (chk.reason if chk is not None and chk.reason else tc.text)
         return LoopCertificate(holds=tc.holds, margin=chk.margin if chk is not None else math.nan,
-                               reason=reason, claim=tc.text, bound=tc.value, bound_name="",
+                               reason=reason, claim=tc.text, bound=tc.value,
+                               bound_name=_TRUNCATION_BOUND[sub] if tc.value is not None else "",
                                detail=tc, **head)
     except _POSING_ERRORS as exc:
         return refused(f"could not be posed: {type(exc).__name__}: {exc}")
@@ -317,46 +646,57 @@ def _certificate(kind: str, model: Any, ctrl: Any, study: Study, lo: float, hi: 
 
 def certify(controller: Any, plant: Any = None, *, study: Study | Mapping | str | Path | None = None,
             alpha: tuple[float, float] | None = None, kinds: Sequence[str] = DEFAULT_KINDS,
-            name: str | None = None, designs: Mapping | None = None) -> Certificates:
+            name: str | None = None, designs: Mapping | None = None,
+            progress: bool | None = None) -> Certificates:
     """Certify a closed loop over an alpha interval.
+
+    Sign convention: ``tau = K [theta_m - theta_d, theta_dot_m - theta_d_dot]``, the negative
+    of python-control's ``u = K (r - y)`` (module docstring); when the loop is unstable with K
+    and stable with -K, every failing certificate's reason starts with that.
 
     Parameters
     ----------
     controller : control.StateSpace, control.TransferFunction, str or controller
-        A python-control LTI controller (continuous or discrete; from theta_m, or from
-        [theta_m, theta_dot_m], to the torque: :class:`design.lti.LTIController`), a label
+        A python-control LTI controller (continuous, or discrete with ``dt`` the sample
+        period; one input theta_m - theta_d [rad], or two, [theta_m - theta_d, theta_dot_m -
+        theta_d_dot], taken by name when named: :class:`design.lti.LTIController`), a label
         of the study's registry (``"corrected/hybrid"``) or a controller of the study.
-    plant : FlexibleLink, LinearArm or None
+    plant : Arm, FlexibleLink, LinearArm or None
         The arm: the study's model (default :func:`build_plant` of ``study``) or an
         alpha-family of your own (:class:`design.lti.LinearArm`; LMI kinds only).
     study : Study, dict, path or None
         Simulation (sample rate, derivative filter) and certificate settings (eps, nu of the
-        QSR supply, the circle criterion's region); default the paper's.
+        QSR supply, the circle criterion's region); default the arm's own study
+        (:attr:`Arm.study`), else the paper's. Given, it wins over the arm's.
     alpha : (lo, hi), optional
-        The interval; default the plant's (its disturbance's alpha range).
+        The interval [s/rad]; default the plant's (its disturbance's alpha range).
     kinds : sequence of str
         Any of :data:`KINDS`.
     name : str, optional
         The controller's name in the table (LTI controllers).
     designs : mapping, optional
         The optimised designs' values, for ``optimised/*`` labels.
+    progress : bool or None
+        A progress bar over the kinds: None shows one in a terminal or notebook when the call
+        lasts over 5 s (:func:`verify.progress.bar`).
 
     Returns
     -------
     Certificates
-        One :class:`LoopCertificate` per kind, in order; ``.holds``, ``.to_pandas()``. A
-        certificate that cannot be posed is one that does not hold, with the reason.
+        One :class:`LoopCertificate` per kind, in order; ``.holds``, ``.to_pandas()``,
+        ``print()``. A certificate that cannot be posed is one that does not hold, with the
+        reason.
 
     Raises
     ------
     ValueError
-        For an unknown kind or an empty or reversed interval.
+        For an unknown kind, an empty or reversed interval, or a controller whose inputs
+        are misnamed or whose ``dt`` is not the sample period.
     """
-    st = load_study(study)
+    model, st = _arm_and_study(plant, study)
     unknown = [k for k in kinds if k not in KINDS]
     if unknown:
         raise ValueError(f"unknown certificate kind(s) {unknown}; known: {', '.join(KINDS)}")
-    model = plant if plant is not None else build_plant(st)
     ctrl = as_controller(controller, st, name=name, designs=designs)
     lo, hi = alpha if alpha is not None else (model.disturbance.alpha_min, model.disturbance.alpha_max)
     lo, hi = float(lo), float(hi)
@@ -364,7 +704,19 @@ def certify(controller: Any, plant: Any = None, *, study: Study | Mapping | str 
         raise ValueError(f"alpha interval must be finite with lo <= hi, got ({lo}, {hi})")
     model = _with_interval(model, lo, hi)
     solvers = _solvers()
-    return Certificates(_certificate(k, model, ctrl, st, lo, hi, solvers) for k in kinds)
+    out = []
+    with bar(len(kinds), "certify", progress=progress, unit="kind") as pbar:
+        for k in kinds:
+            pbar.set_postfix_str(k)
+            out.append(_certificate(k, model, ctrl, st, lo, hi, solvers))
+            pbar.update()
+    hint = ""
+    if isinstance(controller, (control.StateSpace, control.TransferFunction)) and not all(c.holds for c in out):
+        hint = sign_hint(controller, model, st, np.linspace(lo, hi, SIGN_GRID), name=ctrl.name)
+        if hint:
+            out = [c if c.holds else dataclasses.replace(c, reason=f"{hint}. Details: {c.reason}")
+                   for c in out]
+    return Certificates(out, sign_hint=hint)
 
 
 # --------------------------------------------------------------------------- simulation
@@ -373,8 +725,12 @@ def simulate(controller: Any, plant: FlexibleLink | None = None, *,
              reference: str | Callable | np.ndarray = "sine", alphas: float | Iterable[float] = 0.0,
              horizon: float | None = None, noise: bool = False, seeds: Iterable[int] | None = None,
              x0: Any = None, record_every: int = 1, name: str | None = None,
-             designs: Mapping | None = None) -> SimResult:
+             designs: Mapping | None = None, progress: bool | None = None) -> SimResult:
     """The nonlinear closed loop, one run per alpha (:func:`design.simulate.simulate`).
+
+    Sign convention: ``tau = K [theta_m - theta_d, theta_dot_m - theta_d_dot]`` (module
+    docstring). When a run diverges and the linearised loop is unstable with K but stable
+    with -K, a :class:`SignConventionWarning` says so (also in ``SimResult.notes``).
 
     Parameters
     ----------
@@ -382,10 +738,11 @@ def simulate(controller: Any, plant: FlexibleLink | None = None, *,
         As for :func:`certify`, or any object with the :class:`design.simulate.Policy`
         signature (``n_states``, ``initial_state(nb)``, ``policy(t, theta_m, theta_dot_m,
         ref, z) -> (tau, z_next)``, batched over runs).
-    plant : FlexibleLink, optional
+    plant : Arm or FlexibleLink, optional
         Default :func:`build_plant` of ``study``.
     study : Study, dict, path or None
-        Its ``simulation`` section: rate, horizon, noise, derivative filter.
+        Its ``simulation`` section: rate, horizon, noise, derivative filter; default the
+        arm's own study, else the paper's. Given, it wins over the arm's.
     reference : str, callable or array
         A name of :data:`design.simulate.REFERENCES`; a function of the time grid (an
         array [s]) returning theta_d [rad] (derivatives by central differences) or a
@@ -396,11 +753,15 @@ def simulate(controller: Any, plant: FlexibleLink | None = None, *,
         Replaces ``simulation.horizon_s`` [s].
     noise, seeds, x0, record_every
         As for :func:`design.simulate.simulate`.
+    progress : bool or None
+        A progress bar over the samples; None: shown (in a terminal) when the batch is
+        estimated to take over 5 s.
 
     Returns
     -------
     SimResult
-        ``to_pandas()`` (one row per run and sample) and ``plot()``.
+        ``time``, ``outputs``, ``inputs`` (python-control's names), ``to_pandas()`` (one row
+        per run and sample), ``plot()``, ``step_info()``; ``error`` is theta_d - theta.
 
     Examples
     --------
@@ -411,10 +772,11 @@ def simulate(controller: Any, plant: FlexibleLink | None = None, *,
     ((2, 1001), False)
     >>> list(res.to_pandas().columns[:4])
     ['run', 'alpha', 'time', 'theta']
+    >>> res.outputs.shape, res.output_labels[:3]  # (outputs, runs, times), as TimeResponseData
+    ((5, 2, 1001), ('e', 'tau', 'theta'))
     """
-    st = load_study(study)
+    model, st = _arm_and_study(plant, study)
     sim = st.simulation if horizon is None else dataclasses.replace(st.simulation, horizon_s=float(horizon))
-    model = plant if plant is not None else build_plant(st)
     if isinstance(controller, (control.StateSpace, control.TransferFunction, str)):
         policy = as_controller(controller, st, name=name, designs=designs)
     elif isinstance(controller, Policy):
@@ -423,145 +785,447 @@ def simulate(controller: Any, plant: FlexibleLink | None = None, *,
         raise TypeError("controller must be an LTI system, a registry label or a Policy "
                         f"(n_states, initial_state(nb), __call__), got {type(controller).__name__}")
     a = np.atleast_1d(np.asarray(alphas, dtype=float))
-    return _simulate(model, policy, a, reference, sim, noise=noise,
-                     seeds=None if seeds is None else np.asarray(list(seeds)), x0=x0,
-                     record_every=record_every)
+    if progress is None:
+        estimate = a.size * sim.horizon_s * sim.sample_rate_hz * _SECONDS_PER_STEP_AND_RUN
+        progress = progress_mode() != "off" and estimate > AUTO_DELAY_S
+    res = _simulate(model, policy, a, reference, sim, noise=noise,
+                    seeds=None if seeds is None else np.asarray(list(seeds)), x0=x0,
+                    record_every=record_every, progress=bool(progress))
+    if res.diverged.any() and isinstance(controller, (control.StateSpace, control.TransferFunction)):
+        d = model.disturbance
+        runs = [float(x) for x in a if d.alpha_min <= x <= d.alpha_max] or [float(x) for x in a]
+        hint = sign_hint(controller, model, st, runs, name=policy.name)
+        if hint:
+            warnings.warn(f"run(s) diverged: {hint}", SignConventionWarning, stacklevel=2)
+            res = dataclasses.replace(res, notes=(*res.notes, hint))
+    return res
 
 
 # --------------------------------------------------------------------------- robustness margin
 @dataclass(frozen=True)
-class Margin:
-    """How far a parameter's range can be scaled with the certificate still holding.
+class UncertainRange:
+    """One uncertain parameter's unit range (scaling 1) about its nominal value.
 
-    The range at scaling k is ``[nominal - k (nominal - lo), nominal + k (hi - nominal)]``;
-    k = 1 is the study's range. As MATLAB's ``robstab`` reports a stability margin, this
-    reports bounds on the largest certified scaling: ``lower`` (certified) and ``upper``
-    (not certified; inf if certified up to ``max_scale``).
-
-    Attributes
-    ----------
-    parameter : str
-    kind : str
-    lower, upper : float
-    nominal, lo, hi : float
-        The unit range (k = 1).
-    method : str
-        How a scaled range was certified: for alpha the certificate itself (the whole
-        interval: the loop is affine in alpha); for a plant parameter the certificate at
-        every point of a grid of the range (a grid, not a proof between its points).
+    At scaling k the range is ``[nominal - k (nominal - lo), nominal + k (hi - nominal)]``.
     """
 
-    parameter: str
-    kind: str
-    lower: float
-    upper: float
+    name: str
     nominal: float
     lo: float
     hi: float
+
+    def value(self, k: float, u: float) -> float:
+        """The value at scaling ``k`` and normalised coordinate ``u`` in [-1, 1]."""
+        return self.nominal + k * u * ((self.hi - self.nominal) if u >= 0 else (self.nominal - self.lo))
+
+    def range_at(self, k: float) -> tuple[float, float]:
+        """The range at scaling ``k``."""
+        return self.value(k, -1.0), self.value(k, 1.0)
+
+
+@dataclass(frozen=True)
+class Margin:
+    """The robustness margin of one certificate over several uncertain ranges scaled jointly
+    (:func:`robustness_margin`), as MATLAB's ``robstab`` reports a stability margin.
+
+    Attributes
+    ----------
+    kind : str
+        The certificate.
+    parameters : tuple of str
+    lower : float
+        The certificate holds with every range scaled by ``lower`` at once (k = 1: the study's
+        ranges): a proof over alpha; over plant parameters a grid (:attr:`method`).
+    upper : float
+        The smallest scaling at which a *destabilising case was found*: the linearised loop
+        is not asymptotically stable at :attr:`destabilising` (within ``tol`` / 8 of the
+        crossing along that direction); ``inf`` if none was found up to :attr:`searched`.
+    not_certified : float
+        The smallest scaling tried at which the certificate does not hold (no destabilising
+        case needed): the bisection's upper bracket, ``lower < not_certified <= lower + tol``;
+        ``inf`` if it held up to the largest scaling allowed.
+    ranges : tuple of UncertainRange
+        The unit ranges.
+    destabilising : dict or None
+        Parameter -> value of the destabilising case at ``upper`` (``robstab``'s ``wcu``).
+    critical_frequency : float or None
+        Where its eigenvalue crosses the stability boundary [rad/s] (the imaginary axis, or
+        the unit circle for the sampled kind: ``|angle z| f_s``); 0 for a real eigenvalue.
+    limited_by : str
+        Why the search stopped below ``max_scale``: a range reaches its parameter's
+        physical bound (zeta's reaches 0 at k = 1 in the paper's study); when ``lower`` is
+        that limit, it is not a stability limit. '' if nothing stopped it.
+    searched : float
+        The largest scaling searched (``max_scale`` or the physical limit).
+    method, controller, model : str
+    """
+
+    kind: str
+    parameters: tuple[str, ...]
+    lower: float
+    upper: float
+    not_certified: float
+    ranges: tuple[UncertainRange, ...]
+    destabilising: dict | None
+    critical_frequency: float | None
+    limited_by: str
+    searched: float
     method: str
+    controller: str
+    model: str
 
     def to_pandas(self) -> pd.DataFrame:
-        """One row of the fields."""
-        return pd.DataFrame([dataclasses.asdict(self)])
+        """One row per parameter: its unit range, the range certified (at ``lower``) and its
+        destabilising value, beside the joint margins."""
+        rows = []
+        for r in self.ranges:
+            clo, chi = r.range_at(self.lower)
+            rows.append({"parameter": r.name, "kind": self.kind, "lower": self.lower, "upper": self.upper,
+                         "not_certified": self.not_certified, "nominal": r.nominal, "lo": r.lo, "hi": r.hi,
+                         "certified_lo": clo, "certified_hi": chi,
+                         "destabilising": (self.destabilising or {}).get(r.name, math.nan),
+                         "critical_frequency": (math.nan if self.critical_frequency is None
+                                                else self.critical_frequency),
+                         "limited_by": self.limited_by, "method": self.method})
+        return pd.DataFrame(rows)
+
+    def summary(self) -> str:
+        """robstab-style sentences."""
+
+        def pct(k: float) -> str:
+            return f"{100 * k:.4g}%"
+
+        joint = ", ".join(self.parameters)
+        out = [f"{self.kind} of {self.controller!r} on {self.model}; uncertain, scaled jointly about their "
+               f"nominal values: {joint}."]
+        if self.lower > 0:
+            out.append(f"The certificate holds for up to {pct(self.lower)} of the modeled uncertainty "
+                       f"(scaling {self.lower:.4g}).")
+        else:
+            out.append("The certificate does not hold even for a small fraction of the modeled uncertainty.")
+        if self.limited_by and self.lower >= self.searched:
+            out.append(f"That is a physical limit, not a stability limit: {self.limited_by}.")
+        elif self.limited_by:
+            out.append(f"The search stops at {pct(self.searched)}: {self.limited_by}.")
+        if math.isfinite(self.upper) and self.destabilising:
+            vals = ", ".join(f"{k} = {v:.5g}" for k, v in self.destabilising.items())
+            boundary = "the unit circle" if self.kind == "sampled_robust_stability" else "the imaginary axis"
+            out.append(f"There is a destabilising case at {pct(self.upper)} of the modeled uncertainty: "
+                       f"{vals}; a pole reaches {boundary} at {self.critical_frequency:.4g} rad/s.")
+        elif math.isfinite(self.not_certified):
+            out.append(f"From {pct(self.not_certified)} on the certificate fails, but no destabilising case "
+                       f"was found up to {pct(self.searched)} (the certificate's conservatism there, or an "
+                       "instability between the points searched).")
+        else:
+            out.append(f"No destabilising case was found up to {pct(self.searched)}.")
+        out.append(f"Method: {self.method}.")
+        return "\n".join(out)
+
+    def __repr__(self) -> str:
+        return self.summary()
+
+    def _repr_html_(self) -> str:
+        body = "".join(f"<p>{html.escape(s)}</p>" for s in self.summary().split("\n"))
+        return body + self.to_pandas().drop(columns=["method", "limited_by", "kind"]).to_html(index=False)
 
 
-class Margins(tuple):
-    """The :class:`Margin` of each parameter; ``to_pandas()`` stacks them."""
+def _unit_range(p: str, uncertain: Mapping, model: FlexibleLink) -> UncertainRange:
+    u = uncertain[p]
+    if u.distribution == "normal":  # unbounded: the 3-sigma range
+        lo, hi = u.mean - 3 * u.std, u.mean + 3 * u.std
+    else:
+        lo, hi = u.support
+    nom = float(getattr(model.plant, p))
+    return UncertainRange(p, nom, min(lo, nom), max(hi, nom))
 
-    def to_pandas(self) -> pd.DataFrame:
-        return pd.DataFrame([dataclasses.asdict(m) for m in self])
 
+def _physical_limit(plant: PlantParams, r: UncertainRange, max_scale: float) -> tuple[float, str]:
+    """The largest scaling <= max_scale at which both ends of ``r`` are valid plant values,
+    and why it stops there ('' if it does not)."""
 
-def _bisect(certified: Callable[[float], bool], max_scale: float, tol: float) -> tuple[float, float]:
-    """(lower, upper) of the largest scaling in [0, max_scale] at which ``certified`` holds."""
-    if certified(max_scale):
-        return max_scale, math.inf
-    if not certified(tol):  # (not at 0: a single system is not an interval for every kind)
-        return 0.0, tol
-    return bisect(certified, tol, max_scale, max_iter=200, stop=lambda g, b: b - g <= tol)
+    def why(k: float) -> str:
+        try:
+            for v in r.range_at(k):
+                dataclasses.replace(plant, **{r.name: float(v)})
+        except ConfigError as exc:
+            return str(exc)
+        return ""
+
+    if not why(max_scale):
+        return max_scale, ""
+    k0 = r.nominal / (r.nominal - r.lo) if r.nominal > r.lo >= 0 else math.nan  # the low end reaches 0
+    if math.isfinite(k0) and 0 < k0 < max_scale and not why(k0):
+        good, bad = k0, min(max_scale, k0 * (1 + 1e-3))
+    else:
+        good, bad = bisect(lambda k: not why(k), 0.0, max_scale, max_iter=200,
+                           stop=lambda g, b: b - g <= 1e-12 * max(1.0, b))
+    reached = "reaches 0" if math.isfinite(k0) and abs(good - k0) <= 1e-9 * k0 else "leaves its valid range"
+    extra = " (the damping reaches 0)" if r.name == "zeta" and reached == "reaches 0" else ""
+    return good, (f"the range of {r.name} {reached} at scaling {good:.4g}{extra}; beyond it: {why(bad)}")
 
 
 def robustness_margin(controller: Any, plant: FlexibleLink | None = None, *,
                       study: Study | Mapping | str | Path | None = None,
                       parameters: Sequence[str] | None = None, kind: str = "robust_stability",
-                      max_scale: float = 4.0, tol: float = 0.02, n_grid: int = 3,
-                      name: str | None = None, designs: Mapping | None = None) -> Margins:
-    """The largest scaling of each uncertain range over which ``kind`` is certified (``robstab``).
+                      max_scale: float = 4.0, tol: float = 0.02, n_grid: int | None = None,
+                      n_scan: int = 64, name: str | None = None, designs: Mapping | None = None,
+                      progress: bool | None = None) -> Margin:
+    """How far all the chosen uncertain ranges can be scaled *jointly* with ``kind`` certified
+    (MATLAB's ``robstab``), and the destabilising case when one is found.
+
+    Every range is scaled by the same k about its nominal value (k = 1: the study's ranges);
+    the largest certified k is bisected to ``tol``. At each k the certificate is posed over
+    the whole scaled alpha interval (a proof: the loop is affine in alpha) at every point of a
+    grid of the scaled plant-parameter box, and the linearised loop's eigenvalues are scanned
+    at the box's corners and ``n_scan`` quasi-random points. A scanned point that is not
+    asymptotically stable is a destabilising case: its direction is refined to the scaling
+    where the loop crosses the stability boundary (``upper``) and the crossing eigenvalue's
+    frequency (``critical_frequency``). A range that reaches its parameter's physical bound
+    (zeta reaches 0 at k = 1 in the paper's study) stops the search there (``limited_by``).
 
     Parameters
     ----------
     controller, plant, study, name, designs
-        As for :func:`certify`.
+        As for :func:`certify` (an explicit ``study`` wins over the arm's own).
     parameters : sequence of str, optional
         ``"alpha"`` (the disturbance's interval, about its centre) and fields of
-        :class:`~design.params.PlantParams` with a range in ``study.montecarlo.uncertain``;
-        default alpha and every such field.
+        :class:`~design.params.PlantParams` with a range in ``study.montecarlo.uncertain``
+        (a normal distribution: mean +- 3 std); default alpha and every such field. All are
+        scaled together; pass one name for that parameter alone.
     kind : str
         The certificate (:data:`KINDS`; a plant parameter needs the study's model).
     max_scale : float
         Largest scaling tried.
     tol : float
-        Bisection stops when ``upper - lower <= tol``.
-    n_grid : int
-        Points of a plant parameter's scaled range certified (ends included).
+        Bisection stops when ``not_certified - lower <= tol``.
+    n_grid : int, optional
+        Levels per plant parameter of the certificate grid (a full factorial, ends included);
+        default the box's corners and its centre.
+    n_scan : int
+        Quasi-random points (Sobol, fixed seed) of the eigenvalue scan at each scaling,
+        besides the box's corners.
+    progress : bool or None
+        A progress bar over the bisection (None: in a terminal, when it lasts over 5 s).
 
     Returns
     -------
-    Margins
-        One :class:`Margin` per parameter.
+    Margin
+        ``lower``, ``upper``, ``not_certified``, ``destabilising``, ``critical_frequency``;
+        ``print()`` gives robstab's summary sentences, ``to_pandas()`` one row per parameter.
+
+    Raises
+    ------
+    ValueError
+        For an unknown kind or parameter, a parameter without a range, a bad ``max_scale``,
+        ``tol``, ``n_grid`` or ``n_scan``, or a grid of more than 512 points.
 
     Examples
     --------
     A PD with kd = 0.3 N m s/rad on the rigid link stays stable while the anti-damping
     c - b alpha stays below kd, i.e. down to alpha = (c - kd) / b = -1.4: the interval
-    [-1, 1] scales by 1.4 about its centre.
+    [-1, 1] scales by 1.4 about its centre, where the poles reach the imaginary axis at
+    sqrt(kp / J) = 0.926 rad/s.
 
     >>> import control
     >>> m = robustness_margin(control.ss([], [], [], [[-1.0, -0.3]]), build_plant(n_modes=0),
     ...                       study={"simulation": {"derivative_tau": 0.0}}, parameters=["alpha"],
     ...                       tol=0.01)
-    >>> m[0].lower <= 1.4 <= m[0].upper, round(m[0].upper - m[0].lower, 3) <= 0.01
-    (True, True)
+    >>> m.lower <= 1.4 <= m.upper <= m.lower + 0.01, round(m.critical_frequency, 3)
+    (True, 0.926)
+    >>> print(m)  # doctest: +ELLIPSIS
+    robust_stability of 'lti' on rigid; uncertain, scaled jointly about their nominal values: alpha.
+    The certificate holds for up to 139...% of the modeled uncertainty (scaling 1.39...).
+    There is a destabilising case at 140...% of the modeled uncertainty: alpha = -1.4...; a pole
+    reaches the imaginary axis at 0.9258 rad/s.
+    Method: ...
     """
-    st = load_study(study)
+    model, st = _arm_and_study(plant, study)
     if kind not in KINDS:
         raise ValueError(f"unknown certificate kind {kind!r}; known: {', '.join(KINDS)}")
-    model = plant if plant is not None else build_plant(st)
+    for nm, v, lo_ok in (("max_scale", max_scale, 0.0), ("tol", tol, 0.0)):
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > lo_ok):
+            raise ValueError(f"{nm} must be a finite number > 0, got {v!r}")
+    if not tol < max_scale:
+        raise ValueError(f"tol must be below max_scale = {max_scale!r}, got {tol!r}")
+    if n_grid is not None and (isinstance(n_grid, bool) or not isinstance(n_grid, int) or n_grid < 2):
+        raise ValueError(f"n_grid must be None (corners and centre) or an integer >= 2, got {n_grid!r}")
+    if isinstance(n_scan, bool) or not isinstance(n_scan, int) or n_scan < 0:
+        raise ValueError(f"n_scan must be an integer >= 0, got {n_scan!r}")
     ctrl = as_controller(controller, st, name=name, designs=designs)
     uncertain = {p.name: p for p in st.montecarlo.uncertain if p.name != "alpha"}
     names = list(parameters) if parameters is not None else ["alpha", *uncertain]
+    if not names or len(set(names)) != len(names):
+        raise ValueError(f"parameters must be distinct names, at least one, got {names!r}")
     d = model.disturbance
-    out = []
+    ranges = []
     for p in names:
         if p == "alpha":
-            lo, hi, nom = d.alpha_min, d.alpha_max, 0.5 * (d.alpha_min + d.alpha_max)
-
-            def ok(k: float, lo=lo, hi=hi, nom=nom) -> bool:
-                return certify(ctrl, model, study=st, alpha=(nom - k * (nom - lo), nom + k * (hi - nom)),
-                               kinds=(kind,))[0].holds
-
-            method = "the certificate over the whole scaled interval (affine in alpha)"
+            ranges.append(UncertainRange("alpha", 0.5 * (d.alpha_min + d.alpha_max), d.alpha_min, d.alpha_max))
+        elif p in uncertain and isinstance(model, FlexibleLink):
+            ranges.append(_unit_range(p, uncertain, model))
         else:
-            if p not in uncertain or not isinstance(model, FlexibleLink):
-                raise ValueError(f"parameter {p!r} has no range: use 'alpha' or one of "
-                                 f"{sorted(uncertain)} (montecarlo.uncertain) on the study's model")
-            lo, hi = uncertain[p].support
-            nom = float(getattr(model.plant, p))
-            lo, hi = min(lo, nom), max(hi, nom)
+            raise ValueError(f"parameter {p!r} has no range: use 'alpha' or one of "
+                             f"{sorted(uncertain)} (montecarlo.uncertain) on the study's model")
+    search = _MarginSearch(model, ctrl, st, kind, tuple(ranges), n_grid, n_scan)
+    limits = [(*_physical_limit(model.plant, r, float(max_scale)), r) for r in search.plant_ranges]
+    cap, limited_by = float(max_scale), ""
+    for k, why, _ in limits:
+        if k < cap:
+            cap, limited_by = k, why
+    n_steps = 2 + max(0, math.ceil(math.log2(max(cap - tol, tol) / tol)))
+    with bar(n_steps, f"robustness margin ({kind})", progress=progress, unit="scaling") as pbar:
+        def ok(k: float) -> bool:
+            pbar.set_postfix_str(f"k = {k:.4g}")
+            good = search.certified(k)
+            pbar.update()
+            return good
 
-            def ok(k: float, p=p, lo=lo, hi=hi, nom=nom) -> bool:
-                disc = dataclasses.replace(st.discretisation, n_elements=model.n_elements,
-                                           n_modes=model.n_modes, basis=model.basis)
-                for v in np.linspace(nom - k * (nom - lo), nom + k * (hi - nom), n_grid):
-                    try:
-                        m_v = build_model(dataclasses.replace(model.plant, **{p: float(v)}), d, disc)
-                    except ConfigError:
-                        return False  # out of the parameter's physical range
-                    if not certify(ctrl, m_v, study=st, kinds=(kind,))[0].holds:
-                        return False
-                return True
+        if cap <= tol:
+            lower, not_cert = 0.0, cap
+        elif ok(cap):
+            lower, not_cert = cap, math.inf
+        elif not ok(tol):
+            lower, not_cert = 0.0, tol
+        else:
+            lower, not_cert = bisect(ok, tol, cap, max_iter=200, stop=lambda g, b: b - g <= tol)
+        if not search.hits and math.isfinite(not_cert):
+            for k in not_cert * (cap / not_cert) ** np.linspace(0.0, 1.0, 6):
+                if search.scan(float(k)) is not None:
+                    break
+    upper, point, freq = search.refine(float(tol) / 8)
+    return Margin(kind, tuple(names), float(lower), upper, float(not_cert), tuple(ranges), point, freq,
+                  limited_by, cap, search.method(), ctrl.name, _model_name(model))
 
-            method = f"the certificate at {n_grid} points of the scaled range (a grid, not a proof between them)"
-        lower, upper = _bisect(ok, float(max_scale), float(tol))
-        out.append(Margin(p, kind, lower, upper, nom, lo, hi, method))
-    return Margins(out)
+
+class _MarginSearch:
+    """The certificate and the eigenvalue scan of :func:`robustness_margin` at one scaling."""
+
+    def __init__(self, model: Any, ctrl: Any, study: Study, kind: str, ranges: tuple[UncertainRange, ...],
+                 n_grid: int | None, n_scan: int) -> None:
+        self.model, self.ctrl, self.study, self.kind, self.ranges = model, ctrl, study, kind, ranges
+        self.plant_ranges = [r for r in ranges if r.name != "alpha"]
+        self.alpha = next((r for r in ranges if r.name == "alpha"), None)
+        self.n_grid = n_grid
+        self.sampled = kind == "sampled_robust_stability"
+        self.h = 1.0 / float(study.simulation.sample_rate_hz)
+        self._models: dict[tuple[float, ...], Any] = {}
+        self.hits: list[tuple[float, np.ndarray]] = []  # (scaling, normalised direction) found unstable
+        dim = len(ranges)
+        corners = [np.array(c, float) for c in itertools.product((-1.0, 1.0), repeat=dim)] if dim <= 10 else []
+        extra: list[np.ndarray] = []
+        if n_scan:
+            from scipy.stats import qmc
+
+            m = math.ceil(math.log2(n_scan))
+            extra = list(2.0 * qmc.Sobol(dim, scramble=True, seed=0).random_base2(m)[:n_scan] - 1.0)
+        if dim == 1 and n_scan:
+            extra = [np.array([u]) for u in np.linspace(-1.0, 1.0, n_scan)]
+        self.scan_dirs = [np.zeros(dim), *corners, *extra]
+        levels = ([-1.0, 1.0] if n_grid is None else list(np.linspace(-1.0, 1.0, n_grid)))
+        grid = [np.array(c) for c in itertools.product(levels, repeat=len(self.plant_ranges))]
+        if n_grid is None:
+            grid = [np.zeros(len(self.plant_ranges)), *grid] if self.plant_ranges else [np.zeros(0)]
+        if len(grid) > 512:
+            raise ValueError(f"the certificate grid has {len(grid)} points (n_grid = {n_grid} levels for "
+                             f"{len(self.plant_ranges)} plant parameters); allowed at most 512: lower n_grid "
+                             "or choose fewer parameters")
+        self.grid = grid
+
+    def method(self) -> str:
+        parts = []
+        if self.alpha is not None:
+            parts.append("the certificate over the whole scaled alpha interval (a proof: the loop is affine "
+                         "in alpha)")
+        if self.plant_ranges:
+            where = "its corners and centre" if self.n_grid is None else f"{self.n_grid} levels of each"
+            parts.append(f"at {len(self.grid)} points of the scaled box of "
+                         f"{', '.join(r.name for r in self.plant_ranges)} ({where}: a grid, not a proof between "
+                         "its points)")
+        parts.append(f"no loss of stability at {len(self.scan_dirs)} points scanned (eigenvalues of the "
+                     f"{'sampled' if self.sampled else 'linearised'} loop)")
+        return "; ".join(parts)
+
+    def _arm(self, plant_values: tuple[float, ...]) -> Any:
+        if not self.plant_ranges:
+            return self.model
+        key = tuple(round(v, 15) for v in plant_values)
+        if key not in self._models:
+            m = self.model
+            disc = dataclasses.replace(self.study.discretisation, n_elements=m.n_elements,
+                                       n_modes=m.n_modes, basis=m.basis)
+            p = dataclasses.replace(m.plant, **{r.name: float(v) for r, v in
+                                                zip(self.plant_ranges, plant_values, strict=True)})
+            self._models[key] = build_model(p, m.disturbance, disc)
+        return self._models[key]
+
+    def _alpha_interval(self, k: float) -> tuple[float, float]:
+        d = self.model.disturbance
+        return self.alpha.range_at(k) if self.alpha is not None else (d.alpha_min, d.alpha_max)
+
+    def _split(self, k: float, u: np.ndarray) -> tuple[tuple[float, ...], float | None]:
+        vals = {r.name: r.value(k, float(x)) for r, x in zip(self.ranges, u, strict=True)}
+        return tuple(vals[r.name] for r in self.plant_ranges), vals.get("alpha")
+
+    def measure(self, k: float, u: np.ndarray) -> tuple[float, complex, str, float]:
+        """``(measure, eigenvalue, domain, alpha)`` at scaling k in direction u (measure >= 0:
+        not asymptotically stable): at the direction's alpha when alpha is scaled, else at
+        5 points of the alpha interval. A plant the model cannot be built for is no evidence
+        either way (measure -inf; the certificate grid refuses it)."""
+        plant_values, a = self._split(k, u)
+        try:
+            m = self._arm(plant_values)
+        except ConfigError:
+            return -math.inf, complex(math.nan), "s", math.nan
+        lo, hi = self._alpha_interval(k)
+        alphas = [a] if a is not None else list(np.linspace(lo, hi, 5))
+        m = _with_interval(m, min(alphas + [lo]), max(alphas + [hi]))
+        if not self.sampled:
+            meas, a_w, eig, dom = _stability(m, self.ctrl, alphas, self.study.simulation)
+            return meas, eig, dom, a_w
+        worst = (-math.inf, complex(math.nan), "z", math.nan)
+        for x in alphas:  # the sampled kind: the sampled loop itself
+            lam = np.linalg.eigvals(sampled_closed_loop(m, self.ctrl, x, self.study.simulation))
+            z = complex(lam[int(np.argmax(np.abs(lam)))])
+            if abs(z) - 1.0 + STAB_TOL > worst[0]:
+                worst = (abs(z) - 1.0 + STAB_TOL, z, "z", x)
+        return worst
+
+    def scan(self, k: float) -> np.ndarray | None:
+        """The first scanned direction that is not asymptotically stable at scaling k (recorded)."""
+        for u in self.scan_dirs:
+            if self.measure(k, u)[0] >= 0:
+                self.hits.append((k, u))
+                return u
+        return None
+
+    def certified(self, k: float) -> bool:
+        if self.scan(k) is not None:
+            return False
+        lo, hi = self._alpha_interval(k)
+        for g in self.grid:
+            vals = tuple(r.value(k, float(x)) for r, x in zip(self.plant_ranges, g, strict=True))
+            try:
+                m = self._arm(vals)
+            except ConfigError:
+                return False  # out of the parameter's valid range, or the mesh does not resolve the mode
+            if not certify(self.ctrl, m, study=self.study, alpha=(lo, hi), kinds=(self.kind,),
+                           progress=False)[0].holds:
+                return False
+        return True
+
+    def refine(self, tol: float) -> tuple[float, dict | None, float | None]:
+        """(upper, destabilising values, critical frequency) from the smallest recorded hit."""
+        if not self.hits:
+            return math.inf, None, None
+        k_bad, u = min(self.hits, key=lambda h: h[0])
+        if self.measure(0.0, u)[0] >= 0:
+            k_bad = 0.0
+        else:
+            _, k_bad = bisect(lambda k: self.measure(k, u)[0] < 0, 0.0, k_bad, max_iter=200,
+                              stop=lambda g, b: b - g <= tol)
+        meas, eig, dom, a = self.measure(k_bad, u)
+        plant_values, _ = self._split(k_bad, u)
+        # alpha always: the scaled one, or where in the (unscaled) interval the loop is unstable
+        point = {"alpha": a, **{r.name: v for r, v in zip(self.plant_ranges, plant_values, strict=True)}}
+        freq = _crossing_frequency(eig, dom, self.h) if math.isfinite(eig.real) else None
+        return float(k_bad), point, freq

@@ -112,12 +112,16 @@ def test_lti_policy_is_the_zoh_controller_python_control_simulates():
 
 
 def test_alpha_margin_is_the_closed_form():
-    # PD kd on theta_dot (true rate): stable while c - b alpha < kd, i.e. alpha > (c - kd) / b
+    # PD kd on theta_dot (true rate): stable while c - b alpha < kd, i.e. alpha > (c - kd) / b;
+    # there J s^2 + (kd - c + b alpha) s + kp has its roots at +-j sqrt(kp / J)
     kd = 0.3
-    m = api.robustness_margin(control.ss([], [], [], [[-1.0, -kd]]), RIGID,
+    m = api.robustness_margin(control.ss([], [], [], [[-KP, -kd]]), RIGID,
                               study={"simulation": {"derivative_tau": 0.0}}, parameters=["alpha"], tol=0.005)
     exact = -(D.c - kd) / D.b  # the scaling of [-1, 1] that reaches alpha = (c - kd) / b
-    assert m[0].lower <= exact <= m[0].upper and m[0].upper - m[0].lower <= 0.005
+    assert m.lower <= exact <= m.upper and m.upper - m.lower <= 0.005
+    assert m.not_certified - m.lower <= 0.005
+    assert m.destabilising["alpha"] == pytest.approx((D.c - kd) / D.b, abs=0.005)
+    assert m.critical_frequency == pytest.approx(math.sqrt(KP / J), rel=1e-3)
     assert list(m.to_pandas().columns[:4]) == ["parameter", "kind", "lower", "upper"]
 
 
@@ -125,7 +129,8 @@ def test_plant_parameter_margin_on_a_grid():
     # the rigid PD loop's stability does not depend on the tip mass: certified up to max_scale
     m = api.robustness_margin(control.ss([], [], [], [[-1.0, -0.5]]), RIGID, parameters=["m"],
                               max_scale=2.0, n_grid=2)
-    assert (m[0].lower, m[0].upper) == (2.0, math.inf) and "grid" in m[0].method
+    assert (m.lower, m.upper, m.not_certified) == (2.0, math.inf, math.inf) and "grid" in m.method
+    assert m.destabilising is None and m.critical_frequency is None
 
 
 def test_linear_arm_family_gives_the_study_model_certificates():
