@@ -26,15 +26,18 @@ export OMP_NUM_THREADS ?= 1
 all: report
 
 help:
-	@echo "make report   build the study report in \$$(REPORTS) from \$$(CONFIG)"
+	@echo "make report   build the study report in $(REPORTS) from $(CONFIG)"
 	@echo "make test     run the test suite (includes the certificate gate)"
 	@echo "make verify   fail if a required certificate does not hold (make exits 2;"
 	@echo "              python -m verify check itself exits 1, or 2 on an error)"
 	@echo "make montecarlo  the Monte Carlo stage alone (SCHEDULER=serial|tcp://host:port)"
 	@echo "make bench    run the benchmarks"
+	@echo "make lint     check the code with ruff"
 	@echo "make lock     re-resolve $(LOCK) from pyproject.toml (LOCK_FLAGS=--upgrade for newest)"
 	@echo "make golden   regenerate $(GOLDEN) (the reduced study's tables) and show the diff"
-	@echo "variables: CONFIG=$(CONFIG) REPORTS=$(REPORTS)"
+	@echo "make clean-report  delete the generated report in $(REPORTS) (stamps, tables, figures)"
+	@echo "variables: CONFIG=$(CONFIG) REPORTS=$(REPORTS) SCHEDULER=$(SCHEDULER)"
+	@echo "           FLEXSTUDY_PROGRESS=bar|lines|off (stages run with 'lines': whole tagged lines)"
 
 venv: $(VENV_OK)
 # Only what the lock names, checked against its hashes; then the project itself,
@@ -68,10 +71,13 @@ $(CONFIG):
 # Pipeline stages: each target is the stage's stamp; the stage itself skips
 # its work when the hash of what it reads is unchanged (verify/pipeline.py).
 # $(1) = stage, $(2) = upstream stages.
-# Under `make -j2` two stages run at once; `report` runs make with
-# --output-sync=line, so each recipe line's output appears whole when that line
-# ends: the first line announces the stage at once, the stage's own messages
-# follow as one block when it finishes (never interleaved with the other stage).
+# Under `make -j2` two stages run at once and write to one terminal. Each runs with
+# FLEXSTUDY_PROGRESS=lines (verify/progress.py): its progress (step, count, ETA) and
+# messages come as whole lines tagged [stage], each written in one call, at most one
+# per bar every 10 s, and a heartbeat with the time the stage took last time after 15
+# silent seconds -- live, and never cut by the other stage's lines (make's
+# --output-sync would hold a stage's output until it ends). An explicit
+# FLEXSTUDY_PROGRESS in the environment wins.
 # The OpenBLAS kernel is pinned (Haswell on x86-64 with AVX2) by `python -m verify` itself
 # (verify/__main__.py): a solver's path, hence an optimised design and a bound's last digits,
 # depends on it, so every entry point -- make report, make verify, a direct call -- agrees
@@ -79,7 +85,7 @@ $(CONFIG):
 define stage_rule
 $(STAMPS)/$(1).json: $(VENV_OK) $(CONFIG) $(SRC) $(foreach u,$(2),$(STAMPS)/$(u).json)
 	@echo "[$(1)] started"
-	@$(if $(BLAS_CORETYPE),OPENBLAS_CORETYPE=$(BLAS_CORETYPE)) $(PY) -m verify run $(1) --config $(CONFIG) --out $(REPORTS) $(if $(SCHEDULER),--scheduler $(SCHEDULER))
+	@FLEXSTUDY_PROGRESS=$${FLEXSTUDY_PROGRESS:-lines} $(if $(BLAS_CORETYPE),OPENBLAS_CORETYPE=$(BLAS_CORETYPE)) $(PY) -m verify run $(1) --config $(CONFIG) --out $(REPORTS) $(if $(SCHEDULER),--scheduler $(SCHEDULER))
 endef
 # STAGES-BEGIN (kept equal to verify.pipeline.STAGES by a test)
 $(eval $(call stage_rule,model,))
@@ -100,7 +106,7 @@ REPORT_TARGET := $(STAMPS)/report.json
 # stage then keeps BLAS to one thread so the two do not oversubscribe.
 report: $(VENV_OK)
 	@$(PY) -m verify.stampcheck $(REPORTS)
-	@$(MAKE) --no-print-directory -j2 --output-sync=line $(REPORT_TARGET)
+	@$(MAKE) --no-print-directory -j2 $(REPORT_TARGET)
 	@echo "report: $(abspath $(REPORTS))/report.html (open in a browser) and $(abspath $(REPORTS))/README.md"
 
 montecarlo: $(VENV_OK)

@@ -18,6 +18,7 @@ import argparse
 import os
 import signal
 import sys
+import time
 from pathlib import Path
 
 # The study's matrices are small (tens of states): a multi-threaded BLAS only adds contention
@@ -45,7 +46,9 @@ def _has_avx2() -> bool:
 if "OPENBLAS_CORETYPE" not in os.environ and "numpy" not in sys.modules and _has_avx2():
     os.environ["OPENBLAS_CORETYPE"] = "Haswell"
 
-DEFAULT_CONFIG = "configs/paper.toml"
+#: The paper's study, found beside the package (not in the working directory), so that
+#: ``python -m verify`` works from anywhere in an editable install of the repository.
+DEFAULT_CONFIG = str(Path(__file__).resolve().parents[1] / "configs" / "paper.toml")
 EXIT_GATE_FAILED = 1
 EXIT_ERROR = 2
 EXIT_INTERRUPTED = 128 + signal.SIGINT
@@ -91,10 +94,13 @@ def _parser() -> argparse.ArgumentParser:
 
     def common(sp: argparse.ArgumentParser) -> None:
         sp.add_argument("--config", default=DEFAULT_CONFIG, metavar="TOML",
-                        help="study TOML (default: %(default)s)")
+                        help="study TOML (default: configs/paper.toml of the repository, wherever you "
+                             "run from; a relative path is relative to the working directory)")
         sp.add_argument("--out", default="reports", metavar="DIR",
-                        help="report directory (default: %(default)s)")
+                        help="report directory (default: %(default)s, in the working directory)")
         sp.add_argument("--force", action="store_true", help="run even if the stamp is up to date")
+
+    def scheduler(sp: argparse.ArgumentParser) -> None:
         sp.add_argument("--scheduler", default=None,
                         help="where the Monte Carlo runs execute: 'serial', a Dask scheduler address "
                              "tcp://host:port, or '' for a local cluster (default: $FLEXSTUDY_SCHEDULER, "
@@ -105,9 +111,11 @@ def _parser() -> argparse.ArgumentParser:
                        description="Run one stage; its upstream stages must have run.")
     r.add_argument("stage", choices=list(STAGES), help="the stage to run")
     common(r)
+    scheduler(r)
     a = sub.add_parser("all", help="run every stage that is out of date",
                        description="Run every stage that is out of date, in dependency order.")
     common(a)
+    scheduler(a)
     c = sub.add_parser("check", help="exit 1 if a required certificate does not hold",
                        description="Run (or reuse) the certificates stage and gate on it.")
     common(c)
@@ -130,23 +138,45 @@ def _main(argv: list[str] | None) -> int:
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_ERROR
-    progress = sys.stderr.isatty() and not os.environ.get("CI")
-    out = Path(args.out)
+    from verify.progress import mode as progress_mode
+    from verify.progress import record_seconds, stage_output
+
     try:
-        if args.cmd in ("run", "all") and args.scheduler not in (None, "", "serial") and (
+        progress = progress_mode() != "off"
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_ERROR
+    out = Path(args.out)
+    sched = getattr(args, "scheduler", None)
+    if args.cmd == "run":
+        missing = [u for u in pipeline.STAGES[args.stage].upstream if pipeline.read_stamp(out, u) is None]
+        if missing:
+            print(f"error: stage {args.stage!r} needs stage(s) {', '.join(map(repr, missing))}, which have not "
+                  f"run in {str(out)!r}: run {_command(['all'], args)} (every stage that is out of date), or "
+                  f"{' then '.join(_command(['run', u], args) for u in pipeline.stage_order(missing))} first",
+                  file=sys.stderr)
+            return EXIT_ERROR
+    try:
+        if args.cmd in ("run", "all") and sched not in (None, "", "serial") and (
                 args.cmd == "all" or args.stage == "montecarlo"):
             from verify.montecarlo import check_scheduler
 
-            check_scheduler(study, args.scheduler)
+            check_scheduler(study, sched)
         if args.cmd == "run":
-            pipeline.run_stage(args.stage, study, out, force=args.force, progress=progress,
-                               scheduler=args.scheduler)
+            t0 = time.monotonic()
+            with stage_output(args.stage, out):
+                ran = pipeline.run_stage(args.stage, study, out, force=args.force, progress=progress,
+                                         scheduler=sched)
+            if ran:
+                record_seconds(out, args.stage, time.monotonic() - t0)
         elif args.cmd == "all":
-            pipeline.run_all(study, out, force=args.force, progress=progress, scheduler=args.scheduler)
+            with stage_output("all", out):
+                pipeline.run_all(study, out, force=args.force, progress=progress, scheduler=sched)
         elif args.cmd == "check":
             from verify.gate import check
 
-            return check(study, out, progress=progress)
+            with stage_output("check", out):
+                return check(study, out, progress=progress)
     except (OSError, RuntimeError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_ERROR
@@ -184,6 +214,16 @@ def main(argv: list[str] | None = None) -> int:
         if in_main_thread:
             for sig, handler in old.items():
                 signal.signal(sig, handler)
+
+
+def _command(words: list[str], args: argparse.Namespace) -> str:
+    """The command line that runs ``words`` with this call's config and report directory."""
+    cmd = ["python -m verify", *words]
+    if args.config != DEFAULT_CONFIG:
+        cmd += ["--config", args.config]
+    if args.out != "reports":
+        cmd += ["--out", args.out]
+    return "`" + " ".join(cmd) + "`"
 
 
 def _is_main_thread() -> bool:
