@@ -85,7 +85,7 @@ $(CONFIG):
 define stage_rule
 $(STAMPS)/$(1).json: $(VENV_OK) $(CONFIG) $(SRC) $(foreach u,$(2),$(STAMPS)/$(u).json)
 	@echo "[$(1)] started"
-	@FLEXSTUDY_PROGRESS=$${FLEXSTUDY_PROGRESS:-lines} $(if $(BLAS_CORETYPE),OPENBLAS_CORETYPE=$(BLAS_CORETYPE)) $(PY) -m verify run $(1) --config $(CONFIG) --out $(REPORTS) $(if $(SCHEDULER),--scheduler $(SCHEDULER))
+	@FLEXSTUDY_PROGRESS=$$$${FLEXSTUDY_PROGRESS:-lines} $(if $(BLAS_CORETYPE),OPENBLAS_CORETYPE=$(BLAS_CORETYPE)) $(PY) -m verify run $(1) --config $(CONFIG) --out $(REPORTS) $(if $(SCHEDULER),--scheduler $(SCHEDULER))
 endef
 # STAGES-BEGIN (kept equal to verify.pipeline.STAGES by a test)
 $(eval $(call stage_rule,model,))
