@@ -199,6 +199,20 @@ def test_readme_library_example_runs(tmp_path, monkeypatch):
     assert (tmp_path / "my_arm.png").stat().st_size > 0
 
 
+def test_readme_discrete_recipe_runs():
+    # the README's recipe as written (its first lines: the others name your own K_continuous, Ad, ...)
+    section = (ROOT / "README.md").read_text().split("## Use it as a library", 1)[1].split("\n## ", 1)[0]
+    recipe = re.findall(r"```python\n(.*?)```", section, re.S)[1].splitlines()[:3]
+    ns = {"control": control, "arm": RIGID, "kp": 6.0, "ki": 2.0, "kd": 1.5}
+    exec(compile("\n".join(recipe), "README.md", "exec"), ns)  # noqa: S102 - the README's own recipe
+    K = ns["K"]
+    assert K.dt == H
+    res = api.simulate(K, RIGID, reference="step", alphas=[-1.0, 1.0], horizon=15.0)
+    assert not res.diverged.any() and np.max(np.abs(res.error[:, -1])) < 2e-3  # the integral at work
+    with pytest.raises(TypeError):
+        control.tf("z", dt=H)  # what the README says fails in python-control 0.10.2
+
+
 def test_example_notebook_executes(tmp_path):
     # in the test extra (requirements.lock): missing is a broken venv, not a reason to skip
     import jupytext
