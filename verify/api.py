@@ -780,8 +780,9 @@ def robustness_margin(controller: Any, plant: FlexibleLink | None = None, *,
     max_scale, tol : float
         Largest scaling tried; the bisection stops when ``not_certified - lower <= tol``.
     n_grid, n_scan : int
-        Levels per plant parameter of the certificate grid (full factorial; default None: the
-        box's corners and centre); quasi-random points of the eigenvalue scan (Sobol, seeded).
+        Levels per plant parameter of the certificate grid (full factorial; default None: 5 for
+        one plant parameter, 3 for two, else the box's corners and centre); quasi-random points
+        of the eigenvalue scan at each scaling (Sobol, seeded), besides the corners.
     progress : bool or None
         A progress bar over the bisection (None: in a terminal, when it lasts over 5 s).
 

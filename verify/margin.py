@@ -32,6 +32,10 @@ from verify.norms import STAB_TOL
 from verify.progress import bar
 from verify.sampled import sampled_closed_loop
 
+#: Levels per plant parameter of the default certificate grid, by the number of plant
+#: parameters scaled (more: the box's corners and centre, 2^d + 1 points).
+DEFAULT_LEVELS = {1: 5, 2: 3}
+
 __all__ = ["UncertainRange", "Margin", "MarginSearch", "with_interval", "loop_stability", "crossing_frequency",
            "uncertain_ranges", "physical_limit", "search_limit", "check_arguments", "bisect_margin"]
 
@@ -350,7 +354,6 @@ class MarginSearch:
         self.certify_at = certify_at
         self.plant_ranges = [r for r in ranges if r.name != "alpha"]
         self.alpha = next((r for r in ranges if r.name == "alpha"), None)
-        self.n_grid = n_grid
         self.sampled = kind == "sampled_robust_stability"
         self.h = 1.0 / float(study.simulation.sample_rate_hz)
         self._models: dict[tuple[float, ...], Any] = {}
@@ -366,10 +369,14 @@ class MarginSearch:
         if dim == 1 and n_scan:
             extra = [np.array([u]) for u in np.linspace(-1.0, 1.0, n_scan)]
         self.scan_dirs = [np.zeros(dim), *corners, *extra]
-        levels = ([-1.0, 1.0] if n_grid is None else list(np.linspace(-1.0, 1.0, n_grid)))
-        grid = [np.array(c) for c in itertools.product(levels, repeat=len(self.plant_ranges))]
+        n_plant = len(self.plant_ranges)
+        if n_grid is None:  # the default: 5 levels of one parameter, 3 of two, else corners and centre
+            n_grid = DEFAULT_LEVELS.get(n_plant)
+        self.n_grid = n_grid
+        levels = [-1.0, 1.0] if n_grid is None else list(np.linspace(-1.0, 1.0, n_grid))
+        grid = [np.array(c) for c in itertools.product(levels, repeat=n_plant)]
         if n_grid is None:
-            grid = [np.zeros(len(self.plant_ranges)), *grid] if self.plant_ranges else [np.zeros(0)]
+            grid = [np.zeros(n_plant), *grid] if self.plant_ranges else [np.zeros(0)]
         if len(grid) > 512:
             raise ValueError(f"the certificate grid has {len(grid)} points (n_grid = {n_grid} levels for "
                              f"{len(self.plant_ranges)} plant parameters); allowed at most 512: lower n_grid "
@@ -383,6 +390,7 @@ class MarginSearch:
                          "in alpha)")
         if self.plant_ranges:
             where = "its corners and centre" if self.n_grid is None else f"{self.n_grid} levels of each"
+            where = where if len(self.plant_ranges) > 1 or self.n_grid is None else f"{self.n_grid} levels"
             parts.append(f"at {len(self.grid)} points of the scaled box of "
                          f"{', '.join(r.name for r in self.plant_ranges)} ({where}: a grid, not a proof between "
                          "its points)")

@@ -64,6 +64,19 @@ def test_make_help_names_every_target_with_its_values():
     assert set(phony.split()[1:]) - {"all", "venv", "help"} <= targets  # lint and clean-report included
 
 
+def test_make_runs_each_stage_in_lines_mode(tmp_path):
+    # make -j2 runs two stages on one terminal: each must get FLEXSTUDY_PROGRESS=lines (unless set)
+    p = subprocess.run(["make", "-n", "--no-print-directory", f"REPORTS={tmp_path}",
+                        "CONFIG=tests/data/reduced.toml", f"{tmp_path}/.stamps/model.json"], cwd=ROOT,
+                       capture_output=True, text=True, timeout=60)
+    line = next(ln for ln in p.stdout.splitlines() if "-m verify run model" in ln)
+    prefix = line.split(".venv/bin/python")[0]
+    for env, want in (({}, "lines"), ({"FLEXSTUDY_PROGRESS": "off"}, "off")):
+        got = subprocess.run(["bash", "-c", prefix + " printenv FLEXSTUDY_PROGRESS"], capture_output=True,
+                             text=True, env={"PATH": "/usr/bin:/bin", **env})
+        assert got.stdout.strip() == want
+
+
 # --------------------------------------------------------------------------- progress
 class _Clock:
     def __init__(self) -> None:

@@ -89,7 +89,7 @@ def test_summary_reads_like_robstab():
 def test_zeta_margin_is_the_physical_limit_where_damping_reaches_zero():
     arm = api.build_plant(n_modes=1)
     pd = -control.tf([0.6 + 2 * 0.01, 2.0], [0.01, 1])
-    m = api.robustness_margin(pd, arm, parameters=["zeta"])
+    m = api.robustness_margin(pd, arm, parameters=["zeta"], n_grid=3)
     lo, hi = STUDY.montecarlo.param("zeta").support
     assert lo == 0.0
     assert m.lower == pytest.approx(P.zeta / (P.zeta - lo), rel=1e-12) == pytest.approx(1.0)
