@@ -148,20 +148,15 @@ def _main(argv: list[str] | None) -> int:
         return EXIT_ERROR
     out = Path(args.out)
     sched = getattr(args, "scheduler", None)
-    if args.cmd == "run":
-        missing = [u for u in pipeline.STAGES[args.stage].upstream if pipeline.read_stamp(out, u) is None]
-        if missing:
-            print(f"error: stage {args.stage!r} needs stage(s) {', '.join(map(repr, missing))}, which have not "
-                  f"run in {str(out)!r}: run {_command(['all'], args)} (every stage that is out of date), or "
-                  f"{' then '.join(_command(['run', u], args) for u in pipeline.stage_order(missing))} first",
-                  file=sys.stderr)
-            return EXIT_ERROR
     try:
         if args.cmd in ("run", "all") and sched not in (None, "", "serial") and (
                 args.cmd == "all" or args.stage == "montecarlo"):
             from verify.montecarlo import check_scheduler
 
             check_scheduler(study, sched)
+        if args.cmd == "run" and (why := _missing_upstream(pipeline, args, out)):
+            print(f"error: {why}", file=sys.stderr)
+            return EXIT_ERROR
         if args.cmd == "run":
             t0 = time.monotonic()
             with stage_output(args.stage, out):
@@ -214,6 +209,16 @@ def main(argv: list[str] | None = None) -> int:
         if in_main_thread:
             for sig, handler in old.items():
                 signal.signal(sig, handler)
+
+
+def _missing_upstream(pipeline, args: argparse.Namespace, out: Path) -> str:
+    """'' if every stage ``args.stage`` reads from has run in ``out``, else what to run first."""
+    missing = [u for u in pipeline.STAGES[args.stage].upstream if pipeline.read_stamp(out, u) is None]
+    if not missing:
+        return ""
+    chain = " then ".join(_command(["run", u], args) for u in pipeline.stage_order(missing))
+    return (f"stage {args.stage!r} needs stage(s) {', '.join(map(repr, missing))}, which have not run in "
+            f"{str(out)!r}: run {_command(['all'], args)} (every stage that is out of date), or {chain} first")
 
 
 def _command(words: list[str], args: argparse.Namespace) -> str:
