@@ -50,6 +50,7 @@ from design.fuzzy import (
     sup_abs_error,
 )
 from design.hinf import HinfDesign, HinfSpec, synthesise
+from design.kernels import blocks as kb
 from design.params import ControllerParams, Study
 from design.plant import FlexibleLink
 from design.readings import READINGS, Reading, controller_fields_used
@@ -160,11 +161,17 @@ class Controller:
     estimator: FuzzyEstimator | None
     weights: NeuroFuzzyWeights | None
     _step: Callable = field(repr=False)
+    _kernel: tuple = field(default=(), repr=False)
 
     @property
     def name(self) -> str:
         """``"<reading>/<kind>"``."""
         return f"{self.reading.name}/{self.kind}"
+
+    def kernel_blocks(self) -> tuple:
+        """The torque law as the compiled simulator's blocks (:mod:`design.kernels.blocks`): the
+        same constants as the numpy step, for :func:`design.simulate.simulate`'s fast path."""
+        return self._kernel
 
     def initial_state(self, nb: int) -> np.ndarray:
         """Zero controller states, (nb, n_states)."""
@@ -262,6 +269,7 @@ class _Branch:
     gains: dict[str, float]
     n_states: int = 0
     design: HinfDesign | None = None
+    kernel: Any = None  # the same law as a block of design.kernels.blocks
 
 
 def _resolve(reading: str | Reading, overrides: dict[str, Any], study: Study
@@ -310,7 +318,8 @@ def _smc_printed(cp_: ControllerParams, lam: float) -> _Branch:
         return np.subtract(S, _k_sat(S, c_inv_phi, c_k)), e, ed, S
 
     g = 1.0 - k / phi  # linear zone |S| < phi
-    return _Branch(tau_s, _static(-g * lam, -g, 0.0), {"k": k, "phi": phi})
+    return _Branch(tau_s, _static(-g * lam, -g, 0.0), {"k": k, "phi": phi},
+                   kernel=kb.SmcPrinted(k, 1.0 / phi))
 
 
 def _smc_equivalent(study: Study, rd: Reading, cp_: ControllerParams, lam: float,
@@ -341,7 +350,8 @@ def _smc_equivalent(study: Study, rd: Reading, cp_: ControllerParams, lam: float
         return out, e, ed, S
 
     gains.update(J_hat=J, k=k, phi=phi)
-    return _Branch(tau_s, _static(-(k / phi) * lam, -(Jl + d1 + k / phi), -d0), gains)
+    return _Branch(tau_s, _static(-(k / phi) * lam, -(Jl + d1 + k / phi), -d0), gains,
+                   kernel=kb.SmcEquivalent(J, Jl, k, inv_phi))
 
 
 def _hinf_static(cp_: ControllerParams, lam: float) -> _Branch:
@@ -361,7 +371,7 @@ def _hinf_static(cp_: ControllerParams, lam: float) -> _Branch:
 
     lin = _static(*{"e": (-K, 0.0), "-theta": (-K, 0.0), "S": (-K * lam, -K),
                     "e_dot": (0.0, -K)}[which])
-    return _Branch(tau_inf, lin, {"K": K})
+    return _Branch(tau_inf, lin, {"K": K}, kernel=kb.HinfStatic(K, which))
 
 
 def _hinf_synthesised(study: Study, rd: Reading, d0: float, d1: float, h: float) -> _Branch:
@@ -397,7 +407,8 @@ def _hinf_synthesised(study: Study, rd: Reading, d0: float, d1: float, h: float)
     gains = dict(k_e=ke, k_ed=ked, k_v=kv, hinf_scale=scale, gamma=design.gamma,
                  gamma_vertex_lo=design.vertex_gamma[0], gamma_vertex_hi=design.vertex_gamma[1],
                  hinf_kp=design.kp, hinf_kd=design.kd)
-    return _Branch(tau_inf, lin, gains, n_states=1, design=design)
+    return _Branch(tau_inf, lin, gains, n_states=1, design=design,
+                   kernel=kb.HinfSynthesised(ke, ked, ad, bd, scale, J, ff))
 
 
 def _smc_step(s: _Branch, est: FuzzyEstimator | None) -> Callable:
@@ -421,15 +432,18 @@ def _hinf_step(i: _Branch, est: FuzzyEstimator | None, rd: Reading, lam: float) 
     return step
 
 
-def _hybrid(study: Study, rd: Reading, s: _Branch, i: _Branch, est: FuzzyEstimator, d0: float
-            ) -> tuple[Callable, LinearController, NeuroFuzzyWeights, dict[str, float]]:
+def _hybrid(study: Study, rd: Reading, s: _Branch, i: _Branch, est: FuzzyEstimator, d0: float,
+            lam: float) -> tuple[Callable, LinearController, NeuroFuzzyWeights, dict[str, float], tuple]:
     """tau = k_s tau_s + k_i tau_inf (eq. 20), (k_s, k_i) = weights(theta_dot_m, d_hat) (eq. 21-22):
-    the step, its linearisation (the weights' value and slope at the origin), the weights and
-    their constants."""
+    the step, its linearisation (the weights' value and slope at the origin), the weights, their
+    constants and the kernel blocks."""
     wts = paper_weights(replace(study.weighting, normalise=rd.normalise_weights), study.fuzzy)
     tau_s, tau_inf = s.torque, i.torque
     fused = FusedFuzzy.build(est, wts)
+    branches = (kb.Surface(lam), s.kernel, i.kernel)
     if fused is not None:
+        kernel = (kb.FusedWeights(fused),) + branches + (kb.Hybrid(),)
+
         def step(thm, tdm, ref, z):
             dh, ks, ki = fused(tdm)
             ts, e, ed, S = tau_s(thm, tdm, ref, dh)
@@ -438,6 +452,8 @@ def _hybrid(study: Study, rd: Reading, s: _Branch, i: _Branch, est: FuzzyEstimat
             ts += ki * ti  # k_s tau_s + k_i tau_inf (eq. 20)
             return ts, z_next
     else:
+        kernel = (kb.Estimate(est),) + branches + (kb.Weights(wts), kb.Hybrid())
+
         def step(thm, tdm, ref, z):
             dh = est(tdm)
             ts, e, ed, S = tau_s(thm, tdm, ref, dh)
@@ -453,7 +469,7 @@ def _hybrid(study: Study, rd: Reading, s: _Branch, i: _Branch, est: FuzzyEstimat
     Dk = Dk + np.array([[0.0, lin_s.tau0 * dks + lin_inf.tau0 * dki]])
     lin = LinearController(lin_inf.Ak, lin_inf.Bk, ki0 * lin_inf.Ck, Dk,
                            ks0 * lin_s.tau0 + ki0 * lin_inf.tau0)
-    return step, lin, wts, dict(k_s0=ks0, k_i0=ki0, dk_s0=dks, dk_i0=dki)
+    return step, lin, wts, dict(k_s0=ks0, k_i0=ki0, dk_s0=dks, dk_i0=dki), kernel
 
 
 def make_controller(study: Study, reading: str | Reading, kind: str, **overrides: Any) -> Controller:
@@ -519,10 +535,14 @@ def make_controller(study: Study, reading: str | Reading, kind: str, **overrides
     wts: NeuroFuzzyWeights | None = None
     if kind == "smc":
         step, lin = _smc_step(s, est), s.linear
+        kernel = ((kb.Estimate(est),) if est is not None else ()) + (kb.Surface(lam), s.kernel,
+                                                                      kb.Copy("tau_s"))
     elif kind == "hinf":
         step, lin = _hinf_step(i, est, rd, lam), i.linear
+        kernel = (kb.Surface(lam),) + ((kb.Estimate(est),) if est is not None and rd.hinf_feedforward
+                                       else ()) + (i.kernel, kb.Copy("tau_inf"))
     else:
-        step, lin, wts, wgains = _hybrid(study, rd, s, i, est, d0)
+        step, lin, wts, wgains, kernel = _hybrid(study, rd, s, i, est, d0, lam)
         gains.update(wgains)
     n_states = i.n_states if i is not None else 0
     if n_states != lin.n_states:  # pragma: no cover - internal consistency
@@ -532,7 +552,7 @@ def make_controller(study: Study, reading: str | Reading, kind: str, **overrides
         reading=rd, kind=kind, params=cp_, n_states=n_states, kp=float(-dc[0]), kd=float(-dc[1]),
         linear=lin, derivative_tau=float(study.simulation.derivative_tau), sample_period=h,
         gains=MappingProxyType(dict(gains)), hinf=i.design if i is not None else None, estimator=est,
-        weights=wts, _step=step,
+        weights=wts, _step=step, _kernel=kernel,
     )
 
 

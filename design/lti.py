@@ -168,6 +168,13 @@ class LTIController:
         """Zero controller states, (nb, n_states)."""
         return np.zeros((int(nb), self.n_states))
 
+    def kernel_blocks(self, output: str = "tau") -> tuple:
+        """This controller as a compiled-simulator block (:class:`design.kernels.blocks.LTI`, the
+        matrices :meth:`__call__` multiplies), writing the register ``output``."""
+        from design.kernels.blocks import LTI
+
+        return (LTI(self._AdT.T, self._BdT.T, self._CT.T, self._D, output=output),)
+
     def __call__(self, t: float, theta_m: np.ndarray, theta_dot_m: np.ndarray, ref: Any,
                  z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``tau_k = C z_k + D y_k``, ``z_k+1 = Ad z_k + Bd y_k`` with ``y = [theta_m - r, theta_dot_m - r_dot]``."""

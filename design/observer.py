@@ -35,6 +35,7 @@ import numpy as np
 import scipy.linalg
 
 from design.controllers import Controller, LinearController, _slope
+from design.kernels import blocks as kb
 
 __all__ = ["ObserverParams", "ObservedController", "observe"]
 
@@ -142,6 +143,14 @@ class ObservedController:
     def initial_state(self, nb: int) -> np.ndarray:
         """Zero states (the simulator starts at rest at the origin), (nb, n_states)."""
         return np.zeros((int(nb), self.n_states))
+
+    def kernel_blocks(self) -> tuple | None:
+        """The observer and the inner law as compiled-simulator blocks (:class:`~design.kernels.
+        blocks.Observer`, the matrices of :meth:`__call__`), or None if the inner has none."""
+        inner = kb.kernel_blocks(self.inner)
+        if inner is None:
+            return None
+        return (kb.Observer(self._phi, self._gam, self.J_hat, self.inner.estimator, inner),)
 
     def __call__(self, t: float, theta_m: np.ndarray, theta_dot_m: np.ndarray, ref: Any,
                  z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -583,6 +583,7 @@ def simulate(
     x0: ArrayLike | None = None,
     record_every: int = 1,
     progress: bool = False,
+    engine: str | None = None,
 ) -> SimResult:
     """Simulate a batch of closed-loop runs, one per alpha.
 
@@ -612,6 +613,13 @@ def simulate(
         ``x_final``).
     progress : bool
         Show a tqdm progress bar.
+    engine : {"auto", "numpy", "kernel"}, optional
+        ``"auto"``: the compiled loop (:mod:`design.kernels`) when the policy is
+        kernel-capable (it declares ``kernel_blocks()``, as the study's controllers do),
+        else the numpy loop; ``"numpy"``: always the numpy loop (the reference);
+        ``"kernel"``: the compiled loop or a ValueError. Default: the environment
+        variable ``FLEXSTUDY_ENGINE``, else ``"auto"``. Both agree to rounding
+        (tests/unit/test_kernel.py); each is bitwise reproducible run to run.
 
     Returns
     -------
@@ -626,7 +634,7 @@ def simulate(
         If ``model``, ``sim`` or ``policy`` is not of the expected kind.
     """
     return _simulate(model, policy, alphas, reference, sim, noise=noise, seeds=seeds, x0=x0,
-                     record_every=record_every, progress=progress)[0]
+                     record_every=record_every, progress=progress, engine=engine)[0]
 
 
 def simulate_blocks(
@@ -640,6 +648,7 @@ def simulate_blocks(
     x0: ArrayLike | None = None,
     record_every: int = 1,
     progress: bool = False,
+    engine: str | None = None,
 ) -> list[SimResult]:
     """Several batches, each under its own policy, simulated side by side.
 
@@ -655,8 +664,9 @@ def simulate_blocks(
 
     Parameters
     ----------
-    model, reference, sim, noise, x0, record_every, progress
-        As for :func:`simulate` (``x0``: None or one state for every run). With
+    model, reference, sim, noise, x0, record_every, progress, engine
+        As for :func:`simulate` (``x0``: None or one state for every run; the compiled
+        loop only when every policy is kernel-capable). With
         noise, every block has the default seeds of its own call, so block ``i``
         draws the same noise as ``simulate(..., noise=True)`` on it alone.
     policies : list of Policy
@@ -680,7 +690,7 @@ def simulate_blocks(
     slices = [slice(int(lo), int(hi)) for lo, hi in zip(bounds[:-1], bounds[1:], strict=True)]
     return _simulate(model, _Stacked(policies, slices), np.concatenate(blocks), reference, sim,
                      noise=noise, seeds=None, x0=x0, record_every=record_every, progress=progress,
-                     blocks=slices)
+                     blocks=slices, engine=engine)
 
 
 def simulate_plants(
@@ -695,6 +705,7 @@ def simulate_plants(
     record_every: int = 1,
     progress: bool = False,
     on_record: Callable[[int, np.ndarray, np.ndarray, np.ndarray], None] | None = None,
+    engine: str | None = None,
 ) -> list[SimResult]:
     """Blocks of runs with one plant per run and one policy per block, in one loop.
 
@@ -709,7 +720,7 @@ def simulate_plants(
         One per block.
     alphas : list of array_like
         The disturbance parameter of each run of each block [s/rad].
-    reference, sim, noise, record_every, progress
+    reference, sim, noise, record_every, progress, engine
         As for :func:`simulate`.
     seeds : list of array_like of int, optional
         Noise seed of each run of each block (``np.random.default_rng(seed)``);
@@ -772,7 +783,7 @@ def simulate_plants(
         all_seeds = np.concatenate([np.asarray(sd).reshape(-1) for sd in seeds])
     return _simulate(stack, _Stacked(policies, slices), np.concatenate(blocks), reference, sim,
                      noise=noise, seeds=all_seeds, x0=None, record_every=record_every,
-                     progress=progress, blocks=slices, on_record=on_record)
+                     progress=progress, blocks=slices, on_record=on_record, engine=engine)
 
 
 class _Stacked:
@@ -788,7 +799,12 @@ class _Stacked:
                        (sl.stop - sl.start, int(p.n_states)), np.zeros((sl.stop - sl.start, 0)))
                       for p, sl in zip(policies, slices, strict=True)]
         self.n_states = max(part[2] for part in self.parts)
+        self.slices = list(slices)
         self.nb = slices[-1].stop
+
+    def parts_slices(self) -> list[tuple[Policy, slice]]:
+        """(policy, its columns) of every block."""
+        return list(zip(self.policies, self.slices, strict=True))
 
     def initial_state(self, nb: int) -> np.ndarray:
         z = np.zeros((nb, self.n_states))
@@ -957,6 +973,19 @@ def _held_forcing(dist: DisturbanceParams, alphas: np.ndarray
     return forcing, hold
 
 
+def _n_sub(sim: SimulationParams) -> int:
+    """ETDRK4 sub-steps per sample period (``ceil(h / max_step_s)``), checked against MAX_STEPS."""
+    h = 1.0 / float(sim.sample_rate_hz)
+    n_steps = _n_steps(sim)
+    # SimulationParams refuses such a config already; this keeps a hand-built one from a
+    # loop of ~h / max_step_s sub-steps per sample that would never end
+    n_sub_f = max(1.0, h / sim.max_step_s)
+    if n_steps * n_sub_f > MAX_STEPS:
+        raise ValueError(f"simulation.max_step_s = {sim.max_step_s!r} s needs {n_sub_f:.3g} sub-steps "
+                         f"per sample, {n_steps * n_sub_f:.3g} in all; allowed at most {MAX_STEPS:.0e}")
+    return max(1, math.ceil(h / sim.max_step_s - 1e-9))
+
+
 class _Step:
     """One sample of the plant with the torque held: ``n_sub`` ETDRK4 steps, then ``Y = P x``.
 
@@ -969,14 +998,7 @@ class _Step:
     def __init__(self, model: FlexibleLink | _PlantStack, sim: SimulationParams, nb: int,
                  forcing: Callable[[np.ndarray, np.ndarray], None]) -> None:
         h = 1.0 / float(sim.sample_rate_hz)
-        n_steps = _n_steps(sim)
-        # SimulationParams refuses such a config already; this keeps a hand-built one from a
-        # loop of ~h / max_step_s sub-steps per sample that would never end
-        n_sub_f = max(1.0, h / sim.max_step_s)
-        if n_steps * n_sub_f > MAX_STEPS:
-            raise ValueError(f"simulation.max_step_s = {sim.max_step_s!r} s needs {n_sub_f:.3g} sub-steps "
-                             f"per sample, {n_steps * n_sub_f:.3g} in all; allowed at most {MAX_STEPS:.0e}")
-        self.n_sub = max(1, math.ceil(h / sim.max_step_s - 1e-9))
+        self.n_sub = _n_sub(sim)
         integ = _integrator(model, h / self.n_sub, sim)
         self.linear = _linear_into(integ)
         self.advance = integ.stepper(nb, forcing)
@@ -1077,9 +1099,13 @@ class _Recorder:
     """Every ``rec``-th sample into (nt, ..., nb) buffers (returned transposed), or to
     ``on_record``; :meth:`result` assembles the :class:`SimResult`."""
 
-    def __init__(self, n_steps: int, rec: int, nb: int, on_record: Callable | None) -> None:
+    def __init__(self, n_steps: int, rec: int, nb: int, on_record: Callable | None,
+                 buffers: tuple[np.ndarray, np.ndarray] | None = None) -> None:
         self.rec, self.on_record = rec, on_record
         self.nt = n_steps // rec + 1 if on_record is None else 0
+        if buffers is not None:  # filled by the compiled loop (design.kernels.driver)
+            self.R_out, self.R_m = buffers
+            return
         # np.full touches every page now: first-touch page faults inside the loop
         # cost more than the integrator itself (measured ~14 us per array per step).
         # theta_m and the noise are rebuilt after the loop from theta and the noise table.
@@ -1139,6 +1165,7 @@ def _simulate(
     progress: bool,
     blocks: list[slice] | None = None,
     on_record: Callable[[int, np.ndarray, np.ndarray, np.ndarray], None] | None = None,
+    engine: str | None = None,
 ) -> list[SimResult]:
     """:func:`simulate`; with ``blocks``, the result split into those runs, and (with noise)
     each block's default seeds those of a separate call (``SeedSequence(seed).spawn(nb_i)``).
@@ -1148,6 +1175,14 @@ def _simulate(
     nb, n, fs = a_run.size, model.n_states, float(sim.sample_rate_hz)
     ref, refs = _reference_samples(reference, n_steps, fs)
     noise_theta, noise_torque, jidx = _noise_table(sim, noise, seeds, nb, n_steps, blocks)
+    parts = policy.parts_slices() if isinstance(policy, _Stacked) else [(policy, slice(0, nb))]
+    progs = _kernel_programs(parts, engine)
+    if progs is not None:
+        res = _simulate_kernel(model, parts, progs, a_run, sim, X, ref, noise_theta, noise_torque,
+                               jidx, n_steps, rec, on_record, progress)
+        if blocks is None:
+            return [res]
+        return [_block(res, sl, noise_theta is not None) for sl in blocks]
     sensor = _Sensor(sim, X, model.theta_dot_index, noise_theta, jidx)
     jl = jidx.tolist() if jidx is not None else None  # sample -> row of the noise table
     forcing, hold = _held_forcing(model.disturbance, a_run)
@@ -1195,3 +1230,69 @@ def _simulate(
     if blocks is None:
         return [res]
     return [_block(res, sl, noise_theta is not None) for sl in blocks]
+
+
+# --------------------------------------------------------------------------- the compiled path
+#: Environment variable choosing the engine when the ``engine`` argument is not given.
+ENGINE_ENV = "FLEXSTUDY_ENGINE"
+#: Accepted engines: ``"auto"`` (compiled when every policy is kernel-capable), ``"numpy"``
+#: (the reference loop above, always), ``"kernel"`` (compiled, or an error).
+ENGINES = ("auto", "numpy", "kernel")
+
+
+def _engine(engine: str | None) -> str:
+    import os
+
+    name = engine if engine is not None else (os.environ.get(ENGINE_ENV) or "auto")
+    if name not in ENGINES:
+        src = "engine" if engine is not None else f"${ENGINE_ENV}"
+        raise ValueError(f"{src} must be one of {', '.join(map(repr, ENGINES))}, got {name!r}")
+    return name
+
+
+def _kernel_programs(parts: list[tuple[Policy, slice]], engine: str | None):
+    """The kernel programs of the batch's policies, or None for the numpy loop."""
+    name = _engine(engine)
+    if name == "numpy":
+        return None
+    from design.kernels.driver import programs
+
+    progs = programs(parts)
+    if progs is None and name == "kernel":
+        bad = next(p for p, _ in parts if programs([(p, slice(0, 1))]) is None)
+        raise ValueError(f"engine='kernel': policy {bad!r} is not kernel-capable (it declares no "
+                         "kernel_blocks(); see design.kernels.blocks)")
+    return progs
+
+
+def _simulate_kernel(model: FlexibleLink | _PlantStack, parts: list[tuple[Policy, slice]], progs: list,
+                     a_run: np.ndarray, sim: SimulationParams, X: np.ndarray, ref: RefSample,
+                     noise_theta: np.ndarray | None, noise_torque: np.ndarray | None,
+                     jidx: np.ndarray | None, n_steps: int, rec: int, on_record: Callable | None,
+                     progress: bool) -> SimResult:
+    """:func:`_simulate` in the compiled loop (:mod:`design.kernels`): the same set-up (the
+    integrator, the output and check rows, the noise table, the filter coefficients) and the
+    same result assembly (:meth:`_Recorder.result`)."""
+    from design.kernels import driver
+
+    h = 1.0 / float(sim.sample_rate_hz)
+    n_sub = _n_sub(sim)
+    integ = _integrator(model, h / n_sub, sim)
+    tau_f = float(sim.derivative_tau)
+    filt = derivative_filter_coefficients(h, tau_f) if tau_f > 0 else None
+    dist = model.disturbance
+    nb = a_run.size
+    bar = None
+    if progress:
+        from tqdm import tqdm
+        bar = tqdm(total=n_steps, unit="step", desc=f"simulate nb={nb} (compiled)")
+    try:
+        kr = driver.run(parts, progs, integ, n_sub, X, model.theta_dot_index, a_run,
+                        float(dist.a), float(dist.b), filt, noise_theta, noise_torque, jidx, ref,
+                        n_steps, rec, on_record, bar)
+    finally:
+        if bar is not None:
+            bar.close()
+    record = _Recorder(n_steps, rec, nb, on_record, buffers=(kr.R_out, kr.R_m))
+    return record.result(kr, kr.X, float(sim.sample_rate_hz), n_steps, ref, a_run, noise_theta,
+                         noise_torque, jidx)
