@@ -51,12 +51,25 @@ def _study(args):
     return s.replace(montecarlo=mc)
 
 
-def time_serial(study) -> float:
+def time_serial(study, engine: str = "auto", tasks: int | None = None) -> float:
+    """Wall time of the first ``tasks`` tasks (default all) in this process, with the simulator
+    engine ``engine`` (design.simulate.ENGINES; ``"numpy"`` is the reference loop)."""
+    from design.simulate import ENGINE_ENV
+
     M.cached_controllers(study)  # built once per process, as on a worker
-    t0 = time.perf_counter()
-    for a, b in M.task_ranges(study.montecarlo):
-        M.run_task(study, a, b)
-    return time.perf_counter() - t0
+    old = os.environ.get(ENGINE_ENV)
+    os.environ[ENGINE_ENV] = engine
+    try:
+        M.run_task(study, 0, 1)  # the first compiled call (cache load) is not timed
+        t0 = time.perf_counter()
+        for a, b in M.task_ranges(study.montecarlo)[:tasks]:
+            M.run_task(study, a, b)
+        return time.perf_counter() - t0
+    finally:
+        if old is None:
+            os.environ.pop(ENGINE_ENV)
+        else:
+            os.environ[ENGINE_ENV] = old
 
 
 def timed_task(study, a: int, b: int) -> tuple[float, float, int]:
@@ -90,7 +103,7 @@ def time_cluster(study, n_workers: int) -> tuple[float, float, float, float]:
 
 
 def split(study, nb: int, steps: int = 2000) -> dict[str, float]:
-    """ns per run per step: full loop, engine with tau = 0, policies alone, per-plant products."""
+    """ns per run per step of the numpy loop: full, with tau = 0, policies alone, per-plant products."""
     sim = dataclasses.replace(study.simulation, horizon_s=steps / study.simulation.sample_rate_hz)
     ctrls = [c for _, c in M.cached_controllers(study)]
     s = M.draw_samples(study.montecarlo, range(nb))
@@ -108,7 +121,7 @@ def split(study, nb: int, steps: int = 2000) -> dict[str, float]:
             for _ in range(2):
                 t0 = time.perf_counter()
                 simulate_plants(ms, pols, [a] * k, "sine", sim, noise=True, seeds=[s.noise_seed] * k,
-                                on_record=lambda *x: None)
+                                on_record=lambda *x: None, engine="numpy")
                 best = min(best, time.perf_counter() - t0)
             out[name] = 1e9 * best / steps / (k * nb)
     return out
@@ -128,6 +141,7 @@ def main(argv: list[str] | None = None) -> int:
           f"{args.horizon:g} s at {fs:g} Hz, every run its own plant; load average before: "
           f"{os.getloadavg()[0]:.2f} (other processes share these {os.cpu_count()} cores)")
     t_serial = time_serial(study)
+    t_numpy = time_serial(study, "numpy", tasks=1) * args.tasks  # the reference loop, one task, scaled
     t1, w1, c1, s1 = time_cluster(study, 1)
     t2, w2, c2, s2 = time_cluster(study, 2)
     load = os.getloadavg()[0]
@@ -135,7 +149,10 @@ def main(argv: list[str] | None = None) -> int:
     overhead = (t1 - w1) / args.tasks  # scheduling, transfer, result handling: wall not spent in tasks
     task_s = w1 / args.tasks
     print(f"{'mode':<12}{'wall s':>9}{'runs/s':>9}{'in tasks s':>12}{'task CPU s':>12}{'start-up s':>12}")
-    print(f"{'serial':<12}{t_serial:>9.2f}{r0:>9.1f}{'-':>12}{'-':>12}{'-':>12}")
+    print(f"{'serial numpy':<12}{t_numpy:>9.2f}{n_runs / t_numpy:>9.1f}{'-':>12}{'-':>12}{'-':>12}"
+          "   (the reference loop, one task timed, scaled)")
+    print(f"{'serial':<12}{t_serial:>9.2f}{r0:>9.1f}{'-':>12}{'-':>12}{'-':>12}"
+          f"   (compiled kernel: {t_numpy / t_serial:.2f}x the numpy loop)")
     print(f"{'1 worker':<12}{t1:>9.2f}{r1:>9.1f}{w1:>12.2f}{c1:>12.2f}{s1:>12.2f}")
     print(f"{'2 workers':<12}{t2:>9.2f}{r2:>9.1f}{w2:>12.2f}{c2:>12.2f}{s2:>12.2f}")
     eff = r2 / (2 * r1)
@@ -145,7 +162,8 @@ def main(argv: list[str] | None = None) -> int:
           f"({100 * overhead / task_s:.1f} %); load average after: {load:.2f}")
     sp = split(study, args.samples_per_task)
     per_run_ms = sp["full"] * fs * args.horizon / 1e6
-    print(f"where a step goes (ns per run per step, batch of 3 x {args.samples_per_task}): full {sp['full']:.0f}; "
+    print(f"where a step of the numpy loop goes (ns per run per step, batch of 3 x {args.samples_per_task}): "
+          f"full {sp['full']:.0f}; "
           f"engine with tau = 0 {sp['zero_policy']:.0f} (so the 3 policies ~{sp['full'] - sp['zero_policy']:.0f}); "
           f"all runs on one plant (one GEMM instead of per-plant contractions) {sp['one_plant']:.0f}")
     # arithmetic of one run per step (N = 4 modes: n = 10 states), counted from the code:
@@ -162,7 +180,8 @@ def main(argv: list[str] | None = None) -> int:
           f"{mflop / 10:.2f} ms: the engine is {per_run_ms / (mflop / 10):.1f}x from that limit, lost to "
           f"numpy's per-call overhead (~60 array operations per step and block) and to streaming "
           f"every (n, nb) temporary through memory, and ~40 % of it is the controllers")
-    print(f"mc_runs_per_s_serial={r0:.1f} mc_runs_per_s_1w={r1:.1f} mc_runs_per_s_2w={r2:.1f} "
+    print(f"mc_runs_per_s_serial_numpy={n_runs / t_numpy:.1f} mc_kernel_vs_numpy_serial={t_numpy / t_serial:.2f} "
+          f"mc_runs_per_s_serial={r0:.1f} mc_runs_per_s_1w={r1:.1f} mc_runs_per_s_2w={r2:.1f} "
           f"mc_efficiency_2w={eff:.3f} mc_cpu_efficiency_2w={c1 / c2:.3f} mc_task_overhead_ms={1e3 * overhead:.0f} "
           f"mc_task_overhead_pct={100 * overhead / task_s:.1f} mc_ns_per_run_step={sp['full']:.0f}")
     return 0

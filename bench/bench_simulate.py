@@ -8,7 +8,11 @@ flexible modes, nonlinear disturbance, 1 kHz ZOH, filtered derivative
 tau_f = 0.01 s, no noise, sine reference, 20 s):
 
 1. ``design.simulate.simulate`` on a batch of 201 alphas in [-1, 1]
-   (best of ``--repeats`` wall times, divided by 201);
+   (best of ``--repeats`` wall times, divided by 201), in the compiled loop
+   (``engine="kernel"``, design/kernels, what ``simulate`` uses for the study's
+   controllers) and in the numpy loop (``engine="numpy"``, the reference); the
+   first compiled call of a fresh process (cache load) and, with ``--compile``, the
+   compile time of the kernel into an empty cache, in a child process;
 2. ``control.input_output_response`` on a ``control.nlsys`` of the plant, one
    run (alpha = 0.1), called once per sample interval with the held torque
    (python-control cannot simulate a sampled controller in one call), at its
@@ -103,15 +107,33 @@ def time_policy_call(policy, nb: int, n: int = 2000) -> float:
     return best
 
 
-def time_ours(model: FlexibleLink, policy, alphas, sim: SimulationParams, repeats: int):
+def time_ours(model: FlexibleLink, policy, alphas, sim: SimulationParams, repeats: int,
+              engine: str | None = None):
     """(best wall s, median wall s, best CPU s, result) over ``repeats`` runs."""
     times, cpu, res = [], [], None
     for _ in range(repeats):
         t0, c0 = time.perf_counter(), time.process_time()
-        res = simulate(model, policy, alphas, REF, sim)
+        res = simulate(model, policy, alphas, REF, sim, engine=engine)
         times.append(time.perf_counter() - t0)
         cpu.append(time.process_time() - c0)
     return min(times), float(np.median(times)), min(cpu), res
+
+
+def compile_time() -> float:
+    """Seconds to compile the kernel into an empty numba cache, in a child process."""
+    import subprocess
+    import tempfile
+
+    code = ("import time, numpy as np; from design.params import Study; from design.plant import build_model; "
+            "from design.controllers import make_controller; from design.simulate import simulate; "
+            "s = Study(); m = build_model(s.plant, s.disturbance, s.discretisation); "
+            "c = make_controller(s, 'paper', 'smc'); import dataclasses; "
+            "t0 = time.perf_counter(); simulate(m, c, [0.0, 0.1], 'sine', dataclasses.replace(s.simulation, "
+            "horizon_s=0.01), engine='kernel'); print(time.perf_counter() - t0)")
+    with tempfile.TemporaryDirectory() as d:
+        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                             env={**os.environ, "NUMBA_CACHE_DIR": d})
+    return float(out.stdout.strip().splitlines()[-1])
 
 
 def sampled_loop(model: FlexibleLink, policy, alpha: float, sim: SimulationParams, horizon: float,
@@ -161,6 +183,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--baseline-horizon", type=float, default=20.0,
                     help="horizon [s] of the single-run baselines, scaled to 20 s")
     ap.add_argument("--candidates", action="store_true", help="also time the other engines tried")
+    ap.add_argument("--compile", action="store_true",
+                    help="also measure the kernel's compile time into an empty cache (a child process)")
     args = ap.parse_args(argv)
 
     study = Study()
@@ -176,10 +200,18 @@ def main(argv: list[str] | None = None) -> int:
     print(f"OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}")
 
     warnings.simplefilter("ignore", RuntimeWarning)  # diverging runs of a policy are not timed
+    t0 = time.perf_counter()
+    simulate(model, policy, alphas[:2], REF, dataclasses.replace(sim, horizon_s=0.01))
+    t_first = time.perf_counter() - t0  # the compiled loop's first call: cache load (or compile)
+    t_compile = compile_time() if args.compile else float("nan")
     t_pol = time_policy_call(policy, BATCH)
     t_ours, t_ours_med, c_ours, res = time_ours(model, policy, alphas, sim, args.repeats)
+    t_np, _, c_np, res_np = time_ours(model, policy, alphas, sim, args.repeats, engine="numpy")
     t_engine, _, c_engine, _ = time_ours(model, ZeroPolicy(), alphas, sim, args.repeats)
     ms_sim = 1e3 * t_ours / BATCH
+    ms_np = 1e3 * t_np / BATCH
+    ok = np.isfinite(res_np.theta)
+    agree = float(np.max(np.abs(res.theta - res_np.theta)[ok], initial=0.0))
 
     hb = args.baseline_horizon
     scale = sim.horizon_s / hb
@@ -195,8 +227,10 @@ def main(argv: list[str] | None = None) -> int:
     print()
     print(f"{'engine':<34}{'runs':>6}{'horizon s':>11}{'wall s':>9}{'ms / 20 s sim':>15}"
           f"{'CPU ms/sim':>12}{'speedup':>9}{'max|dx| vs ours':>17}")
-    print(f"{'design.simulate (numpy ETDRK4)':<34}{BATCH:>6}{sim.horizon_s:>11g}{t_ours:>9.3f}"
-          f"{ms_sim:>15.2f}{1e3 * c_ours / BATCH:>12.2f}{'1':>9}{'-':>17}")
+    print(f"{'design.simulate (compiled kernel)':<34}{BATCH:>6}{sim.horizon_s:>11g}{t_ours:>9.3f}"
+          f"{ms_sim:>15.3f}{1e3 * c_ours / BATCH:>12.3f}{'1':>9}{'-':>17}")
+    print(f"{'design.simulate (numpy loop)':<34}{BATCH:>6}{sim.horizon_s:>11g}{t_np:>9.3f}"
+          f"{ms_np:>15.3f}{1e3 * c_np / BATCH:>12.3f}{ms_np / ms_sim:>9.2f}{agree:>17.2e}")
     speed = {}
     for name, wall, cpu, x_b in rows:
         per_sim = 1e3 * wall * scale
@@ -204,7 +238,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{name:<34}{1:>6}{hb:>11g}{wall:>9.3f}{per_sim:>15.1f}{1e3 * cpu * scale:>12.1f}"
               f"{speed[name]:>9.0f}{np.abs(x_b - x_ours).max():>17.2e}")
     print()
-    print(f"split of ours: policy {1e6 * t_pol:.1f} us/call x {steps + 1} calls = "
+    print(f"compiled kernel: first call in this process {t_first:.2f} s (cache load or compile); "
+          f"compile into an empty cache {t_compile:.1f} s" + ("" if args.compile else " (--compile)"))
+    print(f"split of the numpy loop: policy {1e6 * t_pol:.1f} us/call x {steps + 1} calls = "
           f"{1e3 * t_pol * (steps + 1) / BATCH:.2f} ms/sim; engine alone (tau = 0 policy) "
           f"{1e3 * t_engine / BATCH:.2f} ms/sim wall, {1e3 * c_engine / BATCH:.2f} CPU; "
           f"median of {args.repeats} full runs "
@@ -215,7 +251,8 @@ def main(argv: list[str] | None = None) -> int:
 
         run_candidates(model, policy, alphas, sim, t_ours)
     pol_key = "paper_hybrid" if "paper hybrid" in desc else "standin"
-    print(f"ms_per_sim={ms_sim:.3f} "
+    print(f"ms_per_sim={ms_sim:.3f} numpy_ms_per_sim={ms_np:.3f} kernel_vs_numpy={ms_np / ms_sim:.2f} "
+          f"kernel_first_call_s={t_first:.2f} kernel_compile_s={t_compile:.1f} "
           f"speedup_vs_input_output_response={speed['control.input_output_response']:.0f} "
           f"speedup_vs_solve_ivp={speed['scipy solve_ivp RK45']:.0f} batch={BATCH} steps={steps} "
           f"policy={pol_key} engine_ms_per_sim={1e3 * t_engine / BATCH:.3f} "

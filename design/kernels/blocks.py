@@ -34,7 +34,6 @@ a numpy policy of this shape and checks the kernel against it.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import Any
 

@@ -122,7 +122,8 @@ def test_monte_carlo_path_agrees():
         rows = []
         res = simulate_plants([plants] * 2, ctrls, [[-0.8, 0.2, 0.9]] * 2, "sine", sim, noise=True,
                               seeds=seeds, record_every=10, engine=eng,
-                              on_record=lambda k, o, td, tau: rows.append((k, o.copy(), td.copy(), tau.copy())))
+                              on_record=lambda k, o, td, tau, rows=rows: rows.append((k, o.copy(), td.copy(),
+                                                                                      tau.copy())))
         full = simulate_plants([plants] * 2, ctrls, [[-0.8, 0.2, 0.9]] * 2, "sine", sim, noise=True,
                                seeds=seeds, record_every=10, engine=eng)
         out[eng] = (rows, res, full)
