@@ -149,12 +149,12 @@ def _advance(X, Y, Xout, n, sel, W1, Wt, sh1, sht, per_run, na, b, tpa, w):
     for i in range(nx):
         if per_run:
             for j in range(n):
-                Xout[i, j] = ((Wt[i, 0, j] * w[0, j] + Wt[i, 1, j] * w[1, j]) + Wt[i, 2, j] * w[2, j]) \
+                Xout[i, j] = fma(Wt[i, 2, j], w[2, j], fma(Wt[i, 1, j], w[1, j], Wt[i, 0, j] * w[0, j])) \
                     + Y[i, j]
         else:
             a0, a1, a2 = W1[i, 0], W1[i, 1], W1[i, 2]
             for j in range(n):
-                Xout[i, j] = ((a0 * w[0, j] + a1 * w[1, j]) + a2 * w[2, j]) + Y[i, j]
+                Xout[i, j] = fma(a2, w[2, j], fma(a1, w[1, j], a0 * w[0, j])) + Y[i, j]  # W w (BLAS order)
 
 
 @njit(cache=True, **_JIT)

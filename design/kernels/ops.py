@@ -5,7 +5,8 @@ signals, ``par[off:]`` the block's parameters in the layout its ``emit`` wrote, 
 its controller states (the tile's copy, rows from ``st``). Every loop is over the runs of the
 tile with a straight-line body, so LLVM vectorises it (exp and tanh are
 :mod:`design.kernels.mathfn`'s). The arithmetic and its order are the numpy definitions'
-(each block's docstring); sums of products are taken left to right.
+(each block's docstring); where numpy multiplies by a matrix (BLAS), the products are summed
+left to right with one fused multiply-add per term, the order of OpenBLAS's kernels.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ from __future__ import annotations
 from numba import njit
 
 from design.kernels.blocks import REGISTERS
-from design.kernels.mathfn import vexp, vtanh
+from design.kernels.mathfn import fma, vexp, vtanh
 
 _R = {name: i for i, name in enumerate(REGISTERS)}
 THM, TDM, R, RD, RDD = _R["theta_m"], _R["theta_dot_m"], _R["r"], _R["r_dot"], _R["r_ddot"]
@@ -81,7 +82,7 @@ def estimate(reg, n, par, off, nr, src, dst, m, acc):
     for l in range(1, nr):
         yl = par[y + l]
         for j in range(n):
-            num[j] = num[j] + m[l, j] * yl
+            num[j] = fma(m[l, j], yl, num[j])  # BLAS's order: one fused multiply-add per term
             den[j] = den[j] + m[l, j]
     for j in range(n):
         reg[dst, j] = num[j] / den[j]
@@ -119,10 +120,10 @@ def fused(reg, n, par, off, nr, src, flags, m, acc):
         p0, p1, p2, p3 = par[P + 4 * l], par[P + 4 * l + 1], par[P + 4 * l + 2], par[P + 4 * l + 3]
         for j in range(n):
             w = m[l, j]
-            v0[j] = v0[j] + w * p0
-            v1[j] = v1[j] + w * p1
-            v2[j] = v2[j] + w * p2
-            v3[j] = v3[j] + w * p3
+            v0[j] = fma(w, p0, v0[j])  # the matrix product's order (design.fuzzy.FusedFuzzy)
+            v1[j] = fma(w, p1, v1[j])
+            v2[j] = fma(w, p2, v2[j])
+            v3[j] = fma(w, p3, v3[j])
     for j in range(n):
         reg[DH, j] = v0[j] / v3[j]
         v1[j] = v1[j] / v3[j]
@@ -145,8 +146,8 @@ def weights(reg, n, par, off, nr, src, flags, m, acc):
         a, b = par[ps + l], par[pi + l]
         for j in range(n):
             w = m[l, j]
-            s[j] = s[j] + w * a
-            i[j] = i[j] + w * b
+            s[j] = fma(w, a, s[j])
+            i[j] = fma(w, b, i[j])
             den[j] = den[j] + w
     for j in range(n):
         s[j] = s[j] / den[j]
