@@ -654,11 +654,12 @@ def simulate_blocks(
 
     Block ``i`` (the runs ``alphas[i]`` under ``policies[i]``) is
     ``simulate(model, policies[i], alphas[i], reference, sim, noise=noise, x0=x0,
-    record_every=record_every)``, bit for bit, when every block has at least
+    record_every=record_every)`` with the same ``engine``, bit for bit (in the compiled
+    loop always: every run is computed alone; in the numpy loop when every block has at least
     two runs: runs are columns of the same matrix products and elementwise
     operations, and BLAS computes a column of a product the same whatever the
     number of columns (>= 2; a single column takes the matrix-vector path,
-    which rounds differently), and each policy sees exactly its own block.
+    which rounds differently)), and each policy sees exactly its own block.
     The per-sample cost of the integrator, which for small batches is mostly
     fixed overhead, is then paid once for all blocks.
 

@@ -443,10 +443,12 @@ def test_simulate_blocks_is_each_block_alone_bit_for_bit(noise):
     pols = [PD(kp=[0.0, 20.0, 20.0], kd=[0.0, 6.0, 6.0]), make_controller(study, "corrected", "hybrid"),
             make_controller(study, "paper", "hybrid"), PD(kp=5.0, kd=2.0)]
     alphas = [[-1.0, -1.0, 1.0], np.linspace(-1.0, 1.0, 7), [0.5, -0.2], np.repeat([0.0, 1.0], 3)]
-    blocks = simulate_blocks(MODEL4, pols, alphas, "square", sim, noise=noise)
+    # one engine for both (a study controller alone would take the compiled loop, the mixed
+    # batch the numpy loop: the two agree to rounding, tests/unit/test_kernel.py)
+    blocks = simulate_blocks(MODEL4, pols, alphas, "square", sim, noise=noise, engine="numpy")
     assert blocks[0].diverged[0] and not blocks[0].diverged[2]
     for pol, a, got in zip(pols, alphas, blocks, strict=True):
-        alone = simulate(MODEL4, pol, a, "square", sim, noise=noise)
+        alone = simulate(MODEL4, pol, a, "square", sim, noise=noise, engine="numpy")
         for f in dataclasses.fields(alone):
             _same_layout_and_bits(getattr(alone, f.name), getattr(got, f.name), f.name)
         assert (got.theta_m is got.theta) == (alone.theta_m is alone.theta)
