@@ -51,7 +51,8 @@ _REG = {name: i for i, name in enumerate(REGISTERS)}
 #: Opcodes (``code[:, 0]``); the kernel dispatches on these numbers.
 OPS = {"surface": 1, "estimate": 2, "fused": 3, "weights": 4, "smc_printed": 5, "smc_equivalent": 6,
        "hinf_static": 7, "hinf_synthesised": 8, "hybrid": 9, "copy": 10, "add": 11,
-       "observer_begin": 12, "observer_end": 13, "lti": 14, "feedforward": 15}
+       "observer_begin": 12, "observer_end": 13, "lti": 14, "feedforward": 15,
+       "feedforward_midrange": 16, "ekf_update": 17, "ekf_step": 18}
 
 #: Columns of a code row: opcode, three register indices, parameter offset, state offset, two ints.
 CODE_WIDTH = 8

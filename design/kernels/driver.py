@@ -81,9 +81,8 @@ def run(parts: list[tuple[object, slice]], progs: list[Program], integ, n_sub: i
 
     ``filt``: the derivative filter's ``(a_f, b_f)``, or None to measure the true rate.
     """
-    from design.kernels.loop import TILE, ensure_fresh_cache, run_chunk
+    from design.kernels.loop import TILE, run_chunk
 
-    ensure_fresh_cache()
     nx, nb = X0.shape
     # the programs, concatenated; every block's states start at row 0 of Z (its own columns)
     code = np.concatenate([p.code for p in progs])
