@@ -1263,7 +1263,25 @@ def _kernel_programs(parts: list[tuple[Policy, slice]], engine: str | None):
         bad = next(p for p, _ in parts if programs([(p, slice(0, 1))]) is None)
         raise ValueError(f"engine='kernel': policy {bad!r} is not kernel-capable (it declares no "
                          "kernel_blocks(); see design.kernels.blocks)")
+    if progs is not None:
+        from design.kernels.build import KernelUnavailable, library
+
+        try:
+            library()
+        except KernelUnavailable as exc:
+            if name == "kernel":
+                raise
+            _warn_no_kernel(str(exc))
+            return None
     return progs
+
+
+@functools.lru_cache(maxsize=1)
+def _warn_no_kernel(why: str) -> None:
+    import warnings
+
+    warnings.warn(f"the compiled simulator is unavailable, simulating in the numpy loop: {why}",
+                  RuntimeWarning, stacklevel=4)
 
 
 def _simulate_kernel(model: FlexibleLink | _PlantStack, parts: list[tuple[Policy, slice]], progs: list,

@@ -453,6 +453,9 @@ def run_montecarlo(study: Study, *, scheduler: str | None = None, progress: bool
         else:
             from distributed import as_completed
 
+            from design.kernels import warm
+
+            warm()  # compile the simulator here, once: the workers then load it from the cache
             with _client(study, where, source) as client:
                 futures = [client.submit(run_task, study, a, b, designs,
                                          key=f"montecarlo-{k}-{a}-{b}-{_study_token(study)}-"

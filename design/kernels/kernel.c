@@ -79,12 +79,13 @@ void kernel_exp_tanh(const double *x, double *e, double *t, i64 n)
 }
 
 typedef double (*Rows)[TILE];  /* rows of a tile: Rows a; a[i][j], run j */
+typedef double (*restrict RowsR)[TILE];  /* the same, not aliased by another argument */
 
 /* ------------------------------------------------------------------ the controller's blocks */
-static void op_surface(Rows reg, int n, const double *par)
+static void op_surface(RowsR reg, int n, const double *par)
 {
     double lam = par[0];
-    for (int j = 0; j < n; j++) {
+    for (int j = 0; j < TILE; j++) {
         double e = RD(r)[j] - RD(theta_m)[j];
         double ed = RD(r_dot)[j] - RD(theta_dot_m)[j];
         RD(e)[j] = e;
@@ -94,14 +95,14 @@ static void op_surface(Rows reg, int n, const double *par)
 }
 
 /* m[l] = exp(z_l - max_l z_l) (or exp(z_l)), z_l = (clip(u) - c_l)^2 nhp_l; row nr: scratch */
-static void memberships(Rows reg, int n, const double *par, int nr, int src, Rows m, int shift)
+static void memberships(RowsR reg, int n, const double *par, int nr, int src, RowsR m, int shift)
 {
     double lo = par[0], hi = par[1];
     const double *u0 = reg[src];
     for (int l = 0; l < nr; l++) {
         double c = par[2 + l], q = par[2 + nr + l];
         double *ml = m[l];
-        for (int j = 0; j < n; j++) {
+        for (int j = 0; j < TILE; j++) {
             double u = u0[j];
             u = u < lo ? lo : u;
             u = u > hi ? hi : u;
@@ -111,53 +112,53 @@ static void memberships(Rows reg, int n, const double *par, int nr, int src, Row
     }
     double *mx = m[nr];
     if (shift) {
-        for (int j = 0; j < n; j++)
+        for (int j = 0; j < TILE; j++)
             mx[j] = m[0][j];
         for (int l = 1; l < nr; l++)
-            for (int j = 0; j < n; j++) {
+            for (int j = 0; j < TILE; j++) {
                 double v = m[l][j];
                 mx[j] = mx[j] >= v ? mx[j] : v;  /* NaN wins, as numpy's maximum */
             }
         for (int l = 0; l < nr; l++)
-            for (int j = 0; j < n; j++)
+            for (int j = 0; j < TILE; j++)
                 m[l][j] = vexp(m[l][j] - mx[j]);
     } else {
         for (int l = 0; l < nr; l++)
-            for (int j = 0; j < n; j++)
+            for (int j = 0; j < TILE; j++)
                 m[l][j] = vexp(m[l][j]);
     }
 }
 
-static void op_estimate(Rows reg, int n, const double *par, int nr, int src, int dst, Rows m, Rows acc)
+static void op_estimate(RowsR reg, int n, const double *par, int nr, int src, int dst, RowsR m, RowsR acc)
 {
     memberships(reg, n, par, nr, src, m, 1);
     const double *y = par + 2 + 2 * nr;
     double *num = acc[0], *den = acc[1];
-    for (int j = 0; j < n; j++) {
+    for (int j = 0; j < TILE; j++) {
         num[j] = m[0][j] * y[0];
         den[j] = m[0][j];
     }
     for (int l = 1; l < nr; l++) {
         double yl = y[l];
-        for (int j = 0; j < n; j++) {
+        for (int j = 0; j < TILE; j++) {
             num[j] = fma(m[l][j], yl, num[j]);  /* BLAS's order: one fused multiply-add per term */
             den[j] = den[j] + m[l][j];
         }
     }
-    for (int j = 0; j < n; j++)
+    for (int j = 0; j < TILE; j++)
         reg[dst][j] = num[j] / den[j];
 }
 
 /* k_s, k_i from omega_sf, omega_if and d_hat (eq. 21; design.fuzzy._eq21) */
-static void eq21(Rows reg, int n, const double *om_s, const double *om_i, int normalise)
+static void eq21(RowsR reg, int n, const double *om_s, const double *om_i, int normalise)
 {
-    for (int j = 0; j < n; j++) {
+    for (int j = 0; j < TILE; j++) {
         double dh = RD(d_hat)[j];
         RD(k_s)[j] = vtanh(0.5 * om_s[j] * dh);
         RD(k_i)[j] = vtanh(0.5 * om_i[j] * dh);
     }
     if (normalise)
-        for (int j = 0; j < n; j++) {
+        for (int j = 0; j < TILE; j++) {
             double fs = RD(k_s)[j], fi = RD(k_i)[j], os = om_s[j], oi = om_i[j];
             double tot = fs + fi;
             int ok = tot != 0.0;
@@ -167,12 +168,12 @@ static void eq21(Rows reg, int n, const double *om_s, const double *om_i, int no
         }
 }
 
-static void op_fused(Rows reg, int n, const double *par, int nr, int src, int flags, Rows m, Rows acc)
+static void op_fused(RowsR reg, int n, const double *par, int nr, int src, int flags, RowsR m, RowsR acc)
 {
     memberships(reg, n, par, nr, src, m, (flags & 1) != 0);
     const double *P = par + 2 + 2 * nr;  /* (nr, 4) row-major: y, omega_s, omega_i, 1 */
     double *v0 = acc[0], *v1 = acc[1], *v2 = acc[2], *v3 = acc[3];
-    for (int j = 0; j < n; j++) {
+    for (int j = 0; j < TILE; j++) {
         double w = m[0][j];
         v0[j] = w * P[0];
         v1[j] = w * P[1];
@@ -182,7 +183,7 @@ static void op_fused(Rows reg, int n, const double *par, int nr, int src, int fl
     for (int l = 1; l < nr; l++) {
         double p0 = P[4 * l], p1 = P[4 * l + 1], p2 = P[4 * l + 2], p3 = P[4 * l + 3];
         const double *ml = m[l];
-        for (int j = 0; j < n; j++) {
+        for (int j = 0; j < TILE; j++) {
             double w = ml[j];
             v0[j] = fma(w, p0, v0[j]);  /* the matrix product's order (design.fuzzy.FusedFuzzy) */
             v1[j] = fma(w, p1, v1[j]);
@@ -190,7 +191,7 @@ static void op_fused(Rows reg, int n, const double *par, int nr, int src, int fl
             v3[j] = fma(w, p3, v3[j]);
         }
     }
-    for (int j = 0; j < n; j++) {
+    for (int j = 0; j < TILE; j++) {
         RD(d_hat)[j] = v0[j] / v3[j];
         v1[j] = v1[j] / v3[j];
         v2[j] = v2[j] / v3[j];
@@ -198,12 +199,12 @@ static void op_fused(Rows reg, int n, const double *par, int nr, int src, int fl
     eq21(reg, n, v1, v2, (flags & 2) != 0);
 }
 
-static void op_weights(Rows reg, int n, const double *par, int nr, int src, int flags, Rows m, Rows acc)
+static void op_weights(RowsR reg, int n, const double *par, int nr, int src, int flags, RowsR m, RowsR acc)
 {
     memberships(reg, n, par, nr, src, m, 1);
     const double *ps = par + 2 + 2 * nr, *pi = ps + nr;
     double *s = acc[0], *i = acc[1], *den = acc[2];
-    for (int j = 0; j < n; j++) {
+    for (int j = 0; j < TILE; j++) {
         double w = m[0][j];
         s[j] = w * ps[0];
         i[j] = w * pi[0];
@@ -212,95 +213,95 @@ static void op_weights(Rows reg, int n, const double *par, int nr, int src, int 
     for (int l = 1; l < nr; l++) {
         double a = ps[l], b = pi[l];
         const double *ml = m[l];
-        for (int j = 0; j < n; j++) {
+        for (int j = 0; j < TILE; j++) {
             double w = ml[j];
             s[j] = fma(w, a, s[j]);
             i[j] = fma(w, b, i[j]);
             den[j] = den[j] + w;
         }
     }
-    for (int j = 0; j < n; j++) {
+    for (int j = 0; j < TILE; j++) {
         s[j] = s[j] / den[j];
         i[j] = i[j] / den[j];
     }
     eq21(reg, n, s, i, (flags & 2) != 0);
 }
 
-static void op_smc_printed(Rows reg, int n, const double *par)
+static void op_smc_printed(RowsR reg, int n, const double *par)
 {
     double k = par[0], inv_phi = par[1];
-    for (int j = 0; j < n; j++) {
+    for (int j = 0; j < TILE; j++) {
         double s = RD(S)[j];
         RD(tau_s)[j] = s - sat(s * inv_phi) * k;
     }
 }
 
-static void op_smc_equivalent(Rows reg, int n, const double *par)
+static void op_smc_equivalent(RowsR reg, int n, const double *par)
 {
     double Jl = par[0], J = par[1], k = par[2], inv_phi = par[3];
-    for (int j = 0; j < n; j++) {
+    for (int j = 0; j < TILE; j++) {
         double out = Jl * RD(e_dot)[j] + J * RD(r_ddot)[j];
         out = out - RD(d_hat)[j];
         RD(tau_s)[j] = out + sat(RD(S)[j] * inv_phi) * k;
     }
 }
 
-static void op_hinf_static(Rows reg, int n, const double *par, int which)
+static void op_hinf_static(RowsR reg, int n, const double *par, int which)
 {
     double K = par[0];
     int src = which == 0 ? REG_e : (which == 1 ? REG_theta_m : (which == 2 ? REG_S : REG_e_dot));
     double Ks = which == 1 ? -K : K;
-    for (int j = 0; j < n; j++)
+    for (int j = 0; j < TILE; j++)
         RD(tau_inf)[j] = Ks * reg[src][j];
 }
 
-static void op_hinf_synthesised(Rows reg, int n, const double *par, Rows Z, int st, int ff)
+static void op_hinf_synthesised(RowsR reg, int n, const double *par, RowsR Z, int st, int ff)
 {
     double ke = par[0], ked = par[1], ad = par[2], bd = par[3], scale = par[4], J = par[5];
-    for (int j = 0; j < n; j++) {
+    for (int j = 0; j < TILE; j++) {
         double v = Z[st][j];
         double u = (ke * RD(e)[j] + ked * RD(e_dot)[j]) * bd;
         Z[st][j] = ad * v + u;
         RD(tau_inf)[j] = scale * v;
     }
     if (ff)
-        for (int j = 0; j < n; j++)
+        for (int j = 0; j < TILE; j++)
             RD(tau_inf)[j] = RD(tau_inf)[j] + (J * RD(r_ddot)[j] - RD(d_hat)[j]);
 }
 
-static void op_hybrid(Rows reg, int n)
+static void op_hybrid(RowsR reg, int n)
 {
-    for (int j = 0; j < n; j++)
+    for (int j = 0; j < TILE; j++)
         RD(tau)[j] = RD(k_s)[j] * RD(tau_s)[j] + RD(k_i)[j] * RD(tau_inf)[j];
 }
 
-static void op_copy(Rows reg, int n, int src, int dst)
+static void op_copy(RowsR reg, int n, int src, int dst)
 {
-    for (int j = 0; j < n; j++)
+    for (int j = 0; j < TILE; j++)
         reg[dst][j] = reg[src][j];
 }
 
-static void op_add(Rows reg, int n, int a, int b, int dst)
+static void op_add(RowsR reg, int n, int a, int b, int dst)
 {
-    for (int j = 0; j < n; j++)
+    for (int j = 0; j < TILE; j++)
         reg[dst][j] = reg[a][j] + reg[b][j];
 }
 
-static void op_observer_begin(Rows reg, int n, Rows Z, int st)
+static void op_observer_begin(RowsR reg, int n, RowsR Z, int st)
 {
-    for (int j = 0; j < n; j++) {
+    for (int j = 0; j < TILE; j++) {
         RD(theta_raw)[j] = RD(theta_m)[j];
         RD(theta_m)[j] = Z[st][j];
         RD(theta_dot_m)[j] = Z[st + 1][j];
     }
 }
 
-static void op_observer_end(Rows reg, int n, const double *par, Rows Z, int st, int dh)
+static void op_observer_end(RowsR reg, int n, const double *par, RowsR Z, int st, int dh)
 {
     double p00 = par[0], p01 = par[1], g00 = par[2], g01 = par[3];
     double p10 = par[4], p11 = par[5], g10 = par[6], g11 = par[7], J = par[8];
     const double *d = reg[dh >= 0 ? dh : REG_theta_raw];
-    for (int j = 0; j < n; j++) {
+    for (int j = 0; j < TILE; j++) {
         double dj = dh >= 0 ? d[j] : 0.0;
         double u = (RD(tau)[j] + dj) / J;
         double a = Z[st][j], b = Z[st + 1][j], y = RD(theta_raw)[j];
@@ -309,45 +310,45 @@ static void op_observer_end(Rows reg, int n, const double *par, Rows Z, int st, 
     }
 }
 
-static void op_lti(Rows reg, int n, const double *par, Rows Z, int st, int nz, int dst, Rows acc)
+static void op_lti(RowsR reg, int n, const double *par, RowsR Z, int st, int nz, int dst, RowsR acc)
 {
     double D0 = par[0], D1 = par[1];
     const double *C = par + 2, *A = par + 2 + nz, *B = par + 2 + nz + nz * nz;
     double *y0 = acc[0], *y1 = acc[1], *out = reg[dst];
-    for (int j = 0; j < n; j++) {
+    for (int j = 0; j < TILE; j++) {
         y0[j] = RD(theta_m)[j] - RD(r)[j];
         y1[j] = RD(theta_dot_m)[j] - RD(r_dot)[j];
         out[j] = y0[j] * D0 + y1[j] * D1;
     }
     for (int l = 0; l < nz; l++) {
         double c = C[l];
-        for (int j = 0; j < n; j++)
+        for (int j = 0; j < TILE; j++)
             out[j] = out[j] + Z[st + l][j] * c;
     }
     for (int i = 0; i < nz; i++) {  /* z+ into acc rows 2.., then copied (every row reads the old z) */
         double *zi = acc[2 + i];
         double a0 = A[i * nz];
-        for (int j = 0; j < n; j++)
+        for (int j = 0; j < TILE; j++)
             zi[j] = Z[st][j] * a0;
         for (int l = 1; l < nz; l++) {
             double a = A[i * nz + l];
-            for (int j = 0; j < n; j++)
+            for (int j = 0; j < TILE; j++)
                 zi[j] = zi[j] + Z[st + l][j] * a;
         }
         double b0 = B[2 * i], b1 = B[2 * i + 1];
-        for (int j = 0; j < n; j++)
+        for (int j = 0; j < TILE; j++)
             zi[j] = zi[j] + (y0[j] * b0 + y1[j] * b1);
     }
     for (int i = 0; i < nz; i++)
-        for (int j = 0; j < n; j++)
+        for (int j = 0; j < TILE; j++)
             Z[st + i][j] = acc[2 + i][j];
 }
 
-static void op_feedforward(Rows reg, int n, const double *par, int src, int dst)
+static void op_feedforward(RowsR reg, int n, const double *par, int src, int dst)
 {
     double J = par[0], a = par[1], b = par[2], c = par[3], alpha = par[4];
     const double *al = reg[src >= 0 ? src : REG_r_dot];
-    for (int j = 0; j < n; j++) {
+    for (int j = 0; j < TILE; j++) {
         double aj = src >= 0 ? al[j] : alpha;
         double rd = RD(r_dot)[j];
         double d = (0.0 + a) + b * vexp(-aj * rd) + c * rd;
@@ -357,10 +358,10 @@ static void op_feedforward(Rows reg, int n, const double *par, int src, int dst)
 
 /* tau_ff = J r_ddot - d_mid(r_dot), d_mid = a + c r_dot + b (exp(-alpha_min r_dot) +
    exp(-alpha_max r_dot)) / 2 (design.sampled_loop.feedforward_torque, "midrange") */
-static void op_feedforward_midrange(Rows reg, int n, const double *par, int dst)
+static void op_feedforward_midrange(RowsR reg, int n, const double *par, int dst)
 {
     double J = par[0], a = par[1], b_half = par[2], c = par[3], nlo = par[4], nhi = par[5];
-    for (int j = 0; j < n; j++) {
+    for (int j = 0; j < TILE; j++) {
         double rd = RD(r_dot)[j];
         double d = a + c * rd + b_half * (vexp(nlo * rd) + vexp(nhi * rd));
         reg[dst][j] = J * RD(r_ddot)[j] - d;
@@ -374,10 +375,10 @@ static inline double clip(double x, double lo, double hi)
 }
 
 /* alpha_hat after the measurement update with theta_m, projected (design.adaptive._update_only) */
-static void op_ekf_update(Rows reg, int n, const double *par, Rows Z, int st, int dst)
+static void op_ekf_update(RowsR reg, int n, const double *par, RowsR Z, int st, int dst)
 {
     double R = par[0], lo = par[1], hi = par[2], a0 = par[3];
-    for (int j = 0; j < n; j++) {
+    for (int j = 0; j < TILE; j++) {
         double Sg = Z[st + 3][j] + R;
         double al = Z[st + 2][j] + (Z[st + 5][j] / Sg) * (RD(theta_m)[j] - Z[st][j]);
         al = fabs(al) < INFINITY ? al : a0;
@@ -386,14 +387,14 @@ static void op_ekf_update(Rows reg, int n, const double *par, Rows Z, int st, in
 }
 
 /* one sample of the alpha estimator with the held torque (design.adaptive._ekf_step) */
-static void op_ekf_step(Rows reg, int n, const double *par, Rows Z, int st)
+static void op_ekf_step(RowsR reg, int n, const double *par, RowsR Z, int st)
 {
     double R = par[0], lo = par[1], hi = par[2], a0 = par[3], v0 = par[4];
     double h = par[5], J = par[6], a = par[7], b = par[8], c = par[9], q22 = par[10], q33 = par[11];
     double h2 = 2.0 * h, hh = h * h, nb = -b;
     double *s0 = Z[st], *s1 = Z[st + 1], *s2 = Z[st + 2], *s3 = Z[st + 3], *s4 = Z[st + 4];
     double *s5 = Z[st + 5], *s6 = Z[st + 6], *s7 = Z[st + 7], *s8 = Z[st + 8];
-    for (int j = 0; j < n; j++) {
+    for (int j = 0; j < TILE; j++) {
         double th = s0[j], om = s1[j], al = s2[j];
         double P11 = s3[j], P12 = s4[j], P13 = s5[j], P22 = s6[j], P23 = s7[j], P33 = s8[j];
         double Sg = P11 + R;
@@ -437,8 +438,8 @@ static void op_ekf_step(Rows reg, int n, const double *par, Rows Z, int st)
 }
 
 /* Run ops code[p0:p1] (rows of CODE_WIDTH ints) on the tile's registers and states. */
-static void program(const i64 *code, i64 p0, i64 p1, const double *par, Rows reg, int n, Rows Z,
-                    Rows m, Rows acc)
+static void program(const i64 *code, i64 p0, i64 p1, const double *par, Rows reg, int n, RowsR Z,
+                    RowsR m, RowsR acc)
 {
     for (i64 q = p0; q < p1; q++) {
         const i64 *c = code + q * CODE_WIDTH;
@@ -474,13 +475,13 @@ static void program(const i64 *code, i64 p0, i64 p1, const double *par, Rows reg
    entry sum_l P_il X_lj summed l = 0, 1, ... with one fused multiply-add per term (OpenBLAS's
    order); two rows and four terms per pass over the tile (fewer loads and stores, the same
    operations). */
-static void linear(const double *P, int rows, int nx, Rows X, Rows Y, int n)
+static void linear(const double *P, int rows, int nx, RowsR X, RowsR Y, int n)
 {
     int i = 0;
     for (; i + 1 < rows; i += 2) {
         const double *p = P + i * nx, *q = p + nx;
         double *restrict y = Y[i], *restrict z = Y[i + 1];
-        for (int j = 0; j < n; j++) {
+        for (int j = 0; j < TILE; j++) {
             y[j] = p[0] * X[0][j];
             z[j] = q[0] * X[0][j];
         }
@@ -489,7 +490,7 @@ static void linear(const double *P, int rows, int nx, Rows X, Rows Y, int n)
             double p0 = p[l], p1 = p[l + 1], p2 = p[l + 2], p3 = p[l + 3];
             double q0 = q[l], q1 = q[l + 1], q2 = q[l + 2], q3 = q[l + 3];
             const double *x0 = X[l], *x1 = X[l + 1], *x2 = X[l + 2], *x3 = X[l + 3];
-            for (int j = 0; j < n; j++) {
+            for (int j = 0; j < TILE; j++) {
                 y[j] = fma(p3, x3[j], fma(p2, x2[j], fma(p1, x1[j], fma(p0, x0[j], y[j]))));
                 z[j] = fma(q3, x3[j], fma(q2, x2[j], fma(q1, x1[j], fma(q0, x0[j], z[j]))));
             }
@@ -497,7 +498,7 @@ static void linear(const double *P, int rows, int nx, Rows X, Rows Y, int n)
         for (; l < nx; l++) {
             double pl = p[l], ql = q[l];
             const double *x = X[l];
-            for (int j = 0; j < n; j++) {
+            for (int j = 0; j < TILE; j++) {
                 y[j] = fma(pl, x[j], y[j]);
                 z[j] = fma(ql, x[j], z[j]);
             }
@@ -506,34 +507,34 @@ static void linear(const double *P, int rows, int nx, Rows X, Rows Y, int n)
     for (; i < rows; i++) {
         const double *p = P + i * nx;
         double *restrict y = Y[i];
-        for (int j = 0; j < n; j++)
+        for (int j = 0; j < TILE; j++)
             y[j] = p[0] * X[0][j];
         for (int l = 1; l < nx; l++) {
             double pl = p[l];
             const double *x = X[l];
-            for (int j = 0; j < n; j++)
+            for (int j = 0; j < TILE; j++)
                 y[j] = fma(pl, x[j], y[j]);
         }
     }
 }
 
 /* Y = P X with each run's own P (Pt rows i * nx + l), the same order */
-static void linear_per_run(Rows Pt, int rows, int nx, Rows X, Rows Y, int n)
+static void linear_per_run(RowsR Pt, int rows, int nx, RowsR X, RowsR Y, int n)
 {
     for (int i = 0; i < rows; i++) {
         double *restrict y = Y[i];
         const double *p0 = Pt[i * nx];
-        for (int j = 0; j < n; j++)
+        for (int j = 0; j < TILE; j++)
             y[j] = p0[j] * X[0][j];
         for (int l = 1; l < nx; l++) {
             const double *p = Pt[i * nx + l], *x = X[l];
-            for (int j = 0; j < n; j++)
+            for (int j = 0; j < TILE; j++)
                 y[j] = fma(p[j], x[j], y[j]);
         }
     }
 }
 
-static void products(const double *P1, Rows Pt, int per_run, int rows, int nx, Rows X, Rows Y, int n)
+static void products(const double *P1, RowsR Pt, int per_run, int rows, int nx, RowsR X, RowsR Y, int n)
 {
     if (per_run)
         linear_per_run(Pt, rows, nx, X, Y, n);
@@ -544,19 +545,21 @@ static void products(const double *P1, Rows Pt, int per_run, int rows, int nx, R
 /* One ETDRK4 step of the tile (design.expint._stepper), from X with Y = P X, into Xout: the four
    forcing evaluations (tau + a) + b exp(-alpha y) (DisturbanceParams.held_forcing's order) into
    w's rows N(x_n), N(a) + N(b), N(c), then x+ = exp(hL) x + W w (W w in BLAS's order).
-   sh (3 rows: s_half, q_half - s_half, 2 s_half) and Wt (rows i * 3 + k) per run. */
-static void advance(Rows X, Rows Y, Rows Xout, int nx, int n, int sel, Rows Wt, Rows sh,
-                    const double *na, double b, const double *tpa, Rows w)
+   One plant: W1 (nx, 3) and sh1 = [s_half, q_half - s_half, 2 s_half]; per run: Wt (rows
+   i * 3 + k) and sh (3 rows). */
+static void advance(RowsR X, RowsR Y, RowsR Xout, int nx, int sel, int per_run, const double *W1,
+                    const double *sh1, RowsR Wt, RowsR sh, const double *na, double b, const double *tpa,
+                    RowsR w)
 {
     const double *yh = Y[nx], *ys = Y[sel], *xs = X[sel];
     if (b == 0.0) {  /* no exponential: every stage forcing is tau + a */
-        for (int j = 0; j < n; j++) {
+        for (int j = 0; j < TILE; j++) {
             w[0][j] = tpa[j];
             w[1][j] = tpa[j] + tpa[j];
             w[2][j] = tpa[j];
         }
-    } else {
-        for (int j = 0; j < n; j++) {
+    } else if (per_run) {
+        for (int j = 0; j < TILE; j++) {
             double tp = tpa[j], nj = na[j], s = sh[0][j], ch = sh[1][j], tsh = sh[2][j];
             double f0 = vexp(xs[j] * nj) * b + tp;                          /* N(x_n) */
             double f1 = vexp((yh[j] + f0 * s) * nj) * b + tp;               /* N(a) */
@@ -566,12 +569,31 @@ static void advance(Rows X, Rows Y, Rows Xout, int nx, int n, int sel, Rows Wt, 
             w[1][j] = f1 + f3;
             w[2][j] = f2;
         }
+    } else {
+        double s = sh1[0], ch = sh1[1], tsh = sh1[2];
+        for (int j = 0; j < TILE; j++) {
+            double tp = tpa[j], nj = na[j];
+            double f0 = vexp(xs[j] * nj) * b + tp;
+            double f1 = vexp((yh[j] + f0 * s) * nj) * b + tp;
+            double f3 = vexp((f1 * s + yh[j]) * nj) * b + tp;
+            double f2 = vexp(((ys[j] + f0 * ch) + f3 * tsh) * nj) * b + tp;
+            w[0][j] = f0;
+            w[1][j] = f1 + f3;
+            w[2][j] = f2;
+        }
     }
     for (int i = 0; i < nx; i++) {
-        const double *a0 = Wt[3 * i], *a1 = Wt[3 * i + 1], *a2 = Wt[3 * i + 2], *y = Y[i];
+        const double *y = Y[i];
         double *restrict xo = Xout[i];
-        for (int j = 0; j < n; j++)
-            xo[j] = fma(a2[j], w[2][j], fma(a1[j], w[1][j], a0[j] * w[0][j])) + y[j];
+        if (per_run) {
+            const double *a0 = Wt[3 * i], *a1 = Wt[3 * i + 1], *a2 = Wt[3 * i + 2];
+            for (int j = 0; j < TILE; j++)
+                xo[j] = fma(a2[j], w[2][j], fma(a1[j], w[1][j], a0[j] * w[0][j])) + y[j];
+        } else {
+            double a0 = W1[3 * i], a1 = W1[3 * i + 1], a2 = W1[3 * i + 2];
+            for (int j = 0; j < TILE; j++)
+                xo[j] = fma(a2, w[2][j], fma(a1, w[1][j], a0 * w[0][j])) + y[j];
+        }
     }
 }
 
@@ -603,6 +625,35 @@ typedef struct {
 
 static Rows rows_alloc(i64 count) { return (Rows)calloc((size_t)(count > 0 ? count : 1), sizeof(double[TILE])); }
 
+static void clear_rows(Rows a, i64 count, int n)
+{
+    for (i64 i = 0; i < count; i++)
+        for (int j = n; j < TILE; j++)
+            a[i][j] = 0.0;
+}
+
+/* a tile of n < TILE runs: the columns past n hold a plant at rest, not a run (act = 0; the
+   vector loops run over all TILE columns, with a trip count the compiler knows) */
+static void clear_tail(Tile *t, const Batch *B, int n)
+{
+    i64 nx = B->nx;
+    Rows all[] = {t->X0, t->X1, t->Xs, t->Y, t->Z, t->xf};
+    i64 cnt[] = {nx, nx, nx, B->rows, B->nz, nx};
+    for (int q = 0; q < 6; q++)
+        clear_rows(all[q], cnt[q], n);
+    clear_rows(t->nz, B->noise_kind ? B->nn : 1, n);
+    if (B->per_run) {
+        clear_rows(t->Pt, B->rows * nx, n);
+        clear_rows(t->Wt, nx * 3, n);
+        clear_rows(t->sh, 3, n);
+    }
+    for (int j = n; j < TILE; j++) {
+        t->yf[j] = t->th[j] = t->na[j] = 0.0;
+        t->act[j] = 0;
+        t->kd[j] = -1;
+    }
+}
+
 static void get_rows(Rows dst, const double *src, i64 count, i64 nb, i64 c0, int n)
 {
     for (i64 i = 0; i < count; i++)
@@ -624,7 +675,7 @@ static int check_state(i64 k, const Batch *B, Tile *t, Rows X, Rows Xprev, int n
 {
     int nx = (int)B->nx, rows = (int)B->rows, bad = 0;
     const double *c0 = t->Y[nx + 4], *c1 = t->Y[nx + 5], *c2 = t->Y[nx + 6];
-    for (int j = 0; j < n; j++) {
+    for (int j = 0; j < TILE; j++) {  /* the columns past n are not runs: act = 0 there */
         int ok = (fabs(c0[j]) <= 1.0) & (fabs(c1[j]) <= 1.0) & (fabs(c2[j]) <= 1.0);
         bad += !(ok | !t->act[j]);
     }
@@ -639,8 +690,8 @@ static int check_state(i64 k, const Batch *B, Tile *t, Rows X, Rows Xprev, int n
                 n_off++;
             }
         }
-    if (n_off)
-        for (int j = 0; j < n; j++)
+    if (n_off || n < TILE)  /* parked runs, and the columns past n, kept at rest */
+        for (int j = 0; j < TILE; j++)
             if (!t->act[j]) {
                 for (int i = 0; i < nx; i++)
                     X[i][j] = 0.0;
@@ -654,11 +705,11 @@ static int check_state(i64 k, const Batch *B, Tile *t, Rows X, Rows Xprev, int n
 static int check_torque(i64 k, const Batch *B, Tile *t, Rows X, int n, int n_off)
 {
     double *tau = t->reg[REG_tau];
-    if (n_off)
-        for (int j = 0; j < n; j++)
+    if (n_off || n < TILE)
+        for (int j = 0; j < TILE; j++)
             tau[j] = t->act[j] ? tau[j] : 0.0;
     int bad = 0;
-    for (int j = 0; j < n; j++)
+    for (int j = 0; j < TILE; j++)
         bad += !(fabs(tau[j]) < INFINITY);
     if (bad)
         for (int j = 0; j < n; j++)
@@ -680,27 +731,27 @@ static void sensor(i64 k, const Batch *B, Tile *t, Rows X, int n)
     double *thm = RD(theta_m), *tdm = RD(theta_dot_m);
     if (B->noise_kind == 1) {
         const double *nz = t->nz[B->jidx[k]];
-        for (int j = 0; j < n; j++)
+        for (int j = 0; j < TILE; j++)
             thm[j] = X[0][j] + nz[j];
     } else {
-        for (int j = 0; j < n; j++)
+        for (int j = 0; j < TILE; j++)
             thm[j] = X[0][j];
     }
     if (!B->use_filter) {
-        for (int j = 0; j < n; j++)
+        for (int j = 0; j < TILE; j++)
             tdm[j] = X[B->sel][j];
     } else if (k > 0) {
         double fa = B->fa, fb = B->fb;
-        for (int j = 0; j < n; j++) {
+        for (int j = 0; j < TILE; j++) {
             t->yf[j] = t->yf[j] * fa + (thm[j] - t->th[j]) * fb;
             tdm[j] = t->yf[j];
         }
     } else {
-        for (int j = 0; j < n; j++)
+        for (int j = 0; j < TILE; j++)
             tdm[j] = t->yf[j];
     }
     double rk = B->r[k], rdk = B->rd[k], rddk = B->rdd[k];
-    for (int j = 0; j < n; j++) {
+    for (int j = 0; j < TILE; j++) {
         t->th[j] = thm[j];
         RD(r)[j] = rk;
         RD(r_dot)[j] = rdk;
@@ -728,11 +779,11 @@ static void run_tile(i64 k0, i64 k1, i64 n_steps, i64 rec, i64 rec_base, i64 c0,
         program(code, p0, p1, par, t->reg, n, t->Z, t->m, t->acc);
         if (B->noise_kind == 2) {
             const double *nz = t->nz[B->jidx[k]];
-            for (int j = 0; j < n; j++)
+            for (int j = 0; j < TILE; j++)
                 tau[j] = tau[j] + nz[j];
         }
         n_off = check_torque(k, B, t, X, n, n_off);
-        for (int j = 0; j < n; j++)
+        for (int j = 0; j < TILE; j++)
             t->tpa[j] = tau[j] + B->a;  /* the hold: tau + a of the forcing */
         if (k % rec == 0) {
             i64 jr = k / rec - rec_base;
@@ -751,10 +802,12 @@ static void run_tile(i64 k0, i64 k1, i64 n_steps, i64 rec, i64 rec_base, i64 c0,
            k - 1 is no longer needed, so its buffer takes the result */
         for (i64 q = 0; q < B->n_sub; q++) {
             if (q == 0) {
-                advance(X, t->Y, Xprev, nx, n, (int)B->sel, t->Wt, t->sh, t->na, B->b, t->tpa, t->w);
+                advance(X, t->Y, Xprev, nx, (int)B->sel, (int)B->per_run, B->W1, B->sh1, t->Wt, t->sh, t->na, B->b,
+                        t->tpa, t->w);
             } else {
                 products(B->P1, t->Pt, (int)B->per_run, rows, nx, t->Xs, t->Y, n);
-                advance(t->Xs, t->Y, Xprev, nx, n, (int)B->sel, t->Wt, t->sh, t->na, B->b, t->tpa, t->w);
+                advance(t->Xs, t->Y, Xprev, nx, (int)B->sel, (int)B->per_run, B->W1, B->sh1, t->Wt, t->sh, t->na,
+                        B->b, t->tpa, t->w);
             }
             if (q < B->n_sub - 1)
                 for (int i = 0; i < nx; i++)
@@ -783,20 +836,15 @@ int kernel_run_chunk(i64 k0, i64 k1, i64 n_steps, i64 rec, i64 rec_base, const i
     t.xf = rows_alloc(nx);
     t.nz = rows_alloc(B->noise_kind ? B->nn : 1);
     t.Pt = rows_alloc(B->per_run ? rows * nx : 1);
-    t.Wt = rows_alloc(nx * 3);
-    t.sh = rows_alloc(3);
+    t.Wt = rows_alloc(B->per_run ? nx * 3 : 1);
+    t.sh = rows_alloc(B->per_run ? 3 : 1);
     int fail = !(t.reg && t.acc && t.m && t.w && t.X0 && t.X1 && t.Xs && t.Y && t.Z && t.xf && t.nz && t.Pt
                  && t.Wt && t.sh);
-    if (!B->per_run && !fail)  /* one plant: its W and step scalars in every column */
-        for (int j = 0; j < TILE; j++) {
-            for (i64 i = 0; i < nx * 3; i++)
-                t.Wt[i][j] = B->W1[i];
-            for (int i = 0; i < 3; i++)
-                t.sh[i][j] = B->sh1[i];
-        }
     for (i64 q = 0; q < n_tiles && !fail; q++) {
         i64 c0 = tiles[3 * q], c1 = tiles[3 * q + 1], blk = tiles[3 * q + 2];
         int n = (int)(c1 - c0);
+        if (n < TILE)
+            clear_tail(&t, B, n);
         get_rows(t.X0, B->XB, nx, nb, c0, n);
         get_rows(t.X1, B->XB + nx * nb, nx, nb, c0, n);
         get_rows(t.Y, B->Y, rows, nb, c0, n);
