@@ -528,12 +528,32 @@ class _PlantStack:
         return self.plants[0].disturbance
 
 
+#: The last few steppers built, by (plant object, step, check bounds): a study simulates the
+#: same plant many times, and two matrix exponentials are ~5 ms (the entry keeps its plant
+#: alive, so an id is never reused while cached).
+_STEPPERS: dict[tuple, tuple[FlexibleLink, Etdrk4]] = {}
+
+
+def _stepper_of(model: FlexibleLink, h: float, sim: SimulationParams) -> Etdrk4:
+    key = (id(model), float(h), float(sim.theta_max), float(sim.theta_dot_max))
+    hit = _STEPPERS.get(key)
+    if hit is not None and hit[0] is model:
+        return hit[1]
+    integ = closed_loop_integrator(model, h, _output_rows(model, sim))
+    for a in (integ.P, integ.W):
+        a.setflags(write=False)  # shared by later calls
+    if len(_STEPPERS) >= 16:
+        _STEPPERS.pop(next(iter(_STEPPERS)))
+    _STEPPERS[key] = (model, integ)
+    return integ
+
+
 def _integrator(model: FlexibleLink | _PlantStack, h: float, sim: SimulationParams
                 ) -> Etdrk4 | Etdrk4Stack:
     """The stepper of ``model`` over ``h`` with the output and check rows of ``sim``; for a
     stack, each distinct plant object's stepper is built once."""
     if isinstance(model, FlexibleLink):
-        return closed_loop_integrator(model, h, _output_rows(model, sim))
+        return _stepper_of(model, h, sim)
     built: dict[int, Etdrk4] = {}
     for m in model.plants:
         if id(m) not in built:

@@ -50,7 +50,9 @@ class KernelUnavailable(RuntimeError):
 
 def header() -> str:
     """The constants kernel.c is compiled with, as C ``#define`` lines (one owner each: Python)."""
-    lines = [f"#define N_REGISTERS {len(REGISTERS)}", f"#define CODE_WIDTH {CODE_WIDTH}"]
+    from design.kernels.loop import TILE
+
+    lines = [f"#define TILE {TILE}", f"#define N_REGISTERS {len(REGISTERS)}", f"#define CODE_WIDTH {CODE_WIDTH}"]
     lines += [f"#define REG_{name} {i}" for i, name in enumerate(REGISTERS)]
     lines += [f"#define OP_{name} {code}" for name, code in OPS.items()]
     lines += [f"#define {name} {float(value).hex()}" for name, value in mathfn.C_CONSTANTS.items()]

@@ -18,7 +18,6 @@
 #include <string.h>
 
 typedef int64_t i64;
-#define TILE 64
 #define RD(name) reg[REG_##name]
 
 /* ------------------------------------------------------------------ exp and tanh (mathfn.py) */
@@ -94,38 +93,38 @@ static void op_surface(RowsR reg, int n, const double *par)
     }
 }
 
-/* m[l] = exp(z_l - max_l z_l) (or exp(z_l)), z_l = (clip(u) - c_l)^2 nhp_l; row nr: scratch */
+/* m[l] = exp(z_l - max_l z_l) (or exp(z_l)), z_l = (clip(u) - c_l)^2 nhp_l; rows nr, nr + 1: scratch */
 static void memberships(RowsR reg, int n, const double *par, int nr, int src, RowsR m, int shift)
 {
     double lo = par[0], hi = par[1];
     const double *u0 = reg[src];
-    for (int l = 0; l < nr; l++) {
+    double *mx = m[nr], *u = m[nr + 1];
+    for (int j = 0; j < TILE; j++) {
+        double v = u0[j];
+        v = v < lo ? lo : v;
+        u[j] = v > hi ? hi : v;
+    }
+    for (int j = 0; j < TILE; j++) {
+        double d = u[j] - par[2];
+        m[0][j] = mx[j] = d * d * par[2 + nr];
+    }
+    for (int l = 1; l < nr; l++) {
         double c = par[2 + l], q = par[2 + nr + l];
         double *ml = m[l];
         for (int j = 0; j < TILE; j++) {
-            double u = u0[j];
-            u = u < lo ? lo : u;
-            u = u > hi ? hi : u;
-            double d = u - c;
-            ml[j] = d * d * q;
+            double d = u[j] - c;
+            double z = d * d * q;
+            ml[j] = z;
+            mx[j] = mx[j] >= z ? mx[j] : z;  /* NaN wins, as numpy's maximum */
         }
     }
-    double *mx = m[nr];
-    if (shift) {
+    if (!shift)  /* exp(z - 0) is exp(z), bit for bit: one loop for both */
         for (int j = 0; j < TILE; j++)
-            mx[j] = m[0][j];
-        for (int l = 1; l < nr; l++)
-            for (int j = 0; j < TILE; j++) {
-                double v = m[l][j];
-                mx[j] = mx[j] >= v ? mx[j] : v;  /* NaN wins, as numpy's maximum */
-            }
-        for (int l = 0; l < nr; l++)
-            for (int j = 0; j < TILE; j++)
-                m[l][j] = vexp(m[l][j] - mx[j]);
-    } else {
-        for (int l = 0; l < nr; l++)
-            for (int j = 0; j < TILE; j++)
-                m[l][j] = vexp(m[l][j]);
+            mx[j] = 0.0;
+    for (int l = 0; l < nr; l++) {
+        double *ml = m[l];
+        for (int j = 0; j < TILE; j++)
+            ml[j] = vexp(ml[j] - mx[j]);
     }
 }
 
@@ -690,14 +689,18 @@ static int check_state(i64 k, const Batch *B, Tile *t, Rows X, Rows Xprev, int n
                 n_off++;
             }
         }
-    if (n_off || n < TILE)  /* parked runs, and the columns past n, kept at rest */
-        for (int j = 0; j < TILE; j++)
+    if (n_off)  /* parked runs: at rest */
+        for (int j = 0; j < n; j++)
             if (!t->act[j]) {
                 for (int i = 0; i < nx; i++)
                     X[i][j] = 0.0;
                 for (int i = 0; i < rows; i++)
                     t->Y[i][j] = 0.0;
             }
+    if (n < TILE) {  /* the columns past n: at rest too */
+        clear_rows(X, nx, n);
+        clear_rows(t->Y, rows, n);
+    }
     return n_off;
 }
 
@@ -826,7 +829,7 @@ int kernel_run_chunk(i64 k0, i64 k1, i64 n_steps, i64 rec, i64 rec_base, const i
     Tile t;
     t.reg = rows_alloc(N_REGISTERS);
     t.acc = rows_alloc(4 + nz);
-    t.m = rows_alloc(max_rules + 1);
+    t.m = rows_alloc(max_rules + 2);
     t.w = rows_alloc(3);
     t.X0 = rows_alloc(nx);
     t.X1 = rows_alloc(nx);

@@ -31,7 +31,7 @@ from design.kernels.build import library
 __all__ = ["TILE", "run_chunk"]
 
 #: Runs per tile (kernel.c's TILE: a multiple of the 8 doubles of an AVX-512 register).
-TILE = 64
+TILE = 32
 
 _I64, _D = ctypes.c_int64, ctypes.c_double
 _P = ctypes.c_void_p

@@ -3,7 +3,7 @@
 Reference: the numpy loop (``engine="numpy"``), which runs the controllers' own numpy steps
 (design/controllers.py, design/observer.py, design/lti.py) -- not the kernel's blocks -- and
 is itself tested against DOP853 (tests/unit/test_simulate.py). The kernel's exp and tanh are
-checked against numpy's on random inputs.
+checked against numpy's on random inputs (through kernel.c's ``kernel_exp_tanh``).
 
 Agreement is relative, sample by sample: |kernel - numpy| <= 1e-12 (|numpy| + rms), with rms
 the run's own root mean square of that signal (a zero crossing of a signal cannot be matched
@@ -256,29 +256,61 @@ def _ulps(got: np.ndarray, want: np.ndarray) -> float:
     return float(np.max(np.abs(got - want) / np.spacing(np.abs(want))))
 
 
+def _exp_tanh(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The kernel's own exp and tanh (kernel.c's vexp, vtanh) of an array."""
+    from design.kernels.build import library
+
+    x = np.ascontiguousarray(x, dtype=float)
+    e, t = np.empty_like(x), np.empty_like(x)
+    library().kernel_exp_tanh(x.ctypes.data, e.ctypes.data, t.ctypes.data, x.size)
+    return e, t
+
+
 def test_exp_and_tanh_within_ulps_of_numpy():
-    from numba import njit
-
-    from design.kernels.mathfn import vexp, vtanh
-
-    @njit(error_model="numpy")
-    def both(x, e, t):
-        for i in range(x.size):
-            e[i] = vexp(x[i])
-            t[i] = vtanh(x[i])
-
     rng = np.random.default_rng(20)
     x = np.concatenate([rng.uniform(-745.0, 709.7, 200_000), rng.uniform(-1.0, 1.0, 200_000),
                         rng.uniform(-0.7, 0.7, 100_000), 10.0 ** rng.uniform(-300, 1, 50_000)])
-    e, t = np.empty_like(x), np.empty_like(x)
-    both(x, e, t)
+    e, t = _exp_tanh(x)
     normal = np.exp(x) > 2.3e-308
     assert _ulps(e[normal], np.exp(x[normal])) <= 1.0
     nz = np.tanh(x) != 0
     assert _ulps(t[nz], np.tanh(x[nz])) <= 2.0
     sp = np.array([np.nan, np.inf, -np.inf, 0.0, 710.0, -746.0, 709.78])
-    e, t = np.empty_like(sp), np.empty_like(sp)
-    both(sp, e, t)
+    e, t = _exp_tanh(sp)
     with np.errstate(over="ignore"):
         np.testing.assert_array_equal(e, np.exp(sp))
     np.testing.assert_array_equal(t, np.tanh(sp))
+
+
+def test_library_is_cached_by_source_and_rebuilt_when_it_changes(tmp_path, monkeypatch):
+    # a changed source (here: its constants) gets a library of its own; an unchanged one is reused
+    from design.kernels import build
+
+    monkeypatch.setenv(build.CACHE_ENV, str(tmp_path))
+    first = build.compile_library()
+    assert build.compile_library() == first and first.parent == tmp_path
+    original = build.header
+    monkeypatch.setattr(build, "header", lambda: original() + "/* changed */\n")
+    second = build.compile_library()
+    assert second != first and second.exists()
+
+
+def test_no_compiler_falls_back_to_the_numpy_loop(monkeypatch, tmp_path):
+    from design.kernels import build
+
+    study = Study()
+    sim = dataclasses.replace(study.simulation, horizon_s=0.05)
+    c = registry.build(study, "paper/smc")
+    m = registry.model_for(study, "paper/smc")
+    monkeypatch.setenv(build.CACHE_ENV, str(tmp_path))  # nothing cached there
+    monkeypatch.setenv(build.CC_ENV, str(tmp_path / "no-such-cc"))
+    build.library.cache_clear()
+    try:
+        with pytest.raises(build.KernelUnavailable, match="does not run"):
+            simulate(m, c, [0.0], "sine", sim, engine="kernel")
+        with pytest.warns(RuntimeWarning, match="compiled simulator is unavailable"):
+            got = simulate(m, c, [0.0], "sine", sim, engine="auto")
+        want = simulate(m, c, [0.0], "sine", sim, engine="numpy")
+        np.testing.assert_array_equal(got.theta, want.theta)  # it ran in the numpy loop
+    finally:
+        build.library.cache_clear()
