@@ -27,9 +27,10 @@ LTI feedback with feedforward, for any controller of that shape (issue 18)::
 
 ``design.lti.LTIController.kernel_blocks(output="u")`` gives the first block of a python-control
 controller. ``Feedforward(..., alpha_from="alpha_hat")`` reads alpha from a register instead
-of a constant: the extension point for an online estimate (an estimator block writing
-``alpha_hat`` each sample, with its states; not written yet). tests/unit/test_kernel.py holds
-a numpy policy of this shape and checks the kernel against it.
+of a constant: the adaptive design (:class:`design.adaptive.AdaptiveController`) writes it with
+:class:`EkfUpdate` and advances its estimator with :class:`EkfStep`; the tracking designs
+(:class:`design.tracking.TrackingController`) use :class:`FeedforwardMidrange`.
+tests/unit/test_kernel.py checks each against its numpy policy.
 """
 
 from __future__ import annotations
@@ -41,7 +42,8 @@ import numpy as np
 
 __all__ = ["REGISTERS", "OPS", "Program", "assemble", "kernel_blocks", "Surface", "Estimate",
            "FusedWeights", "Weights", "SmcPrinted", "SmcEquivalent", "HinfStatic",
-           "HinfSynthesised", "Hybrid", "Copy", "Add", "Observer", "LTI", "Feedforward"]
+           "HinfSynthesised", "Hybrid", "Copy", "Add", "Observer", "LTI", "Feedforward",
+           "FeedforwardMidrange", "Ekf", "EkfUpdate", "EkfStep"]
 
 #: Per-run registers of the kernel's interpreter, in index order.
 REGISTERS = ("theta_m", "theta_dot_m", "r", "r_dot", "r_ddot", "e", "e_dot", "S", "d_hat", "k_s",
@@ -73,6 +75,7 @@ class _Asm:
     par: list = field(default_factory=list)
     n_states: int = 0
     known: dict = field(default_factory=dict)
+    owners: dict = field(default_factory=dict)  # id(object) -> its first state (states shared by blocks)
 
     def op(self, name: str, params: list[float], *, r0: int = -1, r1: int = -1, r2: int = -1,
            states: int = 0, i0: int = 0, i1: int = 0) -> int:
@@ -369,3 +372,68 @@ class Feedforward:
         asm.clobber(dst)
         asm.op("feedforward", [self.J, d.a, d.b, d.c, self.alpha],
                r0=_reg(self.alpha_from) if self.alpha_from else -1, r2=dst)
+
+
+@dataclass(frozen=True)
+class FeedforwardMidrange:
+    """``output = J r_ddot - d_mid(r_dot)``, ``d_mid = (a + c r_dot) + (0.5 b) (exp(-alpha_min r_dot)
+    + exp(-alpha_max r_dot))`` (:func:`design.sampled_loop.feedforward_torque`, ``"midrange"``)."""
+
+    J: float
+    disturbance: Any
+    output: str = "ff"
+
+    def emit(self, asm: _Asm) -> None:
+        d = self.disturbance
+        dst = _reg(self.output)
+        asm.clobber(dst)
+        asm.op("feedforward_midrange", [self.J, d.a, 0.5 * d.b, d.c, -d.alpha_min, -d.alpha_max], r2=dst)
+
+
+@dataclass(frozen=True, eq=False)
+class Ekf:
+    """The alpha estimator of :mod:`design.adaptive` as data: its nine states (theta, omega,
+    alpha, P11, P12, P13, P22, P23, P33) are owned by the :class:`EkfUpdate` of it, which must
+    come first; :class:`EkfStep` advances the same states."""
+
+    params: Any  # design.adaptive.EKFParams
+    disturbance: Any
+
+    def constants(self) -> list[float]:
+        """[R, alpha_min, alpha_max, alpha_0, var_0, h, J, a, b, c, q22, q33], each as
+        design.adaptive computes it."""
+        p, d = self.params, self.disturbance
+        lo, hi = d.alpha_min, d.alpha_max
+        return [p.angle_power / p.h, lo, hi, 0.5 * (lo + hi), (hi - lo) ** 2 / 12.0, p.h, p.J, d.a, d.b,
+                d.c, (p.torque_power + p.model_power) * p.h / p.J**2, p.alpha_drift * p.h]
+
+
+@dataclass(frozen=True, eq=False)
+class EkfUpdate:
+    """``output = clip(alpha+, alpha_min, alpha_max)`` with ``alpha+`` the measurement update of
+    alpha with ``theta_m`` (the prior mean if not finite) (:func:`design.adaptive._update_only`);
+    the states are not changed."""
+
+    ekf: Ekf
+    output: str = "alpha_hat"
+
+    def emit(self, asm: _Asm) -> None:
+        dst = _reg(self.output)
+        asm.clobber(dst)
+        st = asm.n_states
+        asm.op("ekf_update", self.ekf.constants()[:4], r2=dst, states=9, i0=st)
+        asm.owners[id(self.ekf)] = st
+
+
+@dataclass(frozen=True, eq=False)
+class EkfStep:
+    """One sample of the estimator (:func:`design.adaptive._ekf_step`): the update with
+    ``theta_m``, projection, the Euler prediction with the torque in ``tau``, the reset of a
+    non-finite state to the prior."""
+
+    ekf: Ekf
+
+    def emit(self, asm: _Asm) -> None:
+        if id(self.ekf) not in asm.owners:
+            raise ValueError("EkfStep needs the EkfUpdate of the same Ekf before it")
+        asm.op("ekf_step", self.ekf.constants(), i0=asm.owners[id(self.ekf)])

@@ -314,3 +314,44 @@ def test_no_compiler_falls_back_to_the_numpy_loop(monkeypatch, tmp_path):
         np.testing.assert_array_equal(got.theta, want.theta)  # it ran in the numpy loop
     finally:
         build.library.cache_clear()
+
+
+# --------------------------------------------------------------------------- issue 18's designs
+def _issue18_controllers(study: Study, sim: SimulationParams) -> list:
+    """A tracking design of each feedforward and the adaptive one, on two LTI feedbacks."""
+    from design.adaptive import AdaptiveController, EKFParams
+    from design.tracking import TrackingController
+
+    kp, ki, kd, T = 4.0, 1.5, 1.2, 0.02
+    pid = LTIController(-control.tf([kd + kp * T, kp + ki * T, ki], [T, 1.0, 0.0]), sim, name="pid")
+    pd = LTIController(-control.tf([kd + kp * T, kp], [T, 1.0]), sim, name="pd")
+    J, dist = study.plant.J_rigid, study.disturbance
+    ekf = EKFParams(J=J, h=1.0 / sim.sample_rate_hz, angle_power=sim.noise_power, torque_power=sim.noise_power)
+    return [TrackingController(pid, "midrange", J, dist, name="pid+midrange"),
+            TrackingController(pd, "none", J, dist, name="pd"),
+            AdaptiveController(pid, J, dist, ekf, name="pid+adaptive"),
+            AdaptiveController(pd, 1.1 * J, dist, ekf, name="pd+adaptive")]
+
+
+@pytest.mark.parametrize("noise_on", ["theta", "torque"])
+@pytest.mark.parametrize("ref", ["sine", "square"])
+@pytest.mark.parametrize("noise", [False, True])
+def test_tracking_and_adaptive_designs_agree_with_the_numpy_loop(noise_on, ref, noise):
+    from design.plant import build_model
+
+    study = Study()
+    sim = dataclasses.replace(study.simulation, horizon_s=3.0, noise_on=noise_on)
+    model = build_model(study.plant, study.disturbance, study.discretisation)
+    pols = _issue18_controllers(study, sim)
+    for p in pols:
+        assert kb.kernel_blocks(p), f"{p.name} declares no kernel blocks"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        got = simulate_blocks(model, pols, [ALPHAS] * len(pols), ref, sim, noise=noise, engine="kernel")
+        want = simulate_blocks(model, pols, [ALPHAS] * len(pols), ref, sim, noise=noise, engine="numpy")
+    worst = 0.0
+    for p, k, n in zip(pols, got, want, strict=True):
+        # a run may diverge (alpha = -1 anti-damps), at the same sample in both; most must not
+        assert n.diverged.sum() <= 1, f"{p.name}: {int(n.diverged.sum())} reference runs diverged"
+        worst = max(worst, *_agree(k, n, p.name).values())
+    assert worst > 0.0
