@@ -12,7 +12,8 @@ tau_f = 0.01 s, no noise, sine reference, 20 s):
    (``engine="kernel"``, design/kernels, what ``simulate`` uses for the study's
    controllers) and in the numpy loop (``engine="numpy"``, the reference); the
    first compiled call of a fresh process (cache load) and, with ``--compile``, the
-   compile time of the kernel into an empty cache, in a child process;
+   cold compile: a child process with an empty kernel cache simulates every registered
+   controller; the compiler's CPU time and the child's (imports and set-up included);
 2. ``control.input_output_response`` on a ``control.nlsys`` of the plant, one
    run (alpha = 0.1), called once per sample interval with the held torque
    (python-control cannot simulate a sampled controller in one call), at its
@@ -119,21 +120,41 @@ def time_ours(model: FlexibleLink, policy, alphas, sim: SimulationParams, repeat
     return min(times), float(np.median(times)), min(cpu), res
 
 
-def compile_time() -> float:
-    """Seconds to compile the kernel into an empty numba cache, in a child process."""
+_COMPILE_CHILD = """
+import dataclasses, resource, time, warnings
+t0 = time.perf_counter()
+from design import registry
+from design.params import Study
+from design.simulate import simulate
+s = Study()
+sim = dataclasses.replace(s.simulation, horizon_s=0.01)
+warnings.simplefilter("ignore", RuntimeWarning)
+for lab in registry.labels():
+    if lab.startswith("optimised/"):
+        continue  # needs the design stage's table; the same blocks as corrected/ + observer
+    simulate(registry.model_for(s, lab), registry.build(s, lab), [0.0, 0.1], "sine", sim, engine="kernel")
+ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+print(time.perf_counter() - t0, ru.ru_utime + ru.ru_stime)
+"""
+
+
+def compile_time() -> tuple[float, float, float]:
+    """(compiler CPU s, whole child CPU s, child wall s) of a fresh process that simulates every
+    registered controller with an empty kernel cache: the cold compile a fresh clone pays once."""
+    import resource
     import subprocess
     import tempfile
 
-    code = ("import time, numpy as np; from design.params import Study; from design.plant import build_model; "
-            "from design.controllers import make_controller; from design.simulate import simulate; "
-            "s = Study(); m = build_model(s.plant, s.disturbance, s.discretisation); "
-            "c = make_controller(s, 'paper', 'smc'); import dataclasses; "
-            "t0 = time.perf_counter(); simulate(m, c, [0.0, 0.1], 'sine', dataclasses.replace(s.simulation, "
-            "horizon_s=0.01), engine='kernel'); print(time.perf_counter() - t0)")
+    from design.kernels.build import CACHE_ENV
+
     with tempfile.TemporaryDirectory() as d:
-        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
-                             env={**os.environ, "NUMBA_CACHE_DIR": d})
-    return float(out.stdout.strip().splitlines()[-1])
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
+        out = subprocess.run([sys.executable, "-c", _COMPILE_CHILD], capture_output=True, text=True, check=True,
+                             env={**os.environ, CACHE_ENV: d})
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    wall, cc_cpu = (float(v) for v in out.stdout.strip().splitlines()[-1].split())
+    child_cpu = (after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime)
+    return cc_cpu, child_cpu, wall
 
 
 def sampled_loop(model: FlexibleLink, policy, alpha: float, sim: SimulationParams, horizon: float,
@@ -203,7 +224,7 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     simulate(model, policy, alphas[:2], REF, dataclasses.replace(sim, horizon_s=0.01))
     t_first = time.perf_counter() - t0  # the compiled loop's first call: cache load (or compile)
-    t_compile = compile_time() if args.compile else float("nan")
+    cc_cpu, child_cpu, child_wall = compile_time() if args.compile else (float("nan"),) * 3
     t_pol = time_policy_call(policy, BATCH)
     t_ours, t_ours_med, c_ours, res = time_ours(model, policy, alphas, sim, args.repeats)
     t_np, _, c_np, res_np = time_ours(model, policy, alphas, sim, args.repeats, engine="numpy")
@@ -239,7 +260,9 @@ def main(argv: list[str] | None = None) -> int:
               f"{speed[name]:>9.0f}{np.abs(x_b - x_ours).max():>17.2e}")
     print()
     print(f"compiled kernel: first call in this process {t_first:.2f} s (cache load or compile); "
-          f"compile into an empty cache {t_compile:.1f} s" + ("" if args.compile else " (--compile)"))
+          f"cold compile (empty cache, every registered controller simulated in a fresh process): "
+          f"compiler {cc_cpu:.1f} s CPU, the whole process {child_cpu:.1f} s CPU, {child_wall:.1f} s wall"
+          + ("" if args.compile else " (--compile)"))
     print(f"split of the numpy loop: policy {1e6 * t_pol:.1f} us/call x {steps + 1} calls = "
           f"{1e3 * t_pol * (steps + 1) / BATCH:.2f} ms/sim; engine alone (tau = 0 policy) "
           f"{1e3 * t_engine / BATCH:.2f} ms/sim wall, {1e3 * c_engine / BATCH:.2f} CPU; "
@@ -252,7 +275,8 @@ def main(argv: list[str] | None = None) -> int:
         run_candidates(model, policy, alphas, sim, t_ours)
     pol_key = "paper_hybrid" if "paper hybrid" in desc else "standin"
     print(f"ms_per_sim={ms_sim:.3f} numpy_ms_per_sim={ms_np:.3f} kernel_vs_numpy={ms_np / ms_sim:.2f} "
-          f"kernel_first_call_s={t_first:.2f} kernel_compile_s={t_compile:.1f} "
+          f"kernel_first_call_s={t_first:.2f} kernel_compile_cpu_s={cc_cpu:.1f} "
+          f"cold_process_cpu_s={child_cpu:.1f} "
           f"speedup_vs_input_output_response={speed['control.input_output_response']:.0f} "
           f"speedup_vs_solve_ivp={speed['scipy solve_ivp RK45']:.0f} batch={BATCH} steps={steps} "
           f"policy={pol_key} engine_ms_per_sim={1e3 * t_engine / BATCH:.3f} "
