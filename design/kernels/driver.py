@@ -130,7 +130,9 @@ def run(parts: list[tuple[object, slice]], progs: list[Program], integ, n_sub: i
     # whole chunks of records: a chunk is a multiple of rec samples
     chunk = max(rec, (CHUNK_RUN_STEPS // max(nb, 1)) // rec * rec)
     if on_record is None:
-        R_out, R_m = np.full((nt, 3, nb), np.nan), np.full((nt, 2, nb), np.nan)
+        # every recorded sample of every run is written by the kernel: no fill pass (160 MB for
+        # 201 runs of 20 s); the pages are touched first by the kernel's writes
+        R_out, R_m = np.empty((nt, 3, nb)), np.empty((nt, 2, nb))
     else:
         nrec = chunk // rec + 1
         R_out, R_m = np.full((nrec, 3, nb), np.nan), np.full((nrec, 2, nb), np.nan)

@@ -25,9 +25,8 @@ static inline double bits_as_double(i64 b) { double d; memcpy(&d, &b, sizeof d);
 
 static inline double vexp(double x)
 {
-    double xc = x < -746.0 ? -746.0 : x;  /* NaN passes through; replaced at the end */
-    xc = xc > 710.0 ? 710.0 : xc;
-    xc = xc == xc ? xc : 0.0;
+    double xc = x > -746.0 ? x : -746.0;  /* maxpd, minpd: NaN -> -746 here (replaced at the end) */
+    xc = xc < 710.0 ? xc : 710.0;
     double nf = floor(EXP_LOG2E * xc + 0.5);
     double r = fma(-nf, EXP_LN2_HI, xc);
     r = fma(-nf, EXP_LN2_LO, r);
