@@ -18,6 +18,7 @@ x86-64 (``fma`` is correctly rounded in hardware and in the C library alike).
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import functools
 import hashlib
@@ -106,7 +107,25 @@ def compile_library(out: Path | None = None) -> Path:
     cc = _compiler()
     source = header() + SOURCE.read_text()
     key = _key(cc, source)
-    out = out or _cache_dir() / f"flexkernel-{key}.so"
+    name = f"flexkernel-{key}.so"
+    if out is None:
+        dirs = [_cache_dir()]
+        if not os.environ.get(CACHE_ENV):  # a read-only install: the user's temporary directory
+            dirs.append(Path(tempfile.gettempdir()) / f"flexstudy-kernel-{os.getuid()}")
+        for d in dirs:
+            if (d / name).exists():
+                return d / name
+        for d in dirs:
+            try:
+                d.mkdir(parents=True, exist_ok=True)
+            except OSError:
+                continue
+            if os.access(d, os.W_OK):
+                out = d / name
+                break
+        else:
+            raise KernelUnavailable(f"no writable cache directory for the compiled simulator among "
+                                    f"{', '.join(map(str, dirs))} (set ${CACHE_ENV})")
     if out.exists():
         return out
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -122,6 +141,10 @@ def compile_library(out: Path | None = None) -> Path:
         with os.fdopen(fd, "wb") as f:
             f.write(so.read_bytes())
         os.replace(part, out)  # atomic: another process sees no file or a whole one
+    for old in out.parent.glob("flexkernel-*.so"):  # libraries of earlier sources (a process that
+        if old != out:                               # has one loaded keeps its mapping)
+            with contextlib.suppress(OSError):
+                old.unlink()
     return out
 
 
