@@ -127,6 +127,20 @@ def split(study, nb: int, steps: int = 2000) -> dict[str, float]:
     return out
 
 
+def plant_construction(study, n: int) -> float:
+    """CPU seconds per sample to build the plants of the first ``n`` samples (what a task does
+    before it simulates: :func:`verify.montecarlo._model`, no simulation)."""
+    from dataclasses import replace
+
+    s = M.draw_samples(study.montecarlo, range(n))
+    names = [k for k in s.values if k != "alpha"]
+    c0 = time.process_time()
+    for j in range(n):
+        p = replace(study.plant, **{k: float(s.values[k][j]) for k in names}) if names else study.plant
+        M._model(p, study)
+    return (time.process_time() - c0) / n
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--config", default="configs/paper.toml")
@@ -160,6 +174,12 @@ def main(argv: list[str] | None = None) -> int:
           f"2 x serial); a task's own wall time grows {w2 / w1:.2f}x on 2 workers (CPU {c2 / c1:.2f}x: shared "
           f"cores, caches and the other load); task overhead {1e3 * overhead:.0f} ms per task of {task_s:.2f} s "
           f"({100 * overhead / task_s:.1f} %); load average after: {load:.2f}")
+    t_plant = plant_construction(study, min(100, study.montecarlo.n_samples))
+    n_ctrl = len(M.cached_controllers(study))
+    print(f"plant construction (FE model, modes, resolution check; no simulation): {1e3 * t_plant:.2f} ms CPU per "
+          f"sample = {1e3 * t_plant / n_ctrl:.2f} ms per run ({n_ctrl} controllers per sample), "
+          f"{100 * t_plant * study.montecarlo.n_samples / t_serial:.0f} % of the serial wall time; alone it caps "
+          f"a worker at {n_ctrl / t_plant:.0f} runs/s")
     sp = split(study, args.samples_per_task)
     per_run_ms = sp["full"] * fs * args.horizon / 1e6
     print(f"where a step of the numpy loop goes (ns per run per step, batch of 3 x {args.samples_per_task}): "
@@ -183,7 +203,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"mc_runs_per_s_serial_numpy={n_runs / t_numpy:.1f} mc_kernel_vs_numpy_serial={t_numpy / t_serial:.2f} "
           f"mc_runs_per_s_serial={r0:.1f} mc_runs_per_s_1w={r1:.1f} mc_runs_per_s_2w={r2:.1f} "
           f"mc_efficiency_2w={eff:.3f} mc_cpu_efficiency_2w={c1 / c2:.3f} mc_task_overhead_ms={1e3 * overhead:.0f} "
-          f"mc_task_overhead_pct={100 * overhead / task_s:.1f} mc_ns_per_run_step={sp['full']:.0f}")
+          f"mc_task_overhead_pct={100 * overhead / task_s:.1f} mc_ns_per_run_step={sp['full']:.0f} "
+          f"mc_plant_ms_per_sample={1e3 * t_plant:.2f}")
     return 0
 
 

@@ -5,7 +5,7 @@ Python, importing nothing compiled) through a method ``kernel_blocks()``. Each b
 writes named per-run *registers* (:data:`REGISTERS`) and may own controller states; the
 assembler (:func:`assemble`) turns the tuple into one row of integers per operation (an
 opcode, register indices, an offset into one float parameter array, a state offset) that the
-kernel's interpreter (:mod:`design.kernels.loop`) runs once per sample over a tile of runs.
+kernel's interpreter (``program`` in kernel.c) runs once per sample over a tile of runs.
 
 Registers at the start of every sample: ``theta_m``, ``theta_dot_m`` (what the sensor gives
 the policy), ``r``, ``r_dot``, ``r_ddot`` (the reference). The program must leave the torque
@@ -16,8 +16,9 @@ in ``tau``. The others are scratch with the names of the study's signals (``e``,
 Each block's docstring states its arithmetic in the order the kernel evaluates it: the order
 of the numpy definition it mirrors (floating-point operations are not reassociated; only
 ``exp``/``tanh`` and sums of products differ, by rounding). Adding a block: a dataclass here
-with an ``emit`` method, an opcode in :data:`OPS`, and its loop in :mod:`design.kernels.ops`
-(dispatched in ``design.kernels.loop._program``); a test against its numpy definition.
+with an ``emit`` method, an opcode in :data:`OPS`, its function in kernel.c (a ``case`` of
+``program``, which gets the opcodes and register numbers from here: design/kernels/build.py);
+a test against its numpy definition.
 
 LTI feedback with feedforward, for any controller of that shape (issue 18)::
 
