@@ -151,7 +151,8 @@ def main(argv: list[str] | None = None) -> int:
     study = _study(args)
     n_runs = study.montecarlo.n_samples * len(M.cached_controllers(study))
     fs = study.simulation.sample_rate_hz
-    print(f"montecarlo: {args.tasks} tasks x {args.samples_per_task} samples x 3 controllers = {n_runs} runs of "
+    n_ctrl = len(M.cached_controllers(study))
+    print(f"montecarlo: {args.tasks} tasks x {args.samples_per_task} samples x {n_ctrl} controllers = {n_runs} runs of "
           f"{args.horizon:g} s at {fs:g} Hz, every run its own plant; load average before: "
           f"{os.getloadavg()[0]:.2f} (other processes share these {os.cpu_count()} cores)")
     t_serial = time_serial(study)
@@ -175,7 +176,6 @@ def main(argv: list[str] | None = None) -> int:
           f"cores, caches and the other load); task overhead {1e3 * overhead:.0f} ms per task of {task_s:.2f} s "
           f"({100 * overhead / task_s:.1f} %); load average after: {load:.2f}")
     t_plant = plant_construction(study, min(100, study.montecarlo.n_samples))
-    n_ctrl = len(M.cached_controllers(study))
     print(f"plant construction (FE model, modes, resolution check; no simulation): {1e3 * t_plant:.2f} ms CPU per "
           f"sample = {1e3 * t_plant / n_ctrl:.2f} ms per run ({n_ctrl} controllers per sample), "
           f"{100 * t_plant * study.montecarlo.n_samples / t_serial:.0f} % of the serial wall time; alone it caps "

@@ -635,9 +635,11 @@ def simulate(
         Show a tqdm progress bar.
     engine : {"auto", "numpy", "kernel"}, optional
         ``"auto"``: the compiled loop (:mod:`design.kernels`) when the policy is
-        kernel-capable (it declares ``kernel_blocks()``, as the study's controllers do),
-        else the numpy loop; ``"numpy"``: always the numpy loop (the reference);
-        ``"kernel"``: the compiled loop or a ValueError. Default: the environment
+        kernel-capable (it declares ``kernel_blocks()``, as the study's controllers do)
+        and a C compiler is there (else the numpy loop, with one RuntimeWarning), else the
+        numpy loop; ``"numpy"``: always the numpy loop (the reference); ``"kernel"``: the
+        compiled loop, or a ValueError (a policy that is not kernel-capable) or
+        :class:`design.kernels.build.KernelUnavailable` (no compiler). Default: the environment
         variable ``FLEXSTUDY_ENGINE``, else ``"auto"``. Both agree to rounding
         (tests/unit/test_kernel.py); each is bitwise reproducible run to run.
 
