@@ -1,7 +1,8 @@
 """All benchmarks: ``make bench``. Prints tables and ends with one key=value line.
 
-1. ``bench/bench_simulate.py``: the batched simulator against
-   ``control.input_output_response`` and ``solve_ivp`` on the same closed loop.
+1. ``bench/bench_simulate.py --compile``: the batched simulator against
+   ``control.input_output_response`` and ``solve_ivp`` on the same closed loop, and the
+   compiled simulator's cold compile.
 2. ``bench/bench_montecarlo.py``: Monte Carlo runs per second serially, on 1 and
    on 2 Dask workers, scaling efficiency, task overhead, where a step's time goes.
 3. The whole job: wall time of a cold ``make report`` (outputs removed, .venv in
@@ -31,7 +32,8 @@ def bench_simulator() -> dict[str, str]:
     if not script.exists():
         print("bench_simulate.py missing: simulator benchmark skipped")
         return {}
-    out = subprocess.run([sys.executable, str(script)], cwd=ROOT, capture_output=True, text=True, check=True)
+    out = subprocess.run([sys.executable, str(script), "--compile"], cwd=ROOT, capture_output=True, text=True,
+                         check=True)
     print(out.stdout, end="")
     last = [ln for ln in out.stdout.splitlines() if "=" in ln]
     return _kv(last[-1]) if last else {}
