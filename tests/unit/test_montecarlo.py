@@ -290,3 +290,20 @@ def test_scheduler_precedence_is_option_then_environment_then_config(monkeypatch
     assert resolve_scheduler(study) == ("tcp://env:2", "$FLEXSTUDY_SCHEDULER")
     assert resolve_scheduler(study, "serial") == ("serial", "--scheduler")
     assert resolve_scheduler(study, "") == ("", "--scheduler")  # '' forces a local cluster
+
+
+def test_the_compiled_simulator_is_warmed_before_a_cluster_starts(monkeypatch):
+    # workers then load the cached library instead of each compiling it (issue 20)
+    import design.kernels
+
+    calls = []
+    monkeypatch.setattr(design.kernels, "warm", lambda: calls.append("warm") or True)
+
+    def no_cluster(*args, **kwargs):
+        calls.append("cluster")
+        raise RuntimeError("no cluster in this test")
+
+    monkeypatch.setattr(mcmod, "_client", no_cluster)
+    with pytest.raises(RuntimeError, match="no cluster"):
+        run_montecarlo(SMALL, scheduler="")
+    assert calls == ["warm", "cluster"]
