@@ -51,12 +51,25 @@ def _study(args):
     return s.replace(montecarlo=mc)
 
 
-def time_serial(study) -> float:
+def time_serial(study, engine: str = "auto", tasks: int | None = None) -> float:
+    """Wall time of the first ``tasks`` tasks (default all) in this process, with the simulator
+    engine ``engine`` (design.simulate.ENGINES; ``"numpy"`` is the reference loop)."""
+    from design.simulate import ENGINE_ENV
+
     M.cached_controllers(study)  # built once per process, as on a worker
-    t0 = time.perf_counter()
-    for a, b in M.task_ranges(study.montecarlo):
-        M.run_task(study, a, b)
-    return time.perf_counter() - t0
+    old = os.environ.get(ENGINE_ENV)
+    os.environ[ENGINE_ENV] = engine
+    try:
+        M.run_task(study, 0, 1)  # the first compiled call (cache load) is not timed
+        t0 = time.perf_counter()
+        for a, b in M.task_ranges(study.montecarlo)[:tasks]:
+            M.run_task(study, a, b)
+        return time.perf_counter() - t0
+    finally:
+        if old is None:
+            os.environ.pop(ENGINE_ENV)
+        else:
+            os.environ[ENGINE_ENV] = old
 
 
 def timed_task(study, a: int, b: int) -> tuple[float, float, int]:
@@ -90,7 +103,7 @@ def time_cluster(study, n_workers: int) -> tuple[float, float, float, float]:
 
 
 def split(study, nb: int, steps: int = 2000) -> dict[str, float]:
-    """ns per run per step: full loop, engine with tau = 0, policies alone, per-plant products."""
+    """ns per run per step of the numpy loop: full, with tau = 0, policies alone, per-plant products."""
     sim = dataclasses.replace(study.simulation, horizon_s=steps / study.simulation.sample_rate_hz)
     ctrls = [c for _, c in M.cached_controllers(study)]
     s = M.draw_samples(study.montecarlo, range(nb))
@@ -108,10 +121,24 @@ def split(study, nb: int, steps: int = 2000) -> dict[str, float]:
             for _ in range(2):
                 t0 = time.perf_counter()
                 simulate_plants(ms, pols, [a] * k, "sine", sim, noise=True, seeds=[s.noise_seed] * k,
-                                on_record=lambda *x: None)
+                                on_record=lambda *x: None, engine="numpy")
                 best = min(best, time.perf_counter() - t0)
             out[name] = 1e9 * best / steps / (k * nb)
     return out
+
+
+def plant_construction(study, n: int) -> float:
+    """CPU seconds per sample to build the plants of the first ``n`` samples (what a task does
+    before it simulates: :func:`verify.montecarlo._model`, no simulation)."""
+    from dataclasses import replace
+
+    s = M.draw_samples(study.montecarlo, range(n))
+    names = [k for k in s.values if k != "alpha"]
+    c0 = time.process_time()
+    for j in range(n):
+        p = replace(study.plant, **{k: float(s.values[k][j]) for k in names}) if names else study.plant
+        M._model(p, study)
+    return (time.process_time() - c0) / n
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -124,10 +151,12 @@ def main(argv: list[str] | None = None) -> int:
     study = _study(args)
     n_runs = study.montecarlo.n_samples * len(M.cached_controllers(study))
     fs = study.simulation.sample_rate_hz
-    print(f"montecarlo: {args.tasks} tasks x {args.samples_per_task} samples x 3 controllers = {n_runs} runs of "
+    n_ctrl = len(M.cached_controllers(study))
+    print(f"montecarlo: {args.tasks} tasks x {args.samples_per_task} samples x {n_ctrl} controllers = {n_runs} runs of "
           f"{args.horizon:g} s at {fs:g} Hz, every run its own plant; load average before: "
           f"{os.getloadavg()[0]:.2f} (other processes share these {os.cpu_count()} cores)")
     t_serial = time_serial(study)
+    t_numpy = time_serial(study, "numpy", tasks=1) * args.tasks  # the reference loop, one task, scaled
     t1, w1, c1, s1 = time_cluster(study, 1)
     t2, w2, c2, s2 = time_cluster(study, 2)
     load = os.getloadavg()[0]
@@ -135,7 +164,10 @@ def main(argv: list[str] | None = None) -> int:
     overhead = (t1 - w1) / args.tasks  # scheduling, transfer, result handling: wall not spent in tasks
     task_s = w1 / args.tasks
     print(f"{'mode':<12}{'wall s':>9}{'runs/s':>9}{'in tasks s':>12}{'task CPU s':>12}{'start-up s':>12}")
-    print(f"{'serial':<12}{t_serial:>9.2f}{r0:>9.1f}{'-':>12}{'-':>12}{'-':>12}")
+    print(f"{'serial numpy':<12}{t_numpy:>9.2f}{n_runs / t_numpy:>9.1f}{'-':>12}{'-':>12}{'-':>12}"
+          "   (the reference loop, one task timed, scaled)")
+    print(f"{'serial':<12}{t_serial:>9.2f}{r0:>9.1f}{'-':>12}{'-':>12}{'-':>12}"
+          f"   (compiled kernel: {t_numpy / t_serial:.2f}x the numpy loop)")
     print(f"{'1 worker':<12}{t1:>9.2f}{r1:>9.1f}{w1:>12.2f}{c1:>12.2f}{s1:>12.2f}")
     print(f"{'2 workers':<12}{t2:>9.2f}{r2:>9.1f}{w2:>12.2f}{c2:>12.2f}{s2:>12.2f}")
     eff = r2 / (2 * r1)
@@ -143,9 +175,15 @@ def main(argv: list[str] | None = None) -> int:
           f"2 x serial); a task's own wall time grows {w2 / w1:.2f}x on 2 workers (CPU {c2 / c1:.2f}x: shared "
           f"cores, caches and the other load); task overhead {1e3 * overhead:.0f} ms per task of {task_s:.2f} s "
           f"({100 * overhead / task_s:.1f} %); load average after: {load:.2f}")
+    t_plant = plant_construction(study, min(100, study.montecarlo.n_samples))
+    print(f"plant construction (FE model, modes, resolution check; no simulation): {1e3 * t_plant:.2f} ms CPU per "
+          f"sample = {1e3 * t_plant / n_ctrl:.2f} ms per run ({n_ctrl} controllers per sample), "
+          f"{100 * t_plant * study.montecarlo.n_samples / t_serial:.0f} % of the serial wall time; alone it caps "
+          f"a worker at {n_ctrl / t_plant:.0f} runs/s")
     sp = split(study, args.samples_per_task)
     per_run_ms = sp["full"] * fs * args.horizon / 1e6
-    print(f"where a step goes (ns per run per step, batch of 3 x {args.samples_per_task}): full {sp['full']:.0f}; "
+    print(f"where a step of the numpy loop goes (ns per run per step, batch of 3 x {args.samples_per_task}): "
+          f"full {sp['full']:.0f}; "
           f"engine with tau = 0 {sp['zero_policy']:.0f} (so the 3 policies ~{sp['full'] - sp['zero_policy']:.0f}); "
           f"all runs on one plant (one GEMM instead of per-plant contractions) {sp['one_plant']:.0f}")
     # arithmetic of one run per step (N = 4 modes: n = 10 states), counted from the code:
@@ -162,9 +200,11 @@ def main(argv: list[str] | None = None) -> int:
           f"{mflop / 10:.2f} ms: the engine is {per_run_ms / (mflop / 10):.1f}x from that limit, lost to "
           f"numpy's per-call overhead (~60 array operations per step and block) and to streaming "
           f"every (n, nb) temporary through memory, and ~40 % of it is the controllers")
-    print(f"mc_runs_per_s_serial={r0:.1f} mc_runs_per_s_1w={r1:.1f} mc_runs_per_s_2w={r2:.1f} "
+    print(f"mc_runs_per_s_serial_numpy={n_runs / t_numpy:.1f} mc_kernel_vs_numpy_serial={t_numpy / t_serial:.2f} "
+          f"mc_runs_per_s_serial={r0:.1f} mc_runs_per_s_1w={r1:.1f} mc_runs_per_s_2w={r2:.1f} "
           f"mc_efficiency_2w={eff:.3f} mc_cpu_efficiency_2w={c1 / c2:.3f} mc_task_overhead_ms={1e3 * overhead:.0f} "
-          f"mc_task_overhead_pct={100 * overhead / task_s:.1f} mc_ns_per_run_step={sp['full']:.0f}")
+          f"mc_task_overhead_pct={100 * overhead / task_s:.1f} mc_ns_per_run_step={sp['full']:.0f} "
+          f"mc_plant_ms_per_sample={1e3 * t_plant:.2f}")
     return 0
 
 
