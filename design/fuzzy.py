@@ -101,6 +101,7 @@ import numpy as np
 import scipy.optimize
 from numpy.typing import ArrayLike
 
+from design import interrupts
 from design.params import DisturbanceParams, FuzzyParams, WeightingParams
 
 __all__ = [
@@ -658,7 +659,7 @@ def _second_method(kind: str, phi: np.ndarray, d: np.ndarray) -> tuple[float, np
     ones = np.ones((A.shape[0], 1))
     c = np.zeros(n + 1)
     c[-1] = 1.0
-    res = scipy.optimize.linprog(c, A_ub=np.block([[A, -ones], [-A, -ones]]),
+    res = interrupts.call(scipy.optimize.linprog, c, A_ub=np.block([[A, -ones], [-A, -ones]]),
                                  b_ub=np.concatenate([b, -b]),
                                  bounds=[(None, None)] * n + [(0, None)], method="highs")
     if res.status != 0:
@@ -790,8 +791,8 @@ def _ipopt(kind: str, widths: bool, start: FuzzyEstimator, fuzzy: FuzzyParams,
         f = t
         g = ca.vertcat(upper - t, lower - t)
         ubg = [0.0] * g.numel()
-    solver = ca.nlpsol("fuzzy_" + kind, "ipopt", {"x": ca.vertcat(*x), "f": f, "g": g},
-                       _IPOPT_OPTS)
+    solver = interrupts.IpoptSolver("fuzzy_" + kind, {"x": ca.vertcat(*x), "f": f, "g": g},
+                                    _IPOPT_OPTS)
     sol = solver(x0=np.concatenate([np.ravel(v) for v in x0]),
                  lbx=np.concatenate([np.ravel(v) for v in lbx]),
                  ubx=np.concatenate([np.ravel(v) for v in ubx]),

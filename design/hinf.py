@@ -47,6 +47,8 @@ import control
 import cvxpy as cp
 import numpy as np
 
+from design import interrupts
+
 __all__ = ["HinfSpec", "HinfDesign", "design_matrices", "vertex_closed_loop", "synthesise"]
 
 
@@ -205,7 +207,7 @@ def synthesise(spec: HinfSpec) -> HinfDesign:
         cons += [(H + H.T) / 2 << -eps * np.eye(H.shape[0]), (D + D.T) / 2 << -eps * np.eye(D.shape[0])]
     prob = cp.Problem(cp.Minimize(g), cons)
     try:
-        prob.solve(solver="CLARABEL")
+        interrupts.call(prob.solve, solver="CLARABEL")
         status = str(prob.status)
     except cp.error.SolverError as exc:  # pragma: no cover - solver failure path
         status = f"solver error: {exc}".splitlines()[0]

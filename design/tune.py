@@ -81,6 +81,7 @@ import casadi as ca
 import numpy as np
 import scipy.linalg
 
+from design import interrupts
 from design.controllers import closed_loop_linear, make_controller
 from design.observer import ObservedController, ObserverParams, observe
 from design.params import DesignParams, Study
@@ -407,6 +408,8 @@ class _Model(ca.Callback):
         return ca.Sparsity.dense(self._m + 1, 1)
 
     def eval(self, arg):
+        if interrupts.cancelled():  # abandoned: answer at once; the iteration callback stops IPOPT
+            return [ca.DM.zeros(self._m + 1)]
         x = np.asarray(arg[0]).ravel()
         return [ca.DM(self._evaluate(x))]
 
@@ -509,7 +512,7 @@ def solve_nlp(evaluate, lo: np.ndarray, hi: np.ndarray, starts: list[np.ndarray]
     opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
             "ipopt.hessian_approximation": "limited-memory", "ipopt.max_iter": int(max_iter),
             "ipopt.tol": float(tol), "ipopt.acceptable_tol": 1e-4}
-    solver = ca.nlpsol("design", "ipopt", nlp, opts)
+    solver = interrupts.IpoptSolver("design", nlp, opts)
     best: NLPSolution | None = None
     tried = []
     for xs in starts:

@@ -7,9 +7,14 @@ Exit codes: 0 done; 1 ``check`` found a required certificate that does not
 hold; 2 an error (bad config, unwritable directory, failed stage); 130
 interrupted (SIGINT, Ctrl-C); 143 terminated (SIGTERM). An interrupted or
 terminated stage leaves no stamp and no partial file, so the next run redoes
-it. Only the standard library is imported at module level: the heavy imports
-(numpy, pandas, the solvers) happen inside :func:`main`, where an interrupt
-during them is still an interrupt, not a traceback.
+it. A signal interrupts even a solver (every solve runs through
+:func:`design.interrupts.call`) within a fraction of a second, and one that a
+library swallowed is raised when the stage returns (:func:`design.interrupts.watch`):
+an interrupt is never exit 0. Only the standard library (and
+:mod:`design.interrupts`, which imports nothing else) is imported at module
+level: the heavy imports (numpy, pandas, the solvers) happen inside
+:func:`main`, where an interrupt during them is still an interrupt, not a
+traceback.
 """
 
 from __future__ import annotations
@@ -45,17 +50,14 @@ def _has_avx2() -> bool:
 if "OPENBLAS_CORETYPE" not in os.environ and "numpy" not in sys.modules and _has_avx2():
     os.environ["OPENBLAS_CORETYPE"] = "Haswell"
 
+from design import interrupts  # noqa: E402 (standard library only)
+from design.interrupts import Terminated  # noqa: E402
+
 DEFAULT_CONFIG = "configs/paper.toml"
 EXIT_GATE_FAILED = 1
 EXIT_ERROR = 2
 EXIT_INTERRUPTED = 128 + signal.SIGINT
 EXIT_TERMINATED = 128 + signal.SIGTERM
-
-
-class Terminated(KeyboardInterrupt):
-    """SIGTERM, raised as an exception so that ``finally`` blocks and the
-    atomic writer's clean-up run (the default action would kill the process
-    and leave its temporary files)."""
 
 
 def _on_sigterm(signum, frame):
@@ -170,7 +172,10 @@ def main(argv: list[str] | None = None) -> int:
         old = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
         signal.signal(signal.SIGTERM, _on_sigterm)
     try:
-        return _main(argv)
+        # a signal swallowed anywhere (a library that caught the KeyboardInterrupt and went
+        # on) is raised when _main returns: it never ends as exit 0
+        with interrupts.watch():
+            return _main(argv)
     except KeyboardInterrupt as exc:
         if in_main_thread:
             # a second Ctrl-C while we report the first would be a traceback
@@ -192,5 +197,19 @@ def _is_main_thread() -> bool:
     return threading.current_thread() is threading.main_thread()
 
 
+def _exit(code: int) -> None:
+    """Exit with ``code``; at once if an abandoned solve still runs in a worker thread.
+
+    An interrupted solve (:func:`design.interrupts.call`) may go on in compiled code
+    for minutes; the interpreter's shutdown would wait for it, or crash when it
+    touches what shutdown freed. Every ``finally`` block has run by now.
+    """
+    if interrupts.abandoned():
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    sys.exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    _exit(main())

@@ -40,7 +40,7 @@ import pandas as pd
 import scipy.special
 import scipy.stats
 
-from design import registry
+from design import interrupts, registry
 from design.controllers import Controller
 from design.params import ConfigError, MonteCarloParams, PlantParams, Study, UncertainParam
 from design.plant import FlexibleLink, build_model
@@ -405,9 +405,30 @@ def _client(study: Study, scheduler: str, source: str) -> Iterator:
     client = Client(cluster, set_as_default=False)
     try:
         yield client
+    except KeyboardInterrupt:
+        _kill_workers(cluster)
+        raise
     finally:
         client.close()
         cluster.close()
+
+
+def _kill_workers(cluster) -> None:
+    """End a local cluster's worker processes now (an interrupt: stop within 2 s).
+
+    A graceful close waits for the task a worker runs (a batch of simulations,
+    seconds to minutes); SIGKILL'd workers return nothing, and nothing of theirs is
+    kept. Their nannies are told not to restart them.
+    """
+    import signal
+
+    for nanny in list(getattr(cluster, "workers", {}).values()):
+        if hasattr(nanny, "close_gracefully"):
+            nanny.close_gracefully(reason="interrupted")
+        pid = getattr(nanny, "pid", None)
+        if pid:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGKILL)
 
 
 def run_montecarlo(study: Study, *, scheduler: str | None = None, progress: bool = False,
@@ -447,7 +468,8 @@ def run_montecarlo(study: Study, *, scheduler: str | None = None, progress: bool
     try:
         if where == "serial":
             for k, (a, b) in enumerate(ranges):
-                parts[k] = run_task(study, a, b, designs)
+                # in a worker thread: a signal interrupts even a long compiled kernel at once
+                parts[k] = interrupts.call(run_task, study, a, b, designs)
                 if bar is not None:
                     bar.update(len(parts[k]))
         else:

@@ -46,6 +46,7 @@ from typing import Any
 
 import pandas as pd
 
+from design import interrupts
 from design.params import Study
 from verify.io import canonical_csv, figure_png, remove_stale_temps, write_atomic
 
@@ -331,8 +332,11 @@ def run_stage(
         return False
     log(f"[{name}] running")
     t0 = time.perf_counter()
-    artefacts = _load(spec.target)(StageContext(study=study, out=out, progress=progress,
-                                                scheduler=scheduler))
+    # a signal that some library swallowed during the stage is raised here, before any
+    # output is written (design.interrupts.watch): an interrupt never becomes a result
+    with interrupts.watch():
+        artefacts = _load(spec.target)(StageContext(study=study, out=out, progress=progress,
+                                                    scheduler=scheduler))
     # From here on the outputs change: the old stamp no longer describes them.
     stamp_path.unlink(missing_ok=True)
     _log_removed(remove_stale_temps(out / rel for rel in artefacts), name, out, log)

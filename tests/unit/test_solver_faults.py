@@ -1,4 +1,4 @@
-"""A solver that fails, panics or is interrupted mid-solve: a status, never a crash or a lost signal (issue 12)."""
+"""A solver that fails, panics or is interrupted mid-solve: a status, never a crash or a lost signal (issues 12, 22)."""
 
 from __future__ import annotations
 
@@ -45,21 +45,44 @@ def test_other_base_exceptions_propagate(monkeypatch):
         solver.solve_problem(_problem(), "CLARABEL")
 
 
+def _ignore_sigint_in_c():
+    """Make SIGINT ignored at the C level from any thread, as a solver's own handler would make it
+    swallowed (SCS calls sigaction from the thread that solves); returns the restorer."""
+    import ctypes
+
+    libc = ctypes.CDLL(None, use_errno=True)
+    libc.signal.restype = ctypes.c_void_p
+    libc.signal.argtypes = (ctypes.c_int, ctypes.c_void_p)
+    old = libc.signal(signal.SIGINT, 1)  # SIG_IGN
+    return lambda: libc.signal(signal.SIGINT, old)
+
+
 @pytest.mark.skipif(threading.current_thread() is not threading.main_thread(), reason="signals need the main thread")
-def test_sigint_during_a_solve_is_delivered_after_it_and_the_solve_completes(monkeypatch):
-    real_solve = cp.Problem.solve
-    seen = {}
+@pytest.mark.parametrize("name", ["CLARABEL", "SCS"])
+def test_sigint_during_a_long_solve_interrupts_it_at_once_and_no_status_is_returned(monkeypatch, name):
+    # the solve would take 30 s; the interrupt must not wait for it (issue 22: some Clarabel
+    # solves take minutes). The SCS stand-in swallows SIGINT at the C level while it runs, as
+    # SCS's own handler does (it reports Ctrl-C as a status): the signal must still interrupt.
+    import time
 
-    def solve_while_signalled(self, *a, **k):
-        # to the main thread, which runs the solve (a process-directed signal may be taken by
-        # another thread, e.g. a BLAS worker; Python still raises it in the main thread)
-        signal.pthread_kill(threading.main_thread().ident, signal.SIGINT)
-        seen["value"] = real_solve(self, *a, **k)
-        return seen["value"]
+    stop = threading.Event()
 
-    monkeypatch.setattr(cp.Problem, "solve", solve_while_signalled)
-    prob = _problem()
-    with pytest.raises(KeyboardInterrupt):
-        solver.solve_problem(prob, "CLARABEL")
-    # the solve ran to its end before the interrupt was raised: the answer is whole
-    assert prob.status == "optimal" and abs(seen["value"] - 1.0) < 1e-6
+    def slow(self, *a, **k):
+        restore = _ignore_sigint_in_c() if name == "SCS" else (lambda: None)
+        try:
+            stop.wait(30)
+        finally:
+            restore()
+        return 1.0
+
+    monkeypatch.setattr(cp.Problem, "solve", slow)
+    timer = threading.Timer(0.3, signal.pthread_kill, (threading.main_thread().ident, signal.SIGINT))
+    t0 = time.monotonic()
+    timer.start()
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            solver.solve_problem(_problem(), name)
+        assert time.monotonic() - t0 < 1.5
+    finally:
+        timer.cancel()
+        stop.set()

@@ -108,7 +108,6 @@ from verify.lmi.solver import (
     Certificate,
     FloatCheck,
     SolverUnavailableError,
-    deferred_interrupts,
     float_check,
     solve_problem,
 )
@@ -149,5 +148,4 @@ __all__ = [
     "float_check",
     "FloatCheck",
     "solve_problem",
-    "deferred_interrupts",
 ]

@@ -38,9 +38,11 @@ A caller may still pass ``solvers=("CLARABEL", "SCS")``: the first solver with
 status ``optimal`` is recorded, every status goes to ``Certificate.opinions`` (the
 stage writes them to its log, not its tables).
 
-Faults are never results: SIGINT and SIGTERM are held back while a solver runs
-(SCS would otherwise catch Ctrl-C itself and report ``solver_error``) and
-delivered as soon as it returns, so an interrupt interrupts; a Rust panic in
+Faults are never results: the solver runs through :func:`design.interrupts.call`
+(a worker thread the main thread waits for), so SIGINT and SIGTERM interrupt a
+solve within 50 ms -- never held until a minutes-long solve returns, never seen by
+the solver (SCS would otherwise catch Ctrl-C itself and report ``solver_error``);
+the abandoned solve's answer is never read. A Rust panic in
 Clarabel (``pyo3_runtime.PanicException``, which derives from BaseException, not
 Exception) becomes a ``solver_error: PanicException`` status.
 """
@@ -48,23 +50,21 @@ Exception) becomes a ``solver_error: PanicException`` status.
 from __future__ import annotations
 
 import math
-import signal
-import threading
 import warnings
-from collections.abc import Callable, Iterator, Mapping, Sequence
-from contextlib import contextmanager
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import cvxpy as cp
 import numpy as np
 
+from design import interrupts
 from verify.lmi.backends import CvxOps, FloatOps
 from verify.lmi.conditions import CONDITIONS
 from verify.lmi.family import Polytope
 
 __all__ = ["SOLVERS", "DEFAULT_EPS", "SolverUnavailableError", "Certificate", "FloatCheck",
-           "float_check", "solve_problem", "deferred_interrupts", "bisect"]
+           "float_check", "solve_problem", "bisect"]
 
 #: Solvers tried in turn (Clarabel alone: see "No second opinion" in the module docstring).
 SOLVERS: tuple[str, ...] = ("CLARABEL",)
@@ -83,26 +83,6 @@ class SolverUnavailableError(ValueError):
     """A requested solver is unknown to cvxpy or not installed."""
 
 
-@contextmanager
-def deferred_interrupts() -> Iterator[None]:
-    """Hold SIGINT/SIGTERM back for the duration of the block (main thread, POSIX).
-
-    A signal that arrives meanwhile stays pending and is delivered when the
-    block exits, i.e. right after the solver returned -- Python then raises
-    KeyboardInterrupt (or the process terminates) as it would have, but no
-    solver saw the signal and turned it into a status.
-    """
-    if threading.current_thread() is not threading.main_thread() or not hasattr(
-            signal, "pthread_sigmask"):
-        yield
-        return
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
-    try:
-        yield
-    finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
-
-
 def solve_problem(prob: cp.Problem, solver: str) -> str:
     """Solve ``prob`` with ``solver`` (pinned options) and return its status string.
 
@@ -110,10 +90,13 @@ def solve_problem(prob: cp.Problem, solver: str) -> str:
     interrupts are interrupts (see the module docstring).
     """
     try:
-        with deferred_interrupts(), warnings.catch_warnings():
+        # SCS installs a SIGINT handler of its own while it solves (and reports Ctrl-C as a
+        # status): its signals are taken by the main thread instead (interrupts.call_masked)
+        run = interrupts.call_masked if solver == "SCS" else interrupts.call
+        with warnings.catch_warnings():
             # the status says it; cvxpy's "solution may be inaccurate" warning adds nothing
             warnings.simplefilter("ignore", UserWarning)
-            prob.solve(solver=solver, **_SOLVER_OPTS.get(solver, {}))
+            run(prob.solve, solver=solver, **_SOLVER_OPTS.get(solver, {}))
         return str(prob.status)
     except cp.error.SolverError:
         return "solver_error"

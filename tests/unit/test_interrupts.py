@@ -1,0 +1,133 @@
+"""design.interrupts: a signal interrupts a solver call at once, and a swallowed one is raised (issue 22)."""
+
+from __future__ import annotations
+
+import signal
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from design import interrupts
+
+main_only = pytest.mark.skipif(threading.current_thread() is not threading.main_thread(),
+                               reason="signals need the main thread")
+
+
+def _signal_main_after(delay: float, sig: int = signal.SIGINT) -> threading.Timer:
+    t = threading.Timer(delay, signal.pthread_kill, (threading.main_thread().ident, sig))
+    t.start()
+    return t
+
+
+def test_call_returns_the_value_and_raises_the_exception_of_the_call():
+    assert interrupts.call(lambda a, b=0: a + b, 2, b=3) == 5
+    with pytest.raises(ZeroDivisionError):
+        interrupts.call(lambda: 1 / 0)
+    # outside the main thread it is a plain call, in that thread
+    seen = {}
+    th = threading.Thread(target=lambda: seen.update(
+        same=interrupts.call(threading.current_thread) is threading.current_thread()))
+    th.start()
+    th.join()
+    assert seen == {"same": True}
+
+
+@main_only
+@pytest.mark.parametrize("how", [interrupts.call, interrupts.call_masked])
+def test_a_signal_interrupts_a_long_call_at_once_and_the_call_is_abandoned(how):
+    stop, flags = threading.Event(), []
+
+    def long_solve():
+        while not stop.wait(0.01):
+            if interrupts.cancelled():
+                flags.append("cancelled")
+                return "a result nobody reads"
+        return "finished"
+
+    timer = _signal_main_after(0.2)
+    t0 = time.monotonic()
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            how(long_solve)
+        assert time.monotonic() - t0 < 0.2 + 5 * interrupts.POLL_S
+    finally:
+        timer.cancel()
+    for _ in range(100):  # the worker sees the cancellation and ends by itself
+        if flags:
+            break
+        time.sleep(0.01)
+    stop.set()
+    assert flags == ["cancelled"]
+    assert interrupts.abandoned() == [] or all(not t.is_alive() for t in interrupts.abandoned())
+
+
+@main_only
+def test_sigterm_is_terminated_through_the_installed_handler():
+    def on_term(signum, frame):
+        raise interrupts.Terminated
+
+    old = signal.signal(signal.SIGTERM, on_term)
+    timer = _signal_main_after(0.1, signal.SIGTERM)
+    try:
+        with pytest.raises(interrupts.Terminated):
+            interrupts.call(time.sleep, 5)
+    finally:
+        timer.cancel()
+        signal.signal(signal.SIGTERM, old)
+
+
+@main_only
+@pytest.mark.parametrize(("sig", "exc"), [(signal.SIGINT, KeyboardInterrupt),
+                                          (signal.SIGTERM, interrupts.Terminated)])
+def test_watch_raises_a_signal_that_the_block_swallowed(sig, exc):
+    # a library that catches the interrupt and carries on (casadi did): the block ends normally,
+    # and watch raises it then, so that what follows (a stage's outputs) never happens
+    carried_on = []
+    with pytest.raises(exc):
+        with interrupts.watch() as seen:
+            try:
+                signal.pthread_kill(threading.main_thread().ident, sig)
+                time.sleep(1)
+            except KeyboardInterrupt:
+                carried_on.append(True)
+            assert seen == [sig]
+    assert carried_on == [True]
+    # the handlers are back as they were
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+@main_only
+def test_watch_passes_a_quiet_block_and_leaves_the_handlers():
+    before = {s: signal.getsignal(s) for s in interrupts.SIGNALS}
+    with interrupts.watch() as seen:
+        x = 1 + 1
+    assert x == 2 and seen == []
+    assert {s: signal.getsignal(s) for s in interrupts.SIGNALS} == before
+
+
+@main_only
+def test_an_abandoned_ipopt_solve_stops_at_its_next_iteration():
+    import casadi as ca
+
+    n = 200
+    x = ca.SX.sym("x", n)
+    f = ca.sumsqr(ca.sin(x * ca.DM(np.arange(n))) - 0.5) + 1e-3 * ca.sumsqr(x) ** 2
+    g = ca.vertcat(*[x[i] * x[(i + 1) % n] for i in range(n)])
+    solver = interrupts.IpoptSolver("long", {"x": x, "f": f, "g": g},
+                                    {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
+                                     "ipopt.max_iter": 100000, "ipopt.tol": 1e-14,
+                                     "ipopt.hessian_approximation": "limited-memory"})
+    timer = _signal_main_after(0.5)
+    t0 = time.monotonic()
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            solver(x0=np.full(n, 0.3), lbg=-0.2, ubg=0.2)
+        assert time.monotonic() - t0 < 0.5 + 5 * interrupts.POLL_S
+    finally:
+        timer.cancel()
+    for th in interrupts.abandoned():
+        th.join(5)
+    assert not interrupts.abandoned()
+    assert solver.stats()["return_status"] == "User_Requested_Stop"
