@@ -225,7 +225,8 @@ class IpoptSolver:
                 return [1 if cancelled() else 0]  # nonzero: IPOPT stops
 
         self._stop = _Stop()
-        self._solver = ca.nlpsol(name, "ipopt", nlp, {**opts, "iteration_callback": self._stop})
+        # building it takes seconds for a large NLP (casadi's sparsity and derivative graphs)
+        self._solver = call(ca.nlpsol, name, "ipopt", nlp, {**opts, "iteration_callback": self._stop})
 
     def __call__(self, **kwargs: Any) -> dict[str, Any]:
         """One solve (``casadi.Function`` call with the given inputs), via :func:`call`."""

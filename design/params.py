@@ -72,6 +72,18 @@ MAX_MODES = 12
 #: 7e-5, at 1e6 the pinned one skips modes 3-5 (measured); 1e5 keeps a margin.
 #: A tip 1e5 times heavier than its link is a massless spring anyway.
 MAX_MASS_RATIO = 1e5
+#: Smallest hub inertia over the link's (rho L^3 / 3 + m L^2, about the joint). The hub's
+#: inertia enters the FE mass matrix beside the link's contribution to the hub's entry:
+#: below 1e-12 of it fewer than 4 of its 16 digits survive, and the model is the
+#: massless-hub limit whatever the value (measured: the pinned modes agree with the
+#: exact characteristic equation to 5e-5 from I_h = 1e-8 down to 1e-320, and below 1e-10
+#: move by less than 1e-7).
+MIN_HUB_RATIO = 1e-12
+#: Safety factor of the two feasibility bounds of :class:`Study` (the disturbance's
+#: alpha-dependent anti-damping against the design's largest rate gain, the torque
+#: noise against the rms limits): each is a necessary condition of the rigid loop, so a
+#: configuration is refused only when it lies this many times beyond it.
+FEASIBILITY_FACTOR = 10.0
 
 # --------------------------------------------------------------------------- checks
 def _finite(name: str, value: Any) -> float:
@@ -206,6 +218,14 @@ class PlantParams:
         L = check_range("plant.L", self.L, 0, 1e3, lo_open=True, unit="m")
         check_range("plant.zeta", self.zeta, 0, 1, hi_open=True)
         check_choice("plant.damping_model", self.damping_model, ("modal", "kelvin_voigt"))
+        J_link = rho * L**3 / 3.0 + m * L**2
+        if not self.I_h >= MIN_HUB_RATIO * J_link:
+            raise ConfigError(
+                f"plant.I_h = {self.I_h!r} kg m^2 must be >= {MIN_HUB_RATIO:.0e} times the link's inertia "
+                f"about the joint (rho L^3 / 3 + m L^2 = {J_link:.4g} kg m^2), i.e. >= "
+                f"{MIN_HUB_RATIO * J_link:.3g} kg m^2: below it the hub's inertia is lost in the rounding "
+                "of the link's share of the hub's mass-matrix entry (the model is the massless-hub limit)"
+            )
         mu = m / (rho * L)
         if not mu <= MAX_MASS_RATIO:
             raise ConfigError(
@@ -601,6 +621,16 @@ class SimulationParams:
         check_range("simulation.max_step_s", self.max_step_s, 0, 1, lo_open=True, unit="s")
         check_range("simulation.theta_max", self.theta_max, 0, lo_open=True, unit="rad")
         check_range("simulation.theta_dot_max", self.theta_dot_max, 0, lo_open=True, unit="rad/s")
+        if self.noise_sample_time < (1.0 - 1e-9) / self.sample_rate_hz:
+            # the band-limited noise is held for noise_sample_time; a controller that samples it
+            # less often than that skips noise samples (design/simulate.py refuses to run it)
+            raise ConfigError(
+                f"simulation.sample_rate_hz = {self.sample_rate_hz!r} Hz is too low for the noise model: "
+                f"the noise is held for simulation.noise_sample_time = {self.noise_sample_time!r} s, and "
+                f"the controller must sample it at least once per hold: sample_rate_hz must be >= "
+                f"1 / noise_sample_time = {1.0 / self.noise_sample_time:.6g} Hz (or noise_sample_time >= "
+                f"{1.0 / self.sample_rate_hz:.6g} s)"
+            )
         n = self.horizon_s * self.sample_rate_hz
         if n > MAX_SAMPLES:
             # every run records a few arrays per sample: bound the memory up front
@@ -1120,11 +1150,7 @@ class Study:
         n = self.discretisation.n_modes
         if n > MAX_MODES:
             # a study-level bound: internal models (the truncation study) keep more modes
-            raise ConfigError(
-                f"discretisation.n_modes must be an integer in [0, {MAX_MODES}], got {n!r}: "
-                "the certificates' LMIs grow with every mode, their time about like n_modes^4 "
-                "(measured: 17 s at 4 modes, 40 s at 8, 570 s at 16)"
-            )
+            raise ConfigError(_n_modes_message(n))
         if n > 0:
             w = self.plant.mode_frequency_estimate(n)
             if not w <= MAX_MODE_FREQUENCY:
@@ -1134,6 +1160,7 @@ class Study:
                     "rad/s, above which fewer than 4 digits of the rigid dynamics survive beside omega^2: "
                     "keep fewer modes or a softer link"
                 )
+        self._check_feasible()
         a = self.montecarlo.param("alpha")
         if a is not None and a.distribution != "normal" and (
                 a.low < d.alpha_min or a.high > d.alpha_max):
@@ -1141,6 +1168,54 @@ class Study:
                 f"montecarlo.uncertain.alpha range [{a.low:g}, {a.high:g}] must lie inside "
                 f"disturbance alpha range [{d.alpha_min:g}, {d.alpha_max:g}]"
             )
+
+    def _check_feasible(self) -> None:
+        """Refuse a study whose design is impossible, before any stage runs (issue 22).
+
+        Two necessary conditions of the rigid loop ``J theta'' = tau + d(theta_dot)``, each
+        refused only :data:`FEASIBILITY_FACTOR` times beyond it:
+
+        * the slope of eq. 18, ``c - b alpha``, varies by ``b (alpha_max - alpha_min)``
+          over the interval; an alpha-independent feedback (the controller, and the fuzzy
+          estimator fitted over the whole interval, which takes out the slope's mean) leaves
+          half of it as anti-damping at one end, which only the rate gain can overcome: it
+          must be within ``design.bounds.gain[1]``, the largest rate gain k / phi the design
+          may use;
+        * under a white torque noise of power P (the ``"torque"`` reading of
+          ``design.noise_readings``), any controller has
+          ``rms(theta_dot) rms(tau) >= E[theta_dot tau] = P / (2 J)`` (Cauchy-Schwarz; in
+          steady state the controller absorbs the power the noise puts in, ``P / (2 J)``
+          with ``J`` the rigid inertia, and more with the hub's own ``1 / I_h``), so
+          ``design.rate_rms_max * design.torque_rms_max`` must be at least that.
+        """
+        d, spec, sim = self.disturbance, self.design, self.simulation
+        k = FEASIBILITY_FACTOR
+        g_hi = spec.bounds_map["gain"][1]
+        need = d.b * (d.alpha_max - d.alpha_min) / 2.0
+        if need > k * g_hi:
+            raise ConfigError(
+                f"disturbance.b = {d.b!r} N m: the disturbance's slope c - b alpha (eq. 18) varies by "
+                f"{2 * need:.3g} N m s/rad over alpha in [{d.alpha_min:g}, {d.alpha_max:g}], and half of "
+                f"that ({need:.3g}) is anti-damping that only the rate gain can overcome, but "
+                f"design.bounds.gain[1] = {g_hi:g} N m s/rad: no design can stabilise the loop. "
+                f"disturbance.b must be <= {k * 2 * g_hi / (d.alpha_max - d.alpha_min):.3g} N m "
+                f"({k:g} times the bound; or raise design.bounds.gain)"
+            )
+        if "torque" in spec.noise_readings:
+            P = sim.power_of("torque")
+            J = self.plant.J_rigid
+            have = spec.rate_rms_max * spec.torque_rms_max
+            key = ("simulation.torque_noise_power" if sim.torque_noise_power is not None
+                   else "simulation.noise_power")
+            if P / (2.0 * J) > k * have:
+                raise ConfigError(
+                    f"{key} = {P!r} N^2 m^2 s, read as a hub torque (design.noise_readings), is too large "
+                    f"for the design's limits: any controller has rms(theta_dot) * rms(tau) >= P / (2 J) = "
+                    f"{P / (2 * J):.3g} (J = {J:.4g} kg m^2), but design.rate_rms_max * "
+                    f"design.torque_rms_max = {have:.3g}: {key} must be <= {k * 2 * J * have:.3g} "
+                    f"N^2 m^2 s ({k:g} times the bound), or those limits raised, or 'torque' dropped from "
+                    "design.noise_readings"
+                )
 
     def section(self, name: str) -> Any:
         """Return the section called ``name`` (``"plant"``, ``"fuzzy"``, ...)."""
@@ -1151,6 +1226,12 @@ class Study:
     def replace(self, **sections: Any) -> Study:
         """Copy with some sections replaced (each a dataclass instance)."""
         return replace(self, **sections)
+
+
+def _n_modes_message(n: Any) -> str:
+    return (f"discretisation.n_modes must be an integer in [0, {MAX_MODES}], got {n!r}: "
+            "the certificates' LMIs grow with every mode, their time about like n_modes^4 "
+            "(measured: 17 s at 4 modes, 40 s at 8, 570 s at 16)")
 
 
 _SECTIONS: dict[str, type] = {
@@ -1201,6 +1282,11 @@ def study_from_dict(raw: dict[str, Any]) -> Study:
         raise ConfigError(
             f"unknown section(s) {', '.join(map(repr, unknown))}; known: {', '.join(_SECTIONS)}"
         )
+    disc = raw.get("discretisation")
+    if isinstance(disc, dict) and isinstance(disc.get("n_modes"), int) and not isinstance(
+            disc.get("n_modes"), bool) and disc["n_modes"] > MAX_MODES:
+        # a study-level limit, below the mesh's 2 n_elements (DiscretisationParams): name the real one
+        raise ConfigError(_n_modes_message(disc["n_modes"]))
     name = raw.get("name", "study")
     if not isinstance(name, str) or not name:
         raise ConfigError(f"name must be a non-empty string, got {name!r}")
@@ -1240,4 +1326,14 @@ def load_config(path: str | Path) -> Study:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"config {p.name!r} is not valid TOML: {exc}") from exc
-    return study_from_dict(raw)
+    except RecursionError:
+        # tomllib parses nested arrays and inline tables recursively
+        raise ConfigError(f"config {p.name!r} nests arrays or tables too deeply to parse (no key of a "
+                          "study nests more than two levels)") from None
+    try:
+        return study_from_dict(raw)
+    except ConfigError:
+        raise
+    except (RecursionError, TypeError, ValueError, OverflowError, AttributeError) as exc:
+        # a value of a shape no check expected (e.g. an array of tables where a number belongs)
+        raise ConfigError(f"config {p.name!r}: {type(exc).__name__}: {exc}".splitlines()[0]) from None

@@ -176,3 +176,87 @@ def test_make_report_with_a_missing_config_names_it(tmp_path):
     assert p.returncode == 2
     assert f"error: config file '{missing}' not found" in p.stderr
     assert "No rule to make target" not in p.stderr
+
+
+# --------------------------------------------------------------------------- named early (issue 22)
+#: Values that failed late (the design stage, minutes in) or under another name; now refused
+#: by load_config, naming the key and the range that works.
+LATE_FAILURES = [
+    ({"simulation": {"sample_rate_hz": 1.0}},
+     r"simulation\.sample_rate_hz = 1\.0 Hz is too low for the noise model: .* sample_rate_hz must be >= "
+     r"1 / noise_sample_time = 10 Hz"),
+    ({"plant": {"I_h": 1e-320}},
+     r"plant\.I_h = 1e-320 kg m\^2 must be >= 1e-12 times the link's inertia .* >= 6\.67e-13 kg m\^2"),
+    ({"disturbance": {"b": 1e6}},
+     r"disturbance\.b = 1000000\.0 N m: .* design\.bounds\.gain\[1\] = 1000 N m s/rad: no design can "
+     r"stabilise the loop\. disturbance\.b must be <= 1e\+04 N m"),
+    ({"simulation": {"noise_power": 1e6}},
+     r"simulation\.noise_power = 1000000\.0 N\^2 m\^2 s, read as a hub torque .* simulation\.noise_power "
+     r"must be <= 16\.3 N\^2 m\^2 s"),
+    ({"discretisation": {"n_modes": 49}}, r"discretisation\.n_modes must be an integer in \[0, 12\], got 49"),
+]
+
+
+@pytest.mark.parametrize(("raw", "match"), LATE_FAILURES, ids=[repr(r[0])[:40] for r in LATE_FAILURES])
+def test_a_value_that_makes_the_design_impossible_is_refused_at_load_time(tmp_path, raw, match):
+    with pytest.raises(ConfigError, match=match):
+        study_from_dict(raw)
+    # and by the command line, before any stage: exit 2 (1 is the gate's "does not hold")
+    from verify.__main__ import main
+
+    sec, kv = next(iter(raw.items()))
+    cfg = tmp_path / "bad.toml"
+    cfg.write_text(f"[{sec}]\n" + "".join(f"{k} = {v!r}\n" for k, v in kv.items()))
+    assert main(["run", "model", "--config", str(cfg), "--out", str(tmp_path / "o")]) == 2
+    assert not (tmp_path / "o").exists()
+
+
+def test_the_feasibility_bounds_are_tight():
+    # each refuses just beyond its stated limit and accepts at it
+    SimulationParams(sample_rate_hz=10.0)
+    with pytest.raises(ConfigError, match="too low for the noise model"):
+        SimulationParams(sample_rate_hz=10.0 * (1 - 1e-6))
+    study_from_dict({"disturbance": {"b": 1e4}})
+    with pytest.raises(ConfigError, match=r"disturbance\.b must be <= 1e\+04"):
+        study_from_dict({"disturbance": {"b": 1e4 * (1 + 1e-9)}})
+    J = PlantParams().J_rigid
+    at = 10.0 * 2 * J * 0.35 * 2.0
+    study_from_dict({"simulation": {"noise_power": at * (1 - 1e-9)}})
+    with pytest.raises(ConfigError, match=r"simulation\.noise_power .* must be <="):
+        study_from_dict({"simulation": {"noise_power": at * (1 + 1e-9)}})
+    # the torque reading only: read as an angle noise the same power is not refused here
+    study_from_dict({"simulation": {"noise_power": 10 * at}, "design": {"noise_readings": ["theta"]}})
+    J_link = 0.2 / 3 + 0.6
+    PlantParams(I_h=1e-12 * J_link)
+    with pytest.raises(ConfigError, match=r"plant\.I_h"):
+        PlantParams(I_h=1e-12 * J_link * (1 - 1e-9))
+
+
+def test_the_hub_inertia_bound_is_where_the_model_stops_depending_on_it():
+    # MIN_HUB_RATIO's claim, against the exact characteristic equation (a second method): from
+    # a hub 1e-10 kg m^2 down the modes no longer move (to 1e-7), and both methods agree
+    from design.plant import pinned_frequencies
+    from verify.beam_exact import pinned_exact
+
+    tiny = PlantParams(I_h=1e-10)
+    at = PlantParams(I_h=1e-12 * (0.2 / 3 + 0.6))
+    assert pinned_frequencies(at, 24, 4) == pytest.approx(pinned_frequencies(tiny, 24, 4), rel=1e-7)
+    assert pinned_exact(at, 4) == pytest.approx(pinned_frequencies(at, 24, 4), rel=1e-4)
+
+
+def test_a_deeply_nested_array_is_a_config_error_exit_2(tmp_path):
+    # was RecursionError, exit 1 -- the gate's "a certificate does not hold"
+    from verify.__main__ import main
+
+    cfg = tmp_path / "deep.toml"
+    cfg.write_text("x = " + "[" * 100000 + "]" * 100000 + "\n")
+    with pytest.raises(ConfigError, match=r"config 'deep\.toml' nests arrays or tables too deeply"):
+        load_config(cfg)
+    assert main(["check", "--config", str(cfg), "--out", str(tmp_path / "o")]) == 2
+
+
+def test_an_unexpected_shape_is_a_config_error(tmp_path):
+    cfg = tmp_path / "shape.toml"
+    cfg.write_text('[design]\nnoise_readings = [["theta"]]\n')
+    with pytest.raises(ConfigError, match=r"config 'shape\.toml'|design\.noise_readings"):
+        load_config(cfg)
