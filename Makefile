@@ -87,24 +87,29 @@ $(eval $(call stage_rule,fuzzy,))
 $(eval $(call stage_rule,design,))
 $(eval $(call stage_rule,simulate,design))
 $(eval $(call stage_rule,certificates,design))
+$(eval $(call stage_rule,gate,certificates design))
 $(eval $(call stage_rule,truncation,design))
 $(eval $(call stage_rule,sweep,certificates design))
 $(eval $(call stage_rule,limit,sweep))
 $(eval $(call stage_rule,montecarlo,design))
 # listed longest chain first, so that make -j2 starts design -> certificates (-> sweep) at once
-$(eval $(call stage_rule,report,certificates simulate sweep limit montecarlo truncation model fuzzy design))
+$(eval $(call stage_rule,report,certificates gate simulate sweep limit montecarlo truncation model fuzzy design))
 # STAGES-END
 
 REPORT_TARGET := $(STAMPS)/report.json
 # Independent stages run two at a time (this is a 2-core machine); each
 # stage then keeps BLAS to one thread so the two do not oversubscribe.
-report: $(VENV_OK)
-	@$(PY) -m verify.stampcheck $(REPORTS)
+# The gate stage (every holding certificate's proof re-checked on the study) runs before
+# the report stage, which prints what the gate proved (not the table's holds flags).
+# stampcheck drops stamps not sealed for the current config and code (and waits for none:
+# a stage another run is writing is left to it; the stage runner locks each stage).
+report: $(VENV_OK) $(CONFIG)
+	@$(PY) -m verify.stampcheck $(REPORTS) $(CONFIG)
 	@$(MAKE) --no-print-directory -j2 --output-sync=line $(REPORT_TARGET)
 	@echo "report: $(abspath $(REPORTS))/report.html (open in a browser) and $(abspath $(REPORTS))/README.md"
 
-montecarlo: $(VENV_OK)
-	@$(PY) -m verify.stampcheck $(REPORTS)
+montecarlo: $(VENV_OK) $(CONFIG)
+	@$(PY) -m verify.stampcheck $(REPORTS) $(CONFIG)
 	@$(MAKE) --no-print-directory $(STAMPS)/montecarlo.json
 
 # The gate exits 1 when a required certificate does not hold; GNU make reports

@@ -14,15 +14,26 @@ what is on disk without a solver and without trusting the table:
      printed bounds substituted;
    * is about the row: the same kind, controller, model and interval;
    * is about the study: the row's model and controller are rebuilt from the
-     study (:mod:`verify.rows`), and the artefact's system data must equal their
-     linearised loop (relative :data:`DATA_RTOL`); the fixed parameters (supply
-     weights, nu, the residual index delta, the sector) are re-derived and must be
-     equal exactly; for sampled rows the cells must cover the interval and each
-     cell's T~ and delta are re-derived (:mod:`verify.sampled_certificate`);
+     study (:mod:`verify.rows`) and the proof is checked on *their* system data,
+     not on its own: data equal to the rebuilt loop entry by entry (exactly, as
+     binary floats) were proved by the check above; data that differ anywhere (a
+     proof posed on another system, or the loop rebuilt on another BLAS kernel)
+     are replaced by the rebuilt loop's, exactly, and the proof's P and multipliers
+     must prove that at the printed margin -- so no tolerance is needed, and the
+     one that is used is the proof's own margin. A refusal names the first entry
+     that differs. The fixed parameters (supply weights, nu, the residual index
+     delta, the sector) are re-derived and must be equal exactly. For sampled rows
+     the cells must cover the interval, and for each cell the study's loop must lie
+     within the proof's delta of its T~ (:func:`_cell_on_study`): the distance from
+     the rebuilt T~ (exact) plus the cell's Lipschitz bound re-derived from the
+     rebuilt loop; if that is more than the proof's delta, the cell's inequality is
+     re-checked with the larger delta (:mod:`verify.sampled_certificate`);
    * says what the row says: the certificate text is rendered again from the
      artefact's fields (:func:`verify.claims.render`) and must equal the table's,
      each printed bound must be the value the proof substituted, and the derived
-     numbers (an L2 gain, a growth rate) are recomputed from the proved ones;
+     numbers (an L2 gain, a growth rate) are recomputed from the proved ones; the
+     bounded-real row's sup of the norm over the alpha grid is recomputed on the
+     rebuilt loop and must be the printed one, and at most the proved gamma;
    and the table's ``margin``, ``exact_check`` (and for sampled rows the rows of
    ``tables/sampled_cells.csv``) must agree with it.
 
@@ -49,21 +60,23 @@ import pandas as pd
 
 from design.params import Study
 
-__all__ = ["check", "evaluate", "verify_report", "verify_proofs", "TABLE", "CELLS", "DATA_RTOL"]
+__all__ = ["check", "judge", "evaluate", "verify_report", "verify_proofs", "stale_stages", "Findings",
+           "TABLE", "CELLS",
+           "NORM_RTOL", "GROWTH_RTOL"]
 
 #: The table the gate reads, relative to the report directory.
 TABLE = "tables/certificates.csv"
 #: The cells table of the sampled-data certificates.
 CELLS = "tables/sampled_cells.csv"
-#: Relative tolerance (to each matrix's largest entry) between a proof's system data and the
-#: study's model rebuilt by the gate. The artefact proves the loop as it was when the stage
-#: ran; rebuilt on another BLAS kernel the loop differs by the H-infinity synthesis' solver
-#: noise (measured: 1.7e-8 relative, OPENBLAS_CORETYPE=Sandybridge vs SkylakeX, the
-#: corrected reading's rigid loop), while a proof about another system differs by far more
-#: (another controller, mode count, damping or interval: 1e-3 and up).
-DATA_RTOL = 1e-6
-#: Relative slack on the proof's own float allowances when re-deriving a cell's T~.
-CELL_RTOL = 1e-9
+#: Relative agreement asked of the bounded-real row's printed sup of the norm over the alpha
+#: grid (8 digits, a float diagnostic) with the gate's recomputation on the rebuilt loop: the
+#: loop rebuilt on another BLAS kernel differs by the H-infinity synthesis' solver noise
+#: (measured: 1.7e-8 relative, OPENBLAS_CORETYPE=Sandybridge vs SkylakeX) and the norm's
+#: bisection stops at 1e-10; a printed value off by more is not the study's.
+NORM_RTOL = 1e-6
+#: Relative agreement asked of a sampled cell's spectral radius with the rebuilt loop's, on
+#: the growth rate ln(rho) f_s it is printed as (4 digits): a diagnostic, not the proof.
+GROWTH_RTOL = 1e-4
 
 
 def _fail(msg: str, stream: TextIO) -> int:
@@ -90,7 +103,7 @@ def check(study: Study, out: str | Path, *, progress: bool = False,
     int
         0 if every required certificate holds and every holding row is proved, else 1.
     """
-    from verify.pipeline import run_all
+    from verify.pipeline import run_all, stage_locks
 
     stream = stream or sys.stdout
     out = Path(out)
@@ -98,11 +111,77 @@ def check(study: Study, out: str | Path, *, progress: bool = False,
         run_all(study, out, progress=progress, stages=["certificates"])
     except Exception as exc:  # any failure to produce the table is a failed gate
         return _fail(f"the certificates stage did not run: {type(exc).__name__}: {exc}", stream)
-    return verify_report(study, out, stream=stream)
+    # judged under shared locks: no other run replaces what is being judged meanwhile
+    with stage_locks(out, shared=("design", "certificates")):
+        code = verify_report(study, out, stream=stream)
+        stale = stale_stages(study, out)
+    for msg in stale:
+        code = _fail(msg, stream)
+    return code
+
+
+def stale_stages(study: Study, out: str | Path) -> list[str]:
+    """Stages of ``out`` whose stamp does not seal their outputs for the current inputs.
+
+    A stamp is sealed with the stage key (config sections, upstream outputs, code,
+    versions: :func:`verify.pipeline.stamp_valid`); the tables of a stage whose seal
+    fails are not those of this config and these designs -- e.g. simulation, sweep and
+    Monte Carlo tables left from an older ``tables/design.json``. Stages without a
+    stamp are not judged (not run here).
+    """
+    from verify import pipeline
+
+    out = Path(out)
+    found = []
+    for name in pipeline.stage_order():
+        st = pipeline.read_stamp(out, name)
+        if st is None:
+            continue
+        try:
+            key = pipeline.stage_key(pipeline.STAGES[name], study, out)
+        except RuntimeError as exc:
+            found.append(f"stage {name!r}: {exc}")
+            continue
+        why = pipeline.stamp_valid(st, name, key, out)
+        if why:
+            found.append(f"stage {name!r}: its outputs are not those of this config and its upstream "
+                         f"outputs ({why}): run `python -m verify all` (or `make report`)")
+    return found
+
+
+def judge(study: Study, out: str | Path, *, cache: dict | None = None
+          ) -> tuple[int, str, pd.DataFrame]:
+    """The gate's verdict on ``out`` as it is on disk: (exit code, printed verdict, per-row table).
+
+    The table has one row per row of ``tables/certificates.csv``: ``kind, reading,
+    controller, required, holds`` (what the table says), ``proved`` (``yes`` only for
+    a holding row whose proof the gate checked and found nothing wrong with) and
+    ``problems`` (what it found; ``; ``-separated). What the report prints
+    (:mod:`verify.stages.gate`).
+    """
+    import io
+
+    buf = io.StringIO()
+    code = verify_report(study, out, stream=buf, cache=cache, _findings=(box := {}))
+    cols = ["kind", "reading", "controller", "required", "holds", "proved", "problems"]
+    df, fnd = box.get("df"), box.get("findings")
+    if df is None:
+        return code, buf.getvalue(), pd.DataFrame(columns=cols)
+    rows = []
+    for _, r in df.iterrows():
+        k = f"{r['kind']}|{r['reading']}/{r['controller']}"
+        probs = list(fnd.get(k, [])) if fnd is not None else ["not proved (no evidence)"]
+        if fnd is not None and r["holds"] == "yes" and fnd.general and r["reading"] == "optimised":
+            probs += fnd.general
+        ok = r["holds"] == "yes" and fnd is not None and k in fnd.checked and not probs
+        rows.append({"kind": r["kind"], "reading": r["reading"], "controller": r["controller"],
+                     "required": r["required"], "holds": r["holds"], "proved": "yes" if ok else "no",
+                     "problems": "; ".join(probs)})
+    return code, buf.getvalue(), pd.DataFrame(rows, columns=cols)
 
 
 def verify_report(study: Study, out: str | Path, *, stream: TextIO | None = None,
-                  cache: dict | None = None) -> int:
+                  cache: dict | None = None, _findings: dict | None = None) -> int:
     """The gate's verdict on a report directory as it is on disk (no stage is run).
 
     ``cache`` (optional, for tests that judge many variants of one report): results
@@ -133,11 +212,34 @@ def verify_report(study: Study, out: str | Path, *, stream: TextIO | None = None
     if list(df.columns) != list(COLUMNS):
         return _fail(f"{TABLE} has columns {list(df.columns)}, expected {list(COLUMNS)}", stream)
     problems = verify_proofs(study, out, df, designs, cells, cache=cache)
+    if _findings is not None:
+        _findings.update(df=df, findings=problems)
     return evaluate(df, stream=stream, problems=problems)
 
 
+class Findings(dict):
+    """What :func:`verify_proofs` found: row key -> problems, and what it looked at.
+
+    Attributes
+    ----------
+    checked : frozenset of str
+        Keys of the holding rows whose proofs were checked (with or without problems).
+    general : list of str
+        Problems of the report as a whole (the designs the rows are about).
+
+    :func:`evaluate` passes a holding row only if it is in ``checked`` without
+    problems, so a table judged without this evidence -- ``problems=None``, or a
+    plain mapping -- is refused, never passed on its flags.
+    """
+
+    def __init__(self, found: Mapping[str, list[str]] = (), *, checked=(), general=()):
+        super().__init__(found)
+        self.checked = frozenset(checked)
+        self.general = list(general)
+
+
 def evaluate(df: pd.DataFrame, *, stream: TextIO | None = None,
-             problems: Mapping[str, list[str]] | None = None) -> int:
+             problems: Findings | None = None) -> int:
     """The gate's verdict on a certificates table (all cells as strings).
 
     The required set is derived from the study definition
@@ -145,9 +247,12 @@ def evaluate(df: pd.DataFrame, *, stream: TextIO | None = None,
     column: every required (kind, controller) must appear exactly once, be marked
     required, and hold; no other row may be marked required; and a row that says
     it holds must carry passing re-checks (``float_check`` and ``exact_check``
-    "pass", solver status ``optimal`` for a solved LMI). ``problems`` (row key
-    ``"<kind>|<reading>/<controller>"`` -> messages, from :func:`verify_proofs`)
-    fail the rows they name.
+    "pass", solver status ``optimal`` for a solved LMI) and be proved: ``problems``
+    is the evidence, the :class:`Findings` of :func:`verify_proofs` (row key
+    ``"<kind>|<reading>/<controller>"`` -> messages); a holding row it did not check
+    fails, its problems fail the rows they name, and its general problems fail the
+    whole table. Without it (``None``, or a plain mapping) every holding row fails:
+    the flags of a table are never evidence.
 
     Returns
     -------
@@ -157,7 +262,7 @@ def evaluate(df: pd.DataFrame, *, stream: TextIO | None = None,
     from verify.required import COLUMNS, required_set
 
     stream = stream or sys.stdout
-    judged = problems is not None
+    evidence = problems if isinstance(problems, Findings) else None
     problems = dict(problems or {})
     if list(df.columns) != list(COLUMNS):
         return _fail(f"{TABLE} has columns {list(df.columns)}, expected {list(COLUMNS)}", stream)
@@ -193,6 +298,20 @@ def evaluate(df: pd.DataFrame, *, stream: TextIO | None = None,
             code = _fail(f"row {r['kind']} of {r['reading']}/{r['controller']} says it holds but its "
                          f"checks do not (solver {r['solver_status']}, float {r['float_check']}, "
                          f"exact {r['exact_check'][:60]})", stream)
+    if evidence is None:
+        code = _fail("no proof was checked: evaluate() needs the Findings of verify_proofs() (use "
+                     "verify_report); a table's holds flags are not evidence", stream)
+    else:
+        for msg in evidence.general:
+            code = _fail(msg, stream)
+    for _, r in holding.iterrows():
+        k = f"{r['kind']}|{r['reading']}/{r['controller']}"
+        if evidence is None or k not in evidence.checked:
+            problems.setdefault(k, [])
+            if evidence is not None:
+                problems[k].append("says it holds but its proof was not checked")
+            else:
+                problems[k].append("not proved (no evidence)")
     for k in sorted(problems):
         for msg in problems[k]:
             code = _fail(f"row {k.replace('|', ' of ')}: {msg}", stream)
@@ -207,10 +326,8 @@ def evaluate(df: pd.DataFrame, *, stream: TextIO | None = None,
             print(f"      solver {r['solver']} status {r['solver_status']}; float check: "
                   f"{r['float_check']}; exact check: {r['exact_check']}", file=stream)
     others = df[~key.isin(want) & (df["holds"] == "no")]
-    proved = ""
-    if judged:
-        n = int((df["holds"] == "yes").sum()) - len({k for k in problems if problems[k]})
-        proved = f" {n} holding row(s) proved by their artefacts;"
+    n = int((df["holds"] == "yes").sum()) - len({k for k in problems if problems[k]})
+    proved = f" {n} holding row(s) proved by their artefacts;"
     print(f"verify check: {'OK' if code == 0 else 'FAIL'}: {len(req)} required certificate(s) of "
           f"{len(want)}, {int((req['holds'] == 'yes').sum())} hold;{proved} {len(others)} other row(s) "
           "do not hold (reported, not gated)", file=stream)
@@ -261,20 +378,26 @@ def verify_proofs(study: Study, out: str | Path, df: pd.DataFrame, designs: Any,
 
     Returns
     -------
-    dict
-        Row key ``"<kind>|<reading>/<controller>"`` -> problems (only rows with some).
-        Never raises: an unreadable or malformed artefact, or a study that cannot be
-        rebuilt, is a problem of the row.
+    Findings
+        Row key ``"<kind>|<reading>/<controller>"`` -> problems (only rows with some),
+        the holding rows checked, and the problems of the designs the rows are about
+        (:func:`verify.design_check.design_problems`: ``tables/design.json`` is not
+        trusted). Never raises: an unreadable or malformed artefact, or a study that
+        cannot be rebuilt, is a problem of the row.
     """
+    from verify.design_check import design_problems
     from verify.rows import proof_path
 
     out = Path(out)
     ctx = _Study(study, designs)
     found: dict[str, list[str]] = {}
+    checked: set[str] = set()
+    general = design_problems(study, out, designs)
     context = hashlib.sha256(json.dumps([dataclasses.asdict(study), designs], sort_keys=True,
                                         default=str).encode()).hexdigest()
     for _, r in df[df["holds"] == "yes"].iterrows():
         key = f"{r['kind']}|{r['reading']}/{r['controller']}"
+        checked.add(key)
         try:
             path = proof_path(r["kind"], r["reading"], r["controller"])
         except ValueError as exc:
@@ -299,7 +422,7 @@ def verify_proofs(study: Study, out: str | Path, df: pd.DataFrame, designs: Any,
             found[key] = msgs
         if ck is not None:
             cache[ck] = tuple(msgs)
-    return found
+    return Findings(found, checked=checked, general=general)
 
 
 def _check_row(ctx: _Study, r: pd.Series, raw: bytes, path: str, cells: pd.DataFrame | None
@@ -369,9 +492,9 @@ def _verify_row(ctx: _Study, r: pd.Series, art: Mapping[str, Any], cells: pd.Dat
     # 4. the proofs are about the study's model and say what the text says
     ctrl = ctx.ctrl(label)
     if kind in rows.KEPT_OUTPUT:
-        _kept(study, kind, model, ctrl, fields, art["proofs"])
+        _kept(study, kind, model, ctrl, fields, art["proofs"], margin)
     elif kind.startswith("truncation_"):
-        _truncation(study, kind[len("truncation_"):], model, ctrl, fields, art["proofs"])
+        _truncation(study, kind[len("truncation_"):], model, ctrl, fields, art["proofs"], margin)
     else:
         _sampled(study, model, ctrl, fields, art, cells, reading, name)
 
@@ -388,19 +511,53 @@ def _q(x: Any) -> Fraction:
     return proofs.fraction(x)
 
 
-def _same_data(data: Mapping[str, np.ndarray], poly, where: str) -> None:
-    want = poly.data()
+def _same_data(v: Mapping[str, Any], poly, where: str, proof: Mapping[str, Any], k: int,
+               margin: Any) -> None:
+    """The proof of piece ``k`` of ``proof`` must hold on the study's system data ``poly``.
+
+    ``v`` is the decoded piece. Its data equal to the study's entry by entry (exactly,
+    as the binary floats they are) were proved already (:func:`verify.proofs.check_artefact`).
+    Otherwise the study's data replace the proof's -- exactly, every matrix but the
+    coordinates T (any invertible T: the LMIs are congruent, the exact check inverts it)
+    -- and the piece is proved again with its own P and multipliers, at ``margin`` and
+    the proof's neg_margin and invariant level. So the tolerance is what the proof's
+    margin absorbs, entry by entry, and nothing else.
+
+    Raises
+    ------
+    _Mismatch
+        Naming the first entry that differs, if the proof fails on the study's data.
+    """
+    from verify import proofs
+
+    data, want = v["data"], poly.data()
     _need(set(data) == set(want), f"{where}: data {sorted(data)}, the model's are {sorted(want)}")
-    for k, M in want.items():
-        A, B = np.asarray(data[k], dtype=float), np.asarray(M, dtype=float)
-        _need(A.shape == B.shape, f"{where}: {k} has shape {A.shape}, the model's {B.shape}")
-        if k == "T":
-            continue  # any invertible T: the LMI is congruent (the exact check inverts it)
-        scale = float(np.max(np.abs(B))) if B.size else 0.0
-        err = float(np.max(np.abs(A - B))) if A.size else 0.0
-        _need(err <= DATA_RTOL * max(scale, 1e-300),
-              f"{where}: {k} differs from the study's model by {err:.3g} (scale {scale:.3g}, "
-              f"tolerance {DATA_RTOL:g} relative): a proof about another system")
+    diffs: list[tuple[str, tuple[int, ...], float, float]] = []
+    n_total = 0
+    for key in sorted(want):
+        A, B = np.asarray(data[key], dtype=float), np.asarray(want[key], dtype=float)
+        _need(A.shape == B.shape, f"{where}: {key} has shape {A.shape}, the model's {B.shape}")
+        if key == "T":
+            continue
+        n_total += A.size
+        for idx in np.argwhere(A != B):
+            i = tuple(int(x) for x in idx)
+            diffs.append((key, i, float(A[i]), float(B[i])))
+    if not diffs:
+        return
+    raw = proof["pieces"][k]
+    on_study = {**raw, "data": {**raw["data"], **{key: proofs.mat_text(np.asarray(M, dtype=float))
+                                                  for key, M in want.items() if key != "T"}}}
+    res = proofs.check_lmi({**proof, "pieces": [on_study]}, margin)
+    if res.passed:
+        return  # e.g. the loop rebuilt on another BLAS kernel: the proof's margin absorbs it
+    key, i, a, b = max(diffs, key=lambda d: abs(d[2] - d[3]) / max(abs(d[3]), 1e-300))
+    first = diffs[0]
+    raise _Mismatch(
+        f"{where}: {len(diffs)} of {n_total} entries of its system data are not the study's model's; "
+        f"{first[0]}[{', '.join(map(str, first[1]))}] = {first[2]!r} in the proof, the study's is "
+        f"{first[3]!r} (largest relative difference at {key}[{', '.join(map(str, i))}]: {a!r} vs {b!r}); "
+        f"on the study's data its proof fails: {res.reason}")
 
 
 def _values(piece, where: str, *, free: set[str], fixed: Mapping[str, Any]) -> dict:
@@ -439,7 +596,8 @@ def _extra_proofs(proofs_: Mapping[str, Any], allowed: set[str]) -> None:
     _need(set(proofs_) <= allowed | {"main"}, f"unexpected proofs {sorted(set(proofs_) - allowed - {'main'})}")
 
 
-def _kept(study: Study, kind: str, model, ctrl, f: Mapping[str, str], pr: Mapping[str, Any]) -> None:
+def _kept(study: Study, kind: str, model, ctrl, f: Mapping[str, str], pr: Mapping[str, Any],
+          margin: Any) -> None:
     from verify import bounds, claims, rows
 
     d, cfg = study.disturbance, study.certificates
@@ -460,7 +618,6 @@ def _kept(study: Study, kind: str, model, ctrl, f: Mapping[str, str], pr: Mappin
         _need(cond == "bounded_real", f"condition {cond!r}")
         v = _values(piece, "main", free={"P"}, fixed={"gamma": bounds_parse(f["gamma"])})
         _need(f["n_grid"] == str(rows.NORM_GRID), "the norm grid is not the study's")
-        _need(f["norm"] in ("inf", "nan") or _is_number(f["norm"]), "the norm diagnostic is not a number")
         _extra_proofs(pr, set())
     elif kind == "qsr_passivity":
         _need(cond == "qsr_ifofp", f"condition {cond!r}")
@@ -489,9 +646,33 @@ def _kept(study: Study, kind: str, model, ctrl, f: Mapping[str, str], pr: Mappin
             _need(kc in ("sector_q", "sector"), f"kappa: condition {kc!r}")
             fixed = {"q": kp * kp} if kc == "sector_q" else {"k1k2": -kp * kp, "k1pk2": Fraction(0)}
             kv = _values(kpiece, "kappa", free={"P"}, fixed=fixed)
-            _same_data(kv["data"], poly, "kappa")
+            _same_data(kv, poly, "kappa", pr["kappa"], 0, 0)
         _extra_proofs(pr, {"kappa"})
-    _same_data(v["data"], poly, "main")
+    _same_data(v, poly, "main", main, 0, margin)
+    if kind == "bounded_real":  # a diagnostic of the proved loop: after the proof is the study's
+        _printed_norm_ok(poly, f["norm"], bounds_parse(f["gamma"]))
+
+
+def _printed_norm_ok(poly, printed: str, gamma: Fraction) -> None:
+    """The printed sup of the H-infinity norm over the alpha grid is the rebuilt loop's, and <= gamma.
+
+    It is a float estimate from below of the norm the proof bounds by gamma (printed
+    rounded down to 8 digits); recomputed here on the study's loop
+    (:func:`verify.norms.sup_hinf_norm` on the same :data:`verify.rows.NORM_GRID` alphas)
+    it must agree to :data:`NORM_RTOL`, and a value above gamma would contradict the proof.
+    """
+    from verify import rows
+    from verify.norms import sup_hinf_norm
+
+    _need(_is_number(printed), f"the printed sup of the norm over the alpha grid, {printed!r}, is not a "
+          "number (a loop the proof shows stable has a finite norm)")
+    value = bounds_parse(printed)
+    _need(value <= gamma, f"the printed sup of the norm over the alpha grid, {printed}, exceeds the proved "
+          f"gamma = {float(gamma):.10g}")
+    norm = sup_hinf_norm(poly.ss, np.linspace(poly.alpha_lo, poly.alpha_hi, rows.NORM_GRID)).value
+    _need(math.isfinite(norm) and abs(float(value) - norm) <= NORM_RTOL * norm,
+          f"the printed sup of the norm over the alpha grid, {printed}, is not the study's loop's "
+          f"({norm:.10g}, recomputed; agreement asked {NORM_RTOL:g} relative)")
 
 
 def _qv(s: str):
@@ -520,7 +701,8 @@ def _printed_sector_ok(study: Study, f: Mapping[str, str]) -> dict[str, Fraction
     return {"k1k2": k1 * k2, "k1pk2": k1 + k2}
 
 
-def _truncation(study: Study, tkind: str, model, ctrl, f: Mapping[str, str], pr: Mapping[str, Any]) -> None:
+def _truncation(study: Study, tkind: str, model, ctrl, f: Mapping[str, str], pr: Mapping[str, Any],
+                margin: Any) -> None:
     from verify import bounds, lmi, truncation
 
     d, cfg = study.disturbance, study.certificates
@@ -579,7 +761,7 @@ def _truncation(study: Study, tkind: str, model, ctrl, f: Mapping[str, str], pr:
         v = _values(piece, where, free=free, fixed=fixed)
         poly = truncation.port_polytope(model, ctrl, list(prob.inputs), list(prob.outputs), prob.name,
                                         float(edges[i]), float(edges[i + 1]))
-        _same_data(v["data"], poly, where)
+        _same_data(v, poly, where, main, i, margin)
         polys.append(poly)
     if tkind == "robust_stability":
         if f["nu_star"] != "none":
@@ -593,7 +775,7 @@ def _truncation(study: Study, tkind: str, model, ctrl, f: Mapping[str, str], pr:
                 where = f"nu* piece {i + 1} of {k}"
                 _need(piece.get("alpha") == pieces[i].get("alpha"), f"{where}: another sub-interval")
                 v = _values(piece, where, free={"P"}, fixed=nfixed)
-                _same_data(v["data"], polys[i], where)
+                _same_data(v, polys[i], where, pr["nu_star"], i, 0)
         _extra_proofs(pr, {"nu_star"})
     else:
         _extra_proofs(pr, set())
@@ -616,12 +798,7 @@ def _sampled(study: Study, model, ctrl, f: Mapping[str, str], art: Mapping[str, 
              cells_table: pd.DataFrame | None, reading: str, name: str) -> None:
     from verify import bounds, proofs, rows
     from verify.io import canonical_csv
-    from verify.sampled_certificate import (
-        LoopFamily,
-        _rounding_error_bound,
-        cell_delta,
-        lipschitz_terms,
-    )
+    from verify.sampled_certificate import LoopFamily
 
     d, sim = study.disturbance, study.simulation
     main = art["proofs"]["main"]
@@ -647,32 +824,11 @@ def _sampled(study: Study, model, ctrl, f: Mapping[str, str], art: Mapping[str, 
           "the growth rate printed is not the cells'")
     _need(_q(_qv(art["margin"])) == min(_q(_qv(c["margin"])) for c in cells),
           "the row's margin is not the smallest cell margin")
-    # each cell about the study's loop: T~ at the centre and delta re-derived
+    # each cell about the study's loop: the rebuilt loop within the proof's delta of its T~
     fam = LoopFamily(model, ctrl, sim)
     fam.Sx = proofs.floats_value(main["plant_coords"])
     for i, c in enumerate(cells):
-        S = proofs.floats_value(c["S"])
-        alpha = float(_q(_qv(c["alpha"])))
-        r_cell = float(_q(_qv(c["radius"])))
-        T = fam.matrix(alpha)
-        _need(S.shape == T.shape, f"cell {i}: coordinates of shape {S.shape}, the loop has {T.shape}")
-        Tt = np.linalg.solve(S, T @ S)
-        g1, L2, eps_fl = lipschitz_terms(fam, alpha, S, Tt, r_cell)
-        rb = _rounding_error_bound(Tt, 40)
-        Tq = proofs.mat_value(c["T"])
-        Tqf = np.array([[float(Tq[i2, j2]) for j2 in range(Tq.ncols())] for i2 in range(Tq.nrows())])
-        # T~ is the rounding of the loop's (the proof's allowances), up to the loop's own
-        # noise from machine to machine (DATA_RTOL, as for the LMI rows' data)
-        scale = float(np.max(np.abs(Tt)))
-        _need(float(np.linalg.norm(Tt - Tqf, "fro")) <= (rb + eps_fl) * (1 + CELL_RTOL) + DATA_RTOL * scale,
-              f"cell {i}: T~ is not the study's sampled loop at alpha = {alpha:.10g}")
-        sr_i = float(np.max(np.abs(np.linalg.eigvals(T))))
-        _need(abs(sr_i - float(_q(_qv(c["spectral_radius"])))) <= DATA_RTOL * sr_i,
-              f"cell {i}: the spectral radius is not the loop's")
-        delta = cell_delta(g1, L2, r_cell, eps_fl)
-        _need(float(_q(_qv(c["delta_float"]))) >= delta * (1 - DATA_RTOL)
-              and _q(_qv(c["delta"])) >= Fraction(delta + rb) * Fraction(1 - DATA_RTOL),
-              f"cell {i}: delta is below the Lipschitz bound of the study's loop")
+        _cell_on_study(fam, c, i)
     if cells_table is not None:
         mine = cells_table[(cells_table["controller"] == name) & (cells_table["reading"] == reading)]
         want = rows.cell_table(name, reading, cells)
@@ -681,3 +837,71 @@ def _sampled(study: Study, model, ctrl, f: Mapping[str, str], art: Mapping[str, 
               f"the rows of {CELLS} for this certificate are not its proof's cells")
     else:
         raise _Mismatch(f"{CELLS} is missing")
+
+
+#: Largest condition number of a cell's coordinates S: the float allowance of T~ = S^-1 T S
+#: (verify.sampled_certificate.FLOAT_ALLOWANCE) assumes the stage's own coordinates, which
+#: it takes only below this (LoopFamily.coords).
+MAX_CELL_COND = 1e4
+#: How far the study's loop may lie beyond a cell's printed delta when the cell's inequality,
+#: re-checked at the larger distance, still holds -- the proof then covers the study's loop,
+#: and the question is only whether the printed delta (tables/sampled_cells.csv) is the
+#: cell's: by DELTA_RTOL of it, or by NOISE_RTOL of ||T~||_F. The second is the loop rebuilt
+#: on another BLAS kernel: T~ then moves by the H-infinity synthesis' solver noise (measured:
+#: ||T~ - T~'||_F = 1.3e-9, 5e-10 of ||T~||_F, Haswell vs this machine's default kernel, the
+#: reduced study's corrected hybrid; against cell deltas down to 1e-6). A delta printed below
+#: the study's by more (a forged one: halved) is a false number even when the proof survives it.
+DELTA_RTOL = 1e-3
+NOISE_RTOL = 1e-8
+
+
+def _cell_on_study(fam, c: Mapping[str, Any], i: int) -> None:
+    """Cell ``i`` of a sampled proof must cover the study's loop ``fam`` over its alpha range.
+
+    The cell proves every matrix within ``delta`` (2-norm) of its T~ stable. The study's
+    loop at alpha in the cell lies within ``||T~_study - T~||_F`` (exact, from the rebuilt
+    T~_study = S^-1 T(alpha_k) S) plus the cell's Lipschitz bound re-derived from the
+    rebuilt loop (its float allowance included) of T~. If that is more than ``delta``
+    the cell's inequality is re-checked at the larger distance, with the proof's P, T~
+    and margin, and the distance may exceed ``delta`` by :data:`DELTA_RTOL` at most.
+    """
+    from flint import fmpq
+
+    from verify import proofs
+    from verify.exact import rational_matrix
+    from verify.sampled_certificate import cell_delta, lipschitz_terms, to_q
+
+    S = proofs.floats_value(c["S"])
+    alpha = float(_q(_qv(c["alpha"])))
+    r_cell = float(_q(_qv(c["radius"])))
+    T = fam.matrix(alpha)
+    _need(S.shape == T.shape, f"cell {i}: coordinates of shape {S.shape}, the loop has {T.shape}")
+    cond = float(np.linalg.cond(S))
+    _need(cond <= MAX_CELL_COND, f"cell {i}: its coordinates S have condition number {cond:.3g} > "
+          f"{MAX_CELL_COND:g}, beyond what the float allowance of T~ assumes")
+    Tt = np.linalg.solve(S, T @ S)
+    g1, L2, eps_fl = lipschitz_terms(fam, alpha, S, Tt, r_cell)
+    spread = cell_delta(g1, L2, r_cell, eps_fl)
+    Tq, Pq = proofs.mat_value(c["T"]), proofs.mat_value(c["P"])
+    d, r2, m = _qv(c["delta"]), _qv(c["rho2"]), _qv(c["margin"])
+    D = rational_matrix(Tt) - Tq  # exact: the floats of the rebuilt T~ against the proof's rationals
+    dist = proofs.sqrt_upper(sum((D[a, b] * D[a, b] for a in range(D.nrows()) for b in range(D.ncols())),
+                                 fmpq(0)))
+    need = dist + to_q(spread * (1.0 + 1e-12))
+    sr = float(np.max(np.abs(np.linalg.eigvals(T))))
+    sr_art = float(_q(_qv(c["spectral_radius"])))
+    _need(0 < sr_art and abs(math.log(sr_art) - math.log(sr)) <= GROWTH_RTOL * abs(math.log(sr)) + 1e-15,
+          f"cell {i}: the spectral radius {sr_art:.12g} is not the study's loop's ({sr:.12g}) at alpha = "
+          f"{alpha:.10g}")
+    if need <= d:
+        return
+    ok, why = proofs.check_cell(Pq, Tq, need, r2, m)
+    far = float(need) / max(float(d), 1e-300) - 1.0
+    noise = float(need - d) <= NOISE_RTOL * float(np.linalg.norm(Tt, "fro"))
+    _need(ok and (far <= DELTA_RTOL or noise),
+          f"cell {i}: the study's sampled loop at alpha = {alpha:.10g} lies {float(need):.6g} from the "
+          f"proof's T~ (||T~_study - T~||_F = {float(dist):.3g} plus the cell's Lipschitz bound "
+          f"{spread:.6g}), beyond its delta = {float(d):.6g}"
+          + (f"; with that distance the cell's inequality fails: {why}" if not ok else
+             f" by {far:.3g} of it (at most {DELTA_RTOL:g}, or {NOISE_RTOL:g} of ||T~||_F): T~ or delta "
+             "is not the study's loop's"))

@@ -1,10 +1,13 @@
-"""Atomic, canonical writing of report artefacts (tables, figures, text).
+"""Atomic, canonical writing of report artefacts (tables, figures, text), and the locks around it.
 
 Every artefact is written to a temporary file ``.<name>.<8 hex>.tmp`` in its
 target directory and renamed over the target, so an interrupted run never
 leaves a partial file. A run killed outright (SIGKILL) can leave such a
 temporary file behind; :func:`remove_stale_temps` removes the ones named after
-given targets, and the stage runner calls it for every file a stage writes.
+given targets, and the stage runner calls it for every file a stage writes --
+while it holds that stage's exclusive lock (:func:`locked`), so the temporary
+file it removes can belong to no live writer (a second run of the same stage
+waits for the lock; other stages' files are never touched).
 Files are created with mode ``0666`` less the umask, as ``open()`` would.
 Tables are canonical: fixed column order (the DataFrame's), ``%.10g`` floats,
 ``-0`` and values below 1e-12 in magnitude written as ``0``, ``\\n`` line ends.
@@ -12,12 +15,14 @@ Tables are canonical: fixed column order (the DataFrame's), ``%.10g`` floats,
 
 from __future__ import annotations
 
+import fcntl
 import hashlib
 import io
 import os
 import re
 import secrets
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -25,7 +30,7 @@ import pandas as pd
 
 __all__ = [
     "write_atomic", "remove_stale_temps", "temp_name_pattern", "canonical_csv", "write_table",
-    "figure_png", "FLOAT_FORMAT",
+    "figure_png", "locked", "FLOAT_FORMAT",
 ]
 
 FLOAT_FORMAT = "%.10g"
@@ -62,8 +67,11 @@ def remove_stale_temps(paths: Iterable[str | Path]) -> list[Path]:
     """Remove leftover temporary files of the given target files; return those removed.
 
     Only files named ``.<target name>.<8 characters>.tmp`` in each target's own
-    directory are touched, so a concurrent stage writing other targets in the
-    same directory is never disturbed.
+    directory are touched: a concurrent stage writing *other* targets in the same
+    directory is not disturbed. A concurrent writer of the *same* targets would be
+    (its in-flight temporary file looks like a leftover): the caller must hold the
+    lock that keeps such writers out (the stage runner holds the stage's
+    exclusive :func:`locked` lock).
 
     Parameters
     ----------
@@ -148,3 +156,36 @@ def figure_png(fig) -> bytes:
     plt.close(fig)
     return buf.getvalue()
 
+
+
+@contextmanager
+def locked(path: str | Path, *, shared: bool = False,
+           on_wait: Callable[[], None] | None = None) -> Iterator[None]:
+    """Hold an advisory lock on ``path`` (``fcntl.flock``) for the block.
+
+    Exclusive by default; ``shared`` locks admit each other and exclude an
+    exclusive one. If the lock is held elsewhere, ``on_wait()`` is called once
+    (to say so) and the call blocks until it is free; a signal interrupts the
+    wait as any other. The lock file is created when missing and never removed
+    (two processes could then lock two different files of the same name); the
+    lock goes with the process, so a killed holder leaves nothing to clean up.
+
+    Raises
+    ------
+    OSError
+        If the lock file cannot be created.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd = os.open(path, os.O_RDWR | os.O_CREAT | getattr(os, "O_CLOEXEC", 0), 0o666)
+    try:
+        op = fcntl.LOCK_SH if shared else fcntl.LOCK_EX
+        try:
+            fcntl.flock(fd, op | fcntl.LOCK_NB)
+        except BlockingIOError:
+            if on_wait is not None:
+                on_wait()
+            fcntl.flock(fd, op)
+        yield
+    finally:
+        os.close(fd)  # releases the lock

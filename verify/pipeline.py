@@ -8,16 +8,27 @@ maps relative output paths (under the report directory) to artefacts: a
 * computes the stage key: a hash of the config sections the stage declares,
   the output hashes of its upstream stages, the source of every project module
   loaded to run it, and the library versions;
-* skips the stage when its stamp holds the same key and every output on disk
-  still has its recorded hash (it then only refreshes the stamp's mtime, so
-  ``make`` sees it up to date);
+* skips the stage when its stamp is sealed with that key (:func:`stamp_valid`: an
+  HMAC of the stamp's outputs keyed by the stage key recomputed now, which the
+  stamp does not hold), lists at least one output, and every output on disk still
+  has its recorded hash (it then only refreshes the stamp's mtime, so ``make``
+  sees it up to date); a stamp written by hand, listing no outputs, or sealed for
+  other inputs never passes;
 * otherwise runs it, removes its old stamp, writes each output atomically and
   the new stamp last, so an interrupted stage leaves no stamp and is re-run
-  next time;
+  next time; a signal during the stage -- even one a library swallowed -- is
+  raised before anything is written (:func:`design.interrupts.watch`);
+* holds, while it looks at or runs a stage, an exclusive lock on that stage and
+  shared locks on its upstream stages (:func:`stage_locks`; ``fcntl.flock`` on
+  ``<out>/.stamps/.locks/<stage>.lock``, taken in stage order, so two runs never
+  wait for each other in a cycle). A second run of the same report directory
+  (``make report`` twice, ``python -m verify all`` beside it) therefore waits, with
+  a message, for a stage the first is writing, then finds it up to date; a stage
+  never reads an upstream stage's outputs while they are being replaced;
 * removes, each time it looks at a stage, the temporary files that a killed
   run (SIGKILL, power loss) left beside that stage's outputs and stamp; only
-  files named after them (:func:`verify.io.remove_stale_temps`), so a stage
-  running concurrently in the same directory is never disturbed;
+  files named after them (:func:`verify.io.remove_stale_temps`), and under the
+  stage's exclusive lock, so no live writer's file is taken for a leftover;
 * after a run, removes the outputs the stage's previous stamp listed that it no
   longer writes (e.g. the proof artefact of a row that no longer holds), so what is
   on disk is what the stamp describes.
@@ -31,14 +42,16 @@ Stamps live in ``<out>/.stamps/<stage>.json`` and carry no timestamps or paths.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import hashlib
+import hmac
 import importlib
 import json
 import os
 import sys
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
@@ -48,9 +61,10 @@ import pandas as pd
 
 from design import interrupts
 from design.params import Study
-from verify.io import canonical_csv, figure_png, remove_stale_temps, write_atomic
+from verify.io import canonical_csv, figure_png, locked, remove_stale_temps, write_atomic
 
-__all__ = ["StageSpec", "StageContext", "STAGES", "run_stage", "run_all", "stage_order", "versions"]
+__all__ = ["StageSpec", "StageContext", "STAGES", "run_stage", "run_all", "stage_order", "versions",
+           "stage_key", "stamp_valid", "stage_locks", "read_stamp"]
 
 _PROJECT_ROOT = Path(__file__).resolve().parent.parent
 _PACKAGES = ("design", "verify")
@@ -111,6 +125,12 @@ STAGES: dict[str, StageSpec] = {
                    "simulation", "certificates", "design"),
                   upstream=("design",),
                   doc="LMI, truncation-robust and sampled-data certificates with exact re-check; eq. 26, eq. 30"),
+        StageSpec("gate", "verify.stages.gate:run",
+                  ("plant", "disturbance", "discretisation", "fuzzy", "weighting", "controller",
+                   "simulation", "certificates", "design"),
+                  upstream=("certificates", "design"),
+                  doc="the gate: every holding certificate's proof re-checked on the study, the designs "
+                      "re-derived (what the report prints)"),
         StageSpec("truncation", "verify.stages.truncation:run",
                   ("plant", "disturbance", "discretisation", "fuzzy", "weighting", "controller",
                    "simulation", "certificates", "design"),
@@ -248,6 +268,64 @@ def _stamp_path(out: Path, name: str) -> Path:
     return out / ".stamps" / f"{name}.json"
 
 
+def _lock_path(out: Path, name: str) -> Path:
+    return out / ".stamps" / ".locks" / f"{name}.lock"
+
+
+@contextlib.contextmanager
+def stage_locks(out: str | Path, *, exclusive: str | None = None, shared: Iterable[str] = (),
+                log: Callable[[str], None] = lambda s: print(s, file=sys.stderr)) -> Iterator[None]:
+    """Hold the stage locks of ``out``: ``exclusive`` (a stage to write) and ``shared`` (stages to read).
+
+    Taken in stage order (every run takes them in the same order, so no two runs wait
+    for each other in a cycle) and released at the end of the block; a lock held by
+    another run is waited for, after one message through ``log``.
+    """
+    out = Path(out)
+    want = {n: False for n in shared}
+    if exclusive is not None:
+        want[exclusive] = True
+    with contextlib.ExitStack() as stack:
+        for n in stage_order(list(want)):
+            if n not in want:
+                continue
+            what = "writing" if want[n] else "reading"
+
+            def say(n=n, what=what) -> None:
+                log(f"[{n}] waiting: another run in {str(out)!r} is "
+                    f"{'reading or writing' if what == 'writing' else 'writing'} stage {n!r}")
+
+            stack.enter_context(locked(_lock_path(out, n), shared=not want[n], on_wait=say))
+        yield
+
+
+def _seal(key: str, name: str, outputs: Mapping[str, str]) -> str:
+    """The stamp's seal: an HMAC of its stage and outputs keyed by the stage key."""
+    msg = json.dumps({"stage": name, "outputs": dict(outputs)}, sort_keys=True).encode()
+    return hmac.new(key.encode(), msg, hashlib.sha256).hexdigest()
+
+
+def stamp_valid(stamp: Mapping[str, Any] | None, name: str, key: str, out: Path) -> str:
+    """Why ``stamp`` does not show stage ``name`` up to date for stage key ``key`` (``""`` if it does).
+
+    It must be a stamp of ``name``, list at least one output, each inside ``out`` and on
+    disk with its recorded hash, and carry the seal of those outputs keyed by ``key``
+    (the stage key recomputed by the caller: the stamp does not hold it).
+    """
+    if not isinstance(stamp, Mapping):
+        return "no stamp"
+    outputs = stamp.get("outputs")
+    if stamp.get("stage") != name or not isinstance(outputs, Mapping) or not outputs:
+        return "the stamp lists no outputs" if isinstance(outputs, Mapping) else "malformed stamp"
+    if not isinstance(stamp.get("seal"), str) or not hmac.compare_digest(
+            stamp["seal"], _seal(key, name, outputs)):
+        return "the stamp is not sealed for the stage's current inputs"
+    for rel, sha in outputs.items():
+        if not (isinstance(rel, str) and _inside(out, rel)) or _sha_file(out / rel) != sha:
+            return f"output {rel!r} is missing or changed"
+    return ""
+
+
 def read_stamp(out: Path, name: str) -> dict[str, Any] | None:
     """The stamp of stage ``name`` in ``out``, or None if absent or unreadable."""
     p = _stamp_path(out, name)
@@ -316,17 +394,21 @@ def run_stage(
     out.mkdir(parents=True, exist_ok=True)
     if not os.access(out, os.W_OK):
         raise OSError(f"report directory {str(out)!r} is not writable")
+    with stage_locks(out, exclusive=name, shared=spec.upstream, log=log):
+        return _run_locked(spec, study, out, force=force, progress=progress, log=log,
+                           scheduler=scheduler)
+
+
+def _run_locked(spec: StageSpec, study: Study, out: Path, *, force: bool, progress: bool,
+                log: Callable[[str], None], scheduler: str | None) -> bool:
+    name = spec.name
     key = stage_key(spec, study, out)
     old = read_stamp(out, name)
     stamp_path = _stamp_path(out, name)
-    old_outputs = [out / rel for rel in (old or {}).get("outputs", {})]
+    old_outputs = [out / rel for rel in (old or {}).get("outputs", {}) if _inside(out, rel)] \
+        if isinstance((old or {}).get("outputs"), Mapping) else []
     _log_removed(remove_stale_temps([stamp_path, *old_outputs]), name, out, log)
-    if (
-        not force
-        and old is not None
-        and old.get("key") == key
-        and all(_sha_file(out / rel) == sha for rel, sha in old["outputs"].items())
-    ):
+    if not force and not stamp_valid(old, name, key, out):
         os.utime(_stamp_path(out, name))
         log(f"[{name}] up to date")
         return False
@@ -345,10 +427,9 @@ def run_stage(
         sha = write_atomic(out / rel, _serialise(artefacts[rel]))
         if not rel.startswith(LOG_DIR):
             hashes[rel] = sha
-    for rel in sorted(set((old or {}).get("outputs", {})) - set(artefacts)):
-        if _inside(out, rel):
-            (out / rel).unlink(missing_ok=True)
-    stamp = {"stage": name, "key": key, "outputs": hashes, "versions": versions()}
+    for rel in sorted({p.relative_to(out).as_posix() for p in old_outputs} - set(artefacts)):
+        (out / rel).unlink(missing_ok=True)
+    stamp = {"stage": name, "outputs": hashes, "seal": _seal(key, name, hashes), "versions": versions()}
     write_atomic(stamp_path, (json.dumps(stamp, indent=1, sort_keys=True) + "\n").encode())
     log(f"[{name}] wrote {len(hashes)} file(s) in {time.perf_counter() - t0:.2f} s")
     return True

@@ -164,6 +164,29 @@ def _holds(x) -> bool:
     return str(x) in ("yes", "True")
 
 
+def _judged(ctx: StageContext) -> pd.DataFrame:
+    """``tables/certificates.csv`` with ``holds`` as the gate judged it (``tables/gate.csv``).
+
+    A row holds in the report only if the gate proved it (its proof re-checked on the
+    study's rebuilt system, the designs re-derived); a row the table says holds but the
+    gate did not prove is printed as not holding, with what the gate found.
+    """
+    cert = ctx.table("tables/certificates.csv").copy()
+    key = cert.kind.astype(str) + "|" + cert.reading.astype(str) + "/" + cert.controller.astype(str)
+    gate = ctx.table("tables/gate.csv") if _has(ctx, "tables/gate.csv") else None
+    if gate is None:
+        proved, why = set(), {}
+    else:
+        gk = gate.kind.astype(str) + "|" + gate.reading.astype(str) + "/" + gate.controller.astype(str)
+        proved = set(gk[gate.proved.astype(str) == "yes"])
+        why = dict(zip(gk, gate.problems.fillna("").astype(str), strict=True))
+    for i in cert.index[cert.holds.map(_holds) & ~key.isin(proved)]:
+        found = why.get(key[i]) or "the gate has not judged it (no tables/gate.csv)"
+        cert.loc[i, "certificate"] = f"{cert.loc[i, 'certificate']} -- does not hold: not proved by the gate: {found}"
+        cert.loc[i, "holds"] = "no"
+    return cert
+
+
 def _link(key: str, text: str | None = None) -> str:
     return f"[{text or SEC[key]}](#{slug(SEC[key])})"
 
@@ -263,7 +286,7 @@ def _sampled_summary(ctx: StageContext) -> pd.DataFrame:
 
 
 def _sampled_cert(ctx: StageContext, reading: str, ctrl: str) -> pd.Series | None:
-    cert = ctx.table("tables/certificates.csv")
+    cert = _judged(ctx)
     row = cert[(cert.kind == "sampled_robust_stability") & (cert.reading == reading) & (cert.controller == ctrl)]
     return row.iloc[0] if len(row) else None
 
@@ -416,7 +439,7 @@ def _verdict_and_findings(doc: Document, ctx: StageContext, table: _Tables) -> N
     rec = registry.RECOMMENDED
     rec_r, rec_k = _rec()
     cl = ctx.table("tables/claims.csv")
-    cert = ctx.table("tables/certificates.csv")
+    cert = _judged(ctx)
     req = cert[cert.required.astype(str) == "yes"]
     held = int(req.holds.map(_holds).sum())
     tp = _claim_tally(cl, "paper")
@@ -811,7 +834,7 @@ def _design_section(doc: Document, ctx: StageContext, table: _Tables) -> None:
 
 def _certificates_section(doc: Document, ctx: StageContext, table: _Tables) -> None:
     s: Study = ctx.study
-    cert = ctx.table("tables/certificates.csv")
+    cert = _judged(ctx)
     rec_r, rec_k = _rec()
     doc.h(1, SEC["certificates"])
     req = cert[cert.required.astype(str) == "yes"]
@@ -819,7 +842,9 @@ def _certificates_section(doc: Document, ctx: StageContext, table: _Tables) -> N
     doc.p(
         f"{len(cert)} certificates; {len(req)} are required for the study's recommended design and "
         f"{len(ok)} of those hold. A certificate holds only when the solver reported `optimal` and the solution "
-        "passed a float re-check with margins and an exact rational-arithmetic re-check (`verify/exact.py`). "
+        "passed a float re-check with margins and an exact rational-arithmetic re-check (`verify/exact.py`), "
+        "and the gate proved it: its proof re-checked on the study's system as rebuilt from the config, the "
+        "designs re-derived (`tables/gate.csv`; what this report prints, not the table's own flags). "
         "`python -m verify check` (run by the test suite) fails if a required one does not. "
         "The *margin* is the smallest eigenvalue of the matrices that must be positive definite (for sampled-data "
         "rows the smallest exact-check margin over the α cells): a row can hold only with a positive margin, "
@@ -1101,7 +1126,7 @@ def _appendices(doc: Document, ctx: StageContext, table: _Tables) -> None:
         sub = gb[gb.part == part]
         if len(sub):
             table(sub[[c for c in cols if c in sub]], f"Part `{part}`.")
-    cert = ctx.table("tables/certificates.csv").copy()
+    cert = _judged(ctx)
     doc.h(1, SEC["app_cert"])
     cert["statement"] = cert.certificate.map(_statement)
     cert["why_not"] = cert.certificate.map(_why_not)
