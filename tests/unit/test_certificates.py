@@ -456,14 +456,18 @@ def test_gate_on_the_default_configuration(default_report):
 def test_gate_on_tables_alone(default_report):
     """The table-level rules of the gate (no artefacts needed to fail these)."""
     df = pd.read_csv(default_report / gate.TABLE, dtype=str, keep_default_na=False)
-    assert gate.evaluate(df, stream=io.StringIO()) == 0
+    # the table's flags are no evidence: without the proofs' findings every holding row fails
+    assert gate.evaluate(df, stream=io.StringIO()) == 1
+    held = df[df["holds"] == "yes"]
+    proved = gate.Findings({}, checked=set(held["kind"] + "|" + held["reading"] + "/" + held["controller"]))
+    assert gate.evaluate(df, stream=io.StringIO(), problems=proved) == 0
     first = df.index[df["required"] == "yes"][0]
     broken = df.copy()
     broken.loc[first, "holds"] = "no"
     buf = io.StringIO()
-    assert gate.evaluate(broken, stream=buf) == 1 and "FAIL" in buf.getvalue()
-    assert gate.evaluate(df[df["required"] == "no"], stream=io.StringIO()) == 1
-    assert gate.evaluate(df.drop(columns=["margin"]), stream=io.StringIO()) == 1
+    assert gate.evaluate(broken, stream=buf, problems=proved) == 1 and "FAIL" in buf.getvalue()
+    assert gate.evaluate(df[df["required"] == "no"], stream=io.StringIO(), problems=proved) == 1
+    assert gate.evaluate(df.drop(columns=["margin"]), stream=io.StringIO(), problems=proved) == 1
 
 
 # --------------------------------------------------------------------------- forged reports
@@ -741,18 +745,19 @@ FORGERIES = [
     ("decision matrix P edited", _f_P, "exact check fails"),
     ("gamma halved in table and proof", _f_gamma_consistent, "exact check fails"),
     ("margin raised in table and proof", _f_margin_consistent, "exact check fails"),
-    ("another controller's proof filed here", _f_another_controller, "the model's"),
+    ("another controller's proof filed here", _f_another_controller, "the model's|not the study's model's"),
     ("proof relabelled as another kind", _f_artefact_kind, "it is about"),
     ("model relabelled in table and proof", _f_model_relabel, "names the model"),
-    ("system data changed (still provable)", _f_data_more_stable, "a proof about another system"),
+    ("system data changed (still provable)", _f_data_more_stable,
+     r"entries of its system data are not the study's model's; B\[\d+, \d+\] = "),
     ("QSR input excess nu changed", _f_nu, "nu is not the study's value"),
     ("residual index delta inflated", _f_residual_index, "Pi_lam is not the study's value"),
     ("sector narrowed in text and proof", _f_sector, "does not contain the exponential term's"),
     ("L2 gain understated", _f_gain, "not what rho implies"),
     ("kappa printed without its proof", _f_kappa, "prints kappa without its proof"),
     ("sampled cell removed (gap)", _f_cell_gap, "does not start where"),
-    ("sampled cell delta halved", _f_cell_delta, "delta is below the Lipschitz bound"),
-    ("sampled cell T~ replaced", _f_cell_T, "T~ is not the study's sampled loop"),
+    ("sampled cell delta halved", _f_cell_delta, "beyond its delta"),
+    ("sampled cell T~ replaced", _f_cell_T, "beyond its delta = .*the cell's inequality fails"),
     ("cells table edited", _f_cells_table, "sampled_cells.csv"),
 ]
 
@@ -789,8 +794,12 @@ def test_check_with_a_refreshed_stamp_still_fails(default_report, tmp_path):
     rep.save()
     stamp = dst / ".stamps" / "certificates.json"
     st = json.loads(stamp.read_text())
-    for rel in st["outputs"]:  # the forger refreshes every hash, so the runner sees no change
+    for rel in st["outputs"]:  # the forger refreshes every hash and the seal, so the runner sees no change
         st["outputs"][rel] = hashlib.sha256((dst / rel).read_bytes()).hexdigest()
+    from verify import pipeline
+
+    st["seal"] = pipeline._seal(pipeline.stage_key(pipeline.STAGES["certificates"], STUDY, dst), "certificates",
+                                st["outputs"])
     stamp.write_text(json.dumps(st, indent=1, sort_keys=True) + "\n")
     before = (dst / gate.TABLE).read_bytes()
     assert main(["check", "--config", "configs/paper.toml", "--out", str(dst)]) == 1

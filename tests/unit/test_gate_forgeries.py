@@ -23,6 +23,7 @@ from __future__ import annotations
 import io
 import json
 import re
+import shutil
 from dataclasses import replace
 from pathlib import Path
 
@@ -79,8 +80,8 @@ def _names_an_entry(msgs: list[str]) -> bool:
 
 
 # --------------------------------------------------------------------------- forgery 1
-def test_a_truncation_bound_reproved_on_perturbed_data_with_a_smaller_gamma_is_refused(study, designs,
-                                                                                      tmp_path, monkeypatch):
+def _forge_truncation_br(study, designs, monkeypatch) -> tuple[dict, bytes, object, float]:
+    """The audit's forgery 1: (row, artefact, the honest certificate, the kept loop's peak)."""
     label = registry.RECOMMENDED
     model, ctrl = registry.model_for(study, label), registry.build(study, label, designs)
     honest = truncation.certify(model, ctrl, ("bounded_real",), **_cfg(study))[0]
@@ -131,6 +132,16 @@ def test_a_truncation_bound_reproved_on_perturbed_data_with_a_smaller_gamma_is_r
         assert any(np.any(data[k] != true[k]) for k in true if k != "T")
     row = sc._holding_row(kind, label, mlabel, rng, forged.text, main.margin, main.n_matrices,
                           solver="CLARABEL", status="optimal")
+    return row, art, honest, peak
+
+
+def test_a_truncation_bound_reproved_on_perturbed_data_with_a_smaller_gamma_is_refused(study, designs,
+                                                                                      tmp_path, monkeypatch):
+    label, kind = registry.RECOMMENDED, "truncation_bounded_real"
+    row, art, honest, _ = _forge_truncation_br(study, designs, monkeypatch)
+    model, ctrl = registry.model_for(study, label), registry.build(study, label, designs)
+    mlabel = rows.model_label(model, ctrl.derivative_tau, omitted=True)
+    rng = rows.alpha_range(study)
     found = _judge_rows(study, tmp_path, [row], {rows.proof_path(kind, "optimised", "hybrid"): art}, designs)
     msgs = found.get(f"{kind}|{label}", [])
     assert msgs and _names_an_entry(msgs), msgs
@@ -299,3 +310,69 @@ def test_evaluate_without_the_evidence_refuses():
     assert "its proof was not checked" in buf.getvalue()
     assert gate.evaluate(df, stream=io.StringIO(), problems=gate.Findings({}, checked=keys,
                                                                           general=["design"])) == 1
+
+
+# --------------------------------------------------------------------------- a whole report
+def _reseal(out: Path, study, names) -> None:
+    """What a forger with this project's code can do: refresh the stamps' hashes and seals."""
+    import hashlib
+
+    from verify import pipeline
+
+    for n in names:
+        p = out / ".stamps" / f"{n}.json"
+        st = json.loads(p.read_text())
+        st["outputs"] = {rel: hashlib.sha256((out / rel).read_bytes()).hexdigest() for rel in st["outputs"]}
+        st["seal"] = pipeline._seal(pipeline.stage_key(pipeline.STAGES[n], study, out), n, st["outputs"])
+        p.write_text(json.dumps(st, indent=1, sort_keys=True) + "\n")
+
+
+def test_check_refuses_the_forged_required_row_in_a_whole_report_with_resealed_stamps(
+        reduced_report, reduced_study, tmp_path, monkeypatch, capsys):
+    from verify.__main__ import main
+
+    if reduced_study != load_config(REDUCED):
+        pytest.skip("forged on the reduced study")
+    dst = tmp_path / "forged"
+    shutil.copytree(reduced_report, dst)
+    designs = json.loads((dst / "tables" / "design.json").read_text())
+    row, art, _, _ = _forge_truncation_br(reduced_study, designs, monkeypatch)
+    kind = "truncation_bounded_real"
+    (dst / rows.proof_path(kind, "optimised", "hybrid")).write_bytes(art)
+    df = pd.read_csv(dst / gate.TABLE, dtype=str, keep_default_na=False)
+    i = df.index[(df.kind == kind) & (df.reading == "optimised") & (df.controller == "hybrid")][0]
+    for c in sc.COLUMNS:
+        df.loc[i, c] = str(row[c])
+    (dst / gate.TABLE).write_bytes(canonical_csv(df))
+    _reseal(dst, reduced_study, ["certificates"])
+    before = (dst / gate.TABLE).read_bytes()
+    capsys.readouterr()
+    assert main(["check", "--config", str(REDUCED), "--out", str(dst)]) == 1
+    out = capsys.readouterr().out
+    assert (dst / gate.TABLE).read_bytes() == before            # the stage did not run again: the gate caught it
+    assert re.search(r"FAIL  truncation_bounded_real: optimised/hybrid", out), out[-3000:]
+    assert _names_an_entry([out]), out[-3000:]
+    # the stages downstream of the forged table no longer match it
+    assert "stage 'gate': its outputs are not those of this config" in out
+
+
+def test_check_refuses_a_design_edited_with_its_stamps_resealed(reduced_report, reduced_study, tmp_path, capsys):
+    # the audit's: the design gain x1.3 with the certificates stage's stamp matching it, while the
+    # simulation, sweep and Monte Carlo tables describe the old design
+    from verify.__main__ import main
+
+    if reduced_study != load_config(REDUCED):
+        pytest.skip("forged on the reduced study")
+    dst = tmp_path / "forged"
+    shutil.copytree(reduced_report, dst)
+    p = dst / "tables" / "design.json"
+    designs = json.loads(p.read_text())
+    designs["hybrid"]["gain"] = float(f"{designs['hybrid']['gain'] * 1.3:.6g}")
+    p.write_text(json.dumps(designs, indent=1, sort_keys=True) + "\n")
+    _reseal(dst, reduced_study, ["design", "certificates"])
+    capsys.readouterr()
+    assert main(["check", "--config", str(REDUCED), "--out", str(dst)]) == 1
+    out = capsys.readouterr().out
+    assert "tables/design.csv: hybrid.gain = " in out, out[-3000:]
+    for stage in ("simulate", "sweep", "montecarlo"):
+        assert f"stage {stage!r}: its outputs are not those of this config" in out, out[-3000:]

@@ -179,7 +179,7 @@ def _judged(ctx: StageContext) -> pd.DataFrame:
     else:
         gk = gate.kind.astype(str) + "|" + gate.reading.astype(str) + "/" + gate.controller.astype(str)
         proved = set(gk[gate.proved.astype(str) == "yes"])
-        why = dict(zip(gk, gate.problems.fillna("").astype(str), strict=True))
+        why = dict(zip(gk, ("" if pd.isna(x) else str(x) for x in gate.problems), strict=True))
     for i in cert.index[cert.holds.map(_holds) & ~key.isin(proved)]:
         found = why.get(key[i]) or "the gate has not judged it (no tables/gate.csv)"
         cert.loc[i, "certificate"] = f"{cert.loc[i, 'certificate']} -- does not hold: not proved by the gate: {found}"
