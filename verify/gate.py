@@ -49,6 +49,7 @@ import dataclasses
 import hashlib
 import json
 import math
+import os
 import sys
 from collections.abc import Mapping
 from fractions import Fraction
@@ -103,7 +104,7 @@ def check(study: Study, out: str | Path, *, progress: bool = False,
     int
         0 if every required certificate holds and every holding row is proved, else 1.
     """
-    from verify.pipeline import run_all, stage_locks
+    from verify.pipeline import read_stamp, run_all, stage_locks
 
     stream = stream or sys.stdout
     out = Path(out)
@@ -117,6 +118,14 @@ def check(study: Study, out: str | Path, *, progress: bool = False,
         stale = stale_stages(study, out)
     for msg in stale:
         code = _fail(msg, stream)
+    made = (read_stamp(out, "certificates") or {}).get("blas_kernel")
+    here = os.environ.get("OPENBLAS_CORETYPE", "")
+    if code and made is not None and made != here:
+        # the loop rebuilt here differs from the stage's by the solvers' noise on this kernel: a
+        # proof with no margin to spare for it is refused (honestly), not only a forged one
+        print(f"verify check: note: the certificates were computed with OPENBLAS_CORETYPE={made or '(auto)'} "
+              f"and are judged with OPENBLAS_CORETYPE={here or '(auto)'}; re-run the gate on the kernel the "
+              "report was made with to tell a proof of another system from the solvers' noise", file=stream)
     return code
 
 

@@ -429,7 +429,8 @@ def _run_locked(spec: StageSpec, study: Study, out: Path, *, force: bool, progre
             hashes[rel] = sha
     for rel in sorted({p.relative_to(out).as_posix() for p in old_outputs} - set(artefacts)):
         (out / rel).unlink(missing_ok=True)
-    stamp = {"stage": name, "outputs": hashes, "seal": _seal(key, name, hashes), "versions": versions()}
+    stamp = {"stage": name, "outputs": hashes, "seal": _seal(key, name, hashes), "versions": versions(),
+             "blas_kernel": os.environ.get("OPENBLAS_CORETYPE", "")}
     write_atomic(stamp_path, (json.dumps(stamp, indent=1, sort_keys=True) + "\n").encode())
     log(f"[{name}] wrote {len(hashes)} file(s) in {time.perf_counter() - t0:.2f} s")
     return True
