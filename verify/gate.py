@@ -35,12 +35,23 @@ what is on disk without a solver and without trusting the table:
      bounded-real row's sup of the norm over the alpha grid is recomputed on the
      rebuilt loop and must be the printed one, and at most the proved gamma;
    and the table's ``margin``, ``exact_check`` (and for sampled rows the rows of
-   ``tables/sampled_cells.csv``) must agree with it.
+   ``tables/sampled_cells.csv``) must agree with it;
+3. the optimised designs the rows are about are not taken from
+   ``tables/design.json`` on trust (:func:`verify.design_check.design_problems`):
+   inside the config's bounds, the same in ``design.csv``, and what the design
+   model rebuilt from the config gives at those values (a design of another noise
+   power, plant or limits is refused);
+4. (:func:`check` only) every stage's stamp is sealed for the current config, code
+   and upstream outputs (:func:`stale_stages`): no table of the report describes
+   an older design or config.
 
-It prints each required certificate with PASS/FAIL and every problem found, and
-returns 1 if there is any, else 0. Nothing here solves an optimisation problem
-for a proof; rebuilding the study's controllers runs the corrected reading's
-H-infinity *synthesis* (the design, a 3-state LMI), which is compared to tolerance.
+:func:`evaluate` without the :class:`Findings` of step 2 refuses every holding
+row: a table's flags are never evidence. It prints each required certificate with
+PASS/FAIL and every problem found, and returns 1 if there is any, else 0. Nothing
+here solves an optimisation problem for a proof; rebuilding the study's
+controllers runs the corrected reading's H-infinity *synthesis* (the design, a
+3-state LMI), whose solver noise from one BLAS kernel to another a proof's margin
+must absorb (step 2).
 """
 
 from __future__ import annotations
