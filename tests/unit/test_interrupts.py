@@ -131,3 +131,26 @@ def test_an_abandoned_ipopt_solve_stops_at_its_next_iteration():
         th.join(5)
     assert not interrupts.abandoned()
     assert solver.stats()["return_status"] == "User_Requested_Stop"
+
+
+@main_only
+@pytest.mark.parametrize(("sig", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_a_stage_that_swallows_a_signal_writes_nothing_and_the_command_does_not_exit_0(tmp_path, monkeypatch,
+                                                                                       sig, code):
+    # the audit's case: a library catches the interrupt and carries on (casadi's IPOPT did), the
+    # stage returns its tables -- which must never be written, nor the command end with 0
+    import verify.stages.model as sm
+    from verify.__main__ import main
+
+    def swallowing(ctx):
+        try:
+            signal.pthread_kill(threading.main_thread().ident, sig)
+            time.sleep(2)
+        except KeyboardInterrupt:
+            pass
+        return {"tables/a.csv": "a\n1\n"}
+
+    monkeypatch.setattr(sm, "run", swallowing)
+    assert main(["run", "model", "--config", "tests/data/reduced.toml", "--out", str(tmp_path)]) == code
+    assert not (tmp_path / "tables" / "a.csv").exists()
+    assert not (tmp_path / ".stamps" / "model.json").exists()
