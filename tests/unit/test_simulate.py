@@ -356,6 +356,14 @@ def test_references():
 
 
 # --------------------------------------------------------------------------- bad input
+def _past_validation(sim: SimulationParams, **values) -> SimulationParams:
+    """``sim`` with ``values`` set past its validation (load_config refuses them; the simulator's
+    own guard is what is tested)."""
+    for k, v in values.items():
+        object.__setattr__(sim, k, v)
+    return sim
+
+
 class WrongShape(PD):
     def __call__(self, t, theta_m, theta_dot_m, ref, z):
         return np.zeros(theta_m.size + 1), z
@@ -377,7 +385,8 @@ class WrongShape(PD):
         (dict(x0=np.r_[2e4, np.zeros(9)]), r"x0 must lie inside the divergence bounds"),
         (dict(record_every=0), r"record_every must be an integer >= 1"),
         (dict(sim=SimulationParams(horizon_s=0.0015)), r"horizon_s must be a positive whole"),
-        (dict(sim=SimulationParams(noise_sample_time=1e-4), noise=True), r"noise_sample_time"),
+        (dict(sim=_past_validation(SimulationParams(), noise_sample_time=1e-4), noise=True),
+         r"noise_sample_time"),
         (dict(policy=WrongShape()), r"policy returned tau of shape \(3,\)"),
     ],
 )
