@@ -198,13 +198,15 @@ def _is_main_thread() -> bool:
 
 
 def _exit(code: int) -> None:
-    """Exit with ``code``; at once if an abandoned solve still runs in a worker thread.
+    """Exit with ``code``; at once after an interrupt, or while an abandoned solve still runs.
 
     An interrupted solve (:func:`design.interrupts.call`) may go on in compiled code
     for minutes; the interpreter's shutdown would wait for it, or crash when it
-    touches what shutdown freed. Every ``finally`` block has run by now.
+    touches what shutdown freed. And the shutdown itself (freeing casadi's, numpy's,
+    Dask's modules) takes 1.5 s on a loaded machine (measured), most of the 2 s an
+    interrupt may take. Every ``finally`` block has run by now: nothing is left to do.
     """
-    if interrupts.abandoned():
+    if code in (EXIT_INTERRUPTED, EXIT_TERMINATED) or interrupts.abandoned():
         sys.stdout.flush()
         sys.stderr.flush()
         os._exit(code)
