@@ -748,8 +748,6 @@ FORGERIES = [
     ("another controller's proof filed here", _f_another_controller, "the model's|not the study's model's"),
     ("proof relabelled as another kind", _f_artefact_kind, "it is about"),
     ("model relabelled in table and proof", _f_model_relabel, "names the model"),
-    ("system data changed (still provable)", _f_data_more_stable,
-     r"entries of its system data are not the study's model's; B\[\d+, \d+\] = "),
     ("QSR input excess nu changed", _f_nu, "nu is not the study's value"),
     ("residual index delta inflated", _f_residual_index, "Pi_lam is not the study's value"),
     ("sector narrowed in text and proof", _f_sector, "does not contain the exponential term's"),
@@ -777,6 +775,24 @@ def test_gate_fails_on_a_forged_report(default_report, tmp_path, what, forge, ma
     out = buf.getvalue()
     assert code == 1, f"{what}: the gate passed\n{out}"
     assert re.search(match, out), f"{what}: expected /{match}/ in\n{out}"
+
+
+def test_a_proof_whose_data_were_edited_is_judged_on_the_studys_data(default_report, tmp_path):
+    """B halved in the artefact (still provable there): the gate proves it on the study's B instead.
+
+    The proof's P and gamma are the stage's, which hold for the study's loop: the claim is
+    true and is accepted -- the edited data are not what is judged. (A false claim posed on
+    edited data is refused: tests/unit/test_gate_forgeries.py.)
+    """
+    import shutil
+
+    dst = tmp_path / "edited"
+    shutil.copytree(default_report, dst)
+    rep = Report(dst)
+    _f_data_more_stable(rep)
+    rep.save()
+    buf = io.StringIO()
+    assert gate.verify_report(STUDY, dst, stream=buf, cache=GATE_CACHE) == 0, buf.getvalue()[-3000:]
 
 
 def test_check_with_a_refreshed_stamp_still_fails(default_report, tmp_path):

@@ -43,6 +43,10 @@ def _sampled_tables(out, growth: np.ndarray, holds: str) -> StageContext:
     pd.DataFrame([{"kind": "sampled_robust_stability", "reading": REC_READING, "controller": REC_CTRL,
                    "holds": holds, "required": "yes", "certificate": "sampled"}]).to_csv(
         out / "tables" / "certificates.csv", index=False)
+    # what the gate proved (the report prints that, not the table's flag): here, what the table says
+    pd.DataFrame([{"kind": "sampled_robust_stability", "reading": REC_READING, "controller": REC_CTRL,
+                   "required": "yes", "holds": holds, "proved": holds, "problems": ""}]).to_csv(
+        out / "tables" / "gate.csv", index=False)
     from pathlib import Path
 
     return StageContext(study=load_config(Path(__file__).parents[1] / "data" / "reduced.toml"), out=out)
@@ -52,6 +56,19 @@ def test_a_stable_sampled_loop_is_reported_as_stable(tmp_path):
     ctx = _sampled_tables(tmp_path, np.full(11, -0.2), "yes")
     s = report._sampled_sentence(ctx, REC_READING, REC_CTRL)
     assert "is stable at all 11 α grid points" in s and "proves it" in s and "not stable" not in s
+
+
+def test_a_certificate_the_gate_did_not_prove_is_reported_as_not_holding(tmp_path):
+    # the table says it holds; the gate found its proof is not about the study (issue 22)
+    ctx = _sampled_tables(tmp_path, np.full(11, -0.2), "yes")
+    gate = pd.read_csv(tmp_path / "tables" / "gate.csv", dtype=str, keep_default_na=False)
+    gate.loc[0, ["proved", "problems"]] = ["no", "cell 3: beyond its delta"]
+    gate.to_csv(tmp_path / "tables" / "gate.csv", index=False)
+    s = report._sampled_sentence(ctx, REC_READING, REC_CTRL)
+    assert "proves it" not in s and "does not hold" in s
+    judged = report._judged(ctx)
+    assert judged.holds.tolist() == ["no"]
+    assert "not proved by the gate: cell 3: beyond its delta" in judged.certificate[0]
 
 
 def test_an_unstable_sampled_loop_is_reported_with_where(tmp_path):
