@@ -33,7 +33,7 @@ import scipy.linalg
 from design.controllers import LinearController
 from design.params import DisturbanceParams, SimulationParams
 
-__all__ = ["LTIController", "LinearArm", "continuous_equivalent"]
+__all__ = ["LTIController", "LinearArm", "continuous_equivalent", "continuous_realisation"]
 
 #: Relative tolerance of the round trip continuous -> ZOH -> continuous.
 _ROUND_TRIP_RTOL = 1e-9
@@ -82,6 +82,80 @@ def continuous_equivalent(Ad: np.ndarray, Bd: np.ndarray, h: float) -> tuple[np.
     return L[:n, :n], L[:n, n:]
 
 
+def _phi(M: np.ndarray) -> np.ndarray:
+    """int_0^1 expm(s M) ds (the top-right block of expm([[M, I], [0, 0]]))."""
+    n = M.shape[0]
+    E = scipy.linalg.expm(np.block([[M, np.eye(n)], [np.zeros((n, n)), np.zeros((n, n))]]))
+    return E[:n, n:]
+
+
+def continuous_realisation(Ad: np.ndarray, Bd: np.ndarray, C: np.ndarray, h: float
+                           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(A, B, C') whose ZOH discretisation is (Ad, Bd, C) in other state coordinates,
+    with every exact z = 1 pole of Ad an exact s = 0 pole of A.
+
+    The principal logarithm (:func:`continuous_equivalent`) puts an integrator of Ad
+    (eigenvalue 1) at s = +-1e-12, on either side of the imaginary axis. Here the
+    eigenspace of 1 (numerically, SVD) is split off first: in an orthogonal basis
+    Q = [V W], ``Q' Ad Q = [[I, X], [0, A22]]`` (the block below I is rounding, set to 0),
+    whose logarithm is ``[[0, Y], [0, L22]]`` with L22 the logarithm of the rest and
+    ``[Y, Z1] = [X, B1] phi(M22)^-1`` (``expm([[0, R], [0, M]]) = [[I, R phi(M)], [0, e^M]]``,
+    ``phi(M) = int_0^1 e^{sM} ds``, M22 the rest's ZOH generator): the first block
+    column of A is exactly zero. A repeated integrator (eigenvalue 1 not semisimple) has
+    no such split: the plain logarithm is used.
+
+    Returns
+    -------
+    A, B : ndarray
+        The continuous controller in the coordinates Q (x = Q x').
+    C' : ndarray
+        ``C Q``.
+
+    Raises
+    ------
+    ValueError
+        As :func:`continuous_equivalent`.
+    """
+    n, m = Bd.shape
+    if n == 0:
+        return np.zeros((0, 0)), np.zeros((0, m)), C.copy()
+    scale = max(1.0, float(np.max(np.abs(Ad))))
+    U, sv, Vt = np.linalg.svd(Ad - np.eye(n))
+    k = int(np.sum(sv <= 1e-12 * scale))
+    near = int(np.sum(np.abs(np.linalg.eigvals(Ad) - 1.0) <= 1e-6 * scale))
+    if k == 0 or near != k:  # no integrator, or a repeated one: the principal logarithm
+        A, B = continuous_equivalent(Ad, Bd, h)
+        return A, B, C.copy()
+    V = Vt[n - k:].T  # the null space of Ad - I
+    Q, _ = np.linalg.qr(np.hstack([V, np.eye(n)]))
+    Q = Q[:, :n]
+    Q[:, :k] = V  # exactly the computed null space first (orthonormal: Vt's rows)
+    Q, _ = np.linalg.qr(Q)
+    Ap, Bp = Q.T @ Ad @ Q, Q.T @ Bd
+    X, B1 = Ap[:k, k:], Bp[:k]
+    if n > k:
+        A22, B2 = continuous_equivalent(Ap[k:, k:], Bp[k:], h)
+        M22 = np.zeros((n - k + m, n - k + m))
+        M22[:n - k, :n - k], M22[:n - k, n - k:] = A22 * h, B2 * h
+    else:
+        A22, B2 = np.zeros((0, 0)), np.zeros((0, m))
+        M22 = np.zeros((m, m))
+    YZ = np.linalg.solve(_phi(M22).T, np.hstack([X, B1]).T).T / h
+    A = np.zeros((n, n))
+    A[:k, k:] = YZ[:, :n - k]
+    A[k:, k:] = A22
+    B = np.vstack([YZ[:, n - k:], B2])
+    # the round trip, as continuous_equivalent checks its own
+    E = np.zeros((n + m, n + m))
+    E[:n, :n], E[:n, n:], E[n:, n:] = A * h, B * h, 0.0
+    back = scipy.linalg.expm(E)
+    want = np.block([[Ap, Bp], [np.zeros((m, n)), np.eye(m)]])
+    if float(np.max(np.abs(back - want))) > _ROUND_TRIP_RTOL * max(scale, float(np.max(np.abs(Bd)))):
+        raise ValueError("the discrete controller's integrator split does not reproduce its ZOH; "
+                         "certify it with the sampled-data certificate only")
+    return A, B, C @ Q
+
+
 class LTIController:
     """A python-control LTI controller as a batched policy and a linearised controller.
 
@@ -101,7 +175,8 @@ class LTIController:
     Attributes
     ----------
     linear : LinearController
-        The continuous-time controller (K itself, or the inverse ZOH of a discrete K).
+        The continuous-time controller (K itself, or the inverse ZOH of a discrete K, in
+        coordinates where each z = 1 pole is an exact s = 0 pole: :func:`continuous_realisation`).
     discrete : control.StateSpace
         What the policy runs: the ZOH of a continuous K, or K itself.
     n_states, kp, kd, sample_period, derivative_tau, name
@@ -141,21 +216,21 @@ class LTIController:
         A, B, C = A.reshape(n, n), B.reshape(n, sys.ninputs), C.reshape(1, n)
         if sys.dt is None or sys.dt == 0:
             Ad, Bd = _zoh(A, B, h)
-            Ac, Bc = A, B
+            Ac, Bc, Cc = A, B, C
         else:
             dt = float(sys.dt) if sys.dt is not True else h
             if not math.isclose(dt, h, rel_tol=1e-12):
                 raise ValueError(f"the discrete controller has dt = {dt:g} s; the simulation samples at "
                                  f"{h:g} s (simulation.sample_rate_hz = {sim.sample_rate_hz:g} Hz)")
             Ad, Bd = A, B
-            Ac, Bc = continuous_equivalent(A, B, h)
+            Ac, Bc, Cc = continuous_realisation(A, B, C, h)
         if sys.ninputs == 1:  # theta_m only: no gain on theta_dot_m
             Bc, Bd, D = (np.hstack([M, np.zeros((M.shape[0], 1))]) for M in (Bc, Bd, D))
         self.name = str(name)
         self.sample_period = h
         self.derivative_tau = float(sim.derivative_tau)
         self.n_states = n
-        self.linear = LinearController(Ac, Bc, C, D, 0.0)
+        self.linear = LinearController(Ac, Bc, Cc, D, 0.0)
         self.discrete = control.ss(Ad, Bd, C, D, h, inputs=["dtheta_m", "dtheta_dot_m"],
                                    outputs=["tau"], name=f"{self.name}_zoh")
         dc = self.linear.dc_gain() if n == 0 or np.all(np.linalg.eigvals(Ac) != 0) else \

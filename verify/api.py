@@ -53,11 +53,11 @@ from design.params import ConfigError, Study, load_config, study_from_dict
 from design.plant import FlexibleLink, build_model
 from design.simulate import Policy, SimResult
 from design.simulate import simulate as _simulate
-from verify import lmi
+from verify import lmi, refusal
 from verify.exact import check_certificate
 from verify.lmi.solver import bisect
 from verify.norms import sup_hinf_norm
-from verify.sampled_certificate import certify_sampled_loop
+from verify.sampled_certificate import certify_sampled_loop, certify_sampled_truncation
 from verify.truncation import certify as certify_truncation
 
 __all__ = ["KINDS", "DEFAULT_KINDS", "NORM_GRID", "LoopCertificate", "Certificates", "Margin",
@@ -67,7 +67,8 @@ __all__ = ["KINDS", "DEFAULT_KINDS", "NORM_GRID", "LoopCertificate", "Certificat
 #: Continuous-time certificates of the linearised loop on the kept modes (:mod:`verify.lmi`).
 LMI_KINDS = ("robust_stability", "bounded_real", "qsr_passivity", "circle_sector")
 #: Every kind :func:`certify` poses (the ``kind`` column of ``tables/certificates.csv``).
-KINDS = LMI_KINDS + ("sampled_robust_stability",) + tuple(f"truncation_{k}" for k in LMI_KINDS)
+KINDS = (LMI_KINDS + ("sampled_robust_stability", "sampled_truncation_robust_stability")
+         + tuple(f"truncation_{k}" for k in LMI_KINDS))
 #: What :func:`certify` poses unless told otherwise.
 DEFAULT_KINDS = LMI_KINDS + ("sampled_robust_stability",)
 #: alpha values of the sup-norm that starts the bounded-real bisection (as the stage).
@@ -287,27 +288,42 @@ def _certificate(kind: str, model: Any, ctrl: Any, study: Study, lo: float, hi: 
 
     try:
         if kind in LMI_KINDS:
+            bad = refusal.unstable_alpha(lambda a: closed_loop_linear(model, ctrl, a).A, lo, hi)
+            if bad:
+                return refused(bad)
             chk, claim, _ = _lmi(kind, model, ctrl, study, lo, hi, solvers)
-            return LoopCertificate(holds=chk.holds, margin=chk.margin, reason=chk.reason, claim=claim,
+            reason = chk.reason
+            if not chk.holds:
+                def alone(a: float) -> tuple[bool, str]:
+                    c1, _, _ = _lmi(kind, model, ctrl, study, a, a, solvers)
+                    return c1.holds, c1.reason
+
+                reason = refusal.explain(reason, lo=lo, hi=hi, holds_at=alone if hi > lo else None,
+                                         A_of=lambda a: closed_loop_linear(model, ctrl, a).A)
+            return LoopCertificate(holds=chk.holds, margin=chk.margin, reason=reason, claim=claim,
                                    bound=chk.cert.bound, bound_name=chk.cert.bound_name, detail=chk,
                                    **head)
         if not isinstance(model, FlexibleLink):
             return refused(f"{kind} needs the study's flexible-link model, not a {type(model).__name__}")
         if lo == hi:
             return refused(f"{kind} is posed over an interval: give alpha = (lo, hi) with lo < hi")
-        if kind == "sampled_robust_stability":
-            sc = certify_sampled_loop(model, ctrl, study.simulation)
+        if kind in ("sampled_robust_stability", "sampled_truncation_robust_stability"):
+            every = kind == "sampled_truncation_robust_stability"
+            sc = (certify_sampled_truncation if every else certify_sampled_loop)(model, ctrl, study.simulation)
             margin = min((c.margin for c in sc.cells), default=math.nan) if sc.holds else math.nan
+            what = (f"on the FE link with every mode ({sc.tail.n_kept} kept exactly, "
+                    f"{sc.tail.n_modes - sc.tail.n_kept} bounded)" if every and sc.tail else "(kept modes)")
             return LoopCertificate(holds=sc.holds, margin=margin, reason=sc.reason, bound=sc.decay_rate,
                                    bound_name="decay_rate", detail=sc,
                                    claim=(f"the sampled loop at {study.simulation.sample_rate_hz:g} Hz "
-                                          f"(ZOH) is stable for every alpha ({sc.n_cells} cells)"), **head)
+                                          f"(ZOH) {what} is stable for every alpha ({sc.n_cells} cells)"),
+                                   **head)
         cfg = study.certificates
         (tc,) = certify_truncation(model, ctrl, (kind.removeprefix("truncation_"),), eps=cfg.eps,
                                    qsr_nu=cfg.qsr_nu, theta_dot_region=cfg.theta_dot_region,
                                    solvers=solvers)
         chk = tc.checked
-        reason = "" if tc.holds else (chk.reason if chk is not None and chk.reason else tc.text)
+        reason = "" if tc.holds else tc.text.partition(" -- does not hold: ")[2] or tc.text
         return LoopCertificate(holds=tc.holds, margin=chk.margin if chk is not None else math.nan,
                                reason=reason, claim=tc.text, bound=tc.value, bound_name="",
                                detail=tc, **head)

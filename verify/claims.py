@@ -50,9 +50,10 @@ def _circle(f: Mapping[str, str]) -> str:
 
 def truncation_head(kind: str, f: Mapping[str, str]) -> str:
     """``"truncation-robust <kind>: N = ... (residual passivity index >= delta = ...)"``."""
-    return (f"truncation-robust {kind.replace('_', ' ')}: N = {f['N']} kept modes + every "
-            f"omitted mode (residual passivity index >= delta = {f['delta']} N m s/rad, sum-rule "
-            f"bound, {f['damping']})")
+    return (f"truncation-robust {kind.replace('_', ' ')} (continuous-time idealisation: the "
+            f"controller's continuous linearisation): N = {f['N']} kept modes + every other mode of "
+            f"the FE link (residual passivity index >= delta = {f['delta']} N m s/rad, every mode "
+            f"enclosed, {f['damping']})")
 
 
 def _t_robust(f: Mapping[str, str]) -> str:
@@ -102,9 +103,21 @@ def _truncation(kind: str, f: Mapping[str, str]) -> str:
 
 def _sampled(f: Mapping[str, str]) -> str:
     return (f"sampled-data robust stability at {f['fs']} Hz (ZOH, discrete derivative filter, "
-            f"controller's discrete states) for every alpha in the interval: {f['cells']} alpha "
-            f"cells, each with its own Lyapunov matrix and a proven Lipschitz bound on the "
-            f"one-sample map, exactly re-checked (largest spectral radius at a cell centre "
+            f"the controller's exact one-sample map) of the kept-mode loop the simulator runs, "
+            f"for every alpha in the interval: {f['cells']} alpha cells, each with its own Lyapunov "
+            f"matrix and a Lipschitz bound on the one-sample map proven in ball arithmetic, exactly "
+            f"re-checked (largest spectral radius at a cell centre {f['spectral_radius']}, growth "
+            f"rate {f['growth_rate']} 1/s)")
+
+
+def _sampled_tail(f: Mapping[str, str]) -> str:
+    return (f"sampled-data robust stability at {f['fs']} Hz (ZOH, discrete derivative filter, the "
+            f"controller's exact one-sample map) on the FE link with every mode ({f['n_elements']} "
+            f"elements, {f['n_modes']} flexible modes), for every alpha in the interval: modes 1.."
+            f"{f['n_kept']} kept exactly (enclosed in ball arithmetic), the other {f['n_tail']} "
+            f"(sum theta_i^2 <= {f['s_r']} 1/(kg m^2), omega >= {f['omega_m']} rad/s, zeta omega >= "
+            f"{f['sigma_m']} 1/s) bounded in each cell by a small gain with proven constants; "
+            f"{f['cells']} alpha cells, exactly re-checked (largest spectral radius at a cell centre "
             f"{f['spectral_radius']}, growth rate {f['growth_rate']} 1/s)")
 
 
@@ -117,6 +130,7 @@ KINDS = {
     "circle_sector": _circle,
     **{f"truncation_{k}": (lambda f, k=k: _truncation(k, f)) for k in _TRUNCATION},
     "sampled_robust_stability": _sampled,
+    "sampled_truncation_robust_stability": _sampled_tail,
 }
 
 

@@ -18,7 +18,8 @@ what is on disk without a solver and without trusting the table:
      linearised loop (relative :data:`DATA_RTOL`); the fixed parameters (supply
      weights, nu, the residual index delta, the sector) are re-derived and must be
      equal exactly; for sampled rows the cells must cover the interval and each
-     cell's T~ and delta are re-derived (:mod:`verify.sampled_certificate`);
+     cell's hypothesis (delta, the tail's constants) is re-derived from the rebuilt
+     loop in ball arithmetic and compared exactly (:mod:`verify.sampled_proof`);
    * says what the row says: the certificate text is rendered again from the
      artefact's fields (:func:`verify.claims.render`) and must equal the table's,
      each printed bound must be the value the proof substituted, and the derived
@@ -62,8 +63,6 @@ CELLS = "tables/sampled_cells.csv"
 #: corrected reading's rigid loop), while a proof about another system differs by far more
 #: (another controller, mode count, damping or interval: 1e-3 and up).
 DATA_RTOL = 1e-6
-#: Relative slack on the proof's own float allowances when re-deriving a cell's T~.
-CELL_RTOL = 1e-9
 
 
 def _fail(msg: str, stream: TextIO) -> int:
@@ -357,11 +356,11 @@ def _verify_row(ctx: _Study, r: pd.Series, art: Mapping[str, Any], cells: pd.Dat
         raise _Mismatch(f"margin {r['margin']!r} is not a number") from None
     _need(printed == proofs.fraction(margin),
           f"the table's margin {r['margin']} is not the proved one ({float(margin):.6g})")
-    unit = "cells" if kind == "sampled_robust_stability" else "matrices"
+    unit = "cells" if kind.startswith("sampled_") else "matrices"
     _need(r["exact_check"] == f"pass ({res.n_matrices} {unit})",
           f"exact_check {r['exact_check']!r}, the proof has {res.n_matrices} {unit}")
     _need(r["float_check"] == "pass", f"float_check {r['float_check']!r}")
-    if kind == "sampled_robust_stability":
+    if kind.startswith("sampled_"):
         _need(r["solver_status"] == "n/a", f"solver status {r['solver_status']!r} for a sampled row")
     else:
         _need(r["solver"] in lmi.SOLVERS or r["solver"] in ("CLARABEL", "SCS"),
@@ -373,7 +372,7 @@ def _verify_row(ctx: _Study, r: pd.Series, art: Mapping[str, Any], cells: pd.Dat
     elif kind.startswith("truncation_"):
         _truncation(study, kind[len("truncation_"):], model, ctrl, fields, art["proofs"])
     else:
-        _sampled(study, model, ctrl, fields, art, cells, reading, name)
+        _sampled(study, kind, model, ctrl, fields, art, cells, reading, name)
 
 
 def bounds_parse(text: str) -> Fraction:
@@ -525,7 +524,7 @@ def _truncation(study: Study, tkind: str, model, ctrl, f: Mapping[str, str], pr:
 
     d, cfg = study.disturbance, study.certificates
     label_plant = model.plant
-    res = truncation.residual_bound(label_plant, model.n_modes)
+    res = truncation.residual_bound(label_plant, model.n_modes, model.n_elements)
     head = truncation.head_fields(model, res)
     for k, v in head.items():
         _need(f.get(k) == v, f"the text's {k} = {f.get(k)!r} is not the study's {v!r}")
@@ -612,34 +611,19 @@ def _supply_fixed(prob, sub: Mapping[str, Any]) -> dict[str, Any]:
     return fixed
 
 
-def _sampled(study: Study, model, ctrl, f: Mapping[str, str], art: Mapping[str, Any],
+def _sampled(study: Study, kind: str, model, ctrl, f: Mapping[str, str], art: Mapping[str, Any],
              cells_table: pd.DataFrame | None, reading: str, name: str) -> None:
-    from verify import bounds, proofs, rows
+    """A sampled row: its text from its cells, and each cell re-derived from the study
+    (:func:`verify.sampled_proof.recheck`: ball arithmetic, exact comparisons, no tolerance)."""
+    from verify import bounds, rows, sampled_proof
     from verify.io import canonical_csv
-    from verify.sampled_certificate import (
-        LoopFamily,
-        _rounding_error_bound,
-        cell_delta,
-        lipschitz_terms,
-    )
 
-    d, sim = study.disturbance, study.simulation
+    sim = study.simulation
     main = art["proofs"]["main"]
     _extra_proofs(art["proofs"], set())
     cells = main["cells"]
     _need(f["fs"] == f"{sim.sample_rate_hz:g}", "the sample rate is not the study's")
     _need(f["cells"] == str(len(cells)), "the text's cell count is not the proof's")
-    # the covering: consecutive cells, exactly the interval
-    lo = [_q(_qv(c["lo"])) for c in cells]
-    hi = [_q(_qv(c["hi"])) for c in cells]
-    _need(lo[0] == Fraction(d.alpha_min) and hi[-1] == Fraction(d.alpha_max),
-          "the cells do not start and end at the study's interval")
-    for i, c in enumerate(cells):
-        a, rad = _q(_qv(c["alpha"])), _q(_qv(c["radius"]))
-        _need(lo[i] <= hi[i] and a - rad <= lo[i] and hi[i] <= a + rad,
-              f"cell {i}: [alpha - radius, alpha + radius] does not contain [lo, hi]")
-        _need(i == 0 or lo[i] == hi[i - 1], f"cell {i} does not start where cell {i - 1} ends")
-        _need(_q(_qv(c["rho2"])) >= 1, f"cell {i}: rho^2 < 1 claims less than stability")
     # the text's diagnostics, recomputed from the cells
     sr = max(float(_q(_qv(c["spectral_radius"]))) for c in cells)
     _need(f["spectral_radius"] == bounds.up(sr, rows.CELL_DIGITS).text, "the spectral radius printed is not the cells'")
@@ -647,35 +631,19 @@ def _sampled(study: Study, model, ctrl, f: Mapping[str, str], art: Mapping[str, 
           "the growth rate printed is not the cells'")
     _need(_q(_qv(art["margin"])) == min(_q(_qv(c["margin"])) for c in cells),
           "the row's margin is not the smallest cell margin")
-    # each cell about the study's loop: T~ at the centre and delta re-derived
-    fam = LoopFamily(model, ctrl, sim)
-    fam.Sx = proofs.floats_value(main["plant_coords"])
-    for i, c in enumerate(cells):
-        S = proofs.floats_value(c["S"])
-        alpha = float(_q(_qv(c["alpha"])))
-        r_cell = float(_q(_qv(c["radius"])))
-        T = fam.matrix(alpha)
-        _need(S.shape == T.shape, f"cell {i}: coordinates of shape {S.shape}, the loop has {T.shape}")
-        Tt = np.linalg.solve(S, T @ S)
-        g1, L2, eps_fl = lipschitz_terms(fam, alpha, S, Tt, r_cell)
-        rb = _rounding_error_bound(Tt, 40)
-        Tq = proofs.mat_value(c["T"])
-        Tqf = np.array([[float(Tq[i2, j2]) for j2 in range(Tq.ncols())] for i2 in range(Tq.nrows())])
-        # T~ is the rounding of the loop's (the proof's allowances), up to the loop's own
-        # noise from machine to machine (DATA_RTOL, as for the LMI rows' data)
-        scale = float(np.max(np.abs(Tt)))
-        _need(float(np.linalg.norm(Tt - Tqf, "fro")) <= (rb + eps_fl) * (1 + CELL_RTOL) + DATA_RTOL * scale,
-              f"cell {i}: T~ is not the study's sampled loop at alpha = {alpha:.10g}")
-        sr_i = float(np.max(np.abs(np.linalg.eigvals(T))))
-        _need(abs(sr_i - float(_q(_qv(c["spectral_radius"])))) <= DATA_RTOL * sr_i,
-              f"cell {i}: the spectral radius is not the loop's")
-        delta = cell_delta(g1, L2, r_cell, eps_fl)
-        _need(float(_q(_qv(c["delta_float"]))) >= delta * (1 - DATA_RTOL)
-              and _q(_qv(c["delta"])) >= Fraction(delta + rb) * Fraction(1 - DATA_RTOL),
-              f"cell {i}: delta is below the Lipschitz bound of the study's loop")
+    if kind == sampled_proof.TAIL_KIND:
+        facts = sampled_proof._facts(main["tail_facts"])
+        for k, v in sampled_proof.tail_text(facts, model).items():
+            _need(f.get(k) == v, f"the text's {k} = {f.get(k)!r} is not the proof's {v!r}")
+    try:
+        sampled_proof.recheck(kind, study, model, ctrl, main)
+    except sampled_proof.ProofMismatch as exc:
+        raise _Mismatch(str(exc)) from None
     if cells_table is not None:
-        mine = cells_table[(cells_table["controller"] == name) & (cells_table["reading"] == reading)]
-        want = rows.cell_table(name, reading, cells)
+        kcol = cells_table["kind"] if "kind" in cells_table else kind
+        mine = cells_table[(cells_table["controller"] == name) & (cells_table["reading"] == reading)
+                           & (kcol == kind)]
+        want = rows.cell_table(name, reading, cells, kind)
         _need(canonical_csv(mine.reset_index(drop=True)).split(b"\n", 1)[1]
               == canonical_csv(want).split(b"\n", 1)[1],
               f"the rows of {CELLS} for this certificate are not its proof's cells")

@@ -67,7 +67,8 @@ from verify.exact import (
 __all__ = ["FORMAT", "ProofFormatError", "q_text", "q_value", "mat_text", "mat_value",
            "floats_value", "value_text", "value_value", "dumps", "loads", "lmi_piece",
            "decode_piece", "check_lmi", "check_cell", "check_cells", "check_level",
-           "check_levels", "check_artefact", "sqrt_upper", "cell_mu", "Item", "Claimed",
+           "check_levels", "check_artefact", "sqrt_upper", "cell_mu", "tail_condition", "check_tail",
+           "Item", "Claimed",
            "lower_candidates", "prove_items", "fraction", "float_neg_margin", "ZERO"]
 
 FORMAT = "flexstudy-proof/1"
@@ -350,24 +351,70 @@ def check_cell(P: fmpq_mat, T: fmpq_mat, d: fmpq, r2: fmpq, margin: Any = 0
     return ok, "" if ok else f"P - rho^2 T'PT - mu I{' - margin I' if margin else ''}: {why}"
 
 
+def tail_condition(a2: fmpq, b: fmpq, c: fmpq, d: fmpq) -> tuple[bool, str]:
+    """Exact check of the small-gain condition ``a < 1, d < 1, (1 - a)(1 - d) > b c``, a = sqrt(a2).
+
+    The every-mode sampled certificate (:mod:`verify.sampled_certificate`): the kept loop's
+    one-sample map has P-norm <= a, the tail's W-norm <= d, the couplings b and c. sqrt(a2)
+    is rounded up (:func:`sqrt_upper`), so True is a proof.
+    """
+    if not (0 <= a2 < 1):
+        return False, f"||T_ss||_P^2 <= {float(a2):.6g} is not < 1"
+    a = sqrt_upper(a2)
+    if not a < 1:
+        return False, "||T_ss||_P rounds up to 1"
+    if b < 0 or c < 0 or d < 0:
+        return False, "the tail's constants must be >= 0"
+    if not d < 1:
+        return False, (f"the tail's one-sample map has ||T_yy||_W <= {float(d):.6g}, not < 1 (the omitted "
+                       "modes are too weakly damped for one sample)")
+    lhs, rhs = (1 - a) * (1 - d), b * c
+    if not lhs > rhs:
+        return False, (f"the coupling of the omitted modes b c = {float(rhs):.3g} is not below the loop's "
+                       f"margin (1 - a)(1 - d) = {float(lhs):.3g}")
+    return True, ""
+
+
+def check_tail(P: fmpq_mat, margin: fmpq, tail: Mapping[str, Any]) -> tuple[bool, str]:
+    """A cell's tail claim: ``P < lam_max I`` (exact LDL') and :func:`tail_condition` with
+    ``a^2 = 1 - margin / lam_max`` (the cell's inequality gives ``||T_ss||_P^2 <= a^2``)."""
+    hi = q_value(tail["lam_max"])
+    if not (margin > 0 and hi >= margin):
+        return False, "need lam_max >= margin > 0"
+    n = P.nrows()
+    up = fmpq_mat(n, n)
+    for i in range(n):
+        up[i, i] = hi
+    ok, why = is_positive_definite(up - P)
+    if not ok:
+        return False, f"lam_max I - P is not positive definite ({why})"
+    return tail_condition(1 - margin / hi, q_value(tail["b"]), q_value(tail["c"]), q_value(tail["d"]))
+
+
 def check_cells(proof: Mapping[str, Any]) -> ExactCheck:
-    """Exact check of a sampled-data proof: every cell at its printed margin.
+    """Exact check of a sampled-data proof: every cell at its printed margin (and its tail).
 
     Each cell is ``{"alpha", "radius", "lo", "hi", "S", "T", "delta", "rho2", "P",
-    "margin", ...}``; the covering and the cells' data are the gate's business
-    (:mod:`verify.gate`), the exact inequality is checked here. Never raises.
+    "margin", ...}`` (with ``"tail"`` for the every-mode certificate: :func:`check_tail`);
+    the covering and the cells' data are the gate's business (:mod:`verify.sampled_proof`),
+    the exact inequalities are checked here. Never raises.
     """
     try:
         cells = proof.get("cells")
         if proof.get("type") != "cells" or not isinstance(cells, list) or not cells:
             raise ProofFormatError("a sampled proof needs type 'cells' and a non-empty list of cells")
         for k, c in enumerate(cells):
-            ok, why = check_cell(mat_value(c["P"]), mat_value(c["T"]), q_value(c["delta"]),
-                                 q_value(c["rho2"]), q_value(c["margin"]))
+            P, m = mat_value(c["P"]), q_value(c["margin"])
+            ok, why = check_cell(P, mat_value(c["T"]), q_value(c["delta"]), q_value(c["rho2"]), m)
+            if ok and "tail" in c:
+                ok, why = check_tail(P, m, c["tail"])
+                why = f"tail: {why}" if not ok else ""
+            elif ok and "tail_facts" in proof:
+                ok, why = False, "the proof has tail facts but the cell no tail claim"
             if not ok:
                 return ExactCheck(False, f"cell {k}: {why}", k)
         return ExactCheck(True, "", len(cells))
-    except (ProofFormatError, ValueError, TypeError, KeyError, AttributeError) as exc:
+    except (ProofFormatError, ValueError, TypeError, KeyError, AttributeError, ZeroDivisionError) as exc:
         return ExactCheck(False, f"malformed proof: {exc}")
 
 

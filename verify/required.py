@@ -14,7 +14,8 @@ assumption (``plant.zeta``):
   criterion for the exponential term;
 * robust stability of the sampled loop the simulator runs
   (:mod:`verify.sampled_certificate`: ZOH at ``simulation.sample_rate_hz``, the
-  discrete derivative filter, the controller's discrete states).
+  discrete derivative filter, the controller's exact one-sample map), on the kept
+  modes and on the FE link with every one of its modes.
 """
 
 from __future__ import annotations
@@ -39,6 +40,7 @@ KINDS = {
     "truncation_qsr_passivity": "continuous time, kept + every omitted mode",
     "truncation_circle_sector": "continuous time, kept + every omitted mode",
     "sampled_robust_stability": "the sampled loop the simulator runs (kept modes)",
+    "sampled_truncation_robust_stability": "the sampled loop the simulator runs, every mode of the FE link",
     "paper_eq26": "the paper's eq. 23-26 argument",
     "paper_eq30": "the paper's eq. 19/30 argument",
 }
@@ -50,6 +52,7 @@ REQUIRED_KINDS = (
     "truncation_qsr_passivity",
     "truncation_circle_sector",
     "sampled_robust_stability",
+    "sampled_truncation_robust_stability",
 )
 
 

@@ -18,6 +18,7 @@ from verify import bounds, lmi, proofs
 
 __all__ = ["PROOF_DIR", "KEPT_OUTPUT", "NORM_GRID", "row_id", "proof_path", "model_label",
            "alpha_range", "row_model", "row_model_label", "kept_polytope", "circle_sector", "sampled_label",
+           "every_mode_label",
            "CELL_COLUMNS", "MARGIN_DIGITS", "CELL_DIGITS", "cell_table"]
 
 #: Where the proof artefacts live, relative to the report directory.
@@ -28,7 +29,7 @@ KEPT_OUTPUT = {"robust_stability": "e", "rigid_robust_stability": "e", "bounded_
 #: alphas of the hinf_norm grid beside the bounded-real certificate.
 NORM_GRID = 201
 #: Columns of tables/sampled_cells.csv.
-CELL_COLUMNS = ["controller", "reading", "cell", "alpha_lo", "alpha_hi", "alpha", "radius",
+CELL_COLUMNS = ["kind", "controller", "reading", "cell", "alpha_lo", "alpha_hi", "alpha", "radius",
                 "spectral_radius", "delta", "margin", "exact_check"]
 #: Digits of the printed margins (rounded down) and of the cells' spectral radius and delta (up).
 MARGIN_DIGITS = 3
@@ -84,9 +85,27 @@ def row_model_label(study: Study, kind: str, label: str, model: FlexibleLink | N
     tau_f = study.simulation.derivative_tau
     if kind.startswith("truncation_"):
         return model_label(model, tau_f, omitted=True)
+    if kind == "sampled_truncation_robust_stability":
+        return every_mode_label(study, model, tau_f)
     if kind.startswith("sampled_"):
         return model_label(model, tau_f, sampled=sampled_label(study))
     return model_label(model, tau_f)
+
+
+def every_mode_label(study: Study, model: FlexibleLink, tau_f: float) -> str:
+    """The ``model`` column of the every-mode sampled row: the FE link, its kept and bounded modes."""
+    from verify.fe_modes import fe_modes
+    from verify.sampled_certificate import kept_modes_for
+
+    n_fe = 2 * model.n_elements
+    try:
+        K = kept_modes_for(fe_modes(model.plant, model.n_elements), study.simulation.sample_rate_hz,
+                           model.n_modes)
+        kept = f"modes 1..{K} kept exactly, {n_fe - K} bounded"
+    except ArithmeticError:
+        kept = "modes not enclosed"
+    return (f"FE link {model.n_elements} elements, every mode ({kept}), {damping_label(model.plant)}, "
+            f"tau_f={tau_f:g}, {sampled_label(study)}")
 
 
 def kept_polytope(model: FlexibleLink, ctrl: Controller, lo: float, hi: float, output: str,
@@ -111,7 +130,8 @@ def _f(s: str):
     return proofs.fraction(proofs.q_value(s))
 
 
-def cell_table(name: str, reading: str, cells: list[dict]) -> pd.DataFrame:
+def cell_table(name: str, reading: str, cells: list[dict], kind: str = "sampled_robust_stability"
+               ) -> pd.DataFrame:
     """The rows of ``tables/sampled_cells.csv`` of one certificate, from its artefact's cells.
 
     Ends, centre and radius as the floats they are; the spectral radius at the centre
@@ -119,11 +139,11 @@ def cell_table(name: str, reading: str, cells: list[dict]) -> pd.DataFrame:
     """
     out = []
     for k, c in enumerate(cells):
-        out.append({"controller": name, "reading": reading, "cell": k,
+        out.append({"kind": kind, "controller": name, "reading": reading, "cell": k,
                     "alpha_lo": float(_f(c["lo"])), "alpha_hi": float(_f(c["hi"])),
                     "alpha": float(_f(c["alpha"])), "radius": float(_f(c["radius"])),
                     "spectral_radius": bounds.up(_f(c["spectral_radius"]), CELL_DIGITS).text,
-                    "delta": bounds.up(_f(c["delta_float"]), CELL_DIGITS).text,
+                    "delta": bounds.up(_f(c["delta"]), CELL_DIGITS).text,
                     "margin": bounds.down(_f(c["margin"]), MARGIN_DIGITS).text,
                     "exact_check": "pass"})
     return pd.DataFrame(out, columns=CELL_COLUMNS)

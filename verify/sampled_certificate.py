@@ -1,44 +1,67 @@
 """Sampled-data stability of the loop the simulator runs, proved over the whole alpha interval.
 
-:func:`verify.sampled.sampled_closed_loop` gives the exact one-sample map
-``s_k+1 = T(alpha) s_k`` of the simulated loop (ZOH plant, discrete derivative
-filter, the controller's discrete states, its Jacobian at the origin). T is
-not affine in alpha (it contains ``expm(A(alpha) h)``), so a vertex argument
-does not apply. Instead the interval is covered by cells ``|alpha - alpha_k| <= r_k``,
-each with its own Lyapunov matrix, and the variation of T inside a cell is
-bounded by a proven Lipschitz constant:
+Two certificates share the covering below:
 
-1. at the centre, in coordinates S_k (real modal basis of T_k = T(alpha_k)),
-   ``P_k`` solves ``T~' P T~ - P = -I`` (T~ = S^-1 T_k S, scaled by e^{sigma h} for a
-   decay-rate margin sigma);
-2. for every alpha in the cell ``T~(alpha) = T~_k + Delta`` with
-   ``||Delta||_2 <= delta_k = L_k r_k + e_k`` (:meth:`LoopFamily.slope_bound`,
-   plus allowances ``e_k`` for the floating-point error of T~_k and its rounding);
-3. ``P - rho^2 (T~ + Delta)' P (T~ + Delta) >= [lambda_min(P - rho^2 T~'PT~) - mu] I`` with
-   ``mu = rho^2 (2 delta ||P T~|| + delta^2 ||P||)``, rho = e^{sigma h}; so if
-   ``P - rho^2 T~'PT~ - mu I > 0`` every T(alpha) of the cell has spectral radius
-   < e^{-sigma h} (V = s'Ps decreases by the factor rho^-2 per sample).
+* ``sampled_robust_stability``: the simulator's loop -- the kept N-mode model
+  (:class:`design.plant.FlexibleLink`, its float matrices F, G taken exactly), ZOH torque
+  at f_s, the discrete derivative filter, the controller's one-sample map
+  (:func:`verify.linearise.exact_linearisation`);
+* ``sampled_truncation_robust_stability``: the same sampled controller on the FE link with
+  *every* one of its modes (:mod:`verify.fe_modes`): the modes up to ``KEEP_FACTOR`` times
+  the Nyquist frequency kept exactly (modal coordinates, frequencies and participations
+  as enclosed balls), the rest -- the tail -- bounded per cell by a small-gain argument in
+  discrete time whose constants are proven (:class:`TailLoopFamily`).
 
-Step 3 is checked in exact rational arithmetic (python-flint): P and T~ rounded
-to 40-bit dyadic rationals (the rounding of T~ is added to delta), mu an exact
-rational upper bound (Frobenius norms, square roots rounded up), positive
-definiteness by exact LDL' pivots (:func:`verify.exact.is_positive_definite`).
+The covering
+------------
+The one-sample map ``s_k+1 = T(alpha) s_k`` is ``T = T_0 + [I; 0] E(alpha) R`` with
+``E = [I 0] expm(M(alpha) h)``, ``M = [[A(alpha), G], [0, 0]]``, ``A(alpha) = A0 + alpha A1``
+(only E depends on alpha). The interval is covered by cells ``|alpha - alpha_k| <= r_k``:
 
-The Lipschitz bound (:class:`LoopFamily`): ``T(alpha) = T_0 + [I; 0] E(alpha) R`` with
-``E = [Phi Gamma] = [I 0] expm(M(alpha) h)``, ``M = [[A(alpha), G], [0, 0]]``,
-``dM/dalpha = [[A1, 0], [0, 0]]`` (A1 = -b G e_td', rank one), and
+1. in coordinates S_k (real modal basis of the float T(alpha_k)), ``P_k`` solves
+   ``rho^2 T~' P T~ - P = -I`` (float; rho = e^{sigma h} for a decay-rate margin sigma);
+2. for every alpha of the cell ``||S^-1 T(alpha) S - T_q||_2 <= delta_k`` with T_q the
+   40-bit dyadic rounding of T~_k's midpoint and
+   ``delta_k = ||T_q - T~_k||_F + g1 r + L2 r^2 / 2`` (Taylor with a proven remainder),
+   every term an upper bound computed in ball arithmetic (:mod:`verify.balls`):
+   ``T~_k`` encloses ``S^-1 T(alpha_k) S`` (arb matrix exponential), ``g1 >= ||S^-1 T' S||_2``
+   (the alpha-derivative of expm from the block exponential
+   ``expm([[X, X1], [0, X]])`` whose corner is the Frechet derivative, X1 = h dM/dalpha),
+   and ``L2 >= sup ||S^-1 T'' S||`` over the cell:
+   ``d^2 expm(X) = 2 int_{simplex} expm(s1 X) X1 expm(s2 X) X1 expm(s3 X)``, the simplex has
+   volume 1/2 and ``||expm(s X~)|| <= exp(s mu(X~))`` in coordinates S_a = diag(S_x, s)
+   (mu the log-norm, proved by a ball LDL' of ``t I - (X~ + X~')/2``, and
+   ``mu(X~(alpha)) <= mu(X~(alpha_k)) + |alpha - alpha_k| ||X~1||``);
+3. ``P - rho^2 (T_q + D)' P (T_q + D) >= [lambda_min(P - rho^2 T_q'PT_q) - mu] I`` with
+   ``mu = rho^2 (2 delta ||P T_q|| + delta^2 ||P||)`` for every ``||D|| <= delta``: checked in
+   exact rational arithmetic (:func:`verify.proofs.check_cell`), at the cell's printed
+   margin. So every T(alpha) of the cell has spectral radius < e^{-sigma h}.
 
-    || d/dalpha expm(M h) || <= h ||M1~|| exp(h mu(M~)),    mu(X) = lambda_max((X + X')/2)
+No float is trusted: a float is a guess (the Lyapunov matrix, the coordinates, the radius
+of a cell) whose consequence is proved. What the proof is about is the ideal real
+arithmetic of the model and the controller with their parameters (the simulator's
+rounding, one ulp per operation, is not in it).
 
-in coordinates S_a = diag(S_x, s) (S_x the real modal basis of the plant), from
-``d expm(X) = int_0^1 expm(t X) dX expm((1 - t) X) dt`` and ``||expm(tX)|| <= exp(t mu(X))``;
-mu(M~(alpha)) <= mu(M~(alpha_k)) + |alpha - alpha_k| ||M1~|| (subadditivity).
+The tail (every mode)
+---------------------
+Modes i > K of the FE link (``q_i'' + 2 zeta_i omega_i q_i' + omega_i^2 q_i = theta_i
+(u + k_alpha theta_dot)``, k_alpha = c - b alpha, theta = sum theta_i q_i) in the norm
+``||y||_W^2 = sum_i y_i' [[1, zeta_i], [zeta_i, 1]] y_i``, ``y_i = (q_i', omega_i q_i)``, in
+which each free mode decays *exactly* at e^{-zeta_i omega_i t} (A_i' W + W A_i = -2 zeta_i
+omega_i W). Known of the tail, proven (:mod:`verify.fe_modes`): S_R = sum theta_i^2,
+omega_m = min omega_i, sigma_m = min zeta_i omega_i, zeta_max. The full one-sample map is
 
-Assumptions (named in every row): the policy's Jacobian (Richardson-extrapolated
-central differences, error ~1e-12) is taken as exact; the floating-point error
-of the ZOH matrix exponential and the coordinate change is below
-``FLOAT_ALLOWANCE * ||T~||_F``; the plant is the kept N-mode model (the omitted
-modes are covered by the continuous-time truncation certificates, not by this one).
+    [s; y]_k+1 = [[T_ss, T_sy], [T_ys, T_yy]] [s; y]_k,
+
+T_ss the kept loop's T plus the intra-sample coupling through the tail (bounded by
+Duhamel's formula: ``||expm((A0 + X) h) - expm(A0 h)|| <= h ||X|| e^{(mu0 + ||X||) h}``, X the
+rank-two hub-rate coupling of kept and tail modes, and its ZOH input integral), added to
+delta. With ``a^2 = 1 - margin / lambda_max(P)`` (``||T_ss||_P <= a`` from step 3),
+``b >= ||T_sy||`` (tail -> kept, W to P: the tail's hub angle in the measurement, the
+coupling), ``c >= ||T_ys||`` (kept -> tail: the held torque's ZOH integral into the tail,
+the coupling) and ``d >= ||T_yy||_W`` (``e^{-sigma_m h}`` plus the rest), the full map is a
+contraction in a weighted norm if ``a < 1, d < 1, (1 - a)(1 - d) > b c`` (the 2x2
+comparison matrix has spectral radius < 1): checked exactly per cell.
 """
 
 from __future__ import annotations
@@ -49,72 +72,691 @@ from typing import Protocol
 
 import numpy as np
 import scipy.linalg
-from flint import fmpq
+from flint import arb, arb_mat, fmpq
 
 from design.params import SimulationParams
 from design.plant import FlexibleLink
-from design.simulate import Policy
-from verify.exact import rational_matrix
+from design.sensor import derivative_filter_coefficients
+from design.simulate import check_policy_timing
+from verify import balls
+from verify.balls import ball, bmat, frob_upper, lam_max_upper, norm2_upper, prec, upper_f, upper_q
+from verify.exact import is_positive_definite, rational_matrix, to_fmpq
+from verify.fe_modes import FEModes, fe_modes
 from verify.lmi.family import _real_modal_basis
-from verify.proofs import cell_mu, check_cell
-from verify.sampled import policy_jacobian, sampled_closed_loop
+from verify.linearise import DiscreteLinear, exact_linearisation
+from verify.proofs import check_cell, lower_candidates, sqrt_upper, tail_condition
 
-__all__ = ["Family", "LoopFamily", "Cell", "SampledCertificate", "cover", "certify_sampled_loop",
-           "cell_rationals", "lipschitz_terms", "cell_delta", "FLOAT_ALLOWANCE", "DERIVATIVE_ALLOWANCE"]
+__all__ = ["Family", "LoopPlant", "link_plant", "modal_plant", "SampledLoop", "LoopFamily",
+           "TailLoopFamily", "TailFacts", "tail_facts", "facts_cover", "tail_constants", "Cell",
+           "SampledCertificate", "cover", "certify_sampled_loop", "certify_sampled_truncation",
+           "tail_condition", "kept_modes_for", "KEEP_FACTOR", "ROUND_BITS", "MARGIN_DIGITS", "SLACK"]
 
-#: Relative allowance for the floating-point error of T~_k (expm, coordinate change).
-FLOAT_ALLOWANCE = 1e-12
-#: Relative allowance for the floating-point error of the computed dT/dalpha.
-DERIVATIVE_ALLOWANCE = 1e-8
 #: Fraction of the Lyapunov margin spent on the cell's perturbation.
 _SPEND = 0.5
-_ROUND_BITS = 40
+#: Bits of the dyadic rounding of T~ and P.
+ROUND_BITS = 40
+#: Modes of the FE link up to this multiple of the Nyquist frequency pi f_s are kept exactly.
+KEEP_FACTOR = 2.0
+#: Scale of the rigid angle in the kept modes' energy coordinates [1/s] (its block
+#: [[0, s], [0, k theta_0^2]] then has log-norm about s / 2).
+RIGID_SCALE = 0.1
+#: Digits of a cell's proved margin (rounded down).
+MARGIN_DIGITS = 3
+#: Working precision [bits] of the one-sample map's block exponential.
+EXP_PREC = 64
+#: Relative slack of a cell's delta and of the tail's constants over what the stage needs:
+#: the gate re-derives them from the study rebuilt on its own machine (another BLAS kernel
+#: moves the model's last bits) and requires the artefact's to be at least as large.
+SLACK = fmpq(1, 10**6)
+
+
+# --------------------------------------------------------------------------- the plant
+@dataclass(frozen=True, eq=False)
+class LoopPlant:
+    """The plant as the sampled loop sees it: ``x' = (A0 + alpha A1) x + G u``.
+
+    Attributes
+    ----------
+    A0, A1 : arb_mat, (n, n)
+    G : arb_mat, (n, 1)
+    c_th, c_td : arb_mat, (1, n)
+        Rows of the hub angle and the hub rate.
+    Sx : ndarray, (n, n)
+        Plant coordinates of the bounds (float, taken exactly; invertible).
+    what : str
+    """
+
+    A0: arb_mat
+    A1: arb_mat
+    G: arb_mat
+    c_th: arb_mat
+    c_td: arb_mat
+    Sx: np.ndarray
+    what: str
+
+    @property
+    def n(self) -> int:
+        """States."""
+        return self.A0.nrows()
+
+
+def _plant_coords(A_of, d) -> np.ndarray:
+    # the real modal basis of A at the alpha end where the hub's rate coefficient c - b alpha
+    # is largest in magnitude: A(alpha) varies only in its hub-rate column, so this one basis
+    # keeps every A(alpha) nearly block diagonal (log-norm near its spectral abscissa), also at
+    # alpha = c/b where the rigid poles merge and A itself has no modal basis
+    a_ref = max((d.alpha_min, d.alpha_max), key=lambda a: abs(d.c - d.b * a))
+    Sx = _real_modal_basis(A_of(a_ref))
+    n = A_of(a_ref).shape[0]
+    return Sx if Sx is not None and np.linalg.cond(Sx) < 1e8 else np.eye(n)
+
+
+def link_plant(model: FlexibleLink) -> LoopPlant:
+    """The simulator's kept-mode model: ``A(alpha) = F + G (c - b alpha) e_td'`` exactly."""
+    d = model.disturbance
+    n, tdi = model.n_states, model.theta_dot_index
+    with prec():
+        F, G = bmat(model.F), bmat(model.G[:, None])
+        e = arb_mat(1, n)
+        e[0, tdi] = 1
+        A0 = F + G * e * ball(d.c)
+        A1 = G * e * (-ball(d.b))
+        c_th = arb_mat(1, n)
+        c_th[0, 0] = 1
+    return LoopPlant(A0, A1, G, c_th, e, _plant_coords(model.A, d),
+                     f"the kept N = {model.n_modes} mode model (its float matrices, exactly)")
+
+
+def modal_plant(modes: FEModes, n_kept: int, disturbance) -> LoopPlant:
+    """Modes 0..K of the FE link in modal coordinates ``[q_0..q_K, q_0'..q_K']`` (balls)."""
+    d = disturbance
+    m = n_kept + 1
+    n = 2 * m
+    with prec():
+        th = [modes.theta(i) for i in range(m)]
+        A0 = arb_mat(n, n)
+        A1 = arb_mat(n, n)
+        G = arb_mat(n, 1)
+        c_th, c_td = arb_mat(1, n), arb_mat(1, n)
+        for i in range(m):
+            A0[i, m + i] = 1
+            A0[m + i, i] = -modes.omega2[i]
+            A0[m + i, m + i] = -2 * modes.zeta_omega(i) if i else arb(0)
+            G[m + i, 0] = th[i]
+            c_th[0, i] = th[i]
+            c_td[0, m + i] = th[i]
+        coup = G * c_td
+        A0 = A0 + coup * ball(d.c)
+        A1 = coup * (-ball(d.b))
+    # energy coordinates (omega_i q_i, q_i'), the rigid angle scaled by RIGID_SCALE: every
+    # oscillator block is skew (log-norm 0) but for its damping and the hub-rate coupling
+    sx = [1.0 / RIGID_SCALE] + [1.0 / float(modes.omega(i).mid()) for i in range(1, m)] + [1.0] * m
+    return LoopPlant(A0, A1, G, c_th, c_td, np.diag(sx),
+                     f"FE modes 0..{n_kept} of the {modes.n_elements}-element link (enclosed)")
+
+
+# --------------------------------------------------------------------------- the loop
+def _eye(n: int) -> arb_mat:
+    return arb_mat(n, n, [1 if i == j else 0 for i in range(n) for j in range(n)])
+
+
+def _blockdiag(*ms: arb_mat) -> arb_mat:
+    n = sum(m.nrows() for m in ms)
+    c = sum(m.ncols() for m in ms)
+    out = arb_mat(n, c)
+    r0 = c0 = 0
+    for m in ms:
+        for i in range(m.nrows()):
+            for j in range(m.ncols()):
+                out[r0 + i, c0 + j] = m[i, j]
+        r0 += m.nrows()
+        c0 += m.ncols()
+    return out
+
+
+def _sub(M: arb_mat, r0: int, r1: int, c0: int, c1: int) -> arb_mat:
+    out = arb_mat(r1 - r0, c1 - c0)
+    for i in range(r0, r1):
+        for j in range(c0, c1):
+            out[i - r0, j - c0] = M[i, j]
+    return out
 
 
 class Family(Protocol):
-    """A one-parameter family of discrete-time maps T(alpha) with a Lipschitz bound."""
+    """A one-parameter family of discrete-time maps with rigorous cell bounds."""
 
     def matrix(self, alpha: float) -> np.ndarray:
-        """T(alpha), float, (n, n)."""
+        """T(alpha), float (a heuristic: eigenvalues, coordinates, Lyapunov matrix)."""
         ...
 
     def coords(self, alpha: float, T: np.ndarray) -> np.ndarray:
-        """Coordinates S (invertible) in which the cell at ``alpha`` is certified."""
+        """Invertible coordinates S in which the cell at ``alpha`` is certified."""
         ...
 
-    def derivative(self, alpha: float) -> np.ndarray:
-        """dT/dalpha at ``alpha`` (float; its error is covered by ``DERIVATIVE_ALLOWANCE``)."""
-        ...
-
-    def curvature_bound(self, alpha: float, S: np.ndarray, r: float) -> float:
-        """An upper bound on ``||S^-1 d^2T/dalpha^2 S||_2`` for ``|a - alpha| <= r``."""
+    def cell_bounds(self, alpha: float, S: np.ndarray, r: float) -> tuple[arb_mat, arb, arb]:
+        """(T~ enclosing S^-1 T(alpha) S, g1 >= ||S^-1 T'(alpha) S||_2, L2 >= sup over
+        |a - alpha| <= r of ||S^-1 T''(a) S||_2), in ball arithmetic."""
         ...
 
 
+class SampledLoop:
+    #: Largest condition number of a cell's modal coordinates (else the last good ones).
+    COND_MAX = 1e4
+
+    """The one-sample map of a sampled loop (module docstring): ``T = T_0 + [I; 0] E R``.
+
+    Parameters
+    ----------
+    plant : LoopPlant
+    lin : DiscreteLinear
+        The controller's one-sample map.
+    sim : SimulationParams
+        Sample rate and derivative filter (the simulator's).
+    """
+
+    def __init__(self, plant: LoopPlant, lin: DiscreteLinear, sim: SimulationParams):
+        self.plant, self.lin, self.sim = plant, lin, sim
+        self.last_scale = 1.0
+        self.h = 1.0 / float(sim.sample_rate_hz)
+        n, nz = plant.n, lin.n_z
+        tau_f = float(sim.derivative_tau)
+        self.filt = tau_f > 0
+        nf = 2 if self.filt else 0
+        N = n + nf + nz
+        self.n, self.nf, self.nz, self.N = n, nf, nz, N
+        with prec():
+            th = arb_mat(1, N)
+            td = arb_mat(1, N)
+            for j in range(n):
+                th[0, j] = plant.c_th[0, j]
+            if self.filt:
+                fa, fb = derivative_filter_coefficients(self.h, tau_f)  # the simulator's floats
+                self.fa, self.fb = ball(fa), ball(fb)
+                for j in range(n):
+                    td[0, j] = self.fb * plant.c_th[0, j]
+                td[0, n] = -self.fb
+                td[0, n + 1] = self.fa
+            else:
+                self.fa = self.fb = arb(0)
+                for j in range(n):
+                    td[0, j] = plant.c_td[0, j]
+            zsel = arb_mat(nz, N)
+            for i in range(nz):
+                zsel[i, n + nf + i] = 1
+            D, C = lin.D, lin.C
+            tau = th * D[0, 0] + td * D[0, 1] + (C * zsel if nz else arb_mat(1, N))
+            self.th_row, self.td_row, self.tau_row = th, td, tau
+            # R: [x; tau] over s
+            R = arb_mat(n + 1, N)
+            for i in range(n):
+                R[i, i] = 1
+            for j in range(N):
+                R[n, j] = tau[0, j]
+            T0 = arb_mat(N, N)
+            if self.filt:
+                for j in range(N):
+                    T0[n, j] = th[0, j]
+                    T0[n + 1, j] = td[0, j]
+            if nz:
+                Z = lin.B * _vstack(th, td) + lin.A * zsel
+                for i in range(nz):
+                    for j in range(N):
+                        T0[n + nf + i, j] = Z[i, j]
+            self.R, self.T0 = R, T0
+            M1 = arb_mat(n + 1, n + 1)
+            for i in range(n):
+                for j in range(n):
+                    M1[i, j] = plant.A1[i, j]
+            self.M1 = M1
+            self._Rf, self._T0f = balls.mid(R), balls.mid(T0)
+            self._A0f, self._A1f = balls.mid(plant.A0), balls.mid(plant.A1)
+            self._Gf = balls.mid(plant.G)
+            self._Sxi = bmat(plant.Sx).inv()
+        self._last_S: np.ndarray | None = None
+
+    def with_plant_coords(self, Sx: np.ndarray) -> None:
+        """Use the plant coordinates ``Sx`` (any invertible matrix gives valid bounds: the gate
+        re-derives a proof's cells with the coordinates the proof used)."""
+        self.plant = replace(self.plant, Sx=np.asarray(Sx, dtype=float))
+        with prec():
+            self._Sxi = bmat(self.plant.Sx).inv()
+
+    # the generator over one sample
+    def _M(self, alpha: float) -> arb_mat:
+        n, p = self.n, self.plant
+        M = arb_mat(n + 1, n + 1)
+        A = p.A0 + p.A1 * ball(alpha)
+        for i in range(n):
+            for j in range(n):
+                M[i, j] = A[i, j]
+            M[i, n] = p.G[i, 0]
+        return M
+
+    def _embed(self, En: arb_mat) -> arb_mat:
+        """T_0 + [I; 0] En R for the top n rows En of an (n+1)-square matrix."""
+        top = En * self.R
+        T = arb_mat(self.T0)
+        for i in range(self.n):
+            for j in range(self.N):
+                T[i, j] = top[i, j]
+        return T
+
+    def matrix(self, alpha: float) -> np.ndarray:
+        n = self.n
+        M = np.zeros((n + 1, n + 1))
+        M[:n, :n] = self._A0f + float(alpha) * self._A1f
+        M[:n, n] = self._Gf[:, 0]
+        E = scipy.linalg.expm(M * self.h)
+        T = self._T0f.copy()
+        T[:n] = E[:n] @ self._Rf
+        return T
+
+    def enclose(self, alpha: float) -> arb_mat:
+        """T(alpha) as a ball matrix (the exponential at :data:`EXP_PREC` bits)."""
+        with prec(EXP_PREC):
+            E = (self._M(alpha) * ball(self.h)).exp()
+            return self._embed(_sub(E, 0, self.n, 0, self.n + 1))
+
+    def coords(self, alpha: float, T: np.ndarray) -> np.ndarray:
+        """Real modal basis of T; near a defective T (merging eigenvalues) the last good one."""
+        S = _real_modal_basis(T)
+        if S is None or np.linalg.cond(S) > self.COND_MAX:
+            S = self._last_S if self._last_S is not None else np.eye(T.shape[0])
+        self._last_S = S
+        return S
+
+    def derivative(self, alpha: float) -> tuple[arb_mat, arb_mat]:
+        """(dT/dalpha, the top n rows of expm(M h)) as balls: the Frechet derivative of expm is the
+        corner of the block exponential ``expm([[X, X1], [0, X]]) = [[e^X, L(X, X1)], [0, e^X]]``.
+
+        Computed at :data:`EXP_PREC` bits (the radii stay ~1e-15 relative: far below the
+        cells' room), the costliest step of a cell.
+        """
+        n = self.n
+        with prec(EXP_PREC):
+            X = self._M(alpha) * ball(self.h)
+            X1 = self.M1 * ball(self.h)
+            blk = _blockdiag(X, X)
+            for i in range(n + 1):
+                for j in range(n + 1):
+                    blk[i, n + 1 + j] = X1[i, j]
+            Eb = blk.exp()
+            dE = _sub(Eb, 0, n, n + 1, 2 * (n + 1))
+            top = dE * self.R
+            dT = arb_mat(self.N, self.N)
+            for i in range(n):
+                for j in range(self.N):
+                    dT[i, j] = top[i, j]
+            return dT, _sub(Eb, 0, n, 0, n + 1)
+
+    def _scale_search(self, alpha: float, S: np.ndarray, r: float) -> float:
+        """The scale s of S_a = diag(S_x, s) that makes the curvature bound smallest (floats)."""
+        n, h, Sx = self.n, self.h, self.plant.Sx
+        left = np.linalg.inv(S)[:, :n]
+        M = np.zeros((n + 1, n + 1))
+        M[:n, :n] = self._A0f + alpha * self._A1f
+        M[:n, n] = self._Gf[:, 0]
+        M1 = np.zeros((n + 1, n + 1))
+        M1[:n, :n] = self._A1f
+        best, best_s = math.inf, 1.0
+        for sc in np.logspace(-3, 6, 13):
+            Sa = scipy.linalg.block_diag(Sx, sc)
+            Sai = np.linalg.inv(Sa)
+            n1 = float(np.linalg.norm(Sai @ M1 @ Sa, 2))
+            Mt = Sai @ M @ Sa
+            mu = float(np.linalg.eigvalsh(0.5 * (Mt + Mt.T))[-1])
+            expo = h * (mu + r * n1)
+            if expo > 600:
+                continue
+            F1 = float(np.linalg.norm(left @ Sa[:n], 2))
+            F2 = float(np.linalg.norm(Sai @ self._Rf @ S, 2))
+            v = F1 * (h * n1) ** 2 * math.exp(expo) * F2
+            if v < best:
+                best, best_s = v, float(sc)
+        return best_s
+
+    def derivative_bounds(self, alpha: float, S: np.ndarray, r: float, Si: arb_mat | None = None,
+                          scale: float | None = None) -> tuple[arb, arb]:
+        """(L2, L3): upper bounds of ``||S^-1 T^(2) S||`` and ``||S^-1 T^(3) S||`` over |a - alpha| <= r.
+
+        ``d^k/dalpha^k expm(X) = k! int_{simplex_k} expm(s_0 X) X1 ... X1 expm(s_k X)``, the
+        k-simplex has volume 1/k!, and ``||expm(s X~)|| <= exp(s mu(X~))`` in the coordinates
+        S_a = diag(S_x, scale): ``||S^-1 T^(k) S|| <= F1 ||X~1||^k exp(mu(X~) + r ||X~1||) F2``
+        with ``mu(X~(a)) <= mu(X~(alpha)) + |a - alpha| ||X~1||`` (log-norm subadditivity).
+        """
+        n, h = self.n, self.h
+        sc = self._scale_search(alpha, S, r) if scale is None else float(scale)
+        self.last_scale = sc
+        with prec():
+            Sb = bmat(S)
+            Si = Sb.inv() if Si is None else Si
+            Sa = _blockdiag(bmat(self.plant.Sx), arb_mat(1, 1, [ball(sc)]))
+            Sai = _blockdiag(self._Sxi, arb_mat(1, 1, [1 / ball(sc)]))
+            X = Sai * (self._M(alpha) * ball(h)) * Sa
+            X1 = Sai * (self.M1 * ball(h)) * Sa
+            mu = lam_max_upper(balls.sym(X))
+            n1 = norm2_upper(X1)
+            F1 = norm2_upper(_sub(Si, 0, self.N, 0, n) * _sub(Sa, 0, n, 0, n + 1))
+            F2 = norm2_upper(Sai * self.R * Sb)
+            base = F1 * (mu + ball(r) * n1).exp() * F2
+            return (base * n1 * n1).upper(), (base * n1 * n1 * n1).upper()
+
+    def curvature_bound(self, alpha: float, S: np.ndarray, r: float, Si: arb_mat | None = None,
+                        scale: float | None = None) -> arb:
+        """``sup ||S^-1 T^(2) S||`` over the cell (:meth:`derivative_bounds`)."""
+        return self.derivative_bounds(alpha, S, r, Si, scale)[0]
+
+    def cell_bounds(self, alpha: float, S: np.ndarray, r: float, scale: float | None = None
+                    ) -> tuple[arb_mat, arb, arb]:
+        """(T~, g1, L2) of the cell (:class:`Family`); ``scale``: that of the curvature bound's
+        coordinates (default: searched; the one used is left in ``last_scale``).
+
+        The slope from the central difference over the cell itself, with its proven
+        remainder: ``T^(1)(alpha) = (T(alpha + e) - T(alpha - e)) / (2 e) - e^2/6 T^(3)(xi)``,
+        e = r (three matrix exponentials of the loop's size instead of one of twice it).
+        """
+        e = float(r) if r > 0 else 1e-6
+        with prec():
+            Sb = bmat(S)
+            Si = Sb.inv()
+            Tc, Tp, Tm = (self.enclose(a) for a in (alpha, alpha + e, alpha - e))
+            Tt = Si * Tc * Sb
+            D = Si * (Tp - Tm) * Sb * (1 / (2 * ball(e)))
+            L2, L3 = self.derivative_bounds(alpha, S, e, Si, scale)
+            g1 = (norm2_upper(D) + ball(e) * ball(e) / 6 * L3).upper()
+            return Tt, g1, L2
+
+
+def _vstack(a: arb_mat, b: arb_mat) -> arb_mat:
+    out = arb_mat(a.nrows() + b.nrows(), a.ncols())
+    for i in range(a.nrows()):
+        for j in range(a.ncols()):
+            out[i, j] = a[i, j]
+    for i in range(b.nrows()):
+        for j in range(b.ncols()):
+            out[a.nrows() + i, j] = b[i, j]
+    return out
+
+
+def LoopFamily(model: FlexibleLink, ctrl, sim: SimulationParams) -> SampledLoop:
+    """The simulator's sampled loop of ``ctrl`` on the kept-mode ``model`` (a :class:`Family`)."""
+    check_policy_timing(ctrl, sim)
+    return SampledLoop(link_plant(model), exact_linearisation(ctrl), sim)
+
+
+# --------------------------------------------------------------------------- the tail
+@dataclass(frozen=True)
+class TailFacts:
+    """What is proven of the FE link's modes beyond the kept K (exact rationals, on the safe side).
+
+    Attributes
+    ----------
+    n_kept : int
+        K, the kept flexible modes.
+    n_modes : int
+        Flexible modes of the FE link.
+    s_r : fmpq
+        >= sum_{i > K} theta_i^2 [1/(kg m^2)].
+    omega_m : fmpq
+        <= min_{i > K} omega_i [rad/s] (0 if there is no tail).
+    sigma_m : fmpq
+        <= min_{i > K} zeta_i omega_i [1/s].
+    zeta_max : fmpq
+        >= max_{i > K} zeta_i (< 1).
+    """
+
+    n_kept: int
+    n_modes: int
+    s_r: fmpq
+    omega_m: fmpq
+    sigma_m: fmpq
+    zeta_max: fmpq
+
+    def as_dict(self) -> dict:
+        from verify.proofs import q_text
+
+        return {"n_kept": str(self.n_kept), "n_modes": str(self.n_modes), "s_r": q_text(self.s_r),
+                "omega_m": q_text(self.omega_m), "sigma_m": q_text(self.sigma_m),
+                "zeta_max": q_text(self.zeta_max)}
+
+
+def tail_facts(modes: FEModes, n_kept: int, *, slack: bool = True) -> TailFacts:
+    """The proven facts of the tail i > K (:class:`TailFacts`); with ``slack`` moved by
+    :data:`SLACK` to the safe side (what a proof uses; the gate checks the rebuilt, exact
+    ones lie inside)."""
+    with prec():
+        tail = range(n_kept + 1, modes.n)
+        if not len(tail):
+            return TailFacts(n_kept, modes.n - 1, fmpq(0), fmpq(0), fmpq(0), fmpq(0))
+        s_r = upper_q(modes.tail_sum(n_kept))
+        om = balls.lower_q(modes.omega(n_kept + 1))  # the enclosures are ordered (fe_modes)
+        sig = min(balls.lower_q(modes.zeta_omega(i)) for i in tail)
+        zm = max(upper_q(modes.zeta(i)) for i in tail)
+    if slack:  # on the safe side of a rebuild on another machine (SLACK)
+        s_r, om, sig = s_r * (1 + SLACK), om * (1 - SLACK), sig * (1 - SLACK)
+        zm = min(zm * (1 + SLACK), fmpq(1) - (1 - zm) / 2)
+    return TailFacts(n_kept, modes.n - 1, s_r, max(om, fmpq(0)), max(sig, fmpq(0)), zm)
+
+
+def facts_cover(given: TailFacts, proven: TailFacts) -> bool:
+    """Are the facts ``given`` (a proof's) on the safe side of the ``proven`` ones?"""
+    return (given.n_kept == proven.n_kept and given.n_modes == proven.n_modes
+            and given.s_r >= proven.s_r and given.omega_m <= proven.omega_m
+            and given.sigma_m <= proven.sigma_m and proven.zeta_max <= given.zeta_max < 1)
+
+
+def tail_constants(t: dict, P) -> tuple[fmpq, fmpq, fmpq]:
+    """(b, c, d) as rationals from the ball bounds of :meth:`TailLoopFamily.tail_terms` and the
+    cell's Lyapunov matrix P (rational), in the P-norm of the kept loop:
+
+    ``b >= ||P^1/2 S^-1 m_s|| |theta_R| + ||P^1/2 S^-1 [I;0] S_x|| (||Delta_KR|| + ...)``,
+    ``c >= ||Gamma_R|| ||tau S P^-1/2|| + ||Delta_RK|| ||S_x^-1 [I 0] S P^-1/2||``, d as bounded.
+    """
+    with prec():
+        Pa = arb_mat(P)
+        Pi = Pa.inv()
+
+        def pnorm(v: arb_mat, M: arb_mat) -> arb:  # sqrt of v' M v (a column) or lam_max(v' M v)
+            G = v.transpose() * M * v
+            if G.nrows() == 1:
+                g = G[0, 0]
+                return g.upper().sqrt() if g.upper() > 0 else arb(0)
+            lam = lam_max_upper(G)
+            return lam.sqrt() if lam > 0 else arb(0)
+
+        b = pnorm(t["ms"], Pa) * t["cthR"] + pnorm(t["Zin"], Pa) * t["kr"]
+        if t["ms2"] is not None:
+            b = b + pnorm(t["ms2"], Pa) * t["cR"]
+        c = t["GR"] * pnorm(t["tauS"].transpose(), Pi) + t["dRK"] * pnorm(t["Yout"].transpose(), Pi)
+        return upper_q(b.upper()), upper_q(c.upper()), upper_q(t["d"])
+
+
+def _lam_max_q(P) -> fmpq:
+    """A rational >= lambda_max(P), proved by an exact LDL' of ``lam I - P``."""
+    from flint import fmpq_mat
+
+    n = P.nrows()
+    Pf = np.array([[float(P[i, j]) for j in range(n)] for i in range(n)])
+    hi = to_fmpq(float(np.linalg.eigvalsh(0.5 * (Pf + Pf.T))[-1]) * (1 + 1e-6) + 1e-300)
+    for _ in range(60):
+        M = fmpq_mat(n, n)
+        for i in range(n):
+            M[i, i] = hi
+        if is_positive_definite(M - P)[0]:
+            return hi
+        hi = hi * 2
+    raise ArithmeticError("no upper bound of lambda_max(P) proved")
+
+
+class TailLoopFamily(SampledLoop):
+    """The sampled loop on the FE link with every mode: modes 0..K kept, the tail bounded.
+
+    Its modal basis spans the kept modes' frequencies (angles ~ rates / omega_K), hence a
+    looser condition-number limit on the cells' coordinates.
+
+    Parameters
+    ----------
+    modes : FEModes
+    n_kept : int
+        K.
+    disturbance : DisturbanceParams
+    lin, sim
+        As for :class:`SampledLoop`.
+    """
+
+    COND_MAX = 1e6
+    #: The margin the tail's small gain needs is small: more of it goes to the cell's delta.
+    SPEND = 0.75
+
+    def __init__(self, modes: FEModes, n_kept: int, disturbance, lin: DiscreteLinear,
+                 sim: SimulationParams, facts: TailFacts | None = None):
+        super().__init__(modal_plant(modes, n_kept, disturbance), lin, sim)
+        self.modes, self.n_kept, self.disturbance = modes, int(n_kept), disturbance
+        self.facts = tail_facts(modes, n_kept) if facts is None else facts
+        with prec():
+            n, N = self.n, self.N
+            # the column of s_k+1 a measurement offset on theta_m (and on theta_dot_m) adds
+            D, B = self.lin.D, self.lin.B
+            ms = arb_mat(N, 1)
+            ms2 = arb_mat(N, 1)
+            g = self.plant.G
+            ang = D[0, 0] + D[0, 1] * self.fb  # tau per rad of theta_m (the filter differentiates it)
+            for i in range(n):
+                ms[i, 0] = g[i, 0] * ang
+                ms2[i, 0] = g[i, 0] * D[0, 1]
+            if self.filt:
+                ms[n, 0] = 1
+                ms[n + 1, 0] = self.fb
+            for i in range(self.nz):
+                ms[n + self.nf + i, 0] = B[i, 0] + B[i, 1] * self.fb
+                ms2[n + self.nf + i, 0] = B[i, 1]
+            self.ms, self.ms2 = ms, (ms2 if not self.filt else None)
+            self.tau_th = ang
+            self.tau_td = arb(0) if self.filt else D[0, 1]
+
+    def tail_terms(self, alpha: float, S: np.ndarray, r: float) -> dict:
+        """Rigorous (ball) bounds of the tail blocks for the cell |a - alpha| <= r (docstring)."""
+        key = (float(alpha), float(r), S.tobytes())
+        if getattr(self, "_tail_key", None) == key:
+            return self._tail_val
+        out = self._tail_terms_new(alpha, S, r)
+        self._tail_key, self._tail_val = key, out
+        return out
+
+    def _tail_terms_new(self, alpha: float, S: np.ndarray, r: float) -> dict:
+        f = self.facts
+        h = ball(self.h)
+        d = self.disturbance
+        n, N = self.n, self.N
+        Sb = bmat(S)
+        Si = Sb.inv()
+        Sx, Sxi = bmat(self.plant.Sx), self._Sxi
+        SR = arb(f.s_r)
+        zm = arb(f.zeta_max)
+        om = arb(f.omega_m)
+        sig = arb(f.sigma_m)
+        kbar = (abs(ball(d.c) - ball(d.b) * ball(alpha)) + ball(d.b) * ball(r)).upper()
+        gK = norm2_upper(Sxi * self.plant.G)
+        cK = norm2_upper(self.plant.c_td * Sx)
+        if f.s_r == 0:
+            gR = cR = cthR = arb(0)
+        else:
+            gR = (SR * (1 + zm)).sqrt()
+            cR = (SR / (1 - zm)).sqrt()
+            cthR = cR / om
+        # the coupling X = k [[0, g_K c_R], [g_R c_K, g_R c_R]] of the block-diagonal A0 = diag(A_K, A_R)
+        xKR, xRK, xRR = ((kbar * u * v).upper() for u, v in ((gK, cR), (gR, cK), (gR, cR)))
+        Xn = (xKR + xRK + xRR).upper()
+        A = self.plant.A0 + self.plant.A1 * ball(alpha)
+        muK = (lam_max_upper(balls.sym(Sxi * A * Sx))
+               + ball(r) * norm2_upper(Sxi * self.plant.A1 * Sx)).upper()
+        mu0 = -sig if muK < -sig else muK  # the block-diagonal generator's log-norm, from above
+        x = (mu0 + Xn).upper()
+        G = (x * h).exp() if x > 0 else arb(1)  # >= every exp factor of Duhamel's formula on [0, h]
+        # Delta(t) = expm(A t) - expm(A0 t) = int_0^t expm(A0 (t - s)) X expm(A s) ds, block by block:
+        # ||Delta|| <= t Xn G; ||Delta_KK|| <= xKR Xn t^2/2 G; ||Delta_KR|| <= xKR t G;
+        # ||Delta_RK|| <= t G (xRK + xRR Xn t / 2); ||Delta_RR|| <= t Xn G; the ZOH input integrals
+        # (Gamma - Gamma0) = int_0^h Delta(t) g dt likewise
+        h2, h3 = h * h / 2, h * h * h / 6
+        dKK = xKR * Xn * h2 * G
+        dKR = xKR * h * G
+        dRK = h * G * (xRK + xRR * Xn * h / 2)
+        dRR = h * Xn * G
+        dGK = (gK * xKR * Xn * h3 + gR * xKR * h2) * G
+        dGR = (gK * (xRK * h2 + xRR * Xn * h3) + gR * Xn * h2) * G
+        kappa = ((1 + zm) / (1 - zm)).sqrt()
+        if f.s_r == 0:
+            GR0 = arb(0)
+        else:
+            lim = 2 * kappa * (1 + 2 * zm) / om
+            GR0 = SR.sqrt() * (h if h < lim else lim)
+        GR = GR0 + dGR
+        Zin = _sub(Si, 0, N, 0, n) * Sx  # S^-1 [I; 0] S_x
+        Yout = Sxi * _sub(Sb, 0, n, 0, N)  # S_x^-1 [I 0] S
+        Fx_in, Fx_out = norm2_upper(Zin), norm2_upper(Yout)
+        tauS = self.tau_row * Sb
+        tth, ttd = abs(self.tau_th), abs(self.tau_td)
+        meas = tth * cthR + ttd * cR  # |tau| per unit tail W-norm through the measurement
+        delta_ss = Fx_in * (dKK * Fx_out + dGK * frob_upper(tauS))
+        dd = (-sig * h).exp() + dRR + GR * meas
+        out = {"delta_ss": delta_ss.upper(), "d": dd.upper(), "Zin": Zin, "Yout": Yout,
+               "ms": Si * self.ms, "ms2": (Si * self.ms2) if self.ms2 is not None else None,
+               "cthR": cthR, "cR": cR, "kr": (dKR + dGK * meas).upper(), "tauS": tauS, "GR": GR,
+               "dRK": dRK}
+        if getattr(self, "debug", False):
+            out.update(Xn=Xn, dKK=dKK, dKR=dKR, dGK=dGK, dGR=dGR, gK=gK, cK=cK, gR=gR, muK=muK, GR0=GR0,
+                       Fx_in=Fx_in, Fx_out=Fx_out)
+        return out
+
+    def extra_delta(self, alpha: float, S: np.ndarray, r: float) -> arb:
+        """The tail's share of the cell's delta (the intra-sample coupling of the kept block)."""
+        with prec():
+            return self.tail_terms(alpha, S, r)["delta_ss"]
+
+    def tail_check(self, alpha: float, S: np.ndarray, r: float, P, margin: fmpq
+                   ) -> tuple[bool, dict, str]:
+        """The cell's small-gain condition with its proven constants (exact rationals).
+
+        Returns (passed, the rationals of the artefact, the reason if not).
+        """
+        from verify.proofs import q_text
+
+        with prec():
+            t = self.tail_terms(alpha, S, r)
+            lam_hi = _lam_max_q(P)
+            a2 = 1 - margin / lam_hi
+            b, c, dq = tail_constants(t, P)
+            b, c, dq = (v * (1 + SLACK) for v in (b, c, dq))
+        ok, why = tail_condition(a2, b, c, dq)
+        data = {"lam_max": q_text(lam_hi), "b": q_text(b), "c": q_text(c), "d": q_text(dq)}
+        return ok, data, why
+
+
+# --------------------------------------------------------------------------- the covering
 @dataclass(frozen=True)
 class Cell:
-    """One certified cell [alpha - radius, alpha + radius].
+    """One certified cell [lo, hi] inside [alpha - radius, alpha + radius].
 
     Attributes
     ----------
     alpha, radius : float
     spectral_radius : float
-        rho(T(alpha)) at the centre (float).
+        rho(T(alpha)) at the centre (float diagnostic).
     delta : float
-        Bound on ||T~(a) - T~_k||_2 over the cell, allowances included.
+        delta of the cell (the proof's rational, rounded up to a float).
     margin : float
-        Float estimate of lambda_min(P - rho^2 T~'PT~) - mu (> 0 is what the exact check proves).
+        The proved margin (every ``P - rho^2 (T + D)'P(T + D) > margin I``; 0 if none).
     exact : str
         ``"pass"`` or ``"fail: ..."``.
     lo, hi : float
-        The cell's ends: consecutive cells share an end exactly (the union is the interval),
-        and ``[alpha - radius, alpha + radius]`` contains ``[lo, hi]`` in exact arithmetic.
     S : ndarray or None
-        The coordinates of the cell (T~ = S^-1 T S), float.
+        Coordinates of the cell.
     proof : tuple or None
-        ``(P, T~, delta, rho^2)`` as the exact check used them (flint rationals: P and
-        T~ rounded, delta with the rounding of T~ added): what the cell's proof artefact
-        holds (:func:`verify.proofs.check_cell`).
+        ``(P, T_q, delta, rho^2, margin)`` as rationals (what the artefact holds).
+    tail : dict or None
+        The tail's small-gain constants (:class:`TailLoopFamily`), rationals as text.
+    scale : float
+        The scale of the curvature bound's coordinates diag(S_x, scale).
     """
 
     alpha: float
@@ -127,6 +769,8 @@ class Cell:
     hi: float = math.nan
     S: np.ndarray | None = field(default=None, compare=False, repr=False)
     proof: tuple | None = field(default=None, compare=False, repr=False)
+    tail: dict | None = field(default=None, compare=False, repr=False)
+    scale: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -136,18 +780,23 @@ class SampledCertificate:
     Attributes
     ----------
     holds : bool
-        Every cell was certified and its exact check passed, and the cells cover the interval.
+        Every cell was certified exactly and the cells cover the interval.
     cells : tuple of Cell
     reason : str
-        Why not, or ``""``.
+        Why not (naming the failing condition and the alpha), or ``""``.
     alpha_lo, alpha_hi : float
     decay_rate : float
-        The certified decay-rate margin sigma [1/s] (every T(alpha) has |lambda| < e^{-sigma h}).
+        The certified decay-rate margin sigma [1/s].
     max_spectral_radius : float
         Largest spectral radius at the cell centres (float diagnostic).
+    source : str
+        How the controller's map was obtained (:class:`verify.linearise.DiscreteLinear`).
+    tail : TailFacts or None
+        For the every-mode certificate.
+    plant : str
+        What the kept plant is.
     plant_coords : ndarray or None
-        The plant coordinates S_x of the curvature bound (:class:`LoopFamily`), for the
-        proof artefact (the gate re-derives every cell's delta with them).
+        The plant coordinates S_x of the bounds (the proof artefact's, for the gate).
     """
 
     holds: bool
@@ -157,6 +806,9 @@ class SampledCertificate:
     alpha_hi: float
     decay_rate: float
     max_spectral_radius: float
+    source: str = ""
+    tail: TailFacts | None = None
+    plant: str = ""
     plant_coords: np.ndarray | None = field(default=None, compare=False, repr=False)
 
     @property
@@ -165,91 +817,47 @@ class SampledCertificate:
         return len(self.cells)
 
 
-# --------------------------------------------------------------------------- exact helpers
-def to_q(x: float) -> fmpq:
-    n, d = float(x).as_integer_ratio()
-    return fmpq(n, d)
-
-
-def _rounding_error_bound(X: np.ndarray, bits: int) -> float:
-    """Upper bound on ||X - round(X)||_F for :func:`verify.exact.rational_matrix` rounding."""
-    m = float(np.max(np.abs(X))) if X.size else 0.0
-    if m == 0.0:
-        return 0.0
-    q = math.floor(math.log2(m)) - bits
-    return float(X.size) ** 0.5 * 2.0 ** (q - 1) * (1.0 + 1e-12)
-
-
-def cell_rationals(P: np.ndarray, Tt: np.ndarray, delta: float, rho2: float) -> tuple:
-    """``(P, T~, d, rho^2)`` as rationals: P, T~ rounded, d = delta + the rounding of T~."""
-    Pq = rational_matrix(P, bits=_ROUND_BITS, symmetric=True)
-    Tq = rational_matrix(Tt, bits=_ROUND_BITS)
-    d = to_q(delta + _rounding_error_bound(Tt, _ROUND_BITS))
-    r2 = to_q(rho2 * (1.0 + 1e-15))
-    return Pq, Tq, d, r2
-
-
-def _exact_cell(P: np.ndarray, Tt: np.ndarray, delta: float, rho2: float) -> tuple[str, float, tuple]:
-    """Exact check of P > 0 and P - rho2 T'PT - mu I > 0 (:func:`verify.proofs.check_cell`).
-
-    Returns the verdict, mu (float) and the rationals that were checked.
-    """
-    q = cell_rationals(P, Tt, delta, rho2)
-    ok, why = check_cell(*q)
-    return ("pass" if ok else f"fail: {why}"), float(cell_mu(*q)), q
-
-
-def lipschitz_terms(family: Family, c: float, S: np.ndarray, Tt: np.ndarray, r_cell: float
-                    ) -> tuple[float, float, float]:
-    """(g1, L2, eps_fl): slope, curvature bound and float allowance of the cell at ``c``.
-
-    ``delta(r) = g1 r + L2 r^2 / 2 + eps_fl`` bounds ``||S^-1 T(a) S - T~_k||_2`` for
-    ``|a - c| <= r`` (Taylor with a proven remainder); :func:`cover` uses it, and the
-    gate re-derives a proof's delta with it.
-    """
-    eps_fl = FLOAT_ALLOWANCE * max(1.0, float(np.linalg.norm(Tt, "fro")))
-    dT = np.linalg.solve(S, family.derivative(c) @ S)
-    g1 = float(np.linalg.norm(dT, 2)) * (1.0 + DERIVATIVE_ALLOWANCE) + 1e-300
-    L2 = family.curvature_bound(c, S, r_cell)
-    return g1, L2, eps_fl
-
-
-def cell_delta(g1: float, L2: float, r_cell: float, eps_fl: float) -> float:
-    """delta of a cell of radius ``r_cell`` (see :func:`lipschitz_terms`)."""
-    return g1 * r_cell + 0.5 * L2 * r_cell * r_cell + eps_fl
-
-
-# --------------------------------------------------------------------------- the covering
-def _lyapunov(Tt: np.ndarray, rho: float) -> tuple[np.ndarray, float, float]:
-    """P with (rho T)' P (rho T) - P = -I; returns P, its float margin and the allowed delta."""
+def _lyapunov(Tt: np.ndarray, rho: float, spend: float = _SPEND) -> tuple[np.ndarray, float, float]:
+    """P with (rho T)' P (rho T) - P = -I; returns P, its float margin and the allowed delta
+    (the fraction ``spend`` of the margin)."""
     A = rho * Tt
     P = scipy.linalg.solve_discrete_lyapunov(A.T, np.eye(A.shape[0]))
     P = 0.5 * (P + P.T)
     m = float(np.linalg.eigvalsh(P - A.T @ P @ A)[0])
     nPT = float(np.linalg.norm(P @ Tt, "fro"))
     nP = float(np.linalg.norm(P, "fro"))
-    # largest delta with rho^2 (2 delta nPT + delta^2 nP) <= _SPEND m
-    c = _SPEND * m / (rho * rho)
+    # largest delta with rho^2 (2 delta nPT + delta^2 nP) <= spend m
+    c = spend * m / (rho * rho)
     dmax = (-nPT + math.sqrt(nPT * nPT + nP * c)) / nP if nP > 0 else math.inf
     return P, m, dmax
 
 
+def _proved_margin(Pq, Tq, dq, r2, m_float: float) -> tuple[fmpq | None, str]:
+    """The largest printed margin (3 digits) at which the cell's exact check passes."""
+    last = ""
+    for cand in lower_candidates(m_float, MARGIN_DIGITS):
+        ok, why = check_cell(Pq, Tq, dq, r2, cand.value)
+        if ok:
+            return to_fmpq(cand.value), ""
+        last = why
+    return None, last
+
+
 def cover(family: Family, alpha_lo: float, alpha_hi: float, h: float, *, decay_rate: float = 0.0,
-          exact: bool = True, max_cells: int = 600, r_start: float | None = None
-          ) -> SampledCertificate:
+          max_cells: int = 600, r_start: float | None = None) -> SampledCertificate:
     """Certify ``rho(T(alpha)) < exp(-decay_rate h)`` for every alpha in the interval.
 
     Parameters
     ----------
     family : Family
+        With ``extra_delta`` and ``tail_check`` (:class:`TailLoopFamily`) the tail's share
+        of delta is added to each cell and its small-gain condition checked too.
     alpha_lo, alpha_hi : float
         The interval (alpha_lo <= alpha_hi).
     h : float
-        Sample period [s] (only scales the decay-rate margin).
+        Sample period [s] (scales the decay-rate margin).
     decay_rate : float
         sigma >= 0 [1/s].
-    exact : bool
-        Run the exact rational check of every cell (False: float only, for exploration).
     max_cells : int
         Give up (holds = False, with the reason) beyond this many cells.
     r_start : float, optional
@@ -266,12 +874,17 @@ def cover(family: Family, alpha_lo: float, alpha_hi: float, h: float, *, decay_r
     if not (decay_rate >= 0 and math.isfinite(decay_rate)):
         raise ValueError(f"decay_rate must be >= 0 and finite, found {decay_rate!r}")
     rho = math.exp(decay_rate * h)
+    with prec():
+        r2 = upper_q((2 * ball(decay_rate) * ball(h)).exp()) if decay_rate > 0 else fmpq(1)
     width = hi - lo
     r = r_start if r_start is not None else max(width / 200.0, 1e-12)
     r_min = max(width, 1.0) * 1e-9
     cells: list[Cell] = []
     a = lo
     worst = 0.0
+    extra = getattr(family, "extra_delta", None)
+    tail_check = getattr(family, "tail_check", None)
+    spend = float(getattr(family, "SPEND", _SPEND))
 
     def result(ok: bool, why: str) -> SampledCertificate:
         return SampledCertificate(ok, tuple(cells), why, lo, hi, decay_rate, worst)
@@ -291,25 +904,40 @@ def cover(family: Family, alpha_lo: float, alpha_hi: float, h: float, *, decay_r
                                  f"{sr:.12g} (growth rate {math.log(sr) / h if sr > 0 else -math.inf:.4g} "
                                  f"1/s) >= exp(-{decay_rate:g} h): not stable with the required margin")
         S = family.coords(c, T)
-        Tt = np.linalg.solve(S, T @ S)
-        P, m, dmax = _lyapunov(Tt, rho)
-        g1, L2, eps_fl = lipschitz_terms(family, c, S, Tt, r_cell)
-        room = dmax - eps_fl - _rounding_error_bound(Tt, _ROUND_BITS)
+        Tt_f = np.linalg.solve(S, T @ S)
+        P, m, dmax = _lyapunov(Tt_f, rho, spend)
+        Tt, g1b, L2b = family.cell_bounds(c, S, r_cell)
+        with prec():
+            Tq = rational_matrix(balls.mid(Tt), bits=ROUND_BITS)
+            e0 = frob_upper(arb_mat(Tq) - Tt)
+            if extra is not None:
+                e0 = (e0 + extra(c, S, r_cell)).upper()
+        g1, L2, e0f = upper_f(g1b), upper_f(L2b), upper_f(e0)
+        room = dmax - e0f
         if room <= 0 or not math.isfinite(L2):
-            return result(False, f"at alpha = {c:.10g} the Lyapunov margin ({m:.3g}) leaves no room "
-                                 f"for the floating-point allowance: not certified there")
+            return result(False, f"at alpha = {c:.10g} the Lyapunov margin ({m:.3g}) leaves no room for "
+                                 f"the enclosure of the one-sample map ({e0f:.3g}"
+                                 + (", the tail's coupling included" if extra is not None else "")
+                                 + "): not certified there")
         # delta(r) = g1 r + L2 r^2 / 2 (Taylor with a proven remainder) must fit in the room
-        r_ok = (2.0 * room / (g1 + math.sqrt(g1 * g1 + 2.0 * L2 * room))) if L2 > 0 else room / g1
+        r_ok = (2.0 * room / (g1 + math.sqrt(g1 * g1 + 2.0 * L2 * room))) if L2 > 0 else \
+            (room / g1 if g1 > 0 else math.inf)
         if r_ok >= r_cell or b == a:
-            delta = cell_delta(g1, L2, r_cell, eps_fl)
-            if exact:
-                verdict, mu, q = _exact_cell(P, Tt, delta, rho * rho)
-            else:
-                verdict, mu, q = "not run", math.nan, None
-            margin = m - (mu if math.isfinite(mu) else 0.0)
-            cells.append(Cell(c, r_cell, sr, delta, margin, verdict, a, b, S, q))
-            if exact and verdict != "pass":
-                return result(False, f"cell alpha in [{a:.10g}, {b:.10g}]: exact check {verdict}")
+            with prec():
+                delta = (e0 + g1b * ball(r_cell) + L2b * ball(r_cell) * ball(r_cell) / 2).upper()
+                dq = upper_q(delta) * (1 + SLACK)
+            Pq = rational_matrix(P, bits=ROUND_BITS, symmetric=True)
+            mq, why = _proved_margin(Pq, Tq, dq, r2, m * (1 - spend))
+            verdict = "pass" if mq is not None else f"fail: exact check: {why}"
+            tail = None
+            if mq is not None and tail_check is not None:
+                tok, tail, twhy = tail_check(c, S, r_cell, Pq, mq)
+                if not tok:
+                    verdict = f"fail: {twhy}"
+            cells.append(Cell(c, r_cell, sr, float(dq), float(mq) if mq is not None else 0.0, verdict,
+                              a, b, S, (Pq, Tq, dq, r2, mq), tail, float(getattr(family, "last_scale", 1.0))))
+            if verdict != "pass":
+                return result(False, f"cell alpha in [{a:.10g}, {b:.10g}]: {verdict[6:]}")
             if b >= hi:
                 return result(True, "")
             a = b
@@ -325,116 +953,72 @@ def cover(family: Family, alpha_lo: float, alpha_hi: float, h: float, *, decay_r
                                      f"spectral radius {sr:.15g})")
 
 
-# --------------------------------------------------------------------------- the simulated loop
-class LoopFamily:
-    """The sampled loop of a controller on a plant, as a :class:`Family`.
-
-    Parameters
-    ----------
-    model : FlexibleLink
-    ctrl : Policy
-    sim : SimulationParams
-        Sample rate and derivative filter (the simulator's).
-    """
-
-    def __init__(self, model: FlexibleLink, ctrl: Policy, sim: SimulationParams):
-        self.model, self.ctrl, self.sim = model, ctrl, sim
-        self.J = policy_jacobian(ctrl)
-        self.h = 1.0 / float(sim.sample_rate_hz)
-        n = model.n_states
-        # T[:n] = [Phi Gamma] R: read R off the map at two alphas (it does not depend on alpha)
-        T0 = sampled_closed_loop(model, ctrl, model.disturbance.alpha_min, sim, jacobian=self.J)
-        self.N = T0.shape[0]
-        from verify.sampled import plant_zoh
-        Phi, Gam = plant_zoh(model, model.disturbance.alpha_min, self.h)
-        j = int(np.argmax(np.abs(Gam)))
-        tau_row = (T0[:n] - np.hstack([Phi, np.zeros((n, self.N - n))]))[j] / Gam[j]
-        sel = np.zeros((n, self.N))
-        sel[:, :n] = np.eye(n)
-        self.R = np.vstack([sel, tau_row])
-        b = model.disturbance.b
-        A1 = np.zeros((n, n))
-        A1[:, model.theta_dot_index] = -b * model.G
-        self.M1 = scipy.linalg.block_diag(A1, 0.0)
-        self.n = n
-        # Plant coordinates of the curvature bound: the real modal basis of A at the alpha end
-        # where the hub's rate coefficient c - b alpha is largest in magnitude. A(alpha) varies
-        # only in its hub-rate column, so this one basis keeps every A(alpha) nearly block
-        # diagonal (log-norm near its spectral abscissa), also at alpha = c/b where the rigid
-        # poles merge and A itself has no modal basis.
-        d = model.disturbance
-        a_ref = max((d.alpha_min, d.alpha_max), key=lambda a: abs(d.c - d.b * a))
-        Sx = _real_modal_basis(model.A(a_ref))
-        self.Sx = Sx if Sx is not None and np.linalg.cond(Sx) < 1e8 else np.eye(n)
-        self._last_S: np.ndarray | None = None
-
-    def matrix(self, alpha: float) -> np.ndarray:
-        return sampled_closed_loop(self.model, self.ctrl, float(alpha), self.sim, jacobian=self.J)
-
-    def coords(self, alpha: float, T: np.ndarray) -> np.ndarray:
-        """Real modal basis of T; near a defective T (merging eigenvalues) the last good one."""
-        S = _real_modal_basis(T)
-        if S is None or np.linalg.cond(S) > 1e4:
-            S = self._last_S if self._last_S is not None else np.eye(T.shape[0])
-        self._last_S = S
-        return S
-
-    def _M(self, alpha: float) -> np.ndarray:
-        A, G = self.model.A(float(alpha)), self.model.G
-        n = self.n
-        M = np.zeros((n + 1, n + 1))
-        M[:n, :n] = A
-        M[:n, n] = G
-        return M
-
-    def derivative(self, alpha: float) -> np.ndarray:
-        n, h = self.n, self.h
-        dE = scipy.linalg.expm_frechet(self._M(alpha) * h, self.M1 * h, compute_expm=False)
-        dT = np.zeros((self.N, self.N))
-        dT[:n] = dE[:n] @ self.R
-        return dT
-
-    def curvature_bound(self, alpha: float, S: np.ndarray, r: float) -> float:
-        """``||S^-1 T'' S|| <= F1 (h ||M1~||)^2 exp(h mu(M~)) F2`` over the cell.
-
-        d^2/dalpha^2 expm(X) = 2 int_{simplex} expm(s1 X) X' expm(s2 X) X' expm(s3 X), the
-        simplex has volume 1/2, and ||expm(sX)|| <= exp(s mu(X)); in the coordinates
-        S_a = diag(S_x, s) (the scale s chosen to make the product smallest).
-        """
-        n, h, Sx = self.n, self.h, self.Sx
-        left = np.linalg.inv(S)[:, :n]  # S^-1 [I; 0]
-        M = self._M(alpha)
-        best = math.inf
-        for sc in np.logspace(-3, 6, 28):
-            Sa = scipy.linalg.block_diag(Sx, sc)
-            Sai = np.linalg.inv(Sa)
-            n1 = float(np.linalg.norm(Sai @ self.M1 @ Sa, 2))
-            Mt = Sai @ M @ Sa
-            mu = float(np.linalg.eigvalsh(0.5 * (Mt + Mt.T))[-1])
-            expo = h * (mu + r * n1)
-            if expo > 600:
-                continue
-            F1 = float(np.linalg.norm(left @ Sa[:n], 2))  # S^-1 [I;0] [I 0] S_a
-            F2 = float(np.linalg.norm(Sai @ self.R @ S, 2))
-            best = min(best, F1 * (h * n1) ** 2 * math.exp(expo) * F2)
-        return best * (1.0 + 1e-9)
+# --------------------------------------------------------------------------- the certificates
+def _refuse(d, why: str, decay_rate: float = 0.0, **more) -> SampledCertificate:
+    return SampledCertificate(False, (), why, d.alpha_min, d.alpha_max, decay_rate, math.nan, **more)
 
 
-def certify_sampled_loop(model: FlexibleLink, ctrl: Policy, sim: SimulationParams, *,
-                         decay_rate: float = 0.0, exact: bool = True) -> SampledCertificate:
+def certify_sampled_loop(model: FlexibleLink, ctrl, sim: SimulationParams, *,
+                         decay_rate: float = 0.0) -> SampledCertificate:
     """Sampled-data robust stability of the simulated loop over the model's alpha interval.
 
-    Refuses (``holds = False`` with the reason) when the highest kept mode is above
-    the Nyquist frequency pi f_s: the sampled model cannot represent it.
+    Refuses (``holds = False`` with the reason) when the highest kept mode is above the
+    Nyquist frequency pi f_s (the kept model cannot represent it), or when the controller
+    has no exact one-sample map (:func:`verify.linearise.exact_linearisation`).
     """
+    from verify.linearise import NoExactLinearisation
+
     d = model.disturbance
     fs = float(sim.sample_rate_hz)
     w_top = float(model.omega_modes[-1]) if model.n_modes else 0.0
     if w_top >= math.pi * fs:
-        return SampledCertificate(False, (), f"the highest kept mode ({w_top:.4g} rad/s) is above the "
-                                  f"Nyquist frequency pi f_s = {math.pi * fs:.4g} rad/s (raise "
-                                  "simulation.sample_rate_hz or keep fewer modes)",
-                                  d.alpha_min, d.alpha_max, decay_rate, math.nan)
-    fam = LoopFamily(model, ctrl, sim)
-    sc = cover(fam, d.alpha_min, d.alpha_max, fam.h, decay_rate=decay_rate, exact=exact)
-    return replace(sc, plant_coords=fam.Sx)
+        return _refuse(d, f"the highest kept mode ({w_top:.4g} rad/s) is above the Nyquist frequency "
+                          f"pi f_s = {math.pi * fs:.4g} rad/s (raise simulation.sample_rate_hz or keep "
+                          "fewer modes)", decay_rate)
+    try:
+        fam = LoopFamily(model, ctrl, sim)
+    except NoExactLinearisation as exc:
+        return _refuse(d, f"{exc}", decay_rate)
+    sc = cover(fam, d.alpha_min, d.alpha_max, fam.h, decay_rate=decay_rate)
+    return replace(sc, source=fam.lin.source, plant=fam.plant.what, plant_coords=fam.plant.Sx)
+
+
+def kept_modes_for(modes: FEModes, fs: float, n_min: int = 0, factor: float = KEEP_FACTOR) -> int:
+    """K: the flexible modes of the FE link with omega_i <= factor pi f_s (at least ``n_min``)."""
+    lim = factor * math.pi * float(fs)
+    K = 0
+    for i in range(1, modes.n):
+        if upper_f(modes.omega(i)) <= lim:
+            K = i
+        else:
+            break
+    return min(max(K, int(n_min)), modes.n - 1)
+
+
+def certify_sampled_truncation(model: FlexibleLink, ctrl, sim: SimulationParams, *,
+                               keep_factor: float = KEEP_FACTOR) -> SampledCertificate:
+    """Sampled-data robust stability of ``ctrl`` on the FE link with every mode (module docstring).
+
+    The link is ``model``'s FE mesh (``model.n_elements`` elements, the plant and damping of
+    ``model.plant``, pinned basis); the modes up to ``keep_factor`` times the Nyquist frequency
+    are kept exactly, at least ``model.n_modes``.
+    """
+    from verify.linearise import NoExactLinearisation
+
+    d = model.disturbance
+    if model.basis != "pinned":
+        return _refuse(d, "the model uses the clamped basis; the FE link's modes are the pinned ones "
+                          "(discretisation.basis = 'pinned')")
+    if model.plant.zeta == 0.0:
+        return _refuse(d, "no structural damping (zeta = 0): the omitted modes' one-sample map does not "
+                          "contract (||T_yy||_W >= 1), nothing can bound them")
+    try:
+        check_policy_timing(ctrl, sim)
+        lin = exact_linearisation(ctrl)
+    except NoExactLinearisation as exc:
+        return _refuse(d, f"{exc}")
+    modes = fe_modes(model.plant, model.n_elements)
+    K = kept_modes_for(modes, sim.sample_rate_hz, model.n_modes, keep_factor)
+    fam = TailLoopFamily(modes, K, d, lin, sim)
+    sc = cover(fam, d.alpha_min, d.alpha_max, fam.h)
+    return replace(sc, source=lin.source, tail=fam.facts, plant=fam.plant.what, plant_coords=fam.plant.Sx)

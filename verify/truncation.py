@@ -17,22 +17,19 @@ From u to the residual hub rate y = theta_R', mode i stores E_i = (q_i'^2 +
 omega_i^2 q_i^2)/2 with E_i' = u y_i - (2 zeta_i omega_i / theta_i^2) y_i^2: it is
 output-strictly passive with index 2 zeta_i omega_i / theta_i^2. A parallel
 connection of such systems is output-strictly passive with index
-``delta = 1 / sum_{i>N} theta_i^2 / (2 zeta_i omega_i)`` (Cauchy-Schwarz), and
+``delta = 1 / sum_{i>N} theta_i^2 / (2 zeta_i omega_i)`` (Cauchy-Schwarz).
+:func:`residual_bound` evaluates that sum over *every* mode of the FE link, each
+enclosed in ball arithmetic (:mod:`verify.fe_modes`: Rump's eigen-enclosure of the
+exact rational ``M^-1 K``, the participations from the enclosed eigenvectors), and
+rounds it up: a proof with no convergence assumption and no sum rule. The sum rule
+``sum_{i>N} theta_i^2 <= 1/I_h - 1/J`` of earlier versions is also a proof, but about
+7800 times weaker for the recommended design (it ignores the kept modes' share):
+it is reported beside it (``delta_estimate``).
 
-    1/delta <= (sum_{i>N} theta_i^2) / (2 min_{i>N} zeta_i omega_i)
-            <= (1/I_h - 1/J) / (2 zeta_{N+1} omega_{N+1}),
-
-because the hub participations of all modes sum to the hub's inverse inertia,
-``sum_{i>=0} theta_i^2 = 1/I_h`` (Parseval in the kinetic-energy inner product;
-theta_0^2 = 1/J for the rigid mode; the FE model's sum is (M^-1)_00 <= 1/I_h),
-and because omega_i >= omega_{N+1} and zeta_i omega_i is non-decreasing for the
-damping models of :func:`design.plant.modal_damping`. :func:`residual_bound`
-evaluates that *sum-rule* bound with a lower bound on omega_{N+1} from the
-characteristic equation of the continuum beam (:func:`verify.beam_exact.pinned_exact`;
-the FE frequencies are upper bounds of it, so every FE residual mode satisfies it
-too). It needs nothing else: no participations, no convergence assumption.
-A tighter *estimate* from the FE participations of modes N+1..M (plus the sum
-rule for the rest) is reported beside it, not used in a proof.
+What the link is: the FE model of the kept model's mesh with all its modes (the
+kept N modes as the study's float model stores them, the rest through the port).
+Not the continuum beam: the FE modes are not proven close to the continuum's, and
+no claim about it is made.
 
 The certificate
 ---------------
@@ -45,14 +42,19 @@ v = R(s)(-y_r). If the kept loop is dissipative with respect to the supply
 
 then V + E_R is a Lyapunov function of the whole link (V' + E_R' <= (delta - delta_R)
 v^2 - eps |z|^2 <= 0 for delta_R >= delta), for *any* residual with passivity index
-at least delta -- the FE model with all its modes and the continuum beam under
-the damping assumption. Performance certificates (bounded-real, QSR, circle)
+at least delta -- the FE link with all its modes under the damping assumption.
+Performance certificates (bounded-real, QSR, circle)
 add ``lambda (v y_r + delta v^2)`` to their own supply with a multiplier lambda > 0
 (:func:`certify`); all are posed over the alpha polytope (A, B, C, D affine in
 alpha) and re-checked in exact rational arithmetic.
 
 Without damping (zeta = 0) delta = 0 and nothing can be certified: the
 question of Proposition 1 (:func:`growth_by_mode`).
+
+These certificates are *continuous-time idealisations*: the controller is its
+continuous linearisation (``ctrl.linear``), not the discrete controller the simulator
+runs at f_s. The sampled loop with every mode is certified by
+``sampled_truncation_robust_stability`` (:mod:`verify.sampled_certificate`).
 """
 
 from __future__ import annotations
@@ -74,7 +76,6 @@ from design.plant import (
     resolution_error,
 )
 from verify import bounds, claims, lmi, proofs
-from verify.beam_exact import clamped_exact, pinned_exact
 from verify.exact import CheckedCertificate, check_certificate
 
 __all__ = [
@@ -98,37 +99,38 @@ __all__ = [
     "TRUNCATION_COLUMNS",
 ]
 
-#: Relative safety factor on the characteristic-equation root omega_{N+1} (a lower bound).
-_ROOT_SAFETY = 1e-9
 #: Kinds of truncation-robust certificate (see :func:`certify`).
 KINDS = ("robust_stability", "bounded_real", "qsr_passivity", "circle_sector")
 
 
 @dataclass(frozen=True)
 class ResidualBound:
-    """What is known of the omitted modes N+1, N+2, ... of the link.
+    """What is proven of the omitted modes N+1, N+2, ... of the FE link.
 
     Attributes
     ----------
     n_modes : int
         N, the kept flexible modes.
     omega_next : float
-        Lower bound on omega_{N+1} of the continuum beam [rad/s].
+        Lower bound on omega_{N+1} of the FE link [rad/s] (its enclosure's lower end).
     zeta_next : float
-        Damping ratio assumed for mode N+1 [-] (the smallest zeta_i omega_i of the residual
-        is zeta_next * omega_next).
+        Damping ratio of mode N+1 [-] (the damping assumption).
     participation_sum : float
-        Upper bound 1/I_h - 1/J on sum_{i>N} theta_i^2 [1/(kg m^2)] (sum rule).
+        Upper bound on the tail's hub participation sum_{i>N} theta_i^2 [1/(kg m^2)]
+        (enclosed, printed 6 digits up).
     delta : float
         Proven lower bound on the residual's output-strict passivity index
-        2 zeta_next omega_next / participation_sum [N m s/rad]; 0 without damping.
+        ``1 / sum_{i>N} theta_i^2 / (2 zeta_i omega_i)`` [N m s/rad] (printed 6 digits down:
+        the value the LMIs are posed with); 0 without damping.
     delta_estimate : float
-        Tighter estimate from FE participations of modes N+1..M and the sum rule beyond
-        (not a proof) [N m s/rad].
+        The sum-rule bound of earlier versions, ``2 zeta_{N+1} omega_{N+1} / (1/I_h - 1/J)``
+        (a proof too, far weaker: for comparison) [N m s/rad].
     tail_estimate : float
-        The FE estimate of sum_{i>N} theta_i^2 used for ``delta_estimate``.
+        The sum rule's ``1/I_h - 1/J`` [1/(kg m^2)] (what the tail sum was bounded by before).
     damping : str
         The damping assumption, e.g. ``"zeta=0.005 modal"``.
+    n_elements : int
+        The FE mesh whose modes these are.
     """
 
     n_modes: int
@@ -139,6 +141,7 @@ class ResidualBound:
     delta_estimate: float
     tail_estimate: float
     damping: str
+    n_elements: int = 24
 
 
 def _damping_text(plant: PlantParams) -> str:
@@ -148,18 +151,22 @@ def _damping_text(plant: PlantParams) -> str:
     return f"zeta={plant.zeta:g} {kind}"
 
 
-def residual_bound(plant: PlantParams, n_modes: int, *, n_elements_estimate: int | None = None,
-                   m_estimate: int | None = None) -> ResidualBound:
-    """Bound the passivity index of the link's modes beyond the first ``n_modes``.
+def residual_bound(plant: PlantParams, n_modes: int, n_elements: int = 24) -> ResidualBound:
+    """Bound the passivity index of the FE link's modes beyond the first ``n_modes``.
+
+    Every mode of the ``n_elements``-element FE link is enclosed in ball arithmetic
+    (:func:`verify.fe_modes.fe_modes`); the residual's inverse index
+    ``sum_{i>N} theta_i^2 / (2 zeta_i omega_i)`` (module docstring) is summed over the
+    enclosures and rounded up, the index printed (and posed) 6 digits down.
 
     Parameters
     ----------
     plant : PlantParams
         The link and its damping assumption (``zeta``, ``damping_model``).
     n_modes : int
-        N >= 0.
-    n_elements_estimate, m_estimate : int, optional
-        Mesh and last mode M of the FE estimate (default: ``2 (M + 2)`` elements, M = 2 N + 6).
+        N >= 0 (at most the FE link's flexible modes).
+    n_elements : int
+        The FE mesh (the kept model's).
 
     Returns
     -------
@@ -168,45 +175,39 @@ def residual_bound(plant: PlantParams, n_modes: int, *, n_elements_estimate: int
     Raises
     ------
     ValueError
-        If the characteristic equation's root omega_{N+1} cannot be found (the
-        message names the mode) or N < 0.
+        If N is out of range or the modes cannot be enclosed (the message says which).
     """
+    from verify.balls import lower_q, prec, upper_q
+    from verify.fe_modes import fe_modes
+
     N = int(n_modes)
     if N < 0:
         raise ValueError(f"n_modes must be >= 0, found {n_modes!r}")
     try:
-        roots = pinned_exact(plant, N + 1)
-    except RuntimeError as exc:
-        raise ValueError(f"cannot bound the residual: pinned mode {N + 1} of the continuum beam "
-                         f"not found ({exc})") from exc
-    w_next = float(roots[N]) * (1.0 - _ROOT_SAFETY)
-    if N >= 1:
-        # interlacing (one constraint released): pinned omega_{N+1} >= clamped omega_N
-        w_cl = float(clamped_exact(plant, N)[N - 1])
-        if w_next < w_cl * (1.0 - 1e-6):  # pragma: no cover - would mean a wrong root
-            raise ValueError(f"root of pinned mode {N + 1} ({w_next:.6g} rad/s) below the "
-                             f"clamped mode {N} ({w_cl:.6g} rad/s): interlacing violated")
-    z_next = float(modal_damping(plant, np.array([w_next]))[0])
+        fm = fe_modes(plant, int(n_elements))
+    except ArithmeticError as exc:
+        raise ValueError(f"cannot bound the residual: the modes of the {n_elements}-element FE link "
+                         f"are not enclosed ({exc})") from exc
+    if N > fm.n - 1:
+        raise ValueError(f"n_modes = {N} is more than the {fm.n - 1} flexible modes of the "
+                         f"{n_elements}-element FE link")
     J = plant.J_rigid
-    total = 1.0 / plant.I_h - 1.0 / J
-    delta = 2.0 * z_next * w_next / total if z_next > 0 else 0.0
-    # the estimate: FE participations of modes N+1..M, the sum rule beyond M
-    M = m_estimate if m_estimate is not None else 2 * N + 6
-    ne = n_elements_estimate if n_elements_estimate is not None else 2 * (M + 2)
-    w_fe, V = pinned_modes(plant, ne, M + 1)
-    th2 = V[0] ** 2
-    kept = float(np.sum(th2[1:N + 1]))
-    tail = max(total - kept, 0.0)
-    if z_next > 0:
-        z_fe = modal_damping(plant, w_fe[N + 1:M + 1])
-        mid = float(np.sum(th2[N + 1:M + 1] / (2.0 * z_fe * w_fe[N + 1:M + 1])))
-        beyond = max(total - float(np.sum(th2[1:M + 1])), 0.0)
-        z_far = float(modal_damping(plant, w_fe[M + 1:M + 2])[0])
-        mid += beyond / (2.0 * z_far * w_fe[M + 1])
-        delta_est = 1.0 / mid if mid > 0 else math.inf
-    else:
-        delta_est = 0.0
-    return ResidualBound(N, w_next, z_next, total, delta, delta_est, tail, _damping_text(plant))
+    rule = 1.0 / plant.I_h - 1.0 / J
+    if N == fm.n - 1:  # no residual at all
+        return ResidualBound(N, math.inf, 0.0, 0.0, math.inf, math.inf, rule, _damping_text(plant),
+                             int(n_elements))
+    with prec():
+        w_next = float(lower_q(fm.omega(N + 1)))
+        tail = bounds.float_above(bounds.up(upper_q(fm.tail_sum(N)), 6).value)
+        z_next = float(fm.zeta(N + 1).mid())
+        if plant.zeta > 0:
+            inv = upper_q(fm.tail_mobility(N))
+            delta = bounds.float_below(bounds.down(1 / inv, 6).value) if inv > 0 else math.inf
+        else:
+            delta = 0.0
+    est = 2.0 * z_next * w_next / rule if z_next > 0 else 0.0
+    return ResidualBound(N, w_next, z_next, tail, delta, est, rule, _damping_text(plant),
+                         int(n_elements))
 
 
 # --------------------------------------------------------------------------- certificates
@@ -432,7 +433,8 @@ def certify(model: FlexibleLink, ctrl: Controller, kinds: tuple[str, ...] = KIND
         a basis other than pinned, an unbuildable polytope) is a row with
         ``holds = False`` and the reason, never an exception.
     """
-    res = residual if residual is not None else residual_bound(model.plant, model.n_modes)
+    res = residual if residual is not None else residual_bound(model.plant, model.n_modes,
+                                                               model.n_elements)
     d = model.disturbance
     if sector is None:
         sector = lmi.exp_term_sector(d.b, theta_dot_region, d.alpha_min, d.alpha_max)
@@ -490,8 +492,13 @@ def _certify_one(model, ctrl, kind, res, head, *, eps, qsr_nu, sector, r, solver
     one per sub-interval (each a polytope of its own) proves it for every constant alpha,
     which is what the paper's uncertain parameter is. The text says which.
     """
+    from verify.refusal import unstable_alpha
+
     d = model.disturbance
     delta = res.delta
+    bad = unstable_alpha(lambda a: closed_loop_linear(model, ctrl, a).A, d.alpha_min, d.alpha_max)
+    if bad:  # the kept loop is the port's loop with v = 0: a storage would make it stable
+        return TruncationCertificate(kind, None, False, None, f"{head}{claims.NOT_HOLD}{bad}", res)
     need, a_need = high_frequency_shortage(model, ctrl)
     if not delta > need:
         return TruncationCertificate(
@@ -513,10 +520,35 @@ def _certify_one(model, ctrl, kind, res, head, *, eps, qsr_nu, sector, r, solver
         if bad is None:
             return _combine(model, kind, res, head, pieces, qsr_nu=qsr_nu, sector=sector, r=r)
         where = f" (on [{bad.lo:g}, {bad.hi:g}], one of {k} sub-intervals)" if k > 1 else ""
+        why = bad.checked.reason or "not certified"
+        # smaller sub-intervals cannot help where the condition fails at a single alpha
+        alone = _fails_alone(model, ctrl, kind, res, bad, eps=eps, qsr_nu=qsr_nu, sector=sector, r=r,
+                             solvers=solvers)
+        if alone:
+            return TruncationCertificate(kind, bad.checked, False, bad.value,
+                                         f"{head}{claims.NOT_HOLD}{why}{where}; {alone}"
+                                         + ("" if "no certificate can hold" in alone
+                                            else ": no sub-interval can hold"), res, tuple(pieces))
         last = TruncationCertificate(kind, bad.checked, False, bad.value,
-                                     f"{head}{claims.NOT_HOLD}{bad.checked.reason}{where}", res,
-                                     tuple(pieces))
+                                     f"{head}{claims.NOT_HOLD}{why}{where}; it holds at alpha = "
+                                     f"{bad.lo:g} and {bad.hi:g} alone: no storage common to the "
+                                     "sub-interval", res, tuple(pieces))
     return last
+
+
+def _fails_alone(model, ctrl, kind, res, piece: Piece, **kw) -> str:
+    """``"it fails at alpha = a alone (why)"`` for the first end of ``piece`` where it does, else ``""``."""
+    A_of = (lambda a: closed_loop_linear(model, ctrl, a).A)
+    from verify.refusal import unstable_alpha
+
+    bad = unstable_alpha(A_of, piece.lo, piece.hi)
+    if bad:
+        return bad
+    for a in (piece.lo, piece.hi):
+        p = _certify_piece(model, ctrl, kind, res, a, a, **kw)
+        if not p.checked.holds:
+            return f"it fails at alpha = {a:.6g} alone ({p.checked.reason or 'not certified'})"
+    return ""
 
 
 def _combine(model, kind, res, head, pieces: list[Piece], *, qsr_nu, sector, r

@@ -282,7 +282,8 @@ def _solve(
             recorded = (s, status, value, vals)
     if recorded is None:
         s, status, _ = opinions[0]
-        reason = f"not certified: {s} status {status!r}"
+        reason = (f"the {kind} LMI over alpha in {poly.alpha_range} has no solution: {s} status "
+                  f"{status!r}")
         return Certificate(kind, data, dict(params), {}, eps, s, status, None, bound_name,
                            tuple(opinions), reason, poly.name, poly.alpha_range, dict(exact or {}))
     s, status, value, vals = recorded

@@ -75,7 +75,7 @@ from design.controllers import Controller, closed_loop_linear  # noqa: E402
 from design.params import Study  # noqa: E402
 from design.plant import FlexibleLink  # noqa: E402
 from design.simulate import simulate  # noqa: E402
-from verify import bounds, claims, lmi, proofs, rows  # noqa: E402
+from verify import bounds, claims, lmi, proofs, refusal, rows  # noqa: E402
 from verify.exact import CheckedCertificate, check_certificate  # noqa: E402
 from verify.figstyle import FIGURE_WIDTH_IN, legible  # noqa: E402
 from verify.gain_bound import gain_bound_table  # noqa: E402
@@ -84,7 +84,8 @@ from verify.norms import sup_hinf_norm  # noqa: E402
 from verify.pipeline import StageContext  # noqa: E402
 from verify.required import COLUMNS, required_set  # noqa: E402
 from verify.sampled import sampled_growth  # noqa: E402
-from verify.sampled_certificate import SampledCertificate, certify_sampled_loop  # noqa: E402
+from verify import sampled_proof  # noqa: E402
+from verify.sampled_certificate import certify_sampled_loop, certify_sampled_truncation  # noqa: E402
 from verify.truncation import SECTOR_DIGITS  # noqa: E402
 from verify.truncation import certify as certify_truncation  # noqa: E402
 
@@ -223,10 +224,14 @@ def _why(chk: CheckedCertificate, extra_fail: str = "") -> str:
             or f"exact check: {chk.exact.reason}")
 
 
-def _kept_jobs(study: Study, model: FlexibleLink, ctrl_label: str, ctrl: Controller, solvers):
-    """The jobs of one controller's kept-mode (or rigid) rows: kind -> callable -> _Outcome."""
+def _kept_jobs(study: Study, model: FlexibleLink, ctrl_label: str, ctrl: Controller, solvers,
+               lo: float | None = None, hi: float | None = None):
+    """The jobs of one controller's kept-mode (or rigid) rows: kind -> callable -> _Outcome
+    (over [lo, hi], default the study's interval)."""
     d, cfg = study.disturbance, study.certificates
-    eps, lo, hi = cfg.eps, d.alpha_min, d.alpha_max
+    eps = cfg.eps
+    lo = d.alpha_min if lo is None else lo
+    hi = d.alpha_max if hi is None else hi
 
     def poly(output: str) -> lmi.Polytope:
         return rows.kept_polytope(model, ctrl, lo, hi, output, name=f"{ctrl_label} w->{output}")
@@ -344,7 +349,16 @@ def _kept_mode_rows(study: Study, model: FlexibleLink, mlabel: str, ctrl_label: 
             continue
         log += oc.log
         if oc.reason:
-            result.append(_failing_row(kind, TITLES[kind], ctrl_label, mlabel, rng, oc.reason, oc.chk))
+            d = study.disturbance
+
+            def alone(a: float, k=k) -> tuple[bool, str]:
+                o = _kept_jobs(study, model, ctrl_label, ctrl, solvers, a, a)[k]()
+                return not o.reason, o.reason
+
+            why = refusal.explain(oc.reason, lo=d.alpha_min, hi=d.alpha_max, holds_at=alone,
+                                  A_of=lambda a: closed_loop_linear(model, ctrl, a).A)
+            log.append(f"  refused: {why}")
+            result.append(_failing_row(kind, TITLES[kind], ctrl_label, mlabel, rng, why, oc.chk))
             continue
         main = oc.claimed["main"]
         text = claims.render(kind, oc.fields)
@@ -430,83 +444,93 @@ def certificate_rows(study: Study, designs: dict | None = None, *, progress: boo
     return result
 
 
-def _sampled_proof(sc: SampledCertificate, log: list) -> tuple[dict, bounds.Printed] | tuple[None, str]:
-    """The cells proof of a holding sampled certificate, each cell at its printed margin."""
-    cells = []
-    for k, c in enumerate(sc.cells):
-        Pq, Tq, d, r2 = c.proof
-        m = None
-        for cand in proofs.lower_candidates(c.margin, MARGIN_DIGITS):
-            ok, why = proofs.check_cell(Pq, Tq, d, r2, cand.value)
-            if ok:
-                m = cand
-                break
-        if m is None:  # pragma: no cover - the cover's own exact check passed at margin 0
-            return None, f"cell {k}: {why}"
-        cells.append({"lo": proofs.q_text(c.lo), "hi": proofs.q_text(c.hi), "alpha": proofs.q_text(c.alpha),
-                      "radius": proofs.q_text(c.radius), "spectral_radius": proofs.q_text(c.spectral_radius),
-                      "S": proofs.mat_text(c.S), "P": proofs.mat_text(Pq), "T": proofs.mat_text(Tq),
-                      "delta": proofs.q_text(d), "delta_float": proofs.q_text(c.delta),
-                      "rho2": proofs.q_text(r2), "margin": proofs.q_text(m.value)})
-        log.append(f"  cell {k} [{c.lo!r}, {c.hi!r}]: spectral radius {c.spectral_radius!r}, delta "
-                   f"{c.delta!r}, float margin {c.margin!r}, proved {m.text}")
-    low = min(proofs.fraction(proofs.q_value(c["margin"])) for c in cells)
-    return ({"type": "cells", "plant_coords": proofs.mat_text(sc.plant_coords), "cells": cells},
-            bounds.down(low, MARGIN_DIGITS))
+def _sampled_row(kind: str, study: Study, label: str, model: FlexibleLink, ctrl, *, out: dict,
+                 log: list, cells: list) -> dict:
+    """One sampled-data row (either kind): the covering, its proof artefact and cells, or why not."""
+    sim = study.simulation
+    reading, name = label.split("/", 1)
+    rng = rows.alpha_range(study)
+    mlabel = rows.row_model_label(study, kind, label, model)
+    title = SAMPLED_TITLES[kind].format(fs=f"{sim.sample_rate_hz:g}")
+    log.append(f"[{rows.row_id(kind, reading, name)}]")
+    t0 = time.perf_counter()
+    try:
+        sc = (certify_sampled_loop(model, ctrl, sim) if kind == "sampled_robust_stability"
+              else certify_sampled_truncation(model, ctrl, sim))
+    except (ValueError, RuntimeError, ArithmeticError, np.linalg.LinAlgError) as exc:
+        log.append(f"  not posed: {type(exc).__name__}: {exc}")
+        return _error_row(kind, title, mlabel, label, exc, rng)
+    log.append(f"  {sc.n_cells} cells in {time.perf_counter() - t0:.1f} s; controller map: {sc.source}; "
+               f"plant: {sc.plant}")
+    solver = "discrete Lyapunov (scipy) per cell, ball arithmetic (arb)"
+    if sc.holds:
+        Sx = getattr(sc, "plant_coords", None)
+        proof, margin = sampled_proof.proof_of(sc, Sx)
+        for k, c in enumerate(sc.cells):
+            log.append(f"  cell {k} [{c.lo!r}, {c.hi!r}]: spectral radius {c.spectral_radius!r}, delta "
+                       f"{c.delta!r}, proved margin {c.margin!r}")
+        fields = sampled_proof.fields_of(kind, sc, sim.sample_rate_hz, proof["cells"], model)
+        out[rows.proof_path(kind, reading, name)] = _artefact(kind, label, mlabel, rng, fields, margin,
+                                                              {"main": proof})
+        cells.append(rows.cell_table(name, reading, proof["cells"], kind))
+        return _holding_row(kind, label, mlabel, rng, claims.render(kind, fields), margin, sc.n_cells,
+                            solver=solver, status="n/a", what="cells")
+    why = sc.reason
+    n_ok = sum(c.exact == "pass" for c in sc.cells)
+    log.append(f"  does not hold: {why} ({n_ok} of {sc.n_cells} cells passed)")
+    row = _failing_row(kind, title, label, mlabel, rng, why, solver=solver, status="n/a")
+    row["float_check"] = "fail"
+    row["exact_check"] = (f"fail ({n_ok} of {sc.n_cells} cells passed before: {why})" if sc.cells
+                          else f"fail: {why}")
+    return row
+
+
+#: The title of a sampled row that does not hold.
+SAMPLED_TITLES = {
+    "sampled_robust_stability": ("sampled-data robust stability at {fs} Hz (ZOH, discrete derivative "
+                                 "filter, the controller's exact one-sample map, kept modes) for every "
+                                 "alpha in the interval"),
+    "sampled_truncation_robust_stability": ("sampled-data robust stability at {fs} Hz on the FE link with "
+                                            "every mode (ZOH, discrete derivative filter, the controller's "
+                                            "exact one-sample map) for every alpha in the interval"),
+}
 
 
 def sampled_rows(study: Study, designs: dict | None = None, *, progress: bool = False,
                  out: dict | None = None, log: list | None = None
                  ) -> tuple[list[dict], pd.DataFrame, pd.DataFrame]:
-    """Sampled-data certificate rows, the diagnostic grid table and the cells table."""
+    """Sampled-data certificate rows, the diagnostic grid table and the cells table.
+
+    ``sampled_robust_stability`` for every controller of :data:`CONTROLLERS`,
+    ``sampled_truncation_robust_stability`` (every mode of the FE link) for :data:`FULL_SET`.
+    """
     out = {} if out is None else out
     log = [] if log is None else log
     d, sim = study.disturbance, study.simulation
     grid = np.linspace(d.alpha_min, d.alpha_max, SAMPLED_N_ALPHA)
     rng = rows.alpha_range(study)
-    kind = "sampled_robust_stability"
     result, tables, cells = [], [], []
     for label in CONTROLLERS:
         reading, name = label.split("/", 1)
         model = registry.model_for(study, label)
-        mlabel = rows.row_model_label(study, kind, label, model)
-        title = (f"sampled-data robust stability at {sim.sample_rate_hz:g} Hz (ZOH, discrete "
-                 "derivative filter, controller's discrete states) for every alpha in the interval")
         growth = ct = np.full(grid.size, np.nan)
         t0 = time.perf_counter()
-        log.append(f"[{rows.row_id(kind, reading, name)}]")
+        kinds = ["sampled_robust_stability"] + (["sampled_truncation_robust_stability"]
+                                                if label in FULL_SET else [])
         try:
             ctrl = registry.build(study, label, designs)
             growth = np.round(sampled_growth(model, ctrl, grid, sim), 10)
             ct = np.round([float(np.max(np.linalg.eigvals(closed_loop_linear(model, ctrl, a).A).real))
                            for a in grid], 10)
-            sc = certify_sampled_loop(model, ctrl, sim)
         except (ValueError, RuntimeError, ArithmeticError, np.linalg.LinAlgError) as exc:
-            log.append(f"  not posed: {type(exc).__name__}: {exc}")
-            result.append(_error_row(kind, title, mlabel, label, exc, rng))
+            for kind in kinds:
+                log.append(f"[{rows.row_id(kind, reading, name)}]")
+                log.append(f"  not posed: {type(exc).__name__}: {exc}")
+                result.append(_error_row(kind, SAMPLED_TITLES[kind].format(fs=f"{sim.sample_rate_hz:g}"),
+                                         rows.row_model_label(study, kind, label, model), label, exc, rng))
         else:
-            proof, margin = _sampled_proof(sc, log) if sc.holds else (None, sc.reason)
-            if proof is not None:
-                fields = {"fs": f"{sim.sample_rate_hz:g}", "cells": str(sc.n_cells),
-                          "spectral_radius": bounds.up(sc.max_spectral_radius, CELL_DIGITS).text,
-                          "growth_rate": bounds.up(math.log(sc.max_spectral_radius) * sim.sample_rate_hz,
-                                                   4).text}
-                result.append(_holding_row(kind, label, mlabel, rng, claims.render(kind, fields), margin,
-                                           sc.n_cells, solver="discrete Lyapunov (scipy) per cell",
-                                           status="n/a", what="cells"))
-                out[rows.proof_path(kind, reading, name)] = _artefact(kind, label, mlabel, rng, fields,
-                                                                      margin, {"main": proof})
-                cells.append(rows.cell_table(name, reading, proof["cells"]))
-            else:
-                why = margin
-                n_ok = sum(c.exact == "pass" for c in sc.cells)
-                log.append(f"  does not hold: {why} ({n_ok} of {sc.n_cells} cells passed)")
-                row = _failing_row(kind, title, label, mlabel, rng, why,
-                                   solver="discrete Lyapunov (scipy) per cell", status="n/a")
-                row["float_check"] = "fail"
-                row["exact_check"] = (f"fail ({n_ok} of {sc.n_cells} cells passed before: {why})"
-                                      if sc.cells else f"fail: {why}")
-                result.append(row)
+            for kind in kinds:
+                result.append(_sampled_row(kind, study, label, model, ctrl, out=out, log=log, cells=cells))
         tables.append(pd.DataFrame({"controller": name, "reading": reading, "alpha": grid,
                                     "growth_rate_1_s": growth, "continuous_abscissa_1_s": ct}))
         if progress:

@@ -877,10 +877,12 @@ def _truncation_section(doc: Document, ctx: StageContext, table: _Tables) -> Non
         "Every certificate above is posed on a model that keeps N flexible modes; the arm has infinitely many. "
         "The reduced model keeps the hub-beam system's own first N modes exactly (pinned basis), so what it "
         "leaves out is exactly the remaining modes, which act on the loop only through the hub: from the hub "
-        "torque to the hub rate they are output-strictly passive with index δ ≥ 2 ζ ω_{N+1} / (1/I_h − 1/J) "
-        "(the hub participations of all modes sum to 1/I_h; `verify/truncation.py`). The truncation-robust "
-        "certificates close the kept loop through that port and hold for the link with *every* mode, under the "
-        "damping assumption. The table gives, for every controller, the worst growth rate over α as the kept "
+        "torque to the hub rate they are output-strictly passive with index δ = 1 / Σ_{i>N} θ_i² / (2 ζ_i ω_i), "
+        "summed over every mode of the FE link enclosed in ball arithmetic (`verify/fe_modes.py`, "
+        "`verify/truncation.py`). The truncation-robust certificates close the kept loop through that port and "
+        "hold for the FE link with *every* mode, under the damping assumption; they are continuous-time "
+        "idealisations (the controller's continuous linearisation), and the sampled loop with every mode has "
+        "its own certificate (`sampled_truncation_robust_stability`). The table gives, for every controller, the worst growth rate over α as the kept "
         "modes grow (mesh refined so that the highest kept mode is converged to 10⁻⁶), in continuous time and "
         "sampled."
     )
@@ -892,8 +894,8 @@ def _truncation_section(doc: Document, ctx: StageContext, table: _Tables) -> Non
     shortage = d.c - d.b * d.alpha_min
     doc.p(f"Residual bound for the recommended design's plant ({r0.damping}): with N = {int(r0.n_modes)} the "
           f"omitted modes' passivity index is proven ≥ δ = {_n(r0.delta_proven, 3)} N m s/rad "
-          f"(ω_N+1 ≥ {_n(r0.omega_next_lower_rad_s, 6)} rad/s from the characteristic equation); the FE "
-          f"participations estimate it at {_n(r0.delta_estimate, 3)} (`tables/residual.csv`). The kept loop "
+          f"(ω_N+1 ≥ {_n(r0.omega_next_lower_rad_s, 6)} rad/s, every FE mode enclosed); the sum rule "
+          f"1/I_h − 1/J alone would prove only {_n(r0.delta_estimate, 3)} (`tables/residual.csv`). The kept loop "
           f"needs δ above its high-frequency shortage, the hub anti-damping c − bα = {_n(shortage, 3)} N m s/rad "
           f"at α = {_n(d.alpha_min)}: here δ is {'above' if r0.delta_proven > shortage else 'not above'} it.")
     undamped = mg[mg.damping.str.startswith("zeta=0 ")]

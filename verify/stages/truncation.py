@@ -81,7 +81,7 @@ def residual_rows(study: Study) -> pd.DataFrame:
     plant = registry.plant_for(study, registry.RECOMMENDED)
     rows = []
     for N in modes(study):
-        rb = residual_bound(plant, N)
+        rb = residual_bound(plant, N, study.discretisation.n_elements)
         rows.append({"n_modes": N, "damping": rb.damping, "omega_next_lower_rad_s": rb.omega_next,
                      "zeta_next": rb.zeta_next, "participation_sum_bound": rb.participation_sum,
                      "tail_participation_estimate": rb.tail_estimate, "delta_proven": rb.delta,
