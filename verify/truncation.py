@@ -711,12 +711,84 @@ def _runs(grid: np.ndarray, bad: np.ndarray) -> str:
 #: Columns of tables/truncation.csv.
 TRUNCATION_COLUMNS = ["controller", "reading", "damping", "n_modes", "n_elements", "omega_N_rad_s",
                       "omega_N_rel_error", "max_re_1_s", "alpha_at_max", "unstable_alpha",
-                      "sampled_max_growth_1_s", "sampled_unstable_alpha"]
+                      "sampled_max_growth_1_s", "sampled_unstable_alpha", "certified_zeta_min",
+                      "zeta_margin"]
+#: Kept modes of the "true" damping margin (:func:`damping_margins`), on a converged mesh.
+TRUE_MARGIN_MODES = 16
+
+
+def _redamped(model: FlexibleLink, plant: PlantParams) -> FlexibleLink:
+    """``model`` with the damping of ``plant`` (the modes do not depend on it: no new FE solve)."""
+    zeta = modal_damping(plant, model.omega_modes)
+    n = model.n_modes
+    D = np.zeros((n + 1, n + 1))
+    D[1:, 1:] = np.diag(2.0 * zeta * model.omega_modes)
+    return replace(model, plant=plant, D=D, zeta_modes=zeta)
+
+
+def _log_bisect(ok, lo: float, hi: float, steps: int) -> float:
+    """The upper end of the bracket [a, b] with ok(b), not ok(a), after ``steps`` geometric halvings."""
+    for _ in range(steps):
+        m = math.sqrt(lo * hi)
+        if ok(m):
+            hi = m
+        else:
+            lo = m
+    return hi
+
+
+def damping_margins(study: Study, ctrl: Controller, plant: PlantParams, n_modes: int, *,
+                    steps: int = 12, zeta_lo: float = 1e-8) -> tuple[float, float]:
+    """(certified, true) damping margins of a controller: the smallest modal damping ratio zeta.
+
+    * certified: the smallest zeta at which ``truncation_robust_stability`` holds with
+      ``n_modes`` kept modes (the study's mesh; the residual of every other FE mode);
+    * true: the smallest zeta at which the continuous loop with :data:`TRUE_MARGIN_MODES`
+      modes on a converged mesh (:func:`elements_for`) is stable at every alpha of a
+      201-point grid refined at its worst (:func:`spectral_abscissa_scan`).
+
+    Both by bisection in log zeta from ``zeta_lo`` up to ``plant.zeta`` (``steps`` halvings:
+    a relative resolution of ``(plant.zeta / zeta_lo)^(2^-steps)``), each the upper end of
+    its bracket. NaN where it does not hold (is not stable) at ``plant.zeta`` itself, or
+    holds down to ``zeta_lo`` (then ``zeta_lo`` is returned).
+    """
+    d, cfg = study.disturbance, study.certificates
+    hi = float(plant.zeta)
+    if not hi > zeta_lo:
+        return math.nan, math.nan
+    base = build_model(plant, d, replace(study.discretisation, n_modes=n_modes, basis="pinned"))
+
+    def certified(z: float) -> bool:
+        p = replace(plant, zeta=z)
+        (tc,) = certify(_redamped(base, p), ctrl, ("robust_stability",), eps=cfg.eps, qsr_nu=cfg.qsr_nu,
+                        residual=residual_bound(p, n_modes, base.n_elements))
+        return tc.holds
+
+    N = max(TRUE_MARGIN_MODES, n_modes)
+    ne = elements_for(plant, N, start=study.discretisation.n_elements)
+    big = build_model(plant, d, DiscretisationParams(n_elements=ne, n_modes=N))
+
+    def stable(z: float) -> bool:
+        m = _redamped(big, replace(plant, zeta=z))
+        worst, *_ = spectral_abscissa_scan(lambda a: closed_loop_linear(m, ctrl, a).A, d.alpha_min,
+                                           d.alpha_max, 201)
+        return worst < 0
+
+    out = []
+    for ok in (certified, stable):
+        if not ok(hi):
+            out.append(math.nan)
+        elif ok(zeta_lo):
+            out.append(zeta_lo)
+        else:
+            out.append(_log_bisect(ok, zeta_lo, hi, steps))
+    return out[0], out[1]
 
 
 def truncation_table(study: Study, controllers: dict[str, Controller], plants: dict[str, PlantParams],
                      modes: tuple[int, ...] = tuple(range(4, 13)), *, n_grid: int = 201,
-                     sampled: bool = True, progress: bool = False) -> pd.DataFrame:
+                     sampled: bool = True, progress: bool = False,
+                     margins: set[tuple[str, int]] | None = None) -> pd.DataFrame:
     """Worst spectral abscissa over alpha as the number of kept modes grows.
 
     Parameters
@@ -733,6 +805,9 @@ def truncation_table(study: Study, controllers: dict[str, Controller], plants: d
     sampled : bool
         Also the sampled-data loop's largest growth rate (``simulation.sample_rate_hz``,
         :func:`verify.sampled.sampled_growth`) on the same grid.
+    margins : set of (label, N), optional
+        Rows whose certified and true damping margins are computed (:func:`damping_margins`;
+        a damped plant only); NaN elsewhere.
 
     Returns
     -------
@@ -776,6 +851,9 @@ def truncation_table(study: Study, controllers: dict[str, Controller], plants: d
         else:
             row["sampled_max_growth_1_s"] = math.nan
             row["sampled_unstable_alpha"] = "not computed"
+        row["certified_zeta_min"] = row["zeta_margin"] = math.nan
+        if margins is not None and (label, N) in margins and plant.zeta > 0:
+            row["certified_zeta_min"], row["zeta_margin"] = damping_margins(study, ctrl, plant, N)
         rows.append(row)
     return pd.DataFrame(rows, columns=TRUNCATION_COLUMNS)
 

@@ -1,15 +1,19 @@
-"""The sampled-data covering certificate (verify/sampled_certificate.py).
+"""The sampled-data covering certificates (verify/sampled_certificate.py), issues 9 and 19.
 
 References, each independent of the covering:
 
 * a constructed family T(alpha) = r(alpha) R(phi) (R a rotation, so rho(T) = |r| in closed
   form), with r(alpha) a narrow Gaussian bump between two points of the 201-point grid: its
-  derivative and a curvature bound are written from the closed form of the Gaussian's
-  derivatives (checked against finite differences here too);
-* brute-force eigenvalues of T(alpha) on a fine grid (numpy);
+  enclosure, slope and curvature bound are written from the closed form of the Gaussian's
+  derivatives in ball arithmetic (checked against finite differences here too);
+* brute-force eigenvalues of T(alpha) on a fine grid (numpy), and of the loop with every mode
+  of the FE link (its float model with all modes kept, :func:`verify.sampled.sampled_closed_loop`);
 * finite differences (central, and second differences at two steps that agree) of the
-  simulated loop's one-sample map, against :class:`LoopFamily`'s derivative and curvature bound;
-* exact rational arithmetic (fractions.Fraction) for the covering of [-1, 1] by the cells.
+  simulated loop's one-sample map, against :class:`LoopFamily`'s enclosure, derivative (a block
+  matrix exponential) and curvature bound;
+* exact rational arithmetic (fractions.Fraction) for the covering of [-1, 1] by the cells;
+* the issue's filtered PD (issue 19): stable sampled with 4 modes, unstable at 1 kHz with
+  modes 5.. present (N = 5..20, converged meshes): refused with every mode.
 """
 
 from __future__ import annotations
@@ -23,10 +27,14 @@ from fractions import Fraction
 import numpy as np
 import pytest
 
+from flint import arb_mat
+
 from design import registry
 from design.params import load_config
 from design.plant import build_model
+from verify import balls, proofs, sampled_proof
 from verify import sampled_certificate as sc
+from verify.balls import ball
 from verify.sampled import sampled_closed_loop
 
 warnings.filterwarnings("ignore", message="Solution may be inaccurate")
@@ -47,6 +55,23 @@ class BumpFamily:
     def __init__(self, base: float, amp: float, a0: float = 0.005, w: float = 5e-4, phi: float = 0.3):
         self.base, self.amp, self.a0, self.w = base, amp, a0, w
         self.R = np.array([[math.cos(phi), -math.sin(phi)], [math.sin(phi), math.cos(phi)]])
+
+    def cell_bounds(self, a: float, S: np.ndarray, r: float, scale=None):
+        """The closed forms in ball arithmetic: T(a) = r(a) R (R's float entries, exactly),
+        ||T'|| <= |r'(a)| ||R||, the curvature bound times ||R||."""
+        with balls.prec():
+            x = ball(a) - ball(self.a0)
+            w = ball(self.w)
+            g = (-(x / w) ** 2).exp()
+            R = balls.bmat(self.R)
+            nR = balls.norm2_upper(R)
+            Tt = R * (ball(self.base) + ball(self.amp) * g)
+            g1 = (abs(ball(self.amp) * (-2 * x / w**2) * g) * nR).upper()
+            d = max(abs(a - self.a0) - r, 0.0)
+            u = (ball(d) / w) ** 2
+            gg = (4 * u + 2) * (-u).exp() if float(u.mid()) >= 0.5 else 4 * ball(-0.5).exp()
+            L2 = (ball(self.amp) * gg / w**2 * nR).upper()
+            return Tt, g1, L2
 
     def r(self, a: float) -> float:
         return self.base + self.amp * math.exp(-(((a - self.a0) / self.w) ** 2))
@@ -123,6 +148,11 @@ def test_the_constructed_family_is_what_it_claims():
                   for b in np.linspace(a - r + h2, a + r - h2, 41))
         assert fd2 <= f.curvature_bound(a, np.eye(2), r)
         assert abs(f.second(a)) <= f.curvature_bound(a, np.eye(2), r)
+        # the ball-arithmetic cell bounds the covering uses: the same closed forms, rigorous
+        Tt, g1, L2 = f.cell_bounds(a, np.eye(2), r)
+        assert np.max(np.abs(balls.mid(Tt) - f.matrix(a))) <= 1e-15
+        assert np.linalg.norm(fd, 2) <= balls.upper_f(g1) * (1 + 1e-6)
+        assert fd2 <= balls.upper_f(L2)
 
 
 def test_cover_refuses_a_family_unstable_only_between_grid_points():
@@ -173,7 +203,11 @@ def loop():
 def test_loop_family_matrix_is_the_sampled_closed_loop(loop):
     model, ctrl, fam = loop
     for a in (-1.0, 0.3):
-        np.testing.assert_array_equal(fam.matrix(a), sampled_closed_loop(model, ctrl, a, STUDY.simulation))
+        T = sampled_closed_loop(model, ctrl, a, STUDY.simulation)  # the float map, FD Jacobian
+        np.testing.assert_allclose(fam.matrix(a), T, rtol=0, atol=1e-9 * np.max(np.abs(T)))
+        Tb = fam.enclose(a)  # the ball map: the float one to the FD Jacobian's error, tight radii
+        assert np.max(np.abs(balls.mid(Tb) - T)) <= 1e-9 * np.max(np.abs(T))
+        assert max(float(Tb[i, j].rad()) for i in range(T.shape[0]) for j in range(T.shape[1])) < 1e-12
 
 
 def test_loop_family_derivative_agrees_with_central_differences(loop):
@@ -181,8 +215,14 @@ def test_loop_family_derivative_agrees_with_central_differences(loop):
     for a in (-0.9, 0.0, 0.7):
         h = 1e-2  # T is nearly affine in alpha: truncation error h^2 |T'''| / 6 is negligible
         fd = (fam.matrix(a + h) - fam.matrix(a - h)) / (2 * h)
-        dT = fam.derivative(a)
+        dT = balls.mid(fam.derivative(a)[0])  # the block exponential's corner
         assert np.linalg.norm(dT - fd) <= 1e-7 * np.linalg.norm(dT)
+        # the cell's slope bound (a difference quotient with its proven remainder) is above it
+        T = fam.matrix(a)
+        S = fam.coords(a, T)
+        _, g1, _ = fam.cell_bounds(a, S, 0.01)
+        true = np.linalg.norm(np.linalg.solve(S, dT @ S), 2)
+        assert true <= balls.upper_f(g1) <= 1.01 * true + 1e-9
 
 
 def test_loop_family_curvature_bound_bounds_second_differences(loop):
@@ -192,7 +232,7 @@ def test_loop_family_curvature_bound_bounds_second_differences(loop):
         T = fam.matrix(c)
         S = fam.coords(c, T)
         Si = np.linalg.inv(S)
-        bound = fam.curvature_bound(c, S, r)
+        bound = balls.upper_f(fam.curvature_bound(c, S, r))
         worst = 0.0
         for a in np.linspace(c - r / 2, c + r / 2, 5):
             d2 = []
@@ -217,6 +257,8 @@ def test_recommended_design_sampled_certificate_holds_on_the_damped_link(damped_
     assert all(c.exact == "pass" and c.margin > 0 for c in res.cells)
     assert 0.99 < res.max_spectral_radius < 1.0
     assert res.n_cells < 600
+    assert "exactly" not in res.source  # the hybrid: its design formula, fuzzy slopes in balls
+    assert "ball arithmetic" in res.source
 
 
 def test_cells_cover_the_interval_without_gaps(damped_certificate):
@@ -265,3 +307,115 @@ def test_bad_cover_arguments():
         sc.cover(f, 1.0, -1.0, 1e-3)
     with pytest.raises(ValueError, match="decay_rate"):
         sc.cover(f, -1.0, 1.0, 1e-3, decay_rate=-1.0)
+
+
+# --------------------------------------------------------------------------- every mode (issue 19)
+def _lti(K):
+    from design.lti import LTIController
+
+    return LTIController(K, STUDY.simulation, name="lti")
+
+
+def _pid(kp: float, kd: float, ki: float):
+    """A hand-written discrete PID: z+ = z + h (-theta_m), tau = ki z - kp theta_m - kd theta_dot_m."""
+    import control
+
+    h = 1.0 / STUDY.simulation.sample_rate_hz
+    return _lti(control.ss([[1.0]], [[-h, 0.0]], [[ki]], [[-kp, -kd]], h))
+
+
+@pytest.fixture(scope="module")
+def arm():
+    return build_model(STUDY.plant, STUDY.disturbance, STUDY.discretisation)
+
+
+def test_the_issues_pd_is_refused_with_every_mode_though_its_kept_loop_holds(arm):
+    import control
+
+    from design.params import DiscretisationParams
+
+    kp, kd, T = 5.0, 904.2, 0.005  # issue 19: tau = -(kp + kd s / (T s + 1)) theta_m
+    pd = _lti(-control.tf([kd + kp * T, kp], [T, 1]))
+    assert sc.certify_sampled_loop(arm, pd, STUDY.simulation).holds  # 4 kept modes: the gap
+    every = sc.certify_sampled_truncation(arm, pd, STUDY.simulation)
+    assert not every.holds and "spectral radius" in every.reason, every.reason
+    a = float(re.search(r"alpha = ([-+0-9.eE]+)", every.reason).group(1))
+    assert -1.0 <= a <= -0.939  # where the issue measured the instability
+    # justified: the 1 kHz loop with modes 5..16 present, converged mesh, is unstable there
+    big = build_model(STUDY.plant, STUDY.disturbance, DiscretisationParams(n_elements=64, n_modes=16))
+    assert float(np.max(np.abs(np.linalg.eigvals(sampled_closed_loop(big, pd, a, STUDY.simulation))))) > 1.0
+
+
+def test_a_discrete_pid_with_an_exact_integrator_holds_where_stable(arm):
+    pid = _pid(2.0, 1.5, 0.5)
+    A = pid.discrete.A
+    assert A.shape == (1, 1) and A[0, 0] == 1.0  # the integrator: z = 1 exactly
+    for res in (sc.certify_sampled_loop(arm, pid, STUDY.simulation),
+                sc.certify_sampled_truncation(arm, pid, STUDY.simulation)):
+        assert res.holds, res.reason
+        assert res.source == "its discrete-time matrices, exactly"
+    # the same PID with ten times the integral action is unstable: refused, naming where
+    bad = _pid(2.0, 1.5, 5.0)
+    T = sampled_closed_loop(arm, bad, -1.0, STUDY.simulation)
+    assert float(np.max(np.abs(np.linalg.eigvals(T)))) > 1.0
+    res = sc.certify_sampled_truncation(arm, bad, STUDY.simulation)
+    assert not res.holds and "spectral radius" in res.reason and "alpha = " in res.reason
+
+
+@pytest.fixture(scope="module")
+def every_mode(loop):
+    model, ctrl, _ = loop
+    return model, ctrl, sc.certify_sampled_truncation(model, ctrl, STUDY.simulation)
+
+
+def test_every_mode_certificate_holds_and_its_cells_check(every_mode):
+    model, ctrl, res = every_mode
+    assert res.holds, res.reason
+    t = res.tail
+    assert t.n_kept >= model.n_modes and t.n_modes == 2 * model.n_elements
+    assert t.s_r > 0 and float(t.omega_m) > 2 * math.pi * STUDY.simulation.sample_rate_hz  # kept to 2 x Nyquist
+    assert _exact_cover_gaps(res.cells, -1.0, 1.0) == []
+    assert all(c.exact == "pass" and c.tail is not None for c in res.cells)
+    # brute force: the loop with every FE mode kept (no tail bound), between the cell centres
+    from verify.fe_modes import fe_modes
+    from verify.linearise import exact_linearisation
+
+    modes = fe_modes(model.plant, model.n_elements)
+    full = sc.SampledLoop(sc.modal_plant(modes, modes.n - 1, model.disturbance), exact_linearisation(ctrl),
+                          STUDY.simulation)
+    pts = [c.alpha + 0.5 * c.radius for c in res.cells[::5]] + [-1.0, 1.0]
+    assert max(float(np.max(np.abs(np.linalg.eigvals(full.matrix(a))))) for a in pts) < 1.0
+
+
+def test_every_mode_artefact_is_proved_and_a_widened_interval_is_refused(every_mode):
+    import copy
+
+    model, ctrl, res = every_mode
+    proof, margin = sampled_proof.proof_of(res, res.plant_coords)
+    assert proofs.check_cells(proof).passed
+    sampled_proof.recheck(sampled_proof.TAIL_KIND, STUDY, model, ctrl, proof)  # about this study
+    # one cell's interval widened (its radius and its upper end): the gate refuses it
+    bad = copy.deepcopy(proof)
+    c = bad["cells"][2]
+    c["radius"] = proofs.q_text(proofs.q_value(c["radius"]) * 2)
+    with pytest.raises(sampled_proof.ProofMismatch, match="delta is below"):
+        sampled_proof.recheck(sampled_proof.TAIL_KIND, STUDY, model, ctrl, bad)
+    bad = copy.deepcopy(proof)
+    bad["cells"][2]["hi"] = bad["cells"][3]["hi"]
+    with pytest.raises(sampled_proof.ProofMismatch, match="does not contain|does not start"):
+        sampled_proof.recheck(sampled_proof.TAIL_KIND, STUDY, model, ctrl, bad)
+    # a tail constant understated: the exact check fails (or, if it still passes, the study's refutes it)
+    bad = copy.deepcopy(proof)
+    bad["cells"][1]["tail"]["d"] = "1"
+    assert not proofs.check_cells(bad).passed
+    bad = copy.deepcopy(proof)
+    t = bad["cells"][1]["tail"]
+    t["b"] = proofs.q_text(proofs.q_value(t["b"]) / 2)
+    assert proofs.check_cells(bad).passed  # still a consistent small gain ...
+    with pytest.raises(sampled_proof.ProofMismatch, match="constants"):
+        sampled_proof.recheck(sampled_proof.TAIL_KIND, STUDY, model, ctrl, bad)  # ... not the study's
+    # the tail facts claimed better than the study's FE link
+    bad = copy.deepcopy(proof)
+    bad["tail_facts"]["s_r"] = proofs.q_text(proofs.q_value(bad["tail_facts"]["s_r"]) / 2)
+    with pytest.raises(sampled_proof.ProofMismatch, match="tail facts"):
+        sampled_proof.recheck(sampled_proof.TAIL_KIND, STUDY, model, ctrl, bad)

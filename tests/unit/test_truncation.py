@@ -263,10 +263,11 @@ def test_pinned_exact_on_other_links(case):
 @pytest.mark.parametrize("N", [0, 4, 8])
 def test_omega_next_rayleigh_ritz_and_interlacing(N):
     p = STUDY.plant
-    rb = tr.residual_bound(p, N)
+    rb = tr.residual_bound(p, N, 24)
+    w_fe24 = float(pinned_modes(p, 24, N + 1)[0][N + 1])
+    # the enclosure's lower end; the float eigen-solve is itself good to ~1e-8 relative (below)
+    assert rb.omega_next == pytest.approx(w_fe24, rel=1e-8)
     w_exact = float(pinned_exact(p, N + 1)[N])
-    assert rb.omega_next <= w_exact
-    assert rb.omega_next == pytest.approx(w_exact, rel=1e-8)
     # Rayleigh-Ritz: every FE mesh's omega_{N+1} is above the continuum's, and converges to it.
     # The float eigen-solve of the FE model is itself good to ~1e-8 relative for the lowest mode
     # only (96 elements put mode 1 at 4.6338917520 against the exact 4.6338917696, confirmed by
@@ -282,40 +283,39 @@ def test_omega_next_rayleigh_ritz_and_interlacing(N):
     # interlacing (hub released = one constraint removed): clamped_{N+1} <= pinned_{N+1} <= clamped_{N+2}
     cl = clamped_exact(p, N + 2)
     assert cl[N] <= w_exact <= cl[N + 1]
-    if N >= 1:
-        assert w_exact >= float(cl[N - 1])  # the weaker check in residual_bound
 
 
 @pytest.mark.parametrize("N", [4, 8])
 def test_fe_tail_is_below_the_proven_bound(N):
     p = STUDY.plant
     z = p.zeta
-    rb = tr.residual_bound(p, N)
-    ne = 40
-    w, V = pinned_modes(p, ne, 2 * ne)  # every mode of a finer mesh than the estimate's
+    ne = 24
+    rb = tr.residual_bound(p, N, ne)
+    w, V = pinned_modes(p, ne, 2 * ne)  # every mode of the mesh, by the float eigen-solver
     th2 = V[0] ** 2
     tail = float(np.sum(th2[N + 1:] / (2 * z * w[N + 1:])))  # 1/delta of the FE residual itself
-    assert tail <= 1.0 / rb.delta
-    assert float(np.sum(th2[N + 1:])) <= rb.participation_sum
-    assert rb.participation_sum == pytest.approx(1 / p.I_h - 1 / p.J_rigid, rel=1e-15)
-    # the reported estimate is of the same size as this direct sum (not a proof)
-    assert 1.0 / rb.delta_estimate == pytest.approx(tail, rel=2e-2)
-    # closed form of the proven bound: delta = 2 zeta omega_{N+1} / (1/I_h - 1/J)
-    assert rb.delta == pytest.approx(2 * z * rb.omega_next / (1 / p.I_h - 1 / p.J_rigid), rel=1e-12)
+    assert tail <= 1.0 / rb.delta <= tail * (1 + 1e-5)  # proven, and tight (6 printed digits)
+    assert float(np.sum(th2[N + 1:])) <= rb.participation_sum <= float(np.sum(th2[N + 1:])) * (1 + 1e-5)
+    # the sum rule of earlier versions is a far weaker proof (issue 19: ~7800 times at N = 4)
+    assert rb.tail_estimate == pytest.approx(1 / p.I_h - 1 / p.J_rigid, rel=1e-15)
+    assert rb.delta > 1000 * rb.delta_estimate
+    assert rb.delta_estimate == pytest.approx(2 * z * rb.omega_next / rb.tail_estimate, rel=1e-12)
 
 
 def test_delta_is_linear_in_zeta_for_modal_damping():
     p = STUDY.plant
     ds = {z: tr.residual_bound(replace(p, zeta=z), 4).delta for z in (1e-4, 1e-3, 5e-3, 2e-2)}
     ratios = [d / z for z, d in ds.items()]
-    np.testing.assert_allclose(ratios, ratios[0], rtol=1e-12)
+    np.testing.assert_allclose(ratios, ratios[0], rtol=1e-5)  # up to the 6 printed digits
     assert tr.residual_bound(p.undamped(), 4).delta == 0.0
-    # Kelvin-Voigt: zeta_{N+1} = zeta omega_{N+1} / omega_1, so delta grows like omega_{N+1}^2
+    # Kelvin-Voigt: zeta_i = zeta omega_i / omega_1, the float eigen-solve's sum as the reference
     kv = replace(p, damping_model="kelvin_voigt")
     rb = tr.residual_bound(kv, 4)
+    w, V = pinned_modes(kv, 24, 48)
     w1 = float(pinned_modes(kv, 24, 1)[0][1])
-    want = 2 * kv.zeta * rb.omega_next**2 / w1 / (1 / p.I_h - 1 / p.J_rigid)
-    assert rb.delta == pytest.approx(want, rel=1e-9)
+    zk = np.minimum(kv.zeta * w[5:] / w1, 1 - 1e-9)
+    want = 1.0 / float(np.sum(V[0, 5:] ** 2 / (2 * zk * w[5:])))
+    assert want * (1 - 1e-5) <= rb.delta <= want
     assert "Kelvin-Voigt" in rb.damping
 
 
@@ -335,24 +335,30 @@ def test_big_model_is_stable_wherever_the_certificate_for_n4_holds(zeta, ctrl):
     assert float(np.max(_abscissa(big, ctrl))) < 0.0
 
 
-def test_tiny_damping_is_refused_but_the_big_model_is_stable(ctrl):
-    # zeta = 1e-4: delta = 0.0988 < nu* = 0.22 -> no certificate; the 24-mode loop is stable
-    # anyway (max Re -0.018 1/s): the refusal is "not certified", not "unstable". The proven
-    # delta is ~8000 times below the FE estimate (the sum rule counts the kept modes' 1.14 as residual).
+def test_tiny_damping_is_now_certified_and_the_big_model_is_stable(ctrl):
+    # zeta = 1e-4: with the sum rule delta was 0.0988 < nu* = 0.22 (refused, issue 9); every FE mode
+    # enclosed gives delta ~ 770: certified, and the 24-mode loop is indeed stable (max Re < -0.01 1/s)
     plant = replace(STUDY.plant, zeta=1e-4)
     model = build_model(plant, D, STUDY.discretisation)
     rs = tr.certify(model, ctrl, ("robust_stability",))[0]
-    assert not rs.holds and "does not hold" in rs.text
-    assert rs.residual.delta < D.c - D.b * D.alpha_min < rs.residual.delta_estimate
+    assert rs.holds, rs.text
+    assert rs.residual.delta_estimate < D.c - D.b * D.alpha_min < rs.residual.delta
     big = build_model(plant, D, BIG)
     assert float(np.max(_abscissa(big, ctrl))) < -0.01
 
 
-def test_tiny_damping_refusal_names_the_shortage(ctrl):
-    plant = replace(STUDY.plant, zeta=1e-4)
+def test_damping_below_the_margin_is_refused_naming_why(ctrl):
+    # zeta = 1e-9: below this design's damping margin (its modes 6.. grow at ~2e-6 1/s undamped,
+    # damped at zeta omega_6 ~ 9e-7 1/s here); the refusal names a condition and an alpha, never a
+    # bare solver status, and the 24-mode loop is unstable there (justified)
+    plant = replace(STUDY.plant, zeta=1e-9)
     model = build_model(plant, D, STUDY.discretisation)
     rs = tr.certify(model, ctrl, ("robust_stability",))[0]
-    assert "solver_error" not in rs.text and "delta" in rs.text.split("does not hold")[1]
+    why = rs.text.split("does not hold")[1]
+    assert not rs.holds and "alpha =" in why
+    assert not why.strip(": ").startswith("the supply LMI")  # not only the solver's status
+    big = build_model(plant, D, BIG)
+    assert float(np.max(_abscissa(big, ctrl))) > 0.0
 
 
 def test_undamped_big_model_is_indeed_unstable(ctrl):

@@ -8,7 +8,9 @@ tables/truncation.csv
     worst continuous-time spectral abscissa over alpha and the unstable alpha range,
     and the same for the sampled loop, as the kept modes grow from ``discretisation.n_modes``
     to ``certificates.truncation_max_modes`` (mesh refined so that the highest kept mode
-    is converged to 1e-6).
+    is converged to 1e-6); for the recommended design at the study's N under its damping,
+    the smallest damping ratio at which ``truncation_robust_stability`` holds beside the
+    smallest at which its 16-mode loop is stable (:func:`verify.truncation.damping_margins`).
 tables/mode_growth.csv
     Proposition 1: the growth rate of every flexible mode of the recommended
     design's loop at alpha = alpha_min with ``certificates.proposition_modes`` kept modes, computed (eigenvalues) and
@@ -49,7 +51,9 @@ def truncation_rows(study: Study, designs: dict | None = None, *, progress: bool
     ctrls = {lab: registry.build(study, lab, designs) for lab in registry.REGISTRY}
     plants = {r: reading_plant(study, r) for r in ("paper", "corrected")}
     plants["optimised"] = plants["corrected"]
-    df = truncation_table(study, ctrls, plants, modes(study), progress=progress)
+    # the recommended design's certified damping margin beside its true one (issue 19)
+    margins = {(registry.RECOMMENDED, max(study.discretisation.n_modes, 1))}
+    df = truncation_table(study, ctrls, plants, modes(study), progress=progress, margins=margins)
     if study.plant.zeta > 0:
         corr = {lab: c for lab, c in ctrls.items() if not lab.startswith("paper/")}
         undamped = truncation_table(study, corr, {"corrected": study.plant.undamped(),
