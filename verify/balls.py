@@ -21,7 +21,7 @@ import numpy as np
 from flint import arb, arb_mat, ctx, fmpq, fmpq_mat
 
 __all__ = ["PREC", "prec", "ball", "bmat", "qmat", "mid", "upper_q", "lower_q", "upper_f",
-           "ball_pd", "frob_upper", "norm2_upper", "sym", "lam_max_upper", "lam_min_lower",
+           "ball_pd", "ball_ldl_pd", "frob_upper", "norm2_upper", "sym", "lam_max_upper", "lam_min_lower",
            "inv_exact", "entries_abs_upper"]
 
 #: Working precision [bits] of the sampled-data enclosures.
@@ -125,7 +125,43 @@ def entries_abs_upper(X: arb_mat) -> float:
     return best
 
 
-def ball_pd(M: arb_mat, shift: Any = 0) -> tuple[bool, str]:
+def ball_pd(M: arb_mat, shift: Any = 0, basis: np.ndarray | None = None) -> tuple[bool, str]:
+    """Is every matrix in the ball matrix ``M - shift I`` positive definite?
+
+    First in the float eigenbasis V of the midpoint: ``V' (M - shift I) V`` is congruent to it
+    (same inertia, Sylvester's law, V invertible) and nearly diagonal; strict diagonal dominance
+    with a positive diagonal, checked in balls, proves it positive definite. Failing that, the
+    ball LDL' (:func:`ball_ldl_pd`).
+    """
+    n = M.nrows()
+    if M.ncols() != n:
+        return False, f"not square ({n}x{M.ncols()})"
+    if n == 0:
+        return True, ""
+    s = ball(shift)
+    A = M - arb_mat(n, n, [s if i == j else 0 for i in range(n) for j in range(n)]) if s != 0 else M
+    V = basis
+    if V is None:
+        Mf = mid(A)
+        try:
+            _, V = np.linalg.eigh(0.5 * (Mf + Mf.T))
+        except np.linalg.LinAlgError:
+            V = None
+    if V is not None and np.all(np.isfinite(V)):
+        Vb = bmat(V)
+        B = Vb.transpose() * A * Vb
+        ok = True
+        for i in range(n):
+            off = sum((abs(B[i, j]) for j in range(n) if j != i), arb(0))
+            if not B[i, i] - off > 0:
+                ok = False
+                break
+        if ok:
+            return True, ""
+    return ball_ldl_pd(M, shift)
+
+
+def ball_ldl_pd(M: arb_mat, shift: Any = 0) -> tuple[bool, str]:
     """Is every matrix in the ball matrix ``M - shift I`` positive definite? (ball LDL').
 
     Gaussian elimination without pivoting in ball arithmetic encloses the pivots of every
@@ -177,13 +213,14 @@ def lam_max_upper(S: arb_mat, *, rel: float = 1e-9) -> arb:
     if n == 0:
         return arb(0)
     Mf = mid(S)
-    ev = np.linalg.eigvalsh(0.5 * (Mf + Mf.T))
+    ev, V = np.linalg.eigh(0.5 * (Mf + Mf.T))
     scale = max(float(np.max(np.abs(ev))), 1e-300)
     rad = max(float(S[i, j].rad()) for i in range(n) for j in range(n)) * n
     excess = rel * scale + 2.0 * rad
     for _ in range(5):
         t = ball(float(ev[-1]) + excess)
-        ok, _ = ball_pd(arb_mat(n, n, [t if i == j else 0 for i in range(n) for j in range(n)]) - S)
+        ok, _ = ball_pd(arb_mat(n, n, [t if i == j else 0 for i in range(n) for j in range(n)]) - S,
+                        basis=V)  # t I - S has S's eigenvectors
         if ok:
             return t
         excess *= 10.0

@@ -27,7 +27,8 @@ The one-sample map ``s_k+1 = T(alpha) s_k`` is ``T = T_0 + [I; 0] E(alpha) R`` w
    ``T~_k`` encloses ``S^-1 T(alpha_k) S`` (arb matrix exponential), ``g1 >= ||S^-1 T' S||_2``
    (the alpha-derivative of expm from the block exponential
    ``expm([[X, X1], [0, X]])`` whose corner is the Frechet derivative, X1 = h dM/dalpha),
-   and ``L2 >= sup ||S^-1 T'' S||`` over the cell:
+   and ``L2 >= sup ||S^-1 T'' S||`` over the cell (the slope and the centre's map from the
+   cell's ends, :meth:`SampledLoop.cell_bounds`):
    ``d^2 expm(X) = 2 int_{simplex} expm(s1 X) X1 expm(s2 X) X1 expm(s3 X)``, the simplex has
    volume 1/2 and ``||expm(s X~)|| <= exp(s mu(X~))`` in coordinates S_a = diag(S_x, s)
    (mu the log-norm, proved by a ball LDL' of ``t I - (X~ + X~')/2``, and
@@ -107,7 +108,7 @@ EXP_PREC = 64
 #: Relative slack of a cell's delta and of the tail's constants over what the stage needs:
 #: the gate re-derives them from the study rebuilt on its own machine (another BLAS kernel
 #: moves the model's last bits) and requires the artefact's to be at least as large.
-SLACK = fmpq(1, 10**6)
+SLACK = fmpq(1, 2**20)  # dyadic: a decimal factor would blow up the exact LDL's rationals
 
 
 # --------------------------------------------------------------------------- the plant
@@ -233,9 +234,11 @@ class Family(Protocol):
         """Invertible coordinates S in which the cell at ``alpha`` is certified."""
         ...
 
-    def cell_bounds(self, alpha: float, S: np.ndarray, r: float) -> tuple[arb_mat, arb, arb]:
-        """(T~ enclosing S^-1 T(alpha) S, g1 >= ||S^-1 T'(alpha) S||_2, L2 >= sup over
-        |a - alpha| <= r of ||S^-1 T''(a) S||_2), in ball arithmetic."""
+    def cell_bounds(self, alpha: float, S: np.ndarray, r: float, scale: float | None = None,
+                    ends: tuple[float, float] | None = None) -> tuple[arb_mat, arb, arb, arb]:
+        """(T~, g1, L2, e_c) in ball arithmetic: ``||S^-1 T(alpha) S - X|| <= e_c`` for some X
+        in the ball matrix T~, g1 >= ||S^-1 T'(alpha) S||_2 and L2 >= sup over |a - alpha| <= r
+        of ||S^-1 T''(a) S||_2 (``ends``: the cell's ends, which the family may use)."""
         ...
 
 
@@ -399,7 +402,7 @@ class SampledLoop:
         M1 = np.zeros((n + 1, n + 1))
         M1[:n, :n] = self._A1f
         best, best_s = math.inf, 1.0
-        for sc in np.logspace(-3, 6, 13):
+        for sc in np.logspace(-3, 6, 10):
             Sa = scipy.linalg.block_diag(Sx, sc)
             Sai = np.linalg.inv(Sa)
             n1 = float(np.linalg.norm(Sai @ M1 @ Sa, 2))
@@ -446,25 +449,54 @@ class SampledLoop:
         """``sup ||S^-1 T^(2) S||`` over the cell (:meth:`derivative_bounds`)."""
         return self.derivative_bounds(alpha, S, r, Si, scale)[0]
 
-    def cell_bounds(self, alpha: float, S: np.ndarray, r: float, scale: float | None = None
-                    ) -> tuple[arb_mat, arb, arb]:
-        """(T~, g1, L2) of the cell (:class:`Family`); ``scale``: that of the curvature bound's
+    def _enclosed(self, alpha: float) -> arb_mat:
+        """:meth:`enclose`, remembering the last few (consecutive cells share an end)."""
+        cache = self.__dict__.setdefault("_ends", {})
+        key = float(alpha)
+        if key not in cache:
+            if len(cache) > 6:
+                cache.pop(next(iter(cache)))
+            cache[key] = self.enclose(alpha)
+        return cache[key]
+
+    def cell_bounds(self, alpha: float, S: np.ndarray, r: float, scale: float | None = None,
+                    ends: tuple[float, float] | None = None) -> tuple[arb_mat, arb, arb, arb]:
+        """(T~, g1, L2, e_c) of the cell (:class:`Family`); ``scale``: that of the curvature bound's
         coordinates (default: searched; the one used is left in ``last_scale``).
 
-        The slope from the central difference over the cell itself, with its proven
-        remainder: ``T^(1)(alpha) = (T(alpha + e) - T(alpha - e)) / (2 e) - e^2/6 T^(3)(xi)``,
-        e = r (three matrix exponentials of the loop's size instead of one of twice it).
+        With the cell's ends ``(a, b)``, a < b, the map is enclosed at the ends only (the next
+        cell starts where this one ends: one matrix exponential per cell), by Taylor with
+        proven remainders about the centre c (in the cell's coordinates, L_k >= ||T^(k)||):
+
+        * ``T(c) = (T(a) + T(b)) / 2 + E``, ``||E|| <= e_c = |a + b - 2c| g1 / 2 +
+          ((a - c)^2 + (b - c)^2) L2 / 4`` (T~ is the ends' mean, e_c its distance);
+        * ``||T'(c)|| <= g1 = ||D|| + |(b - c)^2 - (a - c)^2| L2 / (2 (b - a)) +
+          (|a - c|^3 + |b - c|^3) L3 / (6 (b - a))``, D the ends' difference quotient.
+
+        Without ends, the central difference about alpha over +-r (three exponentials).
         """
-        e = float(r) if r > 0 else 1e-6
         with prec():
             Sb = bmat(S)
             Si = Sb.inv()
-            Tc, Tp, Tm = (self.enclose(a) for a in (alpha, alpha + e, alpha - e))
+            if ends is not None and ends[1] > ends[0]:
+                a, b = float(ends[0]), float(ends[1])
+                Ta, Tb = self._enclosed(a), self._enclosed(b)
+                L2, L3 = self.derivative_bounds(alpha, S, r, Si, scale)
+                A, B, C = ball(a), ball(b), ball(alpha)
+                w = B - A
+                D = Si * (Tb - Ta) * Sb * (1 / w)
+                g1 = (norm2_upper(D) + abs((B - C) ** 2 - (A - C) ** 2) / (2 * w) * L2
+                      + (abs(A - C) ** 3 + abs(B - C) ** 3) / (6 * w) * L3).upper()
+                Tt = Si * (Ta + Tb) * Sb * ball(0.5)
+                e_c = (abs(A + B - 2 * C) / 2 * g1 + ((A - C) ** 2 + (B - C) ** 2) / 4 * L2).upper()
+                return Tt, g1, L2, e_c
+            e = float(r) if r > 0 else 1e-6
+            Tc, Tp, Tm = (self.enclose(x) for x in (alpha, alpha + e, alpha - e))
             Tt = Si * Tc * Sb
             D = Si * (Tp - Tm) * Sb * (1 / (2 * ball(e)))
             L2, L3 = self.derivative_bounds(alpha, S, e, Si, scale)
             g1 = (norm2_upper(D) + ball(e) * ball(e) / 6 * L3).upper()
-            return Tt, g1, L2
+            return Tt, g1, L2, arb(0)
 
 
 def _vstack(a: arb_mat, b: arb_mat) -> arb_mat:
@@ -906,10 +938,10 @@ def cover(family: Family, alpha_lo: float, alpha_hi: float, h: float, *, decay_r
         S = family.coords(c, T)
         Tt_f = np.linalg.solve(S, T @ S)
         P, m, dmax = _lyapunov(Tt_f, rho, spend)
-        Tt, g1b, L2b = family.cell_bounds(c, S, r_cell)
+        Tt, g1b, L2b, e_c = family.cell_bounds(c, S, r_cell, None, (a, b))
         with prec():
             Tq = rational_matrix(balls.mid(Tt), bits=ROUND_BITS)
-            e0 = frob_upper(arb_mat(Tq) - Tt)
+            e0 = (frob_upper(arb_mat(Tq) - Tt) + e_c).upper()
             if extra is not None:
                 e0 = (e0 + extra(c, S, r_cell)).upper()
         g1, L2, e0f = upper_f(g1b), upper_f(L2b), upper_f(e0)

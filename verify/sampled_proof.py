@@ -163,9 +163,13 @@ def recheck(kind: str, study, model, ctrl, main: Mapping[str, Any], *, progress=
         _need(S.shape == (fam.N, fam.N), f"cell {i}: coordinates of shape {S.shape}, the loop has "
               f"{fam.N} states")
         Tq = proofs.mat_value(c["T"])
-        Tt, g1, L2 = fam.cell_bounds(alpha, S, r, float(_q(proofs.q_value(c["scale"]))))
+        ends = (float(_q(proofs.q_value(c["lo"]))), float(_q(proofs.q_value(c["hi"]))))
+        _need(Fraction(ends[0]) == _q(proofs.q_value(c["lo"])) and Fraction(ends[1]) == _q(proofs.q_value(c["hi"])),
+              f"cell {i}: its ends are not floats")
+        Tt, g1, L2, e_c = fam.cell_bounds(alpha, S, r, float(_q(proofs.q_value(c["scale"]))), ends)
         with balls.prec():
-            need = balls.frob_upper(arb_mat(Tq) - Tt) + g1 * balls.ball(r) + L2 * balls.ball(r) ** 2 / 2
+            need = (balls.frob_upper(arb_mat(Tq) - Tt) + e_c + g1 * balls.ball(r)
+                    + L2 * balls.ball(r) ** 2 / 2)
             if tail:
                 need = need + fam.extra_delta(alpha, S, r)
             ok = balls.upper_q(need.upper()) <= proofs.q_value(c["delta"])

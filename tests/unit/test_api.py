@@ -94,6 +94,34 @@ def test_discrete_controller_is_certified_as_its_continuous_equivalent():
         continuous_equivalent(np.array([[-0.5]]), np.array([[1.0]]), H)
 
 
+def test_a_discrete_integrator_is_an_exact_s_0_pole_of_the_continuous_equivalent():
+    # issue 19: the principal logarithm put a z = 1 pole at s = +-3.6e-12
+    kp, ki, kd, Tf = 2.0, 0.5, 1.5, 0.02
+    s = control.tf("s")
+    Kd = control.sample_system(control.ss(-(kp + ki / s + kd * s / (Tf * s + 1))), H, "zoh")
+    assert np.any(np.asarray(Kd.A) != np.eye(Kd.nstates))  # not a trivially diagonal case
+    c = LTIController(Kd, STUDY.simulation)
+    ev = np.linalg.eigvals(c.linear.Ak)
+    assert np.sum(ev == 0.0) == 1  # exactly zero, not 1e-12
+    np.testing.assert_allclose(np.sort(ev.real), [-1.0 / Tf, 0.0], rtol=1e-9, atol=0)
+    # the same controller: its ZOH has the discrete transfer function (another state basis)
+    back = control.sample_system(control.ss(c.linear.Ak, c.linear.Bk, c.linear.Ck, c.linear.Dk), H, "zoh")
+    for w in (0.1, 3.0, 300.0):
+        z = np.exp(1j * w * H)
+        got = np.atleast_2d(back(z))
+        assert got[0, 0] == pytest.approx(complex(Kd(z)), rel=1e-9)
+        assert got[0, 1] == 0  # no gain on theta_dot_m
+    assert api.certify(Kd, RIGID, kinds=("robust_stability",)).holds
+
+
+def test_the_every_mode_sampled_kind_through_certify():
+    h = H
+    pid = control.ss([[1.0]], [[-h, 0.0]], [[0.5]], [[-2.0, -1.5]], h)  # an exact integrator
+    c = api.certify(pid, kinds=("sampled_truncation_robust_stability",))[0]
+    assert c.holds, c.reason
+    assert "every mode" in c.claim and c.detail.tail.n_kept >= 4
+
+
 def test_lti_policy_is_the_zoh_controller_python_control_simulates():
     K = control.ss([[-3.0, 1.0], [0.0, -5.0]], [[1.0, 0.5], [0.0, 2.0]], [[1.0, -1.0]], [[0.1, 0.2]])
     pol = LTIController(K, STUDY.simulation)

@@ -471,6 +471,7 @@ GATE_CACHE: dict = {}
 REQ_BRL = ("truncation_bounded_real", "optimised", "hybrid")
 REQ_CIRCLE = ("truncation_circle_sector", "optimised", "hybrid")
 SAMPLED = ("sampled_robust_stability", "optimised", "hybrid")
+EVERY = ("sampled_truncation_robust_stability", "optimised", "hybrid")
 KEPT_BRL = ("bounded_real", "optimised", "hybrid")
 KEPT_QSR = ("qsr_passivity", "optimised", "hybrid")
 KEPT_CIRCLE = ("circle_sector", "optimised", "hybrid")
@@ -678,19 +679,20 @@ def _f_kappa(rep):
     rep.put(KEPT_CIRCLE, a, text=False)
 
 
-def _sampled_consistent(rep, a):
+def _sampled_consistent(rep, a, row=SAMPLED):
     from verify import bounds, proofs
     from verify.rows import cell_table
 
     cells = a["proofs"]["main"]["cells"]
     a["text"]["cells"] = str(len(cells))
     a["margin"] = proofs.q_text(min(proofs.fraction(proofs.q_value(c["margin"])) for c in cells))
-    rep.put(SAMPLED, a)
-    k = rep.i(SAMPLED)
+    rep.put(row, a)
+    k = rep.i(row)
     rep.df.loc[k, "exact_check"] = f"pass ({len(cells)} cells)"
     rep.df.loc[k, "margin"] = bounds.down(proofs.fraction(proofs.q_value(a["margin"])), 3).text
-    mine = (rep.cells["controller"] == "hybrid") & (rep.cells["reading"] == "optimised")
-    new = cell_table("hybrid", "optimised", cells).astype(str)
+    mine = ((rep.cells["controller"] == "hybrid") & (rep.cells["reading"] == "optimised")
+            & (rep.cells["kind"] == row[0]))
+    new = cell_table("hybrid", "optimised", cells, row[0]).astype(str)
     rep.cells = pd.concat([rep.cells[~mine], new], ignore_index=True)
 
 
@@ -708,8 +710,7 @@ def _f_cell_delta(rep):
 
     a = rep.art(SAMPLED)
     c = a["proofs"]["main"]["cells"][3]
-    for k in ("delta", "delta_float"):
-        c[k] = proofs.q_text(proofs.fraction(proofs.q_value(c[k])) * Fraction(1, 2))
+    c["delta"] = proofs.q_text(proofs.fraction(proofs.q_value(c["delta"])) * Fraction(1, 2))
     _sampled_consistent(rep, a)
 
 
@@ -721,8 +722,29 @@ def _f_cell_T(rep):
     _sampled_consistent(rep, a)
 
 
+def _f_every_mode_widened(rep):
+    # one interval widened: a cell of the every-mode certificate claims twice its radius
+    from verify import proofs
+
+    a = rep.art(EVERY)
+    c = a["proofs"]["main"]["cells"][2]
+    c["radius"] = proofs.q_text(proofs.q_value(c["radius"]) * 2)
+    _sampled_consistent(rep, a, EVERY)
+
+
+def _f_every_mode_tail(rep):
+    # the tail claimed weaker coupled than the study's FE link (still a consistent small gain)
+    from verify import proofs
+
+    a = rep.art(EVERY)
+    t = a["proofs"]["main"]["cells"][1]["tail"]
+    t["c"] = proofs.q_text(proofs.q_value(t["c"]) / 2)
+    _sampled_consistent(rep, a, EVERY)
+
+
 def _f_cells_table(rep):
-    m = rep.cells.index[(rep.cells["controller"] == "hybrid") & (rep.cells["reading"] == "optimised")][0]
+    m = rep.cells.index[(rep.cells["controller"] == "hybrid") & (rep.cells["reading"] == "optimised")
+                        & (rep.cells["kind"] == SAMPLED[0])][0]
     rep.cells.loc[m, "margin"] = "0.9"
 
 
@@ -751,8 +773,10 @@ FORGERIES = [
     ("L2 gain understated", _f_gain, "not what rho implies"),
     ("kappa printed without its proof", _f_kappa, "prints kappa without its proof"),
     ("sampled cell removed (gap)", _f_cell_gap, "does not start where"),
-    ("sampled cell delta halved", _f_cell_delta, "delta is below the Lipschitz bound"),
-    ("sampled cell T~ replaced", _f_cell_T, "T~ is not the study's sampled loop"),
+    ("sampled cell delta halved", _f_cell_delta, "exact check fails|delta is below what the study"),
+    ("sampled cell T~ replaced", _f_cell_T, "exact check fails|delta is below what the study"),
+    ("every-mode cell interval widened", _f_every_mode_widened, "delta is below what the study"),
+    ("every-mode tail constant understated", _f_every_mode_tail, "tail's constants b, c, d are below"),
     ("cells table edited", _f_cells_table, "sampled_cells.csv"),
 ]
 

@@ -258,6 +258,21 @@ def test_cell_check_is_exact_and_tight():
     assert s * s >= 2 and float(s) - math.sqrt(2) < 1e-11
 
 
+def test_tail_small_gain_condition_is_exact_and_tight():
+    # (1 - a)(1 - d) > b c with a = sqrt(a2): a2 = 1/4 (a = 1/2), d = 1/2: the margin is 1/4
+    q = fmpq
+    assert proofs.tail_condition(q(1, 4), q(1, 2), q(1, 2) - q(1, 10**9), q(1, 2))[0]
+    assert not proofs.tail_condition(q(1, 4), q(1, 2), q(1, 2), q(1, 2))[0]  # b c = 1/4: not below
+    assert not proofs.tail_condition(q(1, 4), q(0), q(0), q(1))[0]  # d = 1: the tail does not contract
+    assert not proofs.tail_condition(q(1), q(0), q(0), q(0))[0]  # a = 1
+    # a cell's tail claim: lam_max I > P exactly, a^2 = 1 - margin / lam_max
+    P = fmpq_mat([[q(4, 3), 0], [0, q(100, 19)]])
+    tail = {"lam_max": proofs.q_text(q(100, 19) + q(1, 10**6)), "b": "1/1000", "c": "1/1000", "d": "9/10"}
+    assert proofs.check_tail(P, q(1, 2), tail)[0]
+    assert not proofs.check_tail(P, q(1, 2), {**tail, "lam_max": "5"})[0]  # 5 < lambda_max(P) = 100/19
+    assert not proofs.check_tail(P, q(1, 2), {**tail, "b": "1", "c": "1"})[0]
+
+
 @settings(max_examples=300, deadline=None)
 @given(st.floats(allow_nan=False, allow_infinity=False, min_value=1e-300, max_value=1e300),
        st.integers(1, 15), st.booleans())

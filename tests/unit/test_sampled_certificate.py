@@ -56,7 +56,7 @@ class BumpFamily:
         self.base, self.amp, self.a0, self.w = base, amp, a0, w
         self.R = np.array([[math.cos(phi), -math.sin(phi)], [math.sin(phi), math.cos(phi)]])
 
-    def cell_bounds(self, a: float, S: np.ndarray, r: float, scale=None):
+    def cell_bounds(self, a: float, S: np.ndarray, r: float, scale=None, ends=None):
         """The closed forms in ball arithmetic: T(a) = r(a) R (R's float entries, exactly),
         ||T'|| <= |r'(a)| ||R||, the curvature bound times ||R||."""
         with balls.prec():
@@ -71,7 +71,7 @@ class BumpFamily:
             u = (ball(d) / w) ** 2
             gg = (4 * u + 2) * (-u).exp() if float(u.mid()) >= 0.5 else 4 * ball(-0.5).exp()
             L2 = (ball(self.amp) * gg / w**2 * nR).upper()
-            return Tt, g1, L2
+            return Tt, g1, L2, ball(0)
 
     def r(self, a: float) -> float:
         return self.base + self.amp * math.exp(-(((a - self.a0) / self.w) ** 2))
@@ -149,7 +149,7 @@ def test_the_constructed_family_is_what_it_claims():
         assert fd2 <= f.curvature_bound(a, np.eye(2), r)
         assert abs(f.second(a)) <= f.curvature_bound(a, np.eye(2), r)
         # the ball-arithmetic cell bounds the covering uses: the same closed forms, rigorous
-        Tt, g1, L2 = f.cell_bounds(a, np.eye(2), r)
+        Tt, g1, L2, _ = f.cell_bounds(a, np.eye(2), r)
         assert np.max(np.abs(balls.mid(Tt) - f.matrix(a))) <= 1e-15
         assert np.linalg.norm(fd, 2) <= balls.upper_f(g1) * (1 + 1e-6)
         assert fd2 <= balls.upper_f(L2)
@@ -220,7 +220,9 @@ def test_loop_family_derivative_agrees_with_central_differences(loop):
         # the cell's slope bound (a difference quotient with its proven remainder) is above it
         T = fam.matrix(a)
         S = fam.coords(a, T)
-        _, g1, _ = fam.cell_bounds(a, S, 0.01)
+        _, g1, _, _ = fam.cell_bounds(a, S, 0.01)
+        _, g1e, _, e_c = fam.cell_bounds(a, S, 0.01, None, (a - 0.01, a + 0.01))  # from the ends
+        assert true <= balls.upper_f(g1e) <= 1.01 * true + 1e-9 and balls.upper_f(e_c) < 1e-5
         true = np.linalg.norm(np.linalg.solve(S, dT @ S), 2)
         assert true <= balls.upper_f(g1) <= 1.01 * true + 1e-9
 
