@@ -20,7 +20,10 @@ Four steps, each one call:
 ``design`` never imports ``verify``; this module imports both. Each certificate here is
 posed exactly as the certificates stage poses it (:mod:`verify.lmi`, :mod:`verify.exact`,
 :mod:`verify.truncation`, :mod:`verify.sampled_certificate`): a certificate holds only when
-its exact rational re-check passes.
+its exact rational re-check passes. The sampled kinds take the controller's one-sample map
+exactly (:mod:`verify.linearise`: a discrete LTI controller's own matrices, an integrator
+at z = 1 exactly); a refusal names the failing condition and the alpha where it fails
+(:mod:`verify.refusal`).
 
 Examples
 --------

@@ -32,7 +32,6 @@ from __future__ import annotations
 import functools
 from dataclasses import dataclass, replace
 
-import numpy as np
 from flint import acb_mat, arb, arb_mat, ctx, fmpq
 
 from design.params import PlantParams

@@ -83,9 +83,9 @@ from verify import balls
 from verify.balls import ball, bmat, frob_upper, lam_max_upper, norm2_upper, prec, upper_f, upper_q
 from verify.exact import is_positive_definite, rational_matrix, to_fmpq
 from verify.fe_modes import FEModes, fe_modes
-from verify.lmi.family import _real_modal_basis
 from verify.linearise import DiscreteLinear, exact_linearisation
-from verify.proofs import check_cell, lower_candidates, sqrt_upper, tail_condition
+from verify.lmi.family import _real_modal_basis
+from verify.proofs import check_cell, lower_candidates, tail_condition
 
 __all__ = ["Family", "LoopPlant", "link_plant", "modal_plant", "SampledLoop", "LoopFamily",
            "TailLoopFamily", "TailFacts", "tail_facts", "facts_cover", "tail_constants", "Cell",

@@ -5,7 +5,7 @@ A sampled proof (``"type": "cells"``, :mod:`verify.proofs`) lists the cells of
 ``lo, hi`` and centre and radius, the coordinates ``S`` (floats, exactly), the scale of the
 curvature bound's coordinates, the Lyapunov matrix ``P``, the rounded map ``T`` (= T_q),
 ``delta``, ``rho2`` and the proved ``margin``; the every-mode certificate adds per cell the
-tail's ``lam_max, lam_min, b, c, d`` and, once, the tail's facts.
+tail's ``lam_max, b, c, d`` and, once, the tail's facts.
 
 Two checks, neither trusting a float:
 

@@ -538,10 +538,9 @@ def _certify_one(model, ctrl, kind, res, head, *, eps, qsr_nu, sector, r, solver
 
 def _fails_alone(model, ctrl, kind, res, piece: Piece, **kw) -> str:
     """``"it fails at alpha = a alone (why)"`` for the first end of ``piece`` where it does, else ``""``."""
-    A_of = (lambda a: closed_loop_linear(model, ctrl, a).A)
     from verify.refusal import unstable_alpha
 
-    bad = unstable_alpha(A_of, piece.lo, piece.hi)
+    bad = unstable_alpha(lambda a: closed_loop_linear(model, ctrl, a).A, piece.lo, piece.hi)
     if bad:
         return bad
     for a in (piece.lo, piece.hi):

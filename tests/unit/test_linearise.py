@@ -14,7 +14,6 @@ References, each independent of the code under test:
 
 from __future__ import annotations
 
-import json
 import warnings
 
 import casadi as ca

@@ -367,8 +367,11 @@ def test_sampled_rows_agree_with_their_table_and_a_failed_controller_is_a_row(mo
     small = replace(STUDY, simulation=STUDY.simulation)
     rows, table, cells = sc.sampled_rows(small)
     df = pd.DataFrame(rows, columns=sc.COLUMNS)
-    assert len(df) == len(sc.CONTROLLERS) and list(table.columns) == sc.SAMPLED_COLUMNS
-    assert (df.kind == "sampled_robust_stability").all()
+    # the kept-mode kind for every controller, the every-mode kind (issue 19) for the full set
+    assert len(df) == len(sc.CONTROLLERS) + len(sc.FULL_SET) and list(table.columns) == sc.SAMPLED_COLUMNS
+    every = df[df.kind == "sampled_truncation_robust_stability"]
+    assert set(every.reading + "/" + every.controller) == set(sc.FULL_SET)
+    assert set(df.kind) == {"sampled_robust_stability", "sampled_truncation_robust_stability"}
     assert len(table) == len(sc.CONTROLLERS) * sc.SAMPLED_N_ALPHA
     for r in df.itertuples():
         t = table[(table.controller == r.controller) & (table.reading == r.reading)]
@@ -381,7 +384,7 @@ def test_sampled_rows_agree_with_their_table_and_a_failed_controller_is_a_row(mo
         if (t.growth_rate_1_s >= 0).any():
             assert r.holds == "no"
         if r.holds == "yes":
-            c = cells[(cells.controller == r.controller) & (cells.reading == r.reading)]
+            c = cells[(cells.controller == r.controller) & (cells.reading == r.reading) & (cells.kind == r.kind)]
             assert (c.exact_check == "pass").all() and len(c) > 0
             lo = (c.alpha - c.radius).min()
             hi = (c.alpha + c.radius).max()
@@ -389,9 +392,10 @@ def test_sampled_rows_agree_with_their_table_and_a_failed_controller_is_a_row(mo
             # consecutive cells touch: the union is the whole interval
             ends = np.sort(np.c_[c.alpha - c.radius, c.alpha + c.radius], axis=0)
             assert np.all(ends[1:, 0] <= ends[:-1, 1] + 1e-12)
-    rec = df[(df.reading == "corrected") & (df.controller == "hybrid")].iloc[0]
-    assert rec.holds == "yes" and rec.required == "no"  # required: the optimised design (no values here)
-    opt = df[(df.reading == "optimised") & (df.controller == "hybrid")].iloc[0]
-    assert opt.holds == "no" and opt.required == "yes" and "design values" in opt.certificate
+    rec = df[(df.reading == "corrected") & (df.controller == "hybrid")]
+    assert len(rec) == 2 and (rec.holds == "yes").all() and (rec.required == "no").all()  # required: optimised
+    opt = df[(df.reading == "optimised") & (df.controller == "hybrid")]
+    assert len(opt) == 2 and (opt.holds == "no").all() and (opt.required == "yes").all()
+    assert opt.certificate.str.contains("design values").all()
     paper = df[df.reading == "paper"]
     assert (paper.holds == "no").all()  # the undamped link at 1 kHz

@@ -27,8 +27,6 @@ from fractions import Fraction
 import numpy as np
 import pytest
 
-from flint import arb_mat
-
 from design import registry
 from design.params import load_config
 from design.plant import build_model
@@ -222,9 +220,9 @@ def test_loop_family_derivative_agrees_with_central_differences(loop):
         S = fam.coords(a, T)
         _, g1, _, _ = fam.cell_bounds(a, S, 0.01)
         _, g1e, _, e_c = fam.cell_bounds(a, S, 0.01, None, (a - 0.01, a + 0.01))  # from the ends
-        assert true <= balls.upper_f(g1e) <= 1.01 * true + 1e-9 and balls.upper_f(e_c) < 1e-5
         true = np.linalg.norm(np.linalg.solve(S, dT @ S), 2)
         assert true <= balls.upper_f(g1) <= 1.01 * true + 1e-9
+        assert true <= balls.upper_f(g1e) <= 1.01 * true + 1e-9 and balls.upper_f(e_c) < 1e-5
 
 
 def test_loop_family_curvature_bound_bounds_second_differences(loop):

@@ -7,13 +7,17 @@ What each row proves, by ``kind`` (:data:`verify.required.KINDS`):
   plant eq. 18 with the kept modes, the derivative filter, the controller's
   linearisation) over the whole interval alpha in [alpha_min, alpha_max] through its
   two vertices; ``rigid_robust_stability`` the same on the rigid link.
-* ``truncation_*``: the same four for the link *with every omitted mode*
+* ``truncation_*``: the same four for the FE link *with every omitted mode*
   (:mod:`verify.truncation`): the kept loop closed through the residual's passivity
-  port with the proven residual index.
+  port with the proven residual index (every FE mode enclosed). Continuous-time
+  idealisations: the controller is its continuous linearisation.
 * ``sampled_robust_stability``: the one-sample map of the loop the simulator runs
   (ZOH at ``simulation.sample_rate_hz``, the discrete derivative filter, the
-  controller's discrete states), covered in alpha cells with a proven Lipschitz
-  bound (:mod:`verify.sampled_certificate`).
+  controller's exact one-sample map, :mod:`verify.linearise`), covered in alpha cells
+  with bounds proven in ball arithmetic (:mod:`verify.sampled_certificate`).
+* ``sampled_truncation_robust_stability``: the same sampled controller on the FE link
+  with *every* mode: the modes up to twice the Nyquist frequency kept exactly, the rest
+  bounded per cell by a small gain with proven constants (for :data:`FULL_SET`).
 * ``paper_eq26`` / ``paper_eq30``: the paper's own arguments, refuted.
 
 Every LMI is solved by Clarabel (no second opinion: :mod:`verify.lmi.solver` says
@@ -42,8 +46,8 @@ tables/sampled.csv
     sampled loop's growth rate max ln|lambda(T)| f_s and the continuous-time
     spectral abscissa on a 201-point alpha grid (a diagnostic beside the proof).
 tables/sampled_cells.csv
-    The cells of every holding sampled-data certificate (ends, centre, radius; the
-    spectral radius at the centre and delta rounded up to 10 digits, the proved
+    The cells of every holding sampled-data certificate, by kind (ends, centre, radius;
+    the spectral radius at the centre and delta rounded up to 10 digits, the proved
     margin; from the proof artefact).
 tables/gain_bound.csv
     :mod:`verify.gain_bound`.
@@ -75,7 +79,15 @@ from design.controllers import Controller, closed_loop_linear  # noqa: E402
 from design.params import Study  # noqa: E402
 from design.plant import FlexibleLink  # noqa: E402
 from design.simulate import simulate  # noqa: E402
-from verify import bounds, claims, lmi, proofs, refusal, rows  # noqa: E402
+from verify import (  # noqa: E402
+    bounds,
+    claims,
+    lmi,
+    proofs,
+    refusal,
+    rows,
+    sampled_proof,  # noqa: E402
+)
 from verify.exact import CheckedCertificate, check_certificate  # noqa: E402
 from verify.figstyle import FIGURE_WIDTH_IN, legible  # noqa: E402
 from verify.gain_bound import gain_bound_table  # noqa: E402
@@ -84,7 +96,6 @@ from verify.norms import sup_hinf_norm  # noqa: E402
 from verify.pipeline import StageContext  # noqa: E402
 from verify.required import COLUMNS, required_set  # noqa: E402
 from verify.sampled import sampled_growth  # noqa: E402
-from verify import sampled_proof  # noqa: E402
 from verify.sampled_certificate import certify_sampled_loop, certify_sampled_truncation  # noqa: E402
 from verify.truncation import SECTOR_DIGITS  # noqa: E402
 from verify.truncation import certify as certify_truncation  # noqa: E402

@@ -882,9 +882,9 @@ def _truncation_section(doc: Document, ctx: StageContext, table: _Tables) -> Non
         "`verify/truncation.py`). The truncation-robust certificates close the kept loop through that port and "
         "hold for the FE link with *every* mode, under the damping assumption; they are continuous-time "
         "idealisations (the controller's continuous linearisation), and the sampled loop with every mode has "
-        "its own certificate (`sampled_truncation_robust_stability`). The table gives, for every controller, the worst growth rate over α as the kept "
-        "modes grow (mesh refined so that the highest kept mode is converged to 10⁻⁶), in continuous time and "
-        "sampled."
+        "its own certificate (`sampled_truncation_robust_stability`). The table gives, for every controller, "
+        "the worst growth rate over α as the kept modes grow (mesh refined so that the highest kept mode is "
+        "converged to 10⁻⁶), in continuous time and sampled."
     )
     show = tr[tr.controller.isin(["hybrid", "smc"])]
     cols = ["reading", "controller", "damping", "n_modes", "n_elements", "omega_N_rad_s", "max_re_1_s",
