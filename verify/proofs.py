@@ -67,7 +67,8 @@ from verify.exact import (
 __all__ = ["FORMAT", "ProofFormatError", "q_text", "q_value", "mat_text", "mat_value",
            "floats_value", "value_text", "value_value", "dumps", "loads", "lmi_piece",
            "decode_piece", "check_lmi", "check_cell", "check_cells", "check_level",
-           "check_levels", "check_artefact", "sqrt_upper", "cell_mu", "tail_condition", "check_tail",
+           "check_levels", "check_artefact", "sqrt_upper", "cell_mu", "norm_bounds_ok", "tail_condition",
+           "check_tail",
            "Item", "Claimed",
            "lower_candidates", "prove_items", "fraction", "float_neg_margin", "ZERO"]
 
@@ -321,19 +322,46 @@ def _frob2(M: fmpq_mat) -> fmpq:
     return s
 
 
-def cell_mu(P: fmpq_mat, T: fmpq_mat, d: fmpq, r2: fmpq) -> fmpq:
-    """mu = rho^2 (2 delta ||P T|| + delta^2 ||P||) with Frobenius norms rounded up (exact).
+def cell_mu(P: fmpq_mat, T: fmpq_mat, d: fmpq, r2: fmpq, norms: tuple | None = None) -> fmpq:
+    """mu = rho^2 (2 delta ||P T|| + delta^2 ||P||), exact.
 
     :mod:`verify.sampled_certificate`, step 3: ``P - rho^2 (T + D)' P (T + D) >=
-    P - rho^2 T'PT - mu I`` for every ``||D||_2 <= delta``.
+    P - rho^2 T'PT - mu I`` for every ``||D||_2 <= delta``. The norms are the given
+    ``norms = (n_PT, n_P)``, upper bounds of the spectral norms (:func:`norm_bounds_ok`
+    proves them), or else Frobenius norms rounded up.
     """
+    if norms is not None:
+        nPT, nP = norms
+    else:
+        PT = P * T
+        nPT, nP = sqrt_upper(_frob2(PT)), sqrt_upper(_frob2(P))
+    return r2 * (fmpq(2) * d * nPT + d * d * nP)
+
+
+def norm_bounds_ok(P: fmpq_mat, T: fmpq_mat, norms: tuple) -> tuple[bool, str]:
+    """Exact proof of ``||P T||_2 <= n_PT`` and ``||P||_2 <= n_P`` (P symmetric positive definite):
+    ``n_PT^2 I - (PT)'(PT)`` and ``n_P I - P`` positive definite."""
+    nPT, nP = norms
+    if not (nPT > 0 and nP > 0):
+        return False, "the norm bounds must be > 0"
+    n = P.nrows()
     PT = P * T
-    return r2 * (fmpq(2) * d * sqrt_upper(_frob2(PT)) + d * d * sqrt_upper(_frob2(P)))
+    A = PT.transpose() * PT
+    B = fmpq_mat(P)
+    for i in range(n):
+        A[i, i] -= nPT * nPT
+        B[i, i] -= nP
+    for M, what in ((-A, "||P T||"), (-B, "||P||")):
+        ok, why = is_positive_definite(M)
+        if not ok:
+            return False, f"the bound of {what} is not proved ({why})"
+    return True, ""
 
 
-def check_cell(P: fmpq_mat, T: fmpq_mat, d: fmpq, r2: fmpq, margin: Any = 0
-               ) -> tuple[bool, str]:
-    """Exact check of one cell: P > 0 and ``P - r2 T'PT - mu I - margin I > 0``."""
+def check_cell(P: fmpq_mat, T: fmpq_mat, d: fmpq, r2: fmpq, margin: Any = 0,
+               norms: tuple | None = None) -> tuple[bool, str]:
+    """Exact check of one cell: P > 0 and ``P - r2 T'PT - mu I - margin I > 0``
+    (``norms``: spectral-norm bounds for mu, each proved here too)."""
     margin = to_fmpq(margin)
     n = P.nrows()
     if P.ncols() != n or T.nrows() != n or T.ncols() != n:
@@ -343,7 +371,11 @@ def check_cell(P: fmpq_mat, T: fmpq_mat, d: fmpq, r2: fmpq, margin: Any = 0
     ok, why = is_positive_definite(P)
     if not ok:
         return False, f"P not positive definite ({why})"
-    mu = cell_mu(P, T, d, r2)
+    if norms is not None:
+        ok, why = norm_bounds_ok(P, T, norms)
+        if not ok:
+            return False, why
+    mu = cell_mu(P, T, d, r2, norms)
     M = P - r2 * (T.transpose() * (P * T))
     for i in range(n):
         M[i, i] -= mu + margin
@@ -394,8 +426,10 @@ def check_tail(P: fmpq_mat, margin: fmpq, tail: Mapping[str, Any]) -> tuple[bool
 def check_cells(proof: Mapping[str, Any]) -> ExactCheck:
     """Exact check of a sampled-data proof: every cell at its printed margin (and its tail).
 
-    Each cell is ``{"alpha", "radius", "lo", "hi", "S", "T", "delta", "rho2", "P",
-    "margin", ...}`` (with ``"tail"`` for the every-mode certificate: :func:`check_tail`);
+    Each cell is ``{"alpha", "radius", "lo", "hi", "S", "T_lo", "T_hi", "delta", "rho2", "P",
+    "margin", ...}`` (the inequality at both ends of the cell, a vertex check: the maps between
+    are within delta of their interpolation, and the bound is concave along it; with
+    ``"tail"`` for the every-mode certificate: :func:`check_tail`);
     the covering and the cells' data are the gate's business (:mod:`verify.sampled_proof`),
     the exact inequalities are checked here. Never raises.
     """
@@ -405,7 +439,13 @@ def check_cells(proof: Mapping[str, Any]) -> ExactCheck:
             raise ProofFormatError("a sampled proof needs type 'cells' and a non-empty list of cells")
         for k, c in enumerate(cells):
             P, m = mat_value(c["P"]), q_value(c["margin"])
-            ok, why = check_cell(P, mat_value(c["T"]), q_value(c["delta"]), q_value(c["rho2"]), m)
+            norms = (q_value(c["norm_PT"]), q_value(c["norm_P"])) if "norm_PT" in c else None
+            ends = [c["T"]] if "T" in c else [c["T_lo"], c["T_hi"]]  # a vertex check: both ends
+            ok, why = True, ""
+            for Tm in ends:
+                ok, why = check_cell(P, mat_value(Tm), q_value(c["delta"]), q_value(c["rho2"]), m, norms)
+                if not ok:
+                    break
             if ok and "tail" in c:
                 ok, why = check_tail(P, m, c["tail"])
                 why = f"tail: {why}" if not ok else ""

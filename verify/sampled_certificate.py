@@ -34,9 +34,9 @@ The one-sample map ``s_k+1 = T(alpha) s_k`` is ``T = T_0 + [I; 0] E(alpha) R`` w
    (mu the log-norm, proved by a ball LDL' of ``t I - (X~ + X~')/2``, and
    ``mu(X~(alpha)) <= mu(X~(alpha_k)) + |alpha - alpha_k| ||X~1||``);
 3. ``P - rho^2 (T_q + D)' P (T_q + D) >= [lambda_min(P - rho^2 T_q'PT_q) - mu] I`` with
-   ``mu = rho^2 (2 delta ||P T_q|| + delta^2 ||P||)`` for every ``||D|| <= delta``: checked in
-   exact rational arithmetic (:func:`verify.proofs.check_cell`), at the cell's printed
-   margin. So every T(alpha) of the cell has spectral radius < e^{-sigma h}.
+   ``mu = rho^2 (2 delta ||P T_q|| + delta^2 ||P||)`` for every ``||D|| <= delta`` (the
+   spectral norms bounded by rationals the check proves): checked in exact rational
+   arithmetic (:func:`verify.proofs.check_cell`), at the cell's printed margin. So every T(alpha) of the cell has spectral radius < e^{-sigma h}.
 
 No float is trusted: a float is a guess (the Lyapunov matrix, the coordinates, the radius
 of a cell) whose consequence is proved. What the proof is about is the ideal real
@@ -85,7 +85,7 @@ from verify.exact import is_positive_definite, rational_matrix, to_fmpq
 from verify.fe_modes import FEModes, fe_modes
 from verify.linearise import DiscreteLinear, exact_linearisation
 from verify.lmi.family import _real_modal_basis
-from verify.proofs import check_cell, lower_candidates, tail_condition
+from verify.proofs import check_cell, lower_candidates, norm_bounds_ok, tail_condition
 
 __all__ = ["Family", "LoopPlant", "link_plant", "modal_plant", "SampledLoop", "LoopFamily",
            "TailLoopFamily", "TailFacts", "tail_facts", "facts_cover", "tail_constants", "Cell",
@@ -234,11 +234,10 @@ class Family(Protocol):
         """Invertible coordinates S in which the cell at ``alpha`` is certified."""
         ...
 
-    def cell_bounds(self, alpha: float, S: np.ndarray, r: float, scale: float | None = None,
-                    ends: tuple[float, float] | None = None) -> tuple[arb_mat, arb, arb, arb]:
-        """(T~, g1, L2, e_c) in ball arithmetic: ``||S^-1 T(alpha) S - X|| <= e_c`` for some X
-        in the ball matrix T~, g1 >= ||S^-1 T'(alpha) S||_2 and L2 >= sup over |a - alpha| <= r
-        of ||S^-1 T''(a) S||_2 (``ends``: the cell's ends, which the family may use)."""
+    def cell_ends(self, a: float, b: float, S: np.ndarray, r: float, scale: float | None = None
+                  ) -> tuple[arb_mat, arb_mat, arb]:
+        """(ball matrices enclosing S^-1 T(a) S and S^-1 T(b) S, L2 >= sup ||S^-1 T'' S|| over
+        [c - r, c + r] with c = (a + b) / 2), in ball arithmetic."""
         ...
 
 
@@ -497,6 +496,19 @@ class SampledLoop:
             L2, L3 = self.derivative_bounds(alpha, S, e, Si, scale)
             g1 = (norm2_upper(D) + ball(e) * ball(e) / 6 * L3).upper()
             return Tt, g1, L2, arb(0)
+
+    def cell_ends(self, a: float, b: float, S: np.ndarray, r: float, scale: float | None = None
+                  ) -> tuple[arb_mat, arb_mat, arb]:
+        """(S^-1 T(a) S, S^-1 T(b) S, L2) in ball arithmetic, L2 >= sup ||S^-1 T'' S|| over
+        [c - r, c + r], c = (a + b) / 2 (:meth:`derivative_bounds`): what a cell's vertex
+        check needs (:func:`cover`)."""
+        c = a + 0.5 * (b - a)
+        with prec():
+            Sb = bmat(S)
+            Si = Sb.inv()
+            Ta, Tb = self._enclosed(a), self._enclosed(b)
+            L2, _ = self.derivative_bounds(c, S, r, Si, scale)
+            return Si * Ta * Sb, Si * Tb * Sb, L2
 
 
 def _vstack(a: arb_mat, b: arb_mat) -> arb_mat:
@@ -784,7 +796,9 @@ class Cell:
     S : ndarray or None
         Coordinates of the cell.
     proof : tuple or None
-        ``(P, T_q, delta, rho^2, margin)`` as rationals (what the artefact holds).
+        ``(P, (T_a, T_b), delta, rho^2, margin, norms)`` as rationals (what the artefact holds:
+        the rounded maps at the cell's ends; norms the proven spectral-norm bounds of P T_end
+        and P, or None for Frobenius norms).
     tail : dict or None
         The tail's small-gain constants (:class:`TailLoopFamily`), rationals as text.
     scale : float
@@ -851,33 +865,65 @@ class SampledCertificate:
 
 def _lyapunov(Tt: np.ndarray, rho: float, spend: float = _SPEND) -> tuple[np.ndarray, float, float]:
     """P with (rho T)' P (rho T) - P = -I; returns P, its float margin and the allowed delta
-    (the fraction ``spend`` of the margin)."""
+    (the fraction ``spend`` of the margin, with the spectral norms of PT and P)."""
     A = rho * Tt
     P = scipy.linalg.solve_discrete_lyapunov(A.T, np.eye(A.shape[0]))
     P = 0.5 * (P + P.T)
     m = float(np.linalg.eigvalsh(P - A.T @ P @ A)[0])
-    nPT = float(np.linalg.norm(P @ Tt, "fro"))
-    nP = float(np.linalg.norm(P, "fro"))
+    nPT = float(np.linalg.norm(P @ Tt, 2))
+    nP = float(np.linalg.norm(P, 2))
     # largest delta with rho^2 (2 delta nPT + delta^2 nP) <= spend m
     c = spend * m / (rho * rho)
     dmax = (-nPT + math.sqrt(nPT * nPT + nP * c)) / nP if nP > 0 else math.inf
     return P, m, dmax
 
 
-def _proved_margin(Pq, Tq, dq, r2, m_float: float) -> tuple[fmpq | None, str]:
-    """The largest printed margin (3 digits) at which the cell's exact check passes."""
+def _norms(Pq, Tq) -> tuple[fmpq, fmpq]:
+    """Candidate bounds (n_PT, n_P) of the spectral norms: the float norms raised by 1e-6 and a
+    hair, as short dyadics (:func:`verify.proofs.norm_bounds_ok` proves them)."""
+    P = balls.mid(arb_mat(Pq))
+    T = balls.mid(arb_mat(Tq))
+    out = []
+    for X in (P @ T, P):
+        v = float(np.linalg.norm(X, 2)) * (1 + 1e-6) + 1e-300
+        e = math.floor(math.log2(v)) - 30
+        out.append(fmpq(math.ceil(v / 2.0**e)) * (fmpq(2) ** e if e >= 0 else fmpq(1, 2 ** (-e))))
+    return out[0], out[1]
+
+
+def _proved_margin(Pq, Tqs, dq, r2, m_float: float, norms=None) -> tuple[fmpq | None, str]:
+    """The largest printed margin (3 digits) at which the cell's exact check passes at every
+    matrix of ``Tqs`` (its ends)."""
     last = ""
     for cand in lower_candidates(m_float, MARGIN_DIGITS):
-        ok, why = check_cell(Pq, Tq, dq, r2, cand.value)
+        ok, why = True, ""
+        for Tq in Tqs:
+            ok, why = check_cell(Pq, Tq, dq, r2, cand.value, norms)
+            if not ok:
+                break
         if ok:
             return to_fmpq(cand.value), ""
         last = why
     return None, last
 
 
+def _endpoint_margins(P: np.ndarray, E: list[np.ndarray], rho: float) -> tuple[float, float, float]:
+    """(min over E of lambda_min(P - rho^2 E'PE), max ||P E||_2, ||P||_2), floats."""
+    lam = min(float(np.linalg.eigvalsh(P - rho * rho * (X.T @ P @ X))[0]) for X in E)
+    return lam, max(float(np.linalg.norm(P @ X, 2)) for X in E), float(np.linalg.norm(P, 2))
+
+
 def cover(family: Family, alpha_lo: float, alpha_hi: float, h: float, *, decay_rate: float = 0.0,
           max_cells: int = 600, r_start: float | None = None) -> SampledCertificate:
     """Certify ``rho(T(alpha)) < exp(-decay_rate h)`` for every alpha in the interval.
+
+    Each cell [a, b] is proved by a *vertex* check (the module docstring's step 3 at its two
+    ends): with ``T_q(t) = (1 - t) T_a + t T_b`` the interpolation of the cell's rounded end
+    maps and ``||T(alpha) - T_q(t)|| <= delta = max_end ||T_end - T~(end)|| + L2 (b - a)^2 / 8``
+    (the interpolation error of a C^2 map), ``P - rho^2 T_q(t)' P T_q(t)`` is concave in t, so
+    its bound at both ends, with ``mu`` from the larger of ``||P T_a||, ||P T_b||`` (convex in
+    t), bounds it on the whole cell: two exact checks per cell, and the first-order variation
+    of T over the cell costs nothing -- only its curvature does.
 
     Parameters
     ----------
@@ -893,7 +939,7 @@ def cover(family: Family, alpha_lo: float, alpha_hi: float, h: float, *, decay_r
     max_cells : int
         Give up (holds = False, with the reason) beyond this many cells.
     r_start : float, optional
-        First cell radius (default 1/200 of the interval).
+        First cell radius (default 1/20 of the interval).
 
     Returns
     -------
@@ -909,7 +955,7 @@ def cover(family: Family, alpha_lo: float, alpha_hi: float, h: float, *, decay_r
     with prec():
         r2 = upper_q((2 * ball(decay_rate) * ball(h)).exp()) if decay_rate > 0 else fmpq(1)
     width = hi - lo
-    r = r_start if r_start is not None else max(width / 200.0, 1e-12)
+    r = r_start if r_start is not None else max(width / 20.0, 1e-12)
     r_min = max(width, 1.0) * 1e-9
     cells: list[Cell] = []
     a = lo
@@ -937,52 +983,57 @@ def cover(family: Family, alpha_lo: float, alpha_hi: float, h: float, *, decay_r
                                  f"1/s) >= exp(-{decay_rate:g} h): not stable with the required margin")
         S = family.coords(c, T)
         Tt_f = np.linalg.solve(S, T @ S)
-        P, m, dmax = _lyapunov(Tt_f, rho, spend)
-        Tt, g1b, L2b, e_c = family.cell_bounds(c, S, r_cell, None, (a, b))
+        P, m, _ = _lyapunov(Tt_f, rho, spend)
+        Ta, Tb, L2b = family.cell_ends(a, b, S, r_cell)
         with prec():
-            Tq = rational_matrix(balls.mid(Tt), bits=ROUND_BITS)
-            e0 = (frob_upper(arb_mat(Tq) - Tt) + e_c).upper()
+            Tqa = rational_matrix(balls.mid(Ta), bits=ROUND_BITS)
+            Tqb = rational_matrix(balls.mid(Tb), bits=ROUND_BITS)
+            e0 = frob_upper(arb_mat(Tqa) - Ta)
+            e1 = frob_upper(arb_mat(Tqb) - Tb)
+            delta = ((e0 if e0 > e1 else e1) + L2b * ball(b - a) * ball(b - a) / 8).upper()
             if extra is not None:
-                e0 = (e0 + extra(c, S, r_cell)).upper()
-        g1, L2, e0f = upper_f(g1b), upper_f(L2b), upper_f(e0)
-        room = dmax - e0f
-        if room <= 0 or not math.isfinite(L2):
-            return result(False, f"at alpha = {c:.10g} the Lyapunov margin ({m:.3g}) leaves no room for "
-                                 f"the enclosure of the one-sample map ({e0f:.3g}"
-                                 + (", the tail's coupling included" if extra is not None else "")
-                                 + "): not certified there")
-        # delta(r) = g1 r + L2 r^2 / 2 (Taylor with a proven remainder) must fit in the room
-        r_ok = (2.0 * room / (g1 + math.sqrt(g1 * g1 + 2.0 * L2 * room))) if L2 > 0 else \
-            (room / g1 if g1 > 0 else math.inf)
-        if r_ok >= r_cell or b == a:
-            with prec():
-                delta = (e0 + g1b * ball(r_cell) + L2b * ball(r_cell) * ball(r_cell) / 2).upper()
-                dq = upper_q(delta) * (1 + SLACK)
-            Pq = rational_matrix(P, bits=ROUND_BITS, symmetric=True)
-            mq, why = _proved_margin(Pq, Tq, dq, r2, m * (1 - spend))
-            verdict = "pass" if mq is not None else f"fail: exact check: {why}"
-            tail = None
-            if mq is not None and tail_check is not None:
-                tok, tail, twhy = tail_check(c, S, r_cell, Pq, mq)
-                if not tok:
-                    verdict = f"fail: {twhy}"
-            cells.append(Cell(c, r_cell, sr, float(dq), float(mq) if mq is not None else 0.0, verdict,
-                              a, b, S, (Pq, Tq, dq, r2, mq), tail, float(getattr(family, "last_scale", 1.0))))
-            if verdict != "pass":
-                return result(False, f"cell alpha in [{a:.10g}, {b:.10g}]: {verdict[6:]}")
-            if b >= hi:
-                return result(True, "")
-            a = b
-            if len(cells) >= max_cells:
-                return result(False, f"gave up after {max_cells} cells at alpha = {a:.10g} (the "
-                                     "margin is too small for the Lipschitz bound)")
-            r = min(1.5 * r, max(r_ok, r)) if r > 0 else width / 200.0
-        else:
-            r = max(min(r_ok, 0.5 * r), 0.0)
-            if r < r_min:
-                return result(False, f"near alpha = {c:.10g} no cell of radius >= {r_min:.2g} can be "
-                                     f"certified (Lyapunov margin {m:.3g}, |dT/dalpha| {g1:.3g}, "
-                                     f"spectral radius {sr:.15g})")
+                delta = (delta + extra(c, S, r_cell)).upper()
+            dq = upper_q(delta) * (1 + SLACK)
+        d_f = float(dq)
+        lam, nPT, nP = _endpoint_margins(P, [balls.mid(arb_mat(X)) for X in (Tqa, Tqb)], rho)
+        mu_f = rho * rho * (2 * d_f * nPT + d_f * d_f * nP)
+        if not (math.isfinite(mu_f) and lam > 0 and mu_f <= spend * lam):
+            # the cell is too wide: the ends' Lyapunov decrease, or the curvature's share
+            if b > a and r > r_min:
+                r = 0.5 * r
+                continue
+            return result(False, f"near alpha = {c:.10g} no cell can be certified (Lyapunov decrease "
+                                 f"{lam:.3g} at its ends against a perturbation bound {mu_f:.3g}, "
+                                 f"spectral radius {sr:.15g}" + (", the tail's coupling included"
+                                                                 if extra is not None else "") + ")")
+        Pq = rational_matrix(P, bits=ROUND_BITS, symmetric=True)
+        with prec():
+            na, nb = _norms(Pq, Tqa), _norms(Pq, Tqb)
+            norms = (max(na[0], nb[0]), max(na[1], nb[1]))
+        if not (norm_bounds_ok(Pq, Tqa, norms)[0] and norm_bounds_ok(Pq, Tqb, norms)[0]):
+            norms = None  # the Frobenius norms instead
+        mq, why = _proved_margin(Pq, (Tqa, Tqb), dq, r2, min(m, lam) * (1 - spend), norms)
+        if mq is None and b > a and r > r_min:
+            r = 0.5 * r
+            continue
+        verdict = "pass" if mq is not None else f"fail: exact check: {why}"
+        tail = None
+        if mq is not None and tail_check is not None:
+            tok, tail, twhy = tail_check(c, S, r_cell, Pq, mq)
+            if not tok:
+                verdict = f"fail: {twhy}"
+        cells.append(Cell(c, r_cell, sr, float(dq), float(mq) if mq is not None else 0.0, verdict,
+                          a, b, S, (Pq, (Tqa, Tqb), dq, r2, mq, norms), tail,
+                          float(getattr(family, "last_scale", 1.0))))
+        if verdict != "pass":
+            return result(False, f"cell alpha in [{a:.10g}, {b:.10g}]: {verdict[6:]}")
+        if b >= hi:
+            return result(True, "")
+        a = b
+        if len(cells) >= max_cells:
+            return result(False, f"gave up after {max_cells} cells at alpha = {a:.10g} (the "
+                                 "margin is too small for the curvature bound)")
+        r = 2.0 * r
 
 
 # --------------------------------------------------------------------------- the certificates

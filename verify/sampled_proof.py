@@ -14,7 +14,7 @@ Two checks, neither trusting a float:
 * about the study (:func:`recheck`, the gate): the cells cover the interval; the loop is
   rebuilt from the study (its model, the controller's exact one-sample map), and each
   cell's hypothesis is re-derived in ball arithmetic with the artefact's own coordinates:
-  ``||T - T~(alpha)||_F + g1 r + L2 r^2 / 2 (+ the tail's share) <= delta`` and the tail's
+  ``max_end ||T_end - T~(end)||_F + L2 (hi - lo)^2 / 8 (+ the tail's share) <= delta`` and the tail's
   constants ``<=`` the artefact's, the tail facts of the rebuilt FE link inside the
   artefact's (exact comparisons of rationals: no tolerance; the stage left the slack
   :data:`verify.sampled_certificate.SLACK` for a rebuild on another machine).
@@ -65,12 +65,14 @@ def proof_of(sc: SampledCertificate, plant_coords) -> tuple[dict, bounds.Printed
     """The artefact's proof of a holding covering and the row's printed margin (the smallest cell's)."""
     cells = []
     for c in sc.cells:
-        Pq, Tq, dq, r2, mq = c.proof
+        Pq, (Tqa, Tqb), dq, r2, mq, norms = c.proof
         cell = {"lo": proofs.q_text(c.lo), "hi": proofs.q_text(c.hi), "alpha": proofs.q_text(c.alpha),
                 "radius": proofs.q_text(c.radius), "spectral_radius": proofs.q_text(c.spectral_radius),
                 "scale": proofs.q_text(c.scale), "S": proofs.mat_text(c.S), "P": proofs.mat_text(Pq),
-                "T": proofs.mat_text(Tq), "delta": proofs.q_text(dq), "rho2": proofs.q_text(r2),
-                "margin": proofs.q_text(mq)}
+                "T_lo": proofs.mat_text(Tqa), "T_hi": proofs.mat_text(Tqb), "delta": proofs.q_text(dq),
+                "rho2": proofs.q_text(r2), "margin": proofs.q_text(mq)}
+        if norms is not None:
+            cell["norm_PT"], cell["norm_P"] = proofs.q_text(norms[0]), proofs.q_text(norms[1])
         if c.tail is not None:
             cell["tail"] = dict(c.tail)
         cells.append(cell)
@@ -162,14 +164,15 @@ def recheck(kind: str, study, model, ctrl, main: Mapping[str, Any], *, progress=
         r = float(_q(proofs.q_value(c["radius"])))
         _need(S.shape == (fam.N, fam.N), f"cell {i}: coordinates of shape {S.shape}, the loop has "
               f"{fam.N} states")
-        Tq = proofs.mat_value(c["T"])
-        ends = (float(_q(proofs.q_value(c["lo"]))), float(_q(proofs.q_value(c["hi"]))))
-        _need(Fraction(ends[0]) == _q(proofs.q_value(c["lo"])) and Fraction(ends[1]) == _q(proofs.q_value(c["hi"])),
+        Tqa, Tqb = proofs.mat_value(c["T_lo"]), proofs.mat_value(c["T_hi"])
+        a, b = (float(_q(proofs.q_value(c[k]))) for k in ("lo", "hi"))
+        _need(Fraction(a) == _q(proofs.q_value(c["lo"])) and Fraction(b) == _q(proofs.q_value(c["hi"])),
               f"cell {i}: its ends are not floats")
-        Tt, g1, L2, e_c = fam.cell_bounds(alpha, S, r, float(_q(proofs.q_value(c["scale"]))), ends)
+        Ta, Tb, L2 = fam.cell_ends(a, b, S, r, float(_q(proofs.q_value(c["scale"]))))
         with balls.prec():
-            need = (balls.frob_upper(arb_mat(Tq) - Tt) + e_c + g1 * balls.ball(r)
-                    + L2 * balls.ball(r) ** 2 / 2)
+            e0 = balls.frob_upper(arb_mat(Tqa) - Ta)
+            e1 = balls.frob_upper(arb_mat(Tqb) - Tb)
+            need = (e0 if e0 > e1 else e1) + L2 * balls.ball(b - a) ** 2 / 8
             if tail:
                 need = need + fam.extra_delta(alpha, S, r)
             ok = balls.upper_q(need.upper()) <= proofs.q_value(c["delta"])

@@ -709,7 +709,7 @@ def _f_cell_delta(rep):
     from verify import proofs
 
     a = rep.art(SAMPLED)
-    c = a["proofs"]["main"]["cells"][3]
+    c = a["proofs"]["main"]["cells"][1]
     c["delta"] = proofs.q_text(proofs.fraction(proofs.q_value(c["delta"])) * Fraction(1, 2))
     _sampled_consistent(rep, a)
 
@@ -717,8 +717,8 @@ def _f_cell_delta(rep):
 def _f_cell_T(rep):
     # a cell whose T~ is another matrix (scaled: spectral radius smaller, proof easier)
     a = rep.art(SAMPLED)
-    c = a["proofs"]["main"]["cells"][5]
-    c["T"] = {**c["T"], "den": str(2 * int(c["T"]["den"]))}
+    c = a["proofs"]["main"]["cells"][-1]
+    c["T_hi"] = {**c["T_hi"], "den": str(2 * int(c["T_hi"]["den"]))}
     _sampled_consistent(rep, a)
 
 
@@ -727,7 +727,7 @@ def _f_every_mode_widened(rep):
     from verify import proofs
 
     a = rep.art(EVERY)
-    c = a["proofs"]["main"]["cells"][2]
+    c = a["proofs"]["main"]["cells"][1]
     c["radius"] = proofs.q_text(proofs.q_value(c["radius"]) * 2)
     _sampled_consistent(rep, a, EVERY)
 

@@ -54,6 +54,13 @@ class BumpFamily:
         self.base, self.amp, self.a0, self.w = base, amp, a0, w
         self.R = np.array([[math.cos(phi), -math.sin(phi)], [math.sin(phi), math.cos(phi)]])
 
+    def cell_ends(self, a: float, b: float, S: np.ndarray, r: float, scale=None):
+        """The covering's view (:meth:`verify.sampled_certificate.SampledLoop.cell_ends`)."""
+        c = a + 0.5 * (b - a)
+        Ta = self.cell_bounds(a, S, 0.0)[0]
+        Tb = self.cell_bounds(b, S, 0.0)[0]
+        return Ta, Tb, self.cell_bounds(c, S, r)[2]
+
     def cell_bounds(self, a: float, S: np.ndarray, r: float, scale=None, ends=None):
         """The closed forms in ball arithmetic: T(a) = r(a) R (R's float entries, exactly),
         ||T'|| <= |r'(a)| ||R||, the curvature bound times ||R||."""
@@ -173,10 +180,14 @@ def test_cover_accepts_a_stable_bump_with_exact_checks():
     assert res.holds, res.reason
     assert all(c.exact == "pass" for c in res.cells)
     assert not _float_cover_gaps(res.cells, -1.0, 1.0)
-    # brute force: every cell's delta bounds ||T(a) - T(c)|| at points of the cell
+    # brute force: every cell's delta bounds the distance of T(a) from the interpolation of the
+    # cell's end maps (the vertex check's hypothesis), and rho(T(a)) < 1 there
     for c in res.cells:
-        for a in np.linspace(c.alpha - c.radius, c.alpha + c.radius, 5):
-            assert np.linalg.norm(f.matrix(a) - f.matrix(c.alpha), 2) <= c.delta
+        Ta, Tb = f.matrix(c.lo), f.matrix(c.hi)
+        for t in np.linspace(0.0, 1.0, 7):
+            a = c.lo + t * (c.hi - c.lo)
+            assert np.linalg.norm(f.matrix(a) - ((1 - t) * Ta + t * Tb), 2) <= c.delta
+            assert float(np.max(np.abs(np.linalg.eigvals(f.matrix(a))))) < 1.0
     assert res.max_spectral_radius <= 0.995 + 1e-12
     assert res.n_cells > 5  # the bump forces small cells (the count is reported)
 
@@ -396,12 +407,13 @@ def test_every_mode_artefact_is_proved_and_a_widened_interval_is_refused(every_m
     sampled_proof.recheck(sampled_proof.TAIL_KIND, STUDY, model, ctrl, proof)  # about this study
     # one cell's interval widened (its radius and its upper end): the gate refuses it
     bad = copy.deepcopy(proof)
-    c = bad["cells"][2]
+    c = bad["cells"][1]
     c["radius"] = proofs.q_text(proofs.q_value(c["radius"]) * 2)
     with pytest.raises(sampled_proof.ProofMismatch, match="delta is below"):
         sampled_proof.recheck(sampled_proof.TAIL_KIND, STUDY, model, ctrl, bad)
+    assert len(proof["cells"]) >= 2
     bad = copy.deepcopy(proof)
-    bad["cells"][2]["hi"] = bad["cells"][3]["hi"]
+    bad["cells"][0]["hi"] = bad["cells"][1]["hi"]
     with pytest.raises(sampled_proof.ProofMismatch, match="does not contain|does not start"):
         sampled_proof.recheck(sampled_proof.TAIL_KIND, STUDY, model, ctrl, bad)
     # a tail constant understated: the exact check fails (or, if it still passes, the study's refutes it)

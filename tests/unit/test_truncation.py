@@ -429,3 +429,19 @@ def test_truncation_table_against_the_issue_measurements(ctrl):
     m6 = build_model(STUDY.plant.undamped(), D, DiscretisationParams(n_elements=int(r6.n_elements),
                                                                       n_modes=6))
     assert r6.max_re_1_s >= float(np.max(_abscissa(m6, ctrl))) - 1e-15
+
+
+def test_the_recommended_designs_certified_damping_is_within_3x_of_its_true_margin():
+    # issue 19: with the sum rule the optimised hybrid was refused below zeta = 8e-4 while its
+    # 16-mode loop is stable down to zeta = 5.1e-5; every FE mode enclosed brings the two together.
+    # The design values are those of the default report (any values give a design to test).
+    values = {"gain": 1.05883, "hinf_scale": 0.286558, "k_ratio": 15.2187, "lam": 0.920382,
+              "observer_bandwidth": 15.7651}
+    ctrl = registry.build(STUDY, "optimised/hybrid", {"hybrid": values})
+    plant = registry.plant_for(STUDY, "optimised/hybrid")
+    steps = 6  # a bracket of relative width (5e-3 / 1e-8)^(1/64) = 1.23
+    cert, true = tr.damping_margins(STUDY, ctrl, plant, 4, steps=steps)
+    width = (plant.zeta / 1e-8) ** (1 / 2**steps)
+    assert 3e-5 < true < 1e-4  # the issue's bisection: 5.1e-5
+    assert cert >= true / width  # sound: nothing is certified where the loop is unstable
+    assert cert <= 3 * true  # and tight
