@@ -16,27 +16,27 @@ The covering
 ------------
 The one-sample map ``s_k+1 = T(alpha) s_k`` is ``T = T_0 + [I; 0] E(alpha) R`` with
 ``E = [I 0] expm(M(alpha) h)``, ``M = [[A(alpha), G], [0, 0]]``, ``A(alpha) = A0 + alpha A1``
-(only E depends on alpha). The interval is covered by cells ``|alpha - alpha_k| <= r_k``:
+(only E depends on alpha). The interval is covered by consecutive cells [a, b]:
 
-1. in coordinates S_k (real modal basis of the float T(alpha_k)), ``P_k`` solves
+1. in coordinates S (real modal basis of the float T at the cell's centre c), ``P`` solves
    ``rho^2 T~' P T~ - P = -I`` (float; rho = e^{sigma h} for a decay-rate margin sigma);
-2. for every alpha of the cell ``||S^-1 T(alpha) S - T_q||_2 <= delta_k`` with T_q the
-   40-bit dyadic rounding of T~_k's midpoint and
-   ``delta_k = ||T_q - T~_k||_F + g1 r + L2 r^2 / 2`` (Taylor with a proven remainder),
-   every term an upper bound computed in ball arithmetic (:mod:`verify.balls`):
-   ``T~_k`` encloses ``S^-1 T(alpha_k) S`` (arb matrix exponential), ``g1 >= ||S^-1 T' S||_2``
-   (the alpha-derivative of expm from the block exponential
-   ``expm([[X, X1], [0, X]])`` whose corner is the Frechet derivative, X1 = h dM/dalpha),
-   and ``L2 >= sup ||S^-1 T'' S||`` over the cell (the slope and the centre's map from the
-   cell's ends, :meth:`SampledLoop.cell_bounds`):
-   ``d^2 expm(X) = 2 int_{simplex} expm(s1 X) X1 expm(s2 X) X1 expm(s3 X)``, the simplex has
-   volume 1/2 and ``||expm(s X~)|| <= exp(s mu(X~))`` in coordinates S_a = diag(S_x, s)
-   (mu the log-norm, proved by a ball LDL' of ``t I - (X~ + X~')/2``, and
-   ``mu(X~(alpha)) <= mu(X~(alpha_k)) + |alpha - alpha_k| ||X~1||``);
-3. ``P - rho^2 (T_q + D)' P (T_q + D) >= [lambda_min(P - rho^2 T_q'PT_q) - mu] I`` with
-   ``mu = rho^2 (2 delta ||P T_q|| + delta^2 ||P||)`` for every ``||D|| <= delta`` (the
-   spectral norms bounded by rationals the check proves): checked in exact rational
-   arithmetic (:func:`verify.proofs.check_cell`), at the cell's printed margin. So every T(alpha) of the cell has spectral radius < e^{-sigma h}.
+2. the maps at the cell's ends are enclosed in ball arithmetic (:mod:`verify.balls`; arb's
+   matrix exponential), in the coordinates S, and rounded to 40-bit dyadic rationals T_a,
+   T_b. For every alpha of the cell, ``||S^-1 T(alpha) S - T_q(t)|| <= delta`` with
+   ``T_q(t) = (1 - t) T_a + t T_b`` and ``delta = max_end ||T_end - T~(end)||_F +
+   L2 (b - a)^2 / 8`` (the interpolation error of a C^2 map), ``L2 >= sup ||S^-1 T'' S||``:
+   ``d^2 expm(X) = 2 int_{simplex} expm(s1 X) X1 expm(s2 X) X1 expm(s3 X)`` (X1 = h dM/dalpha),
+   the simplex has volume 1/2 and ``||expm(s X~)|| <= exp(s mu(X~))`` in coordinates
+   S_a = diag(S_x, s) (mu the log-norm, proved by a ball LDL' of ``t I - (X~ + X~')/2``, and
+   ``mu(X~(alpha)) <= mu(X~(c)) + |alpha - c| ||X~1||``);
+3. a vertex check: ``P - rho^2 (T_q + D)' P (T_q + D) >= [lambda_min(P - rho^2 T_q'PT_q) - mu] I``
+   with ``mu = rho^2 (2 delta ||P T_q|| + delta^2 ||P||)`` for every ``||D|| <= delta``;
+   ``P - rho^2 T_q(t)' P T_q(t)`` is concave in t and ``||P T_q(t)||`` convex, so the
+   inequality at both ends (with the larger ``||P T_end||``) holds on the whole cell. Checked
+   in exact rational arithmetic at both ends (:func:`verify.proofs.check_cell`, the spectral
+   norms bounded by rationals the check proves), at the cell's printed margin. So every
+   T(alpha) of the cell has spectral radius < e^{-sigma h}. Only the curvature of T enters
+   delta, not its slope: a cell may be as wide as the Lyapunov decrease at its ends allows.
 
 No float is trusted: a float is a guess (the Lyapunov matrix, the coordinates, the radius
 of a cell) whose consequence is proved. What the proof is about is the ideal real
@@ -197,10 +197,6 @@ def modal_plant(modes: FEModes, n_kept: int, disturbance) -> LoopPlant:
 
 
 # --------------------------------------------------------------------------- the loop
-def _eye(n: int) -> arb_mat:
-    return arb_mat(n, n, [1 if i == j else 0 for i in range(n) for j in range(n)])
-
-
 def _blockdiag(*ms: arb_mat) -> arb_mat:
     n = sum(m.nrows() for m in ms)
     c = sum(m.ncols() for m in ms)
@@ -367,30 +363,6 @@ class SampledLoop:
         self._last_S = S
         return S
 
-    def derivative(self, alpha: float) -> tuple[arb_mat, arb_mat]:
-        """(dT/dalpha, the top n rows of expm(M h)) as balls: the Frechet derivative of expm is the
-        corner of the block exponential ``expm([[X, X1], [0, X]]) = [[e^X, L(X, X1)], [0, e^X]]``.
-
-        Computed at :data:`EXP_PREC` bits (the radii stay ~1e-15 relative: far below the
-        cells' room), the costliest step of a cell.
-        """
-        n = self.n
-        with prec(EXP_PREC):
-            X = self._M(alpha) * ball(self.h)
-            X1 = self.M1 * ball(self.h)
-            blk = _blockdiag(X, X)
-            for i in range(n + 1):
-                for j in range(n + 1):
-                    blk[i, n + 1 + j] = X1[i, j]
-            Eb = blk.exp()
-            dE = _sub(Eb, 0, n, n + 1, 2 * (n + 1))
-            top = dE * self.R
-            dT = arb_mat(self.N, self.N)
-            for i in range(n):
-                for j in range(self.N):
-                    dT[i, j] = top[i, j]
-            return dT, _sub(Eb, 0, n, 0, n + 1)
-
     def _scale_search(self, alpha: float, S: np.ndarray, r: float) -> float:
         """The scale s of S_a = diag(S_x, s) that makes the curvature bound smallest (floats)."""
         n, h, Sx = self.n, self.h, self.plant.Sx
@@ -457,45 +429,6 @@ class SampledLoop:
                 cache.pop(next(iter(cache)))
             cache[key] = self.enclose(alpha)
         return cache[key]
-
-    def cell_bounds(self, alpha: float, S: np.ndarray, r: float, scale: float | None = None,
-                    ends: tuple[float, float] | None = None) -> tuple[arb_mat, arb, arb, arb]:
-        """(T~, g1, L2, e_c) of the cell (:class:`Family`); ``scale``: that of the curvature bound's
-        coordinates (default: searched; the one used is left in ``last_scale``).
-
-        With the cell's ends ``(a, b)``, a < b, the map is enclosed at the ends only (the next
-        cell starts where this one ends: one matrix exponential per cell), by Taylor with
-        proven remainders about the centre c (in the cell's coordinates, L_k >= ||T^(k)||):
-
-        * ``T(c) = (T(a) + T(b)) / 2 + E``, ``||E|| <= e_c = |a + b - 2c| g1 / 2 +
-          ((a - c)^2 + (b - c)^2) L2 / 4`` (T~ is the ends' mean, e_c its distance);
-        * ``||T'(c)|| <= g1 = ||D|| + |(b - c)^2 - (a - c)^2| L2 / (2 (b - a)) +
-          (|a - c|^3 + |b - c|^3) L3 / (6 (b - a))``, D the ends' difference quotient.
-
-        Without ends, the central difference about alpha over +-r (three exponentials).
-        """
-        with prec():
-            Sb = bmat(S)
-            Si = Sb.inv()
-            if ends is not None and ends[1] > ends[0]:
-                a, b = float(ends[0]), float(ends[1])
-                Ta, Tb = self._enclosed(a), self._enclosed(b)
-                L2, L3 = self.derivative_bounds(alpha, S, r, Si, scale)
-                A, B, C = ball(a), ball(b), ball(alpha)
-                w = B - A
-                D = Si * (Tb - Ta) * Sb * (1 / w)
-                g1 = (norm2_upper(D) + abs((B - C) ** 2 - (A - C) ** 2) / (2 * w) * L2
-                      + (abs(A - C) ** 3 + abs(B - C) ** 3) / (6 * w) * L3).upper()
-                Tt = Si * (Ta + Tb) * Sb * ball(0.5)
-                e_c = (abs(A + B - 2 * C) / 2 * g1 + ((A - C) ** 2 + (B - C) ** 2) / 4 * L2).upper()
-                return Tt, g1, L2, e_c
-            e = float(r) if r > 0 else 1e-6
-            Tc, Tp, Tm = (self.enclose(x) for x in (alpha, alpha + e, alpha - e))
-            Tt = Si * Tc * Sb
-            D = Si * (Tp - Tm) * Sb * (1 / (2 * ball(e)))
-            L2, L3 = self.derivative_bounds(alpha, S, e, Si, scale)
-            g1 = (norm2_upper(D) + ball(e) * ball(e) / 6 * L3).upper()
-            return Tt, g1, L2, arb(0)
 
     def cell_ends(self, a: float, b: float, S: np.ndarray, r: float, scale: float | None = None
                   ) -> tuple[arb_mat, arb_mat, arb]:

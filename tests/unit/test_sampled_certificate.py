@@ -219,21 +219,20 @@ def test_loop_family_matrix_is_the_sampled_closed_loop(loop):
         assert max(float(Tb[i, j].rad()) for i in range(T.shape[0]) for j in range(T.shape[1])) < 1e-12
 
 
-def test_loop_family_derivative_agrees_with_central_differences(loop):
+def test_loop_family_cell_ends_bound_the_interpolation_error(loop):
+    # the vertex check's hypothesis, by brute force: between the cell's ends the map is within
+    # L2 (b - a)^2 / 8 of their interpolation (in the cell's coordinates), L2 the curvature bound
     _, _, fam = loop
-    for a in (-0.9, 0.0, 0.7):
-        h = 1e-2  # T is nearly affine in alpha: truncation error h^2 |T'''| / 6 is negligible
-        fd = (fam.matrix(a + h) - fam.matrix(a - h)) / (2 * h)
-        dT = balls.mid(fam.derivative(a)[0])  # the block exponential's corner
-        assert np.linalg.norm(dT - fd) <= 1e-7 * np.linalg.norm(dT)
-        # the cell's slope bound (a difference quotient with its proven remainder) is above it
-        T = fam.matrix(a)
-        S = fam.coords(a, T)
-        _, g1, _, _ = fam.cell_bounds(a, S, 0.01)
-        _, g1e, _, e_c = fam.cell_bounds(a, S, 0.01, None, (a - 0.01, a + 0.01))  # from the ends
-        true = np.linalg.norm(np.linalg.solve(S, dT @ S), 2)
-        assert true <= balls.upper_f(g1) <= 1.01 * true + 1e-9
-        assert true <= balls.upper_f(g1e) <= 1.01 * true + 1e-9 and balls.upper_f(e_c) < 1e-5
+    for a, b in ((-1.0, -0.6), (-0.2, 0.3), (0.5, 1.0)):
+        c = 0.5 * (a + b)
+        S = fam.coords(c, fam.matrix(c))
+        Ta, Tb, L2 = fam.cell_ends(a, b, S, 0.5 * (b - a) * (1 + 1e-15))
+        assert np.max(np.abs(balls.mid(Ta) - np.linalg.solve(S, fam.matrix(a) @ S))) <= 1e-9
+        bound = balls.upper_f(L2) * (b - a) ** 2 / 8
+        Fa, Fb = (np.linalg.solve(S, fam.matrix(x) @ S) for x in (a, b))
+        worst = max(np.linalg.norm(np.linalg.solve(S, fam.matrix(a + t * (b - a)) @ S)
+                                   - ((1 - t) * Fa + t * Fb), 2) for t in np.linspace(0, 1, 9))
+        assert 0 < worst <= bound
 
 
 def test_loop_family_curvature_bound_bounds_second_differences(loop):
