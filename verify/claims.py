@@ -52,8 +52,8 @@ def truncation_head(kind: str, f: Mapping[str, str]) -> str:
     """``"truncation-robust <kind>: N = ... (residual passivity index >= delta = ...)"``."""
     return (f"truncation-robust {kind.replace('_', ' ')} (continuous-time idealisation: the "
             f"controller's continuous linearisation): N = {f['N']} kept modes + every other mode of "
-            f"the FE link (residual passivity index >= delta = {f['delta']} N m s/rad, every mode "
-            f"enclosed, {f['damping']})")
+            f"the FE link (residual passivity index proven >= {f.get('delta_proven', f['delta'])} N m s/rad, "
+            f"every mode enclosed, posed at delta = {f['delta']}, {f['damping']})")
 
 
 def _t_robust(f: Mapping[str, str]) -> str:

@@ -524,7 +524,8 @@ def _truncation(study: Study, tkind: str, model, ctrl, f: Mapping[str, str], pr:
 
     d, cfg = study.disturbance, study.certificates
     label_plant = model.plant
-    res = truncation.residual_bound(label_plant, model.n_modes, model.n_elements)
+    res = truncation.posed_residual(truncation.residual_bound(label_plant, model.n_modes, model.n_elements),
+                                    model, ctrl)
     head = truncation.head_fields(model, res)
     for k, v in head.items():
         _need(f.get(k) == v, f"the text's {k} = {f.get(k)!r} is not the study's {v!r}")

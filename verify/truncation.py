@@ -142,6 +142,27 @@ class ResidualBound:
     tail_estimate: float
     damping: str
     n_elements: int = 24
+    delta_proven: float | None = None
+
+
+#: The residual index is posed at most at this multiple of the kept loop's high-frequency
+#: shortage: any index up to the proven one is a valid supply, and a far larger one than the
+#: loop needs only makes the LMI ill-conditioned (the circle criterion on the Quanser link
+#: went optimal_inaccurate at the proven 7366 N m s/rad, against a shortage of 1e-3).
+POSED_DELTA_FACTOR = 100.0
+
+
+def posed_residual(res: ResidualBound, model: FlexibleLink, ctrl: Controller) -> ResidualBound:
+    """``res`` with the index the LMIs are posed at: ``min(proven, 100 x the shortage)``
+    (:data:`POSED_DELTA_FACTOR`, :func:`high_frequency_shortage`), printed 6 digits down;
+    ``delta_proven`` keeps the proven one."""
+    if not res.delta > 0 or not math.isfinite(res.delta):
+        return replace(res, delta_proven=res.delta)
+    need, _ = high_frequency_shortage(model, ctrl)
+    cap = POSED_DELTA_FACTOR * max(need, 0.0)
+    if cap > 0 and cap < res.delta:
+        return replace(res, delta=bounds.float_below(bounds.down(cap, 6).value), delta_proven=res.delta)
+    return replace(res, delta_proven=res.delta)
 
 
 def _damping_text(plant: PlantParams) -> str:
@@ -395,8 +416,11 @@ def _g(x: float | None, d: int = 6) -> str:
 
 
 def head_fields(model: FlexibleLink, res: ResidualBound) -> dict[str, str]:
-    """The fields of :func:`verify.claims.truncation_head` (N, delta printed down, damping)."""
-    return {"N": str(model.n_modes), "delta": bounds.down(res.delta).text, "damping": res.damping}
+    """The fields of :func:`verify.claims.truncation_head` (N, the posed and the proven delta
+    printed down, damping)."""
+    proven = res.delta if res.delta_proven is None else res.delta_proven
+    return {"N": str(model.n_modes), "delta": bounds.down(res.delta).text,
+            "delta_proven": bounds.down(proven).text, "damping": res.damping}
 
 
 def certify(model: FlexibleLink, ctrl: Controller, kinds: tuple[str, ...] = KINDS, *,
@@ -435,6 +459,7 @@ def certify(model: FlexibleLink, ctrl: Controller, kinds: tuple[str, ...] = KIND
     """
     res = residual if residual is not None else residual_bound(model.plant, model.n_modes,
                                                                model.n_elements)
+    res = posed_residual(res, model, ctrl)
     d = model.disturbance
     if sector is None:
         sector = lmi.exp_term_sector(d.b, theta_dot_region, d.alpha_min, d.alpha_max)
@@ -634,11 +659,17 @@ def _certify_piece(model, ctrl, kind, res, lo, hi, *, eps, qsr_nu, sector, r, so
     chk = check_certificate(cert)
     lvl = None
     if chk.holds:
-        P = np.asarray(cert.variables["P"])
-        lam = float(cert.variables["lam"])
-        c_row = poly.C[0] @ poly.T
-        kept = float(c_row @ np.linalg.solve(P, c_row))
-        # |theta_dot_R|^2 <= 2 sum_{i>N} theta_i^2 E_R <= 2 (1/I_h - 1/J) (l / lam)
+        # from the rationals the proof checks (verify.proofs.check_levels): a float solve with
+        # an ill-conditioned P can overstate c P^-1 c' by more than the printed digits' slack
+        from verify.exact import exact_values, rational_matrix
+
+        vals = exact_values(cert)
+        Pq = vals["P"].m
+        CT = rational_matrix(poly.C) * rational_matrix(poly.T)
+        c_first = type(CT)(1, CT.ncols(), [CT[0, j] for j in range(CT.ncols())])
+        kept = float((c_first * Pq.solve(c_first.transpose()))[0, 0])
+        lam = float(vals["lam"])
+        # |theta_dot_R|^2 <= 2 sum_{i>N} theta_i^2 E_R <= 2 S (l / lam), S the proven tail sum
         lvl = r**2 / (math.sqrt(kept) + math.sqrt(2.0 * res.participation_sum / lam)) ** 2
     return Piece(lo, hi, chk, None, None, lvl)
 
