@@ -898,6 +898,12 @@ def _truncation_section(doc: Document, ctx: StageContext, table: _Tables) -> Non
           f"1/I_h − 1/J alone would prove only {_n(r0.delta_estimate, 3)} (`tables/residual.csv`). The kept loop "
           f"needs δ above its high-frequency shortage, the hub anti-damping c − bα = {_n(shortage, 3)} N m s/rad "
           f"at α = {_n(d.alpha_min)}: here δ is {'above' if r0.delta_proven > shortage else 'not above'} it.")
+    if "certified_zeta_min" in tr and tr.certified_zeta_min.notna().any():
+        m0 = tr[tr.certified_zeta_min.notna()].iloc[0]
+        doc.p(f"Damping: the recommended design's truncation-robust stability is certified down to "
+              f"ζ = {_n(m0.certified_zeta_min, 3)}; its loop with 16 modes (converged mesh) is stable down to "
+              f"ζ = {_n(m0.zeta_margin, 3)}, its true damping margin (both by bisection, "
+              f"`tables/truncation.csv`).")
     undamped = mg[mg.damping.str.startswith("zeta=0 ")]
     grow = undamped[undamped.growth_computed_1_s > 0]
     i0 = int(grow["mode"].min()) if len(grow) else None
