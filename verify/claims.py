@@ -105,8 +105,8 @@ def _sampled(f: Mapping[str, str]) -> str:
     return (f"sampled-data robust stability at {f['fs']} Hz (ZOH, discrete derivative filter, "
             f"the controller's exact one-sample map) of the kept-mode loop the simulator runs, "
             f"for every alpha in the interval: {f['cells']} alpha cells, each with its own Lyapunov "
-            f"matrix and a Lipschitz bound on the one-sample map proven in ball arithmetic, exactly "
-            f"re-checked (largest spectral radius at a cell centre {f['spectral_radius']}, growth "
+            f"matrix, exactly checked at both ends with the one-sample map's curvature bounded in ball "
+            f"arithmetic (largest spectral radius at a cell centre {f['spectral_radius']}, growth "
             f"rate {f['growth_rate']} 1/s)")
 
 
@@ -117,8 +117,8 @@ def _sampled_tail(f: Mapping[str, str]) -> str:
             f"{f['n_kept']} kept exactly (enclosed in ball arithmetic), the other {f['n_tail']} "
             f"(sum theta_i^2 <= {f['s_r']} 1/(kg m^2), omega >= {f['omega_m']} rad/s, zeta omega >= "
             f"{f['sigma_m']} 1/s) bounded in each cell by a small gain with proven constants; "
-            f"{f['cells']} alpha cells, exactly re-checked (largest spectral radius at a cell centre "
-            f"{f['spectral_radius']}, growth rate {f['growth_rate']} 1/s)")
+            f"{f['cells']} alpha cells, each exactly checked at both ends (largest spectral radius at a "
+            f"cell centre {f['spectral_radius']}, growth rate {f['growth_rate']} 1/s)")
 
 
 #: Row kinds that have a text template (and so a proof): kind -> renderer.

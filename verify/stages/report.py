@@ -895,7 +895,7 @@ def _truncation_section(doc: Document, ctx: StageContext, table: _Tables) -> Non
     doc.p(f"Residual bound for the recommended design's plant ({r0.damping}): with N = {int(r0.n_modes)} the "
           f"omitted modes' passivity index is proven ≥ δ = {_n(r0.delta_proven, 3)} N m s/rad "
           f"(ω_N+1 ≥ {_n(r0.omega_next_lower_rad_s, 6)} rad/s, every FE mode enclosed); the sum rule "
-          f"1/I_h − 1/J alone would prove only {_n(r0.delta_estimate, 3)} (`tables/residual.csv`). The kept loop "
+          f"1/I_h − 1/J alone would prove only {_n(r0.delta_sum_rule, 3)} (`tables/residual.csv`). The kept loop "
           f"needs δ above its high-frequency shortage, the hub anti-damping c − bα = {_n(shortage, 3)} N m s/rad "
           f"at α = {_n(d.alpha_min)}: here δ is {'above' if r0.delta_proven > shortage else 'not above'} it.")
     if "certified_zeta_min" in tr and tr.certified_zeta_min.notna().any():

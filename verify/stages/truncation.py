@@ -16,7 +16,9 @@ tables/mode_growth.csv
     design's loop at alpha = alpha_min with ``certificates.proposition_modes`` kept modes, computed (eigenvalues) and
     predicted (first-order perturbation), undamped and under the damping assumption.
 tables/residual.csv
-    The residual bound of :func:`verify.truncation.residual_bound` for N = 4..12.
+    The residual bound of :func:`verify.truncation.residual_bound` for N = 4..12: every FE mode
+    enclosed (the tail's participation sum and passivity index, proven), beside the sum rule's
+    weaker bounds (``1/I_h - 1/J`` and the index it implies).
 figures/truncation.png, figures/mode_growth.png
 """
 
@@ -88,8 +90,8 @@ def residual_rows(study: Study) -> pd.DataFrame:
         rb = residual_bound(plant, N, study.discretisation.n_elements)
         rows.append({"n_modes": N, "damping": rb.damping, "omega_next_lower_rad_s": rb.omega_next,
                      "zeta_next": rb.zeta_next, "participation_sum_bound": rb.participation_sum,
-                     "tail_participation_estimate": rb.tail_estimate, "delta_proven": rb.delta,
-                     "delta_estimate": rb.delta_estimate})
+                     "sum_rule_bound": rb.tail_estimate, "delta_proven": rb.delta,
+                     "delta_sum_rule": rb.delta_estimate})
     return pd.DataFrame(rows)
 
 
