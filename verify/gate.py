@@ -633,7 +633,7 @@ def _sampled(study: Study, kind: str, model, ctrl, f: Mapping[str, str], art: Ma
     _need(_q(_qv(art["margin"])) == min(_q(_qv(c["margin"])) for c in cells),
           "the row's margin is not the smallest cell margin")
     if kind == sampled_proof.TAIL_KIND:
-        facts = sampled_proof._facts(main["tail_facts"])
+        facts = sampled_proof.facts_of(main["tail_facts"])
         for k, v in sampled_proof.tail_text(facts, model).items():
             _need(f.get(k) == v, f"the text's {k} = {f.get(k)!r} is not the proof's {v!r}")
     try:

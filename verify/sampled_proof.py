@@ -27,6 +27,7 @@ from collections.abc import Mapping
 from fractions import Fraction
 from typing import Any
 
+import numpy as np
 from flint import arb_mat
 
 from verify import balls, bounds, proofs
@@ -40,7 +41,12 @@ from verify.sampled_certificate import (
     tail_facts,
 )
 
-__all__ = ["KIND", "TAIL_KIND", "proof_of", "fields_of", "recheck", "ProofMismatch", "CELL_DIGITS"]
+__all__ = ["KIND", "TAIL_KIND", "proof_of", "fields_of", "tail_text", "facts_of", "family_for", "recheck",
+           "ProofMismatch", "CELL_DIGITS", "DIAGNOSTIC_RTOL"]
+
+#: The spectral radius at a cell centre is a float diagnostic (printed, not proved): the gate
+#: recomputes it and allows this relative difference (another BLAS kernel's eigenvalues).
+DIAGNOSTIC_RTOL = 1e-9
 
 KIND = "sampled_robust_stability"
 TAIL_KIND = "sampled_truncation_robust_stability"
@@ -101,7 +107,8 @@ def tail_text(t: TailFacts, model) -> dict[str, str]:
             "omega_m": bounds.down(_q(t.omega_m), 4).text, "sigma_m": bounds.down(_q(t.sigma_m), 4).text}
 
 
-def _facts(d: Mapping[str, str]) -> TailFacts:
+def facts_of(d: Mapping[str, str]) -> TailFacts:
+    """The :class:`TailFacts` of an artefact's ``tail_facts``."""
     return TailFacts(int(d["n_kept"]), int(d["n_modes"]), proofs.q_value(d["s_r"]),
                      proofs.q_value(d["omega_m"]), proofs.q_value(d["sigma_m"]),
                      proofs.q_value(d["zeta_max"]))
@@ -130,7 +137,7 @@ def family_for(kind: str, study, model, ctrl, main: Mapping[str, Any]):
     if kind == KIND:
         fam = LoopFamily(model, ctrl, sim)
     else:
-        given = _facts(main["tail_facts"])
+        given = facts_of(main["tail_facts"])
         modes = fe_modes(model.plant, model.n_elements)
         proven = tail_facts(modes, given.n_kept, slack=False)
         _need(model.n_modes <= given.n_kept <= modes.n - 1,
@@ -184,5 +191,8 @@ def recheck(kind: str, study, model, ctrl, main: Mapping[str, Any], *, progress=
             _need(proofs.q_value(t["b"]) >= b and proofs.q_value(t["c"]) >= cc
                   and proofs.q_value(t["d"]) >= dd,
                   f"cell {i} (alpha = {alpha:.10g}): the tail's constants b, c, d are below the study's")
+        sr = float(np.max(np.abs(np.linalg.eigvals(fam.matrix(alpha)))))
+        _need(abs(sr - float(_q(proofs.q_value(c["spectral_radius"])))) <= DIAGNOSTIC_RTOL * sr,
+              f"cell {i}: the spectral radius printed is not the study's loop's (a diagnostic)")
         if progress is not None:
             progress(i)
