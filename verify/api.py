@@ -52,7 +52,10 @@ only ``sampled_robust_stability`` and :func:`simulate` apply to it.
 ``design`` never imports ``verify``; this module imports both. Each certificate here is
 posed exactly as the certificates stage poses it (:mod:`verify.lmi`, :mod:`verify.exact`,
 :mod:`verify.truncation`, :mod:`verify.sampled_certificate`): a certificate holds only when
-its exact rational re-check passes.
+its exact rational re-check passes. The sampled kinds take the controller's one-sample map
+exactly (:mod:`verify.linearise`: a discrete LTI controller's own matrices, an integrator
+at z = 1 exactly); a refusal names the failing condition and the alpha where it fails
+(:mod:`verify.refusal`).
 
 Examples
 --------
@@ -89,7 +92,7 @@ from design.params import ConfigError, Study, load_config, study_from_dict
 from design.plant import FlexibleLink, build_model
 from design.simulate import Policy, SimResult
 from design.simulate import simulate as _simulate
-from verify import lmi
+from verify import lmi, refusal
 from verify.exact import check_certificate
 from verify.margin import (
     Margin,
@@ -105,7 +108,7 @@ from verify.margin import (
 from verify.norms import peak_gain, sup_hinf_norm
 from verify.progress import AUTO_DELAY_S, bar
 from verify.progress import mode as progress_mode
-from verify.sampled_certificate import certify_sampled_loop
+from verify.sampled_certificate import certify_sampled_loop, certify_sampled_truncation
 from verify.truncation import certify as certify_truncation
 
 __all__ = ["KINDS", "DEFAULT_KINDS", "NORM_GRID", "SIGN_CONVENTION", "Arm", "LoopCertificate",
@@ -115,7 +118,8 @@ __all__ = ["KINDS", "DEFAULT_KINDS", "NORM_GRID", "SIGN_CONVENTION", "Arm", "Loo
 #: Continuous-time certificates of the linearised loop on the kept modes (:mod:`verify.lmi`).
 LMI_KINDS = ("robust_stability", "bounded_real", "qsr_passivity", "circle_sector")
 #: Every kind :func:`certify` poses (the ``kind`` column of ``tables/certificates.csv``).
-KINDS = LMI_KINDS + ("sampled_robust_stability",) + tuple(f"truncation_{k}" for k in LMI_KINDS)
+KINDS = (LMI_KINDS + ("sampled_robust_stability", "sampled_truncation_robust_stability")
+         + tuple(f"truncation_{k}" for k in LMI_KINDS))
 #: What :func:`certify` poses unless told otherwise.
 DEFAULT_KINDS = LMI_KINDS + ("sampled_robust_stability",)
 #: alpha values of the sup-norm that starts the bounded-real bisection (as the stage) and
@@ -562,30 +566,44 @@ def _certificate(kind: str, model: Any, ctrl: Any, study: Study, lo: float, hi: 
 
     try:
         if kind in LMI_KINDS:
+            bad = refusal.unstable_alpha(lambda a: closed_loop_linear(model, ctrl, a).A, lo, hi)
+            if bad:
+                return refused(bad)
             chk, claim, extra = _lmi(kind, model, ctrl, study, lo, hi, solvers)
-            return LoopCertificate(holds=chk.holds, margin=chk.margin, reason=chk.reason, claim=claim,
+            reason = chk.reason
+            if not chk.holds:
+                def alone(a: float) -> tuple[bool, str]:
+                    c1, _, _ = _lmi(kind, model, ctrl, study, a, a, solvers)
+                    return c1.holds, c1.reason
+
+                reason = refusal.explain(reason, lo=lo, hi=hi, holds_at=alone if hi > lo else None,
+                                         A_of=lambda a: closed_loop_linear(model, ctrl, a).A)
+            return LoopCertificate(holds=chk.holds, margin=chk.margin, reason=reason, claim=claim,
                                    bound=chk.cert.bound, bound_name=chk.cert.bound_name, detail=chk,
                                    **head, **extra)
         if not isinstance(model, FlexibleLink):
             return refused(f"{kind} needs the study's flexible-link model, not a {type(model).__name__}")
         if lo == hi:
             return refused(f"{kind} is posed over an interval: give alpha = (lo, hi) with lo < hi")
-        if kind == "sampled_robust_stability":
-            sc = certify_sampled_loop(model, ctrl, study.simulation)
+        if kind in ("sampled_robust_stability", "sampled_truncation_robust_stability"):
+            every = kind == "sampled_truncation_robust_stability"
+            sc = (certify_sampled_truncation if every else certify_sampled_loop)(model, ctrl, study.simulation)
             margin = min((c.margin for c in sc.cells), default=math.nan) if sc.holds else math.nan
             rho = (f"; largest spectral radius at the cell centres {sc.max_spectral_radius:.6g} (float)"
                    if math.isfinite(sc.max_spectral_radius) else "")
-            return LoopCertificate(holds=sc.holds, margin=margin, reason=sc.reason, bound=None,
-                                   bound_name="", detail=sc,
+            what = (f"on the FE link with every mode ({sc.tail.n_kept} kept exactly, "
+                    f"{sc.tail.n_modes - sc.tail.n_kept} bounded)" if every and sc.tail else "(kept modes)")
+            return LoopCertificate(holds=sc.holds, margin=margin, reason=sc.reason, bound=sc.decay_rate,
+                                   bound_name="decay_rate", detail=sc,
                                    claim=(f"the sampled loop at {study.simulation.sample_rate_hz:g} Hz "
-                                          f"(ZOH) has every eigenvalue inside the unit circle for every "
-                                          f"alpha ({sc.n_cells} cells){rho}"), **head)
+                                          f"(ZOH) {what} is stable for every alpha ({sc.n_cells} cells)"
+                                          f"{rho}"), **head)
         cfg = study.certificates
         sub = kind.removeprefix("truncation_")
         (tc,) = certify_truncation(model, ctrl, (sub,), eps=cfg.eps, qsr_nu=cfg.qsr_nu,
                                    theta_dot_region=cfg.theta_dot_region, solvers=solvers)
         chk = tc.checked
-        reason = "" if tc.holds else (chk.reason if chk is not None and chk.reason else tc.text)
+        reason = "" if tc.holds else tc.text.partition(" -- does not hold: ")[2] or tc.text
         return LoopCertificate(holds=tc.holds, margin=chk.margin if chk is not None else math.nan,
                                reason=reason, claim=tc.text, bound=tc.value,
                                bound_name=_TRUNCATION_BOUND[sub] if tc.value is not None else "",

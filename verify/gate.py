@@ -23,11 +23,9 @@ what is on disk without a solver and without trusting the table:
      one that is used is the proof's own margin. A refusal names the first entry
      that differs. The fixed parameters (supply weights, nu, the residual index
      delta, the sector) are re-derived and must be equal exactly. For sampled rows
-     the cells must cover the interval, and for each cell the study's loop must lie
-     within the proof's delta of its T~ (:func:`_cell_on_study`): the distance from
-     the rebuilt T~ (exact) plus the cell's Lipschitz bound re-derived from the
-     rebuilt loop; if that is more than the proof's delta, the cell's inequality is
-     re-checked with the larger delta (:mod:`verify.sampled_certificate`);
+     the cells must cover the interval and each cell's hypothesis (delta, the tail's
+     constants) is re-derived from the rebuilt loop in ball arithmetic and compared
+     exactly (:mod:`verify.sampled_proof`);
    * says what the row says: the certificate text is rendered again from the
      artefact's fields (:func:`verify.claims.render`) and must equal the table's,
      each printed bound must be the value the proof substituted, and the derived
@@ -74,7 +72,7 @@ from design.params import Study
 
 __all__ = ["check", "judge", "evaluate", "verify_report", "verify_proofs", "stale_stages", "Findings",
            "TABLE", "CELLS",
-           "NORM_RTOL", "GROWTH_RTOL"]
+           "NORM_RTOL"]
 
 #: The table the gate reads, relative to the report directory.
 TABLE = "tables/certificates.csv"
@@ -86,9 +84,6 @@ CELLS = "tables/sampled_cells.csv"
 #: (measured: 1.7e-8 relative, OPENBLAS_CORETYPE=Sandybridge vs SkylakeX) and the norm's
 #: bisection stops at 1e-10; a printed value off by more is not the study's.
 NORM_RTOL = 1e-6
-#: Relative agreement asked of a sampled cell's spectral radius with the rebuilt loop's, on
-#: the growth rate ln(rho) f_s it is printed as (4 digits): a diagnostic, not the proof.
-GROWTH_RTOL = 1e-4
 
 
 def _fail(msg: str, stream: TextIO) -> int:
@@ -500,11 +495,11 @@ def _verify_row(ctx: _Study, r: pd.Series, art: Mapping[str, Any], cells: pd.Dat
         raise _Mismatch(f"margin {r['margin']!r} is not a number") from None
     _need(printed == proofs.fraction(margin),
           f"the table's margin {r['margin']} is not the proved one ({float(margin):.6g})")
-    unit = "cells" if kind == "sampled_robust_stability" else "matrices"
+    unit = "cells" if kind.startswith("sampled_") else "matrices"
     _need(r["exact_check"] == f"pass ({res.n_matrices} {unit})",
           f"exact_check {r['exact_check']!r}, the proof has {res.n_matrices} {unit}")
     _need(r["float_check"] == "pass", f"float_check {r['float_check']!r}")
-    if kind == "sampled_robust_stability":
+    if kind.startswith("sampled_"):
         _need(r["solver_status"] == "n/a", f"solver status {r['solver_status']!r} for a sampled row")
     else:
         _need(r["solver"] in lmi.SOLVERS or r["solver"] in ("CLARABEL", "SCS"),
@@ -516,7 +511,7 @@ def _verify_row(ctx: _Study, r: pd.Series, art: Mapping[str, Any], cells: pd.Dat
     elif kind.startswith("truncation_"):
         _truncation(study, kind[len("truncation_"):], model, ctrl, fields, art["proofs"], margin)
     else:
-        _sampled(study, model, ctrl, fields, art, cells, reading, name)
+        _sampled(study, kind, model, ctrl, fields, art, cells, reading, name)
 
 
 def bounds_parse(text: str) -> Fraction:
@@ -727,7 +722,8 @@ def _truncation(study: Study, tkind: str, model, ctrl, f: Mapping[str, str], pr:
 
     d, cfg = study.disturbance, study.certificates
     label_plant = model.plant
-    res = truncation.residual_bound(label_plant, model.n_modes)
+    res = truncation.posed_residual(truncation.residual_bound(label_plant, model.n_modes, model.n_elements),
+                                    model, ctrl)
     head = truncation.head_fields(model, res)
     for k, v in head.items():
         _need(f.get(k) == v, f"the text's {k} = {f.get(k)!r} is not the study's {v!r}")
@@ -814,29 +810,19 @@ def _supply_fixed(prob, sub: Mapping[str, Any]) -> dict[str, Any]:
     return fixed
 
 
-def _sampled(study: Study, model, ctrl, f: Mapping[str, str], art: Mapping[str, Any],
+def _sampled(study: Study, kind: str, model, ctrl, f: Mapping[str, str], art: Mapping[str, Any],
              cells_table: pd.DataFrame | None, reading: str, name: str) -> None:
-    from verify import bounds, proofs, rows
+    """A sampled row: its text from its cells, and each cell re-derived from the study
+    (:func:`verify.sampled_proof.recheck`: ball arithmetic, exact comparisons, no tolerance)."""
+    from verify import bounds, rows, sampled_proof
     from verify.io import canonical_csv
-    from verify.sampled_certificate import LoopFamily
 
-    d, sim = study.disturbance, study.simulation
+    sim = study.simulation
     main = art["proofs"]["main"]
     _extra_proofs(art["proofs"], set())
     cells = main["cells"]
     _need(f["fs"] == f"{sim.sample_rate_hz:g}", "the sample rate is not the study's")
     _need(f["cells"] == str(len(cells)), "the text's cell count is not the proof's")
-    # the covering: consecutive cells, exactly the interval
-    lo = [_q(_qv(c["lo"])) for c in cells]
-    hi = [_q(_qv(c["hi"])) for c in cells]
-    _need(lo[0] == Fraction(d.alpha_min) and hi[-1] == Fraction(d.alpha_max),
-          "the cells do not start and end at the study's interval")
-    for i, c in enumerate(cells):
-        a, rad = _q(_qv(c["alpha"])), _q(_qv(c["radius"]))
-        _need(lo[i] <= hi[i] and a - rad <= lo[i] and hi[i] <= a + rad,
-              f"cell {i}: [alpha - radius, alpha + radius] does not contain [lo, hi]")
-        _need(i == 0 or lo[i] == hi[i - 1], f"cell {i} does not start where cell {i - 1} ends")
-        _need(_q(_qv(c["rho2"])) >= 1, f"cell {i}: rho^2 < 1 claims less than stability")
     # the text's diagnostics, recomputed from the cells
     sr = max(float(_q(_qv(c["spectral_radius"]))) for c in cells)
     _need(f["spectral_radius"] == bounds.up(sr, rows.CELL_DIGITS).text, "the spectral radius printed is not the cells'")
@@ -844,84 +830,21 @@ def _sampled(study: Study, model, ctrl, f: Mapping[str, str], art: Mapping[str, 
           "the growth rate printed is not the cells'")
     _need(_q(_qv(art["margin"])) == min(_q(_qv(c["margin"])) for c in cells),
           "the row's margin is not the smallest cell margin")
-    # each cell about the study's loop: the rebuilt loop within the proof's delta of its T~
-    fam = LoopFamily(model, ctrl, sim)
-    fam.Sx = proofs.floats_value(main["plant_coords"])
-    for i, c in enumerate(cells):
-        _cell_on_study(fam, c, i)
+    if kind == sampled_proof.TAIL_KIND:
+        facts = sampled_proof.facts_of(main["tail_facts"])
+        for k, v in sampled_proof.tail_text(facts, model).items():
+            _need(f.get(k) == v, f"the text's {k} = {f.get(k)!r} is not the proof's {v!r}")
+    try:
+        sampled_proof.recheck(kind, study, model, ctrl, main)
+    except sampled_proof.ProofMismatch as exc:
+        raise _Mismatch(str(exc)) from None
     if cells_table is not None:
-        mine = cells_table[(cells_table["controller"] == name) & (cells_table["reading"] == reading)]
-        want = rows.cell_table(name, reading, cells)
+        kcol = cells_table["kind"] if "kind" in cells_table else kind
+        mine = cells_table[(cells_table["controller"] == name) & (cells_table["reading"] == reading)
+                           & (kcol == kind)]
+        want = rows.cell_table(name, reading, cells, kind)
         _need(canonical_csv(mine.reset_index(drop=True)).split(b"\n", 1)[1]
               == canonical_csv(want).split(b"\n", 1)[1],
               f"the rows of {CELLS} for this certificate are not its proof's cells")
     else:
         raise _Mismatch(f"{CELLS} is missing")
-
-
-#: Largest condition number of a cell's coordinates S: the float allowance of T~ = S^-1 T S
-#: (verify.sampled_certificate.FLOAT_ALLOWANCE) assumes the stage's own coordinates, which
-#: it takes only below this (LoopFamily.coords).
-MAX_CELL_COND = 1e4
-#: How far the study's loop may lie beyond a cell's printed delta when the cell's inequality,
-#: re-checked at the larger distance, still holds -- the proof then covers the study's loop,
-#: and the question is only whether the printed delta (tables/sampled_cells.csv) is the
-#: cell's: by DELTA_RTOL of it, or by NOISE_RTOL of ||T~||_F. The second is the loop rebuilt
-#: on another BLAS kernel: T~ then moves by the H-infinity synthesis' solver noise (measured:
-#: ||T~ - T~'||_F = 1.3e-9, 5e-10 of ||T~||_F, Haswell vs this machine's default kernel, the
-#: reduced study's corrected hybrid; against cell deltas down to 1e-6). A delta printed below
-#: the study's by more (a forged one: halved) is a false number even when the proof survives it.
-DELTA_RTOL = 1e-3
-NOISE_RTOL = 1e-8
-
-
-def _cell_on_study(fam, c: Mapping[str, Any], i: int) -> None:
-    """Cell ``i`` of a sampled proof must cover the study's loop ``fam`` over its alpha range.
-
-    The cell proves every matrix within ``delta`` (2-norm) of its T~ stable. The study's
-    loop at alpha in the cell lies within ``||T~_study - T~||_F`` (exact, from the rebuilt
-    T~_study = S^-1 T(alpha_k) S) plus the cell's Lipschitz bound re-derived from the
-    rebuilt loop (its float allowance included) of T~. If that is more than ``delta``
-    the cell's inequality is re-checked at the larger distance, with the proof's P, T~
-    and margin, and the distance may exceed ``delta`` by :data:`DELTA_RTOL` at most.
-    """
-    from flint import fmpq
-
-    from verify import proofs
-    from verify.exact import rational_matrix
-    from verify.sampled_certificate import cell_delta, lipschitz_terms, to_q
-
-    S = proofs.floats_value(c["S"])
-    alpha = float(_q(_qv(c["alpha"])))
-    r_cell = float(_q(_qv(c["radius"])))
-    T = fam.matrix(alpha)
-    _need(S.shape == T.shape, f"cell {i}: coordinates of shape {S.shape}, the loop has {T.shape}")
-    cond = float(np.linalg.cond(S))
-    _need(cond <= MAX_CELL_COND, f"cell {i}: its coordinates S have condition number {cond:.3g} > "
-          f"{MAX_CELL_COND:g}, beyond what the float allowance of T~ assumes")
-    Tt = np.linalg.solve(S, T @ S)
-    g1, L2, eps_fl = lipschitz_terms(fam, alpha, S, Tt, r_cell)
-    spread = cell_delta(g1, L2, r_cell, eps_fl)
-    Tq, Pq = proofs.mat_value(c["T"]), proofs.mat_value(c["P"])
-    d, r2, m = _qv(c["delta"]), _qv(c["rho2"]), _qv(c["margin"])
-    D = rational_matrix(Tt) - Tq  # exact: the floats of the rebuilt T~ against the proof's rationals
-    dist = proofs.sqrt_upper(sum((D[a, b] * D[a, b] for a in range(D.nrows()) for b in range(D.ncols())),
-                                 fmpq(0)))
-    need = dist + to_q(spread * (1.0 + 1e-12))
-    sr = float(np.max(np.abs(np.linalg.eigvals(T))))
-    sr_art = float(_q(_qv(c["spectral_radius"])))
-    _need(0 < sr_art and abs(math.log(sr_art) - math.log(sr)) <= GROWTH_RTOL * abs(math.log(sr)) + 1e-15,
-          f"cell {i}: the spectral radius {sr_art:.12g} is not the study's loop's ({sr:.12g}) at alpha = "
-          f"{alpha:.10g}")
-    if need <= d:
-        return
-    ok, why = proofs.check_cell(Pq, Tq, need, r2, m)
-    far = float(need) / max(float(d), 1e-300) - 1.0
-    noise = float(need - d) <= NOISE_RTOL * float(np.linalg.norm(Tt, "fro"))
-    _need(ok and (far <= DELTA_RTOL or noise),
-          f"cell {i}: the study's sampled loop at alpha = {alpha:.10g} lies {float(need):.6g} from the "
-          f"proof's T~ (||T~_study - T~||_F = {float(dist):.3g} plus the cell's Lipschitz bound "
-          f"{spread:.6g}), beyond its delta = {float(d):.6g}"
-          + (f"; with that distance the cell's inequality fails: {why}" if not ok else
-             f" by {far:.3g} of it (at most {DELTA_RTOL:g}, or {NOISE_RTOL:g} of ||T~||_F): T~ or delta "
-             "is not the study's loop's"))

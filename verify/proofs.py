@@ -67,7 +67,9 @@ from verify.exact import (
 __all__ = ["FORMAT", "ProofFormatError", "q_text", "q_value", "mat_text", "mat_value",
            "floats_value", "value_text", "value_value", "dumps", "loads", "lmi_piece",
            "decode_piece", "check_lmi", "check_cell", "check_cells", "check_level",
-           "check_levels", "check_artefact", "sqrt_upper", "cell_mu", "Item", "Claimed",
+           "check_levels", "check_artefact", "sqrt_upper", "cell_mu", "norm_bounds_ok", "tail_condition",
+           "check_tail",
+           "Item", "Claimed",
            "lower_candidates", "prove_items", "fraction", "float_neg_margin", "ZERO"]
 
 FORMAT = "flexstudy-proof/1"
@@ -320,19 +322,46 @@ def _frob2(M: fmpq_mat) -> fmpq:
     return s
 
 
-def cell_mu(P: fmpq_mat, T: fmpq_mat, d: fmpq, r2: fmpq) -> fmpq:
-    """mu = rho^2 (2 delta ||P T|| + delta^2 ||P||) with Frobenius norms rounded up (exact).
+def cell_mu(P: fmpq_mat, T: fmpq_mat, d: fmpq, r2: fmpq, norms: tuple | None = None) -> fmpq:
+    """mu = rho^2 (2 delta ||P T|| + delta^2 ||P||), exact.
 
     :mod:`verify.sampled_certificate`, step 3: ``P - rho^2 (T + D)' P (T + D) >=
-    P - rho^2 T'PT - mu I`` for every ``||D||_2 <= delta``.
+    P - rho^2 T'PT - mu I`` for every ``||D||_2 <= delta``. The norms are the given
+    ``norms = (n_PT, n_P)``, upper bounds of the spectral norms (:func:`norm_bounds_ok`
+    proves them), or else Frobenius norms rounded up.
     """
+    if norms is not None:
+        nPT, nP = norms
+    else:
+        PT = P * T
+        nPT, nP = sqrt_upper(_frob2(PT)), sqrt_upper(_frob2(P))
+    return r2 * (fmpq(2) * d * nPT + d * d * nP)
+
+
+def norm_bounds_ok(P: fmpq_mat, T: fmpq_mat, norms: tuple) -> tuple[bool, str]:
+    """Exact proof of ``||P T||_2 <= n_PT`` and ``||P||_2 <= n_P`` (P symmetric positive definite):
+    ``n_PT^2 I - (PT)'(PT)`` and ``n_P I - P`` positive definite."""
+    nPT, nP = norms
+    if not (nPT > 0 and nP > 0):
+        return False, "the norm bounds must be > 0"
+    n = P.nrows()
     PT = P * T
-    return r2 * (fmpq(2) * d * sqrt_upper(_frob2(PT)) + d * d * sqrt_upper(_frob2(P)))
+    A = PT.transpose() * PT
+    B = fmpq_mat(P)
+    for i in range(n):
+        A[i, i] -= nPT * nPT
+        B[i, i] -= nP
+    for M, what in ((-A, "||P T||"), (-B, "||P||")):
+        ok, why = is_positive_definite(M)
+        if not ok:
+            return False, f"the bound of {what} is not proved ({why})"
+    return True, ""
 
 
-def check_cell(P: fmpq_mat, T: fmpq_mat, d: fmpq, r2: fmpq, margin: Any = 0
-               ) -> tuple[bool, str]:
-    """Exact check of one cell: P > 0 and ``P - r2 T'PT - mu I - margin I > 0``."""
+def check_cell(P: fmpq_mat, T: fmpq_mat, d: fmpq, r2: fmpq, margin: Any = 0,
+               norms: tuple | None = None) -> tuple[bool, str]:
+    """Exact check of one cell: P > 0 and ``P - r2 T'PT - mu I - margin I > 0``
+    (``norms``: spectral-norm bounds for mu, each proved here too)."""
     margin = to_fmpq(margin)
     n = P.nrows()
     if P.ncols() != n or T.nrows() != n or T.ncols() != n:
@@ -342,7 +371,11 @@ def check_cell(P: fmpq_mat, T: fmpq_mat, d: fmpq, r2: fmpq, margin: Any = 0
     ok, why = is_positive_definite(P)
     if not ok:
         return False, f"P not positive definite ({why})"
-    mu = cell_mu(P, T, d, r2)
+    if norms is not None:
+        ok, why = norm_bounds_ok(P, T, norms)
+        if not ok:
+            return False, why
+    mu = cell_mu(P, T, d, r2, norms)
     M = P - r2 * (T.transpose() * (P * T))
     for i in range(n):
         M[i, i] -= mu + margin
@@ -350,24 +383,78 @@ def check_cell(P: fmpq_mat, T: fmpq_mat, d: fmpq, r2: fmpq, margin: Any = 0
     return ok, "" if ok else f"P - rho^2 T'PT - mu I{' - margin I' if margin else ''}: {why}"
 
 
-def check_cells(proof: Mapping[str, Any]) -> ExactCheck:
-    """Exact check of a sampled-data proof: every cell at its printed margin.
+def tail_condition(a2: fmpq, b: fmpq, c: fmpq, d: fmpq) -> tuple[bool, str]:
+    """Exact check of the small-gain condition ``a < 1, d < 1, (1 - a)(1 - d) > b c``, a = sqrt(a2).
 
-    Each cell is ``{"alpha", "radius", "lo", "hi", "S", "T", "delta", "rho2", "P",
-    "margin", ...}``; the covering and the cells' data are the gate's business
-    (:mod:`verify.gate`), the exact inequality is checked here. Never raises.
+    The every-mode sampled certificate (:mod:`verify.sampled_certificate`): the kept loop's
+    one-sample map has P-norm <= a, the tail's W-norm <= d, the couplings b and c. sqrt(a2)
+    is rounded up (:func:`sqrt_upper`), so True is a proof.
+    """
+    if not (0 <= a2 < 1):
+        return False, f"||T_ss||_P^2 <= {float(a2):.6g} is not < 1"
+    a = sqrt_upper(a2)
+    if not a < 1:
+        return False, "||T_ss||_P rounds up to 1"
+    if b < 0 or c < 0 or d < 0:
+        return False, "the tail's constants must be >= 0"
+    if not d < 1:
+        return False, (f"the tail's one-sample map has ||T_yy||_W <= {float(d):.6g}, not < 1 (the omitted "
+                       "modes are too weakly damped for one sample)")
+    lhs, rhs = (1 - a) * (1 - d), b * c
+    if not lhs > rhs:
+        return False, (f"the coupling of the omitted modes b c = {float(rhs):.3g} is not below the loop's "
+                       f"margin (1 - a)(1 - d) = {float(lhs):.3g}")
+    return True, ""
+
+
+def check_tail(P: fmpq_mat, margin: fmpq, tail: Mapping[str, Any]) -> tuple[bool, str]:
+    """A cell's tail claim: ``P < lam_max I`` (exact LDL') and :func:`tail_condition` with
+    ``a^2 = 1 - margin / lam_max`` (the cell's inequality gives ``||T_ss||_P^2 <= a^2``)."""
+    hi = q_value(tail["lam_max"])
+    if not (margin > 0 and hi >= margin):
+        return False, "need lam_max >= margin > 0"
+    n = P.nrows()
+    up = fmpq_mat(n, n)
+    for i in range(n):
+        up[i, i] = hi
+    ok, why = is_positive_definite(up - P)
+    if not ok:
+        return False, f"lam_max I - P is not positive definite ({why})"
+    return tail_condition(1 - margin / hi, q_value(tail["b"]), q_value(tail["c"]), q_value(tail["d"]))
+
+
+def check_cells(proof: Mapping[str, Any]) -> ExactCheck:
+    """Exact check of a sampled-data proof: every cell at its printed margin (and its tail).
+
+    Each cell is ``{"alpha", "radius", "lo", "hi", "S", "T_lo", "T_hi", "delta", "rho2", "P",
+    "margin", ...}`` (the inequality at both ends of the cell, a vertex check: the maps between
+    are within delta of their interpolation, and the bound is concave along it; with
+    ``"tail"`` for the every-mode certificate: :func:`check_tail`);
+    the covering and the cells' data are the gate's business (:mod:`verify.sampled_proof`),
+    the exact inequalities are checked here. Never raises.
     """
     try:
         cells = proof.get("cells")
         if proof.get("type") != "cells" or not isinstance(cells, list) or not cells:
             raise ProofFormatError("a sampled proof needs type 'cells' and a non-empty list of cells")
         for k, c in enumerate(cells):
-            ok, why = check_cell(mat_value(c["P"]), mat_value(c["T"]), q_value(c["delta"]),
-                                 q_value(c["rho2"]), q_value(c["margin"]))
+            P, m = mat_value(c["P"]), q_value(c["margin"])
+            norms = (q_value(c["norm_PT"]), q_value(c["norm_P"])) if "norm_PT" in c else None
+            ends = [c["T"]] if "T" in c else [c["T_lo"], c["T_hi"]]  # a vertex check: both ends
+            ok, why = True, ""
+            for Tm in ends:
+                ok, why = check_cell(P, mat_value(Tm), q_value(c["delta"]), q_value(c["rho2"]), m, norms)
+                if not ok:
+                    break
+            if ok and "tail" in c:
+                ok, why = check_tail(P, m, c["tail"])
+                why = f"tail: {why}" if not ok else ""
+            elif ok and "tail_facts" in proof:
+                ok, why = False, "the proof has tail facts but the cell no tail claim"
             if not ok:
                 return ExactCheck(False, f"cell {k}: {why}", k)
         return ExactCheck(True, "", len(cells))
-    except (ProofFormatError, ValueError, TypeError, KeyError, AttributeError) as exc:
+    except (ProofFormatError, ValueError, TypeError, KeyError, AttributeError, ZeroDivisionError) as exc:
         return ExactCheck(False, f"malformed proof: {exc}")
 
 

@@ -8,13 +8,17 @@ tables/truncation.csv
     worst continuous-time spectral abscissa over alpha and the unstable alpha range,
     and the same for the sampled loop, as the kept modes grow from ``discretisation.n_modes``
     to ``certificates.truncation_max_modes`` (mesh refined so that the highest kept mode
-    is converged to 1e-6).
+    is converged to 1e-6); for the recommended design at the study's N under its damping,
+    the smallest damping ratio at which ``truncation_robust_stability`` holds beside the
+    smallest at which its 16-mode loop is stable (:func:`verify.truncation.damping_margins`).
 tables/mode_growth.csv
     Proposition 1: the growth rate of every flexible mode of the recommended
     design's loop at alpha = alpha_min with ``certificates.proposition_modes`` kept modes, computed (eigenvalues) and
     predicted (first-order perturbation), undamped and under the damping assumption.
 tables/residual.csv
-    The residual bound of :func:`verify.truncation.residual_bound` for N = 4..12.
+    The residual bound of :func:`verify.truncation.residual_bound` for N = 4..12: every FE mode
+    enclosed (the tail's participation sum and passivity index, proven), beside the sum rule's
+    weaker bounds (``1/I_h - 1/J`` and the index it implies).
 figures/truncation.png, figures/mode_growth.png
 """
 
@@ -49,7 +53,9 @@ def truncation_rows(study: Study, designs: dict | None = None, *, progress: bool
     ctrls = {lab: registry.build(study, lab, designs) for lab in registry.REGISTRY}
     plants = {r: reading_plant(study, r) for r in ("paper", "corrected")}
     plants["optimised"] = plants["corrected"]
-    df = truncation_table(study, ctrls, plants, modes(study), progress=progress)
+    # the recommended design's certified damping margin beside its true one (issue 19)
+    margins = {(registry.RECOMMENDED, max(study.discretisation.n_modes, 1))}
+    df = truncation_table(study, ctrls, plants, modes(study), progress=progress, margins=margins)
     if study.plant.zeta > 0:
         corr = {lab: c for lab, c in ctrls.items() if not lab.startswith("paper/")}
         undamped = truncation_table(study, corr, {"corrected": study.plant.undamped(),
@@ -81,11 +87,11 @@ def residual_rows(study: Study) -> pd.DataFrame:
     plant = registry.plant_for(study, registry.RECOMMENDED)
     rows = []
     for N in modes(study):
-        rb = residual_bound(plant, N)
+        rb = residual_bound(plant, N, study.discretisation.n_elements)
         rows.append({"n_modes": N, "damping": rb.damping, "omega_next_lower_rad_s": rb.omega_next,
                      "zeta_next": rb.zeta_next, "participation_sum_bound": rb.participation_sum,
-                     "tail_participation_estimate": rb.tail_estimate, "delta_proven": rb.delta,
-                     "delta_estimate": rb.delta_estimate})
+                     "sum_rule_bound": rb.tail_estimate, "delta_proven": rb.delta,
+                     "delta_sum_rule": rb.delta_estimate})
     return pd.DataFrame(rows)
 
 
