@@ -574,6 +574,11 @@ class SimulationParams:
         A run counts as diverged once |theta| exceeds this [rad].
     theta_dot_max : float
         A run counts as diverged once |theta_dot| exceeds this [rad/s].
+    metric_start_s : float
+        Start of the window of the study's tracking metric, the mean |e| over the samples
+        t in [metric_start_s, horizon_s] of a run from rest (e = theta_d - theta) [s]: every
+        design, sweep, limit and Monte Carlo number uses it (the first seconds are the start
+        from rest, which no controller can avoid).
     """
 
     sample_rate_hz: float = 1000.0
@@ -587,6 +592,7 @@ class SimulationParams:
     max_step_s: float = 1e-3
     theta_max: float = 1e4
     theta_dot_max: float = 1e3
+    metric_start_s: float = 2.0
 
     def __post_init__(self) -> None:
         check_range("simulation.sample_rate_hz", self.sample_rate_hz, 0, 1e6, lo_open=True, unit="Hz")
@@ -601,6 +607,7 @@ class SimulationParams:
         check_range("simulation.max_step_s", self.max_step_s, 0, 1, lo_open=True, unit="s")
         check_range("simulation.theta_max", self.theta_max, 0, lo_open=True, unit="rad")
         check_range("simulation.theta_dot_max", self.theta_dot_max, 0, lo_open=True, unit="rad/s")
+        check_range("simulation.metric_start_s", self.metric_start_s, 0, self.horizon_s, hi_open=True, unit="s")
         n = self.horizon_s * self.sample_rate_hz
         if n > MAX_SAMPLES:
             # every run records a few arrays per sample: bound the memory up front
@@ -626,6 +633,11 @@ class SimulationParams:
         return float(self.noise_power)
 
     @property
+    def metric_start_index(self) -> int:
+        """First sample of the metric window (:attr:`metric_start_s` on the sample grid)."""
+        return int(round(self.metric_start_s * self.sample_rate_hz))
+
+    @property
     def steps_per_run(self) -> float:
         """Integration steps of one run: samples times ``ceil(h / max_step_s)`` sub-steps."""
         h = 1.0 / self.sample_rate_hz
@@ -636,19 +648,31 @@ class SimulationParams:
 class SweepParams:
     """The alpha sweep: ``n_alpha`` evenly spaced values over [alpha_min, alpha_max].
 
-    ``noise_seeds`` noise seeds per alpha for the optimised designs under noise.
+    ``noise_seeds`` noise seeds per alpha for the tuned designs under noise: the recommended
+    design at every alpha, the others (and the limit stage) at every ``noise_step``-th alpha
+    and the last (:meth:`coarse_grid`).
     """
 
     n_alpha: int = 201
     alpha_min: float = -1.0
     alpha_max: float = 1.0
     noise_seeds: int = 20
+    noise_step: int = 10
 
     def __post_init__(self) -> None:
         check_int("sweep.n_alpha", self.n_alpha, 1, 100000)
         check_int("sweep.noise_seeds", self.noise_seeds, 1, 10000)
+        check_int("sweep.noise_step", self.noise_step, 1, 100000)
         lo = check_range("sweep.alpha_min", self.alpha_min)
         check_range("sweep.alpha_max", self.alpha_max, lo, lo_open=True)
+
+    def coarse_grid(self) -> Any:
+        """Every ``noise_step``-th alpha of :meth:`grid` and its last [s/rad]."""
+        import numpy as np
+
+        g = self.grid()
+        c = g[:: self.noise_step]
+        return c if c[-1] == g[-1] else np.append(c, g[-1])
 
     def grid(self) -> Any:
         """The sweep's alpha values (numpy array, endpoints included) [s/rad]."""
@@ -743,6 +767,114 @@ def _pairs(name: str, value: Any, *, pair: bool) -> tuple:
     return tuple(out)
 
 
+#: Variables, units, default bounds and starts of the linear families (design/families.py).
+FAMILY_VARIABLES: dict[str, dict[str, tuple[str, tuple[float, float], float]]] = {
+    "pid": {"kp": ("N m/rad", (0.05, 1000.0), 5.0), "ki": ("N m/(rad s)", (1e-3, 1000.0), 1.0),
+            "kd": ("N m s/rad", (0.01, 100.0), 3.0), "T": ("s", (2e-3, 1.0), 0.02),
+            "zeta": ("-", (0.3, 3.0), 0.7)},
+    "lqg": {"q_i": ("1/s^2", (1e-4, 1e4), 1.0), "rho": ("rad^2/(N m)^2", (1e-6, 1e3), 0.1),
+            "w": ("N^2 m^2 s", (1e-6, 1e3), 0.01)},
+    "mixsyn": {"w_b": ("rad/s", (0.05, 50.0), 1.0), "w_u": ("rad/(N m)", (1e-3, 10.0), 0.1),
+               "w_t": ("rad/s", (1.0, 1000.0), 30.0)},
+}
+
+
+@dataclass(frozen=True)
+class FamilyParams:
+    """Bounds and start of one linear family's design variables (``[design.<family>]``).
+
+    Attributes
+    ----------
+    family : str
+        ``"pid"``, ``"lqg"`` or ``"mixsyn"`` (:mod:`design.families`).
+    bounds : table
+        ``variable = [lo, hi]`` (positive; the optimiser works in log scale).
+    start : table
+        ``variable = value``, inside the bounds; must stabilise the loop at every alpha.
+    """
+
+    family: str
+    bounds: tuple = ()
+    start: tuple = ()
+
+    def __post_init__(self) -> None:
+        check_choice("design family", self.family, tuple(FAMILY_VARIABLES))
+        spec = FAMILY_VARIABLES[self.family]
+        key = f"design.{self.family}"
+        b = dict(self.bounds) if not isinstance(self.bounds, dict) else dict(self.bounds)
+        st = dict(self.start) if not isinstance(self.start, dict) else dict(self.start)
+        for name, tab in (("bounds", b), ("start", st)):
+            unknown = sorted(set(tab) - set(spec))
+            if unknown:
+                raise ConfigError(f"unknown variable(s) {unknown} in {key}.{name}; known: {', '.join(spec)}")
+        bounds, start = [], []
+        for var, (unit, (lo0, hi0), x0) in spec.items():
+            v = b.get(var, (lo0, hi0))
+            v = tuple(v) if isinstance(v, (list, tuple)) else v
+            if not (isinstance(v, tuple) and len(v) == 2):
+                raise ConfigError(f"{key}.bounds.{var} must be [lo, hi], got {v!r}")
+            lo_ = check_range(f"{key}.bounds.{var}[0]", v[0], 0, lo_open=True, unit=unit)
+            hi_ = check_range(f"{key}.bounds.{var}[1]", v[1], lo_, lo_open=True, unit=unit)
+            x = check_range(f"{key}.start.{var}", st.get(var, min(max(x0, lo_), hi_)), lo_, hi_, unit=unit)
+            bounds.append((var, lo_, hi_))
+            start.append((var, x))
+        object.__setattr__(self, "bounds", tuple(bounds))
+        object.__setattr__(self, "start", tuple(start))
+
+    @property
+    def bounds_map(self) -> dict[str, tuple[float, float]]:
+        return {k: (lo_, hi_) for k, lo_, hi_ in self.bounds}
+
+    @property
+    def start_map(self) -> dict[str, float]:
+        return dict(self.start)
+
+
+@dataclass(frozen=True)
+class AdaptiveParams:
+    """The design that learns alpha (:mod:`design.adaptive`, ``[design.adaptive]``).
+
+    Attributes
+    ----------
+    feedback : tuple of str
+        Linear families whose feedback is combined with the estimated feedforward (each is
+        tuned for the feedforward of the true alpha, the estimate's limit).
+    model_power : float
+        Intensity of the hub torque standing for the estimator's unmodelled dynamics [N^2 m^2 s].
+    alpha_drift : float
+        Random-walk intensity of alpha in the estimator [(s/rad)^2 / s].
+    """
+
+    feedback: tuple = ("pid", "lqg")
+    model_power: float = 1e-3
+    alpha_drift: float = 1e-4
+
+    def __post_init__(self) -> None:
+        fb = tuple(self.feedback)
+        for f in fb:
+            check_choice("design.adaptive.feedback", f, ("pid", "lqg"))
+        if len(set(fb)) != len(fb):
+            raise ConfigError(f"design.adaptive.feedback must list distinct families, got {list(fb)}")
+        object.__setattr__(self, "feedback", fb)
+        check_range("design.adaptive.model_power", self.model_power, 0, 1e6, unit="N^2 m^2 s")
+        check_range("design.adaptive.alpha_drift", self.alpha_drift, 0, 1e3, unit="1/s")
+
+
+def _sub_table(cls, name: str, value: Any, **extra):
+    if isinstance(value, cls):
+        return value
+    if value is None or value == ():
+        return cls(**extra)
+    if not isinstance(value, dict):
+        raise ConfigError(f"design.{name} must be a table, got {value!r}")
+    allowed = {f.name for f in fields(cls)} - set(extra)
+    unknown = sorted(set(value) - allowed)
+    if unknown:
+        raise ConfigError(f"unknown key(s) {', '.join(f'design.{name}.{k}' for k in unknown)}; "
+                          f"allowed: {', '.join(sorted(allowed))}")
+    return cls(**extra, **{k: (tuple(v) if isinstance(v, list) else v) for k, v in value.items()})
+
+
 @dataclass(frozen=True)
 class DesignParams:
     """The optimisation-based design (:mod:`design.tune`).
@@ -794,6 +926,14 @@ class DesignParams:
         Fresh noise seeds per alpha of the simulation re-check.
     check_alphas : int
         alpha values of the re-check.
+    pid, lqg, mixsyn : FamilyParams
+        ``[design.pid]``, ... : bounds and start of each linear family (:mod:`design.families`).
+    adaptive : AdaptiveParams
+        ``[design.adaptive]``: the design that learns alpha.
+    exchange_alphas : int
+        alpha values on which the linear families' optimum is checked; an alpha where a
+        constraint or a metric is worse than on the objective's grid joins it
+        (:mod:`design.optimise`).
     """
 
     n_alpha: int = 3
@@ -815,8 +955,17 @@ class DesignParams:
     extra_starts: int = 1
     check_seeds: int = 6
     check_alphas: int = 3
+    pid: Any = None
+    lqg: Any = None
+    mixsyn: Any = None
+    adaptive: Any = None
+    exchange_alphas: int = 11
 
     def __post_init__(self) -> None:
+        for fam in ("pid", "lqg", "mixsyn"):
+            object.__setattr__(self, fam, _sub_table(FamilyParams, fam, getattr(self, fam), family=fam))
+        object.__setattr__(self, "adaptive", _sub_table(AdaptiveParams, "adaptive", self.adaptive))
+        check_int("design.exchange_alphas", self.exchange_alphas, 2, 201)
         check_int("design.n_alpha", self.n_alpha, 2, 201)
         check_int("design.n_alpha_constraint", self.n_alpha_constraint, 2, 2001)
         check_range("design.weight_sine", self.weight_sine, 0)

@@ -7,11 +7,19 @@ controllers run on that reading's plant (:func:`design.readings.reading_plant`:
 the paper reading's link is undamped, as printed).
 
 The ``optimised`` designs (:mod:`design.tune`) are the corrected reading's
-controllers behind a rate observer with optimised parameters; their values come
-from the design stage (``tables/design.json``) and are passed to :func:`build`.
+controllers behind a rate observer with optimised parameters; the ``baseline``
+designs are linear controllers (:mod:`design.families`: a 2-DOF PID, an LQG with
+integral action, an H-infinity mixed-sensitivity design) with the midrange
+feedforward (:mod:`design.tracking`); the ``adaptive`` designs are linear
+feedbacks with the feedforward of an online estimate of alpha
+(:mod:`design.adaptive`). All are tuned by the design stage on the same model,
+objective and constraints (:mod:`design.optimise`); their values come from
+``tables/design.json`` (``{"designs": {label: {variable: value}}, "recommended":
+label}``) and are passed to :func:`build`.
 
-:data:`RECOMMENDED` is the study's recommended design: the one whose
-certificates the gate requires (:mod:`verify.required`).
+:func:`recommended` names the study's recommended design, chosen by the design
+stage on its stated criterion: the one whose certificates the gate requires
+(:mod:`verify.required`).
 """
 
 from __future__ import annotations
@@ -21,14 +29,26 @@ from dataclasses import dataclass, field, replace
 from types import MappingProxyType
 from typing import Any
 
+import control
+
+from design.adaptive import AdaptiveController, EKFParams
 from design.controllers import Controller, make_controller
+from design.families import FAMILIES, FamilyContext, numeric_matrices
+from design.lti import LTIController
 from design.params import DiscretisationParams, PlantParams, Study
 from design.plant import FlexibleLink, build_model
 from design.readings import reading_plant
+from design.tracking import TrackingController
 from design.tune import build_tuned
 
 __all__ = ["ControllerSpec", "REGISTRY", "RECOMMENDED", "K_OUT", "K_PAPER", "spec", "build",
-           "plant_for", "model_for", "labels"]
+           "plant_for", "model_for", "labels", "recommended", "design_values", "TUNED_READINGS",
+           "LINEAR_READINGS", "tuned_labels"]
+
+#: Readings whose controllers are tuned by the design stage (values in tables/design.json).
+TUNED_READINGS = ("optimised", "baseline", "adaptive")
+#: Readings whose controllers are a linear family's feedback plus a feedforward.
+LINEAR_READINGS = ("baseline", "adaptive")
 
 #: The paper's out-of-range gain and its computed one (Fig. 6c, 6d).
 K_OUT, K_PAPER = 2.0, 0.22
@@ -85,13 +105,50 @@ def _all_specs() -> dict[str, ControllerSpec]:
                         ("hybrid", "optimised hybrid + rate observer")):
         lab = f"optimised/{kind}"
         out[lab] = ControllerSpec(lab, "optimised", kind, MappingProxyType({}), title)
+    for fam in ("pid", "lqg", "mixsyn"):
+        lab = f"baseline/{fam}"
+        out[lab] = ControllerSpec(lab, "baseline", fam, MappingProxyType({}),
+                                  f"{FAMILIES[fam].what} + midrange feedforward")
+    for fam in ("pid", "lqg"):
+        lab = f"adaptive/{fam}"
+        out[lab] = ControllerSpec(lab, "adaptive", fam, MappingProxyType({}),
+                                  f"{FAMILIES[fam].what} + feedforward of the estimated alpha")
     return out
 
 
 #: Every registered controller, in a fixed order.
 REGISTRY: Mapping[str, ControllerSpec] = MappingProxyType(_all_specs())
-#: The study's recommended design.
+#: The recommended design when tables/design.json names none (a report made before issue 18).
 RECOMMENDED = "optimised/hybrid"
+
+
+def tuned_labels(study: Study) -> tuple[str, ...]:
+    """The labels the design stage tunes for ``study``, in registry order."""
+    out = ["optimised/smc", "optimised/hybrid"] + [f"baseline/{f}" for f in ("pid", "lqg", "mixsyn")]
+    out += [f"adaptive/{f}" for f in study.design.adaptive.feedback]
+    return tuple(k for k in REGISTRY if k in out)
+
+
+def recommended(designs: Mapping | None) -> str:
+    """The recommended design named in ``tables/design.json`` (:data:`RECOMMENDED` if none)."""
+    if designs and isinstance(designs.get("recommended"), str):
+        return designs["recommended"]
+    return RECOMMENDED
+
+
+def design_values(designs: Mapping | None, label: str) -> dict:
+    """The design variables of ``label`` from ``tables/design.json``.
+
+    Raises
+    ------
+    ValueError
+        If the design stage has not written them.
+    """
+    table = (designs or {}).get("designs", {})
+    if label not in table:
+        raise ValueError(f"controller {label!r} needs its design values (run the design stage: "
+                         f"make report, or python -m verify run design; tables/design.json)")
+    return dict(table[label])
 
 
 def spec(label: str) -> ControllerSpec:
@@ -128,17 +185,42 @@ def build(study: Study, label: str, designs: Mapping[str, Mapping[str, float]] |
     """
     s = spec(label)
     if s.reading == "optimised":
-        if not designs or s.kind not in designs:
-            raise ValueError(f"controller {label!r} needs its optimised design values (run the design "
-                             "stage; tables/design.json)")
-        return build_tuned(study, s.kind, dict(designs[s.kind]), label=label)
+        return build_tuned(study, s.kind, design_values(designs, label), label=label)
+    if s.reading in LINEAR_READINGS:
+        return build_linear(study, label, design_values(designs, label))
     return make_controller(study, s.reading, s.kind, **dict(s.overrides))
+
+
+def family_context(study: Study, label: str) -> FamilyContext:
+    """What a linear family builds its controller from: the label's plant at the nominal alpha."""
+    model = model_for(study, label)
+    d = study.disturbance
+    sim = study.simulation
+    return FamilyContext.of(model, 0.5 * (d.alpha_min + d.alpha_max), sim.power_of("theta"),
+                            1.0 / float(sim.sample_rate_hz), study.plant.J_rigid)
+
+
+def build_linear(study: Study, label: str, values: Mapping[str, float]):
+    """A ``baseline/*`` or ``adaptive/*`` controller from its design ``values``."""
+    s = spec(label)
+    fam = FAMILIES[s.kind]
+    Ac, Bc, Cc, Dc = numeric_matrices(fam, dict(values), family_context(study, label))
+    sim = study.simulation
+    fb = LTIController(control.ss(Ac, Bc, Cc, Dc), sim, name=f"{label}_feedback")
+    J = study.plant.J_rigid
+    gains = {k: float(v) for k, v in values.items()}
+    if s.reading == "baseline":
+        return TrackingController(fb, "midrange", J, study.disturbance, name=label, kind=s.kind, gains=gains)
+    ad = study.design.adaptive
+    ekf = EKFParams(J, 1.0 / float(sim.sample_rate_hz), sim.power_of("theta"), sim.power_of("torque"),
+                    ad.model_power, ad.alpha_drift)
+    return AdaptiveController(fb, J, study.disturbance, ekf, name=label, kind=s.kind, gains=gains)
 
 
 def plant_for(study: Study, label: str) -> PlantParams:
     """The plant parameters (with the reading's damping) controller ``label`` runs on."""
     reading = spec(label).reading
-    return reading_plant(study, "corrected" if reading == "optimised" else reading)
+    return reading_plant(study, "corrected" if reading in TUNED_READINGS else reading)
 
 
 def model_for(study: Study, label: str, discretisation: DiscretisationParams | None = None,

@@ -181,6 +181,30 @@ def build_tuned(study: Study, kind: str, values: dict, *, label: str = "") -> Ob
                    label=label or f"optimised/{kind}")
 
 
+def paper_structure_constants(study: Study, kind: str) -> tuple[tuple, object]:
+    """The fixed parts of the observed sliding-mode / hybrid controller's linearisation (what
+    :func:`design.families` needs besides the design variables) and its fuzzy estimator.
+
+    Returns
+    -------
+    (constants, estimator)
+        ``constants``: sorted (name, value) pairs: J, d0 = d_hat(0), d1 = d_hat'(0), k17 (eq. 17's
+        switching gain with its margin), observer_damping, and for the hybrid the weights' values
+        and slopes at 0 (k_s0, k_i0, dk_s0, dk_i0) and the H-infinity branch (k_e, k_ed, k_v).
+    """
+    from design.controllers import _slope
+
+    start = study.design.start_map
+    ctrl = build_tuned(study, kind, {k: start[k] for k in VARIABLES[kind]})
+    est = ctrl.estimator
+    g = dict(ctrl.inner.gains)
+    c = {"J": float(g["J_hat"]), "d0": float(est(np.array([0.0]))[0]), "d1": float(_slope(est)),
+         "k17": float(_switching_gain(study, kind)), "observer_damping": float(ctrl.observer.damping)}
+    if kind == "hybrid":
+        c.update({k: float(g[k]) for k in ("k_s0", "k_i0", "dk_s0", "dk_i0", "k_e", "k_ed", "k_v")})
+    return tuple(sorted(c.items())), est
+
+
 @functools.lru_cache(maxsize=8)
 def _switching_gain(study: Study, kind: str) -> float:
     """k of eq. 17 for the corrected reading (with its margin; independent of lambda and phi)."""

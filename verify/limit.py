@@ -50,6 +50,7 @@ noise-free theta determines the state), solved by bisection on the torque weight
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
@@ -58,7 +59,13 @@ from design.plant import FlexibleLink
 from verify.lmi.solver import bisect
 
 __all__ = ["measurement_noise_limit", "measurement_noise_limit_budget", "lqg_rms", "torque_noise_limit",
-           "rigid_closed_form"]
+           "rigid_closed_form", "budget_limit", "BudgetLimit", "MEAN_ABS_PER_RMS"]
+
+#: E|e| / rms(e) of a zero-mean Gaussian, sqrt(2 / pi): the study metric (a mean |e|) of the
+#: linear loop under Gaussian noise is at least this times the rms of e's noise part, because
+#: the folded-normal mean E|m + s xi| is smallest at m = 0 -- so the rms limits below times this
+#: factor are limits on the metric.
+MEAN_ABS_PER_RMS = math.sqrt(2.0 / math.pi)
 
 #: Process noise of the Kalman filter relative to the measurement noise (module docstring).
 KALMAN_EPS = 1e-14
@@ -188,3 +195,121 @@ def torque_noise_limit(model: FlexibleLink, alpha: float, P: float, budget: floa
                 math.sqrt(max(float((K @ S @ K.T)[0, 0]), 0.0)))
 
     return _within_budget(evaluate, budget, 1e-12, 1e6, rtol)
+
+
+@dataclass(frozen=True)
+class BudgetLimit:
+    """The alpha-known limit under both budgets (:func:`budget_limit`).
+
+    Attributes
+    ----------
+    rms_e : float
+        Smallest rms tracking error [rad].
+    rms_tau, rms_rate : float
+        The rms noise torque [N m] and hub rate [rad/s] at it.
+    weights : tuple of float
+        The Lagrange multipliers (torque, rate) of the budgets at the optimum.
+    converged : bool
+        Whether both budgets are met to 1e-3 relative with complementary slackness.
+    """
+
+    rms_e: float
+    rms_tau: float
+    rms_rate: float
+    weights: tuple
+    converged: bool
+
+
+def _lqg_stats(A, B, C, Cr, P, rho_tau, rho_rate, reading) -> tuple[float, float, float]:
+    """(rms e, rms tau, rms theta_dot) of the optimal LTI loop for E[e^2 + rho_tau tau^2 +
+    rho_rate theta_dot^2] under measurement noise (LQG) or torque noise (full-state LQR)."""
+    n = A.shape[0]
+    Q = C.T @ C + rho_rate * (Cr.T @ Cr) + 1e-12 * np.eye(n)
+    X = scipy.linalg.solve_continuous_are(A, B, Q, np.array([[rho_tau]]))
+    K = (B.T @ X) / rho_tau
+    if reading == "torque":
+        S = scipy.linalg.solve_continuous_lyapunov(A - B @ K, -P * (B @ B.T))
+        Sx, Su = S, S
+    else:
+        Sg = scipy.linalg.solve_continuous_are(A.T, C.T, KALMAN_EPS * P * np.eye(n), np.array([[P]]))
+        L = Sg @ C.T / P
+        Acl = np.block([[A, -B @ K], [L @ C, A - B @ K - L @ C]])
+        Bn = np.vstack([np.zeros((n, 1)), L])
+        W = P * (Bn @ Bn.T)
+        W[:n, :n] += KALMAN_EPS * P * np.eye(n)
+        Sig = scipy.linalg.solve_continuous_lyapunov(Acl, -W)
+        Sx, Su = Sig[:n, :n], Sig[n:, n:]
+    e2 = float((C @ Sx @ C.T)[0, 0])
+    t2 = float((K @ Su @ K.T)[0, 0])
+    r2 = float((Cr @ Sx @ Cr.T)[0, 0])
+    return tuple(math.sqrt(max(v, 0.0)) for v in (e2, t2, r2))
+
+
+def budget_limit(model: FlexibleLink, alpha: float, P: float, torque_budget: float, rate_budget: float,
+                 reading: str, start: tuple | None = None) -> BudgetLimit:
+    """Smallest rms of e over LTI controllers that know alpha, with the designs' two budgets.
+
+    ``min E[e^2]`` subject to ``E[tau^2] <= torque_budget^2`` and ``E[theta_dot^2] <=
+    rate_budget^2`` (rms of what the noise causes; the reference cancelled by feedforward),
+    noise of intensity P on the measured angle (``reading = "theta"``: LQG) or on the hub torque
+    (``"torque"``: the angle is exact, full-state LQR). In the Youla parameter the objective and
+    both constraints are convex quadratics, so the Lagrange dual is exact: the optimum is the LQG
+    of ``E[e^2 + r_tau tau^2 + r_rate theta_dot^2]`` at the multipliers maximising the concave
+    dual function, whose gradient is the constraint residual (envelope theorem); found here by
+    L-BFGS-B on the log multipliers (``start``: multipliers to start from, e.g. a neighbouring
+    alpha's ``weights``).
+
+    Raises
+    ------
+    ValueError
+        For a non-positive intensity or budget, or an unknown reading.
+    """
+    if not (P > 0 and math.isfinite(P)):
+        raise ValueError(f"noise intensity must be > 0 and finite, got {P!r}")
+    if not (torque_budget > 0 and rate_budget > 0):
+        raise ValueError(f"budgets must be > 0, got torque {torque_budget!r} N m, rate {rate_budget!r} rad/s")
+    if reading not in ("theta", "torque"):
+        raise ValueError(f"reading must be 'theta' or 'torque', got {reading!r}")
+    import scipy.optimize
+
+    A, B, C = model.A(alpha), model.G[:, None], model.C[0][None, :]
+    Cr = model.C[1][None, :]
+    B1, B2 = torque_budget**2, rate_budget**2
+    cache = {}
+
+    def stats(u):
+        key = tuple(np.round(u, 12))
+        if key not in cache:
+            cache[key] = _lqg_stats(A, B, C, Cr, P, math.exp(u[0]), math.exp(u[1]), reading)
+        return cache[key]
+
+    def neg_dual(u):
+        r1, r2 = math.exp(u[0]), math.exp(u[1])
+        e, t, r = stats(u)
+        q = e * e + r1 * (t * t - B1) + r2 * (r * r - B2)
+        grad = np.array([r1 * (t * t - B1), r2 * (r * r - B2)])
+        return -q, -grad
+
+    # the torque budget alone first (bisection on its weight): if the rate is then within its
+    # budget, that constraint is inactive and this is the optimum of the two-budget problem
+    e1, t1 = _within_budget(lambda r: stats(np.log([r, 1e-14]))[:2], torque_budget, 1e-14, 1e8, 1e-5)
+    r1 = [k for k, v in cache.items() if v[0] == e1 and v[1] == t1]
+    if r1 and stats(np.array(r1[0]))[2] <= rate_budget:
+        u = np.array(r1[0])
+        e, t, r = stats(u)
+        return BudgetLimit(e, t, r, (math.exp(u[0]), 0.0), bool(t <= torque_budget * (1 + 1e-3)))
+    u0 = np.log(start) if start is not None else np.log([max(math.exp(np.array(r1[0])[0]), 1e-10), 1e-4]) \
+        if r1 else np.log([1e-2, 1e-4])
+    try:
+        res = scipy.optimize.minimize(neg_dual, u0, jac=True, method="L-BFGS-B",
+                                      bounds=[(math.log(1e-10), math.log(1e6))] * 2,
+                                      options={"ftol": 1e-13, "gtol": 1e-12, "maxiter": 300})
+    except np.linalg.LinAlgError:
+        # a Riccati equation without a stabilising solution on the way: the torque budget's
+        # limit stays a valid (smaller) bound; flagged as not converged
+        e, t, r = stats(np.array(r1[0])) if r1 else (e1, t1, math.inf)
+        return BudgetLimit(e, t, r, (math.nan, math.nan), False)
+    e, t, r = stats(res.x)
+    w = (math.exp(res.x[0]), math.exp(res.x[1]))
+    ok = t <= torque_budget * (1 + 1e-3) and r <= rate_budget * (1 + 1e-3)
+    return BudgetLimit(e, t, r, w, bool(ok))

@@ -8,7 +8,11 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["substantiation_curve", "tracking_metrics", "TRACKING_METRICS", "SMALL_DEFLECTION_FRACTION"]
+__all__ = ["substantiation_curve", "tracking_metrics", "TRACKING_METRICS", "SMALL_DEFLECTION_FRACTION",
+           "metric_window", "study_metric", "METRIC_NAME"]
+
+#: The study's tracking metric in words (``simulation.metric_start_s`` and ``horizon_s`` fill it in).
+METRIC_NAME = "mean |e| over t in [{start:g}, {end:g}] s"
 
 #: The beam model is a small-deflection (linear Euler-Bernoulli) model: a run whose tip deflection
 #: exceeds this fraction of the link length has left the range where it describes the arm.
@@ -41,6 +45,31 @@ def substantiation_curve(t: np.ndarray, theta: np.ndarray, tau: np.ndarray, M: f
     i_th = np.concatenate([[0.0], np.cumsum(0.5 * (th2[1:] + th2[:-1]) * dt)])
     i_tau = np.concatenate([[0.0], np.cumsum(tau[:-1] ** 2 * dt)])
     return i_th + i_tau - 0.5 * M * th2
+
+
+def metric_window(sim, record_every: int = 1) -> slice:
+    """The recorded samples of the study's metric window: t_k >= ``sim.metric_start_s``.
+
+    Parameters
+    ----------
+    sim : SimulationParams
+    record_every : int
+        The run's recording stride (record j is sample j * record_every).
+    """
+    k0 = sim.metric_start_index
+    return slice(-(-k0 // int(record_every)), None)
+
+
+def study_metric(e: np.ndarray, sim, record_every: int = 1) -> np.ndarray:
+    """The study's tracking metric per run: mean |e| over the window (:func:`metric_window`) [rad].
+
+    The one definition the design model (:mod:`design.sampled_loop`), the design check, the
+    sweep, the limit, the Monte Carlo stage and the report share: e = theta_d - theta (true
+    hub angle), samples t in [simulation.metric_start_s, simulation.horizon_s] of a run that
+    starts at rest. NaN for a diverged run (its samples are NaN).
+    """
+    e = np.atleast_2d(np.asarray(e, dtype=float))
+    return np.mean(np.abs(e[:, metric_window(sim, record_every)]), axis=1)
 
 
 def tracking_metrics(e: np.ndarray, tau: np.ndarray) -> dict[str, np.ndarray]:

@@ -71,36 +71,55 @@ SCHEDULER_ENV = "FLEXSTUDY_SCHEDULER"
 #: the noise seed, word 1 + k belongs to SLOTS[k]): alpha, then every PlantParams field.
 SLOTS: tuple[str, ...] = ("alpha",) + tuple(f.name for f in fields(PlantParams))
 #: Per-run metrics, in column order.
-METRICS = ("mean_abs_error", "std_error", "max_abs_error", "rms_torque", "max_tip_deflection")
+METRICS = ("metric", "mean_abs_error", "std_error", "max_abs_error", "rms_torque", "max_tip_deflection")
 
 
 class SchedulerError(RuntimeError):
     """The Dask scheduler cannot be reached or the cluster cannot be started."""
 
 
-#: Labels of the Monte Carlo study (design.registry); the first is the recommended design.
-LABELS = (registry.RECOMMENDED, "optimised/smc", "corrected/hybrid", "paper/hybrid")
+#: Labels of the Monte Carlo study besides the tuned designs (design.registry).
+FIXED_LABELS = ("corrected/hybrid", "paper/hybrid")
 
 
 def designs_key(designs: dict | None) -> tuple:
-    """The optimised designs' values (``tables/design.json``) as a hashable, canonical tuple."""
+    """The tuned designs' values and the recommendation (``tables/design.json``) as a hashable,
+    canonical tuple."""
     if not designs:
         return ()
-    return tuple(sorted((k, tuple(sorted((n, float(v)) for n, v in d.items())))
-                        for k, d in designs.items()))
+    table = designs.get("designs", {})
+    vals = tuple(sorted((k, tuple(sorted((n, float(v)) for n, v in d.items()))) for k, d in table.items()))
+    return (("recommended", str(registry.recommended(designs))), ("designs", vals))
+
+
+def _designs_from_key(designs: tuple) -> dict:
+    if not designs:
+        return {}
+    d = dict(designs)
+    return {"recommended": d["recommended"], "designs": {k: dict(v) for k, v in d["designs"]}}
+
+
+def labels_of(designs: tuple = ()) -> tuple[str, ...]:
+    """The Monte Carlo study's labels: the recommended design first, then every other tuned
+    design in registry order, then :data:`FIXED_LABELS`."""
+    d = _designs_from_key(designs)
+    if not d:
+        return FIXED_LABELS
+    best = d["recommended"]
+    others = [k for k in registry.REGISTRY if k in d["designs"] and k != best]
+    return (best, *others, *FIXED_LABELS)
 
 
 def montecarlo_controllers(study: Study, designs: tuple = ()) -> dict[str, Controller]:
     """The controllers of the Monte Carlo study, keyed by label; the first is the recommended design.
 
-    The one place that says which designs are sampled (:data:`LABELS`): the optimised
-    hybrid (recommended) and sliding mode, the corrected hybrid, the paper's hybrid as
-    printed. ``designs``: :func:`designs_key` of the optimised designs' values; without
-    them the optimised labels are skipped.
+    The one place that says which designs are sampled (:func:`labels_of`): every tuned design
+    (the recommended one first), the corrected hybrid, the paper's hybrid as printed.
+    ``designs``: :func:`designs_key` of ``tables/design.json``; without it only the fixed
+    labels are sampled.
     """
-    values = {k: dict(v) for k, v in designs}
-    return {lab: registry.build(study, lab, values) for lab in LABELS
-            if values or not lab.startswith("optimised/")}
+    values = _designs_from_key(designs)
+    return {lab: registry.build(study, lab, values) for lab in labels_of(designs)}
 
 
 @functools.lru_cache(maxsize=2)
@@ -239,9 +258,11 @@ class _Accumulator:
     Constant memory per run, whatever the horizon.
     """
 
-    def __init__(self, nb: int, theta_ref: np.ndarray) -> None:
+    def __init__(self, nb: int, theta_ref: np.ndarray, metric_start: int = 0) -> None:
         self.r = theta_ref
         self.n = 0
+        self.k0, self.n_win = int(metric_start), 0
+        self.s_win = np.zeros(nb)
         self.s_abs, self.s_e, self.s_e2, self.s_tau2 = (np.zeros(nb) for _ in range(4))
         self.m_abs, self.m_tip = np.zeros(nb), np.zeros(nb)
         self._e, self._t = np.empty(nb), np.empty(nb)
@@ -254,6 +275,9 @@ class _Accumulator:
         self.s_e2 += t
         np.abs(e, e)
         self.s_abs += e
+        if k >= self.k0:  # the study metric's window (verify.metrics.metric_window)
+            self.s_win += e
+            self.n_win += 1
         np.maximum(self.m_abs, e, out=self.m_abs)
         np.multiply(tau, tau, t)
         self.s_tau2 += t
@@ -266,6 +290,7 @@ class _Accumulator:
         n = self.n
         mean = self.s_e[sl] / n
         vals = {
+            "metric": self.s_win[sl] / max(self.n_win, 1),
             "mean_abs_error": self.s_abs[sl] / n,
             "std_error": np.sqrt(np.maximum(self.s_e2[sl] / n - mean * mean, 0.0)),
             "max_abs_error": self.m_abs[sl].copy(),
@@ -313,7 +338,8 @@ def run_task(study: Study, start: int, stop: int, designs: tuple = ()) -> pd.Dat
     sim = replace(study.simulation, horizon_s=mc.horizon_s)
     k, nb = len(ctrls), s.index.size
     n_steps = round(mc.horizon_s * sim.sample_rate_hz)
-    acc = _Accumulator(k * nb, reference(mc.reference, np.arange(n_steps + 1) / sim.sample_rate_hz).r)
+    acc = _Accumulator(k * nb, reference(mc.reference, np.arange(n_steps + 1) / sim.sample_rate_hz).r,
+                       sim.metric_start_index)
     with warnings.catch_warnings(), np.errstate(all="ignore"):
         warnings.simplefilter("ignore", RuntimeWarning)  # diverging runs are expected
         res = simulate_plants([models] * k, [c for _, c in ctrls], [alphas] * k, mc.reference, sim,

@@ -1,29 +1,44 @@
-"""Stage ``design``: the optimisation-based design of the hybrid and the pure sliding mode (issue 10).
+"""Stage ``design``: every tuned design of the study, re-checked by simulation, and the recommendation.
 
-:func:`design.tune.optimise` for the sliding mode, then for the hybrid (started
-also from the optimised sliding mode, its own branch). Both are re-checked by
-simulation with fresh noise seeds (seeds 10_000 + i, never used by the simulate
-or sweep stages) under every noise reading of ``design.noise_readings``, on the
-sine and the square pulse. A failed design raises :class:`design.tune.DesignError`:
-the runner then writes nothing, so the previous design and its tables stay.
+Designs (issue 18; :mod:`design.registry`):
+
+* ``baseline/pid``, ``baseline/lqg``, ``baseline/mixsyn`` -- linear feedbacks with the midrange
+  feedforward, and ``adaptive/<family>`` -- linear feedbacks with the feedforward of the
+  estimated alpha; each tuned by :func:`design.optimise.solve` on the design model of the
+  sampled loop (:mod:`design.sampled_loop`), the same objective and constraints for all;
+* ``optimised/smc`` and ``optimised/hybrid`` -- the paper's structure (:mod:`design.tune`'s
+  controllers), tuned by the same solver on its linearisation with the switching term at its
+  random-input describing-function gain (a variable tied by a fixed-point equality).
+
+Every design is simulated with fresh noise seeds (10_000 + i, never used by the simulate,
+sweep or Monte Carlo stages) under both noise readings on the sine and the square pulse at
+``design.check_alphas`` alphas; beside each number the design model predicts, the simulation
+measures it (``design_check.csv``). The recommended design is the one with the smallest mean
+over the (reference, noise) cells of its worst-alpha measured metric among those that never
+diverged (:func:`recommend`). A failed design raises :class:`design.optimise.DesignError`: the
+runner then writes nothing, so the previous design and its tables stay.
 
 Outputs
 -------
 tables/design.json
-    ``{kind: {variable: value}}``: what the other stages build the optimised designs from.
+    ``{"designs": {label: {variable: value}}, "recommended": label}``: what the other stages
+    build the designs from.
 tables/design.csv
-    One row per (kind, quantity): every design variable with its bounds and whether it
-    is active, the objective, the solver status, each constraint with its bound, value and
-    whether it is active, and the simulation re-check beside the linear model's prediction.
+    One row per (design, quantity): variables with bounds and activity, solver status, KKT
+    residuals, the worst-alpha metric per cell, each constraint's predicted worst value.
 tables/design_check.csv
-    The re-check per (kind, reference, noise reading, alpha): runs, diverged, rms error,
-    mean |e|, std(e), rms torque, max |tau|.
+    Per (design, reference, noise reading, alpha): runs, diverged, the measured metric beside
+    the model's, the rms noise torque and rate beside the model's, and their relative
+    differences.
 """
 
 from __future__ import annotations
 
+import concurrent.futures
 import json
 import math
+import multiprocessing
+import os
 import warnings
 from dataclasses import replace
 
@@ -31,122 +46,192 @@ import numpy as np
 import pandas as pd
 
 from design import registry
+from design.optimise import CELLS, Design, predict, problem_for, solve
 from design.params import Study
 from design.simulate import simulate
-from design.tune import VARIABLES, TunedDesign, optimise
-from verify.metrics import tracking_metrics
+from verify.metrics import metric_window
 from verify.pipeline import StageContext
 
-__all__ = ["CHECK_SEED0", "DESIGN_COLUMNS", "CHECK_COLUMNS", "design_rows", "check_rows", "run"]
+__all__ = ["CHECK_SEED0", "DESIGN_COLUMNS", "CHECK_COLUMNS", "design_rows", "check_rows", "recommend", "run"]
 
 #: First noise seed of the re-check (fresh: the simulate and sweep stages use SeedSequence spawns).
 CHECK_SEED0 = 10_000
-DESIGN_COLUMNS = ["kind", "quantity", "value", "lower_bound", "upper_bound", "active", "note"]
-CHECK_COLUMNS = ["kind", "reference", "noise_on", "alpha", "n_runs", "diverged", "rms_error",
-                 "mean_abs_error", "std_error", "rms_torque", "max_abs_torque"]
+DESIGN_COLUMNS = ["design", "quantity", "value", "lower_bound", "upper_bound", "active", "note"]
+CHECK_COLUMNS = ["design", "reference", "noise_on", "alpha", "n_runs", "diverged", "metric_sim",
+                 "metric_model", "metric_rel_diff", "rms_noise_torque_sim", "rms_noise_torque_model",
+                 "torque_rel_diff", "rms_noise_rate_sim", "rms_noise_rate_model", "rate_rel_diff"]
 
 
-def _designs(study: Study, progress: bool) -> dict[str, TunedDesign]:
-    smc = optimise(study, "smc", progress=progress)
-    start = study.design.start_map
-    hy = optimise(study, "hybrid", also_from={**smc.values, "hinf_scale": start["hinf_scale"]},
-                  progress=progress)
-    return {"smc": smc, "hybrid": hy}
+def _solve_one(study: Study, label: str) -> Design:
+    model = registry.model_for(study, label)
+    return solve(problem_for(study, label), model, study.simulation, study.plant.J_rigid)
 
 
-def design_rows(study: Study, designs: dict[str, TunedDesign]) -> pd.DataFrame:
+def _designs(study: Study, progress: bool) -> dict[str, Design]:
+    """Every tuned design, solved on two processes (independent problems; each result is
+    deterministic, so the order of completion changes nothing)."""
+    labels = list(registry.tuned_labels(study))
+    out = {}
+    if len(labels) > 1 and os.environ.get("FLEXSTUDY_DESIGN_WORKERS", "2") != "1":
+        ctx = multiprocessing.get_context("spawn")
+        with concurrent.futures.ProcessPoolExecutor(max_workers=2, mp_context=ctx) as pool:
+            futs = {lab: pool.submit(_solve_one, study, lab) for lab in labels}
+            for lab in labels:
+                out[lab] = futs[lab].result()
+                if progress:  # wall time is not reproducible: a message, never a table cell
+                    d = out[lab]
+                    print(f"  design {lab}: {d.seconds:.1f} s, {d.status}, {d.iterations} iterations", flush=True)
+    else:
+        for lab in labels:
+            out[lab] = d = _solve_one(study, lab)
+            if progress:
+                print(f"  design {lab}: {d.seconds:.1f} s, {d.status}, {d.iterations} iterations", flush=True)
+    return out
+
+
+def _round(values: dict) -> dict:
+    # six significant digits: what is written is the design (every later stage builds it from
+    # these numbers), and solver noise in the last digits does not reach the report
+    return {n: float(f"{v:.6g}") for n, v in values.items()}
+
+
+def design_rows(study: Study, designs: dict[str, Design]) -> pd.DataFrame:
     """tables/design.csv (module docstring)."""
-    spec = study.design
-    b = spec.bounds_map
     rows = []
-    for kind, d in designs.items():
-        for name in VARIABLES[kind]:
-            lo, hi = b[name]
-            act = [a for a in d.active if a.startswith(f"{name} ")]
-            rows.append({"kind": kind, "quantity": name, "value": d.values[name], "lower_bound": lo,
+    for label, d in designs.items():
+        p = d.problem
+        for name in p.family.variables:
+            lo, hi = p.bounds[name]
+            act = any(a.startswith(f"{name} ") for a in d.active)
+            rows.append({"design": label, "quantity": name, "value": d.values[name], "lower_bound": lo,
                          "upper_bound": hi, "active": "yes" if act else "no", "note": "design variable"})
-        m = d.metrics
-        rows.append({"kind": kind, "quantity": "objective", "value": d.objective,
-                     "note": "mean over alpha and noise readings of weight_sine MSE_sine + weight_square "
-                             "MSE_square [rad^2], linear model"})
-        rows.append({"kind": kind, "quantity": "solver_status", "value": math.nan,
-                     "note": f"IPOPT: {d.status}; "
-                             + (f"{d.iterations} iterations; " if d.iterations >= 0 else "")
-                             + f"{len(m.get('starts', []))} "
-                             f"start(s): " + "; ".join(f"{s} (objective {o:.4g}, violation {v:.2g})"
-                                                        for s, o, v in m.get("starts", []))})
-        cons = [("decay_margin", -m["abscissa"], spec.decay_margin, math.inf, "1/s",
-                 "every closed-loop pole Re <= -margin (kept modes, constraint grid)", "decay margin"),
-                ("torque_rms", m["torque_rms"], 0.0, spec.torque_rms_max, "N m",
-                 "rms torque caused by the noise, worst reading and alpha", "rms noise torque"),
-                ("step_peak_torque", m["step_peak_torque"], 0.0, spec.torque_peak_max, "N m",
-                 "peak torque of the unit-step response (square edge)", "peak step torque"),
-                ("step_peak_rate", m["step_peak_rate"], 0.0, spec.rate_peak_max, "rad/s",
-                 "peak hub rate of the unit-step response", "peak step rate"),
-                ("rate_rms", m["rate_rms"], 0.0, spec.rate_rms_max, "rad/s",
-                 "rms hub rate caused by the noise", "rms noise rate"),
-                ("qsr_excess", m["qsr_excess"], -math.inf, 0.0, "-",
-                 f"max over frequency of (rho_min |T|^2 - nu - Re T) / nu for T: w -> theta_dot "
-                 f"(<= 0: QSR index rho_min = {spec.qsr_rho_min:g} at nu = {study.certificates.qsr_nu:g})",
-                 "QSR passivity index")]
+        rows.append({"design": label, "quantity": "solver_status", "value": float(d.iterations),
+                     "note": f"{d.status} after {d.iterations} iterations (value) with exact derivatives; "
+                             f"alpha grid {', '.join(f'{a:g}' for a in d.alphas)} after {d.exchanges} "
+                             "exchange(s)" + (f"; {'; '.join(d.notes)}" if d.notes else "")})
+        for k in ("dual_infeasibility", "constraint_violation"):
+            rows.append({"design": label, "quantity": f"kkt_{k}", "value": d.kkt.get(k, math.nan),
+                         "note": "IPOPT's final scaled KKT residual"})
+        for (ref, rd) in CELLS:
+            rows.append({"design": label, "quantity": f"metric_{ref}_{rd}", "value": d.cells[(ref, rd)],
+                         "note": f"predicted worst-alpha metric [rad], {ref}, noise on {rd}"})
+        lim = p.limits
+        worst = {q: max(v[q] for v in d.predictions.values()) for q in
+                 ("rms_tau_theta", "rms_tau_torque", "rms_rate_theta", "rms_rate_torque", "peak_tau",
+                  "peak_rate", "radius")}
+        h = 1.0 / float(study.simulation.sample_rate_hz)
+        cons = [("decay_rate", -math.log(worst["radius"]) / h, lim.decay_margin, math.inf, "1/s",
+                 "slowest decay of the sampled loop, -ln(spectral radius)/h", "decay_margin"),
+                ("torque_rms_theta", worst["rms_tau_theta"], 0.0, lim.torque_rms_max, "N m",
+                 "rms torque the angle noise causes", "torque_rms_theta"),
+                ("torque_rms_torque", worst["rms_tau_torque"], 0.0, lim.torque_rms_max, "N m",
+                 "rms torque under the torque noise (applied torque)", "torque_rms_torque"),
+                ("rate_rms_theta", worst["rms_rate_theta"], 0.0, lim.rate_rms_max, "rad/s",
+                 "rms hub rate the angle noise causes", "rate_rms_theta"),
+                ("rate_rms_torque", worst["rms_rate_torque"], 0.0, lim.rate_rms_max, "rad/s",
+                 "rms hub rate the torque noise causes", "rate_rms_torque"),
+                ("step_peak_torque", worst["peak_tau"], 0.0, lim.torque_peak_max, "N m",
+                 "peak feedback torque along a unit step", "torque_peak"),
+                ("step_peak_rate", worst["peak_rate"], 0.0, lim.rate_peak_max, "rad/s",
+                 "peak hub rate along a unit step", "rate_peak")]
         for q, v, lo, hi, unit, what, tag in cons:
-            act = any(a.startswith(tag) for a in d.active)
-            rows.append({"kind": kind, "quantity": q, "value": v, "lower_bound": lo, "upper_bound": hi,
-                         "active": "yes" if act else "no", "note": f"constraint [{unit}]: {what}"})
-        rows.append({"kind": kind, "quantity": "equivalent_gain", "value": m["gain_equivalent"],
-                     "note": "describing-function gain of k sat(S/phi) under the noise [N m s/rad] "
-                             f"(nominal k/phi = {d.values['gain']:.4g})"})
+            rows.append({"design": label, "quantity": q, "value": v, "lower_bound": lo, "upper_bound": hi,
+                         "active": "yes" if tag in d.active else "no",
+                         "note": f"constraint [{unit}]: {what}, worst over the alpha grid"})
     return pd.DataFrame(rows, columns=DESIGN_COLUMNS)
 
 
-def check_rows(study: Study, designs: dict[str, TunedDesign]) -> pd.DataFrame:
-    """tables/design_check.csv: the optimised designs simulated with fresh seeds."""
+def _simulated(study: Study, label: str, designs: dict, alphas: np.ndarray) -> dict:
+    """Per (reference, reading): metric, noise torque and rate per run, diverged, run alphas."""
     spec = study.design
-    d = study.disturbance
-    model = registry.model_for(study, registry.RECOMMENDED)
-    alphas = np.linspace(d.alpha_min, d.alpha_max, spec.check_alphas)
+    model = registry.model_for(study, label)
+    ctrl = registry.build(study, label, designs)
     run_alpha = np.repeat(alphas, spec.check_seeds)
     seeds = CHECK_SEED0 + np.arange(run_alpha.size)
-    values = {k: v.values for k, v in designs.items()}
-    rows = []
-    for kind in designs:
-        ctrl = registry.build(study, f"optimised/{kind}", values)
-        for ref in ("sine", "square"):
-            for non in spec.noise_readings:
-                sim = replace(study.simulation, noise_on=non)
-                with warnings.catch_warnings(), np.errstate(all="ignore"):
-                    warnings.simplefilter("ignore", RuntimeWarning)
-                    r = simulate(model, ctrl, run_alpha, ref, sim, noise=True, seeds=seeds)
-                e = r.theta_ref[None, :] - r.theta
-                met = tracking_metrics(e, r.tau)
-                for a in alphas:
-                    sel = (run_alpha == a)
-                    ok = sel & ~r.diverged
-                    rows.append({
-                        "kind": kind, "reference": ref, "noise_on": non, "alpha": float(a),
-                        "n_runs": int(sel.sum()), "diverged": int((sel & r.diverged).sum()),
-                        "rms_error": float(np.sqrt(np.mean(met["mse"][ok]))) if ok.any() else math.nan,
-                        "mean_abs_error": float(np.mean(met["mean_abs_error"][ok])) if ok.any() else math.nan,
-                        "std_error": float(np.sqrt(np.mean(met["std_error"][ok] ** 2))) if ok.any() else math.nan,
-                        "rms_torque": float(np.sqrt(np.mean(met["rms_torque"][ok] ** 2))) if ok.any() else math.nan,
-                        "max_abs_torque": float(np.max(np.abs(r.tau[ok][:, :]))) if ok.any() else math.nan,
-                    })
-    return pd.DataFrame(rows, columns=CHECK_COLUMNS)
+    w = metric_window(study.simulation)
+    out = {}
+    for ref in ("sine", "square"):
+        with warnings.catch_warnings(), np.errstate(all="ignore"):
+            warnings.simplefilter("ignore", RuntimeWarning)
+            clean = simulate(model, ctrl, run_alpha, ref, study.simulation, noise=False)
+        for non in ("theta", "torque"):
+            sim = replace(study.simulation, noise_on=non)
+            with warnings.catch_warnings(), np.errstate(all="ignore"):
+                warnings.simplefilter("ignore", RuntimeWarning)
+                r = simulate(model, ctrl, run_alpha, ref, sim, noise=True, seeds=seeds)
+            e = (r.theta_ref[None, :] - r.theta)[:, w]
+            out[(ref, non)] = {
+                "metric": np.mean(np.abs(e), axis=1),
+                "torque": np.sqrt(np.mean((r.tau - clean.tau)[:, w] ** 2, axis=1)),
+                "rate": np.sqrt(np.mean((r.theta_dot - clean.theta_dot)[:, w] ** 2, axis=1)),
+                "diverged": r.diverged | clean.diverged, "alpha": run_alpha,
+            }
+    return out
+
+
+def _model_predictions(study: Study, label: str, values: dict, alphas: np.ndarray) -> dict | None:
+    model = registry.model_for(study, label)
+    return predict(problem_for(study, label), values, model, study.simulation, alphas, study.plant.J_rigid)
+
+
+def check_rows(study: Study, designs: dict) -> tuple[pd.DataFrame, dict]:
+    """tables/design_check.csv and the simulated numbers per design (for :func:`recommend`)."""
+    d = study.disturbance
+    alphas = np.linspace(d.alpha_min, d.alpha_max, study.design.check_alphas)
+    rows, sims = [], {}
+    for label in designs["designs"]:
+        sims[label] = s = _simulated(study, label, designs, alphas)
+        pred = _model_predictions(study, label, designs["designs"][label], alphas)
+        for (ref, non), v in s.items():
+            for a in alphas:
+                sel = v["alpha"] == a
+                ok = sel & ~v["diverged"]
+                sim_m = float(np.mean(v["metric"][ok])) if ok.any() else math.nan
+                sim_t = float(np.sqrt(np.mean(v["torque"][ok] ** 2))) if ok.any() else math.nan
+                sim_r = float(np.sqrt(np.mean(v["rate"][ok] ** 2))) if ok.any() else math.nan
+                p = pred[float(a)] if pred is not None else None
+                mod_m = p[f"metric_{ref}_{non}"] if p else math.nan
+                mod_t = p[f"rms_tau_{non}"] if p else math.nan
+                mod_r = p[f"rms_rate_{non}"] if p else math.nan
+                rows.append({
+                    "design": label, "reference": ref, "noise_on": non, "alpha": float(a),
+                    "n_runs": int(sel.sum()), "diverged": int((sel & v["diverged"]).sum()),
+                    "metric_sim": sim_m, "metric_model": mod_m, "metric_rel_diff": mod_m / sim_m - 1.0,
+                    "rms_noise_torque_sim": sim_t, "rms_noise_torque_model": mod_t,
+                    "torque_rel_diff": mod_t / sim_t - 1.0,
+                    "rms_noise_rate_sim": sim_r, "rms_noise_rate_model": mod_r,
+                    "rate_rel_diff": mod_r / sim_r - 1.0,
+                })
+    return pd.DataFrame(rows, columns=CHECK_COLUMNS), sims
+
+
+def recommend(check: pd.DataFrame) -> tuple[str, dict]:
+    """The recommended design: among designs with no diverged run, the smallest mean over the
+    (reference, noise) cells of the worst-alpha measured metric. Returns (label, score per design;
+    inf for a design with a diverged run)."""
+    scores = {}
+    for label, g in check.groupby("design", sort=False):
+        if g["diverged"].sum() > 0:
+            scores[label] = math.inf
+            continue
+        worst = g.groupby(["reference", "noise_on"])["metric_sim"].max()
+        scores[label] = float(worst.mean())
+    best = min(scores, key=lambda k: (scores[k], list(scores).index(k)))
+    return best, scores
 
 
 def run(ctx: StageContext) -> dict:
     """Stage entry point."""
     study = ctx.study
-    designs = _designs(study, ctx.progress)
-    if ctx.progress:  # wall time is not reproducible: a message, never a table cell
-        for k, d in designs.items():
-            print(f"  design {k}: {d.seconds:.1f} s, IPOPT {d.status}", flush=True)
-    # six significant digits: what is written is the design (every later stage builds it from
-    # these numbers), and solver noise in the last digits does not reach the report
-    values = {k: {n: float(f"{v:.6g}") for n, v in d.values.items()} for k, d in designs.items()}
-    designs = {k: replace(d, values=values[k]) for k, d in designs.items()}
+    solved = _designs(study, ctx.progress)
+    values = {k: _round(d.values) for k, d in solved.items()}
+    designs = {"designs": {k: values[k] for k in solved}}
+    solved = {k: replace(d, values=values[k]) for k, d in solved.items()}
+    check, _ = check_rows(study, designs)
+    best, _scores = recommend(check)
+    designs["recommended"] = best
     return {
-        "tables/design.json": json.dumps(values, indent=1, sort_keys=True) + "\n",
-        "tables/design.csv": design_rows(study, designs),
-        "tables/design_check.csv": check_rows(study, designs),
+        "tables/design.json": json.dumps(designs, indent=1, sort_keys=True) + "\n",
+        "tables/design.csv": design_rows(study, solved),
+        "tables/design_check.csv": check,
     }

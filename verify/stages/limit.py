@@ -1,25 +1,28 @@
-"""Stage ``limit``: the lower bound on the rms tracking error under noise, and how close we get.
+"""Stage ``limit``: how well can a linear controller track under the noise -- on both sides.
 
-For every alpha of the sweep grid, the smallest steady-state rms tracking error any
-linear time-invariant controller can reach with the reference known in advance
-(:mod:`verify.limit`), on the rigid link and on the kept-mode model with the
-damping assumption, for both readings of "a white noise applied to the manipulator
-system": on the measured angle (intensity ``simulation.noise_power``) and as a hub
-torque. Beside it: the rms error of the optimised hybrid and sliding mode on the
-sine under the same noise (the noisy rows of ``tables/sweep.csv``, pooled seeds),
-and their ratio to the flexible-model limit.
+For every tuned design of the noisy sweep, on the sine, under both noise readings, per alpha of
+the sweep's coarse grid (every ``sweep.noise_step``-th alpha), the design's simulated metric
+(``tables/sweep.csv``: mean |e| over the metric window, pooled seeds) beside
+
+* the **alpha-known limit** (:func:`verify.limit.budget_limit`): the smallest rms tracking error
+  of any LTI controller that knows alpha, with the designs' own two budgets (rms noise torque
+  <= ``design.torque_rms_max``, rms noise hub rate <= ``design.rate_rms_max``), the noise read
+  as white with its low-frequency intensity P; times sqrt(2/pi) it bounds the expected metric
+  of such a controller in the linear model (:data:`verify.limit.MEAN_ABS_PER_RMS`). A lower
+  bound for every design here: a controller that must work for every alpha can only do worse.
+  The free limit (no budget) and the rigid link's are kept beside it;
+* the **alpha-unknown estimate**: the best worst-alpha metric any of the study's baseline LTI
+  designs (one controller for the whole interval, the same budgets, :mod:`design.families`)
+  reaches in the sweep -- an *upper* estimate of what a single LTI controller that does not
+  know alpha can do (a better one may exist).
+
+``ratio_known`` is blank where the alpha-known limit is below 1 micro-radian (no finite ratio:
+the absolute numbers stand).
 
 Outputs
 -------
 tables/limit.csv
-    ``alpha, noise_on, limit_rigid_rad, limit_flexible_rad, ours_hybrid_rad, ours_smc_rad,
-    ratio_hybrid, ratio_smc, limit_budget_rad, ratio_hybrid_budget, ratio_smc_budget``
-    (ratio blank where the limit is 0: no finite ratio). ``limit_*`` without budget: any
-    torque; ``limit_budget_rad``: the flexible limit with the designs' own torque budget
-    (rms noise torque <= ``design.torque_rms_max``), the fair comparator. ``clean_*``: the
-    design's rms error on the noise-free sine (the deterministic part: the estimator's
-    residual of d(theta_dot; alpha), which the limit -- knowing alpha -- cancels);
-    ``noise_part_*``: sqrt(mse under noise - noise-free mse), the noise's share.
+    One row per (design, alpha, noise reading).
 figures/limit.png
 """
 
@@ -38,98 +41,106 @@ import pandas as pd  # noqa: E402
 from design import registry  # noqa: E402
 from design.plant import build_model  # noqa: E402
 from verify.figstyle import FIGURE_WIDTH_IN, legible  # noqa: E402
-from verify.limit import (  # noqa: E402
-    measurement_noise_limit,
-    measurement_noise_limit_budget,
-    torque_noise_limit,
-)
+from verify.limit import MEAN_ABS_PER_RMS, budget_limit, measurement_noise_limit  # noqa: E402
 from verify.pipeline import StageContext  # noqa: E402
 
-__all__ = ["COLUMNS", "limit_table", "run"]
+__all__ = ["COLUMNS", "limit_table", "limits", "run"]
 
-COLUMNS = ["alpha", "noise_on", "limit_rigid_rad", "limit_flexible_rad", "ours_hybrid_rad",
-           "ours_smc_rad", "ratio_hybrid", "ratio_smc", "limit_budget_rad", "ratio_hybrid_budget",
-           "ratio_smc_budget", "clean_hybrid_rad", "noise_part_hybrid_rad", "clean_smc_rad",
-           "noise_part_smc_rad"]
+COLUMNS = ["design", "alpha", "noise_on", "metric", "limit_known_metric", "limit_known_rms",
+           "limit_known_rms_torque", "limit_known_rms_rate", "limit_free_rms", "limit_rigid_rms",
+           "unknown_estimate_metric", "unknown_estimate_design", "ratio_known", "ratio_unknown",
+           "clean_metric"]
+#: A limit below this is 0 for a ratio [rad].
+ZERO_LIMIT = 1e-6
+
+
+def limits(study, grid: np.ndarray) -> pd.DataFrame:
+    """The alpha-known limits per (alpha, noise reading) on ``grid``."""
+    plant = registry.plant_for(study, "baseline/pid")
+    flex = build_model(plant, study.disturbance, study.discretisation)
+    rigid = build_model(plant, study.disturbance, replace(study.discretisation, n_modes=0))
+    spec = study.design
+    rows = []
+    for non in ("theta", "torque"):
+        P = study.simulation.power_of(non)
+        start = None
+        for a in grid:
+            b = budget_limit(flex, float(a), P, spec.torque_rms_max, spec.rate_rms_max, non, start)
+            if b.converged and all(math.isfinite(w) and w > 0 for w in b.weights):
+                start = b.weights
+            free = measurement_noise_limit(flex, float(a), P) if non == "theta" else 0.0
+            rig = measurement_noise_limit(rigid, float(a), P) if non == "theta" else 0.0
+            rows.append({"alpha": float(a), "noise_on": non, "limit_known_rms": b.rms_e,
+                         "limit_known_metric": MEAN_ABS_PER_RMS * b.rms_e,
+                         "limit_known_rms_torque": b.rms_tau, "limit_known_rms_rate": b.rms_rate,
+                         "limit_free_rms": free, "limit_rigid_rms": rig, "converged": b.converged})
+    return pd.DataFrame(rows)
 
 
 def limit_table(study, sweep: pd.DataFrame) -> pd.DataFrame:
     """tables/limit.csv (module docstring)."""
-    grid = study.sweep.grid()
-    plant = registry.plant_for(study, registry.RECOMMENDED)
-    flex = build_model(plant, study.disturbance, study.discretisation)
-    rigid = build_model(plant, study.disturbance, replace(study.discretisation, n_modes=0))
-    budget = study.design.torque_rms_max
-    sine = sweep[(sweep["reading"] == "optimised") & (sweep["reference"] == "sine")]
+    grid = study.sweep.coarse_grid()
+    lim = limits(study, grid)
+    sine = sweep[(sweep["reference"] == "sine") & sweep["reading"].isin(registry.TUNED_READINGS)].copy()
+    sine["design"] = sine["reading"] + "/" + sine["controller"]
     noisy, clean = sine[sine["noise"] != "none"], sine[sine["noise"] == "none"]
-    rows = []
+    # the alpha-unknown estimate: the best baseline's worst-alpha metric, per reading
+    unknown = {}
     for non in ("theta", "torque"):
-        sub = noisy[noisy["noise"] == non]
-        P = study.simulation.power_of(non)
-        for a in grid:
-            if non == "theta":
-                lr = measurement_noise_limit(rigid, float(a), P)
-                lf = measurement_noise_limit(flex, float(a), P)
-                lb = measurement_noise_limit_budget(flex, float(a), P, budget, rtol=1e-4)[0] \
-                    if lf > 0 else 0.0
-            else:
-                lr = torque_noise_limit(rigid, float(a), P, budget)[0]
-                lf = torque_noise_limit(flex, float(a), P, budget)[0]
-                lb = lf  # the torque-noise limit is the budgeted one (free: 0)
-            row = {"alpha": float(a), "noise_on": non, "limit_rigid_rad": lr, "limit_flexible_rad": lf,
-                   "limit_budget_rad": lb}
-            for kind in ("hybrid", "smc"):
-                g = sub[(sub["controller"] == kind) & np.isclose(sub["alpha"], a, rtol=0, atol=1e-12)]
-                ours = float(np.sqrt(g["mse"].iloc[0])) if len(g) and np.isfinite(g["mse"].iloc[0]) \
-                    else math.nan
-                row[f"ours_{kind}_rad"] = ours
-                # a limit below 1 micro-radian is 0 for this purpose: no finite ratio
-                row[f"ratio_{kind}"] = ours / lf if lf > 1e-6 and math.isfinite(ours) else math.nan
-                row[f"ratio_{kind}_budget"] = ours / lb if lb > 1e-6 and math.isfinite(ours) else math.nan
-                c = clean[(clean["controller"] == kind) & np.isclose(clean["alpha"], a, rtol=0, atol=1e-12)]
-                cl = float(np.sqrt(c["mse"].iloc[0])) if len(c) and np.isfinite(c["mse"].iloc[0]) \
-                    else math.nan
-                row[f"clean_{kind}_rad"] = cl
-                # the noise's share: mse under noise minus the noise-free mse (the two add for a
-                # loop that is linear in the noise; 0 if the seeds' average falls below it)
-                row[f"noise_part_{kind}_rad"] = math.sqrt(max(ours**2 - cl**2, 0.0)) \
-                    if math.isfinite(ours) and math.isfinite(cl) else math.nan
-            rows.append(row)
+        sub = noisy[(noisy["noise"] == non) & (noisy["reading"] == "baseline")]
+        worst = sub.groupby("design")["metric"].max()
+        worst = worst[np.isfinite(worst)]
+        unknown[non] = (float(worst.min()), str(worst.idxmin())) if len(worst) else (math.nan, "")
+    rows = []
+    for lab in [k for k in registry.REGISTRY if k in set(noisy["design"])]:
+        for non in ("theta", "torque"):
+            for _, L in lim[lim["noise_on"] == non].iterrows():
+                a = L["alpha"]
+                g = noisy[(noisy["design"] == lab) & (noisy["noise"] == non)
+                          & np.isclose(noisy["alpha"], a, rtol=0, atol=1e-12)]
+                c = clean[(clean["design"] == lab) & np.isclose(clean["alpha"], a, rtol=0, atol=1e-12)]
+                m = float(g["metric"].iloc[0]) if len(g) else math.nan
+                lk = float(L["limit_known_metric"])
+                um, ud = unknown[non]
+                rows.append({
+                    "design": lab, "alpha": a, "noise_on": non, "metric": m, "limit_known_metric": lk,
+                    "limit_known_rms": L["limit_known_rms"], "limit_known_rms_torque": L["limit_known_rms_torque"],
+                    "limit_known_rms_rate": L["limit_known_rms_rate"], "limit_free_rms": L["limit_free_rms"],
+                    "limit_rigid_rms": L["limit_rigid_rms"], "unknown_estimate_metric": um,
+                    "unknown_estimate_design": ud,
+                    "ratio_known": m / lk if lk > ZERO_LIMIT and math.isfinite(m) else math.nan,
+                    "ratio_unknown": m / um if math.isfinite(um) and um > 0 and math.isfinite(m) else math.nan,
+                    "clean_metric": float(c["metric"].iloc[0]) if len(c) else math.nan,
+                })
     return pd.DataFrame(rows, columns=COLUMNS)
 
 
 @legible
-def _figure(df: pd.DataFrame):
-    fig, axes = plt.subplots(1, 2, figsize=(FIGURE_WIDTH_IN, 4.2), sharey=True)
+def _figure(df: pd.DataFrame, designs: dict):
+    best = registry.recommended(designs)
+    fig, axes = plt.subplots(1, 2, figsize=(FIGURE_WIDTH_IN, 4.6), sharey=True, layout="constrained")
     for ax, non in zip(axes, ("theta", "torque"), strict=True):
         g = df[df.noise_on == non]
-        ax.semilogy(g.alpha, np.maximum(g.limit_flexible_rad, 1e-7), "k-", lw=2,
-                    label="limit, any LTI controller (flexible)")
-        ax.semilogy(g.alpha, np.maximum(g.limit_rigid_rad, 1e-7), "k:", lw=1.2, label="limit (rigid link)")
-        if non == "theta":
-            ax.semilogy(g.alpha, np.maximum(g.limit_budget_rad, 1e-7), "k--", lw=1.2,
-                        label="limit with the designs' torque budget")
-        if np.isfinite(g.ours_hybrid_rad).any():
-            ax.semilogy(g.alpha, g.ours_hybrid_rad, color="tab:blue", marker="o", ms=3,
-                        label="optimised hybrid (simulated)")
-        if np.isfinite(g.noise_part_hybrid_rad).any():
-            ax.semilogy(g.alpha, g.noise_part_hybrid_rad, color="tab:blue", ls=":",
-                        label="  its noise part")
-        sm = g[np.isfinite(g.ours_smc_rad)]
-        if len(sm):
-            ax.semilogy(sm.alpha, sm.ours_smc_rad, "o-", ms=3, color="tab:orange",
-                        label="optimised sliding mode (simulated)")
-        ax.axhline(0.02, color="tab:red", lw=0.9, ls="--", label="paper: 0.02 rad (hybrid)")
-        ax.set_title("noise on the " + ("measured angle θ" if non == "theta" else "hub torque τ")
-                     + ": rms error, sine")
+        lim = g.drop_duplicates("alpha").sort_values("alpha")
+        ax.semilogy(lim.alpha, np.maximum(lim.limit_known_metric, 1e-7), "k-", lw=2,
+                    label="α-known limit, same budgets (lower bound)")
+        ax.axhline(float(lim.unknown_estimate_metric.iloc[0]), color="k", ls="--", lw=1.2,
+                   label="α-unknown estimate: best baseline's worst α (upper)")
+        for i, lab in enumerate(k for k in registry.REGISTRY if k in set(g.design)):
+            d = g[g.design == lab].sort_values("alpha")
+            ax.semilogy(d.alpha, d.metric, marker="o" if lab == best else ".", ms=3,
+                        lw=2.0 if lab == best else 0.9, color=f"C{i % 10}",
+                        label=(registry.spec(lab).title + (" (recommended)" if lab == best else ""))
+                        if non == "theta" else None)
+        ax.axhline(0.02, color="tab:red", lw=0.9, ls=":", label="paper's claim: 0.02 rad" if non == "theta" else None)
+        ax.set_title("noise on the " + ("measured angle θ" if non == "theta" else "hub torque τ") + ", sine")
         ax.set_xlabel("α [s/rad]")
-    axes[0].set_ylabel("rms tracking error [rad]\n(a limit of 0 drawn at 1e-7)")
-    axes[0].legend(loc="lower left")
-    fig.tight_layout()
+    axes[0].set_ylabel("mean |e| after the start [rad]\n(a limit of 0 drawn at 1e-7)")
+    fig.legend(loc="outside lower center", ncol=2, frameon=False, fontsize="small")
     return fig
 
 
 def run(ctx: StageContext) -> dict:
     """Stage entry point."""
     df = limit_table(ctx.study, ctx.table("tables/sweep.csv"))
-    return {"tables/limit.csv": df, "figures/limit.png": _figure(df)}
+    return {"tables/limit.csv": df, "figures/limit.png": _figure(df, ctx.json("tables/design.json"))}

@@ -32,7 +32,7 @@ from design.plant import build_model  # noqa: E402
 from design.readings import reading_plant  # noqa: E402
 from design.simulate import simulate, simulate_blocks  # noqa: E402
 from verify.figstyle import FIGURE_WIDTH_IN, legible  # noqa: E402
-from verify.metrics import SMALL_DEFLECTION_FRACTION, tracking_metrics  # noqa: E402
+from verify.metrics import SMALL_DEFLECTION_FRACTION, study_metric, tracking_metrics  # noqa: E402
 from verify.norms import hinf_norm, is_asymptotically_stable  # noqa: E402
 from verify.pipeline import StageContext  # noqa: E402
 
@@ -41,13 +41,16 @@ CONTROLLERS = ("smc", "hinf", "hybrid")
 REFERENCES = ("sine", "square")
 COLUMNS = [
     "reading", "controller", "reference", "noise", "alpha", "ol_max_real", "cl_max_real", "cl_stable",
-    "hinf_w_to_e", "n_runs", "n_diverged", "mse", "mean_abs_error", "std_error", "max_abs_error",
+    "hinf_w_to_e", "n_runs", "n_diverged", "metric", "mse", "mean_abs_error", "std_error", "max_abs_error",
     "rms_torque", "max_abs_tip_m", "leaves_small_deflection", "diverged", "t_diverged", "status",
 ]
-#: The designs swept under noise (design.registry labels) with ``sweep.noise_seeds`` seeds: the
-#: recommended design at every alpha, on both references; its comparison (the sliding mode with the
-#: same design budget) on every 10th alpha, on the sine (the paper's Fig. 7 comparison).
-NOISY = {"optimised/hybrid": (1, ("sine", "square")), "optimised/smc": (10, ("sine",))}
+def noisy_designs(study, designs: dict) -> dict[str, tuple[int, tuple[str, ...]]]:
+    """The designs swept under noise (design.registry labels) with ``sweep.noise_seeds`` seeds:
+    label -> (alpha step, references): the recommended design at every alpha, every other
+    tuned design at every ``sweep.noise_step``-th alpha; both references, both noise readings."""
+    best = registry.recommended(designs)
+    labels = [k for k in registry.REGISTRY if k in designs.get("designs", {})]
+    return {k: (1 if k == best else study.sweep.noise_step, REFERENCES) for k in labels}
 #: alpha values per simulated batch of the noisy sweep (memory: ~20 alphas x 20 seeds per call).
 _NOISE_CHUNK = 20
 
@@ -71,16 +74,19 @@ def _linear_rows(model, ctrl, grid) -> dict[str, np.ndarray]:
             "hinf_w_to_e": np.array(hinf)}
 
 
-def _tracking(res) -> dict[str, np.ndarray]:
+def _tracking(res, sim, record_every: int = 10) -> dict[str, np.ndarray]:
     e = res.theta_ref[None, :] - res.theta
     ok = ~res.diverged
     nan = np.full(len(ok), np.nan)
-    out = {k: nan.copy() for k in ("mse", "mean_abs_error", "std_error", "max_abs_error", "rms_torque")}
+    out = {k: nan.copy() for k in ("metric", "mse", "mean_abs_error", "std_error", "max_abs_error",
+                                   "rms_torque")}
     tip = nan.copy()
     if ok.any():
         m = tracking_metrics(e[ok], res.tau[ok])
         for k in out:
-            out[k][ok] = m[k]
+            if k != "metric":
+                out[k][ok] = m[k]
+        out["metric"][ok] = study_metric(e[ok], sim, record_every)
         tip[ok] = np.max(np.abs(res.tip[ok]), axis=1)
     out["max_abs_tip_m"] = tip
     out["n_runs"] = np.ones(len(ok), dtype=int)
@@ -100,9 +106,10 @@ def noisy_rows(study, designs: dict, progress: bool = False) -> pd.DataFrame:
     full = alphas(study)
     ns = study.sweep.noise_seeds
     rows = []
-    total = sum(len(full[::step]) * len(refs) * 2 for step, refs in NOISY.values())
+    noisy = noisy_designs(study, designs)
+    total = sum(len(full[::step]) * len(refs) * 2 for step, refs in noisy.values())
     bar = tqdm(total=total, desc="noisy sweep", disable=not progress, unit="alpha")
-    for label, (step, refs) in NOISY.items():
+    for label, (step, refs) in noisy.items():
         reading, kind = label.split("/")
         model = registry.model_for(study, label)
         ctrl = registry.build(study, label, designs)
@@ -131,7 +138,8 @@ def noisy_rows(study, designs: dict, progress: bool = False) -> pd.DataFrame:
                             m = tracking_metrics(e[sel][ok], res.tau[sel][ok])
                             mse = float(np.mean(m["mse"]))
                             mean_e = float(np.mean(m["mean_error"]))
-                            row.update(mse=mse, mean_abs_error=float(np.mean(m["mean_abs_error"])),
+                            row.update(metric=float(np.mean(study_metric(e[sel][ok], study.simulation, 10))),
+                                       mse=mse, mean_abs_error=float(np.mean(m["mean_abs_error"])),
                                        std_error=float(np.sqrt(max(mse - mean_e**2, 0.0))),
                                        max_abs_error=float(np.max(m["max_abs_error"])),
                                        rms_torque=float(np.sqrt(np.mean(m["rms_torque"] ** 2))),
@@ -145,11 +153,11 @@ def noisy_rows(study, designs: dict, progress: bool = False) -> pd.DataFrame:
 
 
 def clean_optimised_rows(study, designs: dict) -> pd.DataFrame:
-    """The optimised designs without noise on the grids of :data:`NOISY`, both references:
+    """The tuned designs without noise on the grids of :func:`noisy_designs`, both references:
     what of their error under noise is the noise's (the limit stage subtracts these)."""
     full = alphas(study)
     parts = []
-    for label, (step, _refs) in NOISY.items():
+    for label, (step, _refs) in noisy_designs(study, designs).items():
         reading, kind = label.split("/")
         model = registry.model_for(study, label)
         ctrl = registry.build(study, label, designs)
@@ -159,7 +167,7 @@ def clean_optimised_rows(study, designs: dict) -> pd.DataFrame:
             res = simulate(model, ctrl, grid, ref, study.simulation, record_every=10)
             parts.append(pd.DataFrame({
                 "reading": reading, "controller": kind, "reference": ref, "noise": "none",
-                "alpha": grid, **lin, **_tracking(res), "diverged": res.diverged,
+                "alpha": grid, **lin, **_tracking(res, study.simulation), "diverged": res.diverged,
                 "t_diverged": res.t_diverged, "status": "ok"}))
     return pd.concat(parts, ignore_index=True).reindex(columns=COLUMNS)
 
@@ -205,7 +213,7 @@ def sweep_table(study, progress: bool = False) -> pd.DataFrame:
                 parts.setdefault((reading_, kind), []).append(pd.DataFrame({
                     "reading": reading_, "controller": kind, "reference": ref, "noise": "none",
                     "alpha": grid,
-                    **lin[(reading_, kind)], **_tracking(res),
+                    **lin[(reading_, kind)], **_tracking(res, study.simulation),
                     "diverged": res.diverged, "t_diverged": res.t_diverged, "status": "ok",
                 }))
                 bar.update()
@@ -329,27 +337,42 @@ def run(ctx: StageContext) -> dict:
                         ).reset_index(drop=True)
     df["leaves_small_deflection"] = _leaves_range(ctx.study, df)
     return {"tables/sweep.csv": df, **figures(pd.concat([clean, opt], ignore_index=True), ctx.study, _certified(ctx)),
-            "figures/sweep_noise.png": noise_figure(noisy)}
+            "figures/sweep_noise.png": noise_figure(noisy, ctx.study, designs)}
 
 
 @legible
-def noise_figure(noisy: pd.DataFrame):
-    """rms tracking error under noise against alpha, the optimised pair, both readings."""
-    fig, axes = plt.subplots(1, 2, figsize=(FIGURE_WIDTH_IN, 4.2), sharey=True)
-    for ax, ref in zip(axes, REFERENCES, strict=True):
-        for (ctrl, non), g in noisy[noisy.reference == ref].groupby(["controller", "noise"], sort=True):
-            rms = np.sqrt(g.mse)
-            finite = np.isfinite(rms).any()
-            lab = f"optimised {ctrl}, noise on {'θ' if non == 'theta' else 'τ' if non == 'torque' else non}"
-            line, = ax.semilogy(g.alpha, rms, marker=".", label=lab if finite else None)
-            bad = g[g.n_diverged > 0]
-            if len(bad):
-                ax.plot(bad.alpha, np.full(len(bad), np.nanmax(rms) if finite else 1.0),
-                        "x", color=line.get_color(), ms=6, label=None if finite else lab + ": diverged")
-        ax.set_title(f"{ref} reference under noise (×: a seed diverged)")
-        ax.set_xlabel("α [s/rad]")
-        if ax.get_legend_handles_labels()[0]:
-            ax.legend(loc="best")
-    axes[0].set_ylabel("rms tracking error [rad]")
-    fig.tight_layout()
+def noise_figure(noisy: pd.DataFrame, study=None, designs: dict | None = None):
+    """The study metric under noise against alpha: every tuned design, each (reference, noise) cell."""
+    readings = ("theta", "torque")
+    fig, axes = plt.subplots(len(REFERENCES), len(readings), figsize=(FIGURE_WIDTH_IN, 7.6), sharex=True,
+                             squeeze=False, layout="constrained")
+    best = registry.recommended(designs) if designs else None
+    order = [k for k in registry.REGISTRY]
+    labels = sorted((noisy.reading + "/" + noisy.controller).unique(), key=order.index)
+    colours = {lab: f"C{i % 10}" for i, lab in enumerate(labels)}
+    for i, ref in enumerate(REFERENCES):
+        for j, non in enumerate(readings):
+            ax = axes[i, j]
+            sub = noisy[(noisy.reference == ref) & (noisy.noise == non)]
+            for lab in labels:
+                reading, ctrl = lab.split("/")
+                g = sub[(sub.reading == reading) & (sub.controller == ctrl)].sort_values("alpha")
+                if g.empty:
+                    continue
+                title = registry.spec(lab).title if lab in registry.REGISTRY else lab
+                name = title + (" (recommended)" if lab == best else "")
+                lw = 2.2 if lab == best else 1.1
+                line, = ax.semilogy(g.alpha, g.metric, marker="." if lab != best else None, lw=lw,
+                                    color=colours[lab], label=name if (i, j) == (0, 0) else None)
+                bad = g[g.n_diverged > 0]
+                if len(bad):
+                    ax.plot(bad.alpha, np.full(len(bad), np.nanmax(sub.metric)), "x", color=line.get_color(), ms=6)
+            ax.set_title(f"{ref}, noise on {'θ' if non == 'theta' else 'τ'}")
+            if i == len(REFERENCES) - 1:
+                ax.set_xlabel("α [s/rad]")
+            if j == 0:
+                ax.set_ylabel("mean |e|, t ≥ "
+                              f"{study.simulation.metric_start_s:g} s [rad]" if study else "mean |e| [rad]")
+    fig.legend(loc="outside lower center", ncol=2, frameon=False, fontsize="small")
+    fig.suptitle("Tracking under noise over the α sweep (×: a seed diverged)")
     return fig

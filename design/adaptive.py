@@ -1,0 +1,279 @@
+"""The design that learns alpha: an LTI feedback plus the feedforward d(theta_d'; alpha_hat) with
+alpha_hat from an extended Kalman filter (issue 18).
+
+The paper gives d's form (eq. 4, 28) up to one constant, alpha. So the controller estimates
+alpha online and cancels ``d(theta_d'; alpha_hat)`` along the reference; the feedback is an
+LTI controller (:mod:`design.families`) that is never scheduled.
+
+Estimator
+    An extended Kalman filter on the rigid link, states ``s = [theta, omega, alpha]``,
+    ``J theta'' = tau + d(omega; alpha)``, input the commanded torque ``tau_k`` (held over the
+    period; Euler step), measurement ``theta_m``. Noise model from what the study states: the
+    angle noise of power P has the white-equivalent variance ``P / h`` per sample; the torque
+    noise of power P and the unmodelled dynamics (flexible modes, linearisation) enter as a
+    white hub torque of intensity ``P + model_power`` (per-step variance ``(P + model_power)
+    h / J^2`` on omega); alpha is a random walk of intensity ``alpha_drift`` [1/s] (per-step
+    variance ``alpha_drift h``; 0 would let its covariance collapse). The filter starts at
+    rest with alpha_hat the interval's midpoint and the variance of the uniform distribution
+    on the interval.
+Projection
+    After every update alpha_hat is projected onto [alpha_min, alpha_max]; a non-finite
+    estimate (an overflow) resets the filter to its prior. Both are counted
+    (:func:`ekf_history`).
+Excitation
+    The information about alpha is d's sensitivity ``-b omega exp(-alpha omega)``: nothing
+    when the hub rests. On the square pulse (theta_d' = 0 between edges) alpha_hat holds its
+    value -- and the feedforward needs no alpha there (d(0; alpha) = a + b for every alpha).
+
+Stability argument
+    alpha_hat enters only ``tau_ff = J theta_d'' - d(theta_d'; alpha_hat)``, and alpha_hat is
+    always in the interval, so |tau_ff - tau_ff(alpha)| <= max over the interval of
+    |d(theta_d'; .) - d(theta_d'; alpha)|: the estimator adds a bounded torque, whatever it
+    does. The feedback loop is exactly the LTI loop of ``feedback`` on the plant, whose
+    certificates (for every alpha in the interval) are those of :attr:`AdaptiveController.linear`.
+    The loop from the estimator back to the feedforward is not certified beyond that bound.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from design.lti import LTIController
+from design.params import DisturbanceParams
+
+__all__ = ["EKFParams", "AdaptiveController", "ekf_history", "EKF_STATES"]
+
+#: EKF states appended to the feedback's: theta, omega, alpha, P11, P12, P13, P22, P23, P33.
+EKF_STATES = 9
+
+
+@dataclass(frozen=True)
+class EKFParams:
+    """The alpha estimator.
+
+    Attributes
+    ----------
+    J : float
+        Inertia of its rigid model [kg m^2].
+    h : float
+        Sample period [s].
+    angle_power, torque_power : float
+        Powers of the angle and torque noise the study states [rad^2 s, N^2 m^2 s].
+    model_power : float
+        Intensity of the hub torque standing for the unmodelled dynamics [N^2 m^2 s].
+    alpha_drift : float
+        Random-walk intensity of alpha [(s/rad)^2 / s].
+    """
+
+    J: float
+    h: float
+    angle_power: float
+    torque_power: float
+    model_power: float = 1e-3
+    alpha_drift: float = 1e-4
+
+    def __post_init__(self) -> None:
+        for name in ("J", "h", "angle_power"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"adaptive.{name} must be > 0 and finite, got {v!r}")
+        for name in ("torque_power", "model_power", "alpha_drift"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"adaptive.{name} must be >= 0 and finite, got {v!r}")
+
+
+def _prior(dist: DisturbanceParams) -> tuple[float, float]:
+    lo, hi = dist.alpha_min, dist.alpha_max
+    return 0.5 * (lo + hi), (hi - lo) ** 2 / 12.0
+
+
+def _ekf_step(s: np.ndarray, tau: np.ndarray, theta_m: np.ndarray, p: EKFParams,
+              dist: DisturbanceParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One sample: update with theta_m, project, then predict with the held torque tau.
+
+    ``s`` (nb, 9) is [theta, omega, alpha, P11, P12, P13, P22, P23, P33] before the update.
+    Returns (the new state, projected (bool), reset (bool)).
+    """
+    th, om, al = s[:, 0], s[:, 1], s[:, 2]
+    P11, P12, P13, P22, P23, P33 = (s[:, i] for i in range(3, 9))
+    # measurement update, H = [1, 0, 0]
+    R = p.angle_power / p.h
+    Sg = P11 + R
+    k1, k2, k3 = P11 / Sg, P12 / Sg, P13 / Sg
+    y = theta_m - th
+    th = th + k1 * y
+    om = om + k2 * y
+    al = al + k3 * y
+    P11, P12, P13, P22, P23, P33 = (P11 - k1 * P11, P12 - k1 * P12, P13 - k1 * P13,
+                                    P22 - k2 * P12, P23 - k2 * P13, P33 - k3 * P13)
+    bad = ~(np.isfinite(al) & np.isfinite(th) & np.isfinite(om))
+    lo, hi = dist.alpha_min, dist.alpha_max
+    proj = (al < lo) | (al > hi)
+    al = np.clip(al, lo, hi)
+    # prediction: J omega' = tau + d(omega; alpha), Euler over h
+    h, J = p.h, p.J
+    e = np.exp(-al * om)
+    d = dist.a + dist.b * e + dist.c * om
+    d_om = dist.c - dist.b * al * e
+    d_al = -dist.b * om * e
+    f22 = 1.0 + h * d_om / J
+    f23 = h * d_al / J
+    th_n = th + h * om
+    om_n = om + h * (tau + d) / J
+    q22 = (p.torque_power + p.model_power) * h / J**2
+    q33 = p.alpha_drift * h
+    # P <- F P F' + Q with F = [[1, h, 0], [0, f22, f23], [0, 0, 1]]
+    a11 = P11 + 2 * h * P12 + h * h * P22
+    a12 = f22 * (P12 + h * P22) + f23 * (P13 + h * P23)
+    a13 = P13 + h * P23
+    a22 = f22 * f22 * P22 + 2 * f22 * f23 * P23 + f23 * f23 * P33 + q22
+    a23 = f22 * P23 + f23 * P33
+    a33 = P33 + q33
+    out = np.stack([th_n, om_n, al, a11, a12, a13, a22, a23, a33], axis=1)
+    bad |= ~np.all(np.isfinite(out), axis=1)
+    if bad.any():
+        out[bad] = _initial(int(bad.sum()), dist)
+    return out, proj, bad
+
+
+def _initial(nb: int, dist: DisturbanceParams) -> np.ndarray:
+    a0, v0 = _prior(dist)
+    s = np.zeros((nb, EKF_STATES))
+    s[:, 2] = a0
+    s[:, 3] = 1e-6  # the hub starts at rest, known
+    s[:, 6] = 1e-6
+    s[:, 8] = v0
+    return s
+
+
+class AdaptiveController:
+    """``feedback`` plus the feedforward with the EKF's alpha_hat: a :class:`design.simulate.Policy`.
+
+    State per run: the feedback's states, then the :data:`EKF_STATES` of the estimator.
+
+    Parameters
+    ----------
+    feedback : LTIController
+    J_ff : float
+        Inertia of the feedforward [kg m^2].
+    disturbance : DisturbanceParams
+    ekf : EKFParams
+    name : str
+    """
+
+    estimator = None
+    weights = None
+    hinf = None
+
+    def __init__(self, feedback: LTIController, J_ff: float, disturbance: DisturbanceParams,
+                 ekf: EKFParams, *, name: str, kind: str = "adaptive", gains: dict | None = None) -> None:
+        if not isinstance(feedback, LTIController):
+            raise TypeError(f"feedback must be an LTIController, got {type(feedback).__name__}")
+        if not math.isclose(ekf.h, feedback.sample_period, rel_tol=1e-12):
+            raise ValueError(f"the estimator's h = {ekf.h!r} s differs from the feedback's sample period "
+                             f"{feedback.sample_period!r} s")
+        self.feedback = feedback
+        self.J_ff = float(J_ff)
+        self.disturbance = disturbance
+        self.ekf = ekf
+        self.label = str(name)
+        self.kind = str(kind)
+        self.feedforward = "estimated"
+        self.gains = dict(gains or {})
+        self.gains.setdefault("J_ff", self.J_ff)
+
+    @property
+    def name(self) -> str:
+        return self.label
+
+    @property
+    def n_states(self) -> int:
+        return self.feedback.n_states + EKF_STATES
+
+    @property
+    def linear(self):
+        return self.feedback.linear
+
+    @property
+    def kp(self) -> float:
+        return self.feedback.kp
+
+    @property
+    def kd(self) -> float:
+        return self.feedback.kd
+
+    @property
+    def sample_period(self) -> float:
+        return self.feedback.sample_period
+
+    @property
+    def derivative_tau(self) -> float:
+        return self.feedback.derivative_tau
+
+    def initial_state(self, nb: int) -> np.ndarray:
+        z = np.zeros((int(nb), self.n_states))
+        z[:, self.feedback.n_states:] = _initial(int(nb), self.disturbance)
+        return z
+
+    def torque_feedforward(self, ref: Any, alpha_hat: np.ndarray) -> np.ndarray:
+        """J theta_d'' - d(theta_d'; alpha_hat) [N m], (nb,)."""
+        return self.J_ff * ref.r_ddot - self.disturbance.torque(ref.r_dot, alpha_hat)
+
+    def __call__(self, t: float, theta_m: np.ndarray, theta_dot_m: np.ndarray, ref: Any,
+                 z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        nf = self.feedback.n_states
+        s = z[:, nf:]
+        # alpha_hat of this sample: after the update with theta_m (the filter's own step)
+        tau_fb, zf = self.feedback(t, theta_m, theta_dot_m, ref, z[:, :nf])
+        s_upd = _update_only(s, theta_m, self.ekf, self.disturbance)
+        tau = tau_fb + self.torque_feedforward(ref, s_upd[:, 2])
+        s_next, _, _ = _ekf_step(s, tau, theta_m, self.ekf, self.disturbance)
+        return tau, np.concatenate([zf, s_next], axis=1)
+
+    def __repr__(self) -> str:
+        return f"AdaptiveController({self.label!r}, {self.feedback!r})"
+
+
+def _update_only(s: np.ndarray, theta_m: np.ndarray, p: EKFParams, dist: DisturbanceParams) -> np.ndarray:
+    """The state after the measurement update and projection (what the feedforward uses)."""
+    P11, P13 = s[:, 3], s[:, 5]
+    Sg = P11 + p.angle_power / p.h
+    al = s[:, 2] + (P13 / Sg) * (theta_m - s[:, 0])
+    out = s.copy()
+    out[:, 2] = np.clip(np.where(np.isfinite(al), al, _prior(dist)[0]), dist.alpha_min, dist.alpha_max)
+    return out
+
+
+def ekf_history(ctrl: AdaptiveController, theta_m: np.ndarray, tau_cmd: np.ndarray) -> dict:
+    """Re-run the estimator of ``ctrl`` on recorded signals (every sample).
+
+    Parameters
+    ----------
+    theta_m, tau_cmd : ndarray, (nb, nt)
+        The measured angle and the commanded torque (without torque noise) of recorded runs.
+
+    Returns
+    -------
+    dict
+        ``alpha_hat`` (nb, nt) after each update, ``sigma`` (nb, nt) its standard deviation,
+        ``projected`` and ``reset`` (nb,) counts of samples.
+    """
+    nb, nt = theta_m.shape
+    s = _initial(nb, ctrl.disturbance)
+    ah = np.empty((nb, nt))
+    sig = np.empty((nb, nt))
+    n_proj = np.zeros(nb, dtype=np.int64)
+    n_reset = np.zeros(nb, dtype=np.int64)
+    for k in range(nt):
+        u = _update_only(s, theta_m[:, k], ctrl.ekf, ctrl.disturbance)
+        ah[:, k] = u[:, 2]
+        s, proj, bad = _ekf_step(s, tau_cmd[:, k], theta_m[:, k], ctrl.ekf, ctrl.disturbance)
+        sig[:, k] = np.sqrt(np.maximum(s[:, 8], 0.0))
+        n_proj += proj
+        n_reset += bad
+    return {"alpha_hat": ah, "sigma": sig, "projected": n_proj, "reset": n_reset}

@@ -1,0 +1,507 @@
+"""Tuning any controller family on the design model of the loop that runs (issue 18).
+
+The problem, the same for every family (:mod:`design.families`):
+
+    minimise   mean over the (reference, noise reading) cells of  max over alpha of  metric
+    subject to, at every alpha of the grid and under each noise reading:
+               spectral radius of the sampled loop <= exp(-decay_margin h)
+               rms torque the noise causes <= torque_rms_max,  rms hub rate <= rate_rms_max
+               |tau_fb| <= torque_peak_max and |theta_dot| <= rate_peak_max along a unit step
+    over       the family's variables in their bounds (log scale)
+
+with the metric and every constraint value from :mod:`design.sampled_loop` (exact for the
+linearised sampled loop; casadi AD gives exact derivatives). The max over alpha is an
+epigraph: one variable t_c per cell and ``metric(alpha, c) <= t_c``. IPOPT (limited-memory
+Hessian) runs to its tolerance; its status, iterations and final KKT residuals are part of
+the result. A family that is not differentiable (mixsyn) is tuned by Nelder-Mead on the same
+objective with the constraints as an exact penalty (scipy; its status says so).
+
+The alpha grid is refined by exchange (as in semi-infinite programming): the optimum on the
+grid is checked on ``check_alphas``; where a constraint or a cell's metric there is worse
+than on the grid, that alpha joins the grid and the problem is solved again from the last
+point (at most :data:`MAX_EXCHANGES` times).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field, replace
+
+import casadi as ca
+import numpy as np
+import scipy.linalg
+import scipy.optimize
+
+from design.casadi_linalg import zoh
+from design.families import Family, FamilyContext, describing_gain, numeric_matrices
+from design.params import SimulationParams
+from design.plant import FlexibleLink
+from design.sampled_loop import LoopGrid, loop_prediction, plant_sampling
+
+__all__ = ["Limits", "DesignProblem", "Design", "DesignError", "CELLS", "solve", "predict",
+           "MAX_EXCHANGES", "ipopt_minimise", "problem_for"]
+
+#: The (reference, noise reading) cells of the objective, in order.
+CELLS = (("sine", "theta"), ("sine", "torque"), ("square", "theta"), ("square", "torque"))
+#: Rounds of the alpha exchange.
+MAX_EXCHANGES = 3
+#: A check-grid value worse than the grid's by this relative amount brings its alpha in.
+EXCHANGE_TOL = 2e-3
+#: Scale of the objective [rad] (IPOPT sees O(1) numbers).
+METRIC_SCALE = 0.05
+
+
+class DesignError(RuntimeError):
+    """No design satisfies the constraints (the message names them), or the solver failed."""
+
+
+@dataclass(frozen=True)
+class Limits:
+    """The constraints every family is held to (the config's ``[design]`` limits)."""
+
+    torque_rms_max: float
+    rate_rms_max: float
+    torque_peak_max: float
+    rate_peak_max: float
+    decay_margin: float
+
+
+@dataclass(frozen=True)
+class DesignProblem:
+    """One family's tuning problem.
+
+    Attributes
+    ----------
+    label : str
+        Registry label of the result.
+    family : Family
+    feedforward : str
+        ``"midrange"`` or ``"known"`` (:mod:`design.sampled_loop`).
+    bounds, start : dict
+        variable -> (lo, hi) and variable -> value.
+    alphas : tuple of float
+        The starting alpha grid.
+    check_alphas : tuple of float
+        The grid the exchange checks.
+    limits : Limits
+    metric_start_s : float
+    max_iter : int
+    tol : float
+    """
+
+    label: str
+    family: Family
+    feedforward: str
+    bounds: dict
+    start: dict
+    alphas: tuple
+    check_alphas: tuple
+    limits: Limits
+    metric_start_s: float
+    max_iter: int = 300
+    tol: float = 1e-8
+    weights: tuple = (1.0, 1.0, 1.0, 1.0)
+    constants: tuple = ()
+    estimator: object = None
+
+
+@dataclass(frozen=True)
+class Design:
+    """A tuned controller and how it was found.
+
+    Attributes
+    ----------
+    problem : DesignProblem
+    values : dict
+        variable -> value.
+    status : str
+        IPOPT's return status (or the derivative-free method's).
+    iterations : int
+    kkt : dict
+        ``dual_infeasibility``, ``constraint_violation`` at the end (IPOPT's scaled values).
+    cells : dict
+        (reference, reading) -> worst metric over the final grid [rad].
+    predictions : dict
+        alpha -> dict of every predicted quantity (check grid included).
+    alphas : tuple
+        The final alpha grid.
+    active : tuple of str
+        Constraints within 1 % of their bound at the optimum, and bounds reached.
+    seconds : float
+    """
+
+    problem: DesignProblem
+    values: dict
+    status: str
+    iterations: int
+    kkt: dict
+    cells: dict
+    predictions: dict
+    alphas: tuple
+    active: tuple
+    seconds: float = 0.0
+    exchanges: int = 0
+    notes: tuple = field(default_factory=tuple)
+
+    @property
+    def objective(self) -> float:
+        """Mean over the cells of the worst metric [rad]."""
+        return float(np.mean([self.cells[c] for c in CELLS]))
+
+
+# --------------------------------------------------------------------------- the model per alpha
+@dataclass
+class _Context:
+    model: FlexibleLink
+    sim: SimulationParams
+    grid: LoopGrid
+    fctx: FamilyContext
+    J: float
+    samplings: dict = field(default_factory=dict)
+
+    estimator: object = None
+    predictors: dict = field(default_factory=dict)
+
+    def predictor(self, alpha: float, feedforward: str, shapes: tuple) -> ca.Function:
+        """(Ak, Bk, Ck, Dk) -> (predictions, peak torque, peak rate) at ``alpha``, built once."""
+        key = (round(float(alpha), 12), feedforward, shapes)
+        if key not in self.predictors:
+            syms = [ca.MX.sym(n, *sh) for n, sh in zip(("Ak", "Bk", "Ck", "Dk"), shapes, strict=True)]
+            vec, pt, prate, _ = _predict_expr(self, float(alpha), tuple(syms), feedforward)
+            self.predictors[key] = ca.Function("predict", syms, [vec, pt, prate])
+        return self.predictors[key]
+
+    def sampling(self, alpha: float):
+        key = round(float(alpha), 12)
+        if key not in self.samplings:
+            ffs = ("midrange", "known") + (("fuzzy",) if self.estimator is not None else ())
+            self.samplings[key] = plant_sampling(self.model, key, self.grid.h, self.J, ffs, self.estimator)
+        return self.samplings[key]
+
+
+_OUTPUTS = ("radius",) + tuple(f"metric_{r}_{n}" for r, n in CELLS) + tuple(
+    f"{q}_{n}" for n in ("theta", "torque") for q in ("rms_tau", "rms_rate", "rms_e")) + (
+    "clean_sine", "clean_square")
+
+
+def _predict_expr(ctx: _Context, alpha: float, mats, feedforward: str, extra_rows=None):
+    """Every prediction at ``alpha`` for discrete controller matrices ``mats``: (named scalars
+    in :data:`_OUTPUTS` order as one column, peak torque vector, peak rate vector, the prediction)."""
+    pr = loop_prediction(ctx.sampling(alpha), mats, ctx.grid, ctx.sim, feedforward, extra_rows=extra_rows)
+    vals = [pr.radius] + [pr.metric[c] for c in CELLS]
+    for n in ("theta", "torque"):
+        vals += [pr.noise[n]["rms_tau"], pr.noise[n]["rms_rate"], pr.noise[n]["rms_e"]]
+    vals += [pr.clean["sine"], pr.clean["square"]]
+    return ca.vertcat(*vals), pr.peak_tau, pr.peak_rate, pr
+
+
+def _discrete(fam: Family, v, ctx: _Context, problem: DesignProblem):
+    Ac, Bc, Cc, Dc = fam.matrices(v, ctx.fctx)
+    lo = {k: b[0] for k, b in problem.bounds.items()}
+    hi = {k: b[1] for k, b in problem.bounds.items()}
+    Ad, Bd = zoh(Ac, Bc, ctx.grid.h, fam.norm_bound(hi, lo, ctx.fctx))
+    return Ad, Bd, Cc, Dc
+
+
+def _numeric_discrete(fam: Family, values: dict, ctx: _Context):
+    Ac, Bc, Cc, Dc = numeric_matrices(fam, values, ctx.fctx)
+    n, m = Bc.shape
+    M = np.zeros((n + m, n + m))
+    M[:n, :n], M[:n, n:] = Ac * ctx.grid.h, Bc * ctx.grid.h
+    E = scipy.linalg.expm(M)
+    return E[:n, :n], E[:n, n:], Cc, Dc
+
+
+def _named(vec: np.ndarray, pt: np.ndarray, prate: np.ndarray) -> dict:
+    out = dict(zip(_OUTPUTS, (float(x) for x in vec), strict=True))
+    out["peak_tau"] = float(np.max(np.abs(pt)))
+    out["peak_rate"] = float(np.max(np.abs(prate)))
+    return out
+
+
+def predict(problem: DesignProblem, values: dict, model: FlexibleLink, sim: SimulationParams,
+            alphas, J: float) -> dict:
+    """The design model's predictions for ``values`` at each alpha: alpha -> dict."""
+    ctx = _make_context(problem, model, sim, J)
+    mats = _numeric_discrete(problem.family, values, ctx)
+    return _evaluate(ctx, problem, mats, alphas)
+
+
+def _evaluate(ctx: _Context, problem: DesignProblem, mats, alphas) -> dict:
+    out = {}
+    mats = tuple(np.atleast_2d(np.asarray(m, dtype=float)) for m in mats)
+    shapes = tuple(m.shape for m in mats)
+    for a in alphas:
+        vec, pt, prate = ctx.predictor(float(a), problem.feedforward, shapes)(*mats)
+        out[float(a)] = _named(np.array(vec).ravel(), np.array(pt).ravel(), np.array(prate).ravel())
+    return out
+
+
+def _make_context(problem: DesignProblem, model: FlexibleLink, sim: SimulationParams, J: float) -> _Context:
+    grid = LoopGrid.from_simulation(sim, problem.metric_start_s)
+    d = model.disturbance
+    alpha0 = 0.5 * (d.alpha_min + d.alpha_max)
+    fctx = FamilyContext.of(model, alpha0, sim.power_of("theta"), grid.h, J)
+    fctx = replace(fctx, constants=tuple(problem.constants))
+    return _Context(model, sim, grid, fctx, J, estimator=problem.estimator)
+
+
+# --------------------------------------------------------------------------- constraints
+def _constraint_rows(vec, pt, prate, t, lim: Limits, h: float):
+    """(g, lbg, ubg) at one alpha, every row scaled to O(1) with bound 0 (or +-1 for peaks)."""
+    idx = {k: i for i, k in enumerate(_OUTPUTS)}
+    g, lb, ub = [], [], []
+    for i, c in enumerate(CELLS):
+        g.append(vec[idx[f"metric_{c[0]}_{c[1]}"]] / t[i] - 1.0)
+    g.append(ca.log(vec[idx["radius"]]) / h / lim.decay_margin + 1.0)
+    for n in ("theta", "torque"):
+        g.append(vec[idx[f"rms_tau_{n}"]] / lim.torque_rms_max - 1.0)
+        g.append(vec[idx[f"rms_rate_{n}"]] / lim.rate_rms_max - 1.0)
+    lb += [-math.inf] * len(g)
+    ub += [0.0] * len(g)
+    g.append(pt / lim.torque_peak_max)
+    g.append(prate / lim.rate_peak_max)
+    npk = int(pt.shape[0])
+    lb += [-1.0] * (2 * npk)
+    ub += [1.0] * (2 * npk)
+    return g, lb, ub
+
+
+def _violations(pred: dict, lim: Limits, h: float) -> dict:
+    """Relative violation (> 0) of each constraint at one alpha's predictions."""
+    return {
+        "decay_margin": (math.log(pred["radius"]) / h / lim.decay_margin + 1.0) if pred["radius"] > 0 else 1.0,
+        "torque_rms_theta": pred["rms_tau_theta"] / lim.torque_rms_max - 1.0,
+        "torque_rms_torque": pred["rms_tau_torque"] / lim.torque_rms_max - 1.0,
+        "rate_rms_theta": pred["rms_rate_theta"] / lim.rate_rms_max - 1.0,
+        "rate_rms_torque": pred["rms_rate_torque"] / lim.rate_rms_max - 1.0,
+        "torque_peak": pred["peak_tau"] / lim.torque_peak_max - 1.0,
+        "rate_peak": pred["peak_rate"] / lim.rate_peak_max - 1.0,
+    }
+
+
+def _sliding_row(fam: Family, v):
+    """{"S": row} for the paper structure: the noise part of S = e_dot + lam e from the
+    observer's estimates, -(lam theta_hat + omega_hat), on the controller's states."""
+    if fam.name not in ("smc", "hybrid"):
+        return None
+    lam = v[0]
+    parts = [-lam, -1.0] + ([0.0] if fam.name == "hybrid" else [])
+    return {"S": ca.horzcat(*parts)}
+
+
+# --------------------------------------------------------------------------- solving
+#: Variables optimised on a linear scale through z = log(x + shift) (they may be <= 0): none yet.
+LINEAR: dict[str, float] = {}
+
+
+def _from_z(name, z, xp=np):
+    return xp.exp(z) - LINEAR[name] if name in LINEAR else xp.exp(z)
+
+
+def _to_z(name, x):
+    return math.log(x + LINEAR[name]) if name in LINEAR else math.log(x)
+
+def _solve_ipopt(problem: DesignProblem, ctx: _Context, alphas, z0: np.ndarray, t0: np.ndarray):
+    fam = problem.family
+    names = fam.variables
+    z = ca.MX.sym("z", len(names))
+    t = ca.MX.sym("t", len(CELLS))
+    v = [_from_z(k, z[i], ca) for i, k in enumerate(names)]
+    mats = _discrete(fam, v, ctx, problem)
+    extra = _sliding_row(fam, v)
+    g, lbg, ubg, s2 = [], [], [], []
+    for a in alphas:
+        vec, pt, prate, pr = _predict_expr(ctx, float(a), mats, problem.feedforward, extra)
+        gi, lb, ub = _constraint_rows(vec, pt, prate, t, problem.limits, ctx.grid.h)
+        g += gi
+        lbg += lb
+        ubg += ub
+        if extra:
+            s2.append(pr.noise["theta"]["S"] ** 2)
+    if extra:
+        # the describing-function fixed point: g_eq is the gain the switching term shows at the
+        # rms sliding variable the angle noise causes (mean square over the alpha grid)
+        sig = ca.sqrt(sum(s2) / len(s2))
+        g.append(ca.log(v[-1]) - ca.log(describing_gain(v, sig, ctx.fctx, fam.name == "hybrid")))
+        lbg.append(0.0)
+        ubg.append(0.0)
+    w = ca.vertcat(z, t)
+    wts = ca.DM(problem.weights)
+    f = ca.dot(wts, t) / (float(np.sum(problem.weights)) * METRIC_SCALE)
+    lo = np.array([_to_z(k, problem.bounds[k][0]) for k in names])
+    hi = np.array([_to_z(k, problem.bounds[k][1]) for k in names])
+    x0 = np.concatenate([np.clip(z0, lo, hi), t0])
+    x, status, iters, kkt = ipopt_minimise(
+        f, ca.vertcat(*g), w, x0, np.concatenate([lo, np.full(len(CELLS), 1e-6)]),
+        np.concatenate([hi, np.full(len(CELLS), 1e3)]), np.array(lbg), np.array(ubg),
+        max_iter=problem.max_iter, tol=problem.tol, name=f"design_{fam.name}")
+    return x[: len(names)], x[len(names):], status, iters, kkt
+
+
+def ipopt_minimise(f, g, x, x0, lbx, ubx, lbg, ubg, *, max_iter: int = 300, tol: float = 1e-8,
+                   name: str = "nlp"):
+    """IPOPT (limited-memory Hessian, casadi's exact first derivatives) on min f(x), lbg <= g(x) <= ubg.
+
+    Returns
+    -------
+    (x, status, iterations, kkt)
+        The last iterate, IPOPT's return status, its iteration count and its final scaled KKT
+        residuals (``dual_infeasibility``, ``constraint_violation``).
+    """
+    nlp = {"x": x, "f": f, "g": g}
+    opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
+            "ipopt.hessian_approximation": "limited-memory", "ipopt.max_iter": int(max_iter),
+            "ipopt.tol": float(tol), "ipopt.acceptable_tol": 1e-6}
+    solver = ca.nlpsol(name, "ipopt", nlp, opts)
+    sol = solver(x0=x0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+    st = solver.stats()
+    it = st.get("iterations", {})
+    kkt = {"dual_infeasibility": float(it["inf_du"][-1]) if it.get("inf_du") else math.nan,
+           "constraint_violation": float(it["inf_pr"][-1]) if it.get("inf_pr") else math.nan}
+    return (np.asarray(sol["x"]).ravel(), str(st.get("return_status", "unknown")),
+            int(st.get("iter_count", -1)), kkt)
+
+
+def _penalised(problem: DesignProblem, ctx: _Context, alphas):
+    """z (log values) -> (objective + penalty, predictions) for the derivative-free path."""
+    fam = problem.family
+    names = fam.variables
+    cache = {}
+
+    def f(z):
+        key = tuple(np.round(z, 12))
+        if key in cache:
+            return cache[key][0]
+        vals = dict(zip(names, np.exp(z), strict=True))
+        try:
+            mats = _numeric_discrete(fam, vals, ctx)
+            preds = _evaluate(ctx, problem, mats, alphas)
+        except (ValueError, np.linalg.LinAlgError, ArithmeticError):
+            cache[key] = (1e6, None)
+            return 1e6
+        worst = [max(p[f"metric_{r}_{n}"] for p in preds.values()) for r, n in CELLS]
+        pen = sum(max(0.0, v) for p in preds.values() for v in _violations(p, problem.limits, ctx.grid.h).values())
+        val = float(np.dot(problem.weights, worst) / np.sum(problem.weights)) / METRIC_SCALE + 1e3 * pen
+        if not math.isfinite(val):
+            val = 1e6
+        cache[key] = (val, preds)
+        return val
+
+    return f
+
+
+def _solve_free(problem: DesignProblem, ctx: _Context, alphas, z0: np.ndarray):
+    f = _penalised(problem, ctx, alphas)
+    names = problem.family.variables
+    lo = np.log([problem.bounds[k][0] for k in names])
+    hi = np.log([problem.bounds[k][1] for k in names])
+    res = scipy.optimize.minimize(f, np.clip(z0, lo, hi), method="Nelder-Mead",
+                                  bounds=list(zip(lo, hi, strict=True)),
+                                  options={"maxfev": 60 * len(names), "xatol": 1e-3, "fatol": 1e-5})
+    status = ("Nelder-Mead converged" if res.success else f"Nelder-Mead: {res.message}")
+    return res.x, status, int(res.nit), {"dual_infeasibility": math.nan, "constraint_violation": math.nan}
+
+
+def solve(problem: DesignProblem, model: FlexibleLink, sim: SimulationParams, J: float) -> Design:
+    """Tune ``problem.family`` (module docstring).
+
+    Raises
+    ------
+    DesignError
+        If the start is not stabilising, or no point meets the constraints (the message names
+        the violated ones at the best point found).
+    """
+    t_start = time.perf_counter()
+    fam = problem.family
+    names = fam.variables
+    ctx = _make_context(problem, model, sim, J)
+    z = np.array([_to_z(k, problem.start[k]) for k in names])
+    alphas = sorted({float(a) for a in problem.alphas})
+    start_pred = predict(problem, dict(problem.start), model, sim, alphas, J)
+    if not all(p["radius"] < 1.0 for p in start_pred.values()):
+        bad = [a for a, p in start_pred.items() if not p["radius"] < 1.0]
+        raise DesignError(f"{problem.label}: the start {problem.start} is not stabilising at alpha = "
+                          f"{bad} (spectral radius >= 1): choose a stabilising design.{fam.name}.start")
+    t0 = np.array([max(p[f"metric_{r}_{n}"] for p in start_pred.values()) for r, n in CELLS]) * 1.05
+    status, iters, kkt, exchanges, notes = "", 0, {}, 0, []
+    for rnd in range(MAX_EXCHANGES + 1):
+        if fam.differentiable:
+            z, tt, status, it, kkt = _solve_ipopt(problem, ctx, alphas, z, t0)
+        else:
+            z, status, it, kkt = _solve_free(problem, ctx, alphas, z)
+        iters += max(it, 0)
+        values = {k: float(_from_z(k, zi)) for k, zi in zip(names, z, strict=True)}
+        mats = _numeric_discrete(fam, values, ctx)
+        grid_pred = _evaluate(ctx, problem, mats, alphas)
+        extra = [a for a in problem.check_alphas if float(a) not in alphas]
+        check_pred = _evaluate(ctx, problem, mats, extra)
+        worst_grid = {c: max(p[f"metric_{c[0]}_{c[1]}"] for p in grid_pred.values()) for c in CELLS}
+        bad = None
+        for a, p in check_pred.items():
+            v = max(_violations(p, problem.limits, ctx.grid.h).values())
+            worse = max(p[f"metric_{c[0]}_{c[1]}"] / worst_grid[c] - 1.0 for c in CELLS)
+            if v > 1e-4 or worse > EXCHANGE_TOL:
+                score = max(v, worse)
+                if bad is None or score > bad[1]:
+                    bad = (a, score)
+        if bad is None or rnd == MAX_EXCHANGES:
+            if bad is not None:
+                notes.append(f"alpha = {bad[0]:g} still worse than the grid after {MAX_EXCHANGES} exchanges")
+            break
+        alphas = sorted({*alphas, float(bad[0])})
+        exchanges += 1
+        t0 = np.array([worst_grid[c] for c in CELLS]) * 1.02
+    preds = {**grid_pred, **check_pred}
+    viol = {a: _violations(p, problem.limits, ctx.grid.h) for a, p in preds.items()}
+    worst = {k: max(v[k] for v in viol.values()) for k in next(iter(viol.values()))}
+    if max(worst.values()) > 1e-4:
+        names_bad = [f"{k} by {100 * v:.3g} %" for k, v in worst.items() if v > 1e-4]
+        raise DesignError(f"{problem.label}: no point meets the constraints; at the best point found "
+                          f"({status}) violated: {', '.join(names_bad)}. Relax the [design] limits or "
+                          f"widen design.{fam.name}.bounds")
+    active = [k for k, v in worst.items() if v > -0.01]
+    for k in names:
+        lo_, hi_ = problem.bounds[k]
+        if values[k] <= lo_ * (1 + 1e-6):
+            active.append(f"{k} >= {lo_:g}")
+        if values[k] >= hi_ * (1 - 1e-6):
+            active.append(f"{k} <= {hi_:g}")
+    cells = {c: max(p[f"metric_{c[0]}_{c[1]}"] for p in preds.values()) for c in CELLS}
+    return Design(problem, values, status, iters, kkt, cells, preds, tuple(alphas), tuple(active),
+                  time.perf_counter() - t_start, exchanges, tuple(notes))
+
+
+def problem_for(study, label: str) -> DesignProblem:
+    """The tuning problem of the registry label ``baseline/<family>`` or ``adaptive/<family>``
+    for ``study`` (its ``[design]`` limits, grids and the family's bounds and start)."""
+    from design.families import family
+
+    reading, fam = label.split("/", 1)
+    if reading not in ("baseline", "adaptive", "optimised"):
+        raise ValueError(f"{label!r} is not a tuned design (baseline/*, adaptive/* or optimised/*)")
+    spec = study.design
+    d = study.disturbance
+    constants, estimator = (), None
+    if reading == "optimised":
+        from design.tune import VARIABLES, paper_structure_constants
+
+        names = VARIABLES[fam]
+        bounds = {k: spec.bounds_map[k] for k in names}
+        start = {k: spec.start_map[k] for k in names}
+        bounds["g_eq"] = (1e-6 * bounds["gain"][0], bounds["gain"][1])
+        start["g_eq"] = start["gain"]
+        constants, estimator = paper_structure_constants(study, fam)
+    else:
+        fp = getattr(spec, fam)
+        bounds, start = fp.bounds_map, fp.start_map
+    lim = Limits(spec.torque_rms_max, spec.rate_rms_max, spec.torque_peak_max, spec.rate_peak_max,
+                 spec.decay_margin)
+    alphas = tuple(float(a) for a in np.linspace(d.alpha_min, d.alpha_max, spec.n_alpha))
+    check = tuple(float(a) for a in np.linspace(d.alpha_min, d.alpha_max, spec.exchange_alphas))
+    w = (spec.weight_sine, spec.weight_sine, spec.weight_square, spec.weight_square)
+    ff = {"baseline": "midrange", "adaptive": "known", "optimised": "fuzzy"}[reading]
+    return DesignProblem(label, family(fam), ff, bounds, start, alphas, check, lim,
+                         float(study.simulation.metric_start_s), max_iter=int(spec.max_iter),
+                         tol=float(spec.tol), weights=w, constants=constants, estimator=estimator)

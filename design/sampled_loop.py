@@ -1,0 +1,667 @@
+"""The design model: the sampled loop the simulator runs, linearised, in casadi (issue 18).
+
+What the optimiser (:mod:`design.tune`) predicts is what :mod:`design.simulate` measures, up
+to the linearisation alone:
+
+Plant
+    The kept-mode link linearised about theta_dot = 0 (eq. 18), ``x' = A(alpha) x + G u``,
+    sampled exactly: the torque is held over each period h (ZOH, ``Ad, Bd``), and the part of
+    the disturbance that varies within a period along the reference (below) is integrated
+    exactly, ``int_0^h exp(A (h - s)) G f(t_k + s) ds``.
+Controller
+    The discrete controller exactly as run, on ``y_k = theta_m,k - theta_d,k``:
+    ``z_k+1 = Ak z_k + Bk y_k``, ``tau_k = Ck z_k + Dk y_k + tau_ff,k`` (no computation delay:
+    the simulator applies tau_k from t_k on).
+Feedforward
+    ``tau_ff = J theta_d'' - d_ff(theta_d')``: ``"midrange"`` uses the midrange of d over the
+    alpha interval (what a controller that does not know alpha can do best in the worst case),
+    ``"known"`` uses d(theta_d'; alpha) itself (the limit of an estimate that has converged:
+    :mod:`design.adaptive`).
+Disturbance along the reference
+    ``d(theta'; alpha) = d(theta_d'; alpha) + (c - b alpha)(theta' - theta_d') + O(delta^2)``:
+    the loop's A(alpha) carries the second term, so the sine drives the plant with the known
+    periodic torque ``d(theta_d'; alpha) - (c - b alpha) theta_d'`` (harmonics 0..8 of 1 rad/s,
+    exact integrals over each period) besides tau_ff.
+Noise
+    Simulink's band-limited white noise as the simulator draws it: one Gaussian value of
+    variance P / Ts held over Ts = M h (M = 100 samples at the defaults), on theta_m or added to
+    the held torque. Its covariance through the loop is exact: at the hold boundaries the
+    lifted system ``xi_(j+1)M = A^M xi_jM + Gamma nu_j`` has the stationary covariance of a
+    discrete Lyapunov equation; within a hold, offset i adds ``A^i`` and ``Gamma_i``; from rest
+    the covariance at block j is ``S - Phi^j S Phi'^j`` (the transient).
+Metric (:data:`METRIC`)
+    The study's tracking metric, the mean of |e| over the samples t in [start, horizon]
+    (defaults 2 s and 20 s) of a run from rest, e = theta_d - theta. The linear loop makes e_k
+    Gaussian with the deterministic mean m_k (steady state plus the transient from rest, both
+    exact) and the variance s_k^2 above; E|e_k| is the folded-normal mean
+    ``s sqrt(2/pi) exp(-m^2 / 2 s^2) + m erf(m / (s sqrt 2))``, averaged over a grid of every
+    ``grid_step``-th sample of the window.
+
+Every quantity is a casadi expression of the controller matrices, so the design NLP has exact
+derivatives. :func:`predict` evaluates one controller numerically (the design stage's table
+of predictions beside the simulation's measurements).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+import scipy.linalg
+
+from design.casadi_linalg import dlyap, matrix_power, spectral_radius
+from design.params import DisturbanceParams, SimulationParams
+from design.plant import FlexibleLink
+from design.sensor import noise_index
+
+__all__ = ["METRIC", "LoopGrid", "PlantSampling", "Forcing", "plant_sampling", "feedforward_torque",
+           "LoopPrediction", "loop_prediction", "FEEDFORWARDS", "REFERENCE_HARMONICS"]
+
+#: The study's tracking metric, in words (every table that reports it says so).
+METRIC = "mean |e| over t in [{start:g}, {end:g}] s of a run from rest (e = theta_d - theta)"
+#: Feedforward readings of :func:`feedforward_torque`.
+FEEDFORWARDS = ("midrange", "known", "fuzzy", "none")
+#: Harmonics of the sine's 1 rad/s kept in the periodic forcing (the disturbance along
+#: cos t has harmonic k of size b I_k(alpha) ~ b / (2^k k!): 8 leave < 1e-7 N m).
+REFERENCE_HARMONICS = 8
+
+
+@dataclass(frozen=True)
+class LoopGrid:
+    """Sampling of the design model and the quadrature of the metric.
+
+    Attributes
+    ----------
+    h : float
+        Sample period [s].
+    hold : int
+        Samples per held noise value (Ts / h).
+    start, end : int
+        First and last sample of the metric window.
+    step : int
+        Spacing of the metric's quadrature points [samples]; after a jump of the reference
+        they are every sample for ``fine`` samples, then every ``medium_step`` up to ``medium``.
+    """
+
+    h: float
+    hold: int
+    start: int
+    end: int
+    step: int = 40
+    fine: int = 50
+    medium: int = 400
+    medium_step: int = 5
+
+    @classmethod
+    def from_simulation(cls, sim: SimulationParams, start_s: float, **kw) -> LoopGrid:
+        """The grid of the simulator's sampling (``sim``) and a metric window from ``start_s``."""
+        h = 1.0 / float(sim.sample_rate_hz)
+        n = int(round(sim.horizon_s * sim.sample_rate_hz))
+        idx = noise_index(2 * max(1, int(round(sim.noise_sample_time / h))), sim.sample_rate_hz,
+                          sim.noise_sample_time)
+        hold = int(np.argmax(idx > 0)) or 1
+        if not np.array_equal(idx, np.arange(idx.size) // hold):
+            raise ValueError(f"simulation.noise_sample_time = {sim.noise_sample_time!r} s must be a whole "
+                             f"number of sample periods ({h!r} s) for the design model")
+        start = int(round(start_s * sim.sample_rate_hz))
+        if not 0 <= start < n:
+            raise ValueError(f"the metric start {start_s!r} s must lie in [0, {sim.horizon_s!r}) s")
+        return cls(h=h, hold=hold, start=start, end=n, **kw)
+
+    @property
+    def n_samples(self) -> int:
+        """Samples in the metric window."""
+        return self.end - self.start + 1
+
+    def points(self, edges: tuple[int, ...] = ()) -> tuple[np.ndarray, np.ndarray]:
+        """Quadrature of the sample mean over the window: points k and weights w with
+        ``mean_k f_k ~ sum w f(k)`` (sum w = 1).
+
+        The window is split at the reference's jumps ``edges`` (the first sample of each new
+        value); on each piece the sum over samples is the trapezoidal rule plus half of each
+        end value (Euler-Maclaurin), exact for piecewise-linear f; points are refined after
+        each jump, where e changes fastest.
+        """
+        cuts = sorted({self.start, *[e for e in edges if self.start < e <= self.end]})
+        ks, ws = [], []
+        for a, b in zip(cuts, [*cuts[1:], self.end + 1], strict=True):
+            b -= 1  # the piece [a, b] of samples
+            if a > b:
+                continue
+            pts = [a]
+            jump = a in edges
+            k = a
+            while k < b:
+                if jump and k - a < self.fine:
+                    k += 1
+                elif jump and k - a < self.medium:
+                    k += self.medium_step
+                else:
+                    k += self.step
+                pts.append(min(k, b))
+            p = np.unique(np.array(pts))
+            w = np.zeros(p.size)
+            if p.size > 1:
+                d = np.diff(p).astype(float)
+                w[:-1] += d / 2.0
+                w[1:] += d / 2.0
+            w[0] += 0.5
+            w[-1] += 0.5
+            ks.append(p)
+            ws.append(w)
+        k, w = np.concatenate(ks), np.concatenate(ws)
+        return k, w / self.n_samples
+
+
+@dataclass(frozen=True)
+class Forcing:
+    """The sine's periodic inputs of one plant and feedforward, as harmonics of 1 rad/s.
+
+    ``v(t) = sum_m V_m exp(j m t)``, m = -K..K, stored for m = 0..K (``V_-m = conj V_m``).
+
+    Attributes
+    ----------
+    ref : ndarray, complex (K+1,)
+        theta_d = sin t.
+    ref_rate : ndarray, complex (K+1,)
+        theta_d' = cos t (what the controller is given as the reference rate).
+    torque : ndarray, complex (K+1,)
+        tau_ff at the samples (held) [N m].
+    plant : ndarray, complex (K+1, n)
+        The within-period disturbance along the reference, integrated over one period from
+        t_k: the plant state increment per unit exp(j m t_k).
+    """
+
+    ref: np.ndarray
+    ref_rate: np.ndarray
+    torque: np.ndarray
+    plant: np.ndarray
+
+
+@dataclass(frozen=True)
+class PlantSampling:
+    """The sampled plant at one alpha (numbers; the controller is the only unknown).
+
+    Attributes
+    ----------
+    alpha : float
+    Ad, Bd : ndarray
+        ZOH of A(alpha), G over h.
+    c_theta, c_rate, c_tip : ndarray, (n,)
+        Output rows.
+    forcing : dict of Forcing
+        Per feedforward reading.
+    square_offset : dict of float
+        Per feedforward reading: tau_ff(0, 0) + d(0; alpha), the constant torque the square
+        pulse leaves on the plant [N m].
+    """
+
+    alpha: float
+    Ad: np.ndarray
+    Bd: np.ndarray
+    c_theta: np.ndarray
+    c_rate: np.ndarray
+    c_tip: np.ndarray
+    forcing: dict
+    square_offset: dict
+
+
+def feedforward_torque(kind: str, J: float, dist: DisturbanceParams, alpha: float | None,
+                       r_ddot, r_dot, xp=np, estimator=None):
+    """tau_ff = J theta_d'' - d_ff(theta_d') [N m].
+
+    Parameters
+    ----------
+    kind : str
+        ``"midrange"``: d_ff = a + c theta_d' + b (exp(-alpha_min theta_d') +
+        exp(-alpha_max theta_d')) / 2, the midrange of d over the alpha interval (d is monotone in
+        alpha at fixed theta_d'); ``"known"``: d_ff = d(theta_d'; alpha); ``"none"``: no
+        feedforward (0).
+    alpha : float or array_like or None
+        The alpha of ``"known"`` (an estimate alpha_hat in :mod:`design.adaptive`).
+    """
+    if kind == "none":
+        return 0.0 * r_dot
+    if kind == "known":
+        d = dist.torque(r_dot, alpha, xp) if xp is not np else dist.torque(r_dot, alpha)
+    elif kind == "fuzzy":
+        if estimator is None:
+            raise ValueError("the 'fuzzy' feedforward needs its estimator")
+        d = estimator(np.asarray(r_dot, dtype=float))
+    elif kind == "midrange":
+        e = xp.exp
+        d = dist.a + dist.c * r_dot + 0.5 * dist.b * (e(-dist.alpha_min * r_dot) + e(-dist.alpha_max * r_dot))
+    else:
+        raise ValueError(f"feedforward must be one of {FEEDFORWARDS}, got {kind!r}")
+    return J * r_ddot - d
+
+
+def _harmonics(f, K: int, n: int = 512) -> np.ndarray:
+    """V_m, m = 0..K, of a real 2 pi-periodic function (FFT of n samples)."""
+    t = np.arange(n) * (2 * np.pi / n)
+    return np.fft.rfft(f(t))[: K + 1] / n
+
+
+def _within_period(A: np.ndarray, G: np.ndarray, h: float, m: int) -> np.ndarray:
+    """int_0^h exp(A (h - s)) G exp(j m s) ds: the top-right block of expm([[A, G], [0, j m]] h)."""
+    n = A.shape[0]
+    M = np.zeros((n + 1, n + 1), dtype=complex)
+    M[:n, :n], M[:n, n] = A * h, G * h
+    M[n, n] = 1j * m * h
+    return scipy.linalg.expm(M)[:n, n]
+
+
+def plant_sampling(model: FlexibleLink, alpha: float, h: float, J_ff: float,
+                   feedforwards: tuple[str, ...] = ("midrange", "known"), estimator=None) -> PlantSampling:
+    """:class:`PlantSampling` of ``model`` at ``alpha`` with sample period ``h`` [s].
+
+    ``J_ff`` [kg m^2] is the feedforward's inertia.
+    """
+    A = model.A(float(alpha))
+    G = model.G
+    n = A.shape[0]
+    E = scipy.linalg.expm(np.block([[A * h, G[:, None] * h], [np.zeros((1, n + 1))]]))
+    Ad, Bd = E[:n, :n], E[:n, n]
+    dist = model.disturbance
+    K = REFERENCE_HARMONICS
+    ref = _harmonics(np.sin, K)
+    ref_rate = _harmonics(np.cos, K)
+    slope = dist.slope(float(alpha))
+    cont = _harmonics(lambda t: dist.torque(np.cos(t), float(alpha)) - slope * np.cos(t), K)
+    plant = np.array([cont[m] * _within_period(A, G, h, m) for m in range(K + 1)])
+    forcing, offset = {}, {}
+    for kind in feedforwards:
+        offset[kind] = float(np.ravel(feedforward_torque(kind, J_ff, dist, float(alpha), 0.0, np.zeros(1),
+                                                         estimator=estimator))[0]
+                             + dist.torque(0.0, float(alpha)))
+        tq = _harmonics(lambda t, kind=kind: feedforward_torque(kind, J_ff, dist, float(alpha),
+                                                                -np.sin(t), np.cos(t), estimator=estimator), K)
+        forcing[kind] = Forcing(ref=ref, ref_rate=ref_rate, torque=tq, plant=plant)
+    C = model.C
+    return PlantSampling(float(alpha), Ad, Bd, C[0].copy(), C[1].copy(), C[2].copy(), forcing, offset)
+
+
+# --------------------------------------------------------------------------- the closed loop
+@dataclass
+class _Loop:
+    """The sampled closed loop xi = [x; y_f; s; z] (casadi): plant, the simulator's derivative
+    filter (its last output y_f and last measured angle s; absent when tau_f = 0) and the
+    controller, with its input columns and output rows."""
+
+    A: ca.MX
+    b_noise: dict  # reading -> input column of the held noise value
+    d_noise: dict  # reading -> (e, tau, rate) feedthrough of the noise value
+    b_ref: ca.MX  # theta_d
+    b_refdot: ca.MX  # theta_d'
+    b_torque: ca.MX  # a held torque (tau_ff)
+    b_plant: ca.DM  # a plant-state increment (n x n_cl selector)
+    c_e: ca.MX  # e = theta_d - theta: e = c_e xi + 1 * theta_d
+    c_tau: ca.MX  # applied torque tau = c_tau xi + d_tau_ref theta_d + d_tau_refdot theta_d' + tau_ff
+    d_tau_ref: ca.MX
+    d_tau_refdot: ca.MX
+    c_rate: ca.MX
+    n: int
+
+
+def _sym(v):
+    return v if isinstance(v, ca.MX) else ca.MX(ca.DM(np.atleast_2d(np.asarray(v, float))))
+
+
+def _loop(ps: PlantSampling, Ak, Bk, Ck, Dk, derivative_tau: float, h: float) -> _Loop:
+    """The closed loop of the plant sampling ``ps`` and the discrete controller (Ak, Bk, Ck, Dk)
+    on ``u = [theta_m - theta_d, theta_dot_m - theta_d']`` (``Bk``, ``Dk`` with 1 or 2 columns;
+    one column: theta_m only). ``theta_dot_m`` is the simulator's filtered derivative
+    (:func:`design.sensor.derivative_filter_coefficients`) or, with ``derivative_tau = 0``,
+    the true rate."""
+    from design.sensor import derivative_filter_coefficients
+
+    Ak, Bk, Ck, Dk = (_sym(v) for v in (Ak, Bk, Ck, Dk))
+    if Bk.shape[1] == 1:
+        Bk = ca.horzcat(Bk, ca.MX.zeros(Bk.shape[0], 1))
+        Dk = ca.horzcat(Dk, ca.MX.zeros(1, 1))
+    npl, nk = ps.Ad.shape[0], int(Ak.shape[0])
+    filt = derivative_tau > 0
+    nf = 2 if filt else 0
+    n = npl + nf + nk
+    ct = np.asarray(ps.c_theta, float)
+    Mx = np.zeros((2, n))  # u = Mx xi + m_n n + m_r theta_d + m_rd theta_d'
+    Mx[0, :npl] = ct
+    if filt:
+        af, bf = derivative_filter_coefficients(h, derivative_tau)
+        Mx[1, :npl] = bf * ct
+        Mx[1, npl] = af
+        Mx[1, npl + 1] = -bf
+        m_n = np.array([[1.0], [bf]])
+    else:
+        Mx[1, :npl] = ps.c_rate
+        m_n = np.array([[1.0], [0.0]])
+    m_r = np.array([[-1.0], [0.0]])
+    m_rd = np.array([[0.0], [-1.0]])
+    Mx, m_n, m_r, m_rd = (ca.DM(v) for v in (Mx, m_n, m_r, m_rd))
+    Ez = ca.DM.zeros(nk, n)  # z = Ez xi
+    Ez[:, npl + nf:] = ca.DM.eye(nk)
+    Ex = ca.DM.zeros(npl, n)
+    Ex[:, :npl] = ca.DM.eye(npl)
+    c_tau = ca.mtimes(Ck, Ez) + ca.mtimes(Dk, Mx)  # tau = c_tau xi + Dk (m_n n + ...)
+    Ad, Bd = ca.DM(ps.Ad), ca.DM(ps.Bd)
+    rows = [ca.mtimes(Ad, Ex) + ca.mtimes(Bd, c_tau)]
+    if filt:
+        rows += [Mx[1, :], Mx[0, :]]  # y_f' = theta_dot_m = u2 + theta_d'; s' = theta_m = u1 + theta_d
+    rows.append(ca.mtimes(Ak, Ez) + ca.mtimes(Bk, Mx))
+    A = ca.vertcat(*rows)
+
+    def col(m_vec, filt_part):
+        parts = [ca.mtimes(Bd, ca.mtimes(Dk, m_vec))]
+        if filt:
+            parts.append(ca.DM(filt_part))
+        parts.append(ca.mtimes(Bk, m_vec))
+        return ca.vertcat(*parts)
+
+    b_n = col(m_n, [[bf], [1.0]] if filt else [[0.0], [0.0]])
+    b_r = col(m_r, [[0.0], [0.0]])
+    b_rd = col(m_rd, [[0.0], [0.0]])
+    b_tq = ca.vertcat(Bd, ca.DM.zeros(nf + nk, 1))
+    sel = ca.DM.zeros(n, npl)
+    sel[:npl, :npl] = ca.DM.eye(npl)
+    c_e = ca.horzcat(ca.DM(-ct).T, ca.DM.zeros(1, nf + nk))
+    c_rate = ca.horzcat(ca.DM(ps.c_rate).T, ca.DM.zeros(1, nf + nk))
+    zero = ca.MX(0.0)
+    d_tau_n = ca.mtimes(Dk, m_n)
+    return _Loop(
+        A=A,
+        b_noise={"theta": b_n, "torque": b_tq},
+        d_noise={"theta": (zero, d_tau_n, zero), "torque": (zero, ca.MX(1.0), zero)},
+        b_ref=b_r, b_refdot=b_rd, b_torque=b_tq, b_plant=sel, c_e=c_e, c_tau=c_tau,
+        d_tau_ref=ca.mtimes(Dk, m_r), d_tau_refdot=ca.mtimes(Dk, m_rd), c_rate=c_rate, n=n,
+    )
+
+
+def _lifted(A, b, hold: int):
+    """(A^M, Gamma_M = sum_{i<M} A^i b) by binary powering."""
+    P, G = ca.DM.eye(A.shape[0]), ca.DM.zeros(A.shape[0], b.shape[1])  # (A^s, Gamma_s) so far
+    Pk, Gk = A, b  # (A^(2^j), Gamma_(2^j))
+    k = int(hold)
+    while k:
+        if k & 1:
+            G = G + ca.mtimes(P, Gk)  # Gamma_(s+q) = Gamma_s + A^s Gamma_q
+            P = ca.mtimes(P, Pk)
+        k >>= 1
+        if k:
+            Gk = Gk + ca.mtimes(Pk, Gk)
+            Pk = ca.mtimes(Pk, Pk)
+    return P, G
+
+
+def _power_sum(A, Q, count: int):
+    """sum_{i < count} A^i Q A'^i by binary powering (exact for any count, no convergence)."""
+    n = A.shape[0]
+    Z, P = ca.DM.zeros(n, n), ca.DM.eye(n)
+    Zk, Pk = Q, A  # the sum of 2^j terms and A^(2^j)
+    k = int(count)
+    while k:
+        if k & 1:
+            Z = Z + ca.mtimes([P, Zk, P.T])
+            P = ca.mtimes(P, Pk)
+        k >>= 1
+        if k:
+            Zk = Zk + ca.mtimes([Pk, Zk, Pk.T])
+            Pk = ca.mtimes(Pk, Pk)
+    return Z
+
+
+def _power_rows(R, A, count: int):
+    """[R; R A; R A^2; ...; R A^(count-1)] (count blocks of R's rows) by doubling: log2(count)
+    products of growing height, O(count n^2) work in few nodes."""
+    out, P, k, nr = R, A, 1, int(R.shape[0])  # out holds k blocks, P = A^k
+    while k < count:
+        take = min(k, count - k)
+        out = ca.vertcat(out, ca.mtimes(out[: take * nr, :], P))
+        k += take
+        if k < count:  # take was the old k: the new k is twice it
+            P = ca.mtimes(P, P)
+    return out
+
+
+def _rows_at(R, A, ks: np.ndarray):
+    """[R A^k for k in ks] stacked (len(ks) blocks of R's rows), for sorted distinct ks >= 0:
+    each run of equally spaced ks by :func:`_power_rows` with A^stride."""
+    ks = np.asarray(ks, dtype=int)
+    if ks.size == 0 or np.any(np.diff(ks) <= 0) or ks[0] < 0:
+        raise ValueError("ks must be a non-empty increasing sequence of integers >= 0")
+    nr = int(R.shape[0])
+    out, prev_k, prev = [], 0, R
+    i = 0
+    while i < ks.size:
+        j = i
+        if i + 1 < ks.size:
+            stride = int(ks[i + 1] - ks[i])
+            j = i + 1
+            while j + 1 < ks.size and ks[j + 1] - ks[j] == stride:
+                j += 1
+        else:
+            stride = 1
+        count = j - i + 1
+        start = ca.mtimes(prev, matrix_power(A, int(ks[i] - prev_k)))
+        rows = _power_rows(start, matrix_power(A, stride), count)
+        out.append(rows)
+        prev_k, prev = int(ks[j]), rows[(count - 1) * nr:, :]
+        i = j + 1
+    return ca.vertcat(*out)
+
+
+@dataclass
+class _NoiseStats:
+    """Per reading: the time-averaged noise variances, and what :func:`_noise_var_at` needs."""
+
+    rms_e: ca.MX
+    rms_tau: ca.MX
+    rms_rate: ca.MX
+    stat_e: ca.MX  # (hold,) stationary variance of e at each offset within a hold
+    S: ca.MX  # state covariance at the hold boundaries
+    Phi: ca.MX  # A^hold
+    V: ca.MX  # (hold, n): c_e A^i
+    extra: dict  # name -> rms of an extra output row (controller states) under the noise
+
+
+def _noise(loop: _Loop, reading: str, sigma2: float, grid: LoopGrid, doublings: int,
+           extra_rows: dict | None = None) -> _NoiseStats:
+    M, n = grid.hold, loop.n
+    A, b = loop.A, loop.b_noise[reading]
+    d_e, d_tau, d_rate = loop.d_noise[reading]
+    Phi, Gam = _lifted(A, b, M)
+    S = dlyap(Phi, sigma2 * ca.mtimes(Gam, Gam.T), doublings)
+    # time average over the offsets i of a hold: sum_i [c A^i S A'^i c' + sigma2 (c Gamma_i + d)^2]
+    Z = _power_sum(A, S, M)
+    At = ca.vertcat(ca.horzcat(A, b), ca.horzcat(ca.DM.zeros(1, n), ca.DM.ones(1, 1)))
+    e_last = ca.DM.zeros(n + 1, 1)
+    e_last[n] = 1.0
+    Zt = _power_sum(At, ca.mtimes(e_last, e_last.T), M)  # sum_i [Gamma_i; 1][Gamma_i; 1]'
+
+    def mean_var(c, d):
+        cd = ca.horzcat(c, ca.MX(d) if not isinstance(d, ca.MX) else d)
+        return (ca.mtimes([c, Z, c.T]) + sigma2 * ca.mtimes([cd, Zt, cd.T])) / M
+
+    # every offset i of a hold: c_e A^i S A'^i c_e' + sigma2 (c_e Gamma_i + d_e)^2
+    V = _power_rows(loop.c_e, A, M)
+    g = ca.cumsum(ca.vertcat(ca.DM.zeros(1, 1), ca.mtimes(V[:-1, :], b))) + d_e
+    stat = ca.sum2(ca.mtimes(V, S) * V) + sigma2 * g**2
+    extra = {}
+    for name, row in (extra_rows or {}).items():
+        c = ca.horzcat(ca.DM.zeros(1, n - int(row.shape[1])), row)  # the controller's states are last
+        extra[name] = ca.sqrt(mean_var(c, 0.0))
+    return _NoiseStats(ca.sqrt(mean_var(loop.c_e, d_e)), ca.sqrt(mean_var(loop.c_tau, d_tau)),
+                       ca.sqrt(mean_var(loop.c_rate, d_rate)), stat, S, Phi, V, extra)
+
+
+#: Offsets within a hold at which the start-from-rest part of the noise variance is computed
+#: exactly; between them it is taken from the offset below (it decays with the loop, so it is a
+#: small, smooth correction; at the defaults it is below 1e-3 of the variance after 2 s for
+#: loops whose slowest noise-carrying mode decays faster than 1/s).
+TRANSIENT_OFFSET_STEP = 20
+
+
+def _noise_var_at(ns: _NoiseStats, grid: LoopGrid, ks: np.ndarray) -> ca.MX:
+    """Variance of e at the samples ``ks`` of a run from rest: the stationary variance at each
+    offset minus ``c_e A^i Phi^j S Phi'^j A'^i c_e'`` for sample ``k = j hold + i`` (the state
+    covariance at block j from rest is S - Phi^j S Phi'^j)."""
+    M = grid.hold
+    q = math.gcd(TRANSIENT_OFFSET_STEP, M)
+    offs, blocks = ks % M, ks // M
+    base = (offs // q) * q
+    bases = np.unique(base)
+    Vb = ns.V[bases.tolist(), :]
+    jset = np.unique(blocks)
+    U = _rows_at(Vb, ns.Phi, jset)  # row (position of j) * n_bases + (position of base)
+    lost = ca.sum2(ca.mtimes(U, ns.S) * U)
+    pos_b = np.searchsorted(bases, base)
+    pos_j = np.searchsorted(jset, blocks)
+    return ns.stat_e[offs.tolist()] - lost[(pos_j * bases.size + pos_b).tolist()]
+
+
+def _folded_mean(m, s2):
+    """E|X| for X ~ N(m, s2), elementwise (s2 > 0)."""
+    s = ca.sqrt(s2)
+    return s * math.sqrt(2.0 / math.pi) * ca.exp(-m**2 / (2.0 * s2)) + m * ca.erf(m / (s * math.sqrt(2.0)))
+
+
+def _sine_mean(loop: _Loop, fc: Forcing, ks: np.ndarray, h: float):
+    """Deterministic e at the samples ``ks`` for the sine from rest: the periodic steady state
+    minus the homogeneous response ``c_e A^k xi_ss(0)`` that starts it from xi = 0."""
+    n = loop.n
+    A = loop.A
+    eye = ca.DM.eye(n)
+    t = ks * h
+    coef, basis = [], []
+    xi0 = ca.DM.zeros(n, 1)
+    for m in range(REFERENCE_HARMONICS + 1):
+        br = loop.b_ref * fc.ref[m].real + loop.b_refdot * fc.ref_rate[m].real \
+            + loop.b_torque * fc.torque[m].real + ca.mtimes(loop.b_plant, ca.DM(fc.plant[m].real))
+        bi = loop.b_ref * fc.ref[m].imag + loop.b_refdot * fc.ref_rate[m].imag \
+            + loop.b_torque * fc.torque[m].imag + ca.mtimes(loop.b_plant, ca.DM(fc.plant[m].imag))
+        c, s = math.cos(m * h), math.sin(m * h)
+        big = ca.vertcat(ca.horzcat(c * eye - A, -s * eye), ca.horzcat(s * eye, c * eye - A))
+        X = ca.solve(big, ca.vertcat(br, bi))
+        Xr, Xi = X[:n], X[n:]
+        w = 1.0 if m == 0 else 2.0
+        coef += [ca.mtimes(loop.c_e, Xr) + fc.ref[m].real, ca.mtimes(loop.c_e, Xi) + fc.ref[m].imag]
+        basis += [w * np.cos(m * t), -w * np.sin(m * t)]
+        xi0 = xi0 + w * Xr
+    m_ss = ca.mtimes(ca.DM(np.stack(basis, axis=1)), ca.vertcat(*coef))
+    return m_ss - ca.mtimes(_rows_at(loop.c_e, A, ks), xi0)
+
+
+def _step_parts(loop: _Loop, b, C, lags: np.ndarray):
+    """C x_r for the response to a unit step of input column b from rest, at the lags r:
+    ``x_r = x_inf - A^r x_inf`` with ``x_inf = (I - A)^-1 b`` (the loop is Schur-stable)."""
+    x_inf = ca.solve(ca.DM.eye(loop.n) - loop.A, b)
+    y_inf = ca.mtimes(C, x_inf)
+    return ca.repmat(y_inf, lags.size, 1) - ca.mtimes(_rows_at(C, loop.A, lags), x_inf)
+
+
+def square_edges(fs: float, n_end: int) -> tuple[np.ndarray, np.ndarray]:
+    """(samples where the square pulse jumps, the jump) on samples 0..n_end; sample 0 counts as
+    a jump from 0 (the run starts at rest)."""
+    from design.simulate import reference
+
+    r = np.asarray(reference("square", np.arange(n_end + 1) / fs).r)
+    d = np.diff(np.concatenate([[0.0], r]))
+    k = np.flatnonzero(d != 0)
+    return k, d[k]
+
+
+def _square_mean(loop: _Loop, ks: np.ndarray, fs: float, offset: float, edges, jumps):
+    """Deterministic e at the samples ``ks`` for the square pulse from rest: theta_d plus the
+    loop's step responses to each jump of theta_d and to the constant torque ``offset`` =
+    tau_ff(0, 0) + d(0) it leaves on the plant (0 when the feedforward cancels d(0))."""
+    from design.simulate import reference
+
+    r = np.asarray(reference("square", ks / fs).r)
+    e = ca.DM(r)
+    for k_e, dj in zip(edges.tolist(), jumps.tolist(), strict=True):
+        sel = np.flatnonzero(ks >= k_e)
+        if sel.size == 0:
+            continue
+        part = _step_parts(loop, loop.b_ref, loop.c_e, ks[sel] - k_e) * dj
+        e = e + ca.vertcat(ca.DM.zeros(int(sel[0]), 1), part)
+    if offset != 0.0:
+        e = e + _step_parts(loop, loop.b_torque, loop.c_e, ks) * float(offset)
+    return e
+
+
+#: The unit step's response is checked at every sample for the first PEAK_FINE samples, then at
+#: every PEAK_STEP-th sample until PEAK_END [s].
+PEAK_FINE, PEAK_STEP, PEAK_END = 50, 10, 3.0
+
+
+def _step_peaks(loop: _Loop, fs: float):
+    """tau_fb and theta_dot along the unit step of theta_d from rest (the feedback torque: the
+    feedforward holds d(0) only), at every sample of the first :data:`PEAK_FINE`, then every
+    :data:`PEAK_STEP`-th until :data:`PEAK_END`."""
+    lags = np.concatenate([np.arange(PEAK_FINE), np.arange(PEAK_FINE, int(PEAK_END * fs), PEAK_STEP)])
+    tau = _step_parts(loop, loop.b_ref, loop.c_tau, lags) + loop.d_tau_ref
+    rate = _step_parts(loop, loop.b_ref, loop.c_rate, lags)
+    return tau, rate
+
+
+@dataclass
+class LoopPrediction:
+    """What the design model predicts for one controller at one alpha (casadi expressions).
+
+    Attributes
+    ----------
+    radius : MX
+        Spectral radius of the sampled closed loop.
+    metric : dict
+        (reference, reading) -> expected metric [rad] (:data:`METRIC`).
+    noise : dict
+        reading -> dict(rms_e, rms_tau, rms_rate) of the noise alone, time-averaged [rad, N m, rad/s].
+    clean : dict
+        reference -> mean |m_k| of the deterministic error alone over the window [rad].
+    peak_tau, peak_rate : MX
+        Vectors |.| to bound along the unit step [N m, rad/s].
+    """
+
+    radius: ca.MX
+    metric: dict
+    noise: dict
+    clean: dict
+    peak_tau: ca.MX
+    peak_rate: ca.MX
+
+
+def loop_prediction(ps: PlantSampling, controller, grid: LoopGrid, sim: SimulationParams,
+                    feedforward: str, readings: tuple[str, ...] = ("theta", "torque"),
+                    references: tuple[str, ...] = ("sine", "square"), peaks: bool = True,
+                    doublings: int = 24, extra_rows: dict | None = None) -> LoopPrediction:
+    """The design model's predictions (module docstring) for ``controller = (Ak, Bk, Ck, Dk)``
+    (casadi or numbers; discrete, on ``u = [theta_m - theta_d, theta_dot_m - theta_d']`` or on
+    its first entry alone) at the plant sampling ``ps``. ``extra_rows`` (name -> row on the
+    controller's states) adds the rms of those outputs under each noise reading."""
+    Ak, Bk, Ck, Dk = controller
+    loop = _loop(ps, Ak, Bk, Ck, Dk, float(sim.derivative_tau), grid.h)
+    radius = spectral_radius(loop.A)
+    fs = 1.0 / grid.h
+    det = {}
+    if "sine" in references:
+        ks, w = grid.points()
+        det["sine"] = (ks, w, _sine_mean(loop, ps.forcing[feedforward], ks, grid.h))
+    if "square" in references:
+        edges, jumps = square_edges(fs, grid.end)
+        ks, w = grid.points(tuple(edges.tolist()))
+        det["square"] = (ks, w, _square_mean(loop, ks, fs, ps.square_offset[feedforward], edges, jumps))
+    metric, noise = {}, {}
+    for reading in readings:
+        s2 = sim.power_of(reading) / float(sim.noise_sample_time)
+        ns = _noise(loop, reading, s2, grid, doublings, extra_rows)
+        noise[reading] = {"rms_e": ns.rms_e, "rms_tau": ns.rms_tau, "rms_rate": ns.rms_rate, **ns.extra}
+        for ref, (ks, w, m) in det.items():
+            var = ca.fmax(_noise_var_at(ns, grid, ks), 1e-30)
+            metric[(ref, reading)] = ca.dot(ca.DM(w), _folded_mean(m, var))
+    clean = {ref: ca.dot(ca.DM(w), ca.fabs(m)) for ref, (ks, w, m) in det.items()}
+    if peaks:
+        pt, pr = _step_peaks(loop, fs)
+    else:
+        pt = pr = ca.MX.zeros(0, 1)
+    return LoopPrediction(radius, metric, noise, clean, pt, pr)

@@ -1,0 +1,116 @@
+"""Tracking controllers: an LTI feedback plus the reference feedforward (issue 18).
+
+``tau_k = tau_fb,k + tau_ff,k`` with
+
+* ``tau_fb`` an LTI controller on the deviation ``theta_m - theta_d`` (:class:`design.lti.LTIController`,
+  discrete as run: the ZOH of a continuous design);
+* ``tau_ff = J theta_d'' - d_ff(theta_d')`` (:func:`design.sampled_loop.feedforward_torque`): with
+  the midrange of d over the alpha interval (the baselines, which do not know alpha) or with
+  ``d(theta_d'; alpha_hat)`` for an online estimate ``alpha_hat`` (:mod:`design.adaptive`).
+
+Because the feedforward is a function of the reference (and, for the adaptive design, of
+alpha_hat, which is projected onto the alpha interval and so bounded), the feedback loop is
+the LTI loop: its certificates are those of ``feedback`` on the plant for every alpha
+(``linear`` is the feedback's), and the feedforward enters as a bounded exogenous torque.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from design.lti import LTIController
+from design.params import DisturbanceParams
+from design.sampled_loop import FEEDFORWARDS, feedforward_torque
+
+__all__ = ["TrackingController"]
+
+
+class TrackingController:
+    """``feedback`` plus a reference feedforward: a :class:`design.simulate.Policy`.
+
+    Parameters
+    ----------
+    feedback : LTIController
+        On ``[theta_m - theta_d, theta_dot_m - theta_d_dot]`` (sign: tau = K y).
+    feedforward : str
+        ``"midrange"`` or ``"none"`` (a constant-alpha feedforward; the adaptive design is
+        :class:`design.adaptive.AdaptiveController`).
+    J_ff : float
+        Inertia of the feedforward [kg m^2].
+    disturbance : DisturbanceParams
+    name : str
+        Registry label.
+
+    Attributes
+    ----------
+    linear, kp, kd, sample_period, derivative_tau, n_states
+        Those of ``feedback`` (the loop the certificates pose).
+    """
+
+    estimator = None  # no fuzzy estimator (stages that inspect one skip it)
+    weights = None
+    hinf = None
+
+    def __init__(self, feedback: LTIController, feedforward: str, J_ff: float,
+                 disturbance: DisturbanceParams, *, name: str, kind: str = "lti",
+                 gains: dict | None = None) -> None:
+        if not isinstance(feedback, LTIController):
+            raise TypeError(f"feedback must be an LTIController, got {type(feedback).__name__}")
+        if feedforward not in FEEDFORWARDS or feedforward == "known":
+            raise ValueError(f"feedforward must be 'midrange' or 'none' here, got {feedforward!r}")
+        if not (np.isfinite(J_ff) and J_ff > 0):
+            raise ValueError(f"J_ff must be > 0 kg m^2, got {J_ff!r}")
+        self.feedback = feedback
+        self.feedforward = feedforward
+        self.J_ff = float(J_ff)
+        self.disturbance = disturbance
+        self.label = str(name)
+        self.kind = str(kind)
+        self.gains = dict(gains or {})
+        self.gains.setdefault("J_ff", self.J_ff)
+
+    @property
+    def name(self) -> str:
+        return self.label
+
+    @property
+    def n_states(self) -> int:
+        return self.feedback.n_states
+
+    @property
+    def linear(self):
+        return self.feedback.linear
+
+    @property
+    def kp(self) -> float:
+        return self.feedback.kp
+
+    @property
+    def kd(self) -> float:
+        return self.feedback.kd
+
+    @property
+    def sample_period(self) -> float:
+        return self.feedback.sample_period
+
+    @property
+    def derivative_tau(self) -> float:
+        return self.feedback.derivative_tau
+
+    def initial_state(self, nb: int) -> np.ndarray:
+        return self.feedback.initial_state(nb)
+
+    def torque_feedforward(self, ref: Any) -> float:
+        """tau_ff at one sample [N m] (a float: the same for every run)."""
+        return float(feedforward_torque(self.feedforward, self.J_ff, self.disturbance, None,
+                                        ref.r_ddot, ref.r_dot))
+
+    def __call__(self, t: float, theta_m: np.ndarray, theta_dot_m: np.ndarray, ref: Any,
+                 z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        tau, z_next = self.feedback(t, theta_m, theta_dot_m, ref, z)
+        return tau + self.torque_feedforward(ref), z_next
+
+    def __repr__(self) -> str:
+        return f"TrackingController({self.label!r}, feedforward={self.feedforward!r}, {self.feedback!r})"

@@ -1,0 +1,72 @@
+"""The design that learns alpha: the estimator converges where the reference excites alpha, holds
+its prior where it does not, and never leaves the interval."""
+
+from __future__ import annotations
+
+import control
+import numpy as np
+import pytest
+
+from design.adaptive import AdaptiveController, EKFParams, ekf_history
+from design.lti import LTIController
+from design.params import SimulationParams, Study
+from design.plant import build_model
+from design.simulate import simulate
+
+
+@pytest.fixture(scope="module")
+def adaptive():
+    st = Study()
+    sim = SimulationParams(horizon_s=20.0)
+    model = build_model(st.plant, st.disturbance, st.discretisation)
+    kp, ki, kd, T, z = 1.8, 0.035, 2.1, 0.0175, 3.0
+    A = np.array([[0, 0, 0], [0, 0, 1 / T], [ki / T, -1 / T, -2 * z / T]])
+    B = np.array([[1, 0], [0, 0], [kp / T, kd / T]])
+    fb = LTIController(control.ss(A, B, [[0, -1, 0]], np.zeros((1, 2))), sim, name="pid")
+    ekf = EKFParams(st.plant.J_rigid, 1e-3, sim.noise_power, sim.power_of("torque"))
+    return st, sim, model, AdaptiveController(fb, st.plant.J_rigid, st.disturbance, ekf, name="adaptive/pid")
+
+
+@pytest.mark.parametrize("alpha", [-1.0, -0.4, 0.6])
+def test_alpha_hat_converges_on_a_noise_free_sine(adaptive, alpha):
+    st, sim, model, ctrl = adaptive
+    r = simulate(model, ctrl, [alpha, alpha], "sine", sim)
+    h = ekf_history(ctrl, r.theta_m, r.tau)
+    assert not r.diverged.any()
+    # without noise the estimate settles within 0.15 s/rad of alpha and stays in the interval: the
+    # rigid model has no flexible modes, whose damping the hub feels as a little extra rate
+    # torque -- which the estimate takes for alpha's (measured bias up to 0.11 at alpha = -0.4)
+    assert abs(h["alpha_hat"][0, -1] - alpha) < 0.15
+    assert np.all((h["alpha_hat"] >= -1.0) & (h["alpha_hat"] <= 1.0))
+    assert h["reset"].sum() == 0
+
+
+def test_the_square_pulse_does_not_excite_alpha(adaptive):
+    st, sim, model, ctrl = adaptive
+    r = simulate(model, ctrl, [-1.0, -1.0], "square", sim)
+    h = ekf_history(ctrl, r.theta_m, r.tau)
+    # the hub rests between the edges: the estimate stays near its prior (the midpoint 0) ...
+    assert abs(h["alpha_hat"][0, -1]) < 0.5
+    # ... and its uncertainty stays large: nothing was learnt
+    assert h["sigma"][0, -1] > 0.5 * h["sigma"][0, 0]
+
+
+def test_history_reproduces_the_policy_feedforward(adaptive):
+    st, sim, model, ctrl = adaptive
+    r = simulate(model, ctrl, [0.3, 0.3], "sine", SimulationParams(horizon_s=2.0))
+    h = ekf_history(ctrl, r.theta_m, r.tau)
+    # the recorded torque = feedback + J r'' - d(r'; alpha_hat): with the history's alpha_hat,
+    # J r'' - d(r'; alpha_hat) must be what the policy added (to rounding)
+    from design.simulate import reference
+
+    ref = reference("sine", r.t)
+    ff = ctrl.J_ff * ref.r_ddot - st.disturbance.torque(ref.r_dot, h["alpha_hat"][0])
+    fb_only = r.tau[0] - ff
+    # the feedback alone is LTI in the error: re-run it on the recorded error
+    z = np.zeros((1, ctrl.feedback.n_states))
+    out = []
+    for k in range(r.t.size):
+        rk = reference("sine", r.t[k])
+        tau_k, z = ctrl.feedback(0.0, r.theta_m[:1, k], r.theta_dot_m[:1, k], rk, z)
+        out.append(tau_k[0])
+    assert np.max(np.abs(np.array(out) - fb_only)) < 1e-9
