@@ -25,9 +25,10 @@ rate, never through a differentiated error).
     Variables q_i [1/s^2], rho [rad^2/(N m)^2], w [N^2 m^2 s]. Both Riccati equations are
     solved in casadi (:func:`design.casadi_linalg.care`).
 ``mixsyn``
-    python-control's ``mixsyn`` on the rigid link at the nominal alpha (its integrator moved to
-    -eps: the synthesis needs no plant pole on the imaginary axis) with
-    ``W1 = (s / M + w_b) / (s + 0.1)`` (sensitivity, near-integral action below 0.1 rad/s),
+    python-control's ``mixsyn`` on the rigid link at the nominal alpha, synthesised for the plant
+    shifted by 0.05 1/s (A + 0.05 I) and shifted back, so that the nominal loop decays at least
+    that fast (and the integrator leaves the imaginary axis, as the synthesis needs), with
+    ``W1 = (s / M + w_b) / (s + 0.2)`` (sensitivity, near-integral action below 0.2 rad/s),
     ``W2 = w_u`` (control effort) and ``W3 = (s + w_t / M) / (eps s + w_t)`` (complementary
     sensitivity: roll-off above w_t, where the flexible modes are), M = 2, eps = 1e-3. Variables
     w_b [rad/s], w_u [rad/(N m)], w_t [rad/s]. Not differentiable (mixsyn's gamma iteration):
@@ -170,19 +171,24 @@ def _lqg_norm(hi, lo, ctx):
 
 #: mixsyn's weights: peak bound M, roll-off floor eps, and the pole of W1 [rad/s] (its near-integral
 #: action stops there: below the designs' decay margin would make the loop's slowest pole slower).
-MIXSYN_M, MIXSYN_EPS, MIXSYN_W1_POLE = 2.0, 1e-3, 0.1
+MIXSYN_M, MIXSYN_EPS, MIXSYN_W1_POLE, MIXSYN_SHIFT = 2.0, 1e-3, 0.2, 0.05
 
 
 def _mixsyn(v, ctx):
     wb, wu, wt = (float(x) for x in v)
     s = control.tf("s")
-    # the rigid link 1 / (s (J s - (c - b alpha0))) with its integrator moved to -MIXSYN_EPS: the
-    # H-infinity Riccati solution needs a plant without poles on the imaginary axis
-    g = control.tf([1.0], np.polymul([1.0, MIXSYN_EPS], [ctx.J, -ctx.slope0]))
+    # the rigid link 1 / (s (J s - (c - b alpha0))), synthesised with every pole shifted right by
+    # MIXSYN_SHIFT (A + shift I) and the controller shifted back: the nominal closed loop's poles
+    # then lie left of -MIXSYN_SHIFT (the classic decay-rate shift), and the integrator is no
+    # longer on the imaginary axis, where the H-infinity Riccati solution cannot have it
+    rigid = control.ss(control.tf([1.0], [ctx.J, -ctx.slope0, 0.0]))
+    n = rigid.nstates
+    g = control.ss(rigid.A + MIXSYN_SHIFT * np.eye(n), rigid.B, rigid.C, rigid.D)
     w1 = (s / MIXSYN_M + wb) / (s + MIXSYN_W1_POLE)
     w3 = (s + wt / MIXSYN_M) / (MIXSYN_EPS * s + wt)
     k, _, _ = control.mixsyn(g, w1, control.tf([wu], [1.0]), w3)
     k = control.ss(k)
+    k = control.ss(k.A - MIXSYN_SHIFT * np.eye(k.nstates), k.B, k.C, k.D)
     try:  # a balanced realisation: mixsyn's has entries of 1e6 beside 1e-3
         k = control.balred(k, k.nstates, method="truncate")
     except (ValueError, np.linalg.LinAlgError, ArithmeticError):

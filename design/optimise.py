@@ -392,15 +392,25 @@ def _penalised(problem: DesignProblem, ctx: _Context, alphas):
     return f
 
 
+#: Derivative-free tuning: points of a scrambled Sobol sample of the log box (fixed seed) scored
+#: before Nelder-Mead starts from the best of them and from the configured start.
+FREE_SOBOL_POINTS = 16
+
+
 def _solve_free(problem: DesignProblem, ctx: _Context, alphas, z0: np.ndarray):
+    from scipy.stats import qmc
+
     f = _penalised(problem, ctx, alphas)
     names = problem.family.variables
     lo = np.log([problem.bounds[k][0] for k in names])
     hi = np.log([problem.bounds[k][1] for k in names])
-    res = scipy.optimize.minimize(f, np.clip(z0, lo, hi), method="Nelder-Mead",
-                                  bounds=list(zip(lo, hi, strict=True)),
-                                  options={"maxfev": 60 * len(names), "xatol": 1e-3, "fatol": 1e-5})
-    status = ("Nelder-Mead converged" if res.success else f"Nelder-Mead: {res.message}")
+    pts = qmc.Sobol(d=len(names), scramble=True, seed=20201).random(FREE_SOBOL_POINTS)
+    cands = [np.clip(z0, lo, hi)] + [lo + u * (hi - lo) for u in pts]
+    best = min(cands, key=f)
+    res = scipy.optimize.minimize(f, best, method="Nelder-Mead", bounds=list(zip(lo, hi, strict=True)),
+                                  options={"maxfev": 100 * len(names), "xatol": 1e-3, "fatol": 1e-5})
+    status = ("Nelder-Mead converged" if res.success else f"Nelder-Mead: {res.message}") + \
+        f" (from the best of {len(cands)} points)"
     return res.x, status, int(res.nit), {"dual_infeasibility": math.nan, "constraint_violation": math.nan}
 
 

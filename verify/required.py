@@ -4,7 +4,8 @@ Fixed here, before any result is seen, and read by both the certificates
 stage (to mark rows) and the gate (to check them): the gate derives the set
 from this definition, never from the table's ``required`` column.
 
-The recommended design (:data:`design.registry.RECOMMENDED`) must hold, over the
+The recommended design (named by the design stage in ``tables/design.json``,
+:func:`design.registry.recommended`) must hold, over the
 whole interval alpha in [alpha_min, alpha_max] and under the study's damping
 assumption (``plant.zeta``):
 
@@ -53,6 +54,7 @@ REQUIRED_KINDS = (
 )
 
 
-def required_set() -> frozenset[tuple[str, str]]:
-    """``{(kind, controller label)}`` that must be in the table and hold."""
-    return frozenset((k, RECOMMENDED) for k in REQUIRED_KINDS)
+def required_set(recommended: str = RECOMMENDED) -> frozenset[tuple[str, str]]:
+    """``{(kind, controller label)}`` that must be in the table and hold, for the recommended
+    design ``recommended`` (a registry label)."""
+    return frozenset((k, recommended) for k in REQUIRED_KINDS)

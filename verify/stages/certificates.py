@@ -57,6 +57,7 @@ logs/certificates.log
 
 from __future__ import annotations
 
+import contextvars
 import math
 import time
 import warnings
@@ -91,12 +92,30 @@ from verify.truncation import certify as certify_truncation  # noqa: E402
 __all__ = ["COLUMNS", "CONTROLLERS", "FULL_SET", "SAMPLED_COLUMNS", "CELL_COLUMNS", "certificate_rows",
            "sampled_rows", "eq26_runs", "run", "LOG"]
 
-#: Controllers whose kept-mode and truncation certificates are posed (robust stability for all).
+#: Controllers of the paper's readings whose kept-mode and truncation certificates are posed
+#: (robust stability for all); every tuned design of tables/design.json joins them (:func:`controllers`).
 CONTROLLERS = ("paper/hybrid", "paper/hybrid_K2", "paper/smc", "paper/hinf",
-               "corrected/hybrid", "corrected/smc", "corrected/hinf",
-               "optimised/hybrid", "optimised/smc")
-#: The full set (bounded-real, QSR, circle) is posed for these.
-FULL_SET = ("paper/hybrid", "corrected/hybrid", registry.RECOMMENDED)
+               "corrected/hybrid", "corrected/smc", "corrected/hinf")
+#: The full set (bounded-real, QSR, circle) is posed for these and for the recommended design.
+FULL_SET = ("paper/hybrid", "corrected/hybrid")
+#: The recommended design of the run in progress (tables/design.json), for the rows' required flag.
+_RECOMMENDED: contextvars.ContextVar[str] = contextvars.ContextVar("recommended", default=registry.RECOMMENDED)
+
+
+def _loop_controller(ctrl):
+    """What closes the loop of a design: a tracking design's LTI feedback, else the controller."""
+    return getattr(ctrl, "feedback", ctrl)
+
+
+def controllers(designs: dict | None) -> tuple[str, ...]:
+    """Every controller certified: :data:`CONTROLLERS` and the tuned designs, registry order."""
+    tuned = set((designs or {}).get("designs", {}))
+    return CONTROLLERS + tuple(k for k in registry.REGISTRY if k in tuned)
+
+
+def full_set(designs: dict | None) -> tuple[str, ...]:
+    """The controllers that get every certificate kind: :data:`FULL_SET` and the recommended design."""
+    return FULL_SET + (registry.recommended(designs),)
 EQ26_ALPHAS = (-1.0, 0.0, 1.0)
 NORM_GRID = rows.NORM_GRID
 #: Grid of the sampled-data diagnostic table.
@@ -129,7 +148,7 @@ class _Outcome:
 
 
 def _is_required(kind: str, label: str) -> str:
-    return "yes" if (kind, label) in required_set() else "no"
+    return "yes" if (kind, label) in required_set(_RECOMMENDED.get()) else "no"
 
 
 def _opinions(c: lmi.Certificate) -> str:
@@ -402,8 +421,10 @@ def certificate_rows(study: Study, designs: dict | None = None, *, progress: boo
     result = []
     tau_f = study.simulation.derivative_tau
     rng = rows.alpha_range(study)
-    for label in CONTROLLERS:
-        full = label in FULL_SET
+    token = _RECOMMENDED.set(registry.recommended(designs))
+    full_labels = full_set(designs)
+    for label in controllers(designs):
+        full = label in full_labels
         flex = registry.model_for(study, label)
         rigid = registry.model_for(study, label, n_modes=0)
         t0 = time.perf_counter()
@@ -427,6 +448,7 @@ def certificate_rows(study: Study, designs: dict | None = None, *, progress: boo
         result += _truncation_rows(study, flex, label, ctrl, full, out=out, log=log)
         if progress:
             print(f"  certificates {label}: {time.perf_counter() - t0:.1f} s", flush=True)
+    _RECOMMENDED.reset(token)
     return result
 
 
@@ -466,7 +488,8 @@ def sampled_rows(study: Study, designs: dict | None = None, *, progress: bool = 
     rng = rows.alpha_range(study)
     kind = "sampled_robust_stability"
     result, tables, cells = [], [], []
-    for label in CONTROLLERS:
+    token = _RECOMMENDED.set(registry.recommended(designs))
+    for label in controllers(designs):
         reading, name = label.split("/", 1)
         model = registry.model_for(study, label)
         mlabel = rows.row_model_label(study, kind, label, model)
@@ -476,7 +499,9 @@ def sampled_rows(study: Study, designs: dict | None = None, *, progress: bool = 
         t0 = time.perf_counter()
         log.append(f"[{rows.row_id(kind, reading, name)}]")
         try:
-            ctrl = registry.build(study, label, designs)
+            # a tracking design's loop is its LTI feedback: its feedforward (midrange, or with the
+            # estimate alpha_hat, projected onto the interval) is an exogenous, bounded torque
+            ctrl = _loop_controller(registry.build(study, label, designs))
             growth = np.round(sampled_growth(model, ctrl, grid, sim), 10)
             ct = np.round([float(np.max(np.linalg.eigvals(closed_loop_linear(model, ctrl, a).A).real))
                            for a in grid], 10)
@@ -512,6 +537,7 @@ def sampled_rows(study: Study, designs: dict | None = None, *, progress: bool = 
         if progress:
             print(f"  sampled-data {label}: {time.perf_counter() - t0:.1f} s", flush=True)
     cell_df = (pd.concat(cells, ignore_index=True) if cells else pd.DataFrame(columns=CELL_COLUMNS))
+    _RECOMMENDED.reset(token)
     return (result, pd.concat(tables, ignore_index=True)[SAMPLED_COLUMNS], cell_df[CELL_COLUMNS])
 
 

@@ -30,6 +30,9 @@ tables/design_check.csv
     Per (design, reference, noise reading, alpha): runs, diverged, the measured metric beside
     the model's, the rms noise torque and rate beside the model's, and their relative
     differences.
+tables/alpha_hat.csv, figures/alpha_hat.png
+    How the adaptive designs' estimate of alpha converges on the same runs (final value and
+    spread, error at 5 s and at the end, projected samples, resets).
 """
 
 from __future__ import annotations
@@ -42,15 +45,20 @@ import os
 import warnings
 from dataclasses import replace
 
-import numpy as np
-import pandas as pd
+import matplotlib
 
-from design import registry
-from design.optimise import CELLS, Design, predict, problem_for, solve
-from design.params import Study
-from design.simulate import simulate
-from verify.metrics import metric_window
-from verify.pipeline import StageContext
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+
+from design import registry  # noqa: E402
+from design.optimise import CELLS, Design, DesignError, predict, problem_for, solve  # noqa: E402
+from design.params import Study  # noqa: E402
+from design.simulate import simulate  # noqa: E402
+from verify.figstyle import FIGURE_WIDTH_IN, legible  # noqa: E402
+from verify.metrics import metric_window  # noqa: E402
+from verify.pipeline import StageContext  # noqa: E402
 
 __all__ = ["CHECK_SEED0", "DESIGN_COLUMNS", "CHECK_COLUMNS", "design_rows", "check_rows", "recommend", "run"]
 
@@ -62,12 +70,25 @@ CHECK_COLUMNS = ["design", "reference", "noise_on", "alpha", "n_runs", "diverged
                  "torque_rel_diff", "rms_noise_rate_sim", "rms_noise_rate_model", "rate_rel_diff"]
 
 
-def _solve_one(study: Study, label: str) -> Design:
+def _solve_one(study: Study, label: str) -> Design | str:
+    """The tuned design, or the reason none meets the constraints (a finding, not a failure of
+    the stage: the other designs still go on)."""
     model = registry.model_for(study, label)
-    return solve(problem_for(study, label), model, study.simulation, study.plant.J_rigid)
+    try:
+        return solve(problem_for(study, label), model, study.simulation, study.plant.J_rigid)
+    except DesignError as exc:
+        return str(exc)
 
 
-def _designs(study: Study, progress: bool) -> dict[str, Design]:
+def _report(label: str, d: Design | str) -> None:
+    # wall time is not reproducible: a message, never a table cell
+    if isinstance(d, str):
+        print(f"  design {label}: no design: {d}", flush=True)
+    else:
+        print(f"  design {label}: {d.seconds:.1f} s, {d.status}, {d.iterations} iterations", flush=True)
+
+
+def _designs(study: Study, progress: bool) -> dict[str, Design | str]:
     """Every tuned design, solved on two processes (independent problems; each result is
     deterministic, so the order of completion changes nothing)."""
     labels = list(registry.tuned_labels(study))
@@ -78,14 +99,15 @@ def _designs(study: Study, progress: bool) -> dict[str, Design]:
             futs = {lab: pool.submit(_solve_one, study, lab) for lab in labels}
             for lab in labels:
                 out[lab] = futs[lab].result()
-                if progress:  # wall time is not reproducible: a message, never a table cell
-                    d = out[lab]
-                    print(f"  design {lab}: {d.seconds:.1f} s, {d.status}, {d.iterations} iterations", flush=True)
+                if progress:
+                    _report(lab, out[lab])
     else:
         for lab in labels:
-            out[lab] = d = _solve_one(study, lab)
+            out[lab] = _solve_one(study, lab)
             if progress:
-                print(f"  design {lab}: {d.seconds:.1f} s, {d.status}, {d.iterations} iterations", flush=True)
+                _report(lab, out[lab])
+    if not any(isinstance(d, Design) for d in out.values()):
+        raise DesignError("no tuned design meets the constraints: " + "; ".join(out.values()))
     return out
 
 
@@ -95,10 +117,14 @@ def _round(values: dict) -> dict:
     return {n: float(f"{v:.6g}") for n, v in values.items()}
 
 
-def design_rows(study: Study, designs: dict[str, Design]) -> pd.DataFrame:
+def design_rows(study: Study, designs: dict[str, Design | str]) -> pd.DataFrame:
     """tables/design.csv (module docstring)."""
     rows = []
     for label, d in designs.items():
+        if isinstance(d, str):
+            rows.append({"design": label, "quantity": "solver_status", "value": math.nan,
+                         "note": f"no design: {d}"})
+            continue
         p = d.problem
         for name in p.family.variables:
             lo, hi = p.bounds[name]
@@ -205,6 +231,83 @@ def check_rows(study: Study, designs: dict) -> tuple[pd.DataFrame, dict]:
     return pd.DataFrame(rows, columns=CHECK_COLUMNS), sims
 
 
+ALPHA_HAT_COLUMNS = ["design", "reference", "noise_on", "alpha", "n_runs", "alpha_hat_final_mean",
+                     "alpha_hat_final_std", "alpha_hat_sigma_final", "abs_error_at_5s", "abs_error_at_final",
+                     "projected_samples", "resets"]
+
+
+def alpha_hat_rows(study: Study, designs: dict) -> tuple[pd.DataFrame, dict]:
+    """How the adaptive designs' estimate alpha_hat converges (fresh seeds, the check grid):
+    table rows and the mean alpha_hat(t) per (design, reference, reading, alpha) for the figure."""
+    from design.adaptive import ekf_history
+
+    spec, d = study.design, study.disturbance
+    alphas = np.linspace(d.alpha_min, d.alpha_max, spec.check_alphas)
+    run_alpha = np.repeat(alphas, spec.check_seeds)
+    seeds = CHECK_SEED0 + np.arange(run_alpha.size)
+    rows, curves = [], {}
+    k5 = int(round(5.0 * study.simulation.sample_rate_hz))
+    for label in designs["designs"]:
+        if registry.spec(label).reading != "adaptive":
+            continue
+        model = registry.model_for(study, label)
+        ctrl = registry.build(study, label, designs)
+        for ref in ("sine", "square"):
+            for non in ("theta", "torque"):
+                sim = replace(study.simulation, noise_on=non)
+                with warnings.catch_warnings(), np.errstate(all="ignore"):
+                    warnings.simplefilter("ignore", RuntimeWarning)
+                    r = simulate(model, ctrl, run_alpha, ref, sim, noise=True, seeds=seeds)
+                tau_cmd = r.tau - (r.noise if non == "torque" else 0.0)
+                h = ekf_history(ctrl, r.theta_m, tau_cmd)
+                for a in alphas:
+                    sel = run_alpha == a
+                    ah = h["alpha_hat"][sel]
+                    curves[(label, ref, non, float(a))] = (r.t, np.mean(ah, axis=0))
+                    rows.append({
+                        "design": label, "reference": ref, "noise_on": non, "alpha": float(a),
+                        "n_runs": int(sel.sum()), "alpha_hat_final_mean": float(np.mean(ah[:, -1])),
+                        "alpha_hat_final_std": float(np.std(ah[:, -1])),
+                        "alpha_hat_sigma_final": float(np.mean(h["sigma"][sel, -1])),
+                        "abs_error_at_5s": float(np.mean(np.abs(ah[:, min(k5, ah.shape[1] - 1)] - a))),
+                        "abs_error_at_final": float(np.mean(np.abs(ah[:, -1] - a))),
+                        "projected_samples": int(h["projected"][sel].sum()), "resets": int(h["reset"][sel].sum()),
+                    })
+    return pd.DataFrame(rows, columns=ALPHA_HAT_COLUMNS), curves
+
+
+@legible
+def alpha_hat_figure(curves: dict, study: Study):
+    """alpha_hat(t) (mean over the seeds) against the true alpha, sine and square, both readings."""
+    refs, readings = ("sine", "square"), ("theta", "torque")
+    fig, axes = plt.subplots(len(refs), len(readings), figsize=(FIGURE_WIDTH_IN, 6.8), sharex=True,
+                             sharey=True, squeeze=False, layout="constrained")
+    d = study.disturbance
+    labels = sorted({k[0] for k in curves})
+    styles = {lab: ls for lab, ls in zip(labels, ("-", "--", ":", "-."), strict=False)}
+    alphas = sorted({k[3] for k in curves})
+    colours = {a: f"C{i}" for i, a in enumerate(alphas)}
+    for i, ref in enumerate(refs):
+        for j, non in enumerate(readings):
+            ax = axes[i, j]
+            for (lab, r_, n_, a), (t, ah) in curves.items():
+                if r_ != ref or n_ != non:
+                    continue
+                ax.plot(t, ah, styles[lab], color=colours[a], lw=1.2,
+                        label=f"{registry.spec(lab).title}, α = {a:g}" if (i, j) == (0, 0) else None)
+                ax.axhline(a, color=colours[a], lw=0.6, alpha=0.6)
+            ax.set_ylim(d.alpha_min - 0.05, d.alpha_max + 0.05)
+            ax.set_title(f"{ref}, noise on {'θ' if non == 'theta' else 'τ'}")
+            if i == len(refs) - 1:
+                ax.set_xlabel("t [s]")
+            if j == 0:
+                ax.set_ylabel("estimate α̂ [s/rad]")
+    fig.legend(loc="outside lower center", ncol=2, frameon=False, fontsize="small")
+    fig.suptitle("The estimate of α over a run (mean over the check seeds; thin lines: the true α).\n"
+                 "On the square pulse the hub rests between edges: nothing excites α, α̂ holds its prior")
+    return fig
+
+
 def recommend(check: pd.DataFrame) -> tuple[str, dict]:
     """The recommended design: among designs with no diverged run, the smallest mean over the
     (reference, noise) cells of the worst-alpha measured metric. Returns (label, score per design;
@@ -224,14 +327,19 @@ def run(ctx: StageContext) -> dict:
     """Stage entry point."""
     study = ctx.study
     solved = _designs(study, ctx.progress)
-    values = {k: _round(d.values) for k, d in solved.items()}
-    designs = {"designs": {k: values[k] for k in solved}}
-    solved = {k: replace(d, values=values[k]) for k, d in solved.items()}
+    values = {k: _round(d.values) for k, d in solved.items() if isinstance(d, Design)}
+    designs = {"designs": values}
+    solved = {k: (replace(d, values=values[k]) if isinstance(d, Design) else d) for k, d in solved.items()}
     check, _ = check_rows(study, designs)
     best, _scores = recommend(check)
     designs["recommended"] = best
-    return {
+    ahat, curves = alpha_hat_rows(study, designs)
+    out = {
         "tables/design.json": json.dumps(designs, indent=1, sort_keys=True) + "\n",
         "tables/design.csv": design_rows(study, solved),
         "tables/design_check.csv": check,
+        "tables/alpha_hat.csv": ahat,
     }
+    if curves:
+        out["figures/alpha_hat.png"] = alpha_hat_figure(curves, study)
+    return out

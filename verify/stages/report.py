@@ -212,8 +212,13 @@ def _figs(doc: Document, ctx: StageContext, stage: str, captions: dict[str, str]
         doc.figure(fig, captions.get(name, name.replace("_", " ")))
 
 
-def _rec() -> tuple[str, str]:
-    r, k = registry.RECOMMENDED.split("/")
+def _recommended(ctx: StageContext) -> str:
+    """The recommended design the design stage chose (tables/design.json)."""
+    return registry.recommended(ctx.json("tables/design.json") if _has(ctx, "tables/design.json") else None)
+
+
+def _rec(ctx: StageContext) -> tuple[str, str]:
+    r, k = _recommended(ctx).split("/")
     return r, k
 
 
@@ -312,11 +317,11 @@ def _noise_summary(noisy: pd.DataFrame) -> pd.DataFrame:
             "reading": reading, "controller": ctrl, "reference": ref, "noise": non,
             "n_runs": int(g.n_runs.sum()), "n_diverged": int(g.n_diverged.sum()),
             "diverged_at": _alphas(div.alpha).replace("−", "-") if len(div) else "none",
-            "mean_abs_error_range": (f"{fmt(ok.mean_abs_error.min(), 3)} to {fmt(ok.mean_abs_error.max(), 3)}"
+            "mean_abs_error_range": (f"{fmt(ok.metric.min(), 3)} to {fmt(ok.metric.max(), 3)}"
                                      if len(ok) else ""),
             "rms_error_range": (f"{fmt(np.sqrt(ok.mse.min()), 3)} to {fmt(np.sqrt(ok.mse.max()), 3)}"
                                 if len(ok) else ""),
-            "worst_row": ok.loc[ok.mean_abs_error.idxmax()] if len(ok) else None,
+            "worst_row": ok.loc[ok.metric.idxmax()] if len(ok) else None,
             "n_alphas": g.alpha.nunique(),
         })
     return pd.DataFrame(rows)
@@ -413,8 +418,8 @@ def _deflection_column(ctx: StageContext, keys: pd.DataFrame) -> list[str]:
 def _verdict_and_findings(doc: Document, ctx: StageContext, table: _Tables) -> None:
     s: Study = ctx.study
     d = s.disturbance
-    rec = registry.RECOMMENDED
-    rec_r, rec_k = _rec()
+    rec = _recommended(ctx)
+    rec_r, rec_k = _rec(ctx)
     cl = ctx.table("tables/claims.csv")
     cert = ctx.table("tables/certificates.csv")
     req = cert[cert.required.astype(str) == "yes"]
@@ -448,12 +453,13 @@ def _verdict_and_findings(doc: Document, ctx: StageContext, table: _Tables) -> N
             noise_part = ("; under the paper's noise it "
                           + (f"diverges in {nd} of {runs} runs of the α sweep" if nd
                              else f"never diverges in {runs} runs of the α sweep")
-                          + (f" and tracks the sine to a mean |e| of {_n(sine.mean_abs_error.min(), 3)}–"
-                             f"{_n(sine.mean_abs_error.max(), 3)} rad where it does not (the paper claims 0.02 rad)"
+                          + (f" and tracks the sine to a mean |e| (t ≥ {_n(s.simulation.metric_start_s)} s) of "
+                             f"{_n(sine.metric.min(), 3)}–{_n(sine.metric.max(), 3)} rad where it does not "
+                             "(the paper claims 0.02 rad)"
                              if len(sine) and nd else
-                             f" and tracks the sine to a mean |e| of {_n(sine.mean_abs_error.min(), 3)}–"
-                             f"{_n(sine.mean_abs_error.max(), 3)} rad (the paper claims 0.02 rad)" if len(sine)
-                             else ""))
+                             f" and tracks the sine to a mean |e| (t ≥ {_n(s.simulation.metric_start_s)} s) of "
+                             f"{_n(sine.metric.min(), 3)}–{_n(sine.metric.max(), 3)} rad (the paper claims "
+                             "0.02 rad)" if len(sine) else ""))
     zeta = _n(s.plant.zeta)
     damping = (f"every certificate for the real arm rests on an assumed structural damping ζ = {zeta}"
                if s.plant.zeta > 0 else "with no structural damping (ζ = 0) nothing can be certified for the "
@@ -545,12 +551,17 @@ def _verdict_and_findings(doc: Document, ctx: StageContext, table: _Tables) -> N
                          f"({_link('prop1', 'Proposition 1')}).")
     if _has(ctx, "tables/limit.csv"):
         lim = ctx.table("tables/limit.csv")
-        th = lim[lim.noise_on == "theta"]
-        top = th.loc[th.limit_flexible_rad.idxmax()]
-        items.append(f"No linear controller, even one that knows α, tracks the sine under the angle noise better "
-                     f"than {_n(top.limit_flexible_rad, 3)} rad rms (at α = {_n(top.alpha)}); the limit is 0 where "
-                     f"the plant is not anti-damped (α ≥ c/b). The optimised hybrid is {_n(top.ratio_hybrid, 3)} "
-                     f"times that limit there ({_link('limit', 'limit')}).")
+        th = lim[(lim.noise_on == "theta") & (lim.design == rec)]
+        if len(th):
+            top = th.loc[th.limit_known_metric.idxmax()]
+            items.append(f"No linear controller that knows α, with the designs' own torque and rate budgets, "
+                         f"tracks the sine under the angle noise better than a mean |e| of "
+                         f"{_n(top.limit_known_metric, 3)} rad (at α = {_n(top.alpha)}; "
+                         f"{_n(top.limit_known_rms, 3)} rad rms); the limit is 0 where the plant is not "
+                         f"anti-damped (α ≥ c/b). The recommended design is {_n(top.ratio_known, 3)} times that "
+                         f"limit there; against the best single baseline LTI controller that does not know α "
+                         f"(an upper estimate, {_n(top.unknown_estimate_metric, 3)} rad at its worst α) it is "
+                         f"{_n(top.ratio_unknown, 3)} ({_link('limit', 'limit')}).")
     df = _deflection(ctx)
     if df is not None and len(df):
         lim_frac = float((df.limit_m / df.L_m).iloc[0])
@@ -560,7 +571,7 @@ def _verdict_and_findings(doc: Document, ctx: StageContext, table: _Tables) -> N
             parts.append(f"{r}: {len(bad)} of {len(g)} (largest |w(L)| {_n(g.max_abs_tip_m.max(), 3)} m on the "
                          f"{_n(g.L_m.iloc[0])} m link)")
         # what the task itself demands: the tip under perfect tracking of the sine (sin t)
-        link = registry.model_for(ctx.study, registry.RECOMMENDED)
+        link = registry.model_for(ctx.study, _recommended(ctx))
         ideal = link.tip_for_hub_motion(1.0)
         task = (f" Tracking the sine reference (1 rad at 1 rad/s) perfectly would itself bend the tip by "
                 f"{_n(ideal, 3)} m in steady state (linear model, `FlexibleLink.tip_for_hub_motion`), "
@@ -793,26 +804,27 @@ def _design_section(doc: Document, ctx: StageContext, table: _Tables) -> None:
     else:
         why = ""
     doc.p(
-        why + " The optimised designs put a rate observer in front of the controller and choose the sliding "
-        "slope λ, the switching gain k (over eq. 17's minimum), the boundary-layer gain k/φ, the observer "
-        "bandwidth and (hybrid) the H∞ branch's scale by casadi/IPOPT on a linear covariance model of the loop "
-        "under the noise, with the switching term statistically linearised (describing function), subject to a "
-        "decay margin, torque, rate and passivity limits (`design/tune.py`). The sliding mode gets the same "
-        "method, objective and constraints."
+        why + " Every tuned design -- the paper's structure (sliding mode and hybrid behind a rate observer), "
+        "three linear baselines (a 2-DOF PID with roll-off, an LQG with integral action, an H∞ mixed-sensitivity "
+        "design) with the midrange feedforward, and the same linear feedbacks with the feedforward of an online "
+        "estimate of α -- is tuned by the same optimiser on the same model of the sampled loop that runs (exact "
+        "held-noise covariance, the discrete controller as run, the metric as the study measures it) with the "
+        "same constraints (`design/optimise.py`, `design/sampled_loop.py`)."
     )
-    table(dz, "`tables/design.csv`: every design variable (with its bounds and whether active), the objective, "
-          "the solver, each constraint")
-    g = (chk.groupby(["kind", "reference", "noise_on"], sort=True)
-         .agg(runs=("n_runs", "sum"), diverged=("diverged", "sum"), worst_rms_error=("rms_error", "max"),
-              worst_rms_torque=("rms_torque", "max")).reset_index())
+    table(dz, "`tables/design.csv`: every design variable (with its bounds and whether active), the solver, "
+          "each cell's predicted worst-α metric and each constraint")
+    g = (chk.groupby(["design", "reference", "noise_on"], sort=False)
+         .agg(runs=("n_runs", "sum"), diverged=("diverged", "sum"), worst_metric_sim=("metric_sim", "max"),
+              worst_metric_model=("metric_model", "max"), worst_torque_rel_diff=("torque_rel_diff", "max"))
+         .reset_index())
     table(g, f"Re-check by simulation with fresh seeds (`tables/design_check.csv`, {s.design.check_seeds} "
-          f"seeds at {s.design.check_alphas} values of α).")
+          f"seeds at {s.design.check_alphas} values of α) beside the design model's prediction.")
 
 
 def _certificates_section(doc: Document, ctx: StageContext, table: _Tables) -> None:
     s: Study = ctx.study
     cert = ctx.table("tables/certificates.csv")
-    rec_r, rec_k = _rec()
+    rec_r, rec_k = _rec(ctx)
     doc.h(1, SEC["certificates"])
     req = cert[cert.required.astype(str) == "yes"]
     ok = req[req.holds.map(_holds)]
@@ -1042,32 +1054,15 @@ def _limit_section(doc: Document, ctx: StageContext, table: _Tables) -> None:
     s: Study = ctx.study
     doc.h(1, SEC["limit"])
     doc.p(
-        "With the reference known in advance and α known, the smallest steady-state rms tracking error of any "
-        "LTI controller is the Kalman-filter error of the hub angle (cheap control): on the anti-damped modes it "
-        "is non-zero, elsewhere zero; on the rigid link it is √(2pP), p = (c − bα)/J (`verify/limit.py`). With "
-        "the noise on the hub torque instead and the angle measured exactly the limit is 0. Our optimised "
-        "designs' rms error on the noisy sine, pooled over the seeds of the sweep, and the ratio to the "
-        "flexible-model limit:"
+        "Two sides. Below: the α-known limit, the smallest rms tracking error of any LTI controller that knows α "
+        "and the reference in advance, with the designs' own torque and rate budgets (LQG at the budgets' "
+        "Lagrange multipliers; `verify/limit.py`), times √(2/π) to bound the metric. Above: the best worst-α "
+        "metric of the baseline LTI designs, which do not know α -- an upper estimate of what one such "
+        "controller can do."
     )
     pick = lim[lim.alpha.isin([s.sweep.alpha_min, 0.0, s.sweep.alpha_max])]
     table(pick, "`tables/limit.csv` at α ∈ {−1, 0, 1} (ratio blank where the limit is 0)")
-    th = lim[lim.noise_on == "theta"]
-    finite = th[th.ratio_hybrid.notna()]
-    if len(finite):
-        w = finite.loc[finite.limit_flexible_rad.idxmax()]
-        text = (f"At α = {_n(w.alpha)}, where the limit is largest ({_n(w.limit_flexible_rad, 3)} rad), the "
-                f"optimised hybrid is {_n(w.ratio_hybrid, 3)} times the limit (target 1.5: "
-                f"{'met' if w.ratio_hybrid <= 1.5 else 'not met'}); the paper's 0.02 ± 0.01 rad is "
-                f"{'below' if w.limit_flexible_rad > 0.02 else 'above'} the limit there.")
-        if "limit_budget_rad" in w and pd.notna(w.limit_budget_rad):
-            text += (f" With the designs' own torque budget the limit is {_n(w.limit_budget_rad, 3)} rad, and the "
-                     f"hybrid {_n(w.ratio_hybrid_budget, 3)} times it.")
-        if "clean_hybrid_rad" in w and pd.notna(w.clean_hybrid_rad):
-            text += (f" Without noise the hybrid's rms error there is already {_n(w.clean_hybrid_rad, 3)} rad (the "
-                     "estimator's residual of d, which the limit, knowing α, cancels); the noise adds "
-                     f"{_n(w.noise_part_hybrid_rad, 3)} rad in quadrature.")
-        doc.p(text)
-    _figs(doc, ctx, "limit", {"limit": "The limit against α and our optimised designs (simulated)."})
+    _figs(doc, ctx, "limit", {"limit": "Both limits against α and every tuned design (simulated)."})
 
 
 def _inconsistencies_section(doc: Document, table: _Tables) -> None:

@@ -46,24 +46,32 @@ def modes(study: Study) -> tuple[int, ...]:
 def truncation_rows(study: Study, designs: dict | None = None, *, progress: bool = False
                     ) -> pd.DataFrame:
     """tables/truncation.csv (module docstring)."""
-    ctrls = {lab: registry.build(study, lab, designs) for lab in registry.REGISTRY}
+    tuned = set((designs or {}).get("designs", {}))
+    # a tracking design's loop is its LTI feedback (its feedforward is an exogenous torque)
+    ctrls = {lab: _loop(registry.build(study, lab, designs)) for lab in registry.REGISTRY
+             if registry.spec(lab).reading not in registry.TUNED_READINGS or lab in tuned}
     plants = {r: reading_plant(study, r) for r in ("paper", "corrected")}
-    plants["optimised"] = plants["corrected"]
+    for r in registry.TUNED_READINGS:
+        plants[r] = plants["corrected"]
     df = truncation_table(study, ctrls, plants, modes(study), progress=progress)
     if study.plant.zeta > 0:
         corr = {lab: c for lab, c in ctrls.items() if not lab.startswith("paper/")}
-        undamped = truncation_table(study, corr, {"corrected": study.plant.undamped(),
-                                                  "optimised": study.plant.undamped()}, modes(study),
-                                    progress=progress)
+        undamped = truncation_table(study, corr, {r: study.plant.undamped()
+                                                  for r in ("corrected", *registry.TUNED_READINGS)},
+                                    modes(study), progress=progress)
         df = pd.concat([df, undamped], ignore_index=True)
     return df.sort_values(["reading", "controller", "damping", "n_modes"], kind="stable"
                           ).reset_index(drop=True)
 
 
+def _loop(ctrl):
+    return getattr(ctrl, "feedback", ctrl)
+
+
 def growth_rows(study: Study, designs: dict | None = None) -> pd.DataFrame:
     """tables/mode_growth.csv (module docstring)."""
-    label = registry.RECOMMENDED
-    ctrl = registry.build(study, label, designs)
+    label = registry.recommended(designs)
+    ctrl = _loop(registry.build(study, label, designs))
     a = study.disturbance.alpha_min
     parts = []
     plants = [study.plant.undamped()] + ([study.plant] if study.plant.zeta > 0 else [])
@@ -78,7 +86,7 @@ def growth_rows(study: Study, designs: dict | None = None) -> pd.DataFrame:
 
 def residual_rows(study: Study) -> pd.DataFrame:
     """tables/residual.csv: the proven residual index and its estimate for each N."""
-    plant = registry.plant_for(study, registry.RECOMMENDED)
+    plant = registry.plant_for(study, "corrected/hybrid")
     rows = []
     for N in modes(study):
         rb = residual_bound(plant, N)
