@@ -112,12 +112,16 @@ def test_lti_policy_is_the_zoh_controller_python_control_simulates():
 
 
 def test_alpha_margin_is_the_closed_form():
-    # PD kd on theta_dot (true rate): stable while c - b alpha < kd, i.e. alpha > (c - kd) / b
+    # PD kd on theta_dot (true rate): stable while c - b alpha < kd, i.e. alpha > (c - kd) / b;
+    # there J s^2 + (kd - c + b alpha) s + kp has its roots at +-j sqrt(kp / J)
     kd = 0.3
-    m = api.robustness_margin(control.ss([], [], [], [[-1.0, -kd]]), RIGID,
+    m = api.robustness_margin(control.ss([], [], [], [[-KP, -kd]]), RIGID,
                               study={"simulation": {"derivative_tau": 0.0}}, parameters=["alpha"], tol=0.005)
     exact = -(D.c - kd) / D.b  # the scaling of [-1, 1] that reaches alpha = (c - kd) / b
-    assert m[0].lower <= exact <= m[0].upper and m[0].upper - m[0].lower <= 0.005
+    assert m.lower <= exact <= m.upper and m.upper - m.lower <= 0.005
+    assert m.not_certified - m.lower <= 0.005
+    assert m.destabilising["alpha"] == pytest.approx((D.c - kd) / D.b, abs=0.005)
+    assert m.critical_frequency == pytest.approx(math.sqrt(KP / J), rel=1e-3)
     assert list(m.to_pandas().columns[:4]) == ["parameter", "kind", "lower", "upper"]
 
 
@@ -125,7 +129,8 @@ def test_plant_parameter_margin_on_a_grid():
     # the rigid PD loop's stability does not depend on the tip mass: certified up to max_scale
     m = api.robustness_margin(control.ss([], [], [], [[-1.0, -0.5]]), RIGID, parameters=["m"],
                               max_scale=2.0, n_grid=2)
-    assert (m[0].lower, m[0].upper) == (2.0, math.inf) and "grid" in m[0].method
+    assert (m.lower, m.upper, m.not_certified) == (2.0, math.inf, math.inf) and "grid" in m.method
+    assert m.destabilising is None and m.critical_frequency is None
 
 
 def test_linear_arm_family_gives_the_study_model_certificates():
@@ -192,6 +197,20 @@ def test_readme_library_example_runs(tmp_path, monkeypatch):
     exec(compile(code, "README.md", "exec"), ns)  # noqa: S102 - the README's own example
     assert "certs" in ns and ns["certs"].to_pandas().holds.all()
     assert (tmp_path / "my_arm.png").stat().st_size > 0
+
+
+def test_readme_discrete_recipe_runs():
+    # the README's recipe as written (its first lines: the others name your own K_continuous, Ad, ...)
+    section = (ROOT / "README.md").read_text().split("## Use it as a library", 1)[1].split("\n## ", 1)[0]
+    recipe = re.findall(r"```python\n(.*?)```", section, re.S)[1].splitlines()[:3]
+    ns = {"control": control, "arm": RIGID, "kp": 6.0, "ki": 2.0, "kd": 1.5}
+    exec(compile("\n".join(recipe), "README.md", "exec"), ns)  # noqa: S102 - the README's own recipe
+    K = ns["K"]
+    assert K.dt == H
+    res = api.simulate(K, RIGID, reference="step", alphas=[-1.0, 1.0], horizon=15.0)
+    assert not res.diverged.any() and np.max(np.abs(res.error[:, -1])) < 2e-3  # the integral at work
+    with pytest.raises(TypeError):
+        control.tf("z", dt=H)  # what the README says fails in python-control 0.10.2
 
 
 def test_example_notebook_executes(tmp_path):
