@@ -118,13 +118,17 @@ def dlyap(A, Q, doublings: int = 40):
     return 0.5 * (X + X.T)
 
 
-def care(A, B, Q, R, iterations: int = 60):
+def care(A, B, Q, R, iterations: int = 25, refinements: int = 1):
     """The stabilising solution X of A'X + XA - X B R^-1 B' X + Q = 0.
 
     Matrix sign function of the Hamiltonian H = [[A, -B R^-1 B'], [-Q, -A']] by Newton's
     iteration Z <- (c Z + (c Z)^-1) / 2 with Frobenius scaling c = sqrt(||Z^-1|| / ||Z||); then
-    [W12; W22 + I] X = -[W11 + I; W21] in the least-squares sense, W = sign(H). Needs (A, B)
-    stabilisable and (Q, A) detectable (no eigenvalue of H on the imaginary axis).
+    [W12; W22 + I] X = -[W11 + I; W21] in the least-squares sense, W = sign(H); then
+    ``refinements`` Newton-Kleinman steps (each a Lyapunov equation, solved through its
+    Kronecker form) polish it: the sign function alone loses digits on poorly scaled problems
+    (the link's omega_N^2 ~ 1e5 beside weights of 1e-6), the Newton steps converge
+    quadratically from it. Needs (A, B) stabilisable and (Q, A) detectable (no eigenvalue of H
+    on the imaginary axis).
     """
     A, B, Q, R = (_mx(v) for v in (A, B, Q, R))
     n = A.shape[0]
@@ -142,7 +146,16 @@ def care(A, B, Q, R, iterations: int = 60):
     lhs = ca.vertcat(W12, W22 + eye)
     rhs = -ca.vertcat(W11 + eye, W21)
     X = ca.solve(ca.mtimes(lhs.T, lhs), ca.mtimes(lhs.T, rhs))
-    return 0.5 * (X + X.T)
+    X = 0.5 * (X + X.T)
+    eye = ca.DM.eye(n)
+    for _ in range(int(refinements)):
+        Ak = A - ca.mtimes(G, X)
+        # Ak' X+ + X+ Ak = -(Q + X G X): (I kron Ak' + Ak' kron I) vec(X+) = -vec(...)
+        K = ca.kron(eye, Ak.T) + ca.kron(Ak.T, eye)
+        rhs_k = -(Q + ca.mtimes([X, G, X]))
+        X = ca.reshape(ca.solve(K, ca.vec(rhs_k)), n, n)
+        X = 0.5 * (X + X.T)
+    return X
 
 
 class _EigFunction(ca.Callback):

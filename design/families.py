@@ -38,6 +38,7 @@ rate, never through a differentiated error).
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 
 import casadi as ca
@@ -172,6 +173,8 @@ def _lqg_norm(hi, lo, ctx):
 #: mixsyn's weights: peak bound M, roll-off floor eps, and the pole of W1 [rad/s] (its near-integral
 #: action stops there: below the designs' decay margin would make the loop's slowest pole slower).
 MIXSYN_M, MIXSYN_EPS, MIXSYN_W1_POLE, MIXSYN_SHIFT = 2.0, 1e-3, 0.2, 0.05
+#: mixsyn controller poles faster than this are residualised away [rad/s] (10x the Nyquist rate at 1 kHz).
+MIXSYN_FAST_POLE = 3e4
 
 
 def _mixsyn(v, ctx):
@@ -186,13 +189,23 @@ def _mixsyn(v, ctx):
     g = control.ss(rigid.A + MIXSYN_SHIFT * np.eye(n), rigid.B, rigid.C, rigid.D)
     w1 = (s / MIXSYN_M + wb) / (s + MIXSYN_W1_POLE)
     w3 = (s + wt / MIXSYN_M) / (MIXSYN_EPS * s + wt)
-    k, _, _ = control.mixsyn(g, w1, control.tf([wu], [1.0]), w3)
+    with warnings.catch_warnings():  # python-control 0.10's augw calls its own deprecated connect()
+        warnings.simplefilter("ignore", FutureWarning)
+        k, _, _ = control.mixsyn(g, w1, control.tf([wu], [1.0]), w3)
     k = control.ss(k)
     k = control.ss(k.A - MIXSYN_SHIFT * np.eye(k.nstates), k.B, k.C, k.D)
-    try:  # a balanced realisation: mixsyn's has entries of 1e6 beside 1e-3
-        k = control.balred(k, k.nstates, method="truncate")
-    except (ValueError, np.linalg.LinAlgError, ArithmeticError):
-        pass
+    # a balanced, minimal realisation without the poles far beyond the sample rate (W3's eps puts
+    # one near -w_t / eps; residualised, DC gain kept): mixsyn's own has entries of 1e6 beside 1e-3
+    for _ in range(3):  # a reduction can leave a fast pole of a recombined state: again
+        fast = int(np.sum(np.abs(np.linalg.eigvals(k.A)) > MIXSYN_FAST_POLE)) if k.nstates else 0
+        try:
+            with warnings.catch_warnings():  # "order greater than a minimal realization's": reduced to it
+                warnings.simplefilter("ignore")
+                k = control.balred(k, k.nstates - fast, method="matchdc" if fast else "truncate")
+        except (ValueError, np.linalg.LinAlgError, ArithmeticError):
+            break
+        if not fast:
+            break
     # mixsyn's u = -k y with y = theta: tau_fb = -k (theta_m - theta_d)
     return (np.asarray(k.A, float), np.asarray(k.B, float), -np.asarray(k.C, float),
             -np.asarray(k.D, float))

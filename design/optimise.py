@@ -483,9 +483,10 @@ def solve(problem: DesignProblem, model: FlexibleLink, sim: SimulationParams, J:
                   time.perf_counter() - t_start, exchanges, tuple(notes))
 
 
-def problem_for(study, label: str) -> DesignProblem:
-    """The tuning problem of the registry label ``baseline/<family>`` or ``adaptive/<family>``
-    for ``study`` (its ``[design]`` limits, grids and the family's bounds and start)."""
+def problem_for(study, label: str, start: dict | None = None) -> DesignProblem:
+    """The tuning problem of the registry label ``baseline/<family>``, ``adaptive/<family>`` or
+    ``optimised/<kind>`` for ``study`` (its ``[design]`` limits, grids and the family's bounds and
+    start; ``start`` overrides the start, e.g. with a related design's optimum)."""
     from design.families import family
 
     reading, fam = label.split("/", 1)
@@ -511,6 +512,8 @@ def problem_for(study, label: str) -> DesignProblem:
     alphas = tuple(float(a) for a in np.linspace(d.alpha_min, d.alpha_max, spec.n_alpha))
     check = tuple(float(a) for a in np.linspace(d.alpha_min, d.alpha_max, spec.exchange_alphas))
     w = (spec.weight_sine, spec.weight_sine, spec.weight_square, spec.weight_square)
+    if start is not None:
+        start = {k: min(max(float(start[k]), bounds[k][0]), bounds[k][1]) for k in bounds}
     ff = {"baseline": "midrange", "adaptive": "known", "optimised": "fuzzy"}[reading]
     return DesignProblem(label, family(fam), ff, bounds, start, alphas, check, lim,
                          float(study.simulation.metric_start_s), max_iter=int(spec.max_iter),

@@ -934,6 +934,9 @@ class DesignParams:
         alpha values on which the linear families' optimum is checked; an alpha where a
         constraint or a metric is worse than on the objective's grid joins it
         (:mod:`design.optimise`).
+    designs : tuple of str
+        The tuned designs of the study (registry labels ``optimised/<kind>``,
+        ``baseline/<family>``, ``adaptive/<family>``); empty: every one.
     """
 
     n_alpha: int = 3
@@ -960,12 +963,21 @@ class DesignParams:
     mixsyn: Any = None
     adaptive: Any = None
     exchange_alphas: int = 11
+    designs: tuple = ()
 
     def __post_init__(self) -> None:
         for fam in ("pid", "lqg", "mixsyn"):
             object.__setattr__(self, fam, _sub_table(FamilyParams, fam, getattr(self, fam), family=fam))
         object.__setattr__(self, "adaptive", _sub_table(AdaptiveParams, "adaptive", self.adaptive))
         check_int("design.exchange_alphas", self.exchange_alphas, 2, 201)
+        known = ("optimised/smc", "optimised/hybrid", "baseline/pid", "baseline/lqg", "baseline/mixsyn",
+                 "adaptive/pid", "adaptive/lqg")
+        ds = tuple(self.designs)
+        for lab in ds:
+            check_choice("design.designs", lab, known)
+        if len(set(ds)) != len(ds):
+            raise ConfigError(f"design.designs must list distinct designs, got {list(ds)}")
+        object.__setattr__(self, "designs", ds)
         check_int("design.n_alpha", self.n_alpha, 2, 201)
         check_int("design.n_alpha_constraint", self.n_alpha_constraint, 2, 2001)
         check_range("design.weight_sine", self.weight_sine, 0)

@@ -126,6 +126,8 @@ def tuned_labels(study: Study) -> tuple[str, ...]:
     """The labels the design stage tunes for ``study``, in registry order."""
     out = ["optimised/smc", "optimised/hybrid"] + [f"baseline/{f}" for f in ("pid", "lqg", "mixsyn")]
     out += [f"adaptive/{f}" for f in study.design.adaptive.feedback]
+    if study.design.designs:
+        out = [k for k in out if k in study.design.designs]
     return tuple(k for k in REGISTRY if k in out)
 
 

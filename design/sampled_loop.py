@@ -634,7 +634,7 @@ class LoopPrediction:
 def loop_prediction(ps: PlantSampling, controller, grid: LoopGrid, sim: SimulationParams,
                     feedforward: str, readings: tuple[str, ...] = ("theta", "torque"),
                     references: tuple[str, ...] = ("sine", "square"), peaks: bool = True,
-                    doublings: int = 24, extra_rows: dict | None = None) -> LoopPrediction:
+                    doublings: int = 16, extra_rows: dict | None = None) -> LoopPrediction:
     """The design model's predictions (module docstring) for ``controller = (Ak, Bk, Ck, Dk)``
     (casadi or numbers; discrete, on ``u = [theta_m - theta_d, theta_dot_m - theta_d']`` or on
     its first entry alone) at the plant sampling ``ps``. ``extra_rows`` (name -> row on the

@@ -70,14 +70,22 @@ CHECK_COLUMNS = ["design", "reference", "noise_on", "alpha", "n_runs", "diverged
                  "torque_rel_diff", "rms_noise_rate_sim", "rms_noise_rate_model", "rate_rel_diff"]
 
 
-def _solve_one(study: Study, label: str) -> Design | str:
+def _solve_one(study: Study, label: str, start: dict | None = None) -> Design | str:
     """The tuned design, or the reason none meets the constraints (a finding, not a failure of
     the stage: the other designs still go on)."""
     model = registry.model_for(study, label)
     try:
-        return solve(problem_for(study, label), model, study.simulation, study.plant.J_rigid)
+        return solve(problem_for(study, label, start), model, study.simulation, study.plant.J_rigid)
     except DesignError as exc:
         return str(exc)
+
+
+def _warm_start(label: str, done: dict) -> dict | None:
+    """An adaptive design starts from its family's baseline optimum (the same feedback family; only
+    the feedforward differs), when that is known."""
+    reading, fam = label.split("/", 1)
+    base = done.get(f"baseline/{fam}") if reading == "adaptive" else None
+    return dict(base.values) if isinstance(base, Design) else None
 
 
 def _report(label: str, d: Design | str) -> None:
@@ -92,20 +100,31 @@ def _designs(study: Study, progress: bool) -> dict[str, Design | str]:
     """Every tuned design, solved on two processes (independent problems; each result is
     deterministic, so the order of completion changes nothing)."""
     labels = list(registry.tuned_labels(study))
-    out = {}
+    first = [k for k in labels if registry.spec(k).reading != "adaptive"]
+    later = [k for k in labels if registry.spec(k).reading == "adaptive"]
+    out: dict = {}
     if len(labels) > 1 and os.environ.get("FLEXSTUDY_DESIGN_WORKERS", "2") != "1":
         ctx = multiprocessing.get_context("spawn")
         with concurrent.futures.ProcessPoolExecutor(max_workers=2, mp_context=ctx) as pool:
-            futs = {lab: pool.submit(_solve_one, study, lab) for lab in labels}
-            for lab in labels:
-                out[lab] = futs[lab].result()
-                if progress:
-                    _report(lab, out[lab])
+            futs = {lab: pool.submit(_solve_one, study, lab) for lab in first}
+            pending = list(later)
+            while futs:
+                done, _ = concurrent.futures.wait(futs.values(), return_when=concurrent.futures.FIRST_COMPLETED)
+                for lab in [k for k, f in futs.items() if f in done]:
+                    out[lab] = futs.pop(lab).result()
+                    if progress:
+                        _report(lab, out[lab])
+                for lab in [k for k in pending if f"baseline/{k.split('/', 1)[1]}" in out]:
+                    pending.remove(lab)
+                    futs[lab] = pool.submit(_solve_one, study, lab, _warm_start(lab, out))
+            for lab in pending:  # a family whose baseline is not tuned
+                out[lab] = _solve_one(study, lab)
     else:
-        for lab in labels:
-            out[lab] = _solve_one(study, lab)
+        for lab in first + later:
+            out[lab] = _solve_one(study, lab, _warm_start(lab, out))
             if progress:
                 _report(lab, out[lab])
+    out = {k: out[k] for k in labels}  # registry order, whatever the order of completion
     if not any(isinstance(d, Design) for d in out.values()):
         raise DesignError("no tuned design meets the constraints: " + "; ".join(out.values()))
     return out
