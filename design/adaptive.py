@@ -22,8 +22,9 @@ Projection
     (:func:`ekf_history`).
 Excitation
     The information about alpha is d's sensitivity ``-b omega exp(-alpha omega)``: nothing
-    when the hub rests. On the square pulse (theta_d' = 0 between edges) alpha_hat holds its
-    value -- and the feedforward needs no alpha there (d(0; alpha) = a + b for every alpha).
+    when the hub rests. A reference at rest leaves alpha_hat at its prior; on the square pulse
+    only the edges (where the hub swings) teach it, and between them it holds its value -- where
+    the feedforward needs no alpha anyway (d(0; alpha) = a + b for every alpha).
 
 Stability argument
     alpha_hat enters only ``tau_ff = J theta_d'' - d(theta_d'; alpha_hat)``, and alpha_hat is

@@ -516,5 +516,5 @@ def problem_for(study, label: str, start: dict | None = None) -> DesignProblem:
         start = {k: min(max(float(start[k]), bounds[k][0]), bounds[k][1]) for k in bounds}
     ff = {"baseline": "midrange", "adaptive": "known", "optimised": "fuzzy"}[reading]
     return DesignProblem(label, family(fam), ff, bounds, start, alphas, check, lim,
-                         float(study.simulation.metric_start_s), max_iter=int(spec.max_iter),
+                         float(study.simulation.metric_start), max_iter=int(spec.max_iter),
                          tol=float(spec.tol), weights=w, constants=constants, estimator=estimator)

@@ -574,11 +574,12 @@ class SimulationParams:
         A run counts as diverged once |theta| exceeds this [rad].
     theta_dot_max : float
         A run counts as diverged once |theta_dot| exceeds this [rad/s].
-    metric_start_s : float
+    metric_start_s : float or None
         Start of the window of the study's tracking metric, the mean |e| over the samples
         t in [metric_start_s, horizon_s] of a run from rest (e = theta_d - theta) [s]: every
         design, sweep, limit and Monte Carlo number uses it (the first seconds are the start
-        from rest, which no controller can avoid).
+        from rest, which no controller can avoid). Default (None): a tenth of the horizon, 2 s
+        of the default 20 s (:attr:`metric_start`).
     """
 
     sample_rate_hz: float = 1000.0
@@ -592,7 +593,7 @@ class SimulationParams:
     max_step_s: float = 1e-3
     theta_max: float = 1e4
     theta_dot_max: float = 1e3
-    metric_start_s: float = 2.0
+    metric_start_s: float | None = None
 
     def __post_init__(self) -> None:
         check_range("simulation.sample_rate_hz", self.sample_rate_hz, 0, 1e6, lo_open=True, unit="Hz")
@@ -607,7 +608,9 @@ class SimulationParams:
         check_range("simulation.max_step_s", self.max_step_s, 0, 1, lo_open=True, unit="s")
         check_range("simulation.theta_max", self.theta_max, 0, lo_open=True, unit="rad")
         check_range("simulation.theta_dot_max", self.theta_dot_max, 0, lo_open=True, unit="rad/s")
-        check_range("simulation.metric_start_s", self.metric_start_s, 0, self.horizon_s, hi_open=True, unit="s")
+        if self.metric_start_s is not None:
+            check_range("simulation.metric_start_s", self.metric_start_s, 0, self.horizon_s, hi_open=True,
+                        unit="s")
         n = self.horizon_s * self.sample_rate_hz
         if n > MAX_SAMPLES:
             # every run records a few arrays per sample: bound the memory up front
@@ -633,9 +636,14 @@ class SimulationParams:
         return float(self.noise_power)
 
     @property
+    def metric_start(self) -> float:
+        """Start of the metric window [s]: :attr:`metric_start_s`, or a tenth of the horizon."""
+        return float(self.metric_start_s) if self.metric_start_s is not None else 0.1 * float(self.horizon_s)
+
+    @property
     def metric_start_index(self) -> int:
-        """First sample of the metric window (:attr:`metric_start_s` on the sample grid)."""
-        return int(round(self.metric_start_s * self.sample_rate_hz))
+        """First sample of the metric window (:attr:`metric_start` on the sample grid)."""
+        return int(round(self.metric_start * self.sample_rate_hz))
 
     @property
     def steps_per_run(self) -> float:
@@ -1295,6 +1303,12 @@ class Study:
                     "rad/s, above which fewer than 4 digits of the rigid dynamics survive beside omega^2: "
                     "keep fewer modes or a softer link"
                 )
+        if self.simulation.metric_start_s is not None and \
+                not self.montecarlo.horizon_s > self.simulation.metric_start_s:
+            raise ConfigError(
+                f"montecarlo.horizon_s = {self.montecarlo.horizon_s:g} s must exceed simulation.metric_start_s "
+                f"= {self.simulation.metric_start_s:g} s: the tracking metric is the mean |e| after that start"
+            )
         a = self.montecarlo.param("alpha")
         if a is not None and a.distribution != "normal" and (
                 a.low < d.alpha_min or a.high > d.alpha_max):

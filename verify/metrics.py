@@ -48,7 +48,7 @@ def substantiation_curve(t: np.ndarray, theta: np.ndarray, tau: np.ndarray, M: f
 
 
 def metric_window(sim, record_every: int = 1) -> slice:
-    """The recorded samples of the study's metric window: t_k >= ``sim.metric_start_s``.
+    """The recorded samples of the study's metric window: t_k >= ``sim.metric_start``.
 
     Parameters
     ----------

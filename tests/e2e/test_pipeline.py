@@ -148,9 +148,12 @@ def test_report_has_the_montecarlo_section_from_its_tables(two_runs):
     text = (a / "README.md").read_text()
     summ = pd.read_csv(a / "tables" / "montecarlo_summary.csv")
     runs = pd.read_csv(a / "tables" / "montecarlo.csv")
-    from verify.montecarlo import LABELS
+    import json
 
-    assert len(runs) == 12 * len(LABELS) and list(summ.controller) == list(dict.fromkeys(runs.controller))
+    from verify.montecarlo import designs_key, labels_of
+
+    labels = labels_of(designs_key(json.loads((a / "tables" / "design.json").read_text())))
+    assert len(runs) == 12 * len(labels) and list(summ.controller) == list(dict.fromkeys(runs.controller))
     for r in summ.itertuples():
         assert r.n_diverged == runs[runs.controller == r.controller].diverged.sum()
     assert "## Monte Carlo robustness over uncertain plants and noise" in text

@@ -41,14 +41,26 @@ def test_alpha_hat_converges_on_a_noise_free_sine(adaptive, alpha):
     assert h["reset"].sum() == 0
 
 
-def test_the_square_pulse_does_not_excite_alpha(adaptive):
+def test_a_reference_at_rest_does_not_excite_alpha(adaptive):
+    st, sim, model, ctrl = adaptive
+    r = simulate(model, ctrl, [-1.0, -1.0], "zero", sim)
+    h = ekf_history(ctrl, r.theta_m, r.tau)
+    # the hub never moves: d's sensitivity to alpha, -b theta_dot exp(-alpha theta_dot), is 0, so
+    # the estimate holds its prior (the midpoint) and its uncertainty stays (nothing was learnt)
+    assert np.max(np.abs(h["alpha_hat"][0])) < 1e-6
+    assert h["sigma"][0, -1] > 0.99 * h["sigma"][0, 0]
+
+
+def test_the_square_pulse_excites_alpha_only_at_its_edges(adaptive):
     st, sim, model, ctrl = adaptive
     r = simulate(model, ctrl, [-1.0, -1.0], "square", sim)
     h = ekf_history(ctrl, r.theta_m, r.tau)
-    # the hub rests between the edges: the estimate stays near its prior (the midpoint 0) ...
-    assert abs(h["alpha_hat"][0, -1]) < 0.5
-    # ... and its uncertainty stays large: nothing was learnt
-    assert h["sigma"][0, -1] > 0.5 * h["sigma"][0, 0]
+    fs = sim.sample_rate_hz
+    ah = h["alpha_hat"][0]
+    # between the edges the hub rests and the estimate holds ...
+    assert abs(ah[int(9.9 * fs)] - ah[int(6.0 * fs)]) < 0.02
+    # ... the edges (the hub swings at up to 2 rad/s) move it towards alpha
+    assert abs(ah[-1] - (-1.0)) < abs(ah[0] - (-1.0))
 
 
 def test_history_reproduces_the_policy_feedforward(adaptive):

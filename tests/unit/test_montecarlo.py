@@ -15,7 +15,7 @@ import pytest
 import scipy.stats
 
 from design.controllers import closed_loop_linear
-from design.params import ConfigError, MonteCarloParams, Study, UncertainParam, study_from_dict
+from design.params import ConfigError, MonteCarloParams, SimulationParams, Study, UncertainParam, study_from_dict
 from design.plant import build_model
 from design.simulate import simulate
 from verify import montecarlo as mcmod
@@ -178,7 +178,8 @@ def test_clopper_pearson_rejects_bad_counts(k, n, conf):
 
 # --------------------------------------------------------------------------- one task
 SMALL = Study().replace(montecarlo=MonteCarloParams(n_samples=6, samples_per_task=3, horizon_s=1.0,
-                                                    record_every=1, worst_runs=2))
+                                                    record_every=1, worst_runs=2),
+                        simulation=SimulationParams(metric_start_s=0.5))
 
 
 def test_a_task_is_the_single_run_simulator_on_the_drawn_plant():

@@ -453,11 +453,11 @@ def _verdict_and_findings(doc: Document, ctx: StageContext, table: _Tables) -> N
             noise_part = ("; under the paper's noise it "
                           + (f"diverges in {nd} of {runs} runs of the α sweep" if nd
                              else f"never diverges in {runs} runs of the α sweep")
-                          + (f" and tracks the sine to a mean |e| (t ≥ {_n(s.simulation.metric_start_s)} s) of "
+                          + (f" and tracks the sine to a mean |e| (t ≥ {_n(s.simulation.metric_start)} s) of "
                              f"{_n(sine.metric.min(), 3)}–{_n(sine.metric.max(), 3)} rad where it does not "
                              "(the paper claims 0.02 rad)"
                              if len(sine) and nd else
-                             f" and tracks the sine to a mean |e| (t ≥ {_n(s.simulation.metric_start_s)} s) of "
+                             f" and tracks the sine to a mean |e| (t ≥ {_n(s.simulation.metric_start)} s) of "
                              f"{_n(sine.metric.min(), 3)}–{_n(sine.metric.max(), 3)} rad (the paper claims "
                              "0.02 rad)" if len(sine) else ""))
     zeta = _n(s.plant.zeta)

@@ -372,7 +372,7 @@ def noise_figure(noisy: pd.DataFrame, study=None, designs: dict | None = None):
                 ax.set_xlabel("α [s/rad]")
             if j == 0:
                 ax.set_ylabel("mean |e|, t ≥ "
-                              f"{study.simulation.metric_start_s:g} s [rad]" if study else "mean |e| [rad]")
+                              f"{study.simulation.metric_start:g} s [rad]" if study else "mean |e| [rad]")
     fig.legend(loc="outside lower center", ncol=2, frameon=False, fontsize="small")
     fig.suptitle("Tracking under noise over the α sweep (×: a seed diverged)")
     return fig

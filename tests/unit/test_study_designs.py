@@ -1,0 +1,75 @@
+"""The study's tuned designs: building them from their values, the recommendation rule, the limits."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from design import registry
+from design.adaptive import AdaptiveController
+from design.controllers import closed_loop_linear
+from design.params import Study
+from design.tracking import TrackingController
+
+PID = {"kp": 1.8, "ki": 0.036, "kd": 2.1, "T": 0.0172, "zeta": 3.0}
+DESIGNS = {"designs": {"baseline/pid": PID, "adaptive/pid": PID}, "recommended": "adaptive/pid"}
+
+
+@pytest.mark.parametrize("label, cls", [("baseline/pid", TrackingController), ("adaptive/pid", AdaptiveController)])
+def test_linear_designs_build_and_close_a_stable_loop(label, cls):
+    st = Study()
+    ctrl = registry.build(st, label, DESIGNS)
+    assert isinstance(ctrl, cls) and ctrl.name == label
+    model = registry.model_for(st, label)
+    for a in (-1.0, 0.0, 1.0):
+        A = closed_loop_linear(model, ctrl, a).A
+        assert np.max(np.linalg.eigvals(A).real) < 0
+
+
+def test_a_design_without_values_names_the_stage_to_run():
+    with pytest.raises(ValueError, match="design stage"):
+        registry.build(Study(), "baseline/lqg", DESIGNS)
+
+
+def test_the_recommendation_is_the_smallest_mean_worst_cell_among_designs_that_never_diverge():
+    from verify.stages.design import recommend
+
+    rows = []
+    for lab, base, div in (("a", 0.05, 0), ("b", 0.04, 1), ("c", 0.06, 0)):
+        for ref in ("sine", "square"):
+            for non in ("theta", "torque"):
+                for i, al in enumerate((-1.0, 0.0, 1.0)):
+                    rows.append({"design": lab, "reference": ref, "noise_on": non, "alpha": al,
+                                 "diverged": div if i == 0 else 0, "metric_sim": base + 0.01 * i})
+    best, scores = recommend(pd.DataFrame(rows))
+    assert best == "a" and math.isinf(scores["b"]) and scores["a"] == pytest.approx(0.07)
+
+
+def test_two_budget_limit_is_the_torque_limit_when_the_rate_budget_is_slack():
+    from verify.limit import budget_limit, measurement_noise_limit_budget
+
+    st = Study()
+    m = registry.model_for(st, "baseline/pid")
+    b = budget_limit(m, -1.0, 1e-3, 2.0, 10.0, "theta")
+    ref = measurement_noise_limit_budget(m, -1.0, 1e-3, 2.0, rtol=1e-6)[0]
+    assert b.converged and b.rms_e == pytest.approx(ref, rel=1e-4)
+    # a tighter rate budget can only raise the limit
+    tight = budget_limit(m, -1.0, 1e-3, 2.0, 0.5 * b.rms_rate, "theta")
+    assert tight.rms_e >= b.rms_e * (1 - 1e-6)
+
+
+def test_mixsyn_family_gives_a_loop_that_decays_faster_than_its_shift():
+    from design.families import MIXSYN, MIXSYN_SHIFT, FamilyContext, numeric_matrices
+
+    st = Study()
+    m = registry.model_for(st, "baseline/mixsyn")
+    ctx = FamilyContext.of(m, 0.0, 1e-3, 1e-3, st.plant.J_rigid)
+    A, B, C, D = numeric_matrices(MIXSYN, {"w_b": 1.0, "w_u": 0.1, "w_t": 30.0}, ctx)
+    rigid = registry.model_for(st, "baseline/mixsyn", n_modes=0)
+    Ap, G, ct = rigid.A(0.0), rigid.G[:, None], rigid.C[0][None, :]
+    Acl = np.block([[Ap + G @ D @ ct, G @ C], [B @ ct, A]])
+    # the nominal rigid loop: every pole left of -shift (the synthesis shifted the plant by it)
+    assert np.max(np.linalg.eigvals(Acl).real) < -0.99 * MIXSYN_SHIFT
