@@ -33,6 +33,7 @@ import numpy as np
 import scipy.linalg
 import scipy.optimize
 
+from design import interrupts
 from design.casadi_linalg import zoh
 from design.families import Family, FamilyContext, describing_gain, numeric_matrices
 from design.params import SimulationParams
@@ -354,7 +355,8 @@ def ipopt_minimise(f, g, x, x0, lbx, ubx, lbg, ubg, *, max_iter: int = 300, tol:
     opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
             "ipopt.hessian_approximation": "limited-memory", "ipopt.max_iter": int(max_iter),
             "ipopt.tol": float(tol), "ipopt.acceptable_tol": 1e-6}
-    solver = ca.nlpsol(name, "ipopt", nlp, opts)
+    # interruptible: run in a worker thread, stopped at its next iteration once abandoned
+    solver = interrupts.IpoptSolver(name, nlp, opts)
     sol = solver(x0=x0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
     st = solver.stats()
     it = st.get("iterations", {})
@@ -495,6 +497,7 @@ def problem_for(study, label: str, start: dict | None = None) -> DesignProblem:
     spec = study.design
     d = study.disturbance
     constants, estimator = (), None
+    warm = start
     if reading == "optimised":
         from design.tune import VARIABLES, paper_structure_constants
 
@@ -512,8 +515,9 @@ def problem_for(study, label: str, start: dict | None = None) -> DesignProblem:
     alphas = tuple(float(a) for a in np.linspace(d.alpha_min, d.alpha_max, spec.n_alpha))
     check = tuple(float(a) for a in np.linspace(d.alpha_min, d.alpha_max, spec.exchange_alphas))
     w = (spec.weight_sine, spec.weight_sine, spec.weight_square, spec.weight_square)
-    if start is not None:
-        start = {k: min(max(float(start[k]), bounds[k][0]), bounds[k][1]) for k in bounds}
+    if warm is not None:  # a related design's optimum where it has the variable, else the config's
+        start = {k: float(warm.get(k, start[k])) for k in bounds}
+    start = {k: min(max(float(start[k]), bounds[k][0]), bounds[k][1]) for k in bounds}
     ff = {"baseline": "midrange", "adaptive": "known", "optimised": "fuzzy"}[reading]
     return DesignProblem(label, family(fam), ff, bounds, start, alphas, check, lim,
                          float(study.simulation.metric_start), max_iter=int(spec.max_iter),

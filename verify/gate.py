@@ -68,6 +68,7 @@ from typing import Any, TextIO
 import numpy as np
 import pandas as pd
 
+from design import registry
 from design.params import Study
 
 __all__ = ["check", "judge", "evaluate", "verify_report", "verify_proofs", "stale_stages", "Findings",
@@ -241,16 +242,21 @@ class Findings(dict):
         Keys of the holding rows whose proofs were checked (with or without problems).
     general : list of str
         Problems of the report as a whole (the designs the rows are about).
+    recommended : str or None
+        The recommended design ``tables/design.json`` names (whose required set
+        :func:`evaluate` asks for; its choice is re-derived in ``general``).
 
     :func:`evaluate` passes a holding row only if it is in ``checked`` without
     problems, so a table judged without this evidence -- ``problems=None``, or a
     plain mapping -- is refused, never passed on its flags.
     """
 
-    def __init__(self, found: Mapping[str, list[str]] = (), *, checked=(), general=()):
+    def __init__(self, found: Mapping[str, list[str]] = (), *, checked=(), general=(),
+                 recommended: str | None = None):
         super().__init__(found)
         self.checked = frozenset(checked)
         self.general = list(general)
+        self.recommended = recommended
 
 
 def evaluate(df: pd.DataFrame, *, stream: TextIO | None = None,
@@ -289,7 +295,9 @@ def evaluate(df: pd.DataFrame, *, stream: TextIO | None = None,
     for k, n in key.value_counts().items():
         if n > 1:
             code = _fail(f"row {k.replace('|', ' of ')} appears {n} times in {TABLE}", stream)
-    want = {f"{k}|{lab}" for k, lab in required_set()}
+    # the recommended design named by design.json -- which the evidence re-derived (design_check)
+    rec = evidence.recommended if evidence is not None and evidence.recommended else None
+    want = {f"{k}|{lab}" for k, lab in (required_set(rec) if rec else required_set())}
     for k in sorted(want):
         n = int((key == k).sum())
         if n != 1:
@@ -437,7 +445,7 @@ def verify_proofs(study: Study, out: str | Path, df: pd.DataFrame, designs: Any,
             found[key] = msgs
         if ck is not None:
             cache[ck] = tuple(msgs)
-    return Findings(found, checked=checked, general=general)
+    return Findings(found, checked=checked, general=general, recommended=registry.recommended(designs))
 
 
 def _check_row(ctx: _Study, r: pd.Series, raw: bytes, path: str, cells: pd.DataFrame | None

@@ -42,6 +42,7 @@ import json
 import math
 import multiprocessing
 import os
+import signal
 import warnings
 from dataclasses import replace
 
@@ -52,10 +53,11 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from design import registry  # noqa: E402
+from design import interrupts, registry  # noqa: E402
 from design.optimise import CELLS, Design, DesignError, predict, problem_for, solve  # noqa: E402
 from design.params import Study  # noqa: E402
 from design.simulate import simulate  # noqa: E402
+from verify.design_check import recommend  # noqa: E402
 from verify.figstyle import FIGURE_WIDTH_IN, legible  # noqa: E402
 from verify.metrics import metric_window  # noqa: E402
 from verify.pipeline import StageContext  # noqa: E402
@@ -68,6 +70,12 @@ DESIGN_COLUMNS = ["design", "quantity", "value", "lower_bound", "upper_bound", "
 CHECK_COLUMNS = ["design", "reference", "noise_on", "alpha", "n_runs", "diverged", "metric_sim",
                  "metric_model", "metric_rel_diff", "rms_noise_torque_sim", "rms_noise_torque_model",
                  "torque_rel_diff", "rms_noise_rate_sim", "rms_noise_rate_model", "rate_rel_diff"]
+
+
+def _worker_init() -> None:
+    # the parent takes Ctrl-C and SIGTERM and kills its workers: they never handle them
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
 def _solve_one(study: Study, label: str, start: dict | None = None) -> Design | str:
@@ -105,11 +113,15 @@ def _designs(study: Study, progress: bool) -> dict[str, Design | str]:
     out: dict = {}
     if len(labels) > 1 and os.environ.get("FLEXSTUDY_DESIGN_WORKERS", "2") != "1":
         ctx = multiprocessing.get_context("spawn")
-        with concurrent.futures.ProcessPoolExecutor(max_workers=2, mp_context=ctx) as pool:
+        pool = concurrent.futures.ProcessPoolExecutor(max_workers=2, mp_context=ctx,
+                                                      initializer=_worker_init)
+        try:
             futs = {lab: pool.submit(_solve_one, study, lab) for lab in first}
             pending = list(later)
             while futs:
-                done, _ = concurrent.futures.wait(futs.values(), return_when=concurrent.futures.FIRST_COMPLETED)
+                # short waits: the main thread must take Ctrl-C / SIGTERM at once
+                done, _ = concurrent.futures.wait(futs.values(), timeout=interrupts.POLL_S,
+                                                  return_when=concurrent.futures.FIRST_COMPLETED)
                 for lab in [k for k, f in futs.items() if f in done]:
                     out[lab] = futs.pop(lab).result()
                     if progress:
@@ -119,6 +131,13 @@ def _designs(study: Study, progress: bool) -> dict[str, Design | str]:
                     futs[lab] = pool.submit(_solve_one, study, lab, _warm_start(lab, out))
             for lab in pending:  # a family whose baseline is not tuned
                 out[lab] = _solve_one(study, lab)
+        except BaseException:
+            # interrupted (or a worker failed): the workers' solves are abandoned, not awaited
+            for p in list(getattr(pool, "_processes", {}).values()):
+                p.kill()
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
+        pool.shutdown(wait=True)
     else:
         for lab in first + later:
             out[lab] = _solve_one(study, lab, _warm_start(lab, out))
@@ -325,21 +344,6 @@ def alpha_hat_figure(curves: dict, study: Study):
     fig.suptitle("The estimate of α over a run (mean over the check seeds; thin lines: the true α).\n"
                  "On the square pulse the hub rests between edges: nothing excites α, α̂ holds its prior")
     return fig
-
-
-def recommend(check: pd.DataFrame) -> tuple[str, dict]:
-    """The recommended design: among designs with no diverged run, the smallest mean over the
-    (reference, noise) cells of the worst-alpha measured metric. Returns (label, score per design;
-    inf for a design with a diverged run)."""
-    scores = {}
-    for label, g in check.groupby("design", sort=False):
-        if g["diverged"].sum() > 0:
-            scores[label] = math.inf
-            continue
-        worst = g.groupby(["reference", "noise_on"])["metric_sim"].max()
-        scores[label] = float(worst.mean())
-    best = min(scores, key=lambda k: (scores[k], list(scores).index(k)))
-    return best, scores
 
 
 def run(ctx: StageContext) -> dict:
