@@ -17,7 +17,7 @@ What each row proves, by ``kind`` (:data:`verify.required.KINDS`):
   with bounds proven in ball arithmetic (:mod:`verify.sampled_certificate`).
 * ``sampled_truncation_robust_stability``: the same sampled controller on the FE link
   with *every* mode: the modes up to twice the Nyquist frequency kept exactly, the rest
-  bounded per cell by a small gain with proven constants (for :data:`FULL_SET`).
+  bounded per cell by a small gain with proven constants (for :func:`full_set`).
 * ``paper_eq26`` / ``paper_eq30``: the paper's own arguments, refuted.
 
 Every LMI is solved by Clarabel (no second opinion: :mod:`verify.lmi.solver` says
@@ -535,7 +535,7 @@ def sampled_rows(study: Study, designs: dict | None = None, *, progress: bool = 
     """Sampled-data certificate rows, the diagnostic grid table and the cells table.
 
     ``sampled_robust_stability`` for every controller of :data:`CONTROLLERS`,
-    ``sampled_truncation_robust_stability`` (every mode of the FE link) for :data:`FULL_SET`.
+    ``sampled_truncation_robust_stability`` (every mode of the FE link) for :func:`full_set`.
     """
     out = {} if out is None else out
     log = [] if log is None else log
@@ -544,13 +544,14 @@ def sampled_rows(study: Study, designs: dict | None = None, *, progress: bool = 
     rng = rows.alpha_range(study)
     result, tables, cells = [], [], []
     token = _RECOMMENDED.set(registry.recommended(designs))
+    every_mode = full_set(designs)
     for label in controllers(designs):
         reading, name = label.split("/", 1)
         model = registry.model_for(study, label)
         growth = ct = np.full(grid.size, np.nan)
         t0 = time.perf_counter()
         kinds = ["sampled_robust_stability"] + (["sampled_truncation_robust_stability"]
-                                                if label in FULL_SET else [])
+                                                if label in every_mode else [])
         try:
             # a tracking design's loop is its LTI feedback: its feedforward (midrange, or with the
             # estimate alpha_hat, projected onto the interval) is an exogenous, bounded torque
