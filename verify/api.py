@@ -593,11 +593,13 @@ def _certificate(kind: str, model: Any, ctrl: Any, study: Study, lo: float, hi: 
                    if math.isfinite(sc.max_spectral_radius) else "")
             what = (f"on the FE link with every mode ({sc.tail.n_kept} kept exactly, "
                     f"{sc.tail.n_modes - sc.tail.n_kept} bounded)" if every and sc.tail else "(kept modes)")
-            return LoopCertificate(holds=sc.holds, margin=margin, reason=sc.reason, bound=sc.decay_rate,
-                                   bound_name="decay_rate", detail=sc,
+            # a decay rate of 0 proves |z| < 1 only: no bound to print (not "0.0 decay_rate")
+            rate = sc.decay_rate if sc.decay_rate > 0 else None
+            return LoopCertificate(holds=sc.holds, margin=margin, reason=sc.reason, bound=rate,
+                                   bound_name="decay_rate" if rate is not None else "", detail=sc,
                                    claim=(f"the sampled loop at {study.simulation.sample_rate_hz:g} Hz "
-                                          f"(ZOH) {what} is stable for every alpha ({sc.n_cells} cells)"
-                                          f"{rho}"), **head)
+                                          f"(ZOH) {what} has every eigenvalue inside the unit circle for "
+                                          f"every alpha ({sc.n_cells} cells){rho}"), **head)
         cfg = study.certificates
         sub = kind.removeprefix("truncation_")
         (tc,) = certify_truncation(model, ctrl, (sub,), eps=cfg.eps, qsr_nu=cfg.qsr_nu,

@@ -36,9 +36,12 @@ LABELS = ("paper/hybrid", "paper/hybrid_K2", "paper/smc", "paper/hinf", "correct
           "corrected/smc", "corrected/hinf")
 # the optimised designs' values as tests/data's reduced study found them would do as well: any
 # values give an observed controller to linearise
-DESIGNS = {"hybrid": {"gain": 1.05883, "hinf_scale": 0.286558, "k_ratio": 15.2187, "lam": 0.920382,
-                      "observer_bandwidth": 15.7651},
-           "smc": {"gain": 1.07685, "k_ratio": 17.2374, "lam": 0.922857, "observer_bandwidth": 13.2378}}
+DESIGNS = {"designs": {
+    "optimised/hybrid": {"gain": 1.05883, "hinf_scale": 0.286558, "k_ratio": 15.2187, "lam": 0.920382,
+                         "observer_bandwidth": 15.7651, "g_eq": 0.5},
+    "optimised/smc": {"gain": 1.07685, "k_ratio": 17.2374, "lam": 0.922857, "observer_bandwidth": 13.2378,
+                      "g_eq": 0.5}},
+    "recommended": "optimised/hybrid"}
 
 
 def _fd(ctrl):

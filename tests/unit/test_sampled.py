@@ -368,11 +368,13 @@ def test_sampled_rows_agree_with_their_table_and_a_failed_controller_is_a_row(mo
     rows, table, cells = sc.sampled_rows(small)
     df = pd.DataFrame(rows, columns=sc.COLUMNS)
     # the kept-mode kind for every controller, the every-mode kind (issue 19) for the full set
-    assert len(df) == len(sc.CONTROLLERS) + len(sc.FULL_SET) and list(table.columns) == sc.SAMPLED_COLUMNS
+    # (no design.json: the recommended design's rows are there and say what is missing)
+    ctrls, full = sc.controllers(None), sc.full_set(None)
+    assert len(df) == len(ctrls) + len(full) and list(table.columns) == sc.SAMPLED_COLUMNS
     every = df[df.kind == "sampled_truncation_robust_stability"]
-    assert set(every.reading + "/" + every.controller) == set(sc.FULL_SET)
+    assert set(every.reading + "/" + every.controller) == set(full)
     assert set(df.kind) == {"sampled_robust_stability", "sampled_truncation_robust_stability"}
-    assert len(table) == len(sc.CONTROLLERS) * sc.SAMPLED_N_ALPHA
+    assert len(table) == len(ctrls) * sc.SAMPLED_N_ALPHA
     for r in df.itertuples():
         t = table[(table.controller == r.controller) & (table.reading == r.reading)]
         if r.reading == "corrected" and r.controller == "hinf":

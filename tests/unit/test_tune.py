@@ -234,18 +234,19 @@ def test_unstable_start_is_a_named_error(paper):
 
 def test_failed_design_leaves_the_previous_outputs(tmp_path: Path, monkeypatch, paper):
     import verify.stages.design as stage
+    from design.optimise import DesignError
     from verify.pipeline import run_stage
 
     def fail(*args, **kwargs):
-        raise tune.DesignError("IPOPT found no feasible point of the smc design problem (test)")
+        raise DesignError("IPOPT found no feasible point of the smc design problem (test)")
 
-    monkeypatch.setattr(stage, "optimise", fail)
+    monkeypatch.setattr(stage, "_designs", fail)
     tables = tmp_path / "tables"
     tables.mkdir()
     before = {n: f"previous {n}\n" for n in ("design.json", "design.csv", "design_check.csv")}
     for n, text in before.items():
         (tables / n).write_text(text)
-    with pytest.raises(tune.DesignError, match="no feasible point"):
+    with pytest.raises(DesignError, match="no feasible point"):
         run_stage("design", paper, tmp_path, force=True, log=lambda s: None)
     for n, text in before.items():
         assert (tables / n).read_text() == text

@@ -120,8 +120,10 @@ def _loop_controller(ctrl):
 
 
 def controllers(designs: dict | None) -> tuple[str, ...]:
-    """Every controller certified: :data:`CONTROLLERS` and the tuned designs, registry order."""
-    tuned = set((designs or {}).get("designs", {}))
+    """Every controller certified: :data:`CONTROLLERS`, the tuned designs and the recommended one,
+    registry order."""
+    # the recommended design always: without its design values its rows say so (and fail the gate)
+    tuned = set((designs or {}).get("designs", {})) | {registry.recommended(designs)}
     return CONTROLLERS + tuple(k for k in registry.REGISTRY if k in tuned)
 
 
