@@ -43,7 +43,7 @@ from design.tune import build_tuned
 
 __all__ = ["ControllerSpec", "REGISTRY", "RECOMMENDED", "K_OUT", "K_PAPER", "spec", "build",
            "plant_for", "model_for", "labels", "recommended", "design_values", "TUNED_READINGS",
-           "LINEAR_READINGS", "tuned_labels"]
+           "LINEAR_READINGS", "tuned_labels", "build_loop"]
 
 #: Readings whose controllers are tuned by the design stage (values in tables/design.json).
 TUNED_READINGS = ("optimised", "baseline", "adaptive")
@@ -191,6 +191,14 @@ def build(study: Study, label: str, designs: Mapping[str, Mapping[str, float]] |
     if s.reading in LINEAR_READINGS:
         return build_linear(study, label, design_values(designs, label))
     return make_controller(study, s.reading, s.kind, **dict(s.overrides))
+
+
+def build_loop(study: Study, label: str, designs: Mapping | None = None) -> Controller:
+    """What closes the loop of ``label``: :func:`build`, or for a tracking design (baseline/*,
+    adaptive/*) its LTI feedback -- the reference feedforward is an exogenous, bounded torque,
+    so the certificates are posed on the feedback."""
+    ctrl = build(study, label, designs)
+    return getattr(ctrl, "feedback", ctrl)
 
 
 def family_context(study: Study, label: str) -> FamilyContext:

@@ -28,7 +28,8 @@ Noise
     the held torque. Its covariance through the loop is exact: at the hold boundaries the
     lifted system ``xi_(j+1)M = A^M xi_jM + Gamma nu_j`` has the stationary covariance of a
     discrete Lyapunov equation; within a hold, offset i adds ``A^i`` and ``Gamma_i``; from rest
-    the covariance at block j is ``S - Phi^j S Phi'^j`` (the transient).
+    the covariance at block j is ``S - Phi^j S Phi'^j`` (the transient). The rms noise torque and
+    rate are means over the metric window's holds of that covariance from rest, as measured.
 Metric (:data:`METRIC`)
     The study's tracking metric, the mean of |e| over the samples t in [start, horizon]
     (defaults 2 s and 20 s) of a run from rest, e = theta_d - theta. The linear loop makes e_k
@@ -479,9 +480,19 @@ def _noise(loop: _Loop, reading: str, sigma2: float, grid: LoopGrid, doublings: 
     e_last[n] = 1.0
     Zt = _power_sum(At, ca.mtimes(e_last, e_last.T), M)  # sum_i [Gamma_i; 1][Gamma_i; 1]'
 
+    # the window's whole holds j0 <= j < j1, from rest: the state covariance at hold j is
+    # S - Phi^j S Phi'^j; summed over the window's holds and their offsets, the part lost to the
+    # start from rest is sum_i A^i W A'^i with W = Phi^j0 (sum_{m < L} Phi^m S Phi'^m) Phi'^j0
+    j0 = -(-grid.start // M)
+    j1 = max(j0 + 1, (grid.end + 1) // M)
+    P0 = matrix_power(Phi, j0)
+    W = ca.mtimes([P0, _power_sum(Phi, S, j1 - j0), P0.T])
+    Zlost = _power_sum(A, W, M) / (j1 - j0)
+
     def mean_var(c, d):
+        """Mean over the window's samples of the variance of c x + d nu (a run from rest)."""
         cd = ca.horzcat(c, ca.MX(d) if not isinstance(d, ca.MX) else d)
-        return (ca.mtimes([c, Z, c.T]) + sigma2 * ca.mtimes([cd, Zt, cd.T])) / M
+        return (ca.mtimes([c, Z - Zlost, c.T]) + sigma2 * ca.mtimes([cd, Zt, cd.T])) / M
 
     # every offset i of a hold: c_e A^i S A'^i c_e' + sigma2 (c_e Gamma_i + d_e)^2
     V = _power_rows(loop.c_e, A, M)

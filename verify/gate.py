@@ -379,7 +379,7 @@ class _Study:
         from design import registry
 
         if label not in self._ctrl:
-            self._ctrl[label] = registry.build(self.study, label, self.designs)
+            self._ctrl[label] = registry.build_loop(self.study, label, self.designs)
         return self._ctrl[label]
 
     def model(self, kind: str, label: str):

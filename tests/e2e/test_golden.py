@@ -1,7 +1,7 @@
 """The reduced study's report tables, regenerated from scratch, byte for byte as committed (issue 12).
 
 ``make golden`` refreshes ``tests/data/reduced_tables`` (review the diff). Both run the
-study in a fresh process with the OpenBLAS kernel pinned (``OPENBLAS_CORETYPE=Haswell``):
+study from scratch with the OpenBLAS kernel pinned (``OPENBLAS_CORETYPE=Haswell``):
 the solver's path, and so an optimised bound's printed digits, depend on the BLAS kernel
 (measured on the reduced study: 13 of 50 certificate rows differ between the SkylakeX and
 Sandybridge kernels, 9 of them in a printed bound, e.g. a truncation QSR index 0.0314 vs
@@ -50,10 +50,10 @@ def _run(*args: str, check: bool = True) -> subprocess.CompletedProcess:
 
 
 @pytest.fixture(scope="module")
-def fresh(tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("fresh_reduced")
-    _run("all", "--out", str(out))
-    return out
+def fresh(reduced_build) -> Path:
+    """The session's build of the reduced study from scratch (tests/conftest.py: one build shared
+    by the suite, with the kernel pinned as here)."""
+    return reduced_build
 
 
 def _tables(d: Path) -> list[str]:

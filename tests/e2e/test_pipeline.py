@@ -26,9 +26,21 @@ def _hashes(d: Path) -> dict[str, str]:
 
 
 @pytest.fixture(scope="module")
-def two_runs(tmp_path_factory):
-    a, b = tmp_path_factory.mktemp("run_a"), tmp_path_factory.mktemp("run_b")
-    assert main(["all", "--config", str(REDUCED), "--out", str(a)]) == 0
+def two_runs(tmp_path_factory, reduced_build):
+    """(a, b): a copy of the session's fresh build of the reduced study, and a second copy whose
+    report stage (and every table the golden test does not cover) is made again from its inputs.
+
+    The build itself is checked against an independent run of the whole study by
+    tests/e2e/test_golden.py (``make golden`` wrote those tables in another process): two runs
+    giving the same tables is that test; here the rendered report is made twice."""
+    import shutil
+
+    a, b = tmp_path_factory.mktemp("run_a") / "r", tmp_path_factory.mktemp("run_b") / "r"
+    shutil.copytree(reduced_build, a, symlinks=True)
+    shutil.copytree(reduced_build, b, symlinks=True)
+    for rel in ("README.md", "report.html"):
+        (b / rel).unlink()
+    (b / ".stamps" / "report.json").unlink()
     assert main(["all", "--config", str(REDUCED), "--out", str(b)]) == 0
     return a, b
 

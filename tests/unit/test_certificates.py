@@ -11,10 +11,12 @@ functions, Sylvester's minors vs LDL^T, a dense alpha grid of eigenvalues).
 from __future__ import annotations
 
 import io
+import json
 import math
 import re
 import warnings
 from dataclasses import replace
+from pathlib import Path
 
 import control
 import numpy as np
@@ -36,7 +38,13 @@ from verify.norms import (
 )
 
 warnings.filterwarnings("ignore", message="Solution may be inaccurate")
-STUDY = load_config("configs/paper.toml")
+ROOT = Path(__file__).resolve().parents[2]
+STUDY = load_config(ROOT / "configs" / "paper.toml")
+#: The study of the reports the forgery tests edit (tests/data/reduced.toml).
+RSTUDY = load_config(ROOT / "tests" / "data" / "reduced.toml")
+#: The reduced study's recommended design (its committed design.json: the golden test keeps it so).
+REC = tuple(json.loads((ROOT / "tests" / "data" / "reduced_tables" / "design.json").read_text())
+            ["recommended"].split("/"))
 CLARABEL = ("CLARABEL",)
 
 
@@ -418,12 +426,19 @@ def test_gain_set_locates_a_known_interval():
 # --------------------------------------------------------------------------- gate
 @pytest.fixture(scope="module")
 def default_report(tmp_path_factory):
-    """`python -m verify check` on configs/paper.toml, run once for every gate test below."""
-    from verify.__main__ import main
+    """A copy of the committed report of configs/paper.toml (``reports/``: its tables and proofs,
+    as ``make report`` left them): the gate tests below judge what the repository claims."""
+    import shutil
 
-    out = tmp_path_factory.mktemp("default_report")
-    assert main(["check", "--config", "configs/paper.toml", "--out", str(out)]) == 0
+    out = tmp_path_factory.mktemp("default_report") / "r"
+    shutil.copytree(ROOT / "reports" / "tables", out / "tables")
     return out
+
+
+@pytest.fixture(scope="module")
+def forge_report(reduced_report):
+    """The reduced study's report, to copy and forge (the gate's rules are the same on any study)."""
+    return reduced_report
 
 
 def test_gate_on_the_default_configuration(default_report):
@@ -433,7 +448,8 @@ def test_gate_on_the_default_configuration(default_report):
     df = pd.read_csv(default_report / gate.TABLE, dtype=str, keep_default_na=False)
     assert list(df.columns) == COLUMNS
     req = df[df["required"] == "yes"]
-    assert set(zip(req["kind"], req["reading"] + "/" + req["controller"], strict=True)) == required_set()
+    rec = json.loads((default_report / "tables" / "design.json").read_text())["recommended"]
+    assert set(zip(req["kind"], req["reading"] + "/" + req["controller"], strict=True)) == required_set(rec)
     assert (req["holds"] == "yes").all()
     # the paper's own certificates are rows that do not hold
     paper = df[df["kind"].isin(["paper_eq26", "paper_eq30"])]
@@ -446,7 +462,6 @@ def test_gate_on_the_default_configuration(default_report):
     assert not df["solver"].str.contains("second opinion").any()
     assert df.loc[df["holds"] == "yes", "margin"].map(lambda m: len(m.split("e")[0].replace(".", "")
                                                                      .lstrip("0")) <= 3).all()
-    assert (default_report / "logs" / "certificates.log").stat().st_size > 0
     eq26 = pd.read_csv(default_report / "tables" / "eq26.csv")
     assert eq26["counter_example"].any()
     buf = io.StringIO()
@@ -472,13 +487,13 @@ def test_gate_on_tables_alone(default_report):
 
 # --------------------------------------------------------------------------- forged reports
 GATE_CACHE: dict = {}
-REQ_BRL = ("truncation_bounded_real", "optimised", "hybrid")
-REQ_CIRCLE = ("truncation_circle_sector", "optimised", "hybrid")
-SAMPLED = ("sampled_robust_stability", "optimised", "hybrid")
-EVERY = ("sampled_truncation_robust_stability", "optimised", "hybrid")
-KEPT_BRL = ("bounded_real", "optimised", "hybrid")
-KEPT_QSR = ("qsr_passivity", "optimised", "hybrid")
-KEPT_CIRCLE = ("circle_sector", "optimised", "hybrid")
+REQ_BRL = ("truncation_bounded_real", *REC)
+REQ_CIRCLE = ("truncation_circle_sector", *REC)
+SAMPLED = ("sampled_robust_stability", *REC)
+EVERY = ("sampled_truncation_robust_stability", *REC)
+KEPT_BRL = ("bounded_real", *REC)
+KEPT_QSR = ("qsr_passivity", *REC)
+KEPT_CIRCLE = ("circle_sector", *REC)
 OTHER_BRL = ("bounded_real", "corrected", "hybrid")
 FAILING = ("robust_stability", "paper", "hybrid")
 
@@ -785,23 +800,23 @@ FORGERIES = [
 
 
 @pytest.mark.parametrize(("what", "forge", "match"), FORGERIES, ids=[f[0] for f in FORGERIES])
-def test_gate_fails_on_a_forged_report(default_report, tmp_path, what, forge, match):
+def test_gate_fails_on_a_forged_report(forge_report, tmp_path, what, forge, match):
     import re
     import shutil
 
     dst = tmp_path / "forged"
-    shutil.copytree(default_report, dst)
+    shutil.copytree(forge_report, dst)
     rep = Report(dst)
     forge(rep)
     rep.save()
     buf = io.StringIO()
-    code = gate.verify_report(STUDY, dst, stream=buf, cache=GATE_CACHE)
+    code = gate.verify_report(RSTUDY, dst, stream=buf, cache=GATE_CACHE)
     out = buf.getvalue()
     assert code == 1, f"{what}: the gate passed\n{out}"
     assert re.search(match, out), f"{what}: expected /{match}/ in\n{out}"
 
 
-def test_a_proof_whose_data_were_edited_is_judged_on_the_studys_data(default_report, tmp_path):
+def test_a_proof_whose_data_were_edited_is_judged_on_the_studys_data(forge_report, tmp_path):
     """B halved in the artefact (still provable there): the gate proves it on the study's B instead.
 
     The proof's P and gamma are the stage's, which hold for the study's loop: the claim is
@@ -811,15 +826,15 @@ def test_a_proof_whose_data_were_edited_is_judged_on_the_studys_data(default_rep
     import shutil
 
     dst = tmp_path / "edited"
-    shutil.copytree(default_report, dst)
+    shutil.copytree(forge_report, dst)
     rep = Report(dst)
     _f_data_more_stable(rep)
     rep.save()
     buf = io.StringIO()
-    assert gate.verify_report(STUDY, dst, stream=buf, cache=GATE_CACHE) == 0, buf.getvalue()[-3000:]
+    assert gate.verify_report(RSTUDY, dst, stream=buf, cache=GATE_CACHE) == 0, buf.getvalue()[-3000:]
 
 
-def test_check_with_a_refreshed_stamp_still_fails(default_report, tmp_path):
+def test_check_with_a_refreshed_stamp_still_fails(forge_report, tmp_path):
     """The issue's case: the table forged and the stage's stamp refreshed to match it."""
     import hashlib
     import json
@@ -828,7 +843,7 @@ def test_check_with_a_refreshed_stamp_still_fails(default_report, tmp_path):
     from verify.__main__ import main
 
     dst = tmp_path / "forged"
-    shutil.copytree(default_report, dst)
+    shutil.copytree(forge_report, dst)
     rep = Report(dst)
     _f_gamma_text(rep)
     rep.save()
@@ -838,11 +853,11 @@ def test_check_with_a_refreshed_stamp_still_fails(default_report, tmp_path):
         st["outputs"][rel] = hashlib.sha256((dst / rel).read_bytes()).hexdigest()
     from verify import pipeline
 
-    st["seal"] = pipeline._seal(pipeline.stage_key(pipeline.STAGES["certificates"], STUDY, dst), "certificates",
+    st["seal"] = pipeline._seal(pipeline.stage_key(pipeline.STAGES["certificates"], RSTUDY, dst), "certificates",
                                 st["outputs"])
     stamp.write_text(json.dumps(st, indent=1, sort_keys=True) + "\n")
     before = (dst / gate.TABLE).read_bytes()
-    assert main(["check", "--config", "configs/paper.toml", "--out", str(dst)]) == 1
+    assert main(["check", "--config", str(ROOT / "tests" / "data" / "reduced.toml"), "--out", str(dst)]) == 1
     assert (dst / gate.TABLE).read_bytes() == before  # the stage did not run again: the gate caught it
 
 

@@ -42,6 +42,9 @@ REDUCED = ROOT / "tests" / "data" / "reduced.toml"
 GOLDEN = ROOT / "tests" / "data" / "reduced_tables"
 #: The old gate's tolerance: every entry within this fraction of its matrix's largest entry.
 OLD_DATA_RTOL = 1e-6
+#: The committed reduced study's recommended design (the rows the forgeries aim at).
+REC_LABEL = json.loads((GOLDEN / "design.json").read_text())["recommended"]
+REC = tuple(REC_LABEL.split("/"))
 
 
 @pytest.fixture(scope="module")
@@ -82,8 +85,8 @@ def _names_an_entry(msgs: list[str]) -> bool:
 # --------------------------------------------------------------------------- forgery 1
 def _forge_truncation_br(study, designs, monkeypatch) -> tuple[dict, bytes, object, float]:
     """The audit's forgery 1: (row, artefact, the honest certificate, the kept loop's peak)."""
-    label = registry.RECOMMENDED
-    model, ctrl = registry.model_for(study, label), registry.build(study, label, designs)
+    label = REC_LABEL
+    model, ctrl = registry.model_for(study, label), registry.build_loop(study, label, designs)
     honest = truncation.certify(model, ctrl, ("bounded_real",), **_cfg(study))[0]
     assert honest.holds
     gamma_true = float(honest.fields["gamma"])
@@ -137,12 +140,12 @@ def _forge_truncation_br(study, designs, monkeypatch) -> tuple[dict, bytes, obje
 
 def test_a_truncation_bound_reproved_on_perturbed_data_with_a_smaller_gamma_is_refused(study, designs,
                                                                                       tmp_path, monkeypatch):
-    label, kind = registry.RECOMMENDED, "truncation_bounded_real"
+    label, kind = REC_LABEL, "truncation_bounded_real"
     row, art, honest, _ = _forge_truncation_br(study, designs, monkeypatch)
-    model, ctrl = registry.model_for(study, label), registry.build(study, label, designs)
+    model, ctrl = registry.model_for(study, label), registry.build_loop(study, label, designs)
     mlabel = rows.model_label(model, ctrl.derivative_tau, omitted=True)
     rng = rows.alpha_range(study)
-    found = _judge_rows(study, tmp_path, [row], {rows.proof_path(kind, "optimised", "hybrid"): art}, designs)
+    found = _judge_rows(study, tmp_path, [row], {rows.proof_path(kind, *REC): art}, designs)
     msgs = found.get(f"{kind}|{label}", [])
     assert msgs and _names_an_entry(msgs), msgs
     assert "on the study's data its proof fails" in msgs[0]
@@ -152,7 +155,7 @@ def test_a_truncation_bound_reproved_on_perturbed_data_with_a_smaller_gamma_is_r
     hart = sc._artefact(kind, label, mlabel, rng, honest.fields, hmain.margin, honest.proofs)
     hrow = sc._holding_row(kind, label, mlabel, rng, honest.text, hmain.margin, hmain.n_matrices,
                            solver="CLARABEL", status="optimal")
-    ok = _judge_rows(study, tmp_path / "honest", [hrow], {rows.proof_path(kind, "optimised", "hybrid"): hart},
+    ok = _judge_rows(study, tmp_path / "honest", [hrow], {rows.proof_path(kind, *REC): hart},
                      designs)
     assert ok.get(f"{kind}|{label}", []) == [] and f"{kind}|{label}" in ok.checked
 
@@ -209,8 +212,8 @@ def test_an_unstable_loop_reproved_with_its_damping_entries_nudged_is_refused(st
 
 # --------------------------------------------------------------------------- the printed norm
 def test_the_printed_sup_of_the_norm_is_checked_against_the_loop_and_gamma(study, designs, tmp_path):
-    label = registry.RECOMMENDED
-    model, ctrl = registry.model_for(study, label), registry.build(study, label, designs)
+    label = REC_LABEL
+    model, ctrl = registry.model_for(study, label), registry.build_loop(study, label, designs)
     oc = sc._kept_jobs(study, model, label, ctrl, ("CLARABEL",))["bounded_real"]()
     assert not oc.reason
     kind, main = "bounded_real", oc.claimed["main"]
@@ -222,7 +225,7 @@ def test_the_printed_sup_of_the_norm_is_checked_against_the_loop_and_gamma(study
         art = sc._artefact(kind, label, mlabel, rng, fields, main.margin, oc.claimed)
         row = sc._holding_row(kind, label, mlabel, rng, claims.render(kind, fields), main.margin,
                               main.n_matrices, solver="CLARABEL", status="optimal")
-        f = _judge_rows(study, where, [row], {rows.proof_path(kind, "optimised", "hybrid"): art}, designs)
+        f = _judge_rows(study, where, [row], {rows.proof_path(kind, *REC): art}, designs)
         return f.get(f"{kind}|{label}", [])
 
     assert judged(dict(oc.fields), tmp_path / "a") == []
@@ -233,28 +236,45 @@ def test_the_printed_sup_of_the_norm_is_checked_against_the_loop_and_gamma(study
 
 
 # --------------------------------------------------------------------------- the designs
-def _design_dir(tmp_path: Path, *, json_edit=None, csv_edit=None) -> tuple[Path, dict]:
+def _design_dir(tmp_path: Path, *, json_edit=None, csv_edit=None, check_edit=None) -> tuple[Path, dict]:
     d = tmp_path / "rep"
     (d / "tables").mkdir(parents=True)
     designs = json.loads((GOLDEN / "design.json").read_text())
     csv = pd.read_csv(GOLDEN / "design.csv")
-    if json_edit:
-        json_edit(designs)
-    if csv_edit:
-        csv_edit(csv)
+    check = pd.read_csv(GOLDEN / "design_check.csv")
+    for edit, obj in ((json_edit, designs), (csv_edit, csv), (check_edit, check)):
+        if edit:
+            edit(obj)
     (d / "tables" / "design.json").write_text(json.dumps(designs, indent=1, sort_keys=True) + "\n")
     (d / "tables" / "design.csv").write_bytes(canonical_csv(csv))
+    (d / "tables" / "design_check.csv").write_bytes(canonical_csv(check))
     return d, designs
+
+
+#: The design the edits are made to: the committed reduced study's baseline PID.
+PID = "baseline/pid"
 
 
 def _scale_gain(f):
     def edit(x):
         if isinstance(x, dict):
-            x["hybrid"]["gain"] = float(f"{x['hybrid']['gain'] * f:.6g}")
+            x["designs"][PID]["kp"] = float(f"{x['designs'][PID]['kp'] * f:.6g}")
         else:
-            i = x.index[(x.kind == "hybrid") & (x.quantity == "gain")]
+            i = x.index[(x.design == PID) & (x.quantity == "kp")]
             x.loc[i, "value"] = float(f"{float(x.loc[i[0], 'value']) * f:.6g}")
     return edit
+
+
+def _recommend_other(x):
+    others = sorted(k for k in x["designs"] if k != x["recommended"])
+    x["recommended"] = others[0]
+
+
+def _better_metric(x):
+    # the re-check rewritten so that another design wins: its simulated metric halved
+    rec = json.loads((GOLDEN / "design.json").read_text())["recommended"]
+    other = sorted(k for k in set(x.design) if k != rec)[0]
+    x.loc[x.design == other, "metric_sim"] *= 0.1
 
 
 def test_the_committed_design_is_re_derived_without_problems(study, tmp_path):
@@ -265,14 +285,22 @@ def test_the_committed_design_is_re_derived_without_problems(study, tmp_path):
 
 
 DESIGN_FORGERIES = [
-    ("design.json gain x1.3", {"json_edit": _scale_gain(1.3)}, None, r"tables/design\.csv: hybrid\.gain = "),
+    ("design.json gain x1.3", {"json_edit": _scale_gain(1.3)}, None,
+     r"tables/design\.csv: baseline/pid\.kp = "),
     ("design.json and design.csv gain x1.3", {"json_edit": _scale_gain(1.3), "csv_edit": _scale_gain(1.3)},
-     None, r"the design's model rebuilt from this config gives|is not the describing-function gain"),
+     None, r"the design model rebuilt from this config gives"),
     ("design.csv gains x10", {"csv_edit": _scale_gain(10)}, None, r"tables/design\.json says"),
-    ("config bounds exclude the recorded gain", {}, {"design": {"bounds": {"gain": [2.0, 1000.0]}}},
-     r"hybrid\.gain = .* lies outside the config's design\.bounds\.gain = \[2, 1000\]"),
+    ("config bounds exclude the recorded gain", {}, {"design": {"pid": {"bounds": {"kp": [100.0, 1000.0]},
+                                                                     "start": {"kp": 100.0}}}},
+     r"baseline/pid\.kp = .* lies outside the config's bounds \[100, 1000\]"),
     ("noise_power x1000, old design kept", {}, {"simulation": {"noise_power": 1.0}},
-     r"hybrid objective = .* but the design's model rebuilt from this config gives"),
+     r"the design model rebuilt from this config gives"),
+    ("another design recommended", {"json_edit": _recommend_other}, None,
+     r"tables/design\.json recommends .* but the re-check by simulation"),
+    ("the re-check edited so that another design wins", {"check_edit": _better_metric}, None,
+     r"the design model rebuilt|but the re-check by simulation"),
+    ("a design the study does not tune", {"json_edit": lambda x: x["designs"].update(
+        {"baseline/lqg": {"q_i": 1.0, "rho": 1.0, "w": 1.0}})}, None, r"'baseline/lqg' is not a design this study tunes"),
 ]
 
 
@@ -287,7 +315,11 @@ def test_a_design_that_is_not_the_studys_is_refused(study, tmp_path, what, edits
 
         raw = tomllib.loads(REDUCED.read_text())
         for sec, kv in config.items():
-            raw.setdefault(sec, {}).update(kv)
+            for k, v in kv.items():
+                if isinstance(v, dict) and isinstance(raw.get(sec, {}).get(k), dict):
+                    raw[sec][k].update(v)
+                else:
+                    raw.setdefault(sec, {})[k] = v
         study = study_from_dict(raw)
     problems = design_problems(study, d, designs)
     assert any(re.search(match, p) for p in problems), f"{what}: {problems}"
@@ -338,9 +370,9 @@ def test_check_refuses_the_forged_required_row_in_a_whole_report_with_resealed_s
     designs = json.loads((dst / "tables" / "design.json").read_text())
     row, art, _, _ = _forge_truncation_br(reduced_study, designs, monkeypatch)
     kind = "truncation_bounded_real"
-    (dst / rows.proof_path(kind, "optimised", "hybrid")).write_bytes(art)
+    (dst / rows.proof_path(kind, *REC)).write_bytes(art)
     df = pd.read_csv(dst / gate.TABLE, dtype=str, keep_default_na=False)
-    i = df.index[(df.kind == kind) & (df.reading == "optimised") & (df.controller == "hybrid")][0]
+    i = df.index[(df.kind == kind) & (df.reading == REC[0]) & (df.controller == REC[1])][0]
     for c in sc.COLUMNS:
         df.loc[i, c] = str(row[c])
     (dst / gate.TABLE).write_bytes(canonical_csv(df))
@@ -350,7 +382,7 @@ def test_check_refuses_the_forged_required_row_in_a_whole_report_with_resealed_s
     assert main(["check", "--config", str(REDUCED), "--out", str(dst)]) == 1
     out = capsys.readouterr().out
     assert (dst / gate.TABLE).read_bytes() == before            # the stage did not run again: the gate caught it
-    assert re.search(r"FAIL  truncation_bounded_real: optimised/hybrid", out), out[-3000:]
+    assert re.search(rf"FAIL  truncation_bounded_real: {REC_LABEL}", out), out[-3000:]
     assert _names_an_entry([out]), out[-3000:]
     # the stages downstream of the forged table no longer match it
     assert "stage 'gate': its outputs are not those of this config" in out
@@ -367,12 +399,12 @@ def test_check_refuses_a_design_edited_with_its_stamps_resealed(reduced_report, 
     shutil.copytree(reduced_report, dst)
     p = dst / "tables" / "design.json"
     designs = json.loads(p.read_text())
-    designs["hybrid"]["gain"] = float(f"{designs['hybrid']['gain'] * 1.3:.6g}")
+    designs["designs"]["baseline/pid"]["kp"] = float(f"{designs['designs']['baseline/pid']['kp'] * 1.3:.6g}")
     p.write_text(json.dumps(designs, indent=1, sort_keys=True) + "\n")
     _reseal(dst, reduced_study, ["design", "certificates"])
     capsys.readouterr()
     assert main(["check", "--config", str(REDUCED), "--out", str(dst)]) == 1
     out = capsys.readouterr().out
-    assert "tables/design.csv: hybrid.gain = " in out, out[-3000:]
+    assert "tables/design.csv: baseline/pid.kp = " in out, out[-3000:]
     for stage in ("simulate", "sweep", "montecarlo"):
         assert f"stage {stage!r}: its outputs are not those of this config" in out, out[-3000:]
