@@ -354,7 +354,8 @@ def ipopt_minimise(f, g, x, x0, lbx, ubx, lbg, ubg, *, max_iter: int = 300, tol:
     nlp = {"x": x, "f": f, "g": g}
     opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
             "ipopt.hessian_approximation": "limited-memory", "ipopt.max_iter": int(max_iter),
-            "ipopt.tol": float(tol), "ipopt.acceptable_tol": 1e-6}
+            "ipopt.tol": float(tol), "ipopt.acceptable_tol": 1e-6,
+            "show_eval_warnings": False}  # NaN trial points are IPOPT's to reject, not a log line each
     # interruptible: run in a worker thread, stopped at its next iteration once abandoned
     solver = interrupts.IpoptSolver(name, nlp, opts)
     sol = solver(x0=x0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)

@@ -33,6 +33,21 @@ from design.simulate import ENGINE_ENV, simulate, simulate_blocks, simulate_plan
 RTOL = 2e-12
 DESIGNS = json.loads((Path(__file__).resolve().parents[1] / "data" / "reduced_tables" / "design.json")
                      .read_text())
+
+
+def _with_every_tuned_design(designs: dict) -> dict:
+    """The reduced study's designs, and each other tuned label at its family's configured start
+    (any values give a controller to run)."""
+    from design.optimise import problem_for
+
+    out = {k: dict(v) for k, v in designs["designs"].items()}
+    for lab in registry.labels():
+        if registry.spec(lab).reading in registry.TUNED_READINGS and lab not in out:
+            out[lab] = dict(problem_for(Study(), lab).start)
+    return {"designs": out, "recommended": designs["recommended"]}
+
+
+DESIGNS = _with_every_tuned_design(DESIGNS)
 ALPHAS = np.array([-1.0, -0.45, 0.1, 0.7, 1.0])
 
 

@@ -7,6 +7,7 @@ with its sampled-data table edited, and read the Findings.
 
 from __future__ import annotations
 
+import json
 import math
 import re
 import shutil
@@ -153,7 +154,8 @@ def built(reduced_report, reduced_study, tmp_path_factory):
 def test_the_findings_follow_the_sampled_table(built):
     out, study, md = built
     sd = pd.read_csv(out / "tables" / "sampled.csv")
-    mine = (sd.reading == REC_READING) & (sd.controller == REC_CTRL)
+    rec_r, rec_k = json.loads((out / "tables" / "design.json").read_text())["recommended"].split("/")
+    mine = (sd.reading == rec_r) & (sd.controller == rec_k)
     stable = bool((sd[mine].growth_rate_1_s < 0).all())
     f = _findings(md)
     assert ("is stable at all" in f) == stable and ("is not stable at" in f) == (not stable)

@@ -436,8 +436,8 @@ def test_the_recommended_designs_certified_damping_is_within_3x_of_its_true_marg
     # 16-mode loop is stable down to zeta = 5.1e-5; every FE mode enclosed brings the two together.
     # The design values are those of the default report (any values give a design to test).
     values = {"gain": 1.05883, "hinf_scale": 0.286558, "k_ratio": 15.2187, "lam": 0.920382,
-              "observer_bandwidth": 15.7651}
-    ctrl = registry.build(STUDY, "optimised/hybrid", {"hybrid": values})
+              "observer_bandwidth": 15.7651, "g_eq": 1.0}
+    ctrl = registry.build(STUDY, "optimised/hybrid", {"designs": {"optimised/hybrid": values}})
     plant = registry.plant_for(STUDY, "optimised/hybrid")
     steps = 6  # a bracket of relative width (5e-3 / 1e-8)^(1/64) = 1.23
     cert, true = tr.damping_margins(STUDY, ctrl, plant, 4, steps=steps)

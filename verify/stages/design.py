@@ -170,8 +170,10 @@ def design_rows(study: Study, designs: dict[str, Design | str]) -> pd.DataFrame:
             rows.append({"design": label, "quantity": name, "value": d.values[name], "lower_bound": lo,
                          "upper_bound": hi, "active": "yes" if act else "no", "note": "design variable"})
         rows.append({"design": label, "quantity": "solver_status", "value": float(d.iterations),
-                     "note": f"{d.status} after {d.iterations} iterations (value) with exact derivatives; "
-                             f"alpha grid {', '.join(f'{a:g}' for a in d.alphas)} after {d.exchanges} "
+                     "note": f"{d.status} after {d.iterations} iterations (value) "
+                             + ("derivative-free; " if d.status.startswith("Nelder-Mead") else
+                                "with exact derivatives; ")
+                             + f"alpha grid {', '.join(f'{a:g}' for a in d.alphas)} after {d.exchanges} "
                              "exchange(s)" + (f"; {'; '.join(d.notes)}" if d.notes else "")})
         for k in ("dual_infeasibility", "constraint_violation"):
             rows.append({"design": label, "quantity": f"kkt_{k}", "value": d.kkt.get(k, math.nan),

@@ -93,6 +93,13 @@ HEADERS = {
     "quantity": "quantity", "lower_bound": "lower bound", "upper_bound": "upper bound", "active": "active",
     "runs": "runs", "diverged": "diverged", "worst_rms_error": "worst rms error [rad]",
     "worst_rms_torque": "worst rms torque [N m]",
+    # limit (tables/limit.csv)
+    "clean_metric": "noise-free metric [rad]", "limit_free_rms": "α-known limit, no budgets, rms [rad]",
+    "limit_known_metric": "α-known limit, metric [rad]", "limit_known_rms": "α-known limit, rms e [rad]",
+    "limit_known_rms_rate": "its rms noise rate [rad/s]", "limit_known_rms_torque": "its rms noise torque [N m]",
+    "limit_rigid_rms": "α-known limit, rigid link, rms [rad]", "ratio_known": "metric / α-known limit",
+    "ratio_unknown": "metric / α-unknown estimate", "unknown_estimate_design": "α-unknown estimate: design",
+    "unknown_estimate_metric": "α-unknown estimate [rad]",
     # certificates
     "statement": "what is certified", "why_not": "why it does not hold", "margin": "margin (> 0 needed)",
     "exact_check": "exact re-check", "holds": "holds", "required": "required",
@@ -489,7 +496,8 @@ def _verdict_and_findings(doc: Document, ctx: StageContext, table: _Tables) -> N
                "real arm")
     judged = ("does not do what the paper says" if 2 * tp["yes"] < counted else "does much of what the paper says")
     doc.verdict(f"**Verdict.** The paper's design {judged}: {claims_part}{gain_part}. "
-                f"The study's recommended design, {rec}, {cert_part}{noise_part}; {damping}.")
+                f"The study's recommended design, {rec}, {cert_part}{noise_part}; {damping}."
+                + _design_verdict(ctx, rec))
     doc.toc()
 
     # ---- findings
@@ -834,6 +842,7 @@ def _design_section(doc: Document, ctx: StageContext, table: _Tables) -> None:
         "held-noise covariance, the discrete controller as run, the metric as the study measures it) with the "
         "same constraints (`design/optimise.py`, `design/sampled_loop.py`)."
     )
+    _design_comparison(doc, dz, chk, table)
     table(dz, "`tables/design.csv`: every design variable (with its bounds and whether active), the solver, "
           "each cell's predicted worst-α metric and each constraint")
     g = (chk.groupby(["design", "reference", "noise_on"], sort=False)
@@ -842,6 +851,80 @@ def _design_section(doc: Document, ctx: StageContext, table: _Tables) -> None:
          .reset_index())
     table(g, f"Re-check by simulation with fresh seeds (`tables/design_check.csv`, {s.design.check_seeds} "
           f"seeds at {s.design.check_alphas} values of α) beside the design model's prediction.")
+
+
+def _design_verdict(ctx: StageContext, rec: str) -> str:
+    """One sentence: the paper's structure against the recommended design and a tuned PID, all tuned
+    by the same optimiser (``tables/design_check.csv``), or nothing without that table."""
+    if not _has(ctx, "tables/design_check.csv"):
+        return ""
+    from verify.design_check import recommend
+
+    _, scores = recommend(ctx.table("tables/design_check.csv"))
+    hyb, pid = scores.get("optimised/hybrid"), scores.get("baseline/pid")
+    if hyb is None or rec not in scores:
+        return ""
+    if hyb <= scores[rec]:
+        return f" Tuned by the same optimiser, the paper's hybrid structure is the best design ({_n(hyb, 3)} rad)."
+    vs_pid = (f", a tuned 5-parameter PID {_n(pid, 3)} rad" if pid is not None and rec != "baseline/pid" else "")
+    return (f" Tuned by the same optimiser under the same constraints, the paper's hybrid structure loses: "
+            f"worst-α mean |e| averaged over the four (reference, noise) cells {_n(hyb, 3)} rad against "
+            f"{_n(scores[rec], 3)} rad for {rec}{vs_pid}.")
+
+
+#: design_check.csv's (reference, noise) cells, as the comparison table heads them.
+_CELL_HEADS = {("sine", "theta"): "sine, noise on θ [rad]", ("sine", "torque"): "sine, noise on τ [rad]",
+               ("square", "theta"): "square, noise on θ [rad]", ("square", "torque"): "square, noise on τ [rad]"}
+_LINEAR_PREFIXES = ("baseline/", "adaptive/")
+
+
+def _design_comparison(doc: Document, dz: pd.DataFrame, chk: pd.DataFrame, table: _Tables) -> None:
+    """Which design wins, by how much, and how well the design model predicted the simulation."""
+    from verify.design_check import recommend
+
+    best, scores = recommend(chk)
+    worst = chk.groupby(["design", "reference", "noise_on"], sort=False)["metric_sim"].max()
+    status = dz[dz.quantity == "solver_status"].set_index("design")["note"].astype(str)
+    rows = []
+    for lab in dict.fromkeys(chk.design):
+        r = {"design": lab}
+        for cell, head in _CELL_HEADS.items():
+            r[head] = worst.get((lab, *cell), math.nan)
+        r["score [rad]"] = scores[lab]
+        r["diverged runs"] = int(chk[chk.design == lab].diverged.sum())
+        r["solver"] = status.get(lab, "").split(" after ")[0]
+        rows.append(r)
+    cmp = pd.DataFrame(rows).sort_values("score [rad]", kind="stable")
+    text = [f"**Which design wins.** Each design's worst-α simulated metric per (reference, noise) cell on the "
+            f"re-check's fresh seeds; the score is their mean, and the recommended design is the smallest score "
+            f"with no diverged run: **{best}** ({_n(scores[best], 3)} rad)."]
+    paper = [k for k in ("optimised/hybrid", "optimised/smc") if k in scores and math.isfinite(scores[k])]
+    if paper:
+        text.append("The paper's structure, tuned by the same optimiser under the same constraints, scores "
+                    + ", ".join(f"{k} {_n(scores[k], 3)} rad ({_n(scores[k] / scores[best], 2)}× the recommended)"
+                                for k in paper) + ".")
+    if "baseline/pid" in scores and best != "baseline/pid":
+        text.append(f"A 5-parameter 2-DOF PID with the midrange feedforward (baseline/pid) scores "
+                    f"{_n(scores['baseline/pid'], 3)} rad; the feedforward of the estimated α is what the "
+                    f"recommended design adds.")
+    lin = chk[chk.design.astype(str).str.startswith(_LINEAR_PREFIXES) & (chk.design != "baseline/mixsyn")]
+    if len(lin):
+        t, r = lin.torque_rel_diff.abs().max(), lin.rate_rel_diff.abs().max()
+        a0 = lin[lin.alpha == 0.0]
+        text.append(f"The design model against the simulation (linear designs but the mixed-sensitivity one): the "
+                    f"rms noise torque within {_n(100 * t, 2)} %, the rms noise rate within {_n(100 * r, 2)} %"
+                    + (f" ({_n(100 * a0.rate_rel_diff.abs().max(), 2)} % at α = 0, where d is linear in θ̇: the "
+                       "model takes d's slope at rest, and at |α| = 1 the slope varies along the sine and with "
+                       "the noise)" if len(a0) else "")
+                    + f"; the metric within {_n(100 * lin.metric_rel_diff.abs().max(), 2)} % (the adaptive "
+                    "designs' estimate of α converges during the run; the model assumes it known).")
+    opt = chk[chk.design.astype(str).str.startswith("optimised/")]
+    if len(opt):
+        text.append(f"For the paper's structure the model (its switching term at a describing-function gain) is "
+                    f"off the simulated metric by up to {_n(100 * opt.metric_rel_diff.abs().max(), 2)} %: a "
+                    "design model that is not the loop that runs.")
+    doc.p(" ".join(text))
+    table(cmp, "Every tuned design ranked (`tables/design_check.csv`; solver: `tables/design.csv`).")
 
 
 def _certificates_section(doc: Document, ctx: StageContext, table: _Tables) -> None:
