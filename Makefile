@@ -111,7 +111,7 @@ REPORT_TARGET := $(STAMPS)/report.json
 # a stage another run is writing is left to it; the stage runner locks each stage).
 report: $(VENV_OK) $(CONFIG)
 	@$(PY) -m verify.stampcheck $(REPORTS) $(CONFIG)
-	@$(MAKE) --no-print-directory -j2 --output-sync=line $(REPORT_TARGET)
+	@$(MAKE) --no-print-directory -j2 $(REPORT_TARGET)
 	@echo "report: $(abspath $(REPORTS))/report.html (open in a browser) and $(abspath $(REPORTS))/README.md"
 
 montecarlo: $(VENV_OK) $(CONFIG)
@@ -124,7 +124,7 @@ verify: $(VENV_OK)
 	$(PY) -m verify check --config $(CONFIG) --out $(REPORTS)
 
 test: $(VENV_OK)
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n 2
 
 bench: $(VENV_OK)
 	$(PY) bench/run.py

@@ -70,6 +70,19 @@ CHILD = textwrap.dedent("""
         return fut
 
     distributed.Client.submit = submit
+
+    # the design stage solves in worker processes (which this patch does not reach): each
+    # submission is marked a second after it is made, while the workers are inside IPOPT
+    import concurrent.futures
+    real_pool_submit = concurrent.futures.ProcessPoolExecutor.submit
+
+    def pool_submit(self, *a, **k):
+        fut = real_pool_submit(self, *a, **k)
+        import threading
+        threading.Timer(1.0, lambda: print("SOLVE STARTED", flush=True, file=sys.stderr)).start()
+        return fut
+
+    concurrent.futures.ProcessPoolExecutor.submit = pool_submit
     from verify.__main__ import _exit, main
     _exit(main(sys.argv[1:]))
 """)

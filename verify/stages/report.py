@@ -860,16 +860,27 @@ def _design_verdict(ctx: StageContext, rec: str) -> str:
         return ""
     from verify.design_check import recommend
 
-    _, scores = recommend(ctx.table("tables/design_check.csv"))
-    hyb, pid = scores.get("optimised/hybrid"), scores.get("baseline/pid")
-    if hyb is None or rec not in scores:
+    chk = ctx.table("tables/design_check.csv")
+    _, scores = recommend(chk)
+    raw = _raw_scores(chk)
+    hyb, pid = raw.get("optimised/hybrid"), raw.get("baseline/pid")
+    if hyb is None or rec not in raw:
         return ""
-    if hyb <= scores[rec]:
+    nd = int(chk[chk.design == "optimised/hybrid"].diverged.sum())
+    div = f", and {nd} of its re-check runs diverged" if nd else ""
+    if hyb <= raw[rec] and not nd:
         return f" Tuned by the same optimiser, the paper's hybrid structure is the best design ({_n(hyb, 3)} rad)."
     vs_pid = (f", a tuned 5-parameter PID {_n(pid, 3)} rad" if pid is not None and rec != "baseline/pid" else "")
     return (f" Tuned by the same optimiser under the same constraints, the paper's hybrid structure loses: "
-            f"worst-α mean |e| averaged over the four (reference, noise) cells {_n(hyb, 3)} rad against "
-            f"{_n(scores[rec], 3)} rad for {rec}{vs_pid}.")
+            f"worst-α mean |e| averaged over the four (reference, noise) cells {_n(hyb, 3)} rad{div}, against "
+            f"{_n(raw[rec], 3)} rad for {rec}{vs_pid}.")
+
+
+def _raw_scores(chk: pd.DataFrame) -> dict[str, float]:
+    """Each design's mean over the cells of its worst-α simulated metric over the runs that did not
+    diverge (the recommendation's score without its divergence rule) [rad]."""
+    worst = chk.groupby(["design", "reference", "noise_on"], sort=False)["metric_sim"].max()
+    return {str(k): float(v) for k, v in worst.groupby(level=0, sort=False).mean().items()}
 
 
 #: design_check.csv's (reference, noise) cells, as the comparison table heads them.
@@ -883,6 +894,7 @@ def _design_comparison(doc: Document, dz: pd.DataFrame, chk: pd.DataFrame, table
     from verify.design_check import recommend
 
     best, scores = recommend(chk)
+    raw = _raw_scores(chk)
     worst = chk.groupby(["design", "reference", "noise_on"], sort=False)["metric_sim"].max()
     status = dz[dz.quantity == "solver_status"].set_index("design")["note"].astype(str)
     rows = []
@@ -890,22 +902,26 @@ def _design_comparison(doc: Document, dz: pd.DataFrame, chk: pd.DataFrame, table
         r = {"design": lab}
         for cell, head in _CELL_HEADS.items():
             r[head] = worst.get((lab, *cell), math.nan)
-        r["score [rad]"] = scores[lab]
+        r["score [rad]"] = raw[lab]
         r["diverged runs"] = int(chk[chk.design == lab].diverged.sum())
         r["solver"] = status.get(lab, "").split(" after ")[0]
         rows.append(r)
     cmp = pd.DataFrame(rows).sort_values("score [rad]", kind="stable")
     text = [f"**Which design wins.** Each design's worst-α simulated metric per (reference, noise) cell on the "
-            f"re-check's fresh seeds; the score is their mean, and the recommended design is the smallest score "
-            f"with no diverged run: **{best}** ({_n(scores[best], 3)} rad)."]
-    paper = [k for k in ("optimised/hybrid", "optimised/smc") if k in scores and math.isfinite(scores[k])]
+            f"re-check's fresh seeds (over the runs that did not diverge); the score is their mean, and the "
+            f"recommended design is the smallest score among the designs with no diverged run: **{best}** "
+            f"({_n(raw[best], 3)} rad)."]
+    paper = [k for k in ("optimised/hybrid", "optimised/smc") if k in raw]
     if paper:
+        def one(k: str) -> str:
+            nd = int(chk[chk.design == k].diverged.sum())
+            return (f"{k} {_n(raw[k], 3)} rad ({_n(raw[k] / raw[best], 2)}× the recommended"
+                    + (f"; {nd} diverged run{'s' if nd > 1 else ''}" if nd else "") + ")")
         text.append("The paper's structure, tuned by the same optimiser under the same constraints, scores "
-                    + ", ".join(f"{k} {_n(scores[k], 3)} rad ({_n(scores[k] / scores[best], 2)}× the recommended)"
-                                for k in paper) + ".")
-    if "baseline/pid" in scores and best != "baseline/pid":
+                    + ", ".join(one(k) for k in paper) + ".")
+    if "baseline/pid" in raw and best != "baseline/pid":
         text.append(f"A 5-parameter 2-DOF PID with the midrange feedforward (baseline/pid) scores "
-                    f"{_n(scores['baseline/pid'], 3)} rad; the feedforward of the estimated α is what the "
+                    f"{_n(raw['baseline/pid'], 3)} rad; the feedforward of the estimated α is what the "
                     f"recommended design adds.")
     lin = chk[chk.design.astype(str).str.startswith(_LINEAR_PREFIXES) & (chk.design != "baseline/mixsyn")]
     if len(lin):
