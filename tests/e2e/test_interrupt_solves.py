@@ -82,7 +82,8 @@ CHILD = textwrap.dedent("""
         threading.Timer(1.0, lambda: print("SOLVE STARTED", flush=True, file=sys.stderr)).start()
         return fut
 
-    concurrent.futures.ProcessPoolExecutor.submit = pool_submit
+    if "design" in sys.argv:
+        concurrent.futures.ProcessPoolExecutor.submit = pool_submit
     from verify.__main__ import _exit, main
     _exit(main(sys.argv[1:]))
 """)

@@ -474,7 +474,9 @@ def test_gate_on_tables_alone(default_report):
     # the table's flags are no evidence: without the proofs' findings every holding row fails
     assert gate.evaluate(df, stream=io.StringIO()) == 1
     held = df[df["holds"] == "yes"]
-    proved = gate.Findings({}, checked=set(held["kind"] + "|" + held["reading"] + "/" + held["controller"]))
+    rec = json.loads((default_report / "tables" / "design.json").read_text())["recommended"]
+    proved = gate.Findings({}, checked=set(held["kind"] + "|" + held["reading"] + "/" + held["controller"]),
+                           recommended=rec)
     assert gate.evaluate(df, stream=io.StringIO(), problems=proved) == 0
     first = df.index[df["required"] == "yes"][0]
     broken = df.copy()
@@ -495,7 +497,6 @@ KEPT_BRL = ("bounded_real", *REC)
 KEPT_QSR = ("qsr_passivity", *REC)
 KEPT_CIRCLE = ("circle_sector", *REC)
 OTHER_BRL = ("bounded_real", "corrected", "hybrid")
-FAILING = ("robust_stability", "paper", "hybrid")
 
 
 def proofs_path(r) -> str:
@@ -587,7 +588,10 @@ def _f_exact_count(rep):
 
 
 def _f_failing_holds(rep):
-    rep.df.loc[rep.i(FAILING), ["holds", "solver_status", "float_check", "exact_check"]] = [
+    # a kept-mode LMI row that does not hold (so has no artefact), flagged as holding
+    k = rep.df.index[(rep.df.holds == "no") & rep.df.kind.isin(["robust_stability", "bounded_real",
+                                                                 "qsr_passivity", "circle_sector"])][0]
+    rep.df.loc[k, ["holds", "solver_status", "float_check", "exact_check"]] = [
         "yes", "optimal", "pass", "pass (3 matrices)"]
 
 
@@ -629,7 +633,7 @@ def _f_margin_consistent(rep):
 def _f_another_controller(rep):
     # the corrected design's (true) bounded-real proof, filed as the optimised one's
     a = rep.art(OTHER_BRL)
-    a["row"] = {**a["row"], "reading": "optimised", "controller": "hybrid",
+    a["row"] = {**a["row"], "reading": KEPT_BRL[1], "controller": KEPT_BRL[2],
                 "model": rep.df.loc[rep.i(KEPT_BRL), "model"]}
     rep.put(KEPT_BRL, a)
     rep.df.loc[rep.i(KEPT_BRL), ["margin", "exact_check"]] = rep.df.loc[rep.i(OTHER_BRL),
@@ -644,7 +648,9 @@ def _f_artefact_kind(rep):
 
 def _f_model_relabel(rep):
     a = rep.art(REQ_BRL)
-    a["row"]["model"] = a["row"]["model"].replace("N=4", "N=12")
+    n = RSTUDY.discretisation.n_modes  # the forged reports are the reduced study's
+    assert f"N={n}" in a["row"]["model"]
+    a["row"]["model"] = a["row"]["model"].replace(f"N={n}", "N=12")
     rep.put(REQ_BRL, a, text=False)
     rep.df.loc[rep.i(REQ_BRL), "model"] = a["row"]["model"]
 

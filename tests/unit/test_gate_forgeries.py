@@ -334,13 +334,13 @@ def test_evaluate_without_the_evidence_refuses():
     assert gate.evaluate(df, stream=io.StringIO(), problems={}) == 1           # a plain mapping is no evidence
     holding = df[df.holds == "yes"]
     keys = set(holding.kind + "|" + holding.reading + "/" + holding.controller)
-    full = gate.Findings({}, checked=keys)
+    full = gate.Findings({}, checked=keys, recommended=REC_LABEL)
     assert gate.evaluate(df, stream=io.StringIO(), problems=full) == 0
-    partial = gate.Findings({}, checked=set(sorted(keys)[1:]))
+    partial = gate.Findings({}, checked=set(sorted(keys)[1:]), recommended=REC_LABEL)
     buf = io.StringIO()
     assert gate.evaluate(df, stream=buf, problems=partial) == 1
     assert "its proof was not checked" in buf.getvalue()
-    assert gate.evaluate(df, stream=io.StringIO(), problems=gate.Findings({}, checked=keys,
+    assert gate.evaluate(df, stream=io.StringIO(), problems=gate.Findings({}, checked=keys, recommended=REC_LABEL,
                                                                           general=["design"])) == 1
 
 
