@@ -163,23 +163,24 @@ CHECKS: tuple[Check, ...] = (_shape, _bounds, _csv_rows, _model)
 
 
 def recommend(check: pd.DataFrame) -> tuple[str, dict[str, float]]:
-    """The recommended design: among designs with no diverged run, the smallest mean over the
-    (reference, noise) cells of the worst-alpha measured metric (``tables/design_check.csv``).
+    """The recommended design (``tables/design_check.csv``): among the designs with the fewest
+    diverged runs (none, unless every design diverged somewhere), the smallest mean over the
+    (reference, noise) cells of the worst-alpha measured metric over the runs that did not diverge.
 
     Returns
     -------
     (label, scores)
-        The label, and each design's score [rad] (inf for a design with a diverged run).
-        Ties go to the design listed first.
+        The label, and each design's score [rad] (a design whose every run of a cell diverged
+        scores inf). Ties go to the design listed first.
     """
     scores: dict[str, float] = {}
+    diverged: dict[str, int] = {}
     for label, g in check.groupby("design", sort=False):
-        if g["diverged"].sum() > 0:
-            scores[str(label)] = math.inf
-            continue
         worst = g.groupby(["reference", "noise_on"])["metric_sim"].max()
-        scores[str(label)] = float(worst.mean())
-    best = min(scores, key=lambda k: (scores[k], list(scores).index(k)))
+        scores[str(label)] = float(worst.mean()) if worst.notna().all() else math.inf
+        diverged[str(label)] = int(g["diverged"].sum())
+    order = list(scores)
+    best = min(scores, key=lambda k: (diverged[k], scores[k], order.index(k)))
     return best, scores
 
 

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pandas as pd
 import pytest
@@ -34,8 +32,8 @@ def test_a_design_without_values_names_the_stage_to_run():
         registry.build(Study(), "baseline/lqg", DESIGNS)
 
 
-def test_the_recommendation_is_the_smallest_mean_worst_cell_among_designs_that_never_diverge():
-    from verify.stages.design import recommend
+def test_the_recommendation_is_the_smallest_mean_worst_cell_among_designs_with_the_fewest_divergences():
+    from verify.design_check import recommend
 
     rows = []
     for lab, base, div in (("a", 0.05, 0), ("b", 0.04, 1), ("c", 0.06, 0)):
@@ -45,7 +43,13 @@ def test_the_recommendation_is_the_smallest_mean_worst_cell_among_designs_that_n
                     rows.append({"design": lab, "reference": ref, "noise_on": non, "alpha": al,
                                  "diverged": div if i == 0 else 0, "metric_sim": base + 0.01 * i})
     best, scores = recommend(pd.DataFrame(rows))
-    assert best == "a" and math.isinf(scores["b"]) and scores["a"] == pytest.approx(0.07)
+    # b scores best but diverged once: a, the best of those that never diverge, is recommended
+    assert best == "a" and scores["a"] == pytest.approx(0.07) and scores["b"] == pytest.approx(0.06)
+    # when every design diverged somewhere, the fewest divergences first, then the score
+    rows = [{**r, "diverged": int(r["diverged"] or (r["design"] != "b" and r["alpha"] >= 0.0))} for r in rows]
+    best, _ = recommend(pd.DataFrame(rows))
+    counts = pd.DataFrame(rows).groupby("design").diverged.sum()
+    assert counts["a"] == counts["c"] == 8 and counts["b"] == 4 and best == "b"
 
 
 def test_two_budget_limit_is_the_torque_limit_when_the_rate_budget_is_slack():

@@ -14,8 +14,9 @@ Every design is simulated with fresh noise seeds (10_000 + i, never used by the 
 sweep or Monte Carlo stages) under both noise readings on the sine and the square pulse at
 ``design.check_alphas`` alphas; beside each number the design model predicts, the simulation
 measures it (``design_check.csv``). The recommended design is the one with the smallest mean
-over the (reference, noise) cells of its worst-alpha measured metric among those that never
-diverged (:func:`recommend`). A failed design raises :class:`design.optimise.DesignError`: the
+over the (reference, noise) cells of its worst-alpha measured metric among those with the
+fewest diverged runs -- none, unless every design diverged somewhere
+(:func:`verify.design_check.recommend`). A failed design raises :class:`design.optimise.DesignError`: the
 runner then writes nothing, so the previous design and its tables stay.
 
 Outputs

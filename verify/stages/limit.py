@@ -16,8 +16,9 @@ the sweep's coarse grid (every ``sweep.noise_step``-th alpha), the design's simu
   reaches in the sweep -- an *upper* estimate of what a single LTI controller that does not
   know alpha can do (a better one may exist).
 
-``ratio_known`` is blank where the alpha-known limit is below 1 micro-radian (no finite ratio:
-the absolute numbers stand).
+``ratio_known`` is blank where the alpha-known limit is below 1 micro-radian or alpha >= c/b (the
+hub not anti-damped: the limit is 0 there up to its computation; no finite ratio, the absolute
+numbers stand).
 
 Outputs
 -------
@@ -65,15 +66,28 @@ def limits(study, grid: np.ndarray) -> pd.DataFrame:
         P = study.simulation.power_of(non)
         start = None
         for a in grid:
-            b = budget_limit(flex, float(a), P, spec.torque_rms_max, spec.rate_rms_max, non, start)
-            if b.converged and all(math.isfinite(w) and w > 0 for w in b.weights):
-                start = b.weights
-            free = measurement_noise_limit(flex, float(a), P) if non == "theta" else 0.0
-            rig = measurement_noise_limit(rigid, float(a), P) if non == "theta" else 0.0
-            rows.append({"alpha": float(a), "noise_on": non, "limit_known_rms": b.rms_e,
-                         "limit_known_metric": MEAN_ABS_PER_RMS * b.rms_e,
-                         "limit_known_rms_torque": b.rms_tau, "limit_known_rms_rate": b.rms_rate,
-                         "limit_free_rms": free, "limit_rigid_rms": rig, "converged": b.converged})
+            nan = math.nan
+            try:
+                b = budget_limit(flex, float(a), P, spec.torque_rms_max, spec.rate_rms_max, non, start)
+                e, t, r, ok = b.rms_e, b.rms_tau, b.rms_rate, b.converged
+                if b.converged and all(math.isfinite(w) and w > 0 for w in b.weights):
+                    start = b.weights
+            except (np.linalg.LinAlgError, ValueError, ArithmeticError):
+                # a Riccati equation with no stabilising solution (Hamiltonian eigenvalues on the
+                # axis): no limit at this alpha -- blank, not a stage failure
+                e = t = r = nan
+                ok = False
+            free = rig = 0.0
+            if non == "theta":
+                try:
+                    free = measurement_noise_limit(flex, float(a), P)
+                    rig = measurement_noise_limit(rigid, float(a), P)
+                except (np.linalg.LinAlgError, ValueError, ArithmeticError):
+                    free = rig = nan
+            rows.append({"alpha": float(a), "noise_on": non, "limit_known_rms": e,
+                         "limit_known_metric": MEAN_ABS_PER_RMS * e,
+                         "limit_known_rms_torque": t, "limit_known_rms_rate": r,
+                         "limit_free_rms": free, "limit_rigid_rms": rig, "converged": ok})
     return pd.DataFrame(rows)
 
 
@@ -91,6 +105,10 @@ def limit_table(study, sweep: pd.DataFrame) -> pd.DataFrame:
         worst = sub.groupby("design")["metric"].max()
         worst = worst[np.isfinite(worst)]
         unknown[non] = (float(worst.min()), str(worst.idxmin())) if len(worst) else (math.nan, "")
+    # from alpha = c/b on the hub is not anti-damped and the alpha-known limit is 0 up to the
+    # quadrature of its computation: no ratio there, the absolute numbers stand
+    dist = study.disturbance
+    damped_from = dist.c / dist.b if dist.b > 0 else math.inf
     rows = []
     for lab in [k for k in registry.REGISTRY if k in set(noisy["design"])]:
         for non in ("theta", "torque"):
@@ -108,7 +126,8 @@ def limit_table(study, sweep: pd.DataFrame) -> pd.DataFrame:
                     "limit_known_rms_rate": L["limit_known_rms_rate"], "limit_free_rms": L["limit_free_rms"],
                     "limit_rigid_rms": L["limit_rigid_rms"], "unknown_estimate_metric": um,
                     "unknown_estimate_design": ud,
-                    "ratio_known": m / lk if lk > ZERO_LIMIT and math.isfinite(m) else math.nan,
+                    "ratio_known": (m / lk if lk > ZERO_LIMIT and math.isfinite(m) and a < damped_from
+                                    else math.nan),
                     "ratio_unknown": m / um if math.isfinite(um) and um > 0 and math.isfinite(m) else math.nan,
                     "clean_metric": float(c["metric"].iloc[0]) if len(c) else math.nan,
                 })

@@ -893,8 +893,9 @@ def _design_comparison(doc: Document, dz: pd.DataFrame, chk: pd.DataFrame, table
     """Which design wins, by how much, and how well the design model predicted the simulation."""
     from verify.design_check import recommend
 
-    best, scores = recommend(chk)
+    best, _ = recommend(chk)
     raw = _raw_scores(chk)
+    nd_best = int(chk[chk.design == best].diverged.sum())
     worst = chk.groupby(["design", "reference", "noise_on"], sort=False)["metric_sim"].max()
     status = dz[dz.quantity == "solver_status"].set_index("design")["note"].astype(str)
     rows = []
@@ -909,8 +910,9 @@ def _design_comparison(doc: Document, dz: pd.DataFrame, chk: pd.DataFrame, table
     cmp = pd.DataFrame(rows).sort_values("score [rad]", kind="stable")
     text = [f"**Which design wins.** Each design's worst-α simulated metric per (reference, noise) cell on the "
             f"re-check's fresh seeds (over the runs that did not diverge); the score is their mean, and the "
-            f"recommended design is the smallest score among the designs with no diverged run: **{best}** "
-            f"({_n(raw[best], 3)} rad)."]
+            f"recommended design is the smallest score among the designs with the fewest diverged runs: "
+            f"**{best}** ({_n(raw[best], 3)} rad"
+            + (f"; every design diverged in some run, {best} in {nd_best}" if nd_best else "") + ")."]
     paper = [k for k in ("optimised/hybrid", "optimised/smc") if k in raw]
     if paper:
         def one(k: str) -> str:
@@ -934,6 +936,22 @@ def _design_comparison(doc: Document, dz: pd.DataFrame, chk: pd.DataFrame, table
                        "the noise)" if len(a0) else "")
                     + f"; the metric within {_n(100 * lin.metric_rel_diff.abs().max(), 2)} % (the adaptive "
                     "designs' estimate of α converges during the run; the model assumes it known).")
+    rec = chk[(chk.design == best) & (chk.diverged == 0)]
+    lim = dz[(dz.design == best) & dz.quantity.isin(["rate_rms_theta", "torque_rms_theta"])]
+    if len(rec) and len(lim):
+        budget = dict(zip(lim.quantity, lim.upper_bound.astype(float), strict=True))
+        over = []
+        for col, q, unit in (("rms_noise_rate_sim", "rate_rms_theta", "rad/s"),
+                             ("rms_noise_torque_sim", "torque_rms_theta", "N m")):
+            i = rec[col].astype(float).idxmax()
+            v, bud = float(rec.loc[i, col]), budget.get(q, math.nan)
+            if math.isfinite(bud) and v > bud:
+                over.append(f"{'rate' if 'rate' in col else 'torque'} {_n(v, 3)} {unit} against the "
+                            f"{_n(bud, 3)} {unit} budget at α = {_n(rec.loc[i, 'alpha'])} "
+                            f"({rec.loc[i, 'reference']}, noise on {rec.loc[i, 'noise_on']})")
+        if over:
+            text.append(f"Measured, {best} exceeds a budget the model says it meets: rms noise "
+                        + "; ".join(over) + ".")
     opt = chk[chk.design.astype(str).str.startswith("optimised/")]
     if len(opt):
         text.append(f"For the paper's structure the model (its switching term at a describing-function gain) is "
