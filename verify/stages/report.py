@@ -948,7 +948,8 @@ def _design_comparison(doc: Document, dz: pd.DataFrame, chk: pd.DataFrame, table
             if math.isfinite(bud) and v > bud:
                 over.append(f"{'rate' if 'rate' in col else 'torque'} {_n(v, 3)} {unit} against the "
                             f"{_n(bud, 3)} {unit} budget at α = {_n(rec.loc[i, 'alpha'])} "
-                            f"({rec.loc[i, 'reference']}, noise on {rec.loc[i, 'noise_on']})")
+                            f"({rec.loc[i, 'reference']}, noise on "
+                            f"{ {'theta': 'θ', 'torque': 'τ'}.get(rec.loc[i, 'noise_on'], rec.loc[i, 'noise_on'])})")
         if over:
             text.append(f"Measured, {best} exceeds a budget the model says it meets: rms noise "
                         + "; ".join(over) + ".")
