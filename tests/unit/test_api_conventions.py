@@ -197,8 +197,10 @@ def test_discrete_pid_recipe_continuous_kinds_say_why_they_cannot_be_posed():
         assert not c.holds and "no continuous-time ZOH equivalent" in c.reason
 
 
-ISSUE_19 = ("issue 19: the sampled-data certificate does not yet certify a controller integrator "
-            "(a closed-loop eigenvalue near z = 1 leaves no room for its floating-point allowance)")
+ISSUE_19 = ("issue 19: on the rigid arm the sampled-data certificate refuses this PID near alpha = -1 "
+            "(no cell can be certified: the cell's perturbation bound exceeds its Lyapunov decrease at the "
+            "slow integrator pole); the flexible-arm PID with an exact integrator holds "
+            "(test_sampled_certificate.py)")
 
 
 @pytest.mark.xfail(strict=True, reason=ISSUE_19)
