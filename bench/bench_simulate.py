@@ -129,10 +129,13 @@ from design.simulate import simulate
 s = Study()
 sim = dataclasses.replace(s.simulation, horizon_s=0.01)
 warnings.simplefilter("ignore", RuntimeWarning)
+from design.optimise import problem_for
+# the tuned designs at their configured starts (any values give the same compiled blocks)
+designs = {"designs": {lab: dict(problem_for(s, lab).start) for lab in registry.labels()
+                       if registry.spec(lab).reading in registry.TUNED_READINGS}}
 for lab in registry.labels():
-    if lab.startswith("optimised/"):
-        continue  # needs the design stage's table; the same blocks as corrected/ + observer
-    simulate(registry.model_for(s, lab), registry.build(s, lab), [0.0, 0.1], "sine", sim, engine="kernel")
+    simulate(registry.model_for(s, lab), registry.build(s, lab, designs), [0.0, 0.1], "sine", sim,
+             engine="kernel")
 ru = resource.getrusage(resource.RUSAGE_CHILDREN)
 print(time.perf_counter() - t0, ru.ru_utime + ru.ru_stime)
 """
