@@ -38,7 +38,7 @@ from design.casadi_linalg import zoh
 from design.families import Family, FamilyContext, describing_gain, numeric_matrices
 from design.params import SimulationParams
 from design.plant import FlexibleLink
-from design.sampled_loop import LoopGrid, loop_prediction, plant_sampling, sine_slope_gain
+from design.sampled_loop import LoopGrid, loop_prediction, plant_sampling
 
 __all__ = ["Limits", "DesignProblem", "Design", "DesignError", "CELLS", "solve", "predict",
            "MAX_EXCHANGES", "ipopt_minimise", "problem_for"]
@@ -180,35 +180,20 @@ class _Context:
             self.samplings[key] = plant_sampling(self.model, key, self.grid.h, self.J, ffs, self.estimator)
         return self.samplings[key]
 
-    def sampling_sine(self, alpha: float):
-        """The plant sampled with d's slope averaged along the sine (the sine's own loop)."""
-        key = ("sine", round(float(alpha), 12))
-        if key not in self.samplings:
-            ffs = ("midrange", "known") + (("fuzzy",) if self.estimator is not None else ())
-            self.samplings[key] = plant_sampling(self.model, key[1], self.grid.h, self.J, ffs, self.estimator,
-                                                 slope_gain=sine_slope_gain(key[1]))
-        return self.samplings[key]
 
-
-#: Names of the scalar predictions; ``rms_*_<reading>`` are the loop at rest's (the square pulse
-#: between its edges), ``rms_*_<reading>_sine`` the sine's loop's (d's slope averaged along it).
 _OUTPUTS = ("radius",) + tuple(f"metric_{r}_{n}" for r, n in CELLS) + tuple(
     f"{q}_{n}" for n in ("theta", "torque") for q in ("rms_tau", "rms_rate", "rms_e")) + (
-    "clean_sine", "clean_square") + tuple(f"{q}_{n}_sine" for n in ("theta", "torque")
-                                          for q in ("rms_tau", "rms_rate"))
+    "clean_sine", "clean_square")
 
 
 def _predict_expr(ctx: _Context, alpha: float, mats, feedforward: str, extra_rows=None):
     """Every prediction at ``alpha`` for discrete controller matrices ``mats``: (named scalars
     in :data:`_OUTPUTS` order as one column, peak torque vector, peak rate vector, the prediction)."""
-    pr = loop_prediction(ctx.sampling(alpha), mats, ctx.grid, ctx.sim, feedforward, extra_rows=extra_rows,
-                         ps_sine=ctx.sampling_sine(alpha))
+    pr = loop_prediction(ctx.sampling(alpha), mats, ctx.grid, ctx.sim, feedforward, extra_rows=extra_rows)
     vals = [pr.radius] + [pr.metric[c] for c in CELLS]
     for n in ("theta", "torque"):
         vals += [pr.noise[n]["rms_tau"], pr.noise[n]["rms_rate"], pr.noise[n]["rms_e"]]
     vals += [pr.clean["sine"], pr.clean["square"]]
-    for n in ("theta", "torque"):
-        vals += [pr.noise_sine[n]["rms_tau"], pr.noise_sine[n]["rms_rate"]]
     return ca.vertcat(*vals), pr.peak_tau, pr.peak_rate, pr
 
 
@@ -272,9 +257,8 @@ def _constraint_rows(vec, pt, prate, t, lim: Limits, h: float):
         g.append(vec[idx[f"metric_{c[0]}_{c[1]}"]] / t[i] - 1.0)
     g.append(ca.log(vec[idx["radius"]]) / h / lim.decay_margin + 1.0)
     for n in ("theta", "torque"):
-        for sfx in ("", "_sine"):  # the budgets hold on the square's loop and on the sine's
-            g.append(vec[idx[f"rms_tau_{n}{sfx}"]] / lim.torque_rms_max - 1.0)
-            g.append(vec[idx[f"rms_rate_{n}{sfx}"]] / lim.rate_rms_max - 1.0)
+        g.append(vec[idx[f"rms_tau_{n}"]] / lim.torque_rms_max - 1.0)
+        g.append(vec[idx[f"rms_rate_{n}"]] / lim.rate_rms_max - 1.0)
     lb += [-math.inf] * len(g)
     ub += [0.0] * len(g)
     g.append(pt / lim.torque_peak_max)
@@ -289,10 +273,10 @@ def _violations(pred: dict, lim: Limits, h: float) -> dict:
     """Relative violation (> 0) of each constraint at one alpha's predictions."""
     return {
         "decay_margin": (math.log(pred["radius"]) / h / lim.decay_margin + 1.0) if pred["radius"] > 0 else 1.0,
-        "torque_rms_theta": max(pred["rms_tau_theta"], pred["rms_tau_theta_sine"]) / lim.torque_rms_max - 1.0,
-        "torque_rms_torque": max(pred["rms_tau_torque"], pred["rms_tau_torque_sine"]) / lim.torque_rms_max - 1.0,
-        "rate_rms_theta": max(pred["rms_rate_theta"], pred["rms_rate_theta_sine"]) / lim.rate_rms_max - 1.0,
-        "rate_rms_torque": max(pred["rms_rate_torque"], pred["rms_rate_torque_sine"]) / lim.rate_rms_max - 1.0,
+        "torque_rms_theta": pred["rms_tau_theta"] / lim.torque_rms_max - 1.0,
+        "torque_rms_torque": pred["rms_tau_torque"] / lim.torque_rms_max - 1.0,
+        "rate_rms_theta": pred["rms_rate_theta"] / lim.rate_rms_max - 1.0,
+        "rate_rms_torque": pred["rms_rate_torque"] / lim.rate_rms_max - 1.0,
         "torque_peak": pred["peak_tau"] / lim.torque_peak_max - 1.0,
         "rate_peak": pred["peak_rate"] / lim.rate_peak_max - 1.0,
     }

@@ -18,13 +18,10 @@ Feedforward
     ``"known"`` uses d(theta_d'; alpha) itself (the limit of an estimate that has converged:
     :mod:`design.adaptive`).
 Disturbance along the reference
-    ``d(theta'; alpha) = d(theta_d'; alpha) + k (theta' - theta_d') + O(delta^2)`` with the slope
-    k of d along the reference: at rest (the square pulse between its edges, the steps, the
-    stability margin) ``k = c - b alpha``; along the sine it varies, ``c - b alpha exp(-alpha cos t)``,
-    and the sine's loop takes its mean over a period, ``c - b alpha I0(alpha)`` (averaging: the loop
-    is time-varying there; :func:`sine_slope_gain`). The loop's A carries the second term, so the
-    sine drives the plant with the known periodic torque ``d(theta_d'; alpha) - k theta_d'``
-    (harmonics 0..8 of 1 rad/s, exact integrals over each period) besides tau_ff.
+    ``d(theta'; alpha) = d(theta_d'; alpha) + (c - b alpha)(theta' - theta_d') + O(delta^2)``:
+    the loop's A(alpha) carries the second term, so the sine drives the plant with the known
+    periodic torque ``d(theta_d'; alpha) - (c - b alpha) theta_d'`` (harmonics 0..8 of 1 rad/s,
+    exact integrals over each period) besides tau_ff.
 Noise
     Simulink's band-limited white noise as the simulator draws it: one Gaussian value of
     variance P / Ts held over Ts = M h (M = 100 samples at the defaults), on theta_m or added to
@@ -54,7 +51,6 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 import scipy.linalg
-import scipy.special
 
 from design.casadi_linalg import dlyap, matrix_power, spectral_radius
 from design.params import DisturbanceParams, SimulationParams
@@ -258,24 +254,13 @@ def _within_period(A: np.ndarray, G: np.ndarray, h: float, m: int) -> np.ndarray
     return scipy.linalg.expm(M)[:n, n]
 
 
-def sine_slope_gain(alpha: float) -> float:
-    """How much of d's alpha-term slope the sine reference sees on average: d's slope along
-    theta_d' = cos t is ``c - b alpha exp(-alpha cos t)``, whose mean over a period is
-    ``c - b alpha I0(alpha)`` (I0 the modified Bessel function; 1.266 at |alpha| = 1), against
-    ``c - b alpha`` at rest."""
-    return float(scipy.special.i0(float(alpha)))
-
-
 def plant_sampling(model: FlexibleLink, alpha: float, h: float, J_ff: float,
-                   feedforwards: tuple[str, ...] = ("midrange", "known"), estimator=None,
-                   slope_gain: float = 1.0) -> PlantSampling:
+                   feedforwards: tuple[str, ...] = ("midrange", "known"), estimator=None) -> PlantSampling:
     """:class:`PlantSampling` of ``model`` at ``alpha`` with sample period ``h`` [s].
 
-    ``J_ff`` [kg m^2] is the feedforward's inertia. ``slope_gain`` g linearises d with the slope
-    ``c - b alpha g`` (1: at rest; :func:`sine_slope_gain`: the sine's average), the plant's
-    ``A(g alpha)`` (A is affine in alpha only through that slope); the forcing keeps d itself.
+    ``J_ff`` [kg m^2] is the feedforward's inertia.
     """
-    A = model.A(float(alpha) * float(slope_gain))
+    A = model.A(float(alpha))
     G = model.G
     n = A.shape[0]
     E = scipy.linalg.expm(np.block([[A * h, G[:, None] * h], [np.zeros((1, n + 1))]]))
@@ -284,7 +269,7 @@ def plant_sampling(model: FlexibleLink, alpha: float, h: float, J_ff: float,
     K = REFERENCE_HARMONICS
     ref = _harmonics(np.sin, K)
     ref_rate = _harmonics(np.cos, K)
-    slope = dist.slope(float(alpha) * float(slope_gain))
+    slope = dist.slope(float(alpha))
     cont = _harmonics(lambda t: dist.torque(np.cos(t), float(alpha)) - slope * np.cos(t), K)
     plant = np.array([cont[m] * _within_period(A, G, h, m) for m in range(K + 1)])
     forcing, offset = {}, {}
@@ -647,8 +632,6 @@ class LoopPrediction:
         reference -> mean |m_k| of the deterministic error alone over the window [rad].
     peak_tau, peak_rate : MX
         Vectors |.| to bound along the unit step [N m, rad/s].
-    noise_sine : dict or None
-        As ``noise``, on the sine's loop (``ps_sine`` of :func:`loop_prediction`), when it has one.
     """
 
     radius: ca.MX
@@ -657,48 +640,39 @@ class LoopPrediction:
     clean: dict
     peak_tau: ca.MX
     peak_rate: ca.MX
-    noise_sine: dict | None = None
 
 
 def loop_prediction(ps: PlantSampling, controller, grid: LoopGrid, sim: SimulationParams,
                     feedforward: str, readings: tuple[str, ...] = ("theta", "torque"),
                     references: tuple[str, ...] = ("sine", "square"), peaks: bool = True,
-                    doublings: int = 16, extra_rows: dict | None = None,
-                    ps_sine: PlantSampling | None = None) -> LoopPrediction:
+                    doublings: int = 16, extra_rows: dict | None = None) -> LoopPrediction:
     """The design model's predictions (module docstring) for ``controller = (Ak, Bk, Ck, Dk)``
     (casadi or numbers; discrete, on ``u = [theta_m - theta_d, theta_dot_m - theta_d']`` or on
     its first entry alone) at the plant sampling ``ps``. ``extra_rows`` (name -> row on the
-    controller's states) adds the rms of those outputs under each noise reading. ``ps_sine``, the
-    plant sampled with d's slope averaged along the sine (:func:`sine_slope_gain`), gives the sine
-    its own loop (its metric and ``noise_sine``); the spectral radius, the steps and ``noise`` are
-    the loop at rest's."""
+    controller's states) adds the rms of those outputs under each noise reading."""
     Ak, Bk, Ck, Dk = controller
     loop = _loop(ps, Ak, Bk, Ck, Dk, float(sim.derivative_tau), grid.h)
-    loop_s = loop if ps_sine is None else _loop(ps_sine, Ak, Bk, Ck, Dk, float(sim.derivative_tau), grid.h)
-    ps_s = ps if ps_sine is None else ps_sine
     radius = spectral_radius(loop.A)
     fs = 1.0 / grid.h
     det = {}
     if "sine" in references:
         ks, w = grid.points()
-        det["sine"] = (ks, w, _sine_mean(loop_s, ps_s.forcing[feedforward], ks, grid.h))
+        det["sine"] = (ks, w, _sine_mean(loop, ps.forcing[feedforward], ks, grid.h))
     if "square" in references:
         edges, jumps = square_edges(fs, grid.end)
         ks, w = grid.points(tuple(edges.tolist()))
         det["square"] = (ks, w, _square_mean(loop, ks, fs, ps.square_offset[feedforward], edges, jumps))
-    metric, noise, noise_s = {}, {}, {}
+    metric, noise = {}, {}
     for reading in readings:
         s2 = sim.power_of(reading) / float(sim.noise_sample_time)
         ns = _noise(loop, reading, s2, grid, doublings, extra_rows)
         noise[reading] = {"rms_e": ns.rms_e, "rms_tau": ns.rms_tau, "rms_rate": ns.rms_rate, **ns.extra}
-        nss = ns if loop_s is loop else _noise(loop_s, reading, s2, grid, doublings)
-        noise_s[reading] = {"rms_e": nss.rms_e, "rms_tau": nss.rms_tau, "rms_rate": nss.rms_rate}
         for ref, (ks, w, m) in det.items():
-            var = ca.fmax(_noise_var_at(nss if ref == "sine" else ns, grid, ks), 1e-30)
+            var = ca.fmax(_noise_var_at(ns, grid, ks), 1e-30)
             metric[(ref, reading)] = ca.dot(ca.DM(w), _folded_mean(m, var))
     clean = {ref: ca.dot(ca.DM(w), ca.fabs(m)) for ref, (ks, w, m) in det.items()}
     if peaks:
         pt, pr = _step_peaks(loop, fs)
     else:
         pt = pr = ca.MX.zeros(0, 1)
-    return LoopPrediction(radius, metric, noise, clean, pt, pr, noise_s)
+    return LoopPrediction(radius, metric, noise, clean, pt, pr)

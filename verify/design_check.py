@@ -14,8 +14,8 @@ the design stage's recorded outputs, everything the file must agree with --
 3. ``tables/design.csv``: its variable rows carry the same values and bounds;
 4. the design model (:func:`design.optimise.predict`, the sampled loop), rebuilt from
    the config at those values: the model columns of ``tables/design_check.csv`` at each
-   check alpha are what it gives (the sine's rows from the sine's loop; :data:`DESIGN_RTOL`),
-   and every constraint holds for this config's limits there (:data:`LIMIT_RTOL`). The predictions depend on the noise
+   check alpha are what it gives (:data:`DESIGN_RTOL`), and every constraint holds for
+   this config's limits there (:data:`LIMIT_RTOL`). The predictions depend on the noise
    power, the plant, the metric window and the sample rate: a design table written for
    another study is refused here;
 5. the recommendation: ``recommended`` is what :func:`recommend` gives on
@@ -111,8 +111,8 @@ def _csv_rows(study: Study, label: str, values: Mapping[str, float], tables) -> 
 
 
 #: design_check.csv model column -> the prediction's key (with the reading substituted).
-_MODEL_COLUMNS = {"metric_model": "metric_{ref}_{non}", "rms_noise_torque_model": "rms_tau_{non}{sfx}",
-                  "rms_noise_rate_model": "rms_rate_{non}{sfx}"}
+_MODEL_COLUMNS = {"metric_model": "metric_{ref}_{non}", "rms_noise_torque_model": "rms_tau_{non}",
+                  "rms_noise_rate_model": "rms_rate_{non}"}
 
 
 def _model(study: Study, label: str, values: Mapping[str, float], tables) -> list[str]:
@@ -133,8 +133,7 @@ def _model(study: Study, label: str, values: Mapping[str, float], tables) -> lis
     for _, r in mine.iterrows():
         p = pred[float(r["alpha"])]
         for col, key in _MODEL_COLUMNS.items():
-            want = p[key.format(ref=r["reference"], non=r["noise_on"],
-                                sfx="_sine" if r["reference"] == "sine" else "")]
+            want = p[key.format(ref=r["reference"], non=r["noise_on"])]
             if not _close(float(r[col]), want):
                 out.append(f"tables/design_check.csv: {label} {col} at alpha = {r['alpha']}, "
                            f"{r['reference']}, noise on {r['noise_on']} is {r[col]}, but the design model "
@@ -145,14 +144,10 @@ def _model(study: Study, label: str, values: Mapping[str, float], tables) -> lis
     for a, p in sorted(pred.items()):
         decay = -math.log(p["radius"]) / h if p["radius"] > 0 else math.inf
         worst = [("decay rate", lim.decay_margin, decay, "min"),
-                 ("rms noise torque (angle noise)", lim.torque_rms_max,
-                  max(p["rms_tau_theta"], p["rms_tau_theta_sine"]), "max"),
-                 ("rms noise torque (torque noise)", lim.torque_rms_max,
-                  max(p["rms_tau_torque"], p["rms_tau_torque_sine"]), "max"),
-                 ("rms noise rate (angle noise)", lim.rate_rms_max,
-                  max(p["rms_rate_theta"], p["rms_rate_theta_sine"]), "max"),
-                 ("rms noise rate (torque noise)", lim.rate_rms_max,
-                  max(p["rms_rate_torque"], p["rms_rate_torque_sine"]), "max"),
+                 ("rms noise torque (angle noise)", lim.torque_rms_max, p["rms_tau_theta"], "max"),
+                 ("rms noise torque (torque noise)", lim.torque_rms_max, p["rms_tau_torque"], "max"),
+                 ("rms noise rate (angle noise)", lim.rate_rms_max, p["rms_rate_theta"], "max"),
+                 ("rms noise rate (torque noise)", lim.rate_rms_max, p["rms_rate_torque"], "max"),
                  ("step peak torque", lim.torque_peak_max, p["peak_tau"], "max"),
                  ("step peak rate", lim.rate_peak_max, p["peak_rate"], "max")]
         for what, bound, v, side in worst:

@@ -183,8 +183,7 @@ def design_rows(study: Study, designs: dict[str, Design | str]) -> pd.DataFrame:
             rows.append({"design": label, "quantity": f"metric_{ref}_{rd}", "value": d.cells[(ref, rd)],
                          "note": f"predicted worst-alpha metric [rad], {ref}, noise on {rd}"})
         lim = p.limits
-        # the noise budgets hold on the loop at rest (square) and on the sine's: the worse of both
-        worst = {q: max(max(v[q], v.get(f"{q}_sine", -math.inf)) for v in d.predictions.values()) for q in
+        worst = {q: max(v[q] for v in d.predictions.values()) for q in
                  ("rms_tau_theta", "rms_tau_torque", "rms_rate_theta", "rms_rate_torque", "peak_tau",
                   "peak_rate", "radius")}
         h = 1.0 / float(study.simulation.sample_rate_hz)
@@ -259,9 +258,8 @@ def check_rows(study: Study, designs: dict) -> tuple[pd.DataFrame, dict]:
                 sim_r = float(np.sqrt(np.mean(v["rate"][ok] ** 2))) if ok.any() else math.nan
                 p = pred[float(a)] if pred is not None else None
                 mod_m = p[f"metric_{ref}_{non}"] if p else math.nan
-                sfx = "_sine" if ref == "sine" else ""  # the sine's loop (d's slope averaged along it)
-                mod_t = p[f"rms_tau_{non}{sfx}"] if p else math.nan
-                mod_r = p[f"rms_rate_{non}{sfx}"] if p else math.nan
+                mod_t = p[f"rms_tau_{non}"] if p else math.nan
+                mod_r = p[f"rms_rate_{non}"] if p else math.nan
                 rows.append({
                     "design": label, "reference": ref, "noise_on": non, "alpha": float(a),
                     "n_runs": int(sel.sum()), "diverged": int((sel & v["diverged"]).sum()),
