@@ -429,14 +429,24 @@ def _client(study: Study, scheduler: str, source: str) -> Iterator:
     except (OSError, RuntimeError) as exc:
         raise SchedulerError(f"cannot start a local Dask cluster of {n} workers: {exc}") from None
     client = Client(cluster, set_as_default=False)
+    interrupted = False
     try:
         yield client
     except KeyboardInterrupt:
+        interrupted = True
         _kill_workers(cluster)
         raise
     finally:
-        client.close()
-        cluster.close()
+        if interrupted:
+            # the workers are gone: do not wait for the scheduler's own shutdown handshakes (measured:
+            # up to 26 s on a loaded machine), the 2 s budget of an interrupt is the parent's
+            with contextlib.suppress(Exception):
+                client.close(timeout=0.5)
+            with contextlib.suppress(Exception):
+                cluster.close(timeout=0.5)
+        else:
+            client.close()
+            cluster.close()
 
 
 def _kill_workers(cluster) -> None:
