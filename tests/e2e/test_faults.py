@@ -180,6 +180,7 @@ def test_sigterm_while_the_real_stage_computes_leaves_no_stamp(tmp_path):
     proc.send_signal(signal.SIGTERM)
     err = proc.communicate(timeout=60)[1]
     assert proc.returncode == 143, err
-    assert err.startswith("terminated") and "Traceback" not in err
+    # (a library interrupted mid-import may warn first, e.g. matplotlib's "Unable to import Axes3D")
+    assert any(ln.startswith("terminated") for ln in err.splitlines()) and "Traceback" not in err, err
     assert not (tmp_path / ".stamps").exists() or not (tmp_path / ".stamps" / "model.json").exists()
     assert _temps(tmp_path) == []
