@@ -45,6 +45,7 @@ import numpy as np
 
 from design.lti import LTIController
 from design.params import DisturbanceParams
+from design.tracking import FeedbackDesign
 
 __all__ = ["EKFParams", "AdaptiveController", "ekf_history", "EKF_STATES"]
 
@@ -152,7 +153,7 @@ def _initial(nb: int, dist: DisturbanceParams) -> np.ndarray:
     return s
 
 
-class AdaptiveController:
+class AdaptiveController(FeedbackDesign):
     """``feedback`` plus the feedforward with the EKF's alpha_hat: a :class:`design.simulate.Policy`.
 
     State per run: the feedback's states, then the :data:`EKF_STATES` of the estimator.
@@ -189,32 +190,8 @@ class AdaptiveController:
         self.gains.setdefault("J_ff", self.J_ff)
 
     @property
-    def name(self) -> str:
-        return self.label
-
-    @property
     def n_states(self) -> int:
         return self.feedback.n_states + EKF_STATES
-
-    @property
-    def linear(self):
-        return self.feedback.linear
-
-    @property
-    def kp(self) -> float:
-        return self.feedback.kp
-
-    @property
-    def kd(self) -> float:
-        return self.feedback.kd
-
-    @property
-    def sample_period(self) -> float:
-        return self.feedback.sample_period
-
-    @property
-    def derivative_tau(self) -> float:
-        return self.feedback.derivative_tau
 
     def initial_state(self, nb: int) -> np.ndarray:
         z = np.zeros((int(nb), self.n_states))

@@ -24,10 +24,47 @@ from design.lti import LTIController
 from design.params import DisturbanceParams
 from design.sampled_loop import FEEDFORWARDS, feedforward_torque
 
-__all__ = ["TrackingController"]
+__all__ = ["FeedbackDesign", "TrackingController"]
 
 
-class TrackingController:
+class FeedbackDesign:
+    """What a feedback-plus-feedforward design shares: its name, and the LTI feedback's loop data
+    (``linear``, ``kp``, ``kd``, ``sample_period``, ``derivative_tau``) -- the loop the
+    certificates are posed on. Subclasses set ``label`` and ``feedback``."""
+
+    label: str
+    feedback: LTIController
+
+    @property
+    def name(self) -> str:
+        return self.label
+
+    @property
+    def n_states(self) -> int:
+        return self.feedback.n_states
+
+    @property
+    def linear(self):
+        return self.feedback.linear
+
+    @property
+    def kp(self) -> float:
+        return self.feedback.kp
+
+    @property
+    def kd(self) -> float:
+        return self.feedback.kd
+
+    @property
+    def sample_period(self) -> float:
+        return self.feedback.sample_period
+
+    @property
+    def derivative_tau(self) -> float:
+        return self.feedback.derivative_tau
+
+
+class TrackingController(FeedbackDesign):
     """``feedback`` plus a reference feedforward: a :class:`design.simulate.Policy`.
 
     Parameters
@@ -70,34 +107,6 @@ class TrackingController:
         self.kind = str(kind)
         self.gains = dict(gains or {})
         self.gains.setdefault("J_ff", self.J_ff)
-
-    @property
-    def name(self) -> str:
-        return self.label
-
-    @property
-    def n_states(self) -> int:
-        return self.feedback.n_states
-
-    @property
-    def linear(self):
-        return self.feedback.linear
-
-    @property
-    def kp(self) -> float:
-        return self.feedback.kp
-
-    @property
-    def kd(self) -> float:
-        return self.feedback.kd
-
-    @property
-    def sample_period(self) -> float:
-        return self.feedback.sample_period
-
-    @property
-    def derivative_tau(self) -> float:
-        return self.feedback.derivative_tau
 
     def initial_state(self, nb: int) -> np.ndarray:
         return self.feedback.initial_state(nb)

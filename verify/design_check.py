@@ -29,6 +29,7 @@ of :data:`CHECKS`.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable, Mapping
 from pathlib import Path
@@ -61,10 +62,19 @@ def _close(a: float, b: float, rtol: float = DESIGN_RTOL) -> bool:
     return abs(a - b) <= rtol * max(abs(a), abs(b)) + 1e-12
 
 
+@functools.lru_cache(maxsize=64)
 def _problem(study: Study, label: str):
+    """The label's tuning problem (one per study and label: every check reads its bounds)."""
     from design.optimise import problem_for
 
     return problem_for(study, label)
+
+
+def _as_written(x: float) -> float:
+    """``x`` as a table stores it (:data:`verify.io.FLOAT_FORMAT`)."""
+    from verify.io import FLOAT_FORMAT
+
+    return float(FLOAT_FORMAT % float(x))
 
 
 def _shape(study: Study, label: str, values: Mapping[str, float], tables) -> list[str]:
@@ -101,10 +111,10 @@ def _csv_rows(study: Study, label: str, values: Mapping[str, float], tables) -> 
             continue
         r = rows.loc[n]
         lo, hi = bounds[n]
-        if not _close(float(r["value"]), float(v), ROUNDING_RTOL):
+        # exactly what the stage writes (io.FLOAT_FORMAT): the same number, not a nearby one
+        if float(r["value"]) != _as_written(v):
             out.append(f"tables/design.csv: {label}.{n} = {r['value']}, tables/design.json says {v!r}")
-        if not (_close(float(r["lower_bound"]), lo, ROUNDING_RTOL)
-                and _close(float(r["upper_bound"]), hi, ROUNDING_RTOL)):
+        if (float(r["lower_bound"]), float(r["upper_bound"])) != (_as_written(lo), _as_written(hi)):
             out.append(f"tables/design.csv: {label}.{n} has bounds [{r['lower_bound']}, {r['upper_bound']}], "
                        f"the config's [{lo:g}, {hi:g}]")
     return out

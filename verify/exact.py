@@ -333,6 +333,13 @@ def bareiss_minors_positive(M: fmpq_mat) -> int:
         for j in range(n):
             den = math.lcm(den, int(M[i, j].q))
     A = [[int(M[i, j].p) * (den // int(M[i, j].q)) for j in range(n)] for i in range(n)]
+    return _integer_bareiss_count(A)
+
+
+def _integer_bareiss_count(A: list[list[int]]) -> int:
+    """Bareiss elimination of the integer matrix ``A`` in place: the number of leading pivots
+    (principal minors) > 0 before the first that is not (``len(A)`` if all are)."""
+    n = len(A)
     prev = 1
     for k in range(n):
         akk = A[k][k]
@@ -349,20 +356,7 @@ def bareiss_minors_positive(M: fmpq_mat) -> int:
 
 
 def _integer_bareiss_positive(A: list[list[int]]) -> bool:
-    n = len(A)
-    prev = 1
-    for k in range(n):
-        akk = A[k][k]
-        if akk <= 0:
-            return False
-        rk = A[k]
-        for i in range(k + 1, n):
-            ri = A[i]
-            aik = ri[k]
-            for j in range(k + 1, n):
-                ri[j] = (akk * ri[j] - aik * rk[j]) // prev
-        prev = akk
-    return True
+    return _integer_bareiss_count(A) == len(A)
 
 
 #: Bits kept by the rounded fast path of :func:`is_positive_definite`.

@@ -114,11 +114,6 @@ FULL_SET = ("paper/hybrid", "corrected/hybrid")
 _RECOMMENDED: contextvars.ContextVar[str] = contextvars.ContextVar("recommended", default=registry.RECOMMENDED)
 
 
-def _loop_controller(ctrl):
-    """What closes the loop of a design: a tracking design's LTI feedback, else the controller."""
-    return getattr(ctrl, "feedback", ctrl)
-
-
 def controllers(designs: dict | None) -> tuple[str, ...]:
     """Every controller certified: :data:`CONTROLLERS`, the tuned designs and the recommended one,
     registry order."""
@@ -557,7 +552,7 @@ def sampled_rows(study: Study, designs: dict | None = None, *, progress: bool = 
         try:
             # a tracking design's loop is its LTI feedback: its feedforward (midrange, or with the
             # estimate alpha_hat, projected onto the interval) is an exogenous, bounded torque
-            ctrl = _loop_controller(registry.build(study, label, designs))
+            ctrl = registry.build_loop(study, label, designs)
             growth = np.round(sampled_growth(model, ctrl, grid, sim), 10)
             ct = np.round([float(np.max(np.linalg.eigvals(closed_loop_linear(model, ctrl, a).A).real))
                            for a in grid], 10)

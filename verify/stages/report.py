@@ -861,8 +861,7 @@ def _design_verdict(ctx: StageContext, rec: str) -> str:
     from verify.design_check import recommend
 
     chk = ctx.table("tables/design_check.csv")
-    _, scores = recommend(chk)
-    raw = _raw_scores(chk)
+    _, raw = recommend(chk)
     hyb, pid = raw.get("optimised/hybrid"), raw.get("baseline/pid")
     if hyb is None or rec not in raw:
         return ""
@@ -876,13 +875,6 @@ def _design_verdict(ctx: StageContext, rec: str) -> str:
             f"{_n(raw[rec], 3)} rad for {rec}{vs_pid}.")
 
 
-def _raw_scores(chk: pd.DataFrame) -> dict[str, float]:
-    """Each design's mean over the cells of its worst-α simulated metric over the runs that did not
-    diverge (the recommendation's score without its divergence rule) [rad]."""
-    worst = chk.groupby(["design", "reference", "noise_on"], sort=False)["metric_sim"].max()
-    return {str(k): float(v) for k, v in worst.groupby(level=0, sort=False).mean().items()}
-
-
 #: design_check.csv's (reference, noise) cells, as the comparison table heads them.
 _CELL_HEADS = {("sine", "theta"): "sine, noise on θ [rad]", ("sine", "torque"): "sine, noise on τ [rad]",
                ("square", "theta"): "square, noise on θ [rad]", ("square", "torque"): "square, noise on τ [rad]"}
@@ -893,8 +885,7 @@ def _design_comparison(doc: Document, dz: pd.DataFrame, chk: pd.DataFrame, table
     """Which design wins, by how much, and how well the design model predicted the simulation."""
     from verify.design_check import recommend
 
-    best, _ = recommend(chk)
-    raw = _raw_scores(chk)
+    best, raw = recommend(chk)
     nd_best = int(chk[chk.design == best].diverged.sum())
     worst = chk.groupby(["design", "reference", "noise_on"], sort=False)["metric_sim"].max()
     status = dz[dz.quantity == "solver_status"].set_index("design")["note"].astype(str)

@@ -52,7 +52,7 @@ def truncation_rows(study: Study, designs: dict | None = None, *, progress: bool
     """tables/truncation.csv (module docstring)."""
     tuned = set((designs or {}).get("designs", {}))
     # a tracking design's loop is its LTI feedback (its feedforward is an exogenous torque)
-    ctrls = {lab: _loop(registry.build(study, lab, designs)) for lab in registry.REGISTRY
+    ctrls = {lab: registry.build_loop(study, lab, designs) for lab in registry.REGISTRY
              if registry.spec(lab).reading not in registry.TUNED_READINGS or lab in tuned}
     plants = {r: reading_plant(study, r) for r in ("paper", "corrected")}
     for r in registry.TUNED_READINGS:
@@ -70,14 +70,10 @@ def truncation_rows(study: Study, designs: dict | None = None, *, progress: bool
                           ).reset_index(drop=True)
 
 
-def _loop(ctrl):
-    return getattr(ctrl, "feedback", ctrl)
-
-
 def growth_rows(study: Study, designs: dict | None = None) -> pd.DataFrame:
     """tables/mode_growth.csv (module docstring)."""
     label = registry.recommended(designs)
-    ctrl = _loop(registry.build(study, label, designs))
+    ctrl = registry.build_loop(study, label, designs)
     a = study.disturbance.alpha_min
     parts = []
     plants = [study.plant.undamped()] + ([study.plant] if study.plant.zeta > 0 else [])
