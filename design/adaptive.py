@@ -45,7 +45,7 @@ import numpy as np
 
 from design.lti import LTIController
 from design.params import DisturbanceParams
-from design.tracking import FeedbackDesign
+from design.tracking import FeedbackDesign, _checked_inverse, _filter_blocks, _n_filter
 
 __all__ = ["EKFParams", "AdaptiveController", "ekf_history", "EKF_STATES"]
 
@@ -156,7 +156,8 @@ def _initial(nb: int, dist: DisturbanceParams) -> np.ndarray:
 class AdaptiveController(FeedbackDesign):
     """``feedback`` plus the feedforward with the EKF's alpha_hat: a :class:`design.simulate.Policy`.
 
-    State per run: the feedback's states, then the :data:`EKF_STATES` of the estimator.
+    State per run: the feedback's states, the :data:`EKF_STATES` of the estimator, then the inverse
+    feedforward's filter (if any).
 
     Parameters
     ----------
@@ -166,6 +167,9 @@ class AdaptiveController(FeedbackDesign):
     disturbance : DisturbanceParams
     ekf : EKFParams
     name : str
+    inverse : design.inverse.InverseFeedforward, optional
+        The model-inverse filter on theta_d'' (direct term ``J_ff``;
+        :class:`design.tracking.TrackingController`); its states follow the estimator's.
     """
 
     estimator = None
@@ -173,7 +177,8 @@ class AdaptiveController(FeedbackDesign):
     hinf = None
 
     def __init__(self, feedback: LTIController, J_ff: float, disturbance: DisturbanceParams,
-                 ekf: EKFParams, *, name: str, kind: str = "adaptive", gains: dict | None = None) -> None:
+                 ekf: EKFParams, *, name: str, kind: str = "adaptive", gains: dict | None = None,
+                 inverse=None) -> None:
         if not isinstance(feedback, LTIController):
             raise TypeError(f"feedback must be an LTIController, got {type(feedback).__name__}")
         if not math.isclose(ekf.h, feedback.sample_period, rel_tol=1e-12):
@@ -188,18 +193,20 @@ class AdaptiveController(FeedbackDesign):
         self.feedforward = "estimated"
         self.gains = dict(gains or {})
         self.gains.setdefault("J_ff", self.J_ff)
+        self.inverse = _checked_inverse(inverse, feedback, self.J_ff)
 
     @property
     def n_states(self) -> int:
-        return self.feedback.n_states + EKF_STATES
+        return self.feedback.n_states + EKF_STATES + _n_filter(self.inverse)
 
     def initial_state(self, nb: int) -> np.ndarray:
         z = np.zeros((int(nb), self.n_states))
-        z[:, self.feedback.n_states:] = _initial(int(nb), self.disturbance)
+        nf = self.feedback.n_states
+        z[:, nf:nf + EKF_STATES] = _initial(int(nb), self.disturbance)
         return z
 
     def torque_feedforward(self, ref: Any, alpha_hat: np.ndarray) -> np.ndarray:
-        """J theta_d'' - d(theta_d'; alpha_hat) [N m], (nb,)."""
+        """J theta_d'' - d(theta_d'; alpha_hat) [N m], (nb,) (without the inverse's filter)."""
         return self.J_ff * ref.r_ddot - self.disturbance.torque(ref.r_dot, alpha_hat)
 
     def kernel_blocks(self) -> tuple:
@@ -210,18 +217,26 @@ class AdaptiveController(FeedbackDesign):
         ekf = kb.Ekf(self.ekf, self.disturbance)
         return self.feedback.kernel_blocks(output="u") + (
             kb.EkfUpdate(ekf), kb.Feedforward(self.J_ff, self.disturbance, alpha_from="alpha_hat"),
-            kb.Add("u", "ff"), kb.EkfStep(ekf))
+            *_filter_blocks(self.inverse), kb.Add("u", "ff"), kb.EkfStep(ekf))
 
     def __call__(self, t: float, theta_m: np.ndarray, theta_dot_m: np.ndarray, ref: Any,
                  z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         nf = self.feedback.n_states
-        s = z[:, nf:]
+        ne = nf + EKF_STATES
+        s = z[:, nf:ne]
         # alpha_hat of this sample: after the update with theta_m (the filter's own step)
         tau_fb, zf = self.feedback(t, theta_m, theta_dot_m, ref, z[:, :nf])
         s_upd = _update_only(s, theta_m, self.ekf, self.disturbance)
-        tau = tau_fb + self.torque_feedforward(ref, s_upd[:, 2])
+        ff = self.torque_feedforward(ref, s_upd[:, 2])
+        parts = [zf]
+        if _n_filter(self.inverse):
+            ff, w = self.inverse.step(z[:, ne:], ff, ref.r_ddot)
+        tau = tau_fb + ff
         s_next, _, _ = _ekf_step(s, tau, theta_m, self.ekf, self.disturbance)
-        return tau, np.concatenate([zf, s_next], axis=1)
+        parts.append(s_next)
+        if _n_filter(self.inverse):
+            parts.append(w)
+        return tau, np.concatenate(parts, axis=1)
 
     def __repr__(self) -> str:
         return f"AdaptiveController({self.label!r}, {self.feedback!r})"

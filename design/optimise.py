@@ -89,6 +89,8 @@ class DesignProblem:
     metric_start_s : float
     max_iter : int
     tol : float
+    inverse : design.inverse.InverseFeedforward or None
+        The model-inverse feedforward of the linear designs (``design.feedforward_model``).
     """
 
     label: str
@@ -105,6 +107,7 @@ class DesignProblem:
     weights: tuple = (1.0, 1.0, 1.0, 1.0)
     constants: tuple = ()
     estimator: object = None
+    inverse: object = None
 
 
 @dataclass(frozen=True)
@@ -163,6 +166,7 @@ class _Context:
 
     estimator: object = None
     predictors: dict = field(default_factory=dict)
+    inverse: object = None
 
     def predictor(self, alpha: float, feedforward: str, shapes: tuple) -> ca.Function:
         """(Ak, Bk, Ck, Dk) -> (predictions, peak torque, peak rate) at ``alpha``, built once."""
@@ -177,7 +181,8 @@ class _Context:
         key = round(float(alpha), 12)
         if key not in self.samplings:
             ffs = ("midrange", "known") + (("fuzzy",) if self.estimator is not None else ())
-            self.samplings[key] = plant_sampling(self.model, key, self.grid.h, self.J, ffs, self.estimator)
+            self.samplings[key] = plant_sampling(self.model, key, self.grid.h, self.J, ffs, self.estimator,
+                                                 self.inverse)
         return self.samplings[key]
 
 
@@ -245,7 +250,7 @@ def _make_context(problem: DesignProblem, model: FlexibleLink, sim: SimulationPa
     alpha0 = 0.5 * (d.alpha_min + d.alpha_max)
     fctx = FamilyContext.of(model, alpha0, sim.power_of("theta"), grid.h, J)
     fctx = replace(fctx, constants=tuple(problem.constants))
-    return _Context(model, sim, grid, fctx, J, estimator=problem.estimator)
+    return _Context(model, sim, grid, fctx, J, estimator=problem.estimator, inverse=problem.inverse)
 
 
 # --------------------------------------------------------------------------- constraints
@@ -491,6 +496,7 @@ def problem_for(study, label: str, start: dict | None = None) -> DesignProblem:
     ``optimised/<kind>`` for ``study`` (its ``[design]`` limits, grids and the family's bounds and
     start; ``start`` overrides the start, e.g. with a related design's optimum)."""
     from design.families import family
+    from design.inverse import study_inverse
 
     reading, fam = label.split("/", 1)
     if reading not in ("baseline", "adaptive", "optimised"):
@@ -520,6 +526,8 @@ def problem_for(study, label: str, start: dict | None = None) -> DesignProblem:
         start = {k: float(warm.get(k, start[k])) for k in bounds}
     start = {k: min(max(float(start[k]), bounds[k][0]), bounds[k][1]) for k in bounds}
     ff = {"baseline": "midrange", "adaptive": "known", "optimised": "fuzzy"}[reading]
+    inverse = None if reading == "optimised" else study_inverse(study)
     return DesignProblem(label, family(fam), ff, bounds, start, alphas, check, lim,
                          float(study.simulation.metric_start), max_iter=int(spec.max_iter),
-                         tol=float(spec.tol), weights=w, constants=constants, estimator=estimator)
+                         tol=float(spec.tol), weights=w, constants=constants, estimator=estimator,
+                         inverse=inverse)

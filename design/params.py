@@ -975,6 +975,10 @@ class DesignParams:
     designs : tuple of str
         The tuned designs of the study (registry labels ``optimised/<kind>``,
         ``baseline/<family>``, ``adaptive/<family>``); empty: every one.
+    feedforward_model : str
+        The reference feedforward of the linear designs (baseline and adaptive alike):
+        ``"inverse"`` (default), the kept-mode link inverted along theta_d'' (the clamped
+        link's zero dynamics, :mod:`design.inverse`); ``"rigid"``, ``J theta_d''``.
     """
 
     n_alpha: int = 3
@@ -1002,8 +1006,10 @@ class DesignParams:
     adaptive: Any = None
     exchange_alphas: int = 11
     designs: tuple = ()
+    feedforward_model: str = "inverse"
 
     def __post_init__(self) -> None:
+        check_choice("design.feedforward_model", self.feedforward_model, ("rigid", "inverse"))
         for fam in ("pid", "lqg", "mixsyn"):
             object.__setattr__(self, fam, _sub_table(FamilyParams, fam, getattr(self, fam), family=fam))
         object.__setattr__(self, "adaptive", _sub_table(AdaptiveParams, "adaptive", self.adaptive))

@@ -12,7 +12,9 @@ designs are linear controllers (:mod:`design.families`: a 2-DOF PID, an LQG with
 integral action, an H-infinity mixed-sensitivity design) with the midrange
 feedforward (:mod:`design.tracking`); the ``adaptive`` designs are linear
 feedbacks with the feedforward of an online estimate of alpha
-(:mod:`design.adaptive`). All are tuned by the design stage on the same model,
+(:mod:`design.adaptive`). Both feed the reference forward through the model
+inverse of the link (:mod:`design.inverse`) unless ``design.feedforward_model``
+is ``"rigid"`` (``J theta_d''``). All are tuned by the design stage on the same model,
 objective and constraints (:mod:`design.optimise`); their values come from
 ``tables/design.json`` (``{"designs": {label: {variable: value}}, "recommended":
 label}``) and are passed to :func:`build`.
@@ -34,6 +36,7 @@ import control
 from design.adaptive import AdaptiveController, EKFParams
 from design.controllers import Controller, make_controller
 from design.families import FAMILIES, FamilyContext, numeric_matrices
+from design.inverse import study_inverse
 from design.lti import LTIController
 from design.params import DiscretisationParams, PlantParams, Study
 from design.plant import FlexibleLink, build_model
@@ -218,13 +221,17 @@ def build_linear(study: Study, label: str, values: Mapping[str, float]):
     sim = study.simulation
     fb = LTIController(control.ss(Ac, Bc, Cc, Dc), sim, name=f"{label}_feedback")
     J = study.plant.J_rigid
+    inv = study_inverse(study)
+    J_ff = J if inv is None else inv.D
     gains = {k: float(v) for k, v in values.items()}
     if s.reading == "baseline":
-        return TrackingController(fb, "midrange", J, study.disturbance, name=label, kind=s.kind, gains=gains)
+        return TrackingController(fb, "midrange", J_ff, study.disturbance, name=label, kind=s.kind,
+                                  gains=gains, inverse=inv)
     ad = study.design.adaptive
     ekf = EKFParams(J, 1.0 / float(sim.sample_rate_hz), sim.power_of("theta"), sim.power_of("torque"),
                     ad.model_power, ad.alpha_drift)
-    return AdaptiveController(fb, J, study.disturbance, ekf, name=label, kind=s.kind, gains=gains)
+    return AdaptiveController(fb, J_ff, study.disturbance, ekf, name=label, kind=s.kind, gains=gains,
+                              inverse=inv)
 
 
 def plant_for(study: Study, label: str) -> PlantParams:

@@ -13,7 +13,9 @@ Controller
     ``z_k+1 = Ak z_k + Bk y_k``, ``tau_k = Ck z_k + Dk y_k + tau_ff,k`` (no computation delay:
     the simulator applies tau_k from t_k on).
 Feedforward
-    ``tau_ff = J theta_d'' - d_ff(theta_d')``: ``"midrange"`` uses the midrange of d over the
+    ``tau_ff = J theta_d'' - d_ff(theta_d')`` (or the model inverse of the link in place of
+    ``J theta_d''``: :mod:`design.inverse`, its start from rest as a sum of its poles' powers,
+    carried exactly like the harmonics): ``"midrange"`` uses the midrange of d over the
     alpha interval (what a controller that does not know alpha can do best in the worst case),
     ``"known"`` uses d(theta_d'; alpha) itself (the limit of an estimate that has converged:
     :mod:`design.adaptive`).
@@ -46,7 +48,7 @@ of predictions beside the simulation's measurements).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
@@ -173,12 +175,17 @@ class Forcing:
     plant : ndarray, complex (K+1, n)
         The within-period disturbance along the reference, integrated over one period from
         t_k: the plant state increment per unit exp(j m t_k).
+    poles, residues : ndarray, complex (n_w,)
+        The start from rest of a model-inverse feedforward's filter (:mod:`design.inverse`):
+        the held torque has ``sum_i residues_i poles_i^k`` besides its harmonics.
     """
 
     ref: np.ndarray
     ref_rate: np.ndarray
     torque: np.ndarray
     plant: np.ndarray
+    poles: np.ndarray = field(default_factory=lambda: np.zeros(0, complex))
+    residues: np.ndarray = field(default_factory=lambda: np.zeros(0, complex))
 
 
 @dataclass(frozen=True)
@@ -255,11 +262,16 @@ def _within_period(A: np.ndarray, G: np.ndarray, h: float, m: int) -> np.ndarray
 
 
 def plant_sampling(model: FlexibleLink, alpha: float, h: float, J_ff: float,
-                   feedforwards: tuple[str, ...] = ("midrange", "known"), estimator=None) -> PlantSampling:
+                   feedforwards: tuple[str, ...] = ("midrange", "known"), estimator=None,
+                   inverse=None) -> PlantSampling:
     """:class:`PlantSampling` of ``model`` at ``alpha`` with sample period ``h`` [s].
 
-    ``J_ff`` [kg m^2] is the feedforward's inertia.
+    ``J_ff`` [kg m^2] is the feedforward's inertia; with ``inverse`` (a
+    :class:`design.inverse.InverseFeedforward`, period ``h``) the feedforward's ``J theta_d''``
+    is that filter instead (``J_ff`` unused), its start from rest included.
     """
+    if inverse is not None and not math.isclose(inverse.h, h, rel_tol=1e-12):
+        raise ValueError(f"the inverse feedforward's h = {inverse.h!r} s differs from h = {h!r} s")
     A = model.A(float(alpha))
     G = model.G
     n = A.shape[0]
@@ -273,13 +285,19 @@ def plant_sampling(model: FlexibleLink, alpha: float, h: float, J_ff: float,
     cont = _harmonics(lambda t: dist.torque(np.cos(t), float(alpha)) - slope * np.cos(t), K)
     plant = np.array([cont[m] * _within_period(A, G, h, m) for m in range(K + 1)])
     forcing, offset = {}, {}
+    J_direct = J_ff if inverse is None else 0.0
+    if inverse is None:
+        inv_tq, poles, residues = np.zeros(K + 1, complex), np.zeros(0, complex), np.zeros(0, complex)
+    else:
+        inv_tq, poles, residues = inverse.response(_harmonics(lambda t: -np.sin(t), K))
     for kind in feedforwards:
         offset[kind] = float(np.ravel(feedforward_torque(kind, J_ff, dist, float(alpha), 0.0, np.zeros(1),
                                                          estimator=estimator))[0]
                              + dist.torque(0.0, float(alpha)))
-        tq = _harmonics(lambda t, kind=kind: feedforward_torque(kind, J_ff, dist, float(alpha),
+        tq = _harmonics(lambda t, kind=kind: feedforward_torque(kind, J_direct, dist, float(alpha),
                                                                 -np.sin(t), np.cos(t), estimator=estimator), K)
-        forcing[kind] = Forcing(ref=ref, ref_rate=ref_rate, torque=tq, plant=plant)
+        forcing[kind] = Forcing(ref=ref, ref_rate=ref_rate, torque=tq + inv_tq, plant=plant, poles=poles,
+                                residues=residues)
     C = model.C
     return PlantSampling(float(alpha), Ad, Bd, C[0].copy(), C[1].copy(), C[2].copy(), forcing, offset)
 
@@ -559,6 +577,16 @@ def _sine_mean(loop: _Loop, fc: Forcing, ks: np.ndarray, h: float):
         coef += [ca.mtimes(loop.c_e, Xr) + fc.ref[m].real, ca.mtimes(loop.c_e, Xi) + fc.ref[m].imag]
         basis += [w * np.cos(m * t), -w * np.sin(m * t)]
         xi0 = xi0 + w * Xr
+    for lam, g in zip(fc.poles.tolist(), fc.residues.tolist(), strict=True):
+        # the feedforward filter's start from rest, g lam^k: forced response X lam^k (real in sum)
+        c, s = lam.real, lam.imag
+        big = ca.vertcat(ca.horzcat(c * eye - A, -s * eye), ca.horzcat(s * eye, c * eye - A))
+        X = ca.solve(big, ca.vertcat(loop.b_torque * g.real, loop.b_torque * g.imag))
+        Xr, Xi = X[:n], X[n:]
+        lk = np.power(complex(lam), ks.astype(float))
+        coef += [ca.mtimes(loop.c_e, Xr), ca.mtimes(loop.c_e, Xi)]
+        basis += [lk.real, -lk.imag]
+        xi0 = xi0 + Xr
     m_ss = ca.mtimes(ca.DM(np.stack(basis, axis=1)), ca.vertcat(*coef))
     return m_ss - ca.mtimes(_rows_at(loop.c_e, A, ks), xi0)
 

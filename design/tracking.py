@@ -4,7 +4,8 @@
 
 * ``tau_fb`` an LTI controller on the deviation ``theta_m - theta_d`` (:class:`design.lti.LTIController`,
   discrete as run: the ZOH of a continuous design);
-* ``tau_ff = J theta_d'' - d_ff(theta_d')`` (:func:`design.sampled_loop.feedforward_torque`): with
+* ``tau_ff = J theta_d'' - d_ff(theta_d')`` (:func:`design.sampled_loop.feedforward_torque`), or with
+  the model inverse ``inverse(theta_d'')`` in place of ``J theta_d''`` (:mod:`design.inverse`); with
   the midrange of d over the alpha interval (the baselines, which do not know alpha) or with
   ``d(theta_d'; alpha_hat)`` for an online estimate ``alpha_hat`` (:mod:`design.adaptive`).
 
@@ -16,6 +17,7 @@ the LTI loop: its certificates are those of ``feedback`` on the plant for every 
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -25,6 +27,31 @@ from design.params import DisturbanceParams
 from design.sampled_loop import FEEDFORWARDS, feedforward_torque
 
 __all__ = ["FeedbackDesign", "TrackingController"]
+
+
+def _n_filter(inverse) -> int:
+    return 0 if inverse is None else inverse.n_states
+
+
+def _checked_inverse(inverse, feedback: LTIController, J_ff: float):
+    """``inverse`` (a :class:`design.inverse.InverseFeedforward` or None) if it fits: its period is
+    the feedback's and its direct term the feedforward's inertia ``J_ff``."""
+    if inverse is None:
+        return None
+    if not math.isclose(inverse.h, feedback.sample_period, rel_tol=1e-12):
+        raise ValueError(f"the inverse feedforward's h = {inverse.h!r} s differs from the feedback's "
+                         f"sample period {feedback.sample_period!r} s")
+    if not math.isclose(inverse.D, J_ff, rel_tol=1e-12):
+        raise ValueError(f"J_ff = {J_ff!r} kg m^2 must be the inverse feedforward's direct term {inverse.D!r}")
+    return inverse
+
+
+def _filter_blocks(inverse) -> tuple:
+    from design.kernels import blocks as kb
+
+    if _n_filter(inverse) == 0:
+        return ()
+    return (kb.ReferenceFilter(inverse.Ad, inverse.Bd, inverse.C),)
 
 
 class FeedbackDesign:
@@ -79,6 +106,9 @@ class TrackingController(FeedbackDesign):
     disturbance : DisturbanceParams
     name : str
         Registry label.
+    inverse : design.inverse.InverseFeedforward, optional
+        The model-inverse filter on theta_d'' (its direct term is ``J_ff``): the feedforward is
+        then ``inverse(theta_d'') - d_ff(theta_d')``; states appended to the feedback's.
 
     Attributes
     ----------
@@ -92,7 +122,7 @@ class TrackingController(FeedbackDesign):
 
     def __init__(self, feedback: LTIController, feedforward: str, J_ff: float,
                  disturbance: DisturbanceParams, *, name: str, kind: str = "lti",
-                 gains: dict | None = None) -> None:
+                 gains: dict | None = None, inverse=None) -> None:
         if not isinstance(feedback, LTIController):
             raise TypeError(f"feedback must be an LTIController, got {type(feedback).__name__}")
         if feedforward not in FEEDFORWARDS or feedforward == "known":
@@ -107,9 +137,16 @@ class TrackingController(FeedbackDesign):
         self.kind = str(kind)
         self.gains = dict(gains or {})
         self.gains.setdefault("J_ff", self.J_ff)
+        self.inverse = _checked_inverse(inverse, feedback, self.J_ff)
+
+    @property
+    def n_states(self) -> int:
+        return self.feedback.n_states + _n_filter(self.inverse)
 
     def initial_state(self, nb: int) -> np.ndarray:
-        return self.feedback.initial_state(nb)
+        z = np.zeros((int(nb), self.n_states))
+        z[:, :self.feedback.n_states] = self.feedback.initial_state(nb)
+        return z
 
     def torque_feedforward(self, ref: Any) -> float:
         """tau_ff at one sample [N m] (a float: the same for every run)."""
@@ -122,13 +159,18 @@ class TrackingController(FeedbackDesign):
 
         if self.feedforward == "none":
             return self.feedback.kernel_blocks()
-        return self.feedback.kernel_blocks(output="u") + (kb.FeedforwardMidrange(self.J_ff, self.disturbance),
-                                                          kb.Add("u", "ff"))
+        return self.feedback.kernel_blocks(output="u") + (
+            kb.FeedforwardMidrange(self.J_ff, self.disturbance), *_filter_blocks(self.inverse), kb.Add("u", "ff"))
 
     def __call__(self, t: float, theta_m: np.ndarray, theta_dot_m: np.ndarray, ref: Any,
                  z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        tau, z_next = self.feedback(t, theta_m, theta_dot_m, ref, z)
-        return tau + self.torque_feedforward(ref), z_next
+        nf = self.feedback.n_states
+        tau, z_next = self.feedback(t, theta_m, theta_dot_m, ref, z[:, :nf])
+        ff = np.full(theta_m.shape, self.torque_feedforward(ref))
+        if _n_filter(self.inverse) == 0:
+            return tau + ff, z_next
+        ff, w = self.inverse.step(z[:, nf:], ff, ref.r_ddot)
+        return tau + ff, np.concatenate([z_next, w], axis=1)
 
     def __repr__(self) -> str:
         return f"TrackingController({self.label!r}, feedforward={self.feedforward!r}, {self.feedback!r})"

@@ -44,7 +44,7 @@ import numpy as np
 __all__ = ["REGISTERS", "OPS", "Program", "assemble", "kernel_blocks", "Surface", "Estimate",
            "FusedWeights", "Weights", "SmcPrinted", "SmcEquivalent", "HinfStatic",
            "HinfSynthesised", "Hybrid", "Copy", "Add", "Observer", "LTI", "Feedforward",
-           "FeedforwardMidrange", "Ekf", "EkfUpdate", "EkfStep"]
+           "FeedforwardMidrange", "Ekf", "EkfUpdate", "EkfStep", "ReferenceFilter"]
 
 #: Per-run registers of the kernel's interpreter, in index order.
 REGISTERS = ("theta_m", "theta_dot_m", "r", "r_dot", "r_ddot", "e", "e_dot", "S", "d_hat", "k_s",
@@ -55,7 +55,7 @@ _REG = {name: i for i, name in enumerate(REGISTERS)}
 OPS = {"surface": 1, "estimate": 2, "fused": 3, "weights": 4, "smc_printed": 5, "smc_equivalent": 6,
        "hinf_static": 7, "hinf_synthesised": 8, "hybrid": 9, "copy": 10, "add": 11,
        "observer_begin": 12, "observer_end": 13, "lti": 14, "feedforward": 15,
-       "feedforward_midrange": 16, "ekf_update": 17, "ekf_step": 18}
+       "feedforward_midrange": 16, "ekf_update": 17, "ekf_step": 18, "ref_filter": 19}
 
 #: Columns of a code row: opcode, three register indices, parameter offset, state offset, two ints.
 CODE_WIDTH = 8
@@ -373,6 +373,29 @@ class Feedforward:
         asm.clobber(dst)
         asm.op("feedforward", [self.J, d.a, d.b, d.c, self.alpha],
                r0=_reg(self.alpha_from) if self.alpha_from else -1, r2=dst)
+
+
+@dataclass(frozen=True, eq=False)
+class ReferenceFilter:
+    """The model-inverse feedforward's filter on r_ddot (:class:`design.inverse.InverseFeedforward`):
+    ``output = output + sum_l C_l w_l``, then ``w+_i = sum_l Ad_il w_l + Bd_i r_ddot`` (sums left to
+    right). Its direct term ``D r_ddot`` is the inertia of the :class:`Feedforward` before it."""
+
+    Ad: np.ndarray
+    Bd: np.ndarray
+    C: np.ndarray
+    output: str = "ff"
+
+    def emit(self, asm: _Asm) -> None:
+        Ad = np.asarray(self.Ad, float)
+        nw = Ad.shape[0] if Ad.size else 0
+        if nw == 0:
+            return
+        Bd = np.asarray(self.Bd, float).reshape(nw)
+        C = np.asarray(self.C, float).reshape(nw)
+        dst = _reg(self.output)
+        asm.clobber(dst)
+        asm.op("ref_filter", [*C.tolist(), *Ad.reshape(-1).tolist(), *Bd.tolist()], r2=dst, states=nw, i0=nw)
 
 
 @dataclass(frozen=True)

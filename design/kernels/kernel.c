@@ -366,6 +366,36 @@ static void op_feedforward_midrange(RowsR reg, int n, const double *par, int dst
     }
 }
 
+/* dst += sum_l C_l w_l; w+_i = sum_l Ad_il w_l + Bd_i r_ddot (design.inverse, the model-inverse
+   feedforward's filter on r_ddot; sums left to right) */
+static void op_ref_filter(RowsR reg, int n, const double *par, RowsR Z, int st, int nw, int dst, RowsR acc)
+{
+    const double *C = par, *A = par + nw, *B = par + nw + nw * nw;
+    double *out = reg[dst];
+    for (int l = 0; l < nw; l++) {
+        double c = C[l];
+        for (int j = 0; j < TILE; j++)
+            out[j] = out[j] + Z[st + l][j] * c;
+    }
+    for (int i = 0; i < nw; i++) {
+        double *wi = acc[2 + i];
+        double a0 = A[i * nw];
+        for (int j = 0; j < TILE; j++)
+            wi[j] = Z[st][j] * a0;
+        for (int l = 1; l < nw; l++) {
+            double a = A[i * nw + l];
+            for (int j = 0; j < TILE; j++)
+                wi[j] = wi[j] + Z[st + l][j] * a;
+        }
+        double b = B[i];
+        for (int j = 0; j < TILE; j++)
+            wi[j] = wi[j] + RD(r_ddot)[j] * b;
+    }
+    for (int i = 0; i < nw; i++)
+        for (int j = 0; j < TILE; j++)
+            Z[st + i][j] = acc[2 + i][j];
+}
+
 static inline double clip(double x, double lo, double hi)
 {
     x = x < lo ? lo : x;  /* numpy.clip: NaN stays NaN */
@@ -463,6 +493,7 @@ static void program(const i64 *code, i64 p0, i64 p1, const double *par, Rows reg
         case OP_feedforward_midrange: op_feedforward_midrange(reg, n, pp, r2); break;
         case OP_ekf_update: op_ekf_update(reg, n, pp, Z, i0, r2); break;
         case OP_ekf_step: op_ekf_step(reg, n, pp, Z, i0); break;
+        case OP_ref_filter: op_ref_filter(reg, n, pp, Z, st, i0, r2, acc); break;
         default: break;
         }
     }

@@ -333,7 +333,8 @@ def test_no_compiler_falls_back_to_the_numpy_loop(monkeypatch, tmp_path):
 
 # --------------------------------------------------------------------------- issue 18's designs
 def _issue18_controllers(study: Study, sim: SimulationParams) -> list:
-    """A tracking design of each feedforward and the adaptive one, on two LTI feedbacks."""
+    """A tracking design of each feedforward and the adaptive one, on two LTI feedbacks, with the
+    rigid and the model-inverse feedforward."""
     from design.adaptive import AdaptiveController, EKFParams
     from design.tracking import TrackingController
 
@@ -342,10 +343,16 @@ def _issue18_controllers(study: Study, sim: SimulationParams) -> list:
     pd = LTIController(-control.tf([kd + kp * T, kp], [T, 1.0]), sim, name="pd")
     J, dist = study.plant.J_rigid, study.disturbance
     ekf = EKFParams(J=J, h=1.0 / sim.sample_rate_hz, angle_power=sim.noise_power, torque_power=sim.noise_power)
+    from design.inverse import inverse_feedforward
+    from design.plant import build_model
+
+    inv = inverse_feedforward(build_model(study.plant, dist, study.discretisation), 1.0 / sim.sample_rate_hz)
     return [TrackingController(pid, "midrange", J, dist, name="pid+midrange"),
             TrackingController(pd, "none", J, dist, name="pd"),
             AdaptiveController(pid, J, dist, ekf, name="pid+adaptive"),
-            AdaptiveController(pd, 1.1 * J, dist, ekf, name="pd+adaptive")]
+            AdaptiveController(pd, 1.1 * J, dist, ekf, name="pd+adaptive"),
+            TrackingController(pid, "midrange", inv.D, dist, name="pid+midrange+inverse", inverse=inv),
+            AdaptiveController(pd, inv.D, dist, ekf, name="pd+adaptive+inverse", inverse=inv)]
 
 
 @pytest.mark.parametrize("noise_on", ["theta", "torque"])

@@ -837,10 +837,11 @@ def _design_section(doc: Document, ctx: StageContext, table: _Tables) -> None:
     doc.p(
         why + " Every tuned design -- the paper's structure (sliding mode and hybrid behind a rate observer), "
         "three linear baselines (a 2-DOF PID with roll-off, an LQG with integral action, an H∞ mixed-sensitivity "
-        "design) with the midrange feedforward, and the same linear feedbacks with the feedforward of an online "
-        "estimate of α -- is tuned by the same optimiser on the same model of the sampled loop that runs (exact "
-        "held-noise covariance, the discrete controller as run, the metric as the study measures it) with the "
-        "same constraints (`design/optimise.py`, `design/sampled_loop.py`)."
+        "design) with the midrange feedforward of d, and the same linear feedbacks with the feedforward of an "
+        "online estimate of α (every linear design's reference feedforward inverts the kept-mode link, "
+        "`design.feedforward_model`, `design/inverse.py`) -- is tuned by the same optimiser on the same model "
+        "of the sampled loop that runs (exact held-noise covariance, the discrete controller as run, the metric "
+        "as the study measures it) with the same constraints (`design/optimise.py`, `design/sampled_loop.py`)."
     )
     _design_comparison(doc, dz, chk, table)
     table(dz, "`tables/design.csv`: every design variable (with its bounds and whether active), the solver, "
