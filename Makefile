@@ -69,10 +69,10 @@ $(CONFIG):
 	@exit 2
 
 # Pipeline stages: each target is the stage's stamp; the stage itself skips
-# its work when the hash of what it reads is unchanged (verify/pipeline.py).
+# its work when the hash of what it reads is unchanged (verify/pipeline/runner.py).
 # $(1) = stage, $(2) = upstream stages.
 # Under `make -j2` two stages run at once and write to one terminal. Each runs with
-# FLEXSTUDY_PROGRESS=lines (verify/progress.py): its progress (step, count, ETA) and
+# FLEXSTUDY_PROGRESS=lines (verify/common/progress.py): its progress (step, count, ETA) and
 # messages come as whole lines tagged [stage], each written in one call, at most one
 # per bar every 10 s, and a heartbeat with the time the stage took last time after 15
 # silent seconds -- live, and never cut by the other stage's lines (make's
@@ -87,7 +87,7 @@ $(STAMPS)/$(1).json: $(VENV_OK) $(CONFIG) $(SRC) $(foreach u,$(2),$(STAMPS)/$(u)
 	@echo "[$(1)] started"
 	@FLEXSTUDY_PROGRESS=$$$${FLEXSTUDY_PROGRESS:-lines} $(if $(BLAS_CORETYPE),OPENBLAS_CORETYPE=$(BLAS_CORETYPE)) $(PY) -m verify run $(1) --config $(CONFIG) --out $(REPORTS) $(if $(SCHEDULER),--scheduler $(SCHEDULER))
 endef
-# STAGES-BEGIN (kept equal to verify.pipeline.STAGES by a test)
+# STAGES-BEGIN (kept equal to verify.pipeline.runner.STAGES by a test)
 $(eval $(call stage_rule,model,))
 $(eval $(call stage_rule,fuzzy,))
 $(eval $(call stage_rule,design,))
@@ -110,12 +110,12 @@ REPORT_TARGET := $(STAMPS)/report.json
 # stampcheck drops stamps not sealed for the current config and code (and waits for none:
 # a stage another run is writing is left to it; the stage runner locks each stage).
 report: $(VENV_OK) $(CONFIG)
-	@$(PY) -m verify.stampcheck $(REPORTS) $(CONFIG)
+	@$(PY) -m verify.pipeline.stampcheck $(REPORTS) $(CONFIG)
 	@$(MAKE) --no-print-directory -j2 $(REPORT_TARGET)
-	@echo "report: $(abspath $(REPORTS))/report.html (open in a browser) and $(abspath $(REPORTS))/README.md"
+	@echo "report: $(abspath $(REPORTS))/report.html (open in a browser; the long tables on appendix.html) and $(abspath $(REPORTS))/README.md (appendix.md)"
 
 montecarlo: $(VENV_OK) $(CONFIG)
-	@$(PY) -m verify.stampcheck $(REPORTS) $(CONFIG)
+	@$(PY) -m verify.pipeline.stampcheck $(REPORTS) $(CONFIG)
 	@$(MAKE) --no-print-directory $(STAMPS)/montecarlo.json
 
 # The gate exits 1 when a required certificate does not hold; GNU make reports
@@ -148,4 +148,4 @@ golden: $(VENV_OK)
 	  git --no-pager diff --stat -- $(GOLDEN); git status --short -- $(GOLDEN)
 
 clean-report:
-	rm -rf $(STAMPS) $(REPORTS)/tables $(REPORTS)/figures $(REPORTS)/README.md $(REPORTS)/report.html
+	rm -rf $(STAMPS) $(REPORTS)/tables $(REPORTS)/figures $(REPORTS)/README.md $(REPORTS)/report.html $(REPORTS)/appendix.md $(REPORTS)/appendix.html

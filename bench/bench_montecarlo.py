@@ -41,7 +41,7 @@ from bench_simulate import ZeroPolicy  # noqa: E402
 from design.params import load_config  # noqa: E402
 from design.plant import build_model  # noqa: E402
 from design.simulate import simulate_plants  # noqa: E402
-from verify import montecarlo as M  # noqa: E402
+from verify.study import montecarlo as M  # noqa: E402
 
 
 def _study(args):
@@ -73,7 +73,7 @@ def time_serial(study, engine: str = "auto", tasks: int | None = None) -> float:
 
 
 def timed_task(study, a: int, b: int) -> tuple[float, float, int]:
-    """:func:`verify.montecarlo.run_task` with its own wall and CPU time, measured on the worker."""
+    """:func:`verify.study.montecarlo.run_task` with its own wall and CPU time, measured on the worker."""
     t0, c0 = time.perf_counter(), time.process_time()
     df = M.run_task(study, a, b)
     return time.perf_counter() - t0, time.process_time() - c0, len(df)
@@ -129,7 +129,7 @@ def split(study, nb: int, steps: int = 2000) -> dict[str, float]:
 
 def plant_construction(study, n: int) -> float:
     """CPU seconds per sample to build the plants of the first ``n`` samples (what a task does
-    before it simulates: :func:`verify.montecarlo._model`, no simulation)."""
+    before it simulates: :func:`verify.study.montecarlo._model`, no simulation)."""
     from dataclasses import replace
 
     s = M.draw_samples(study.montecarlo, range(n))

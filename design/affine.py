@@ -2,8 +2,8 @@
 
 The linearised loop depends on alpha only through the rate coefficient c - b alpha of the
 disturbance (eq. 18), so every matrix of it is affine in alpha: the closed-loop builder
-(:func:`design.controllers.closed_loop_affine`), the LMI polytopes (:mod:`verify.lmi.family`),
-the guardian map (:mod:`verify.robust`) and the norms over alpha (:mod:`verify.gain_bound`)
+(:func:`design.controllers.closed_loop_affine`), the LMI polytopes (:mod:`verify.certify.lmi.family`),
+the guardian map (:mod:`verify.certify.robust`) and the norms over alpha (:mod:`verify.certify.gain_bound`)
 all interpolate between the ends here.
 """
 

@@ -532,18 +532,8 @@ def make_controller(study: Study, reading: str | Reading, kind: str, **overrides
     if kind != "smc":
         i = _hinf_static(cp_, lam) if rd.hinf == "static" else _hinf_synthesised(study, rd, d0, d1, h)
         gains.update(i.gains)
-    wts: NeuroFuzzyWeights | None = None
-    if kind == "smc":
-        step, lin = _smc_step(s, est), s.linear
-        kernel = ((kb.Estimate(est),) if est is not None else ()) + (kb.Surface(lam), s.kernel,
-                                                                      kb.Copy("tau_s"))
-    elif kind == "hinf":
-        step, lin = _hinf_step(i, est, rd, lam), i.linear
-        kernel = (kb.Surface(lam),) + ((kb.Estimate(est),) if est is not None and rd.hinf_feedforward
-                                       else ()) + (i.kernel, kb.Copy("tau_inf"))
-    else:
-        step, lin, wts, wgains, kernel = _hybrid(study, rd, s, i, est, d0, lam)
-        gains.update(wgains)
+    step, lin, wts, wgains, kernel = _law(study, rd, kind, s, i, est, d0, lam)
+    gains.update(wgains)
     n_states = i.n_states if i is not None else 0
     if n_states != lin.n_states:  # pragma: no cover - internal consistency
         raise AssertionError("controller state count and linearisation disagree")
@@ -554,6 +544,20 @@ def make_controller(study: Study, reading: str | Reading, kind: str, **overrides
         gains=MappingProxyType(dict(gains)), hinf=i.design if i is not None else None, estimator=est,
         weights=wts, _step=step, _kernel=kernel,
     )
+
+
+def _law(study: Study, rd: Reading, kind: str, s, i, est, d0: float, lam: float) -> tuple:
+    """(step, linearisation, weights, their gains, kernel blocks) of ``kind`` from its branches:
+    the sliding mode ``s`` alone, the H-infinity branch ``i`` alone, or their blend (eq. 19)."""
+    if kind == "smc":
+        kernel = ((kb.Estimate(est),) if est is not None else ()) + (kb.Surface(lam), s.kernel,
+                                                                      kb.Copy("tau_s"))
+        return _smc_step(s, est), s.linear, None, {}, kernel
+    if kind == "hinf":
+        kernel = (kb.Surface(lam),) + ((kb.Estimate(est),) if est is not None and rd.hinf_feedforward
+                                       else ()) + (i.kernel, kb.Copy("tau_inf"))
+        return _hinf_step(i, est, rd, lam), i.linear, None, {}, kernel
+    return _hybrid(study, rd, s, i, est, d0, lam)
 
 
 # --------------------------------------------------------------------------- linear closed loop
@@ -580,7 +584,7 @@ def closed_loop_linear(model: FlexibleLink, controller: Controller, alpha: float
         In the model's alpha range [s/rad].
     residual_port : bool
         Add the port through which the link's omitted modes act (the
-        truncation certificate, :mod:`verify.truncation`): an input ``v`` [rad/s],
+        truncation certificate, :mod:`verify.certify.truncation`): an input ``v`` [rad/s],
         the hub velocity of the omitted modes, added to the hub rate (so the
         first state becomes the *total* hub angle theta_N + theta_R and the
         sensor, the derivative filter and the linearised disturbance see the total

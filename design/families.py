@@ -32,7 +32,7 @@ rate, never through a differentiated error).
     ``W2 = w_u`` (control effort) and ``W3 = (s + w_t / M) / (eps s + w_t)`` (complementary
     sensitivity: roll-off above w_t, where the flexible modes are), M = 2, eps = 1e-3. Variables
     w_b [rad/s], w_u [rad/(N m)], w_t [rad/s]. Not differentiable (mixsyn's gamma iteration):
-    tuned derivative-free (:mod:`design.tune`).
+    tuned derivative-free (Nelder-Mead in :mod:`design.optimise`).
 """
 
 from __future__ import annotations

@@ -67,7 +67,7 @@ MAX_SWEEP_STEPS = 1e8
 #: machine: 17 s at 4 modes, 40 s at 8, 570 s at 16).
 MAX_MODES = 12
 #: Largest tip-to-link mass ratio m / (rho L). The exact characteristic
-#: equations that check the FE model (verify/beam_exact.py) hold the ratio
+#: equations that check the FE model (verify/certify/beam_exact.py) hold the ratio
 #: beside O(1) terms: at 3e5 they still agree with the FE model to its own
 #: 7e-5, at 1e6 the pinned one skips modes 3-5 (measured); 1e5 keeps a margin.
 #: A tip 1e5 times heavier than its link is a massless spring anyway.
@@ -377,7 +377,7 @@ class DiscretisationParams:
         modes of the whole hub-beam system (hub free to rotate, inertia I_h), so
         the reduced model's poles are exactly the FE model's first N modes and
         what is left out is exactly the remaining modes -- the form the
-        truncation certificate (:mod:`verify.truncation`) needs. ``"clamped"``:
+        truncation certificate (:mod:`verify.certify.truncation`) needs. ``"clamped"``:
         the link's modes with the hub held, the classical assumed-modes model in
         the rotating frame (a Ritz approximation of the same system).
     """
@@ -915,7 +915,7 @@ def _sub_table(cls, name: str, value: Any, **extra):
 
 @dataclass(frozen=True)
 class DesignParams:
-    """The optimisation-based design (:mod:`design.tune`).
+    """The optimisation-based design (:mod:`design.optimise`; the paper's structure: :mod:`design.tune`).
 
     Attributes
     ----------

@@ -15,7 +15,7 @@ N assumed modes (``discretisation.basis``): by default the beam part of the
 first N flexible modes of the whole hub-beam system (hub free to rotate with
 inertia I_h, "pinned"), so that the reduced model's poles are exactly the FE
 model's first N modes and the omitted part is exactly its remaining modes
-(what :mod:`verify.truncation` bounds); or the link's clamped modes (the
+(what :mod:`verify.certify.truncation` bounds); or the link's clamped modes (the
 classical assumed modes of the rotating frame). Generalised coordinates
 ``q = [theta, eta_1..eta_N]`` and state ``x = [q, q_dot]``:
 

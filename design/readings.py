@@ -226,7 +226,22 @@ def choices(reading: Reading, controller: ControllerParams | None = None,
     r = reading
     out: list[Choice] = [
         Choice("lam", _fmt(c.lam), "paper Sec. V", "Slope of S = e_dot + lam e (eq. 12) as given."),
+        *_smc_choices(r, c),
     ]
+    out.append(Choice("estimator", r.estimator,
+                      "paper eq. 29" if r.estimator == "intuitive" else "ours (fuzzy issue)",
+                      "The intuitive Mamdani design of eq. 29 with the reconstructed Table 2."
+                      if r.estimator == "intuitive" else
+                      "The minimax-optimal consequents minimise the sup |d - d_hat| that eq. 17 "
+                      "charges to k."))
+    out += _hinf_choices(r, c)
+    out += _weight_and_damping_choices(r, plant or PlantParams())
+    return tuple(out)
+
+
+def _smc_choices(r: Reading, c: ControllerParams) -> list[Choice]:
+    """The sliding-mode law: as printed (eq. 16) or the equivalent control of eq. 13."""
+    out: list[Choice] = []
     if r.smc_law == "printed":
         out += [
             Choice("smc_law", r.smc_law, "paper eq. 16",
@@ -258,12 +273,12 @@ def choices(reading: Reading, controller: ControllerParams | None = None,
                    "of S the same bandwidth lam as the sliding surface, so the layer adds no "
                    "slower pole."),
         ]
-    out.append(Choice("estimator", r.estimator,
-                      "paper eq. 29" if r.estimator == "intuitive" else "ours (fuzzy issue)",
-                      "The intuitive Mamdani design of eq. 29 with the reconstructed Table 2."
-                      if r.estimator == "intuitive" else
-                      "The minimax-optimal consequents minimise the sup |d - d_hat| that eq. 17 "
-                      "charges to k."))
+    return out
+
+
+def _hinf_choices(r: Reading, c: ControllerParams) -> list[Choice]:
+    """The H-infinity branch: the paper's static gain K or the synthesised controller."""
+    out: list[Choice] = []
     if r.hinf == "static":
         out += [
             Choice("K_hinf", _fmt(c.K_hinf), "paper eq. 30", "The paper's ||K|| <= 0.22 (2 for Fig. 6c)."),
@@ -299,6 +314,12 @@ def choices(reading: Reading, controller: ControllerParams | None = None,
         if r.hinf_scale != 1.0:
             out.append(Choice("hinf_scale", _fmt(r.hinf_scale), "ours",
                               "Factor on the synthesised output (Fig. 6c analogue)."))
+    return out
+
+
+def _weight_and_damping_choices(r: Reading, pl: PlantParams) -> list[Choice]:
+    """The neuro-fuzzy weights (eq. 20-22, Table 3) and the structural damping assumption."""
+    out: list[Choice] = []
     out.append(Choice(
         "normalise_weights", _fmt(r.normalise_weights),
         "paper eq. 20-21" if not r.normalise_weights else "ours",
@@ -308,7 +329,6 @@ def choices(reading: Reading, controller: ControllerParams | None = None,
     out.append(Choice("weights_rules", "Table 3 (omega_sf: BBBSBBB, omega_if: SSSBSSS)", "paper Table 3",
                       "Eq. 22's omega_sf = omega_if contradicts Table 3; Table 3's opposite rules are "
                       "the only way the two weights can differ."))
-    pl = plant or PlantParams()
     if r.damping == "none":
         out.append(Choice("structural_damping", "zeta = 0", "paper eq. 8-10",
                           "The paper's Euler-Bernoulli link has no damping term; kept as printed."))
@@ -318,4 +338,4 @@ def choices(reading: Reading, controller: ControllerParams | None = None,
                           "rate gain rolls off can stabilise every mode of the anti-damped arm "
                           "(reports/README.md, truncation section); the default 0.5 % is the low end "
                           "of what lightly damped metal structures show."))
-    return tuple(out)
+    return out

@@ -21,7 +21,7 @@ label}``) and are passed to :func:`build`.
 
 :func:`recommended` names the study's recommended design, chosen by the design
 stage on its stated criterion: the one whose certificates the gate requires
-(:mod:`verify.required`).
+(:mod:`verify.study.required`).
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """The design model: the sampled loop the simulator runs, linearised, in casadi (issue 18).
 
-What the optimiser (:mod:`design.tune`) predicts is what :mod:`design.simulate` measures, up
+What the optimiser (:mod:`design.optimise`) predicts is what :mod:`design.simulate` measures, up
 to the linearisation alone:
 
 Plant

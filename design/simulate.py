@@ -593,7 +593,7 @@ def check_policy_timing(policy: Policy, sim: SimulationParams) -> None:
     a policy that was built from one (such as :class:`design.controllers.Controller`, which
     discretises its states with the period and is linearised with tau_f) declares them as
     ``sample_period`` [s] and ``derivative_tau`` [s], and the simulator and the sampled-data
-    map (:func:`verify.sampled.sampled_closed_loop`) check them here. A policy without these
+    map (:func:`verify.certify.sampled.sampled_closed_loop`) check them here. A policy without these
     attributes is taken as built for ``sim``.
 
     Raises
@@ -927,6 +927,27 @@ def simulate_blocks(
                      blocks=slices, engine=engine)
 
 
+def _checked_plants(models, policies, alphas) -> list[FlexibleLink]:
+    """Every run's plant in block order, after checking that the blocks match and that every plant
+    has plant 0's structure and disturbance."""
+    if not (len(models) == len(policies) == len(alphas)) or not policies:
+        raise ValueError(f"need one plant list and one alpha array per policy, got {len(models)} plant "
+                         f"lists, {len(policies)} policies and {len(alphas)} alpha arrays")
+    flat: list[FlexibleLink] = []
+    for i, (ms, a) in enumerate(zip(models, alphas, strict=True)):
+        ms = list(ms)
+        if len(ms) != np.size(a):
+            raise ValueError(f"block {i}: {len(ms)} plants for {np.size(a)} alphas; need one each")
+        flat += ms
+    for j, m in enumerate(flat):
+        if not isinstance(m, FlexibleLink):
+            raise TypeError(f"models: plant {j} must be a FlexibleLink, got {type(m).__name__}")
+        if m.n_modes != flat[0].n_modes or m.disturbance != flat[0].disturbance:
+            raise ValueError(f"models: plant {j} has {m.n_modes} modes and {m.disturbance}; every plant "
+                             f"needs those of plant 0 ({flat[0].n_modes}, {flat[0].disturbance})")
+    return flat
+
+
 def simulate_plants(
     models: Sequence[Sequence[FlexibleLink]],
     policies: list[Policy],
@@ -983,21 +1004,7 @@ def simulate_plants(
         On mismatched lengths, plants of different structure or disturbance, or
         any argument :func:`simulate` rejects.
     """
-    if not (len(models) == len(policies) == len(alphas)) or not policies:
-        raise ValueError(f"need one plant list and one alpha array per policy, got {len(models)} plant "
-                         f"lists, {len(policies)} policies and {len(alphas)} alpha arrays")
-    flat: list[FlexibleLink] = []
-    for i, (ms, a) in enumerate(zip(models, alphas, strict=True)):
-        ms = list(ms)
-        if len(ms) != np.size(a):
-            raise ValueError(f"block {i}: {len(ms)} plants for {np.size(a)} alphas; need one each")
-        flat += ms
-    for j, m in enumerate(flat):
-        if not isinstance(m, FlexibleLink):
-            raise TypeError(f"models: plant {j} must be a FlexibleLink, got {type(m).__name__}")
-        if m.n_modes != flat[0].n_modes or m.disturbance != flat[0].disturbance:
-            raise ValueError(f"models: plant {j} has {m.n_modes} modes and {m.disturbance}; every plant "
-                             f"needs those of plant 0 ({flat[0].n_modes}, {flat[0].disturbance})")
+    flat = _checked_plants(models, policies, alphas)
     # one plant for every run (an alpha- or noise-only study): the one-plant path, one matrix product;
     # the same plant list in every block (one block per controller): its products grouped per plant
     if all(m is flat[0] for m in flat):

@@ -61,7 +61,7 @@ def reduced_build(tmp_path_factory) -> Path:
     write it (copy it first: :func:`reduced_report`). The first worker to ask builds it under a
     lock; the others wait and find it complete (``run_all`` re-runs nothing)."""
     from design.params import load_config
-    from verify import pipeline
+    from verify.pipeline import runner as pipeline
 
     root = _shared_root(tmp_path_factory)
     out = Path(os.environ["FLEXSTUDY_TEST_REPORTS"]) if os.environ.get("FLEXSTUDY_TEST_REPORTS") \
@@ -77,7 +77,7 @@ def reduced_report(tmp_path_factory, reduced_build) -> Path:
     """A report directory of the reduced study, every stage up to date: this worker's copy of
     :func:`reduced_build` (tests may change and re-run its stages)."""
     from design.params import load_config
-    from verify import pipeline
+    from verify.pipeline import runner as pipeline
 
     out = tmp_path_factory.getbasetemp() / "reduced_report"
     if not out.exists():

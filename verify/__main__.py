@@ -1,7 +1,7 @@
 """Command line: ``python -m verify {list,run,all,check} ...``.
 
 Every stage writes only under ``--out`` (default ``reports``) and is skipped
-when its inputs are unchanged; see :mod:`verify.pipeline`.
+when its inputs are unchanged; see :mod:`verify.pipeline.runner`.
 
 Exit codes: 0 done; 1 ``check`` found a required certificate that does not
 hold; 2 an error (bad config, unwritable directory, failed stage); 130
@@ -84,7 +84,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _parser() -> argparse.ArgumentParser:
-    from verify.pipeline import STAGES
+    from verify.pipeline.runner import STAGES
 
     stages = "\n".join(f"  {s.name:<14} {s.doc}" for s in STAGES.values())
     p = _Parser(
@@ -132,7 +132,7 @@ def _main(argv: list[str] | None) -> int:
     from design.params import ConfigError, load_config
 
     args = _parser().parse_args(argv)
-    from verify import pipeline
+    from verify.pipeline import runner as pipeline
 
     if args.cmd == "list":
         for s in pipeline.STAGES.values():
@@ -143,8 +143,8 @@ def _main(argv: list[str] | None) -> int:
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_ERROR
-    from verify.progress import mode as progress_mode
-    from verify.progress import record_seconds, stage_output
+    from verify.common.progress import mode as progress_mode
+    from verify.common.progress import record_seconds, stage_output
 
     try:
         progress = progress_mode() != "off"
@@ -156,7 +156,7 @@ def _main(argv: list[str] | None) -> int:
     try:
         if args.cmd in ("run", "all") and sched not in (None, "", "serial") and (
                 args.cmd == "all" or args.stage == "montecarlo"):
-            from verify.montecarlo import check_scheduler
+            from verify.study.montecarlo import check_scheduler
 
             check_scheduler(study, sched)
         if args.cmd == "run" and (why := _missing_upstream(pipeline, args, out)):
@@ -173,7 +173,7 @@ def _main(argv: list[str] | None) -> int:
             with stage_output("all", out):
                 pipeline.run_all(study, out, force=args.force, progress=progress, scheduler=sched)
         elif args.cmd == "check":
-            from verify.gate import check
+            from verify.pipeline.gate import check
 
             with stage_output("check", out):
                 return check(study, out, progress=progress)

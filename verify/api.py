@@ -50,12 +50,12 @@ with a pole at z = 0 or on the negative real axis (a pure backward difference) h
 only ``sampled_robust_stability`` and :func:`simulate` apply to it.
 
 ``design`` never imports ``verify``; this module imports both. Each certificate here is
-posed exactly as the certificates stage poses it (:mod:`verify.lmi`, :mod:`verify.exact`,
-:mod:`verify.truncation`, :mod:`verify.sampled_certificate`): a certificate holds only when
+posed exactly as the certificates stage poses it (:mod:`verify.certify.lmi`, :mod:`verify.certify.exact`,
+:mod:`verify.certify.truncation`, :mod:`verify.certify.sampled_certificate`): a certificate holds only when
 its exact rational re-check passes. The sampled kinds take the controller's one-sample map
-exactly (:mod:`verify.linearise`: a discrete LTI controller's own matrices, an integrator
+exactly (:mod:`verify.certify.linearise`: a discrete LTI controller's own matrices, an integrator
 at z = 1 exactly); a refusal names the failing condition and the alpha where it fails
-(:mod:`verify.refusal`).
+(:mod:`verify.certify.refusal`).
 
 Examples
 --------
@@ -92,9 +92,9 @@ from design.params import ConfigError, Study, load_config, study_from_dict
 from design.plant import FlexibleLink, build_model
 from design.simulate import Policy, SimResult
 from design.simulate import simulate as _simulate
-from verify import lmi, refusal
-from verify.exact import check_certificate
-from verify.margin import (
+from verify.certify import lmi, refusal
+from verify.certify.exact import check_certificate
+from verify.certify.margin import (
     Margin,
     MarginSearch,
     UncertainRange,
@@ -105,17 +105,17 @@ from verify.margin import (
     uncertain_ranges,
     with_interval,
 )
-from verify.norms import peak_gain, sup_hinf_norm
-from verify.progress import AUTO_DELAY_S, bar
-from verify.progress import mode as progress_mode
-from verify.sampled_certificate import certify_sampled_loop, certify_sampled_truncation
-from verify.truncation import certify as certify_truncation
+from verify.certify.norms import peak_gain, sup_hinf_norm
+from verify.certify.sampled_certificate import certify_sampled_loop, certify_sampled_truncation
+from verify.certify.truncation import certify as certify_truncation
+from verify.common.progress import AUTO_DELAY_S, bar
+from verify.common.progress import mode as progress_mode
 
 __all__ = ["KINDS", "DEFAULT_KINDS", "NORM_GRID", "SIGN_CONVENTION", "Arm", "LoopCertificate",
            "Certificates", "UncertainRange", "Margin", "SignConventionWarning", "load_study",
            "build_plant", "as_controller", "certify", "simulate", "robustness_margin", "sign_hint"]
 
-#: Continuous-time certificates of the linearised loop on the kept modes (:mod:`verify.lmi`).
+#: Continuous-time certificates of the linearised loop on the kept modes (:mod:`verify.certify.lmi`).
 LMI_KINDS = ("robust_stability", "bounded_real", "qsr_passivity", "circle_sector")
 #: Every kind :func:`certify` poses (the ``kind`` column of ``tables/certificates.csv``).
 KINDS = (LMI_KINDS + ("sampled_robust_stability", "sampled_truncation_robust_stability")
@@ -353,9 +353,9 @@ class LoopCertificate:
     alpha_lo, alpha_hi : float
     controller, model : str
     detail : object
-        The underlying result (:class:`verify.exact.CheckedCertificate`,
-        :class:`verify.truncation.TruncationCertificate` or
-        :class:`verify.sampled_certificate.SampledCertificate`).
+        The underlying result (:class:`verify.certify.exact.CheckedCertificate`,
+        :class:`verify.certify.truncation.TruncationCertificate` or
+        :class:`verify.certify.sampled_certificate.SampledCertificate`).
     eps : float
         The LMIs' strictness margin (``certificates.eps``).
     lower : float or None
@@ -648,7 +648,7 @@ def certify(controller: Any, plant: Any = None, *, study: Study | Mapping | str 
         The optimised designs' values, for ``optimised/*`` labels.
     progress : bool or None
         A progress bar over the kinds: None shows one in a terminal or notebook when the call
-        lasts over 5 s (:func:`verify.progress.bar`).
+        lasts over 5 s (:func:`verify.common.progress.bar`).
 
     Returns
     -------
@@ -781,10 +781,10 @@ def robustness_margin(controller: Any, plant: FlexibleLink | None = None, *,
     """How far all the chosen uncertain ranges can be scaled *jointly* with ``kind`` certified
     (MATLAB's ``robstab``), and the destabilising case when one is found.
 
-    Every range is scaled by one k about its nominal value (k = 1: the study's ranges); at each
-    k the certificate is posed over the whole scaled alpha interval (a proof) at a grid of the
-    scaled plant-parameter box, and the loop's eigenvalues are scanned for a destabilising case
-    (:mod:`verify.margin`). A range reaching its physical bound stops the search (zeta at k = 1).
+    Every range is scaled by one k about its nominal value (k = 1: the study's ranges); at each k the
+    certificate is posed over the whole scaled alpha interval (a proof) at a grid of the scaled plant
+    box, and the loop's eigenvalues are scanned for a destabilising case (:mod:`verify.certify.margin`).
+    A range reaching its physical bound stops the search (zeta at k = 1).
 
     Parameters
     ----------
@@ -819,10 +819,9 @@ def robustness_margin(controller: Any, plant: FlexibleLink | None = None, *,
 
     Examples
     --------
-    A PD with kd = 0.3 N m s/rad on the rigid link stays stable while the anti-damping
-    c - b alpha stays below kd, i.e. down to alpha = (c - kd) / b = -1.4: the interval
-    [-1, 1] scales by 1.4 about its centre, where the poles reach the imaginary axis at
-    sqrt(kp / J) = 0.926 rad/s.
+    A PD with kd = 0.3 N m s/rad on the rigid link stays stable while the anti-damping c - b alpha
+    stays below kd, i.e. down to alpha = (c - kd) / b = -1.4: the interval [-1, 1] scales by 1.4
+    about its centre, where the poles reach the imaginary axis at sqrt(kp / J) = 0.926 rad/s.
 
     >>> import control
     >>> m = robustness_margin(control.ss([], [], [], [[-1.0, -0.3]]), build_plant(n_modes=0),

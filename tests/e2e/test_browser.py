@@ -5,7 +5,7 @@ It asserts what a reader at 1280 px would otherwise find broken:
 * no console error, uncaught exception or failed load;
 * every image decoded (``naturalWidth > 0``) and shown at no less than
   :data:`MIN_SCALE` of its pixel width, the scale its fonts are chosen for
-  (:mod:`verify.figstyle`);
+  (:mod:`verify.report.figstyle`);
 * every table-of-contents link lands on its heading;
 * no table is wider than the viewport unless it sits in a horizontal scroll
   container, and the page itself never scrolls sideways;
@@ -41,9 +41,16 @@ from pathlib import Path
 
 import pytest
 
+from verify.report.figstyle import FIGURE_DPI as DPI
+from verify.report.figstyle import MIN_FONT_PT
+
 #: A figure may be shown smaller than its pixel size by at most this factor (fonts >= 9 pt stay legible).
 MIN_SCALE = 0.8
 VIEWPORT = (1280, 900)
+#: Issue 21: a main page a reader finishes (at 1280 px), and figure text of at least 12 px as shown.
+MAX_MAIN_HEIGHT_PX = 25_000
+MIN_TEXT_PX = 12.0
+REPORTS = Path(__file__).resolve().parents[2] / "reports"
 
 #: Debian's package installs the browser here (``apt-get install -y chromium``).
 CHROMIUM = "/usr/bin/chromium"
@@ -269,7 +276,9 @@ _PAGE_FACTS = """(() => {
             width: r.width, right: r.right, scroller: ['auto', 'scroll'].includes(ov),
             boxRight: br ? br.right : null, boxWidth: box ? box.clientWidth : null};
   });
-  return {vw, pageWidth: document.documentElement.scrollWidth, images, tables,
+  const column = document.querySelector('body > p').getBoundingClientRect().width;
+  return {vw, column, height: document.documentElement.scrollHeight,
+          pageWidth: document.documentElement.scrollWidth, images, tables,
           tocLinks: document.querySelectorAll('nav.toc a').length,
           headings: document.querySelectorAll('h2[id], h3[id]').length};
 })()"""
@@ -303,22 +312,38 @@ def _landed(r: dict) -> bool:
     return at_top or at_end
 
 
+def _page_facts(exe: str, html: Path, shots: Path, stem: str) -> tuple[dict, list, list, tuple[Path, Path]]:
+    with Browser(exe, width=VIEWPORT[0], height=VIEWPORT[1]) as b:
+        events = b.open(html.resolve().as_uri())
+        facts = b.eval(_PAGE_FACTS)
+        top = b.screenshot(shots / f"{stem}_top.png")
+        full = b.screenshot(shots / f"{stem}_full.jpg", full_page=True, scale=0.5)
+        toc = b.eval(_TOC_LANDING)
+        errors = console_errors(events + b.events())
+    return facts, toc, errors, (top, full)
+
+
+def _assert_fits_the_column(facts: dict) -> None:
+    """No table wider than the text column, every figure's smallest text >= MIN_TEXT_PX on screen."""
+    col = facts["column"]
+    wide = [t for t in facts["tables"] if t["width"] > col + 0.5]
+    assert wide == [], f"tables wider than the {col:.0f} px text column: {wide}"
+    small = [i for i in facts["images"]
+             if i["natural"] and i["shown"] / i["natural"] * MIN_FONT_PT / 72 * DPI < MIN_TEXT_PX]
+    assert small == [], f"figures whose {MIN_FONT_PT} pt text is under {MIN_TEXT_PX} px as shown: {small}"
+
+
 def test_report_html_in_chromium(reduced_report, tmp_path, capsys):
     exe = _browser_or_skip()
     html = reduced_report / "report.html"
     assert html.exists(), "the reduced study wrote no report.html"
     shots = Path(os.environ.get("FLEXSTUDY_SCREENSHOT_DIR", tmp_path))
     shots.mkdir(parents=True, exist_ok=True)
-    with Browser(exe, width=VIEWPORT[0], height=VIEWPORT[1]) as b:
-        events = b.open(html.resolve().as_uri())
-        facts = b.eval(_PAGE_FACTS)
-        top = b.screenshot(shots / "report_top.png")
-        full = b.screenshot(shots / "report_full.jpg", full_page=True, scale=0.5)
-        toc = b.eval(_TOC_LANDING)
-        errors = console_errors(events + b.events())
+    facts, toc, errors, (top, full) = _page_facts(exe, html, shots, "report")
     with capsys.disabled():
         for p in (top, full):
             print(f"\nscreenshot: {p}", end="")
+    _assert_fits_the_column(facts)
 
     assert errors == [], errors
     assert facts["images"], "no figure in the report"
@@ -352,3 +377,19 @@ def test_the_browser_client_reports_console_errors(tmp_path):
         decoded = b.eval("[...document.images].every(i => i.naturalWidth > 0)")
     assert any("boom" in e for e in errors) and any("undefined_function" in e for e in errors), errors
     assert decoded is False
+
+
+@pytest.mark.parametrize("page", ["report.html", "appendix.html"])
+def test_committed_default_report_reads_in_one_sitting(page, tmp_path):
+    """The default study's pages as committed (what a reader opens): the main page within
+    MAX_MAIN_HEIGHT_PX at 1280 px, every table within the text column, figure text legible, the
+    contents links landing, and no console error on either page."""
+    exe = _browser_or_skip()
+    html = REPORTS / page
+    assert html.exists(), f"{html} is missing: make report writes it"
+    facts, toc, errors, _ = _page_facts(exe, html, tmp_path, page.removesuffix(".html"))
+    assert errors == [], errors
+    if page == "report.html":
+        assert facts["height"] <= MAX_MAIN_HEIGHT_PX, f"the main page is {facts['height']} px tall"
+    assert facts["tocLinks"] >= 5 and all(_landed(r) for r in toc)
+    _assert_fits_the_column(facts)

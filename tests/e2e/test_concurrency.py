@@ -2,7 +2,7 @@
 
 The audit ran ``make report`` twice on the same REPORTS: one run deleted the
 other's in-flight temporary file, or unlinked a stamp the other needed (exit 2).
-Each stage now holds a lock (:func:`verify.pipeline.stage_locks`): a second run
+Each stage now holds a lock (:func:`verify.pipeline.runner.stage_locks`): a second run
 waits, with a message, for a stage the first is writing, then finds it up to
 date. The first test runs every stage of the pipeline as a fast stand-in (each
 sleeps, reads its upstream tables and writes one) in two ``python -m verify all``
@@ -20,7 +20,7 @@ import textwrap
 from pathlib import Path
 
 from design.params import load_config
-from verify import pipeline
+from verify.pipeline import runner as pipeline
 
 ROOT = Path(__file__).resolve().parents[2]
 REDUCED = ROOT / "tests" / "data" / "reduced.toml"
@@ -30,7 +30,7 @@ REDUCED = ROOT / "tests" / "data" / "reduced.toml"
 CHILD = textwrap.dedent("""
     import sys, time
     import pandas as pd
-    from verify import pipeline
+    from verify.pipeline import runner as pipeline
     from verify.__main__ import _exit, main
 
     def fake(name):
@@ -95,13 +95,13 @@ def test_two_real_stage_runs_at_once_exit_0_with_identical_outputs(tmp_path):
 
 # --------------------------------------------------------------------------- stamps
 def _fake_model(monkeypatch) -> None:
-    import verify.stages.model as sm
+    import verify.pipeline.stages.model as sm
 
     monkeypatch.setattr(sm, "run", lambda ctx: {"tables/a.csv": "a\n1\n"})
 
 
 def test_a_stamp_that_does_not_describe_its_outputs_never_passes(tmp_path, monkeypatch):
-    from verify.stampcheck import stale_stamps
+    from verify.pipeline.stampcheck import stale_stamps
 
     study = load_config(REDUCED)
     _fake_model(monkeypatch)
@@ -135,7 +135,7 @@ def test_a_stamp_that_does_not_describe_its_outputs_never_passes(tmp_path, monke
 
 
 def test_stampcheck_leaves_a_stage_another_run_holds(tmp_path, monkeypatch):
-    from verify.stampcheck import stale_stamps
+    from verify.pipeline.stampcheck import stale_stamps
 
     study = load_config(REDUCED)
     _fake_model(monkeypatch)

@@ -26,7 +26,7 @@ from pathlib import Path
 import pytest
 
 from design.params import load_config
-from verify import pipeline
+from verify.pipeline import runner as pipeline
 
 ROOT = Path(__file__).resolve().parents[2]
 REDUCED = ROOT / "tests" / "data" / "reduced.toml"
@@ -37,7 +37,7 @@ FAKE_OUTPUTS = {"tables/a.csv": "a\n1\n", "tables/b.csv": "b\n2\n", "figures/c.t
 # figures/c.txt, has landed, the second, tables/a.csv, is half-written).
 CHILD = textwrap.dedent("""
     import os, signal, sys
-    import verify.stages.model as sm
+    import verify.pipeline.stages.model as sm
     from verify.__main__ import main
 
     sig, out, config, outputs = int(sys.argv[1]), sys.argv[2], sys.argv[3], eval(sys.argv[4])
@@ -64,7 +64,7 @@ def _temps(d: Path) -> list[str]:
 
 
 def _fake_stage(monkeypatch) -> None:
-    import verify.stages.model as sm
+    import verify.pipeline.stages.model as sm
 
     monkeypatch.setattr(sm, "run", lambda ctx: dict(FAKE_OUTPUTS))
 

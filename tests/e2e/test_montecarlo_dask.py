@@ -21,8 +21,8 @@ from pathlib import Path
 import pytest
 
 from design.params import ClusterParams, MonteCarloParams, Study
-from verify.io import canonical_csv
-from verify.montecarlo import SCHEDULER_ENV, SchedulerError, run_montecarlo
+from verify.common.io import canonical_csv
+from verify.study.montecarlo import SCHEDULER_ENV, SchedulerError, run_montecarlo
 
 DASK = Path(sys.executable).with_name("dask")
 STUDY = Study().replace(

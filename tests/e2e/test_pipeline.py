@@ -10,8 +10,8 @@ from pathlib import Path
 import pytest
 
 from design.params import load_config
-from verify import pipeline
 from verify.__main__ import main
+from verify.pipeline import runner as pipeline
 
 ROOT = Path(__file__).resolve().parents[2]
 REDUCED = ROOT / "tests" / "data" / "reduced.toml"
@@ -87,7 +87,7 @@ def test_interrupted_stage_leaves_no_stamp_and_no_partial_table(tmp_path, monkey
     study = load_config(REDUCED)
     pipeline.run_stage("model", study, tmp_path)
     before = _hashes(tmp_path)
-    import verify.stages.model as sm
+    import verify.pipeline.stages.model as sm
 
     def boom(ctx):
         raise KeyboardInterrupt
@@ -141,7 +141,7 @@ def test_design_never_imports_verify():
 def test_stampcheck_drops_stamps_of_lost_or_edited_outputs(two_runs, tmp_path):
     import shutil
 
-    from verify.stampcheck import stale_stamps
+    from verify.pipeline.stampcheck import stale_stamps
 
     a, _ = two_runs
     c = tmp_path / "copy"
@@ -162,7 +162,7 @@ def test_report_has_the_montecarlo_section_from_its_tables(two_runs):
     runs = pd.read_csv(a / "tables" / "montecarlo.csv")
     import json
 
-    from verify.montecarlo import designs_key, labels_of
+    from verify.study.montecarlo import designs_key, labels_of
 
     labels = labels_of(designs_key(json.loads((a / "tables" / "design.json").read_text())))
     assert len(runs) == 12 * len(labels) and list(summ.controller) == list(dict.fromkeys(runs.controller))

@@ -107,7 +107,7 @@ def test_highest_mode_bound_is_tight_and_the_accepted_extreme_builds():
 
 def test_mass_ratio_bound_is_tight_and_the_references_still_agree_at_it():
     from design.plant import pinned_frequencies
-    from verify.beam_exact import pinned_exact
+    from verify.certify.beam_exact import pinned_exact
 
     p = PlantParams(m=MAX_MASS_RATIO * 0.2 * 1.0)  # exactly at the limit: accepted
     assert pinned_exact(p, 5) == pytest.approx(pinned_frequencies(p, 24, 5), rel=1e-4)
@@ -140,7 +140,7 @@ def test_the_simulator_refuses_an_unbounded_sub_step_count_it_is_handed():
 def test_b_zero_makes_the_lower_bound_ratio_undefined_not_a_division_by_zero():
     # with b = 0 the disturbance a + c theta_dot has no alpha term: the best
     # estimator is exact, the lower bound 0, the ratio objective / bound undefined
-    from verify.stages.fuzzy import optimisation_table
+    from verify.pipeline.stages.fuzzy import optimisation_table
 
     fz = FuzzyParams(grid_theta_dot=11, grid_alpha=3)
     r = SimpleNamespace(kind="minimax", widths="fixed", status="Solve_Succeeded", success=True,
@@ -236,7 +236,7 @@ def test_the_hub_inertia_bound_is_where_the_model_stops_depending_on_it():
     # MIN_HUB_RATIO's claim, against the exact characteristic equation (a second method): from
     # a hub 1e-10 kg m^2 down the modes no longer move (to 1e-7), and both methods agree
     from design.plant import pinned_frequencies
-    from verify.beam_exact import pinned_exact
+    from verify.certify.beam_exact import pinned_exact
 
     tiny = PlantParams(I_h=1e-10)
     at = PlantParams(I_h=1e-12 * (0.2 / 3 + 0.6))

@@ -28,14 +28,15 @@ from hypothesis import strategies as st
 
 from design.params import load_config
 from design.plant import build_model, paper_eq30_tf
-from verify import exact, gate, lmi, robust
-from verify.norms import (
+from verify.certify import exact, lmi, robust
+from verify.certify.norms import (
     NotAsymptoticallyStableError,
     SystemDimensionError,
     hinf_norm,
     is_asymptotically_stable,
     linf_norm,
 )
+from verify.pipeline import gate
 
 warnings.filterwarnings("ignore", message="Solution may be inaccurate")
 ROOT = Path(__file__).resolve().parents[2]
@@ -443,7 +444,7 @@ def forge_report(reduced_report):
 
 def test_gate_on_the_default_configuration(default_report):
     """Every required certificate holds, is proved, and the table says so."""
-    from verify.required import COLUMNS, required_set
+    from verify.study.required import COLUMNS, required_set
 
     df = pd.read_csv(default_report / gate.TABLE, dtype=str, keep_default_na=False)
     assert list(df.columns) == COLUMNS
@@ -500,7 +501,7 @@ OTHER_BRL = ("bounded_real", "corrected", "hybrid")
 
 
 def proofs_path(r) -> str:
-    from verify.rows import proof_path
+    from verify.certify.rows import proof_path
 
     return proof_path(r["kind"], r["reading"], r["controller"])
 
@@ -521,25 +522,25 @@ class Report:
         return m[0]
 
     def path(self, row):
-        from verify.rows import proof_path
+        from verify.certify.rows import proof_path
 
         return self.root / proof_path(*row)
 
     def art(self, row) -> dict:
-        from verify import proofs
+        from verify.certify import proofs
 
         return proofs.loads(self.path(row).read_bytes())
 
     def put(self, row, art: dict, *, text: bool = True) -> None:
         """Write an artefact back and (``text``) re-render the table's text from its fields."""
-        from verify import claims, proofs
+        from verify.certify import claims, proofs
 
         self.path(row).write_bytes(proofs.dumps(art))
         if text:
             self.df.loc[self.i(row), "certificate"] = claims.render(row[0], art["text"])
 
     def save(self) -> None:
-        from verify.io import canonical_csv
+        from verify.common.io import canonical_csv
 
         (self.root / gate.TABLE).write_bytes(canonical_csv(self.df))
         (self.root / gate.CELLS).write_bytes(canonical_csv(self.cells))
@@ -613,7 +614,7 @@ def _f_P(rep):
 def _f_gamma_consistent(rep):
     from fractions import Fraction
 
-    from verify import bounds, proofs
+    from verify.certify import bounds, proofs
 
     a = rep.art(REQ_BRL)
     g = bounds.down(float(bounds.parse(a["text"]["gamma"])) / 2, 8)
@@ -683,7 +684,7 @@ def _f_residual_index(rep):
 def _f_sector(rep):
     from fractions import Fraction
 
-    from verify import proofs
+    from verify.certify import proofs
 
     a = rep.art(KEPT_CIRCLE)
     a["text"]["k1"], a["text"]["k2"] = "-0.1", "0.1"
@@ -705,8 +706,8 @@ def _f_kappa(rep):
 
 
 def _sampled_consistent(rep, a, row=SAMPLED):
-    from verify import bounds, proofs
-    from verify.rows import cell_table
+    from verify.certify import bounds, proofs
+    from verify.certify.rows import cell_table
 
     cells = a["proofs"]["main"]["cells"]
     a["text"]["cells"] = str(len(cells))
@@ -731,7 +732,7 @@ def _f_cell_gap(rep):
 def _f_cell_delta(rep):
     from fractions import Fraction
 
-    from verify import proofs
+    from verify.certify import proofs
 
     a = rep.art(SAMPLED)
     c = a["proofs"]["main"]["cells"][1]
@@ -749,7 +750,7 @@ def _f_cell_T(rep):
 
 def _f_every_mode_widened(rep):
     # one interval widened: a cell of the every-mode certificate claims twice its radius
-    from verify import proofs
+    from verify.certify import proofs
 
     a = rep.art(EVERY)
     c = a["proofs"]["main"]["cells"][1]
@@ -759,7 +760,7 @@ def _f_every_mode_widened(rep):
 
 def _f_every_mode_tail(rep):
     # the tail claimed weaker coupled than the study's FE link (still a consistent small gain)
-    from verify import proofs
+    from verify.certify import proofs
 
     a = rep.art(EVERY)
     t = a["proofs"]["main"]["cells"][1]["tail"]
@@ -857,7 +858,7 @@ def test_check_with_a_refreshed_stamp_still_fails(forge_report, tmp_path):
     st = json.loads(stamp.read_text())
     for rel in st["outputs"]:  # the forger refreshes every hash and the seal, so the runner sees no change
         st["outputs"][rel] = hashlib.sha256((dst / rel).read_bytes()).hexdigest()
-    from verify import pipeline
+    from verify.pipeline import runner as pipeline
 
     st["seal"] = pipeline._seal(pipeline.stage_key(pipeline.STAGES["certificates"], RSTUDY, dst), "certificates",
                                 st["outputs"])
@@ -869,7 +870,7 @@ def test_check_with_a_refreshed_stamp_still_fails(forge_report, tmp_path):
 
 def test_stage_turns_a_missing_solver_into_rows_that_do_not_hold(monkeypatch):
     from design.controllers import make_controller
-    from verify.stages import certificates as sc
+    from verify.pipeline.stages import certificates as sc
 
     monkeypatch.setattr(lmi, "SOLVERS", ("NO_SUCH_SOLVER", "SCS"))
     rigid = build_model(STUDY.plant, STUDY.disturbance, replace(STUDY.discretisation, n_modes=0))
@@ -885,9 +886,9 @@ def test_unbuildable_controller_gives_failed_rows_and_a_failing_gate(monkeypatch
     # must surface as rows with holds = no, never as a crash, and fail the gate.
     import io
 
-    import verify.stages.certificates as sc
+    import verify.pipeline.stages.certificates as sc
     from design.params import study_from_dict
-    from verify.gate import evaluate
+    from verify.pipeline.gate import evaluate
 
     real = sc.registry.build
 
@@ -909,7 +910,7 @@ def test_unbuildable_controller_gives_failed_rows_and_a_failing_gate(monkeypatch
     assert len(paper) > 0 and not paper.certificate.str.contains("could not be built").any()
     kept = paper[~paper.kind.str.startswith("truncation_")]  # (truncation: refused, no damping)
     assert len(kept) > 0 and (kept.solver != "n/a").all()
-    from verify.required import REQUIRED_KINDS
+    from verify.study.required import REQUIRED_KINDS
 
     req = rows[rows.required == "yes"]
     assert len(req) == sum(k.startswith("truncation_") for k in REQUIRED_KINDS)
@@ -919,8 +920,8 @@ def test_unbuildable_controller_gives_failed_rows_and_a_failing_gate(monkeypatch
 def test_proof_artefacts_are_deterministic_and_prove_their_rows():
     """Two runs of the same rows write the same bytes; each artefact re-checks on its own."""
     from design.controllers import make_controller
-    from verify import proofs
-    from verify.stages import certificates as sc
+    from verify.certify import proofs
+    from verify.pipeline.stages import certificates as sc
 
     rigid = build_model(STUDY.plant, STUDY.disturbance, replace(STUDY.discretisation, n_modes=0))
     ctrl = make_controller(STUDY, "corrected", "smc")

@@ -2,7 +2,7 @@
 
 The runs are built by hand (no simulation): tracking errors, torques and divergence flags
 chosen so that each rule's threshold is clearly met or clearly missed. Each evaluator is
-called as :func:`verify.stages.simulate.claims_table` calls it, ``evaluate(ctx, reading)``.
+called as :func:`verify.pipeline.stages.simulate.claims_table` calls it, ``evaluate(ctx, reading)``.
 """
 
 from __future__ import annotations
@@ -12,8 +12,8 @@ import pytest
 
 from design.params import Study
 from design.simulate import SimResult
-from verify.stages import simulate as st
-from verify.stages.simulate import ALPHAS, Batch
+from verify.pipeline.stages import simulate as st
+from verify.pipeline.stages.simulate import ALPHAS, Batch
 
 STUDY = Study()
 R = "corrected"

@@ -12,7 +12,7 @@ from pathlib import Path
 import control
 import pytest
 
-from verify import progress
+from verify.common import progress
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -132,8 +132,8 @@ def test_cli_stage_in_lines_mode(tmp_path, monkeypatch, capsys):
     # the wiring, without the cost of a real stage: a stand-in that logs and shows a bar
     from tqdm import tqdm
 
-    from verify import pipeline
     from verify.__main__ import main
+    from verify.pipeline import runner as pipeline
 
     def fake_run_stage(name, study, out, **kw):
         print(f"[{name}] running", file=sys.stderr)

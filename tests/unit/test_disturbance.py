@@ -127,7 +127,7 @@ def test_simulator_refuses_a_controller_built_for_another_rate():
 
 def test_sampled_map_refuses_a_controller_built_for_another_rate():
     from design.controllers import make_controller
-    from verify.sampled import sampled_closed_loop
+    from verify.certify.sampled import sampled_closed_loop
 
     study = Study()
     ctrl = make_controller(study, "corrected", "hinf")

@@ -9,8 +9,8 @@ import pytest
 
 #: Modules whose docstrings carry examples (a test below fails if one is missing here).
 MODULES = ("design.params", "design.fuzzy", "design.simulate", "design.controllers", "design.lti",
-           "design.affine", "verify.norms", "verify.lmi.solver", "verify.api", "verify.bounds",
-           "verify.progress")
+           "design.affine", "verify.certify.norms", "verify.certify.lmi.solver", "verify.api", "verify.certify.bounds",
+           "verify.common.progress")
 
 
 @pytest.mark.parametrize("name", MODULES)

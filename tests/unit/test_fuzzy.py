@@ -430,7 +430,7 @@ def test_eq22_literal_gives_equal_weights():
 
 # --------------------------------------------------------------------------- stage and layering
 def test_stage_table_shape(tmp_path):
-    from verify.stages.fuzzy import COLUMNS, build_variants, estimator_table
+    from verify.pipeline.stages.fuzzy import COLUMNS, build_variants, estimator_table
 
     variants = build_variants(SMALL, DIST)
     tab = estimator_table(variants, SMALL, DIST)
@@ -446,7 +446,7 @@ def test_stage_table_shape(tmp_path):
 
 
 def test_stage_survives_a_crashing_optimiser(monkeypatch):
-    import verify.stages.fuzzy as stage
+    import verify.pipeline.stages.fuzzy as stage
 
     def boom(*args, **kwargs):
         raise RuntimeError("solver exploded")

@@ -12,9 +12,9 @@ The two critical forgeries of the audit, rebuilt on the reduced study:
    stable, bounded-real and QSR-passive on the same loop with its zero damping
    entries nudged inside that tolerance.
 
-Each passes its own exact check (:func:`verify.proofs.check_artefact`); the gate
+Each passes its own exact check (:func:`verify.certify.proofs.check_artefact`); the gate
 must refuse it naming an entry of the data that is not the study's. The design
-checks (:mod:`verify.design_check`) are tried on the committed reduced design with
+checks (:mod:`verify.study.design_check`) are tried on the committed reduced design with
 its ``design.json``, ``design.csv`` and the config edited as the audit did.
 """
 
@@ -33,9 +33,10 @@ import pytest
 
 from design import registry
 from design.params import load_config
-from verify import gate, proofs, rows, truncation
-from verify.io import canonical_csv
-from verify.stages import certificates as sc
+from verify.certify import proofs, rows, truncation
+from verify.common.io import canonical_csv
+from verify.pipeline import gate
+from verify.pipeline.stages import certificates as sc
 
 ROOT = Path(__file__).resolve().parents[2]
 REDUCED = ROOT / "tests" / "data" / "reduced.toml"
@@ -220,7 +221,7 @@ def test_the_printed_sup_of_the_norm_is_checked_against_the_loop_and_gamma(study
     mlabel, rng = rows.model_label(model, ctrl.derivative_tau), rows.alpha_range(study)
 
     def judged(fields: dict, where: Path) -> list[str]:
-        from verify import claims
+        from verify.certify import claims
 
         art = sc._artefact(kind, label, mlabel, rng, fields, main.margin, oc.claimed)
         row = sc._holding_row(kind, label, mlabel, rng, claims.render(kind, fields), main.margin,
@@ -278,7 +279,7 @@ def _better_metric(x):
 
 
 def test_the_committed_design_is_re_derived_without_problems(study, tmp_path):
-    from verify.design_check import design_problems
+    from verify.study.design_check import design_problems
 
     d, designs = _design_dir(tmp_path)
     assert design_problems(study, d, designs) == []
@@ -307,7 +308,7 @@ DESIGN_FORGERIES = [
 @pytest.mark.parametrize(("what", "edits", "config", "match"), DESIGN_FORGERIES, ids=[f[0] for f in DESIGN_FORGERIES])
 def test_a_design_that_is_not_the_studys_is_refused(study, tmp_path, what, edits, config, match):
     from design.params import study_from_dict
-    from verify.design_check import design_problems
+    from verify.study.design_check import design_problems
 
     d, designs = _design_dir(tmp_path, **edits)
     if config is not None:
@@ -349,7 +350,7 @@ def _reseal(out: Path, study, names) -> None:
     """What a forger with this project's code can do: refresh the stamps' hashes and seals."""
     import hashlib
 
-    from verify import pipeline
+    from verify.pipeline import runner as pipeline
 
     for n in names:
         p = out / ".stamps" / f"{n}.json"

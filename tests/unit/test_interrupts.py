@@ -139,7 +139,7 @@ def test_a_stage_that_swallows_a_signal_writes_nothing_and_the_command_does_not_
                                                                                        sig, code):
     # the audit's case: a library catches the interrupt and carries on (casadi's IPOPT did), the
     # stage returns its tables -- which must never be written, nor the command end with 0
-    import verify.stages.model as sm
+    import verify.pipeline.stages.model as sm
     from verify.__main__ import main
 
     def swallowing(ctx):

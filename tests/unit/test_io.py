@@ -8,7 +8,7 @@ import stat
 
 import pytest
 
-from verify.io import remove_stale_temps, temp_name_pattern, write_atomic
+from verify.common.io import remove_stale_temps, temp_name_pattern, write_atomic
 
 
 @pytest.mark.parametrize(("umask", "mode"), [(0o022, 0o644), (0o077, 0o600), (0o002, 0o664), (0o000, 0o666)])

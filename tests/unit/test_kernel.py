@@ -125,7 +125,7 @@ def test_divergence_and_parking_agree():
 
 def test_monte_carlo_path_agrees():
     # one plant per run (stacked per-run matrices), blocks of controllers, noise, and the
-    # statistics callback that verify/montecarlo.py uses
+    # statistics callback that verify/study/montecarlo.py uses
     from design.params import PlantParams
     from design.plant import build_model
 

@@ -1,4 +1,4 @@
-"""The limit of issue 10 (verify/limit.py) against closed forms and a second method.
+"""The limit of issue 10 (verify/study/limit.py) against closed forms and a second method.
 
 * measurement noise, rigid link: sqrt(2 p P) derived by hand (scalar Riccati of the
   unstable pole) and 0 where the friction damps;
@@ -22,7 +22,7 @@ import scipy.optimize
 from design.params import Study
 from design.plant import build_model
 from design.readings import reading_plant
-from verify.limit import (
+from verify.study.limit import (
     KALMAN_EPS,
     lqg_rms,
     measurement_noise_limit,

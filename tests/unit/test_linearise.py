@@ -1,10 +1,10 @@
-"""The controller's exact one-sample map (verify/linearise.py) and the FE modes' enclosures
-(verify/fe_modes.py), issue 19.
+"""The controller's exact one-sample map (verify/certify/linearise.py) and the FE modes' enclosures
+(verify/certify/fe_modes.py), issue 19.
 
 References, each independent of the code under test:
 
 * the policy itself, differentiated by Richardson-extrapolated central differences
-  (:func:`verify.sampled.policy_jacobian`, error ~1e-10): every study controller's exact map
+  (:func:`verify.certify.sampled.policy_jacobian`, error ~1e-10): every study controller's exact map
   lies within that of it;
 * casadi's automatic derivative of the same eq. 11 / eq. 20-22 (``casadi_function``), a
   second method for the fuzzy slopes;
@@ -25,10 +25,10 @@ from design import registry
 from design.lti import LTIController
 from design.params import load_config
 from design.plant import _hub_beam, fe_matrices, pinned_modes
-from verify import balls
-from verify.fe_modes import fe_modes
-from verify.linearise import NoExactLinearisation, exact_linearisation, fuzzy_taylor
-from verify.sampled import policy_jacobian
+from verify.certify import balls
+from verify.certify.fe_modes import fe_modes
+from verify.certify.linearise import NoExactLinearisation, exact_linearisation, fuzzy_taylor
+from verify.certify.sampled import policy_jacobian
 
 warnings.filterwarnings("ignore", message="Solution may be inaccurate")
 STUDY = load_config("configs/paper.toml")

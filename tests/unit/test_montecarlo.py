@@ -18,8 +18,8 @@ from design.controllers import closed_loop_linear
 from design.params import ConfigError, MonteCarloParams, SimulationParams, Study, UncertainParam, study_from_dict
 from design.plant import build_model
 from design.simulate import simulate
-from verify import montecarlo as mcmod
-from verify.montecarlo import (
+from verify.study import montecarlo as mcmod
+from verify.study.montecarlo import (
     check_samples,
     clopper_pearson,
     draw_samples,
@@ -217,7 +217,7 @@ def test_serial_run_is_reproducible_and_ordered():
 
 # --------------------------------------------------------------------------- worst case
 def test_gridded_bound_covers_the_maximum_of_a_smooth_function():
-    from verify.worstcase import gridded_bound
+    from verify.study.worstcase import gridded_bound
 
     x = np.linspace(0.0, 1.0, 17)
     for c in (0.3, 0.51, 0.97):
@@ -231,7 +231,7 @@ def test_gridded_bound_covers_the_maximum_of_a_smooth_function():
 def test_alpha_direction_verdicts_against_the_poles():
     # corrected hybrid: LMI-certified on [-1, 1] (damped link); paper hybrid on the undamped link
     # (the paper's beam): a counter-example whose poles python-control confirms
-    from verify.worstcase import box_of, worst_direction
+    from verify.study.worstcase import box_of, worst_direction
 
     study = Study()
     ctrls = mcmod.montecarlo_controllers(study)
@@ -249,8 +249,8 @@ def test_alpha_direction_verdicts_against_the_poles():
 
 
 def test_worst_case_box_leaving_the_valid_plants_fails_before_any_run(monkeypatch, tmp_path):
-    from verify.pipeline import StageContext
-    from verify.stages import montecarlo as stage_montecarlo
+    from verify.pipeline.runner import StageContext
+    from verify.pipeline.stages import montecarlo as stage_montecarlo
 
     study = study_from_dict(_uncertain(EI={"distribution": "normal", "mean": 2.0, "std": 0.8}))
 
@@ -264,7 +264,7 @@ def test_worst_case_box_leaving_the_valid_plants_fails_before_any_run(monkeypatc
 
 
 def test_joint_search_improves_on_its_starting_samples():
-    from verify.worstcase import box_of, worst_joint
+    from verify.study.worstcase import box_of, worst_joint
 
     study = Study()
     ctrl = mcmod.montecarlo_controllers(study)["corrected/hybrid"]
@@ -282,7 +282,7 @@ def test_joint_search_improves_on_its_starting_samples():
 
 def test_scheduler_precedence_is_option_then_environment_then_config(monkeypatch):
     from design.params import ClusterParams
-    from verify.montecarlo import SCHEDULER_ENV, resolve_scheduler
+    from verify.study.montecarlo import SCHEDULER_ENV, resolve_scheduler
 
     study = Study().replace(cluster=ClusterParams(scheduler="tcp://cfg:1"))
     monkeypatch.delenv(SCHEDULER_ENV, raising=False)

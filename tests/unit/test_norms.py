@@ -14,7 +14,7 @@ import control
 import numpy as np
 import pytest
 
-from verify.norms import NORM_RTOL, SystemDimensionError, hinf_norm, linf_norm, peak_gain
+from verify.certify.norms import NORM_RTOL, SystemDimensionError, hinf_norm, linf_norm, peak_gain
 
 METHODS = ("slycot", "scipy")
 EPS = np.finfo(float).eps

@@ -22,7 +22,7 @@ from design.observer import ObserverParams, _observer_matrices, observe
 from design.params import Study
 from design.plant import build_model
 from design.readings import reading_plant
-from verify.sampled import sampled_closed_loop
+from verify.certify.sampled import sampled_closed_loop
 
 STUDY = Study()
 VALUES = dict(STUDY.design.start_map)

@@ -18,7 +18,7 @@ from design.plant import (
     pinned_frequencies,
     rigid_tf,
 )
-from verify.beam_exact import clamped_exact, pinned_exact
+from verify.certify.beam_exact import clamped_exact, pinned_exact
 
 PAPER = PlantParams()
 DIST = DisturbanceParams()
@@ -27,7 +27,7 @@ DIST = DisturbanceParams()
 def _char_roots_clamped_tip_mass(p: PlantParams, k: int) -> np.ndarray:
     """Roots of 1 + cos x cosh x + (m/rho L) x (cos x sinh x - sin x cosh x) = 0.
 
-    Solved here, written in the form of the issue (not verify.beam_exact's
+    Solved here, written in the form of the issue (not verify.certify.beam_exact's
     scaled form), bracketing on a fine grid and refining with brentq.
     """
     mu = p.m / (p.rho * p.L)

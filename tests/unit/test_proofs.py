@@ -19,7 +19,7 @@ from flint import fmpq, fmpq_mat
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from verify import bounds, exact, lmi, proofs
+from verify.certify import bounds, exact, lmi, proofs
 
 warnings.filterwarnings("ignore", message="Solution may be inaccurate")
 CLARABEL = ("CLARABEL",)

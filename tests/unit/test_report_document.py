@@ -12,8 +12,8 @@ import matplotlib
 import pandas as pd
 import pytest
 
-from verify.document import DETAILS_OVER, Document, _inline, _summary, fmt, slug
-from verify.figstyle import FIGURE_RC, MIN_FONT_PT, TEXT_WIDTH_PX, legible
+from verify.report.document import DETAILS_OVER, Document, _inline, _summary, fmt, slug
+from verify.report.figstyle import FIGURE_RC, MIN_FONT_PT, TEXT_WIDTH_PX, legible
 
 
 @pytest.mark.parametrize("text, anchor", [
@@ -104,10 +104,10 @@ def test_figures_carry_their_size_so_the_page_does_not_reflow(tmp_path):
 
 def test_figure_fonts_are_legible_at_the_shown_width():
     # every text size of the style is >= MIN_FONT_PT, and a full-width figure (10 in at 110 dpi =
-    # 1100 px) is shown at TEXT_WIDTH_PX: MIN_FONT_PT then spans >= 11 px on screen
+    # 1100 px) is shown at TEXT_WIDTH_PX: MIN_FONT_PT then spans >= 12 px on screen (issue 21)
     sizes = [v for k, v in FIGURE_RC.items() if k.endswith("size")]
     assert min(sizes) >= MIN_FONT_PT
-    assert MIN_FONT_PT / 72 * 110 * TEXT_WIDTH_PX / 1100 >= 11.0
+    assert MIN_FONT_PT / 72 * 110 * TEXT_WIDTH_PX / 1100 >= 12.0
 
     @legible
     def draw():
@@ -122,3 +122,42 @@ def test_figure_fonts_are_legible_at_the_shown_width():
     before = matplotlib.rcParams["legend.fontsize"]
     assert min(draw()) >= MIN_FONT_PT
     assert matplotlib.rcParams["legend.fontsize"] == before  # the style does not leak
+
+
+def test_pages_render_apart_and_links_follow_the_heading_to_its_page():
+    doc = Document("t")
+    doc.page("appendix", "Appendix", "appendix.md", "appendix.html")
+    doc.toc()
+    doc.h(1, "Main section")
+    doc.p("See [the long table](#long-tables) and [this section](#main-section).")
+    with doc.on("appendix"):
+        doc.toc()
+        doc.h(1, "Long tables")
+        doc.p("Back to [the section](#main-section).")
+        doc.table(pd.DataFrame({"x": [1.0]}), "a [link](#main-section) in a caption")
+    files = doc.files(Path("."))
+    assert sorted(files) == ["README.md", "appendix.html", "appendix.md", "report.html"]
+    md, app_md = files["README.md"], files["appendix.md"]
+    # a link to a heading of the other page names that page's file; one to this page stays local
+    assert "[the long table](appendix.md#long-tables)" in md and "[this section](#main-section)" in md
+    assert "[the section](README.md#main-section)" in app_md and "(README.md#main-section) in a caption" in app_md
+    html_main, html_app = files["report.html"], files["appendix.html"]
+    assert 'href="appendix.html#long-tables"' in html_main and 'href="report.html#main-section"' in html_app
+    # each page has its own contents (only its own headings) and a line linking the pages
+    toc_main = re.search(r'<nav class="toc".*?</nav>', html_main).group(0)
+    toc_app = re.search(r'<nav class="toc".*?</nav>', html_app).group(0)
+    assert re.findall(r'href="#([^"]+)"', toc_main) == ["main-section"]
+    assert re.findall(r'href="#([^"]+)"', toc_app) == ["long-tables"]
+    assert 'href="appendix.html">Appendix</a>' in html_main and 'href="report.html">main report</a>' in html_app
+    assert "Long tables" not in md and "Main section" not in app_md.split("Contents")[1].split("Back")[0]
+    with pytest.raises(ValueError, match="unknown page"):
+        with doc.on("nowhere"):
+            pass
+    with pytest.raises(ValueError, match="exists"):
+        doc.page("appendix", "again", "a.md", "a.html")
+
+
+def test_a_one_page_document_has_no_page_line():
+    doc = Document("t")
+    doc.h(1, "A")
+    assert "Pages:" not in doc.markdown() and 'class="pages"' not in doc.html(Path("."))

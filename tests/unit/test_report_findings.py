@@ -19,9 +19,9 @@ import pytest
 from design import registry
 from design.params import load_config
 from design.simulate import SimResult
-from verify.pipeline import StageContext
-from verify.stages import report
-from verify.stages.simulate import (
+from verify.pipeline.runner import StageContext
+from verify.pipeline.stages import report
+from verify.pipeline.stages.simulate import (
     ALPHAS,
     CLAIMS,
     MISSING,
@@ -166,17 +166,26 @@ def test_the_findings_follow_the_sampled_table(built):
     assert ("is stable at all" in f2) == (not stable) and ("is not stable at" in f2) == stable
 
 
+def _pages(built) -> tuple[str, str]:
+    out, study, _ = built
+    files = report.build(StageContext(study=study, out=out)).files(out)
+    return files["README.md"], files["appendix.md"]
+
+
 def test_layout_verdict_toc_appendices_and_headers(built, reduced_study):
-    out, _, md = built
+    out = built[0]
+    md, app = _pages(built)  # built now (another test of this module may have edited a table)
     title = md.splitlines()[0]
     assert "`" not in title and reduced_study.name in title
     v, toc, fnd = md.index("> **Verdict.**"), md.index("**Contents**"), md.index("## Findings")
     assert v < toc < fnd
     for key in ("app_gain", "app_cert", "app_columns"):
-        assert f"## {report.SEC[key]}" in md and f"(#{report.slug(report.SEC[key])})" in md
-    assert not re.search(r"\b1 hold\b|\b1 do not\b|\b[02-9] holds\b", md)
+        # on the appendix page, cited from the main one by a link to that page
+        assert f"## {report.SEC[key]}" in app and f"(appendix.md#{report.slug(report.SEC[key])})" in md
+    for page in (md, app):
+        assert not re.search(r"\b1 hold\b|\b1 do not\b|\b[02-9] holds\b", page)
     raw = {c for p in (out / "tables").glob("*.csv") for c in pd.read_csv(p, nrows=0).columns if "_" in c}
-    heads = re.findall(r"^(\| .* \|)\n\|(?: :?---:? \|)+$", md, flags=re.M)
+    heads = re.findall(r"^(\| .* \|)\n\|(?: :?---:? \|)+$", md + "\n" + app, flags=re.M)
     table_heads = {h.strip() for line in heads for h in line.strip("|").split(" | ")}
     assert table_heads and not (table_heads & raw), sorted(table_heads & raw)
 
@@ -190,6 +199,28 @@ def test_every_claim_rule_and_deflection_flag_is_printed(built):
     d = pd.read_csv(out / "tables" / "deflection.csv")
     flagged = d[d.leaves_range].groupby(["reading", "controller", "reference", "noise"]).ngroups
     section = md.split(f"## {report.SEC['claims']}", 1)[1].split("\n## ", 1)[0]
-    assert section.count("⚠ leaves") == flagged
-    assert f"|w(L)| ≤ {report._n(float((d.limit_m / d.L_m).iloc[0]))} L" in section
+    # the tracking table with its flags is on the appendix page, under the claims section's heading
+    _, app = _pages(built)
+    aside = app.split(f"## Tables and figures: {report.SEC['claims']}", 1)[1].split("\n## ", 1)[0]
+    assert aside.count("⚠ leaves") == flagged
+    assert f"|w(L)| ≤ {report._n(float((d.limit_m / d.L_m).iloc[0]))} L" in aside
+    assert "appendix.md#tables-and-figures-the-papers-claims-tested" in section
     assert not math.isnan(d.max_abs_tip_m.max())
+
+
+def test_the_report_is_two_pages_and_every_aside_link_lands(built):
+    out, study, _ = built
+    doc = report.build(StageContext(study=study, out=out))
+    assert list(doc.pages) == ["main", report.APPENDIX]
+    files = doc.files(out)
+    md, app = files["README.md"], files["appendix.md"]
+    # the appendices and the long tables live on the appendix page, linked from the main one
+    for sec in ("app_gain", "app_cert", "app_claims", "app_columns"):
+        assert f"## {report.SEC[sec]}" in app and f"## {report.SEC[sec]}" not in md
+    assert "## Findings" in md and "## Findings" not in app
+    links = re.findall(r"\]\(appendix\.md#([^)]+)\)", md)
+    assert links, "the main page links nothing on the appendix page"
+    anchors = {report.slug(h) for h in re.findall(r"^## (.+)$", app, re.M)}
+    assert set(links) <= anchors, sorted(set(links) - anchors)
+    # every table the main page moved is on the appendix page: the appendix has more tables
+    assert app.count("\n| ") > md.count("\n| ")

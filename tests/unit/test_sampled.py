@@ -1,4 +1,4 @@
-"""The sampled-data map of the simulated loop (verify/sampled.py) against independent references.
+"""The sampled-data map of the simulated loop (verify/certify/sampled.py) against independent references.
 
 References: the simulator itself (:func:`design.simulate.simulate`, ETDRK4 with
 the real sensor and policy calls), the continuous-time linearisation
@@ -26,7 +26,7 @@ from design.params import load_config
 from design.plant import build_model
 from design.sensor import derivative_filter_coefficients
 from design.simulate import simulate
-from verify.sampled import (
+from verify.certify.sampled import (
     PolicyJacobian,
     plant_zoh,
     policy_jacobian,
@@ -354,7 +354,7 @@ def test_damping_makes_the_sampled_loop_decay():
 
 
 def test_sampled_rows_agree_with_their_table_and_a_failed_controller_is_a_row(monkeypatch):
-    from verify.stages import certificates as sc
+    from verify.pipeline.stages import certificates as sc
 
     real = sc.registry.build
 

@@ -1,4 +1,4 @@
-"""The sampled-data covering certificates (verify/sampled_certificate.py), issues 9 and 19.
+"""The sampled-data covering certificates (verify/certify/sampled_certificate.py), issues 9 and 19.
 
 References, each independent of the covering:
 
@@ -7,7 +7,7 @@ References, each independent of the covering:
   enclosure, slope and curvature bound are written from the closed form of the Gaussian's
   derivatives in ball arithmetic (checked against finite differences here too);
 * brute-force eigenvalues of T(alpha) on a fine grid (numpy), and of the loop with every mode
-  of the FE link (its float model with all modes kept, :func:`verify.sampled.sampled_closed_loop`);
+  of the FE link (its float model with all modes kept, :func:`verify.certify.sampled.sampled_closed_loop`);
 * finite differences (central, and second differences at two steps that agree) of the
   simulated loop's one-sample map, against :class:`LoopFamily`'s enclosure, derivative (a block
   matrix exponential) and curvature bound;
@@ -30,10 +30,10 @@ import pytest
 from design import registry
 from design.params import load_config
 from design.plant import build_model
-from verify import balls, proofs, sampled_proof
-from verify import sampled_certificate as sc
-from verify.balls import ball
-from verify.sampled import sampled_closed_loop
+from verify.certify import balls, proofs, sampled_proof
+from verify.certify import sampled_certificate as sc
+from verify.certify.balls import ball
+from verify.certify.sampled import sampled_closed_loop
 
 warnings.filterwarnings("ignore", message="Solution may be inaccurate")
 STUDY = load_config("configs/paper.toml")
@@ -55,7 +55,7 @@ class BumpFamily:
         self.R = np.array([[math.cos(phi), -math.sin(phi)], [math.sin(phi), math.cos(phi)]])
 
     def cell_ends(self, a: float, b: float, S: np.ndarray, r: float, scale=None):
-        """The covering's view (:meth:`verify.sampled_certificate.SampledLoop.cell_ends`)."""
+        """The covering's view (:meth:`verify.certify.sampled_certificate.SampledLoop.cell_ends`)."""
         c = a + 0.5 * (b - a)
         Ta = self.cell_bounds(a, S, 0.0)[0]
         Tb = self.cell_bounds(b, S, 0.0)[0]
@@ -387,8 +387,8 @@ def test_every_mode_certificate_holds_and_its_cells_check(every_mode):
     assert _exact_cover_gaps(res.cells, -1.0, 1.0) == []
     assert all(c.exact == "pass" and c.tail is not None for c in res.cells)
     # brute force: the loop with every FE mode kept (no tail bound), between the cell centres
-    from verify.fe_modes import fe_modes
-    from verify.linearise import exact_linearisation
+    from verify.certify.fe_modes import fe_modes
+    from verify.certify.linearise import exact_linearisation
 
     modes = fe_modes(model.plant, model.n_elements)
     full = sc.SampledLoop(sc.modal_plant(modes, modes.n - 1, model.disturbance), exact_linearisation(ctrl),

@@ -8,7 +8,7 @@ import threading
 import cvxpy as cp
 import pytest
 
-from verify.lmi import solver
+from verify.certify.lmi import solver
 
 
 def _problem() -> cp.Problem:

@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import replace
 
 from design.params import Study
-from verify import pipeline
+from verify.pipeline import runner as pipeline
 
 
 def test_the_design_reruns_when_the_qsr_nu_it_reads_changes_and_not_for_other_certificate_keys(tmp_path):

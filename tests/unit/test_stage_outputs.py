@@ -7,7 +7,7 @@ import json
 import pandas as pd
 
 from design.params import load_config
-from verify import pipeline
+from verify.pipeline import runner as pipeline
 
 STUDY = load_config("tests/data/reduced.toml")
 
@@ -19,7 +19,7 @@ def _fake(outputs):
 
 
 def test_logs_are_written_but_not_stamped_and_dropped_outputs_are_removed(tmp_path, monkeypatch):
-    import verify.stages.model as sm
+    import verify.pipeline.stages.model as sm
 
     first = {"tables/a.csv": pd.DataFrame({"x": [1.0]}), "tables/proofs/p.json": "{}\n",
              "logs/model.log": "solver said 0.1234567890123\n"}
@@ -42,7 +42,7 @@ def test_logs_are_written_but_not_stamped_and_dropped_outputs_are_removed(tmp_pa
 
 
 def test_a_stamp_never_removes_files_outside_the_report(tmp_path, monkeypatch):
-    import verify.stages.model as sm
+    import verify.pipeline.stages.model as sm
 
     out = tmp_path / "report"
     victim = tmp_path / "victim.txt"

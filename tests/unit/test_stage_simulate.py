@@ -6,9 +6,8 @@ import numpy as np
 import pytest
 
 from design.simulate import SimResult
-from verify.io import canonical_csv
-from verify.metrics import substantiation_curve
-from verify.stages.simulate import (
+from verify.common.io import canonical_csv
+from verify.pipeline.stages.simulate import (
     ALPHAS,
     CLAIMS,
     TRACK_COLS,
@@ -17,6 +16,7 @@ from verify.stages.simulate import (
     metrics,
     tracking_table,
 )
+from verify.study.metrics import substantiation_curve
 
 
 def test_substantiation_curve_closed_form():
@@ -90,7 +90,7 @@ def test_claim_without_runs_is_na_not_an_error(cid):
     # (C01 reads only the estimator: a zero estimate misses d by > 0.4 N m, "no"), never
     # falls into the table's error path; tests/unit/test_claim_evaluators.py gives each verdict
     from design.params import Study
-    from verify.stages.simulate import claims_table
+    from verify.pipeline.stages.simulate import claims_table
 
     ctx = {"batches": {}, "stab": {}, "estimators": {r: (lambda td: np.zeros(np.shape(td)))
                                                      for r in ("paper", "corrected", "optimised")},

@@ -5,8 +5,8 @@ from __future__ import annotations
 import pandas as pd
 
 from design.params import PlantParams, Study
-from verify.metrics import SMALL_DEFLECTION_FRACTION
-from verify.stages.sweep import _leaves_range
+from verify.pipeline.stages.sweep import _leaves_range
+from verify.study.metrics import SMALL_DEFLECTION_FRACTION
 
 
 def test_rows_are_flagged_against_their_own_links_length():

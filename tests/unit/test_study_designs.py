@@ -33,7 +33,7 @@ def test_a_design_without_values_names_the_stage_to_run():
 
 
 def test_the_recommendation_is_the_smallest_mean_worst_cell_among_designs_with_the_fewest_divergences():
-    from verify.design_check import recommend
+    from verify.study.design_check import recommend
 
     rows = []
     for lab, base, div in (("a", 0.05, 0), ("b", 0.04, 1), ("c", 0.06, 0)):
@@ -53,7 +53,7 @@ def test_the_recommendation_is_the_smallest_mean_worst_cell_among_designs_with_t
 
 
 def test_two_budget_limit_is_the_torque_limit_when_the_rate_budget_is_slack():
-    from verify.limit import budget_limit, measurement_noise_limit_budget
+    from verify.study.limit import budget_limit, measurement_noise_limit_budget
 
     st = Study()
     m = registry.model_for(st, "baseline/pid")

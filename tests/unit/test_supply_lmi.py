@@ -1,18 +1,18 @@
-"""The general supply-rate LMI (``verify.lmi.supply_certificate``, condition ``"supply"``).
+"""The general supply-rate LMI (``verify.certify.lmi.supply_certificate``, condition ``"supply"``).
 
 Every reference is independent of the supply code:
 
 * closed-form H-infinity norms (the resonance peak 1 / (2 zeta sqrt(1 - zeta^2))
   of a second-order system; the norm of a diagonal system is the largest of its
   entries' DC gains), python-control's H-infinity norm through
-  :func:`verify.norms.hinf_norm`, and the separate bounded-real LMI
-  :func:`verify.lmi.bounded_real` (its own condition ``"bounded_real"``);
+  :func:`verify.certify.norms.hinf_norm`, and the separate bounded-real LMI
+  :func:`verify.certify.lmi.bounded_real` (its own condition ``"bounded_real"``);
 * passivity indices from the real part of the frequency response (KYP lemma:
   a stable SISO G is dissipative w.r.t. u y + nu u^2 iff Re G(jw) + nu > 0 for
   every w including infinity), in closed form;
 * for the alpha-varying output: the alpha^2 term of the supply LMI, evaluated by hand
   at the vertices and at the midpoint for a fixed P;
-* the exact rational re-check (:func:`verify.exact.check_certificate`), against a
+* the exact rational re-check (:func:`verify.certify.exact.check_certificate`), against a
   perturbed P;
 * for ``qsr_ifofp`` on a polytope whose C varies: the dissipation inequality at the interior
   point alpha = 0 written out by hand (no storage exists there), against the vertex certificate.
@@ -27,9 +27,9 @@ import control
 import numpy as np
 import pytest
 
-from verify import exact, lmi
-from verify.lmi import CONDITIONS, FloatOps, NotAffineError
-from verify.norms import hinf_norm
+from verify.certify import exact, lmi
+from verify.certify.lmi import CONDITIONS, FloatOps, NotAffineError
+from verify.certify.norms import hinf_norm
 
 warnings.filterwarnings("ignore", message="Solution may be inaccurate")
 CLARABEL = ("CLARABEL",)

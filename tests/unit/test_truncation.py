@@ -1,4 +1,4 @@
-"""The truncation-robust certificates and the residual bound (verify/truncation.py), issue 9.
+"""The truncation-robust certificates and the residual bound (verify/certify/truncation.py), issue 9.
 
 References, each independent of the code under test:
 
@@ -13,7 +13,7 @@ References, each independent of the code under test:
 * Rayleigh-Ritz (FE frequencies bound the continuum's from above), interlacing with the
   clamped modes (one constraint, theta = 0), and the pinned characteristic determinant in the
   sinh/cosh basis evaluated in 256-bit ball arithmetic (python-flint arb), a second
-  formulation of :func:`verify.beam_exact.pinned_exact`;
+  formulation of :func:`verify.certify.beam_exact.pinned_exact`;
 * the FE participations and frequencies of *all* modes of a fine mesh, for the tail sum;
 * python-control for the controller's rate impedance Z(jw) in Proposition 1, and eigenvalues
   of a model built here on another mesh for the computed growth rates;
@@ -35,11 +35,11 @@ from design import registry
 from design.controllers import RESIDUAL_OUTPUT, closed_loop_linear
 from design.params import DiscretisationParams, load_config
 from design.plant import _hub_beam, build_model, fe_matrices, pinned_modes, resolution_error
-from verify import lmi
-from verify import truncation as tr
-from verify.beam_exact import clamped_exact, pinned_exact
-from verify.exact import check_certificate
-from verify.norms import hinf_norm
+from verify.certify import lmi
+from verify.certify import truncation as tr
+from verify.certify.beam_exact import clamped_exact, pinned_exact
+from verify.certify.exact import check_certificate
+from verify.certify.norms import hinf_norm
 
 warnings.filterwarnings("ignore", message="Solution may be inaccurate")
 STUDY = load_config("configs/paper.toml")  # zeta = 0.005 modal (the corrected reading's assumption)

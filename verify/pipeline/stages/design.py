@@ -1,0 +1,371 @@
+"""Stage ``design``: every tuned design of the study, re-checked by simulation, and the recommendation.
+
+Designs (issue 18; :mod:`design.registry`):
+
+* ``baseline/pid``, ``baseline/lqg``, ``baseline/mixsyn`` -- linear feedbacks with the midrange
+  feedforward, and ``adaptive/<family>`` -- linear feedbacks with the feedforward of the
+  estimated alpha; each tuned by :func:`design.optimise.solve` on the design model of the
+  sampled loop (:mod:`design.sampled_loop`), the same objective and constraints for all;
+* ``optimised/smc`` and ``optimised/hybrid`` -- the paper's structure (:mod:`design.tune`'s
+  controllers), tuned by the same solver on its linearisation with the switching term at its
+  random-input describing-function gain (a variable tied by a fixed-point equality).
+
+Every design is simulated with fresh noise seeds (10_000 + i, never used by the simulate,
+sweep or Monte Carlo stages) under both noise readings on the sine and the square pulse at
+``design.check_alphas`` alphas; beside each number the design model predicts, the simulation
+measures it (``design_check.csv``). The recommended design is the one with the smallest mean
+over the (reference, noise) cells of its worst-alpha measured metric among those with the
+fewest diverged runs -- none, unless every design diverged somewhere
+(:func:`verify.study.design_check.recommend`). A failed design raises :class:`design.optimise.DesignError`: the
+runner then writes nothing, so the previous design and its tables stay.
+
+Outputs
+-------
+tables/design.json
+    ``{"designs": {label: {variable: value}}, "recommended": label}``: what the other stages
+    build the designs from.
+tables/design.csv
+    One row per (design, quantity): variables with bounds and activity, solver status, KKT
+    residuals, the worst-alpha metric per cell, each constraint's predicted worst value.
+tables/design_check.csv
+    Per (design, reference, noise reading, alpha): runs, diverged, the measured metric beside
+    the model's, the rms noise torque and rate beside the model's, and their relative
+    differences.
+tables/alpha_hat.csv, figures/alpha_hat.png
+    How the adaptive designs' estimate of alpha converges on the same runs (final value and
+    spread, error at 5 s and at the end, projected samples, resets).
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import json
+import math
+import multiprocessing
+import os
+import signal
+import warnings
+from dataclasses import replace
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+
+from design import interrupts, registry  # noqa: E402
+from design.optimise import CELLS, Design, DesignError, predict, problem_for, solve  # noqa: E402
+from design.params import Study  # noqa: E402
+from design.simulate import simulate  # noqa: E402
+from verify.pipeline.runner import StageContext  # noqa: E402
+from verify.report.figstyle import FIGURE_WIDTH_IN, MIN_FONT_PT, legible  # noqa: E402
+from verify.study.design_check import recommend  # noqa: E402
+from verify.study.metrics import metric_window  # noqa: E402
+
+__all__ = ["CHECK_SEED0", "DESIGN_COLUMNS", "CHECK_COLUMNS", "design_rows", "check_rows", "recommend", "run"]
+
+#: First noise seed of the re-check (fresh: the simulate and sweep stages use SeedSequence spawns).
+CHECK_SEED0 = 10_000
+DESIGN_COLUMNS = ["design", "quantity", "value", "lower_bound", "upper_bound", "active", "note"]
+CHECK_COLUMNS = ["design", "reference", "noise_on", "alpha", "n_runs", "diverged", "metric_sim",
+                 "metric_model", "metric_rel_diff", "rms_noise_torque_sim", "rms_noise_torque_model",
+                 "torque_rel_diff", "rms_noise_rate_sim", "rms_noise_rate_model", "rate_rel_diff"]
+
+
+def _worker_init() -> None:
+    # the parent takes Ctrl-C and SIGTERM and kills its workers: they never handle them
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
+def _solve_one(study: Study, label: str, start: dict | None = None) -> Design | str:
+    """The tuned design, or the reason none meets the constraints (a finding, not a failure of
+    the stage: the other designs still go on)."""
+    model = registry.model_for(study, label)
+    try:
+        return solve(problem_for(study, label, start), model, study.simulation, study.plant.J_rigid)
+    except DesignError as exc:
+        return str(exc)
+
+
+def _warm_start(label: str, done: dict) -> dict | None:
+    """An adaptive design starts from its family's baseline optimum (the same feedback family; only
+    the feedforward differs), when that is known."""
+    reading, fam = label.split("/", 1)
+    base = done.get(f"baseline/{fam}") if reading == "adaptive" else None
+    return dict(base.values) if isinstance(base, Design) else None
+
+
+def _report(label: str, d: Design | str) -> None:
+    # wall time is not reproducible: a message, never a table cell
+    if isinstance(d, str):
+        print(f"  design {label}: no design: {d}", flush=True)
+    else:
+        print(f"  design {label}: {d.seconds:.1f} s, {d.status}, {d.iterations} iterations", flush=True)
+
+
+def _designs(study: Study, progress: bool) -> dict[str, Design | str]:
+    """Every tuned design, solved on two processes (independent problems; each result is
+    deterministic, so the order of completion changes nothing)."""
+    labels = list(registry.tuned_labels(study))
+    first = [k for k in labels if registry.spec(k).reading != "adaptive"]
+    later = [k for k in labels if registry.spec(k).reading == "adaptive"]
+    out: dict = {}
+    if len(labels) > 1 and os.environ.get("FLEXSTUDY_DESIGN_WORKERS", "2") != "1":
+        ctx = multiprocessing.get_context("spawn")
+        pool = concurrent.futures.ProcessPoolExecutor(max_workers=2, mp_context=ctx,
+                                                      initializer=_worker_init)
+        try:
+            futs = {lab: pool.submit(_solve_one, study, lab) for lab in first}
+            pending = list(later)
+            while futs:
+                # short waits: the main thread must take Ctrl-C / SIGTERM at once
+                done, _ = concurrent.futures.wait(futs.values(), timeout=interrupts.POLL_S,
+                                                  return_when=concurrent.futures.FIRST_COMPLETED)
+                for lab in [k for k, f in futs.items() if f in done]:
+                    out[lab] = futs.pop(lab).result()
+                    if progress:
+                        _report(lab, out[lab])
+                for lab in [k for k in pending if f"baseline/{k.split('/', 1)[1]}" in out]:
+                    pending.remove(lab)
+                    futs[lab] = pool.submit(_solve_one, study, lab, _warm_start(lab, out))
+            for lab in pending:  # a family whose baseline is not tuned
+                out[lab] = _solve_one(study, lab)
+        except BaseException:
+            # interrupted (or a worker failed): the workers' solves are abandoned, not awaited
+            for p in list(getattr(pool, "_processes", {}).values()):
+                p.kill()
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
+        pool.shutdown(wait=True)
+    else:
+        for lab in first + later:
+            out[lab] = _solve_one(study, lab, _warm_start(lab, out))
+            if progress:
+                _report(lab, out[lab])
+    out = {k: out[k] for k in labels}  # registry order, whatever the order of completion
+    if not any(isinstance(d, Design) for d in out.values()):
+        raise DesignError("no tuned design meets the constraints: " + "; ".join(out.values()))
+    return out
+
+
+def _round(values: dict) -> dict:
+    # six significant digits: what is written is the design (every later stage builds it from
+    # these numbers), and solver noise in the last digits does not reach the report
+    return {n: float(f"{v:.6g}") for n, v in values.items()}
+
+
+def design_rows(study: Study, designs: dict[str, Design | str]) -> pd.DataFrame:
+    """tables/design.csv (module docstring)."""
+    rows = []
+    for label, d in designs.items():
+        if isinstance(d, str):
+            rows.append({"design": label, "quantity": "solver_status", "value": math.nan,
+                         "note": f"no design: {d}"})
+            continue
+        p = d.problem
+        for name in p.family.variables:
+            lo, hi = p.bounds[name]
+            act = any(a.startswith(f"{name} ") for a in d.active)
+            rows.append({"design": label, "quantity": name, "value": d.values[name], "lower_bound": lo,
+                         "upper_bound": hi, "active": "yes" if act else "no", "note": "design variable"})
+        rows.append({"design": label, "quantity": "solver_status", "value": float(d.iterations),
+                     "note": f"{d.status} after {d.iterations} iterations (value) "
+                             + ("derivative-free; " if d.status.startswith("Nelder-Mead") else
+                                "with exact derivatives; ")
+                             + f"alpha grid {', '.join(f'{a:g}' for a in d.alphas)} after {d.exchanges} "
+                             "exchange(s)" + (f"; {'; '.join(d.notes)}" if d.notes else "")})
+        for k in ("dual_infeasibility", "constraint_violation"):
+            rows.append({"design": label, "quantity": f"kkt_{k}", "value": d.kkt.get(k, math.nan),
+                         "note": "IPOPT's final scaled KKT residual"})
+        for (ref, rd) in CELLS:
+            rows.append({"design": label, "quantity": f"metric_{ref}_{rd}", "value": d.cells[(ref, rd)],
+                         "note": f"predicted worst-alpha metric [rad], {ref}, noise on {rd}"})
+        lim = p.limits
+        worst = {q: max(v[q] for v in d.predictions.values()) for q in
+                 ("rms_tau_theta", "rms_tau_torque", "rms_rate_theta", "rms_rate_torque", "peak_tau",
+                  "peak_rate", "radius")}
+        h = 1.0 / float(study.simulation.sample_rate_hz)
+        cons = [("decay_rate", -math.log(worst["radius"]) / h, lim.decay_margin, math.inf, "1/s",
+                 "slowest decay of the sampled loop, -ln(spectral radius)/h", "decay_margin"),
+                ("torque_rms_theta", worst["rms_tau_theta"], 0.0, lim.torque_rms_max, "N m",
+                 "rms torque the angle noise causes", "torque_rms_theta"),
+                ("torque_rms_torque", worst["rms_tau_torque"], 0.0, lim.torque_rms_max, "N m",
+                 "rms torque under the torque noise (applied torque)", "torque_rms_torque"),
+                ("rate_rms_theta", worst["rms_rate_theta"], 0.0, lim.rate_rms_max, "rad/s",
+                 "rms hub rate the angle noise causes", "rate_rms_theta"),
+                ("rate_rms_torque", worst["rms_rate_torque"], 0.0, lim.rate_rms_max, "rad/s",
+                 "rms hub rate the torque noise causes", "rate_rms_torque"),
+                ("step_peak_torque", worst["peak_tau"], 0.0, lim.torque_peak_max, "N m",
+                 "peak feedback torque along a unit step", "torque_peak"),
+                ("step_peak_rate", worst["peak_rate"], 0.0, lim.rate_peak_max, "rad/s",
+                 "peak hub rate along a unit step", "rate_peak")]
+        for q, v, lo, hi, unit, what, tag in cons:
+            rows.append({"design": label, "quantity": q, "value": v, "lower_bound": lo, "upper_bound": hi,
+                         "active": "yes" if tag in d.active else "no",
+                         "note": f"constraint [{unit}]: {what}, worst over the alpha grid"})
+    return pd.DataFrame(rows, columns=DESIGN_COLUMNS)
+
+
+def _simulated(study: Study, label: str, designs: dict, alphas: np.ndarray) -> dict:
+    """Per (reference, reading): metric, noise torque and rate per run, diverged, run alphas."""
+    spec = study.design
+    model = registry.model_for(study, label)
+    ctrl = registry.build(study, label, designs)
+    run_alpha = np.repeat(alphas, spec.check_seeds)
+    seeds = CHECK_SEED0 + np.arange(run_alpha.size)
+    w = metric_window(study.simulation)
+    out = {}
+    for ref in ("sine", "square"):
+        with warnings.catch_warnings(), np.errstate(all="ignore"):
+            warnings.simplefilter("ignore", RuntimeWarning)
+            clean = simulate(model, ctrl, run_alpha, ref, study.simulation, noise=False)
+        for non in ("theta", "torque"):
+            sim = replace(study.simulation, noise_on=non)
+            with warnings.catch_warnings(), np.errstate(all="ignore"):
+                warnings.simplefilter("ignore", RuntimeWarning)
+                r = simulate(model, ctrl, run_alpha, ref, sim, noise=True, seeds=seeds)
+            e = (r.theta_ref[None, :] - r.theta)[:, w]
+            out[(ref, non)] = {
+                "metric": np.mean(np.abs(e), axis=1),
+                "torque": np.sqrt(np.mean((r.tau - clean.tau)[:, w] ** 2, axis=1)),
+                "rate": np.sqrt(np.mean((r.theta_dot - clean.theta_dot)[:, w] ** 2, axis=1)),
+                "diverged": r.diverged | clean.diverged, "alpha": run_alpha,
+            }
+    return out
+
+
+def _model_predictions(study: Study, label: str, values: dict, alphas: np.ndarray) -> dict | None:
+    model = registry.model_for(study, label)
+    return predict(problem_for(study, label), values, model, study.simulation, alphas, study.plant.J_rigid)
+
+
+def check_rows(study: Study, designs: dict) -> tuple[pd.DataFrame, dict]:
+    """tables/design_check.csv and the simulated numbers per design (for :func:`recommend`)."""
+    d = study.disturbance
+    alphas = np.linspace(d.alpha_min, d.alpha_max, study.design.check_alphas)
+    rows, sims = [], {}
+    for label in designs["designs"]:
+        sims[label] = s = _simulated(study, label, designs, alphas)
+        pred = _model_predictions(study, label, designs["designs"][label], alphas)
+        for (ref, non), v in s.items():
+            for a in alphas:
+                sel = v["alpha"] == a
+                ok = sel & ~v["diverged"]
+                sim_m = float(np.mean(v["metric"][ok])) if ok.any() else math.nan
+                sim_t = float(np.sqrt(np.mean(v["torque"][ok] ** 2))) if ok.any() else math.nan
+                sim_r = float(np.sqrt(np.mean(v["rate"][ok] ** 2))) if ok.any() else math.nan
+                p = pred[float(a)] if pred is not None else None
+                mod_m = p[f"metric_{ref}_{non}"] if p else math.nan
+                mod_t = p[f"rms_tau_{non}"] if p else math.nan
+                mod_r = p[f"rms_rate_{non}"] if p else math.nan
+                rows.append({
+                    "design": label, "reference": ref, "noise_on": non, "alpha": float(a),
+                    "n_runs": int(sel.sum()), "diverged": int((sel & v["diverged"]).sum()),
+                    "metric_sim": sim_m, "metric_model": mod_m, "metric_rel_diff": mod_m / sim_m - 1.0,
+                    "rms_noise_torque_sim": sim_t, "rms_noise_torque_model": mod_t,
+                    "torque_rel_diff": mod_t / sim_t - 1.0,
+                    "rms_noise_rate_sim": sim_r, "rms_noise_rate_model": mod_r,
+                    "rate_rel_diff": mod_r / sim_r - 1.0,
+                })
+    return pd.DataFrame(rows, columns=CHECK_COLUMNS), sims
+
+
+ALPHA_HAT_COLUMNS = ["design", "reference", "noise_on", "alpha", "n_runs", "alpha_hat_final_mean",
+                     "alpha_hat_final_std", "alpha_hat_sigma_final", "abs_error_at_5s", "abs_error_at_final",
+                     "projected_samples", "resets"]
+
+
+def alpha_hat_rows(study: Study, designs: dict) -> tuple[pd.DataFrame, dict]:
+    """How the adaptive designs' estimate alpha_hat converges (fresh seeds, the check grid):
+    table rows and the mean alpha_hat(t) per (design, reference, reading, alpha) for the figure."""
+    from design.adaptive import ekf_history
+
+    spec, d = study.design, study.disturbance
+    alphas = np.linspace(d.alpha_min, d.alpha_max, spec.check_alphas)
+    run_alpha = np.repeat(alphas, spec.check_seeds)
+    seeds = CHECK_SEED0 + np.arange(run_alpha.size)
+    rows, curves = [], {}
+    k5 = int(round(5.0 * study.simulation.sample_rate_hz))
+    for label in designs["designs"]:
+        if registry.spec(label).reading != "adaptive":
+            continue
+        model = registry.model_for(study, label)
+        ctrl = registry.build(study, label, designs)
+        for ref in ("sine", "square"):
+            for non in ("theta", "torque"):
+                sim = replace(study.simulation, noise_on=non)
+                with warnings.catch_warnings(), np.errstate(all="ignore"):
+                    warnings.simplefilter("ignore", RuntimeWarning)
+                    r = simulate(model, ctrl, run_alpha, ref, sim, noise=True, seeds=seeds)
+                tau_cmd = r.tau - (r.noise if non == "torque" else 0.0)
+                h = ekf_history(ctrl, r.theta_m, tau_cmd)
+                for a in alphas:
+                    sel = run_alpha == a
+                    ah = h["alpha_hat"][sel]
+                    curves[(label, ref, non, float(a))] = (r.t, np.mean(ah, axis=0))
+                    rows.append({
+                        "design": label, "reference": ref, "noise_on": non, "alpha": float(a),
+                        "n_runs": int(sel.sum()), "alpha_hat_final_mean": float(np.mean(ah[:, -1])),
+                        "alpha_hat_final_std": float(np.std(ah[:, -1])),
+                        "alpha_hat_sigma_final": float(np.mean(h["sigma"][sel, -1])),
+                        "abs_error_at_5s": float(np.mean(np.abs(ah[:, min(k5, ah.shape[1] - 1)] - a))),
+                        "abs_error_at_final": float(np.mean(np.abs(ah[:, -1] - a))),
+                        "projected_samples": int(h["projected"][sel].sum()), "resets": int(h["reset"][sel].sum()),
+                    })
+    return pd.DataFrame(rows, columns=ALPHA_HAT_COLUMNS), curves
+
+
+@legible
+def alpha_hat_figure(curves: dict, study: Study):
+    """alpha_hat(t) (mean over the seeds) against the true alpha, sine and square, both readings."""
+    refs, readings = ("sine", "square"), ("theta", "torque")
+    fig, axes = plt.subplots(len(refs), len(readings), figsize=(FIGURE_WIDTH_IN, 6.8), sharex=True,
+                             sharey=True, squeeze=False, layout="constrained")
+    d = study.disturbance
+    labels = sorted({k[0] for k in curves})
+    styles = {lab: ls for lab, ls in zip(labels, ("-", "--", ":", "-."), strict=False)}
+    alphas = sorted({k[3] for k in curves})
+    colours = {a: f"C{i}" for i, a in enumerate(alphas)}
+    for i, ref in enumerate(refs):
+        for j, non in enumerate(readings):
+            ax = axes[i, j]
+            for (lab, r_, n_, a), (t, ah) in curves.items():
+                if r_ != ref or n_ != non:
+                    continue
+                ax.plot(t, ah, styles[lab], color=colours[a], lw=1.2,
+                        label=f"{registry.spec(lab).title}, α = {a:g}" if (i, j) == (0, 0) else None)
+                ax.axhline(a, color=colours[a], lw=0.6, alpha=0.6)
+            ax.set_ylim(d.alpha_min - 0.05, d.alpha_max + 0.05)
+            ax.set_title(f"{ref}, noise on {'θ' if non == 'theta' else 'τ'}")
+            if i == len(refs) - 1:
+                ax.set_xlabel("t [s]")
+            if j == 0:
+                ax.set_ylabel("estimate α̂ [s/rad]")
+    fig.legend(loc="outside lower center", ncol=2, frameon=False, fontsize=MIN_FONT_PT)
+    fig.suptitle("The estimate of α over a run (mean over the check seeds; thin lines: the true α).\n"
+                 "On the square pulse the hub rests between edges: nothing excites α, α̂ holds its prior")
+    return fig
+
+
+def run(ctx: StageContext) -> dict:
+    """Stage entry point."""
+    study = ctx.study
+    solved = _designs(study, ctx.progress)
+    values = {k: _round(d.values) for k, d in solved.items() if isinstance(d, Design)}
+    designs = {"designs": values}
+    solved = {k: (replace(d, values=values[k]) if isinstance(d, Design) else d) for k, d in solved.items()}
+    check, _ = check_rows(study, designs)
+    best, _scores = recommend(check)
+    designs["recommended"] = best
+    ahat, curves = alpha_hat_rows(study, designs)
+    out = {
+        "tables/design.json": json.dumps(designs, indent=1, sort_keys=True) + "\n",
+        "tables/design.csv": design_rows(study, solved),
+        "tables/design_check.csv": check,
+        "tables/alpha_hat.csv": ahat,
+    }
+    if curves:
+        out["figures/alpha_hat.png"] = alpha_hat_figure(curves, study)
+    return out

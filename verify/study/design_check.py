@@ -1,0 +1,253 @@
+"""The tuned designs a report's certificates are about, checked against the study (issues 18, 22).
+
+The certificates of the tuned rows (``baseline/*``, ``adaptive/*``, ``optimised/*``)
+are posed on the controllers that ``tables/design.json`` describes, and the
+required set is the recommended design's. The gate (:mod:`verify.pipeline.gate`) does not
+take that file on trust: :func:`design_problems` re-derives, from the config and
+the design stage's recorded outputs, everything the file must agree with --
+
+1. its shape: ``{"designs": {label: {variable: value}}, "recommended": label}``,
+   every label one the study tunes (:func:`design.registry.tuned_labels`), each with
+   exactly its family's variables, finite and positive;
+2. the config: every value inside the family's bounds (to the 6 significant digits
+   the stage writes);
+3. ``tables/design.csv``: its variable rows carry the same values and bounds;
+4. the design model (:func:`design.optimise.predict`, the sampled loop), rebuilt from
+   the config at those values: the model columns of ``tables/design_check.csv`` at each
+   check alpha are what it gives (:data:`DESIGN_RTOL`), and every constraint holds for
+   this config's limits there (:data:`LIMIT_RTOL`). The predictions depend on the noise
+   power, the plant, the metric window and the sample rate: a design table written for
+   another study is refused here;
+5. the recommendation: ``recommended`` is what :func:`recommend` gives on
+   ``tables/design_check.csv`` (the simulated re-check), and that table is about exactly
+   the designs of the file.
+
+Optimality is not re-checked (that would be re-running the design); consistency,
+feasibility and the recommendation are. Each per-design check is one small function
+of :data:`CHECKS`.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from design import registry
+from design.params import Study
+
+__all__ = ["design_problems", "recommend", "CHECKS", "DESIGN_RTOL", "ROUNDING_RTOL", "LIMIT_RTOL"]
+
+#: Relative agreement asked of design_check.csv's model columns with the model rebuilt at
+#: design.json's values (the csv holds 6 significant digits; the model is deterministic).
+DESIGN_RTOL = 1e-4
+#: A value written to 6 significant digits may lie this far (relative) beyond a bound it met.
+ROUNDING_RTOL = 5e-6
+#: How far (relative to the limit) a constraint may be exceeded at a check alpha: the optimiser
+#: holds the constraints on its exchange grid (design.exchange_alphas), and between those
+#: points a smooth constraint may rise by this much; more is a design that breaks its limits.
+LIMIT_RTOL = 1e-2
+
+Check = Callable[[Study, str, Mapping[str, float], Mapping[str, pd.DataFrame]], list[str]]
+
+
+def _close(a: float, b: float, rtol: float = DESIGN_RTOL) -> bool:
+    if not (math.isfinite(a) and math.isfinite(b)):
+        return a == b or (math.isnan(a) and math.isnan(b))
+    return abs(a - b) <= rtol * max(abs(a), abs(b)) + 1e-12
+
+
+@functools.lru_cache(maxsize=64)
+def _problem(study: Study, label: str):
+    """The label's tuning problem (one per study and label: every check reads its bounds)."""
+    from design.optimise import problem_for
+
+    return problem_for(study, label)
+
+
+def _as_written(x: float) -> float:
+    """``x`` as a table stores it (:data:`verify.common.io.FLOAT_FORMAT`)."""
+    from verify.common.io import FLOAT_FORMAT
+
+    return float(FLOAT_FORMAT % float(x))
+
+
+def _shape(study: Study, label: str, values: Mapping[str, float], tables) -> list[str]:
+    names = set(_problem(study, label).bounds)
+    got = set(values)
+    if got != names:
+        return [f"tables/design.json: the {label} design has variables {sorted(got)}, expected "
+                f"{sorted(names)}"]
+    bad = [n for n in sorted(names) if not (isinstance(values[n], (int, float)) and not isinstance(
+        values[n], bool) and math.isfinite(values[n]) and values[n] > 0)]
+    return [f"tables/design.json: {label}.{n} = {values[n]!r} is not a finite positive number"
+            for n in bad]
+
+
+def _bounds(study: Study, label: str, values: Mapping[str, float], tables) -> list[str]:
+    out = []
+    bounds = _problem(study, label).bounds
+    for n, v in sorted(values.items()):
+        lo, hi = bounds[n]
+        if not lo * (1 - ROUNDING_RTOL) <= v <= hi * (1 + ROUNDING_RTOL):
+            out.append(f"tables/design.json: {label}.{n} = {v!r} lies outside the config's bounds "
+                       f"[{lo:g}, {hi:g}]: not a design of this study")
+    return out
+
+
+def _csv_rows(study: Study, label: str, values: Mapping[str, float], tables) -> list[str]:
+    csv = tables["design.csv"]
+    out = []
+    rows = csv[csv["design"] == label].set_index("quantity")
+    bounds = _problem(study, label).bounds
+    for n, v in sorted(values.items()):
+        if n not in rows.index:
+            out.append(f"tables/design.csv has no row for {label}.{n}")
+            continue
+        r = rows.loc[n]
+        lo, hi = bounds[n]
+        # exactly what the stage writes (io.FLOAT_FORMAT): the same number, not a nearby one
+        if float(r["value"]) != _as_written(v):
+            out.append(f"tables/design.csv: {label}.{n} = {r['value']}, tables/design.json says {v!r}")
+        if (float(r["lower_bound"]), float(r["upper_bound"])) != (_as_written(lo), _as_written(hi)):
+            out.append(f"tables/design.csv: {label}.{n} has bounds [{r['lower_bound']}, {r['upper_bound']}], "
+                       f"the config's [{lo:g}, {hi:g}]")
+    return out
+
+
+#: design_check.csv model column -> the prediction's key (with the reading substituted).
+_MODEL_COLUMNS = {"metric_model": "metric_{ref}_{non}", "rms_noise_torque_model": "rms_tau_{non}",
+                  "rms_noise_rate_model": "rms_rate_{non}"}
+
+
+def _model(study: Study, label: str, values: Mapping[str, float], tables) -> list[str]:
+    from design.optimise import predict
+
+    chk = tables["design_check.csv"]
+    mine = chk[chk["design"] == label]
+    if mine.empty:
+        return [f"tables/design_check.csv has no rows for {label}"]
+    alphas = sorted({float(a) for a in mine["alpha"]})
+    problem = _problem(study, label)
+    try:
+        pred = predict(problem, dict(values), registry.model_for(study, label), study.simulation, alphas,
+                       study.plant.J_rigid)
+    except (ValueError, RuntimeError, ArithmeticError, np.linalg.LinAlgError) as exc:
+        return [f"the {label} design cannot be evaluated on this study's model: {type(exc).__name__}: {exc}"]
+    out = []
+    for _, r in mine.iterrows():
+        p = pred[float(r["alpha"])]
+        for col, key in _MODEL_COLUMNS.items():
+            want = p[key.format(ref=r["reference"], non=r["noise_on"])]
+            if not _close(float(r[col]), want):
+                out.append(f"tables/design_check.csv: {label} {col} at alpha = {r['alpha']}, "
+                           f"{r['reference']}, noise on {r['noise_on']} is {r[col]}, but the design model "
+                           f"rebuilt from this config gives {want:.8g}: not derived from this study")
+                return out
+    lim = problem.limits
+    h = 1.0 / float(study.simulation.sample_rate_hz)
+    for a, p in sorted(pred.items()):
+        decay = -math.log(p["radius"]) / h if p["radius"] > 0 else math.inf
+        worst = [("decay rate", lim.decay_margin, decay, "min"),
+                 ("rms noise torque (angle noise)", lim.torque_rms_max, p["rms_tau_theta"], "max"),
+                 ("rms noise torque (torque noise)", lim.torque_rms_max, p["rms_tau_torque"], "max"),
+                 ("rms noise rate (angle noise)", lim.rate_rms_max, p["rms_rate_theta"], "max"),
+                 ("rms noise rate (torque noise)", lim.rate_rms_max, p["rms_rate_torque"], "max"),
+                 ("step peak torque", lim.torque_peak_max, p["peak_tau"], "max"),
+                 ("step peak rate", lim.rate_peak_max, p["peak_rate"], "max")]
+        for what, bound, v, side in worst:
+            ok = v >= bound * (1 - LIMIT_RTOL) if side == "min" else v <= bound * (1 + LIMIT_RTOL)
+            if not ok:
+                out.append(f"the {label} design breaks its limit on the {what} at alpha = {a:g}: "
+                           f"{v:.6g} against {bound:g} on this study's design model")
+    return out
+
+
+#: The checks, in order; each returns its problems (a later one is skipped once one fails).
+CHECKS: tuple[Check, ...] = (_shape, _bounds, _csv_rows, _model)
+
+
+def recommend(check: pd.DataFrame) -> tuple[str, dict[str, float]]:
+    """The recommended design (``tables/design_check.csv``): among the designs with the fewest
+    diverged runs (none, unless every design diverged somewhere), the smallest mean over the
+    (reference, noise) cells of the worst-alpha measured metric over the runs that did not diverge.
+
+    Returns
+    -------
+    (label, scores)
+        The label, and each design's score [rad] (a design whose every run of a cell diverged
+        scores inf). Ties go to the design listed first.
+    """
+    scores: dict[str, float] = {}
+    diverged: dict[str, int] = {}
+    for label, g in check.groupby("design", sort=False):
+        worst = g.groupby(["reference", "noise_on"])["metric_sim"].max()
+        scores[str(label)] = float(worst.mean()) if worst.notna().all() else math.inf
+        diverged[str(label)] = int(g["diverged"].sum())
+    order = list(scores)
+    best = min(scores, key=lambda k: (diverged[k], scores[k], order.index(k)))
+    return best, scores
+
+
+def _file_shape(study: Study, designs: Any) -> list[str]:
+    if not isinstance(designs, Mapping) or set(designs) != {"designs", "recommended"}:
+        keys = sorted(designs) if isinstance(designs, Mapping) else type(designs).__name__
+        return [f"tables/design.json holds {keys}, expected {{'designs': ..., 'recommended': ...}}"]
+    table = designs["designs"]
+    if not isinstance(table, Mapping) or not table:
+        return ["tables/design.json: 'designs' is not a non-empty table of designs"]
+    tuned = registry.tuned_labels(study)
+    out = [f"tables/design.json: {lab!r} is not a design this study tunes ({', '.join(tuned)})"
+           for lab in table if lab not in tuned]
+    out += [f"tables/design.json: the {lab} design is not a table of variables"
+            for lab in table if lab in tuned and not isinstance(table[lab], Mapping)]
+    if designs["recommended"] not in table:
+        out.append(f"tables/design.json recommends {designs['recommended']!r}, which it does not describe")
+    return out
+
+
+def design_problems(study: Study, out: str | Path, designs: Any) -> list[str]:
+    """Problems of ``tables/design.json`` (``designs``, as read) against the study (module docstring).
+
+    Never raises: a missing or malformed ``design.csv`` or ``design_check.csv`` is a problem.
+    """
+    problems = _file_shape(study, designs)
+    if problems:
+        return problems
+    tables = {}
+    for name in ("design.csv", "design_check.csv"):
+        try:
+            tables[name] = pd.read_csv(Path(out) / "tables" / name, dtype={"design": str, "quantity": str,
+                                                                           "reference": str, "noise_on": str})
+        except (OSError, ValueError) as exc:
+            return [f"cannot read tables/{name} (the design stage's record of the designs): {exc}"]
+    table = designs["designs"]
+    for label in sorted(table):
+        for check in CHECKS:
+            try:
+                found = check(study, label, table[label], tables)
+            except (KeyError, TypeError, ValueError) as exc:
+                found = [f"tables/design.csv cannot be read for the {label} design: {type(exc).__name__}: {exc}"]
+            problems += found
+            if found:
+                break
+    chk = tables["design_check.csv"]
+    try:
+        listed = set(chk["design"])
+        if listed != set(table):
+            problems.append(f"tables/design_check.csv re-checks {sorted(listed)}, tables/design.json "
+                            f"describes {sorted(table)}")
+        else:
+            best, scores = recommend(chk)
+            if best != designs["recommended"]:
+                problems.append(f"tables/design.json recommends {designs['recommended']}, but the re-check "
+                                f"by simulation (tables/design_check.csv) makes {best} the best "
+                                f"({scores[best]:.6g} rad against {scores.get(designs['recommended'], math.nan):.6g})")
+    except (KeyError, TypeError, ValueError) as exc:
+        problems.append(f"tables/design_check.csv cannot be read: {type(exc).__name__}: {exc}")
+    return problems
