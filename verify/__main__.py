@@ -26,30 +26,10 @@ import sys
 import time
 from pathlib import Path
 
-# The study's matrices are small (tens of states): a multi-threaded BLAS only adds contention
-# (measured: an LQG bisection 10x slower with the default threads on a loaded 2-core machine).
-# Set before numpy is imported; an explicit setting in the environment wins.
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
+from verify.common import blas  # noqa: E402 (standard library only)
 
-
-def _has_avx2() -> bool:
-    try:
-        with open("/proc/cpuinfo", encoding="ascii", errors="replace") as f:
-            return " avx2" in f.read()
-    except OSError:
-        return False
-
-
-# One OpenBLAS kernel for every run (make report, make verify, python -m verify ...): the
-# solvers' path, and so the optimised designs and printed bounds, depend on it (measured: the
-# Quanser design and one of its certificates differ between the SkylakeX and Haswell kernels),
-# and the stage cache keys on it. Haswell runs on every x86-64 CPU with AVX2; an explicit
-# setting wins, and without AVX2 OpenBLAS chooses. Only before numpy is loaded: set later (this
-# module imported by a test) it would not change this process's kernel, only its children's, and
-# a Dask worker would then compute on another kernel than its parent.
-if "OPENBLAS_CORETYPE" not in os.environ and "numpy" not in sys.modules and _has_avx2():
-    os.environ["OPENBLAS_CORETYPE"] = "Haswell"
+# before numpy is imported: one thread, one OpenBLAS kernel (the stage cache keys on it)
+blas.pin()
 
 #: The paper's study, found beside the package (not in the working directory), so that
 #: ``python -m verify`` works from anywhere in an editable install of the repository.

@@ -24,3 +24,28 @@ def test_every_stage_reads_sections_or_keys_that_exist():
             sec, _, key = name.partition(".")
             section = study.section(sec)
             assert not key or hasattr(section, key), f"{spec.name}: {name}"
+
+
+def test_a_stage_the_cli_ran_is_up_to_date_for_the_stamp_check(tmp_path):
+    """``make report`` runs the stamp check, then the stages through ``python -m verify``: both must
+    compute the same keys from a plain environment (the CLI pins the OpenBLAS kernel, which the key
+    includes; a check that did not re-ran the whole study every time)."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]
+    cfg = str(root / "tests" / "data" / "reduced.toml")
+    env = {k: v for k, v in os.environ.items() if k not in ("OPENBLAS_CORETYPE", "OPENBLAS_NUM_THREADS",
+                                                             "OMP_NUM_THREADS")}
+    run = subprocess.run([sys.executable, "-m", "verify", "run", "model", "--config", cfg, "--out", str(tmp_path)],
+                         env=env, cwd=root, capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr
+    check = subprocess.run([sys.executable, "-m", "verify.pipeline.stampcheck", str(tmp_path), cfg],
+                           env=env, cwd=root, capture_output=True, text=True, timeout=300)
+    assert check.returncode == 0 and "will re-run" not in check.stderr, check.stderr
+    assert (tmp_path / ".stamps" / "model.json").exists()
+    again = subprocess.run([sys.executable, "-m", "verify", "run", "model", "--config", cfg, "--out", str(tmp_path)],
+                           env=env, cwd=root, capture_output=True, text=True, timeout=300)
+    assert "up to date" in again.stderr, again.stderr

@@ -93,6 +93,9 @@ def _unsealed(out: Path, config: Path, bad: set[Path]) -> list[Path]:
 
 
 def main(argv: list[str]) -> int:
+    from verify.common import blas
+
+    blas.pin()  # the stage keys as ``python -m verify`` computes them (they key on the BLAS kernel)
     if len(argv) not in (1, 2):
         print("usage: python -m verify.pipeline.stampcheck REPORT_DIR [CONFIG]", file=sys.stderr)
         return 2
