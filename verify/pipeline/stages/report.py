@@ -652,11 +652,30 @@ def _fuzzy_item(ctx: StageContext) -> str:
         f"do better than {_n(intu.lower_bound_max)} N m in the worst case or {_n(intu.lower_bound_rms)} N m RMS "
         f"on the {s.fuzzy.grid_theta_dot} × {s.fuzzy.grid_alpha} design grid ({_n(max_c)} and {_n(rms_c)} N m "
         "in the continuum limit). "
-        + (f"{' and '.join(f'`{v}`' for v in reach)} reach the worst-case bound" if reach
+        + (f"{_capital(' and '.join(_variant(v) for v in reach))} reach the worst-case bound" if reach
            else "No optimised estimator reaches the bound")
-        + (f"; {' and '.join(f'`{v}`' for v in miss.variant)} (minimising the mean square) do not "
+        + (f"; {' and '.join(_variant(v) for v in miss.variant)} do not "
            f"({', '.join(_n(v) for v in miss.max_abs_error)} N m)" if len(miss) else "")
         + f" ({_link('fuzzy', 'estimator')}).")
+
+
+#: The fuzzy estimator variants (tables/fuzzy_estimator.csv) in words, for prose.
+_VARIANT_WORDS = {
+    "intuitive_sigma2": "the intuitive estimator (variance read as σ²)",
+    "intuitive_sigma": "the intuitive estimator (variance read as σ)",
+    "mse_optimal": "the least-squares consequents",
+    "minimax_optimal": "the minimax consequents",
+    "mse_widths": "the least-squares consequents and widths",
+    "minimax_widths": "the minimax consequents and widths",
+}
+
+
+def _variant(name: str) -> str:
+    return _VARIANT_WORDS.get(str(name), str(name).replace("_", " "))
+
+
+def _capital(text: str) -> str:
+    return text[:1].upper() + text[1:]
 
 
 def _noise_item(ctx: StageContext) -> str | None:
@@ -1234,9 +1253,9 @@ def _sweep_section(doc: Document, ctx: StageContext, table: _Tables) -> None:
         f"reference ({len(sw)} rows in `tables/sweep.csv`, noisy rows included). Per combination: the fraction of "
         "α with an asymptotically stable linearised loop, the fraction of diverged nonlinear runs, the worst "
         "spectral abscissa, the median tracking MSE and the largest closed-loop H∞ norm w → e. "
-        f"*Stable* means every pole has Re p < −{_n(STAB_TOL)}·max(1, |p|) (a relative tolerance, "
-        "`verify.certify.norms.STAB_TOL`): a loop whose largest real part is negative but inside the tolerance counts "
-        "as not stable. "
+        f"*Stable* means every pole has Re p < −{_n(STAB_TOL)}·max(1, |p|) (a relative tolerance, the "
+        "study's one stability test for every table): a loop whose largest real part is negative but "
+        "inside the tolerance counts as not stable. "
         + (f"That decides {_count(n_dec, 'grid point', 'grid points')} of the linearised sweep (column “α decided "
            "by the tolerance”); strict Re p < 0 would call them stable." if n_dec else
            "No grid point of this sweep lies inside the tolerance, so strict Re p < 0 gives the same fractions.")
