@@ -40,10 +40,8 @@ import scipy.linalg
 
 from design.plant import FlexibleLink
 
-__all__ = ["InverseFeedforward", "inverse_feedforward", "study_inverse", "FEEDFORWARD_MODELS"]
+__all__ = ["InverseFeedforward", "inverse_feedforward"]
 
-#: ``design.feedforward_model``: the rigid ``J theta_d''`` or the model inverse.
-FEEDFORWARD_MODELS = ("rigid", "inverse")
 
 
 @dataclass(frozen=True)
@@ -169,15 +167,3 @@ def inverse_feedforward(model: FlexibleLink, h: float) -> InverseFeedforward:
     E = scipy.linalg.expm(np.block([[A * h, B[:, None] * h], [np.zeros((1, n + 1))]]))
     return InverseFeedforward(E[:n, :n], E[:n, n], C, Dd, float(h))
 
-
-def study_inverse(study) -> InverseFeedforward | None:
-    """The linear designs' filter for ``study`` (``design.feedforward_model``): the inverse of the
-    tuned designs' plant (the corrected reading's, kept modes) at the simulation's rate, or None
-    for the rigid feedforward ``J theta_d''``."""
-    if study.design.feedforward_model != "inverse":
-        return None
-    from design.plant import build_model
-    from design.readings import reading_plant
-
-    model = build_model(reading_plant(study, "corrected"), study.disturbance, study.discretisation)
-    return inverse_feedforward(model, 1.0 / float(study.simulation.sample_rate_hz))

@@ -36,6 +36,7 @@ import scipy.optimize
 from design import interrupts
 from design.casadi_linalg import zoh
 from design.families import Family, FamilyContext, describing_gain, numeric_matrices
+from design.inverse import inverse_feedforward
 from design.params import SimulationParams
 from design.plant import FlexibleLink
 from design.sampled_loop import LoopGrid, loop_prediction, plant_sampling
@@ -89,8 +90,10 @@ class DesignProblem:
     metric_start_s : float
     max_iter : int
     tol : float
-    inverse : design.inverse.InverseFeedforward or None
-        The model-inverse feedforward of the linear designs (``design.feedforward_model``).
+    feedforward_model : str
+        ``"inverse"``: the reference is fed forward through the inverse of the model the problem
+        is solved on (:mod:`design.inverse`, built with the design model's sampling); ``"rigid"``:
+        ``J theta_d''`` (``design.feedforward_model``; the paper's structure has its own).
     """
 
     label: str
@@ -107,7 +110,7 @@ class DesignProblem:
     weights: tuple = (1.0, 1.0, 1.0, 1.0)
     constants: tuple = ()
     estimator: object = None
-    inverse: object = None
+    feedforward_model: str = "rigid"
 
 
 @dataclass(frozen=True)
@@ -250,7 +253,8 @@ def _make_context(problem: DesignProblem, model: FlexibleLink, sim: SimulationPa
     alpha0 = 0.5 * (d.alpha_min + d.alpha_max)
     fctx = FamilyContext.of(model, alpha0, sim.power_of("theta"), grid.h, J)
     fctx = replace(fctx, constants=tuple(problem.constants))
-    return _Context(model, sim, grid, fctx, J, estimator=problem.estimator, inverse=problem.inverse)
+    inverse = inverse_feedforward(model, grid.h) if problem.feedforward_model == "inverse" else None
+    return _Context(model, sim, grid, fctx, J, estimator=problem.estimator, inverse=inverse)
 
 
 # --------------------------------------------------------------------------- constraints
@@ -496,7 +500,6 @@ def problem_for(study, label: str, start: dict | None = None) -> DesignProblem:
     ``optimised/<kind>`` for ``study`` (its ``[design]`` limits, grids and the family's bounds and
     start; ``start`` overrides the start, e.g. with a related design's optimum)."""
     from design.families import family
-    from design.inverse import study_inverse
 
     reading, fam = label.split("/", 1)
     if reading not in ("baseline", "adaptive", "optimised"):
@@ -526,8 +529,7 @@ def problem_for(study, label: str, start: dict | None = None) -> DesignProblem:
         start = {k: float(warm.get(k, start[k])) for k in bounds}
     start = {k: min(max(float(start[k]), bounds[k][0]), bounds[k][1]) for k in bounds}
     ff = {"baseline": "midrange", "adaptive": "known", "optimised": "fuzzy"}[reading]
-    inverse = None if reading == "optimised" else study_inverse(study)
     return DesignProblem(label, family(fam), ff, bounds, start, alphas, check, lim,
                          float(study.simulation.metric_start), max_iter=int(spec.max_iter),
                          tol=float(spec.tol), weights=w, constants=constants, estimator=estimator,
-                         inverse=inverse)
+                         feedforward_model="rigid" if reading == "optimised" else spec.feedforward_model)

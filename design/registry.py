@@ -36,7 +36,7 @@ import control
 from design.adaptive import AdaptiveController, EKFParams
 from design.controllers import Controller, make_controller
 from design.families import FAMILIES, FamilyContext, numeric_matrices
-from design.inverse import study_inverse
+from design.inverse import inverse_feedforward
 from design.lti import LTIController
 from design.params import DiscretisationParams, PlantParams, Study
 from design.plant import FlexibleLink, build_model
@@ -221,7 +221,8 @@ def build_linear(study: Study, label: str, values: Mapping[str, float]):
     sim = study.simulation
     fb = LTIController(control.ss(Ac, Bc, Cc, Dc), sim, name=f"{label}_feedback")
     J = study.plant.J_rigid
-    inv = study_inverse(study)
+    inv = (inverse_feedforward(model_for(study, label), 1.0 / float(sim.sample_rate_hz))
+           if study.design.feedforward_model == "inverse" else None)
     J_ff = J if inv is None else inv.D
     gains = {k: float(v) for k, v in values.items()}
     if s.reading == "baseline":

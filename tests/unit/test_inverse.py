@@ -12,7 +12,9 @@
 
 from __future__ import annotations
 
+import json
 from dataclasses import replace
+from pathlib import Path
 
 import casadi as ca
 import control
@@ -20,8 +22,10 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from design.inverse import inverse_feedforward, study_inverse
+from design import registry
+from design.inverse import inverse_feedforward
 from design.lti import LTIController
+from design.optimise import problem_for
 from design.params import ConfigError, DisturbanceParams, SimulationParams, Study, study_from_dict
 from design.plant import build_model
 from design.sampled_loop import LoopGrid, loop_prediction, plant_sampling
@@ -102,7 +106,22 @@ def test_bad_inputs(model):
         inverse_feedforward(bad, H)
     with pytest.raises(ConfigError, match="design.feedforward_model"):
         study_from_dict({"design": {"feedforward_model": "exact"}})
-    assert study_inverse(study_from_dict({"design": {"feedforward_model": "rigid"}})) is None
+
+
+def test_the_config_chooses_the_linear_designs_feedforward():
+    values = json.loads((Path(__file__).parents[1] / "data" / "reduced_tables" / "design.json").read_text())
+    for fm in ("rigid", "inverse"):
+        study = study_from_dict({"design": {"feedforward_model": fm}})
+        for label in ("baseline/pid", "adaptive/pid"):
+            ctrl = registry.build(study, label, values)
+            if fm == "rigid":
+                assert ctrl.inverse is None and ctrl.J_ff == study.plant.J_rigid
+            else:  # the inverse of the model the design runs on, its direct term the inertia
+                want = inverse_feedforward(registry.model_for(study, label), 1.0 / study.simulation.sample_rate_hz)
+                assert np.array_equal(ctrl.inverse.Ad, want.Ad) and ctrl.J_ff == want.D
+        prob = problem_for(study, "baseline/pid")
+        assert prob.feedforward_model == fm
+    assert problem_for(study, "optimised/smc").feedforward_model == "rigid"  # its own feedforward
 
 
 def test_design_model_with_the_inverse_matches_the_simulator():
