@@ -46,7 +46,7 @@ from design.tune import build_tuned
 
 __all__ = ["ControllerSpec", "REGISTRY", "RECOMMENDED", "K_OUT", "K_PAPER", "spec", "build",
            "plant_for", "model_for", "labels", "recommended", "design_values", "TUNED_READINGS",
-           "LINEAR_READINGS", "tuned_labels", "build_loop"]
+           "LINEAR_READINGS", "tuned_labels", "build_loop", "display", "KIND_WORDS", "kind_words"]
 
 #: Readings whose controllers are tuned by the design stage (values in tables/design.json).
 TUNED_READINGS = ("optimised", "baseline", "adaptive")
@@ -71,7 +71,9 @@ class ControllerSpec:
     overrides : Mapping
         Keyword overrides of :func:`design.controllers.make_controller`.
     title : str
-        What a reader calls it.
+        What a reader calls it, in full (figure legends).
+    short : str
+        What a reader calls it in a sentence or a table cell (:func:`display`).
     """
 
     label: str
@@ -79,6 +81,7 @@ class ControllerSpec:
     kind: str
     overrides: Mapping[str, Any] = field(default_factory=dict)
     title: str = ""
+    short: str = ""
 
     @property
     def name(self) -> str:
@@ -90,33 +93,49 @@ def _specs() -> dict[str, ControllerSpec]:
     out = {}
     for reading in ("paper", "corrected"):
         k2 = {"K_hinf": K_OUT} if reading == "paper" else {"hinf_scale": K_OUT / K_PAPER}
-        for name, kind, over, title in (
-            ("smc", "smc", {}, "sliding mode"),
-            ("hinf", "hinf", {}, "H-infinity alone"),
-            ("hybrid", "hybrid", {}, "hybrid"),
-            ("hybrid_K2", "hybrid", k2, "hybrid, gain outside the paper's range (Fig. 6c)"),
+        who = "paper's" if reading == "paper" else "corrected"
+        for name, kind, over, title, short in (
+            ("smc", "smc", {}, "sliding mode", "sliding mode"),
+            ("hinf", "hinf", {}, "H∞ alone", "H∞ alone"),
+            ("hybrid", "hybrid", {}, "hybrid", "hybrid"),
+            ("hybrid_K2", "hybrid", k2, "hybrid, gain outside the paper's range (Fig. 6c)",
+             "hybrid, K = 2"),
         ):
             lab = f"{reading}/{name}"
             out[lab] = ControllerSpec(lab, reading, kind, MappingProxyType(dict(over)),
-                                      f"{reading} {title}")
+                                      f"{reading} {title}", f"{who} {short}")
     return out
 
 
 def _all_specs() -> dict[str, ControllerSpec]:
     out = _specs()
-    for kind, title in (("smc", "optimised sliding mode + rate observer"),
-                        ("hybrid", "optimised hybrid + rate observer")):
+    for kind, title, short in (("smc", "optimised sliding mode + rate observer", "optimised sliding mode"),
+                               ("hybrid", "optimised hybrid + rate observer", "optimised hybrid")):
         lab = f"optimised/{kind}"
-        out[lab] = ControllerSpec(lab, "optimised", kind, MappingProxyType({}), title)
+        out[lab] = ControllerSpec(lab, "optimised", kind, MappingProxyType({}), title, short)
     for fam in ("pid", "lqg", "mixsyn"):
         lab = f"baseline/{fam}"
         out[lab] = ControllerSpec(lab, "baseline", fam, MappingProxyType({}),
-                                  f"{FAMILIES[fam].what} + midrange feedforward")
+                                  f"{FAMILIES[fam].what} + midrange feedforward",
+                                  f"tuned {_FAMILY_SHORT[fam]}")
     for fam in ("pid", "lqg"):
         lab = f"adaptive/{fam}"
         out[lab] = ControllerSpec(lab, "adaptive", fam, MappingProxyType({}),
-                                  f"{FAMILIES[fam].what} + feedforward of the estimated alpha")
+                                  f"{FAMILIES[fam].what} + feedforward of the estimated α",
+                                  f"adaptive {_FAMILY_SHORT[fam]}")
     return out
+
+
+#: A linear family in a sentence ("tuned PID", "adaptive LQG").
+_FAMILY_SHORT = {"pid": "PID", "lqg": "LQG", "mixsyn": "H∞ mixed-sensitivity"}
+#: The part of a label after the reading, in words (a legend under a panel titled by the reading).
+KIND_WORDS = MappingProxyType({"smc": "sliding mode", "hinf": "H∞ alone", "hybrid": "hybrid",
+                               "hybrid_K2": "hybrid, K = 2", **_FAMILY_SHORT})
+
+
+def kind_words(name: str) -> str:
+    """:data:`KIND_WORDS` of ``name`` (``"smc"`` -> ``"sliding mode"``); other names unchanged."""
+    return KIND_WORDS.get(name, name)
 
 
 #: Every registered controller, in a fixed order.
@@ -154,6 +173,13 @@ def design_values(designs: Mapping | None, label: str) -> dict:
         raise ValueError(f"controller {label!r} needs its design values (run the design stage: "
                          f"make report, or python -m verify run design; tables/design.json)")
     return dict(table[label])
+
+
+def display(label: str) -> str:
+    """What a reader calls the controller ``label`` ("adaptive PID" for ``adaptive/pid``); an
+    unregistered label (a user's own controller) is returned as it is."""
+    s = REGISTRY.get(label)
+    return s.short or s.title if s is not None else label
 
 
 def spec(label: str) -> ControllerSpec:

@@ -9,6 +9,11 @@ count of ``make golden`` so the build is the one the golden tables were made fro
 
 ``FLEXSTUDY_TEST_CONFIG`` selects another study TOML, and ``FLEXSTUDY_TEST_REPORTS``
 names a build to use instead (for a quick local check; still brought up to date).
+
+``FLEXSTUDY_TEST_PREBUILD=1`` (``make test`` sets it) starts that build in a background
+process when the session starts, so that it runs beside the unit tests instead of after
+them with a core idle (:func:`pytest_configure`); the fixture then waits for it and checks
+it is complete, building whatever it left undone.
 """
 
 from __future__ import annotations
@@ -17,7 +22,9 @@ import fcntl
 import os
 import platform
 import shutil
+import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -39,6 +46,45 @@ if "numpy" not in sys.modules and _has_avx2():
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 REDUCED = Path(os.environ.get("FLEXSTUDY_TEST_CONFIG", ROOT / "tests" / "data" / "reduced.toml"))
+
+
+#: The background build of the session (:func:`pytest_configure`): where, and its lock file.
+_PREBUILD_DIR = "FLEXSTUDY_TEST_PREBUILT"
+
+
+def pytest_configure(config):
+    """With ``FLEXSTUDY_TEST_PREBUILD=1``, start the reduced study's build in a background process.
+
+    Only the controlling process does it (not an xdist worker), before the workers start: it
+    takes the build's lock and hands it to the child, which holds it until the build ends, so a
+    worker that needs the build waits for it there (:func:`reduced_build`).
+    """
+    if hasattr(config, "workerinput") or os.environ.get("FLEXSTUDY_TEST_PREBUILD") != "1" \
+            or os.environ.get("FLEXSTUDY_TEST_REPORTS"):
+        return
+    root = Path(tempfile.mkdtemp(prefix="flexstudy-prebuild-"))
+    lock = open(root / "build.lock", "w")  # noqa: SIM115 -- handed to the child, closed here after
+    fcntl.flock(lock, fcntl.LOCK_EX)
+    log = open(root / "build.log", "w")  # noqa: SIM115
+    config._flexstudy_prebuild = subprocess.Popen(
+        [sys.executable, "-m", "verify", "all", "--config", str(REDUCED), "--out", str(root / "reports")],
+        cwd=ROOT, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, pass_fds=(lock.fileno(),),
+        env={**os.environ, "FLEXSTUDY_PROGRESS": "off"})
+    lock.close()  # the child's copy of the descriptor keeps the lock until it exits
+    log.close()
+    os.environ[_PREBUILD_DIR] = str(root)  # the workers, started after this, inherit it
+
+
+def pytest_unconfigure(config):
+    proc = getattr(config, "_flexstudy_prebuild", None)
+    if proc is None:
+        return
+    if proc.poll() is None:  # a session ended early: do not leave it running
+        proc.terminate()
+        proc.wait(timeout=10)
+    root = os.environ.pop(_PREBUILD_DIR, None)
+    if root:
+        shutil.rmtree(root, ignore_errors=True)
 
 
 def pytest_collection_modifyitems(config, items):
@@ -64,10 +110,15 @@ def reduced_build(tmp_path_factory) -> Path:
     from verify.pipeline import runner as pipeline
 
     root = _shared_root(tmp_path_factory)
-    out = Path(os.environ["FLEXSTUDY_TEST_REPORTS"]) if os.environ.get("FLEXSTUDY_TEST_REPORTS") \
-        else root / "reduced_shared"
-    with open(root / "reduced_shared.lock", "w") as fh:
-        fcntl.flock(fh, fcntl.LOCK_EX)
+    lock = root / "reduced_shared.lock"
+    out = root / "reduced_shared"
+    if os.environ.get("FLEXSTUDY_TEST_REPORTS"):
+        out = Path(os.environ["FLEXSTUDY_TEST_REPORTS"])
+    elif os.environ.get(_PREBUILD_DIR):
+        pre = Path(os.environ[_PREBUILD_DIR])
+        out, lock = pre / "reports", pre / "build.lock"
+    with open(lock, "a") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)  # the background build, if any, holds it until it ends
         pipeline.run_all(load_config(REDUCED), out)
     return out
 

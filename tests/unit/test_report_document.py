@@ -161,3 +161,23 @@ def test_a_one_page_document_has_no_page_line():
     doc = Document("t")
     doc.h(1, "A")
     assert "Pages:" not in doc.markdown() and 'class="pages"' not in doc.html(Path("."))
+
+
+def test_words_rewrite_prose_and_cells_but_not_code_or_link_targets():
+    def words(text: str) -> str:
+        return text.replace("adaptive/pid", "adaptive PID")
+
+    doc = Document("T", words=words)
+    doc.h(1, "A")
+    doc.p("adaptive/pid wins; see `adaptive/pid` and [adaptive/pid](#adaptive/pid).")
+    doc.ul(["adaptive/pid item"])
+    doc.table(pd.DataFrame({"controller": ["adaptive/pid", "other"], "x": [1.0, 2.0]}), "adaptive/pid table")
+    doc.figure("figures/adaptive/pid.png", "adaptive/pid figure")
+    md = doc.markdown()
+    assert "adaptive PID wins; see `adaptive/pid` and [adaptive PID](#adaptive/pid)." in md
+    assert "- adaptive PID item" in md and "| adaptive PID | 1 |" in md and "| other | 2 |" in md
+    assert "*adaptive PID table*" in md and "](figures/adaptive/pid.png)" in md and "*adaptive PID figure*" in md
+    # without ``words`` a document is written as given
+    plain = Document("T")
+    plain.p("adaptive/pid")
+    assert "\nadaptive/pid\n" in plain.markdown()

@@ -208,6 +208,37 @@ def test_every_claim_rule_and_deflection_flag_is_printed(built):
     assert not math.isnan(d.max_abs_tip_m.max())
 
 
+def _outside_code(text: str) -> str:
+    return re.sub(r"`[^`]*`|\]\([^)]*\)", "", text)
+
+
+def test_prose_tables_and_captions_use_words_not_code_names(built):
+    out, _, _ = built
+    md, app = _pages(built)
+    label = re.compile(r"\b(?:" + "|".join({s.reading for s in registry.REGISTRY.values()}) + r")/\w+")
+    for page in (md, app):
+        text = _outside_code(page)
+        assert not label.findall(text), sorted(set(label.findall(text)))[:5]
+        assert not re.findall(r"\bC\d\d\b", text)
+        assert not re.search(r"\b(?:minimax_optimal|mse_widths|intuitive_sigma2?|not_optimised)\b", text)
+    # the names in the CSV files stay, mapped in Appendix E (code spans there)
+    labels = set(pd.read_csv(out / "tables" / "montecarlo.csv").controller) if (
+        out / "tables" / "montecarlo.csv").exists() else set()
+    appendix_e = app.split(f"## {report.SEC['app_columns']}", 1)[1]
+    for lab in labels | {"paper/hybrid"}:
+        assert f"| `{lab}` |" in appendix_e and f"| {registry.display(lab)} |" in appendix_e, lab
+
+
+def test_display_names_are_words_unique_and_leave_a_users_label_alone():
+    names = [registry.display(k) for k in registry.REGISTRY]
+    assert len(set(names)) == len(names)
+    assert all(n and "/" not in n and "_" not in n for n in names)
+    assert registry.display("mine/pid") == "mine/pid"
+    assert report._words("C03, C04 and C15 are about K. Then C08.") == "Claims 3, 4 and 15 are about K. Then claim 8."
+    assert report._words("the recommended adaptive/pid") == "the recommended " + registry.display("adaptive/pid")
+    assert report._words("pid") == "PID" and report._words("a pid b") == "a pid b"
+
+
 def test_the_report_is_two_pages_and_every_aside_link_lands(built):
     out, study, _ = built
     doc = report.build(StageContext(study=study, out=out))

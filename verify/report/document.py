@@ -30,7 +30,7 @@ import math
 import re
 import struct
 import unicodedata
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -38,7 +38,7 @@ import pandas as pd
 
 from verify.report.figstyle import TEXT_WIDTH_PX
 
-__all__ = ["Document", "Page", "MAIN", "fmt", "slug", "DETAILS_OVER"]
+__all__ = ["Document", "Page", "MAIN", "fmt", "slug", "reword", "DETAILS_OVER"]
 
 #: The first page of every document (README.md, report.html).
 MAIN = "main"
@@ -119,10 +119,15 @@ class Document:
     another and :meth:`on` writes to it for a while. A link ``[text](#anchor)`` to a heading
     of another page is rewritten to that page's file when rendered, so a section can move
     between pages without touching the sentences that cite it.
+
+    ``words`` (optional) rewrites the prose of every paragraph, list item, caption and text
+    table cell as it is added (a study's code names to the words a reader uses); code spans
+    and link targets are left as written (:func:`reword`).
     """
 
     title: str
     blocks: list[tuple] = field(default_factory=list)
+    words: Callable[[str], str] | None = None
     _anchors: dict[str, int] = field(default_factory=dict)
     pages: dict[str, Page] = field(default_factory=dict)
     _where: dict[str, str] = field(default_factory=dict)  # anchor -> page
@@ -170,15 +175,18 @@ class Document:
         """The anchor a heading with ``text`` gets (or got first)."""
         return slug(text)
 
+    def _w(self, text):
+        return reword(text, self.words) if self.words is not None and isinstance(text, str) else text
+
     def p(self, text: str) -> None:
-        self._add(("p", text))
+        self._add(("p", self._w(text)))
 
     def verdict(self, text: str) -> None:
         """The one-line verdict, set apart at the top."""
-        self._add(("verdict", text))
+        self._add(("verdict", self._w(text)))
 
     def ul(self, items: list[str]) -> None:
-        self._add(("ul", list(items)))
+        self._add(("ul", [self._w(it) for it in items]))
 
     def toc(self) -> None:
         """Place the table of contents here (filled in when rendering)."""
@@ -188,10 +196,15 @@ class Document:
               headers: Mapping[str, str] | None = None) -> None:
         """A table; ``headers`` maps column names to the headers shown (others unchanged)."""
         shown = [str((headers or {}).get(c, c)) for c in df.columns]
-        self._add(("table", df.copy(), caption, digits, shown))
+        df = df.copy()
+        if self.words is not None:
+            for c in df.columns:
+                if df[c].dtype == object or pd.api.types.is_string_dtype(df[c]):
+                    df[c] = df[c].map(self._w)
+        self._add(("table", df, self._w(caption), digits, shown))
 
     def figure(self, relpath: str, caption: str) -> None:
-        self._add(("fig", relpath, caption))
+        self._add(("fig", relpath, self._w(caption)))
 
     # ------------------------------------------------------------------ helpers
     def _headings(self, page: str = MAIN) -> list[tuple[int, str, str]]:
@@ -405,6 +418,16 @@ _STYLE = (
     "p.totop{margin:1.6rem 0 -1.6rem;text-align:right;font-size:.85rem}p.totop a{color:#777}"
     "p.pages{font-size:.9rem;color:#555}"
 )
+
+
+#: What :func:`reword` leaves alone: code spans and the target of a Markdown link.
+_VERBATIM = re.compile(r"(`[^`]*`|\]\([^)]*\))")
+
+
+def reword(text: str, words: Callable[[str], str]) -> str:
+    """``words`` applied to ``text`` outside its code spans and link targets."""
+    parts = _VERBATIM.split(text)
+    return "".join(p if i % 2 else words(p) for i, p in enumerate(parts))
 
 
 def _inline(text: str) -> str:

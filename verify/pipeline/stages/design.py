@@ -287,34 +287,42 @@ def alpha_hat_rows(study: Study, designs: dict) -> tuple[pd.DataFrame, dict]:
     run_alpha = np.repeat(alphas, spec.check_seeds)
     seeds = CHECK_SEED0 + np.arange(run_alpha.size)
     rows, curves = [], {}
-    k5 = int(round(5.0 * study.simulation.sample_rate_hz))
+    cells = [(ref, non) for ref in ("sine", "square") for non in ("theta", "torque")]
     for label in designs["designs"]:
         if registry.spec(label).reading != "adaptive":
             continue
         model = registry.model_for(study, label)
         ctrl = registry.build(study, label, designs)
-        for ref in ("sine", "square"):
-            for non in ("theta", "torque"):
-                sim = replace(study.simulation, noise_on=non)
-                with warnings.catch_warnings(), np.errstate(all="ignore"):
-                    warnings.simplefilter("ignore", RuntimeWarning)
-                    r = simulate(model, ctrl, run_alpha, ref, sim, noise=True, seeds=seeds)
-                tau_cmd = r.tau - (r.noise if non == "torque" else 0.0)
-                h = ekf_history(ctrl, r.theta_m, tau_cmd)
-                for a in alphas:
-                    sel = run_alpha == a
-                    ah = h["alpha_hat"][sel]
-                    curves[(label, ref, non, float(a))] = (r.t, np.mean(ah, axis=0))
-                    rows.append({
-                        "design": label, "reference": ref, "noise_on": non, "alpha": float(a),
-                        "n_runs": int(sel.sum()), "alpha_hat_final_mean": float(np.mean(ah[:, -1])),
-                        "alpha_hat_final_std": float(np.std(ah[:, -1])),
-                        "alpha_hat_sigma_final": float(np.mean(h["sigma"][sel, -1])),
-                        "abs_error_at_5s": float(np.mean(np.abs(ah[:, min(k5, ah.shape[1] - 1)] - a))),
-                        "abs_error_at_final": float(np.mean(np.abs(ah[:, -1] - a))),
-                        "projected_samples": int(h["projected"][sel].sum()), "resets": int(h["reset"][sel].sum()),
-                    })
+        runs = []
+        for ref, non in cells:
+            sim = replace(study.simulation, noise_on=non)
+            with warnings.catch_warnings(), np.errstate(all="ignore"):
+                warnings.simplefilter("ignore", RuntimeWarning)
+                r = simulate(model, ctrl, run_alpha, ref, sim, noise=True, seeds=seeds)
+            runs.append((r, r.tau - (r.noise if non == "torque" else 0.0)))
+        # one replay of the estimator for every cell's runs at once: its loop over the samples
+        # is the cost, the runs are a vector
+        hist = ekf_history(ctrl, np.vstack([r.theta_m for r, _ in runs]), np.vstack([tau for _, tau in runs]))
+        nb = run_alpha.size
+        for c, ((ref, non), (r, _)) in enumerate(zip(cells, runs, strict=True)):
+            h = {k: v[c * nb:(c + 1) * nb] for k, v in hist.items()}
+            for a in alphas:
+                sel = run_alpha == a
+                curves[(label, ref, non, float(a))] = (r.t, np.mean(h["alpha_hat"][sel], axis=0))
+                rows.append({"design": label, "reference": ref, "noise_on": non, "alpha": float(a),
+                             **_alpha_hat_summary(h, sel, float(a), int(round(5.0 * study.simulation.sample_rate_hz)))})
     return pd.DataFrame(rows, columns=ALPHA_HAT_COLUMNS), curves
+
+
+def _alpha_hat_summary(h: dict, sel: np.ndarray, a: float, k5: int) -> dict:
+    """One row of tables/alpha_hat.csv from the estimator's history ``h`` of the runs ``sel``."""
+    ah = h["alpha_hat"][sel]
+    return {"n_runs": int(sel.sum()), "alpha_hat_final_mean": float(np.mean(ah[:, -1])),
+            "alpha_hat_final_std": float(np.std(ah[:, -1])),
+            "alpha_hat_sigma_final": float(np.mean(h["sigma"][sel, -1])),
+            "abs_error_at_5s": float(np.mean(np.abs(ah[:, min(k5, ah.shape[1] - 1)] - a))),
+            "abs_error_at_final": float(np.mean(np.abs(ah[:, -1] - a))),
+            "projected_samples": int(h["projected"][sel].sum()), "resets": int(h["reset"][sel].sum())}
 
 
 @legible

@@ -27,6 +27,8 @@ figures/montecarlo_ecdf.png, figures/montecarlo_failures.png
 
 from __future__ import annotations
 
+import textwrap
+
 import matplotlib
 
 matplotlib.use("Agg")
@@ -35,9 +37,10 @@ import matplotlib.ticker as mticker  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
+from design import registry  # noqa: E402
 from design.params import Study  # noqa: E402
 from verify.pipeline.runner import StageContext  # noqa: E402
-from verify.report.figstyle import FIGURE_WIDTH_IN, legible  # noqa: E402
+from verify.report.figstyle import FIGURE_WIDTH_IN, MIN_FONT_PT, legible  # noqa: E402
 from verify.study.montecarlo import (  # noqa: E402
     METRICS,
     cached_controllers,
@@ -108,7 +111,8 @@ def figure_ecdf(runs: pd.DataFrame):
             v = np.sort(g.loc[~g.diverged, metric].to_numpy())
             if v.size:
                 y = np.arange(1, v.size + 1) / len(g)
-                ax.step(v, y, where="post", label=f"{label} ({int(g.diverged.sum())} of {len(g)} diverged)")
+                ax.step(v, y, where="post",
+                        label=f"{registry.display(label)} ({int(g.diverged.sum())} of {len(g)} diverged)")
         ax.set_xscale("log")
         # labels at 1, 2, 5 per decade only: matplotlib's default labels every minor tick of a short
         # log axis, and those run into each other
@@ -119,7 +123,7 @@ def figure_ecdf(runs: pd.DataFrame):
         ax.set_ylim(0, 1.02)
     axs[0].set_ylabel("fraction of runs [-]")
     # under the panels: inside, the entries cover the curves they name
-    fig.legend(*axs[0].get_legend_handles_labels(), loc="outside lower center", ncol=3, frameon=False)
+    fig.legend(*axs[0].get_legend_handles_labels(), loc="outside lower center", ncol=2, frameon=False)
     fig.suptitle("Monte Carlo: ECDF of the tracking error (diverged runs never reach the curve)")
     return fig
 
@@ -144,7 +148,8 @@ def figure_failures(runs: pd.DataFrame, study: Study):
             ax.plot(ok[x], ok[y], ".", color="0.55", ms=4, label="ok")
             if len(bad):
                 ax.plot(bad[x], bad[y], "x", color="tab:red", ms=5, label="diverged")
-            ax.set_title(f"{label}: {len(bad)} of {len(g)} diverged" if i == 0 else "")
+            ax.set_title(f"{textwrap.fill(registry.display(label), 12)}\n{len(bad)} / {len(g)}" if i == 0 else "",
+                         fontsize=MIN_FONT_PT)
             if i == len(pairs) - 1:
                 ax.set_xlabel(units.get(x, x))
             if j == 0:
@@ -156,7 +161,7 @@ def figure_failures(runs: pd.DataFrame, study: Study):
             handles, names = h, n
     if handles:
         fig.legend(handles, names, loc="lower center", ncol=len(names), frameon=False)
-    fig.suptitle("Monte Carlo: where the runs diverge")
+    fig.suptitle("Monte Carlo: where the runs diverge (under each name: diverged runs / runs)")
     fig.tight_layout(rect=(0, 0.05, 1, 1))
     return fig
 

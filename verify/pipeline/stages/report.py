@@ -140,7 +140,10 @@ HEADERS = {
     "alpha_lmi": "α direction (LMI)",
     # inconsistencies
     "the_paper": "the paper", "issue": "issue / our reading",
-    "csv_column": "CSV column", "report_header": "header in this report",
+    "csv_column": "CSV column", "report_header": "header in this report", "csv_label": "label in the CSV files",
+    "csv_columns": "as reading, controller", "report_name": "name in this report",
+    "worst_metric_sim": "worst metric, simulated [rad]", "worst_metric_model": "worst metric, design model [rad]",
+    "worst_torque_rel_diff": "worst rms torque, model vs simulation",
 }
 
 
@@ -210,7 +213,9 @@ def _link(key: str, text: str | None = None) -> str:
 
 #: Typography for rule and value texts written in ASCII in the CSV (whole words only; meaning unchanged).
 _PRETTY = [(r"\btheta_dot\b", "θ̇"), (r"\bd_hat\b", "d̂"), (r"\balpha\b", "α"), (r"\btheta\b", "θ"),
-           (r"\btau\b", "τ"), (r"\bH-infinity\b", "H∞"), (r"<=", "≤"), (r">=", "≥"), (r"\+-", "±"),
+           (r"\btau\b", "τ"), (r"\btau_(k\+1|k|noise|clean)\b", r"τ_\1"), (r"\btheta_(ref|m|d)\b", r"θ_\1"),
+           (r"\bH-infinity\b", "H∞"), (r"\bzeta\b", "ζ"), (r"\btau_f\b", "τ_f"), (r"<=", "≤"), (r">=", "≥"),
+           (r"\+-", "±"),
            (r"\|\|K\|\|", "‖K‖"), (r"\binf\)", "∞)")]
 
 
@@ -221,6 +226,46 @@ def _pretty(text) -> str:
     for pat, rep in _PRETTY:
         text = re.sub(pat, rep, text)
     return text
+
+
+#: A table cell that is exactly one of these code names shows the words instead (CSV keeps the name).
+_CELL_WORDS = {
+    # controller kinds and families (the "controller" column beside "reading")
+    **registry.KIND_WORDS,
+    # fuzzy estimator variants (tables/fuzzy_estimator.csv)
+    "intuitive_sigma2": "intuitive (variance read as σ²)", "intuitive_sigma": "intuitive (variance read as σ)",
+    "mse_optimal": "least-squares consequents", "minimax_optimal": "minimax consequents",
+    "mse_widths": "least-squares consequents and widths", "minimax_widths": "minimax consequents and widths",
+    "not_optimised": "not optimised",
+    # noise readings
+    "theta": "θ", "torque": "τ",
+}
+
+_LABEL = re.compile(r"\b(?:" + "|".join(sorted({s.reading for s in registry.REGISTRY.values()})) + r")/\w+")
+_CLAIMS = re.compile(r"\bC(\d\d)((?:, C\d\d)*)(?:,? and C(\d\d))?\b")
+
+
+def _claims_words(m: re.Match) -> str:
+    ids = [m[1]] + re.findall(r"C(\d\d)", m[2] or "") + ([m[3]] if m[3] else [])
+    nums = [str(int(i)) for i in ids]
+    words = f"claim {nums[0]}" if len(nums) == 1 else "claims " + ", ".join(nums[:-1]) + " and " + nums[-1]
+    return _at_start(m, words)
+
+
+def _at_start(m: re.Match, words: str) -> str:
+    """``words`` capitalised where the match ``m`` begins a sentence."""
+    before = m.string[: m.start()]
+    return _capital(words) if not before.strip() or re.search(r"[.!?:]\s+$", before) else words
+
+
+def _words(text: str) -> str:
+    """The report's prose without code names: a controller label is what a reader calls it
+    (:func:`design.registry.display`), a claim id is "claim 8", a cell that is a code name is
+    its words (:data:`_CELL_WORDS`), ASCII maths is typeset (:func:`_pretty`)."""
+    if text in _CELL_WORDS:
+        return _CELL_WORDS[text]
+    text = _LABEL.sub(lambda m: _at_start(m, registry.display(m[0])), text)
+    return _pretty(_CLAIMS.sub(_claims_words, text))
 
 
 def _alphas(values) -> str:
@@ -512,7 +557,7 @@ def _verdict_and_findings(doc: Document, ctx: StageContext, table: _Tables) -> N
     doc.h(1, SEC["findings"])
     items = [_claims_item(ctx), _gain_item(ctx), _fuzzy_item(ctx), _noise_item(ctx), _required_item(ctx),
              _sampled_sentence(ctx, *_rec(ctx)), _undamped_item(ctx), _limit_item(ctx), _deflection_item(ctx),
-             _montecarlo_item(ctx)]
+             _montecarlo_item(ctx), _paper_hybrid_item(ctx)]
     doc.ul([it for it in items if it])
 
 
@@ -763,6 +808,61 @@ def _montecarlo_item(ctx: StageContext) -> str | None:
                       + (" each" if len(g) > 1 else "") + f", P(divergence) ≤ {_n(up, 3)} at 95 % confidence")
     return ("Monte Carlo over the uncertain plant and the noise (" + _link("montecarlo", "Monte Carlo")
             + "): " + "; ".join(groups) + ".")
+
+
+def _as_well(ours: float, theirs: float, tol: float = 0.1) -> str:
+    """How ``theirs`` compares with ``ours`` in words (within ``tol`` relative: "as well as")."""
+    if abs(theirs - ours) <= tol * ours:
+        return "as well as"
+    return "better than" if theirs < ours else "worse than"
+
+
+def _paper_hybrid_item(ctx: StageContext) -> str | None:
+    """The paper's hybrid beside the recommended design on the runs where it does not diverge
+    (Monte Carlo under the paper's noise), and the hybrids without noise (the sweep)."""
+    rec = _recommended(ctx)
+    if not _has(ctx, "tables/montecarlo.csv"):
+        return None
+    mc = ctx.table("tables/montecarlo.csv")
+    mine, paper = mc[mc.controller == rec], mc[mc.controller == "paper/hybrid"]
+    if mine.empty or paper.empty:
+        return None
+    ok = paper[~paper.diverged.astype(bool)]
+    e_rec, e_pap = float(mine.metric.median()), float(ok.metric.median())
+    t_rec, t_pap = float(mine.rms_torque.median()), float(ok.rms_torque.median())
+    text = (f"The paper's own hybrid, on the {len(ok)} of {len(paper)} Monte Carlo runs where it does not "
+            f"diverge, tracks {_as_well(e_rec, e_pap)} {rec} (median metric {_n(e_pap, 3)} against "
+            f"{_n(e_rec, 3)} rad) at {_n(t_pap / t_rec, 2)} times its rms torque ({_n(t_pap, 3)} against "
+            f"{_n(t_rec, 3)} N m).")
+    return text + (_clean_hybrids(ctx, rec) or "")
+
+
+def _clean_hybrids(ctx: StageContext, rec: str) -> str | None:
+    """Without noise, the hybrids' sine tracking beside ``rec``'s (tables/sweep.csv medians over α)."""
+    if not _has(ctx, "tables/sweep.csv"):
+        return None
+    sw = ctx.table("tables/sweep.csv")
+    sw = sw[(sw.reference == "sine") & (sw.noise.astype(str) == "none")]
+    label = sw.reading + "/" + sw.controller
+    med = {k: float(g.mean_abs_error.median()) for k, g in sw.groupby(label) if not g.diverged.astype(bool).any()}
+    if rec not in med:
+        return None
+    better = [k for k in ("paper/hybrid", "corrected/hybrid") if k in med and med[k] < 0.9 * med[rec]]
+    if not better:
+        return None
+    mc = ctx.table("tables/montecarlo.csv") if _has(ctx, "tables/montecarlo.csv") else None
+
+    def one(k: str) -> str:
+        text = (f" Without noise, the {k} tracks the sine better than {rec} (median mean |e| over the α sweep "
+                f"{_n(med[k], 3)} against {_n(med[rec], 3)} rad)")
+        g = mc[mc.controller == k] if mc is not None else pd.DataFrame()
+        if g.empty:
+            return text + "."
+        d = g.diverged.astype(bool)
+        return (text + f"; with the noise {int(d.sum())} of {len(g)} of its Monte Carlo runs diverge and the "
+                f"rest reach a median metric of {_n(float(g.metric[~d].median()), 3)} rad.")
+
+    return "".join(one(k) for k in better)
 
 
 def _why_not(text: str) -> str:
@@ -1429,16 +1529,22 @@ def _appendices(doc: Document, ctx: StageContext, table: _Tables) -> None:
               "`tables/montecarlo_worstcase.csv`: one verdict per controller and direction (“worst sample”: the "
               "largest value among the worst Monte Carlo samples).")
     doc.h(1, SEC["app_columns"])
-    used = sorted(table.used.items())
+    used = sorted((f"`{c}`", h) for c, h in table.used.items())
     table(pd.DataFrame(used, columns=["csv_column", "report_header"]),
           "Every CSV column the report shows under another header.")
+    names = [(f"`{k}`", f"`{s.reading}`, `{s.name}`", registry.display(k)) for k, s in registry.REGISTRY.items()]
+    table(pd.DataFrame(names, columns=["csv_label", "csv_columns", "report_name"]),
+          "Every controller by the label the CSV files use (one `controller` column, or `reading` and "
+          "`controller`) and the name the report gives it. A claim's id in `tables/claims.csv` (`C01`, `C02`, …) "
+          "is “claim 1”, “claim 2”, … here.")
 
 
 def build(ctx: StageContext) -> Document:
     """The whole report as a :class:`Document` of two pages: the main report (README.md,
     report.html) and the appendix page (appendix.md, appendix.html)."""
     s = ctx.study
-    doc = Document(f"Hybrid sliding-mode / H∞ control of an uncertain flexible manipulator — study “{s.name}”")
+    doc = Document(f"Hybrid sliding-mode / H∞ control of an uncertain flexible manipulator — study “{s.name}”",
+                   words=_words)
     doc.page(APPENDIX, APPENDIX_TITLE, "appendix.md", "appendix.html")
     table = _Tables(doc)
     doc.p(

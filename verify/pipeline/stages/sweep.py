@@ -261,15 +261,16 @@ def figures(df: pd.DataFrame, study, certified: dict) -> dict:
     for j, reading in enumerate(readings):
         sub = df[(df.reading == reading) & (df.reference == REFERENCES[0])]
         for kind, g in sub.groupby("controller", sort=True):
+            words = registry.kind_words(kind)
             cert = certified.get((reading, kind))
             tag = f" (certified, all modes,\nα ∈ {cert})" if cert else ""
-            line, = axes[0, j].plot(g.alpha, g.cl_max_real, marker=".", label=f"{kind}{tag}",
+            line, = axes[0, j].plot(g.alpha, g.cl_max_real, marker=".", label=f"{words}{tag}",
                                     color=_COLOURS.get(kind))
             h = g.hinf_w_to_e.where(np.isfinite(g.hinf_w_to_e))
             if h.notna().any():
-                axes[1, j].semilogy(g.alpha, h, marker=".", color=line.get_color(), label=kind)
+                axes[1, j].semilogy(g.alpha, h, marker=".", color=line.get_color(), label=words)
             else:
-                axes[1, j].plot([], [], color=line.get_color(), label=f"{kind}: not stable at any α")
+                axes[1, j].plot([], [], color=line.get_color(), label=f"{words}: not stable at any α")
         axes[0, j].plot(sub.alpha.unique(), df[df.reading == reading].groupby("alpha").ol_max_real.first(),
                         "k:", lw=1.2, label="open loop")
         axes[0, j].axhline(0, color="k", lw=0.6)
@@ -280,7 +281,7 @@ def figures(df: pd.DataFrame, study, certified: dict) -> dict:
             _shade(ax, study, grid)
         # under the panel: inside, the entries cover the curves they name
         axes[0, j].legend(loc="upper center", bbox_to_anchor=(0.5, -0.05), frameon=False, fontsize=MIN_FONT_PT)
-        if any(t.startswith(tuple(_COLOURS)) and t.endswith("not stable at any α")
+        if any(t.endswith("not stable at any α")
                for t in axes[1, j].get_legend_handles_labels()[1]):
             axes[1, j].legend(loc="best", fontsize=MIN_FONT_PT)  # the one entry with no curve
     axes[0, 0].set_ylabel("largest real part of the\nclosed-loop poles [1/s]")
@@ -299,11 +300,11 @@ def figures(df: pd.DataFrame, study, certified: dict) -> dict:
             for kind, g in sub.groupby("controller", sort=True):
                 div = g[g.diverged.astype(bool)]
                 finite = np.isfinite(g.mse).any()
-                line, = ax.semilogy(g.alpha, g.mse, marker=".", label=kind if finite else None,
+                line, = ax.semilogy(g.alpha, g.mse, marker=".", label=registry.kind_words(kind) if finite else None,
                                     color=_COLOURS.get(kind))
                 if len(div):
                     ax.plot(div.alpha, np.full(len(div), top), "x", color=line.get_color(), ms=6,
-                            label=None if finite else f"{kind}: diverged at every α")
+                            label=None if finite else f"{registry.kind_words(kind)}: diverged at every α")
             _shade(ax, study, grid)
             ax.set_title(f"{reading}, {ref} reference")
             if j == 0:
