@@ -56,6 +56,7 @@ from design.plant import FlexibleLink
 from design.readings import READINGS, Reading, controller_fields_used
 
 __all__ = [
+    "closed_loop_state_matrix",
     "KINDS",
     "CL_OUTPUTS",
     "RESIDUAL_OUTPUT",
@@ -623,6 +624,12 @@ def closed_loop_linear(model: FlexibleLink, controller: Controller, alpha: float
     outputs = list(CL_OUTPUTS) + ([RESIDUAL_OUTPUT] if residual_port else [])
     return control.ss(A, B, C, D, inputs=inputs, outputs=outputs, states=names,
                       name=f"cl_{controller.name}")
+
+
+def closed_loop_state_matrix(model: FlexibleLink, controller: Controller, alpha: float) -> np.ndarray:
+    """``closed_loop_linear(model, controller, alpha).A`` without building the state-space object
+    (for scans that need only the eigenvalues, thousands of times)."""
+    return _closed_loop_matrices(model, controller, alpha)[0]
 
 
 def closed_loop_affine(model: FlexibleLink, controller: Controller) -> tuple[np.ndarray, np.ndarray]:

@@ -119,8 +119,12 @@ class FEMatrices:
     root_curvature: np.ndarray
 
 
+@functools.lru_cache(maxsize=64)
 def fe_matrices(plant: PlantParams, n_elements: int) -> FEMatrices:
     """Assemble the Hermite-cubic FE matrices of the clamped link with tip mass.
+
+    Cached (the arguments are hashable; building a model asks for the same mesh more than
+    once); the returned arrays are read-only.
 
     Parameters
     ----------
@@ -139,12 +143,17 @@ def fe_matrices(plant: PlantParams, n_elements: int) -> FEMatrices:
     Ng, Nxxg = _hermite(_GX, h)
     Me = rho * h * (Ng.T * _GW) @ Ng
     Ke = EI * h * (Nxxg.T * _GW) @ Nxxg
+    # the even elements, then the odd ones: within each set the 4 x 4 blocks are disjoint, and an
+    # entry gets at most two contributions (a + b == b + a), so this is the element loop exactly
+    for parity in (0, 1):
+        first = 2 * np.arange(parity, n_elements, 2)
+        rows = (first[:, None] + np.arange(4))[:, :, None]
+        cols = (first[:, None] + np.arange(4))[:, None, :]
+        M[rows, cols] += Me
+        K[rows, cols] += Ke
+    Ce = rho * h * (Ng.T * _GW)  # element coupling: Ce @ x at the element's Gauss points x
     for e in range(n_elements):
-        idx = slice(2 * e, 2 * e + 4)
-        x = e * h + h * _GX
-        M[idx, idx] += Me
-        K[idx, idx] += Ke
-        cpl[idx] += rho * h * (Ng.T * _GW) @ x
+        cpl[2 * e:2 * e + 4] += Ce @ (e * h + h * _GX)
     tip = np.zeros(ndof)
     tip[-2] = 1.0
     M += m * np.outer(tip, tip)
@@ -153,7 +162,7 @@ def fe_matrices(plant: PlantParams, n_elements: int) -> FEMatrices:
     root = np.zeros(ndof)
     root[:4] = nxx0[0]
     free = slice(2, None)  # clamped root: w(0) = w_x(0) = 0
-    return FEMatrices(
+    out = FEMatrices(
         M=M[free, free],
         K=K[free, free],
         coupling=cpl[free],
@@ -161,6 +170,9 @@ def fe_matrices(plant: PlantParams, n_elements: int) -> FEMatrices:
         tip=tip[free],
         root_curvature=root[free],
     )
+    for a in (out.M, out.K, out.coupling, out.tip, out.root_curvature):
+        a.flags.writeable = False
+    return out
 
 
 def _lowest_modes(
@@ -452,6 +464,8 @@ def build_model(
     plant: PlantParams | None = None,
     disturbance: DisturbanceParams | None = None,
     discretisation: DiscretisationParams | None = None,
+    *,
+    check_resolution: bool = True,
 ) -> FlexibleLink:
     """Build the reduced flexible-link model (defaults: the paper's example).
 
@@ -465,6 +479,10 @@ def build_model(
     coordinates, which for the pinned basis is exactly modal (classical)
     damping of the system's modes.
 
+    ``check_resolution=False`` skips the mesh check below (it solves the eigenproblem of a
+    twice finer mesh, most of the cost of a model): for a caller that builds many plants of a
+    box it has checked itself (:func:`verify.study.worstcase.check_box_resolution`).
+
     Raises
     ------
     ConfigError
@@ -476,7 +494,7 @@ def build_model(
     disc = discretisation or DiscretisationParams()
     fe = fe_matrices(plant, disc.n_elements)
     N = disc.n_modes
-    if N > 0:
+    if N > 0 and check_resolution:
         err = resolution_error(plant, disc.n_elements, N, disc.basis)
         if not err <= RESOLUTION_TOL:
             raise ConfigError(

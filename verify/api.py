@@ -86,7 +86,7 @@ import numpy as np
 import pandas as pd
 
 from design import registry
-from design.controllers import closed_loop_linear
+from design.controllers import closed_loop_linear, closed_loop_state_matrix
 from design.lti import LinearArm, LTIController
 from design.params import ConfigError, Study, load_config, study_from_dict
 from design.plant import FlexibleLink, build_model
@@ -566,7 +566,7 @@ def _certificate(kind: str, model: Any, ctrl: Any, study: Study, lo: float, hi: 
 
     try:
         if kind in LMI_KINDS:
-            bad = refusal.unstable_alpha(lambda a: closed_loop_linear(model, ctrl, a).A, lo, hi)
+            bad = refusal.unstable_alpha(lambda a: closed_loop_state_matrix(model, ctrl, a), lo, hi)
             if bad:
                 return refused(bad)
             chk, claim, extra = _lmi(kind, model, ctrl, study, lo, hi, solvers)
@@ -577,7 +577,7 @@ def _certificate(kind: str, model: Any, ctrl: Any, study: Study, lo: float, hi: 
                     return c1.holds, c1.reason
 
                 reason = refusal.explain(reason, lo=lo, hi=hi, holds_at=alone if hi > lo else None,
-                                         A_of=lambda a: closed_loop_linear(model, ctrl, a).A)
+                                         A_of=lambda a: closed_loop_state_matrix(model, ctrl, a))
             return LoopCertificate(holds=chk.holds, margin=chk.margin, reason=reason, claim=claim,
                                    bound=chk.cert.bound, bound_name=chk.cert.bound_name, detail=chk,
                                    **head, **extra)

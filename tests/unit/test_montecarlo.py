@@ -308,3 +308,16 @@ def test_the_compiled_simulator_is_warmed_before_a_cluster_starts(monkeypatch):
     with pytest.raises(RuntimeError, match="no cluster"):
         run_montecarlo(SMALL, scheduler="")
     assert calls == ["warm", "cluster"]
+
+
+def test_the_worst_case_search_checks_the_mesh_at_the_corners_of_its_box():
+    from verify.study.worstcase import box_of, check_box_resolution
+
+    study = Study()
+    box = box_of(study)
+    err = check_box_resolution(study, box)
+    # the check the search skips for each plant: at every corner it is the model's own
+    assert 0.0 < err <= 1e-3
+    coarse = dataclasses.replace(study, discretisation=dataclasses.replace(study.discretisation, n_elements=5))
+    with pytest.raises(ConfigError, match="resolves mode"):
+        check_box_resolution(coarse, box)

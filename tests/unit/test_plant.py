@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-from design.params import DiscretisationParams, DisturbanceParams, PlantParams, Study, load_config
+from design.params import ConfigError, DiscretisationParams, DisturbanceParams, PlantParams, Study, load_config
 from design.plant import (
     build_model,
     clamped_frequencies,
@@ -252,3 +252,39 @@ def test_tip_for_hub_motion_resonates_at_the_clamped_modes_and_is_zero_for_the_r
     assert rigid.tip_for_hub_motion(1.0) == 0.0
     with pytest.raises(ValueError, match="omega"):
         model.tip_for_hub_motion(-1.0)
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 24, 49])
+def test_fe_assembly_is_the_element_loop_bit_for_bit(n):
+    # the assembly adds the even elements, then the odd ones: the same sums as the textbook loop
+    from design.plant import _GW, _GX, _hermite
+
+    p = PlantParams(EI=1.7, rho=0.23, m=0.55)
+    fe = fe_matrices(p, n)
+    h = p.L / n
+    ndof = 2 * (n + 1)
+    M, K, cpl = np.zeros((ndof, ndof)), np.zeros((ndof, ndof)), np.zeros(ndof)
+    Ng, Nxx = _hermite(_GX, h)
+    for e in range(n):
+        idx = slice(2 * e, 2 * e + 4)
+        M[idx, idx] += p.rho * h * (Ng.T * _GW) @ Ng
+        K[idx, idx] += p.EI * h * (Nxx.T * _GW) @ Nxx
+        cpl[idx] += p.rho * h * (Ng.T * _GW) @ (e * h + h * _GX)
+    tip = np.zeros(ndof)
+    tip[-2] = 1.0
+    M += p.m * np.outer(tip, tip)
+    cpl += p.m * p.L * tip
+    assert np.array_equal(fe.M, M[2:, 2:]) and np.array_equal(fe.K, K[2:, 2:])
+    assert np.array_equal(fe.coupling, cpl[2:])
+    assert not fe.M.flags.writeable  # cached: shared by every caller
+
+
+def test_a_model_built_without_the_mesh_check_is_the_checked_model():
+    disc = DiscretisationParams(n_elements=24, n_modes=4)
+    a = build_model(PAPER, DIST, disc)
+    b = build_model(PlantParams(I_h=0.5), DIST, disc, check_resolution=False)
+    for f in ("M", "D", "K", "omega_modes", "tip_row"):
+        np.testing.assert_array_equal(getattr(a, f), getattr(b, f))
+    with pytest.raises(ConfigError, match="resolves mode 4"):
+        build_model(PAPER, DIST, DiscretisationParams(n_elements=5, n_modes=4))
+    build_model(PAPER, DIST, DiscretisationParams(n_elements=5, n_modes=4), check_resolution=False)

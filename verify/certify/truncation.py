@@ -66,7 +66,7 @@ from fractions import Fraction
 import numpy as np
 import pandas as pd
 
-from design.controllers import RESIDUAL_OUTPUT, Controller, closed_loop_linear
+from design.controllers import RESIDUAL_OUTPUT, Controller, closed_loop_linear, closed_loop_state_matrix
 from design.params import DiscretisationParams, PlantParams, Study
 from design.plant import (
     FlexibleLink,
@@ -521,7 +521,7 @@ def _certify_one(model, ctrl, kind, res, head, *, eps, qsr_nu, sector, r, solver
 
     d = model.disturbance
     delta = res.delta
-    bad = unstable_alpha(lambda a: closed_loop_linear(model, ctrl, a).A, d.alpha_min, d.alpha_max)
+    bad = unstable_alpha(lambda a: closed_loop_state_matrix(model, ctrl, a), d.alpha_min, d.alpha_max)
     if bad:  # the kept loop is the port's loop with v = 0: a storage would make it stable
         return TruncationCertificate(kind, None, False, None, f"{head}{claims.NOT_HOLD}{bad}", res)
     need, a_need = high_frequency_shortage(model, ctrl)
@@ -565,7 +565,7 @@ def _fails_alone(model, ctrl, kind, res, piece: Piece, **kw) -> str:
     """``"it fails at alpha = a alone (why)"`` for the first end of ``piece`` where it does, else ``""``."""
     from verify.certify.refusal import unstable_alpha
 
-    bad = unstable_alpha(lambda a: closed_loop_linear(model, ctrl, a).A, piece.lo, piece.hi)
+    bad = unstable_alpha(lambda a: closed_loop_state_matrix(model, ctrl, a), piece.lo, piece.hi)
     if bad:
         return bad
     for a in (piece.lo, piece.hi):
@@ -800,7 +800,7 @@ def damping_margins(study: Study, ctrl: Controller, plant: PlantParams, n_modes:
 
     def stable(z: float) -> bool:
         m = _redamped(big, replace(plant, zeta=z))
-        worst, *_ = spectral_abscissa_scan(lambda a: closed_loop_linear(m, ctrl, a).A, d.alpha_min,
+        worst, *_ = spectral_abscissa_scan(lambda a: closed_loop_state_matrix(m, ctrl, a), d.alpha_min,
                                            d.alpha_max, 201)
         return worst < 0
 
@@ -868,7 +868,7 @@ def truncation_table(study: Study, controllers: dict[str, Controller], plants: d
         model = models[key]
         ne, err = meshes[key]
         worst, a_w, grid, vals = spectral_abscissa_scan(
-            lambda a, m=model, c=ctrl: closed_loop_linear(m, c, a).A, d.alpha_min, d.alpha_max, n_grid)
+            lambda a, m=model, c=ctrl: closed_loop_state_matrix(m, c, a), d.alpha_min, d.alpha_max, n_grid)
         row = {"controller": label.split("/", 1)[1], "reading": reading,
                "damping": _damping_text(plant), "n_modes": N, "n_elements": ne,
                "omega_N_rad_s": float(model.omega_modes[-1]), "omega_N_rel_error": err,

@@ -32,6 +32,7 @@ bounds (scipy) from the worst Monte Carlo samples and the box centre.
 from __future__ import annotations
 
 import functools
+import itertools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
@@ -42,7 +43,7 @@ import scipy.optimize
 
 from design.controllers import Controller, closed_loop_affine, closed_loop_linear
 from design.params import ConfigError, Study, UncertainParam
-from design.plant import FlexibleLink, build_model
+from design.plant import FlexibleLink, build_model, resolution_error
 from verify.certify import lmi
 from verify.certify.exact import check_certificate
 
@@ -105,9 +106,39 @@ def _interval(u: UncertainParam) -> tuple[float, float]:
     return float(u.low), float(u.high)
 
 
+#: Plant parameters that move the link's frequencies (the others leave the mesh check unchanged).
+_MESH_PARAMS = ("I_h", "EI", "rho", "m", "L")
+
+
+def check_box_resolution(study: Study, box: Box) -> float:
+    """The mesh check of :func:`design.plant.build_model` at every corner of ``box`` in the
+    parameters that move the frequencies; returns the largest relative error.
+
+    The search builds thousands of plants inside the box and skips the check for each (it is
+    most of a model's cost). The FE error of the highest kept mode is a smooth function of the
+    plant, and nearly constant over a box (at the defaults it varies by 1e-9 relative over
+    the Monte Carlo box, 2.26e-5 against the tolerance 1e-3), so its corners stand for it.
+
+    Raises
+    ------
+    ConfigError
+        If the mesh does not resolve the kept modes at a corner (as :func:`build_model`).
+    """
+    disc = study.discretisation
+    moving = [i for i, n in enumerate(box.names) if n in _MESH_PARAMS]
+    worst = resolution_error(study.plant, disc.n_elements, disc.n_modes, disc.basis) if disc.n_modes else 0.0
+    for corner in itertools.product(*[(box.lo[i], box.hi[i]) for i in moving]):
+        plant = replace(study.plant, **{box.names[i]: float(v) for i, v in zip(moving, corner, strict=True)})
+        build_model(plant, study.disturbance, disc)  # raises the documented ConfigError
+        if disc.n_modes:
+            worst = max(worst, resolution_error(plant, disc.n_elements, disc.n_modes, disc.basis))
+    return worst
+
+
 @functools.lru_cache(maxsize=256)
 def _affine(plant, study: Study, ctrl: Controller) -> tuple[np.ndarray, np.ndarray]:
-    model = build_model(plant, study.disturbance, study.discretisation)
+    # inside the box: checked at its corners (check_box_resolution, called by worstcase_table)
+    model = build_model(plant, study.disturbance, study.discretisation, check_resolution=False)
     return closed_loop_affine(model, ctrl)
 
 
@@ -275,6 +306,7 @@ def worst_joint(study: Study, ctrl: Controller, box: Box, starts: Sequence[dict[
 def worstcase_table(study: Study, ctrls: dict[str, Controller], starts: dict[str, list[dict]]) -> pd.DataFrame:
     """Every direction and the joint box for every controller (columns :data:`COLUMNS`)."""
     box = box_of(study)
+    check_box_resolution(study, box)
     rows = []
     for label, ctrl in ctrls.items():
         for name in box.names:

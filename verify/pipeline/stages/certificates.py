@@ -77,7 +77,7 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
 from design import registry  # noqa: E402
-from design.controllers import Controller, closed_loop_linear  # noqa: E402
+from design.controllers import Controller, closed_loop_state_matrix  # noqa: E402
 from design.params import Study  # noqa: E402
 from design.plant import FlexibleLink  # noqa: E402
 from design.simulate import simulate  # noqa: E402
@@ -394,7 +394,7 @@ def _kept_mode_rows(study: Study, model: FlexibleLink, mlabel: str, ctrl_label: 
                 return not o.reason, o.reason
 
             why = refusal.explain(oc.reason, lo=d.alpha_min, hi=d.alpha_max, holds_at=alone,
-                                  A_of=lambda a: closed_loop_linear(model, ctrl, a).A)
+                                  A_of=lambda a: closed_loop_state_matrix(model, ctrl, a))
             log.append(f"  refused: {why}")
             result.append(_failing_row(kind, TITLES[kind], ctrl_label, mlabel, rng, why, oc.chk))
             continue
@@ -565,7 +565,7 @@ def sampled_rows(study: Study, designs: dict | None = None, *, progress: bool = 
             # estimate alpha_hat, projected onto the interval) is an exogenous, bounded torque
             ctrl = registry.build_loop(study, label, designs)
             growth = np.round(sampled_growth(model, ctrl, grid, sim), 10)
-            ct = np.round([float(np.max(np.linalg.eigvals(closed_loop_linear(model, ctrl, a).A).real))
+            ct = np.round([float(np.max(np.linalg.eigvals(closed_loop_state_matrix(model, ctrl, a)).real))
                            for a in grid], 10)
         except (ValueError, RuntimeError, ArithmeticError, np.linalg.LinAlgError) as exc:
             for kind in kinds:

@@ -105,33 +105,24 @@ def _report(label: str, d: Design | str) -> None:
         print(f"  design {label}: {d.seconds:.1f} s, {d.status}, {d.iterations} iterations", flush=True)
 
 
-def _designs(study: Study, progress: bool) -> dict[str, Design | str]:
+def _designs(study: Study, progress: bool) -> tuple[dict[str, Design | str], dict[str, tuple]]:
     """Every tuned design, solved on two processes (independent problems; each result is
-    deterministic, so the order of completion changes nothing)."""
+    deterministic, so the order of completion changes nothing), and each design's re-check
+    (:func:`_check_one`), started in the same pool the moment its design is known: it runs
+    beside the solves still going on instead of after all of them."""
     labels = list(registry.tuned_labels(study))
-    first = [k for k in labels if registry.spec(k).reading != "adaptive"]
     later = [k for k in labels if registry.spec(k).reading == "adaptive"]
+    # the baselines an adaptive design waits for go first: theirs is the longest chain of solves
+    chained = {f"baseline/{k.split('/', 1)[1]}" for k in later}
+    first = sorted((k for k in labels if registry.spec(k).reading != "adaptive"), key=lambda k: k not in chained)
     out: dict = {}
+    checks: dict = {}
     if len(labels) > 1 and os.environ.get("FLEXSTUDY_DESIGN_WORKERS", "2") != "1":
         ctx = multiprocessing.get_context("spawn")
         pool = concurrent.futures.ProcessPoolExecutor(max_workers=2, mp_context=ctx,
                                                       initializer=_worker_init)
         try:
-            futs = {lab: pool.submit(_solve_one, study, lab) for lab in first}
-            pending = list(later)
-            while futs:
-                # short waits: the main thread must take Ctrl-C / SIGTERM at once
-                done, _ = concurrent.futures.wait(futs.values(), timeout=interrupts.POLL_S,
-                                                  return_when=concurrent.futures.FIRST_COMPLETED)
-                for lab in [k for k, f in futs.items() if f in done]:
-                    out[lab] = futs.pop(lab).result()
-                    if progress:
-                        _report(lab, out[lab])
-                for lab in [k for k in pending if f"baseline/{k.split('/', 1)[1]}" in out]:
-                    pending.remove(lab)
-                    futs[lab] = pool.submit(_solve_one, study, lab, _warm_start(lab, out))
-            for lab in pending:  # a family whose baseline is not tuned
-                out[lab] = _solve_one(study, lab)
+            _pooled(study, pool, first, later, out, checks, progress)
         except BaseException:
             # interrupted (or a worker failed): the workers' solves are abandoned, not awaited
             for p in list(getattr(pool, "_processes", {}).values()):
@@ -147,7 +138,47 @@ def _designs(study: Study, progress: bool) -> dict[str, Design | str]:
     out = {k: out[k] for k in labels}  # registry order, whatever the order of completion
     if not any(isinstance(d, Design) for d in out.values()):
         raise DesignError("no tuned design meets the constraints: " + "; ".join(out.values()))
-    return out
+    return out, checks
+
+
+def _pooled(study: Study, pool, first: list[str], later: list[str], out: dict, checks: dict,
+            progress: bool, workers: int = 2) -> None:
+    """:func:`_designs` on ``pool``: the solves of ``first``, each adaptive design of ``later`` once its
+    family's baseline is solved (warm-started from it), and every design's re-check. At most
+    ``workers`` tasks are in the pool at once, the rest wait here, so that what is ready goes
+    next in this order: an adaptive design's solve (the end of the longest chain), another
+    solve, a re-check."""
+    waiting = [(1, i, "solve", lab, None) for i, lab in enumerate(first)]
+    running: dict = {}
+    pending = list(later)
+    seq = len(waiting)
+    while waiting or running:
+        waiting.sort(key=lambda w: w[:2])
+        while waiting and len(running) < workers:
+            _, _, what, lab, arg = waiting.pop(0)
+            fn = _solve_one if what == "solve" else _check_one
+            running[(what, lab)] = pool.submit(fn, study, lab, arg)
+        # short waits: the main thread must take Ctrl-C / SIGTERM at once
+        done, _ = concurrent.futures.wait(running.values(), timeout=interrupts.POLL_S,
+                                          return_when=concurrent.futures.FIRST_COMPLETED)
+        for key in [k for k, f in running.items() if f in done]:
+            what, lab = key
+            res = running.pop(key).result()
+            if what == "check":
+                checks[lab] = res
+                continue
+            out[lab] = res
+            if progress:
+                _report(lab, res)
+            if isinstance(res, Design):
+                seq += 1
+                waiting.append((2, seq, "check", lab, _round(res.values)))
+        for lab in [k for k in pending if f"baseline/{k.split('/', 1)[1]}" in out]:
+            pending.remove(lab)
+            seq += 1
+            waiting.append((0, seq, "solve", lab, _warm_start(lab, out)))
+    for lab in pending:  # a family whose baseline is not tuned
+        out[lab] = _solve_one(study, lab)
 
 
 def _round(values: dict) -> dict:
@@ -241,14 +272,32 @@ def _model_predictions(study: Study, label: str, values: dict, alphas: np.ndarra
     return predict(problem_for(study, label), values, model, study.simulation, alphas, study.plant.J_rigid)
 
 
-def check_rows(study: Study, designs: dict) -> tuple[pd.DataFrame, dict]:
-    """tables/design_check.csv and the simulated numbers per design (for :func:`recommend`)."""
+def _check_alphas(study: Study) -> np.ndarray:
     d = study.disturbance
-    alphas = np.linspace(d.alpha_min, d.alpha_max, study.design.check_alphas)
+    return np.linspace(d.alpha_min, d.alpha_max, study.design.check_alphas)
+
+
+def _check_one(study: Study, label: str, values: dict) -> tuple:
+    """One design's re-check: the simulation and the model's predictions at the check alphas,
+    and for an adaptive design its estimate's history (:func:`_alpha_hat_one`)."""
+    designs = {"designs": {label: values}}
+    alphas = _check_alphas(study)
+    ahat = _alpha_hat_one(study, label, designs) if registry.spec(label).reading == "adaptive" else None
+    return (_simulated(study, label, designs, alphas), _model_predictions(study, label, values, alphas), ahat)
+
+
+def check_rows(study: Study, designs: dict, done: dict | None = None) -> tuple[pd.DataFrame, dict]:
+    """tables/design_check.csv and the simulated numbers per design (for :func:`recommend`);
+    ``done`` holds re-checks already made (:func:`_check_one`, label -> its result)."""
+    alphas = _check_alphas(study)
     rows, sims = [], {}
     for label in designs["designs"]:
-        sims[label] = s = _simulated(study, label, designs, alphas)
-        pred = _model_predictions(study, label, designs["designs"][label], alphas)
+        if done and label in done:
+            s, pred = done[label][0], done[label][1]
+        else:
+            s = _simulated(study, label, designs, alphas)
+            pred = _model_predictions(study, label, designs["designs"][label], alphas)
+        sims[label] = s
         for (ref, non), v in s.items():
             for a in alphas:
                 sel = v["alpha"] == a
@@ -277,41 +326,51 @@ ALPHA_HAT_COLUMNS = ["design", "reference", "noise_on", "alpha", "n_runs", "alph
                      "projected_samples", "resets"]
 
 
-def alpha_hat_rows(study: Study, designs: dict) -> tuple[pd.DataFrame, dict]:
+def alpha_hat_rows(study: Study, designs: dict, done: dict | None = None) -> tuple[pd.DataFrame, dict]:
     """How the adaptive designs' estimate alpha_hat converges (fresh seeds, the check grid):
-    table rows and the mean alpha_hat(t) per (design, reference, reading, alpha) for the figure."""
-    from design.adaptive import ekf_history
-
-    spec, d = study.design, study.disturbance
-    alphas = np.linspace(d.alpha_min, d.alpha_max, spec.check_alphas)
-    run_alpha = np.repeat(alphas, spec.check_seeds)
-    seeds = CHECK_SEED0 + np.arange(run_alpha.size)
+    table rows and the mean alpha_hat(t) per (design, reference, reading, alpha) for the figure;
+    ``done`` as for :func:`check_rows`."""
     rows, curves = [], {}
-    cells = [(ref, non) for ref in ("sine", "square") for non in ("theta", "torque")]
     for label in designs["designs"]:
         if registry.spec(label).reading != "adaptive":
             continue
-        model = registry.model_for(study, label)
-        ctrl = registry.build(study, label, designs)
-        runs = []
-        for ref, non in cells:
-            sim = replace(study.simulation, noise_on=non)
-            with warnings.catch_warnings(), np.errstate(all="ignore"):
-                warnings.simplefilter("ignore", RuntimeWarning)
-                r = simulate(model, ctrl, run_alpha, ref, sim, noise=True, seeds=seeds)
-            runs.append((r, r.tau - (r.noise if non == "torque" else 0.0)))
-        # one replay of the estimator for every cell's runs at once: its loop over the samples
-        # is the cost, the runs are a vector
-        hist = ekf_history(ctrl, np.vstack([r.theta_m for r, _ in runs]), np.vstack([tau for _, tau in runs]))
-        nb = run_alpha.size
-        for c, ((ref, non), (r, _)) in enumerate(zip(cells, runs, strict=True)):
-            h = {k: v[c * nb:(c + 1) * nb] for k, v in hist.items()}
-            for a in alphas:
-                sel = run_alpha == a
-                curves[(label, ref, non, float(a))] = (r.t, np.mean(h["alpha_hat"][sel], axis=0))
-                rows.append({"design": label, "reference": ref, "noise_on": non, "alpha": float(a),
-                             **_alpha_hat_summary(h, sel, float(a), int(round(5.0 * study.simulation.sample_rate_hz)))})
+        r, c = done[label][2] if done and label in done else _alpha_hat_one(study, label, designs)
+        rows += r
+        curves.update(c)
     return pd.DataFrame(rows, columns=ALPHA_HAT_COLUMNS), curves
+
+
+def _alpha_hat_one(study: Study, label: str, designs: dict) -> tuple[list[dict], dict]:
+    """:func:`alpha_hat_rows` of one adaptive design: its rows and curves."""
+    from design.adaptive import ekf_history
+
+    spec = study.design
+    alphas = _check_alphas(study)
+    run_alpha = np.repeat(alphas, spec.check_seeds)
+    seeds = CHECK_SEED0 + np.arange(run_alpha.size)
+    cells = [(ref, non) for ref in ("sine", "square") for non in ("theta", "torque")]
+    model = registry.model_for(study, label)
+    ctrl = registry.build(study, label, designs)
+    runs = []
+    for ref, non in cells:
+        sim = replace(study.simulation, noise_on=non)
+        with warnings.catch_warnings(), np.errstate(all="ignore"):
+            warnings.simplefilter("ignore", RuntimeWarning)
+            r = simulate(model, ctrl, run_alpha, ref, sim, noise=True, seeds=seeds)
+        runs.append((r, r.tau - (r.noise if non == "torque" else 0.0)))
+    # one replay of the estimator for every cell's runs at once: its loop over the samples
+    # is the cost, the runs are a vector
+    hist = ekf_history(ctrl, np.vstack([r.theta_m for r, _ in runs]), np.vstack([tau for _, tau in runs]))
+    nb, k5 = run_alpha.size, int(round(5.0 * study.simulation.sample_rate_hz))
+    rows, curves = [], {}
+    for c, ((ref, non), (r, _)) in enumerate(zip(cells, runs, strict=True)):
+        h = {k: v[c * nb:(c + 1) * nb] for k, v in hist.items()}
+        for a in alphas:
+            sel = run_alpha == a
+            curves[(label, ref, non, float(a))] = (r.t, np.mean(h["alpha_hat"][sel], axis=0))
+            rows.append({"design": label, "reference": ref, "noise_on": non, "alpha": float(a),
+                         **_alpha_hat_summary(h, sel, float(a), k5)})
+    return rows, curves
 
 
 def _alpha_hat_summary(h: dict, sel: np.ndarray, a: float, k5: int) -> dict:
@@ -360,14 +419,14 @@ def alpha_hat_figure(curves: dict, study: Study):
 def run(ctx: StageContext) -> dict:
     """Stage entry point."""
     study = ctx.study
-    solved = _designs(study, ctx.progress)
+    solved, done = _designs(study, ctx.progress)
     values = {k: _round(d.values) for k, d in solved.items() if isinstance(d, Design)}
     designs = {"designs": values}
     solved = {k: (replace(d, values=values[k]) if isinstance(d, Design) else d) for k, d in solved.items()}
-    check, _ = check_rows(study, designs)
+    check, _ = check_rows(study, designs, done)
     best, _scores = recommend(check)
     designs["recommended"] = best
-    ahat, curves = alpha_hat_rows(study, designs)
+    ahat, curves = alpha_hat_rows(study, designs, done)
     out = {
         "tables/design.json": json.dumps(designs, indent=1, sort_keys=True) + "\n",
         "tables/design.csv": design_rows(study, solved),
