@@ -21,10 +21,13 @@ from __future__ import annotations
 import fcntl
 import os
 import platform
+import shlex
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
+import warnings
 from pathlib import Path
 
 import pytest
@@ -66,10 +69,13 @@ def pytest_configure(config):
     lock = open(root / "build.lock", "w")  # noqa: SIM115 -- handed to the child, closed here after
     fcntl.flock(lock, fcntl.LOCK_EX)
     log = open(root / "build.log", "w")  # noqa: SIM115
+    # the shell writes the build's exit code where the fixture can read it (and keeps the lock,
+    # as its child does, until both have exited)
+    cmd = (f"{shlex.quote(sys.executable)} -m verify all --config {shlex.quote(str(REDUCED))} "
+           f"--out {shlex.quote(str(root / 'reports'))}; echo $? > {shlex.quote(str(root / 'build.rc'))}")
     config._flexstudy_prebuild = subprocess.Popen(
-        [sys.executable, "-m", "verify", "all", "--config", str(REDUCED), "--out", str(root / "reports")],
-        cwd=ROOT, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, pass_fds=(lock.fileno(),),
-        env={**os.environ, "FLEXSTUDY_PROGRESS": "off"})
+        ["/bin/sh", "-c", cmd], cwd=ROOT, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+        pass_fds=(lock.fileno(),), env={**os.environ, "FLEXSTUDY_PROGRESS": "off"}, start_new_session=True)
     lock.close()  # the child's copy of the descriptor keeps the lock until it exits
     log.close()
     os.environ[_PREBUILD_DIR] = str(root)  # the workers, started after this, inherit it
@@ -79,12 +85,18 @@ def pytest_unconfigure(config):
     proc = getattr(config, "_flexstudy_prebuild", None)
     if proc is None:
         return
-    if proc.poll() is None:  # a session ended early: do not leave it running
-        proc.terminate()
-        proc.wait(timeout=10)
-    root = os.environ.pop(_PREBUILD_DIR, None)
-    if root:
-        shutil.rmtree(root, ignore_errors=True)
+    try:
+        if proc.poll() is None:  # a session ended early: do not leave the build running
+            os.killpg(proc.pid, signal.SIGTERM)
+            try:
+                proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait()
+    finally:
+        root = os.environ.pop(_PREBUILD_DIR, None)
+        if root:
+            shutil.rmtree(root, ignore_errors=True)
 
 
 def pytest_collection_modifyitems(config, items):
@@ -119,8 +131,20 @@ def reduced_build(tmp_path_factory) -> Path:
         out, lock = pre / "reports", pre / "build.lock"
     with open(lock, "a") as fh:
         fcntl.flock(fh, fcntl.LOCK_EX)  # the background build, if any, holds it until it ends
+        if os.environ.get(_PREBUILD_DIR) and lock.parent == Path(os.environ[_PREBUILD_DIR]):
+            _prebuild_outcome(lock.parent)
         pipeline.run_all(load_config(REDUCED), out)
     return out
+
+
+def _prebuild_outcome(pre: Path) -> None:
+    """Say so (a warning in the summary, the log's tail) when the background build failed; the
+    fixture then builds what it left undone, and fails as any build would."""
+    rc = (pre / "build.rc").read_text().strip() if (pre / "build.rc").exists() else "none (killed?)"
+    if rc != "0":
+        tail = (pre / "build.log").read_text(errors="replace")[-3000:] if (pre / "build.log").exists() else ""
+        warnings.warn(f"the background build of the reduced study exited {rc}; rebuilding here. Its log "
+                      f"ends:\n{tail}", stacklevel=2)
 
 
 @pytest.fixture(scope="session")

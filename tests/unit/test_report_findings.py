@@ -236,7 +236,19 @@ def test_display_names_are_words_unique_and_leave_a_users_label_alone():
     assert registry.display("mine/pid") == "mine/pid"
     assert report._words("C03, C04 and C15 are about K. Then C08.") == "Claims 3, 4 and 15 are about K. Then claim 8."
     assert report._words("the recommended adaptive/pid") == "the recommended " + registry.display("adaptive/pid")
-    assert report._words("pid") == "PID" and report._words("a pid b") == "a pid b"
+    # a code name as a whole cell of its own column only
+    assert report._cell_words("controller", "pid") == "PID" and report._cell_words("parameter", "hinf") == "hinf"
+    assert report._cell_words("noise_on", "theta") == "θ" and report._words("a pid b") == "a pid b"
+    assert report._cell_words("controller", "adaptive/pid") == registry.display("adaptive/pid")  # no capital
+    # capitals only where a sentence starts, with the code spans seen as text
+    from verify.report.document import reword
+    assert reword("Not counted: C08. See `x` paper/hybrid.", report._words) == \
+        "Not counted: claim 8. See `x` " + registry.display("paper/hybrid") + "."
+    assert report._words("C01–C05 hold") == "claims 1–5 hold"
+    assert report._words("mine/pid and adaptive/pid_x. adaptive/pid_x") == "mine/pid and adaptive/pid_x. adaptive/pid_x"
+    # identifiers stay: a dotted config key, a quoted option value
+    assert report._words("ours (plant.zeta), option '-theta'; theta_dot <= 1") == \
+        "ours (plant.zeta), option '-theta'; θ̇ ≤ 1"
 
 
 def test_the_report_is_two_pages_and_every_aside_link_lands(built):

@@ -120,14 +120,16 @@ class Document:
     of another page is rewritten to that page's file when rendered, so a section can move
     between pages without touching the sentences that cite it.
 
-    ``words`` (optional) rewrites the prose of every paragraph, list item, caption and text
-    table cell as it is added (a study's code names to the words a reader uses); code spans
-    and link targets are left as written (:func:`reword`).
+    ``words`` (optional) rewrites the prose of every paragraph, list item and caption as it is
+    added (a study's code names to the words a reader uses), ``cell_words`` (column, text) ->
+    text every text cell of a table (default: ``words``) but those of the table's ``verbatim``
+    columns; code spans and link targets are left as written (:func:`reword`).
     """
 
     title: str
     blocks: list[tuple] = field(default_factory=list)
     words: Callable[[str], str] | None = None
+    cell_words: Callable[[str, str], str] | None = None
     _anchors: dict[str, int] = field(default_factory=dict)
     pages: dict[str, Page] = field(default_factory=dict)
     _where: dict[str, str] = field(default_factory=dict)  # anchor -> page
@@ -193,14 +195,16 @@ class Document:
         self._add(("toc",))
 
     def table(self, df: pd.DataFrame, caption: str = "", digits: int = 4,
-              headers: Mapping[str, str] | None = None) -> None:
-        """A table; ``headers`` maps column names to the headers shown (others unchanged)."""
+              headers: Mapping[str, str] | None = None, verbatim: tuple[str, ...] = ()) -> None:
+        """A table; ``headers`` maps column names to the headers shown (others unchanged); the
+        cells of the ``verbatim`` columns are shown as written (no ``cell_words``)."""
         shown = [str((headers or {}).get(c, c)) for c in df.columns]
         df = df.copy()
-        if self.words is not None:
+        cw = self.cell_words or ((lambda _c, t: self.words(t)) if self.words is not None else None)
+        if cw is not None:
             for c in df.columns:
-                if df[c].dtype == object or pd.api.types.is_string_dtype(df[c]):
-                    df[c] = df[c].map(self._w)
+                if c not in verbatim and (df[c].dtype == object or pd.api.types.is_string_dtype(df[c])):
+                    df[c] = df[c].map(lambda t, c=c: reword(t, lambda x: cw(c, x)) if isinstance(t, str) else t)
         self._add(("table", df, self._w(caption), digits, shown))
 
     def figure(self, relpath: str, caption: str) -> None:
@@ -425,9 +429,19 @@ _VERBATIM = re.compile(r"(`[^`]*`|\]\([^)]*\))")
 
 
 def reword(text: str, words: Callable[[str], str]) -> str:
-    """``words`` applied to ``text`` outside its code spans and link targets."""
-    parts = _VERBATIM.split(text)
-    return "".join(p if i % 2 else words(p) for i, p in enumerate(parts))
+    """``words`` applied to ``text`` outside its code spans and link targets.
+
+    ``words`` sees the whole text, each verbatim piece replaced by a placeholder of NUL
+    characters (so it can tell where a sentence starts), which are put back afterwards.
+    """
+    kept: list[str] = []
+
+    def hide(m: re.Match) -> str:
+        kept.append(m[0])
+        return f"\0{len(kept) - 1}\0"
+
+    out = words(_VERBATIM.sub(hide, text))
+    return re.sub(r"\0(\d+)\0", lambda m: kept[int(m[1])], out)
 
 
 def _inline(text: str) -> str:

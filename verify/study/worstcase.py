@@ -111,8 +111,8 @@ _MESH_PARAMS = ("I_h", "EI", "rho", "m", "L")
 
 
 def check_box_resolution(study: Study, box: Box) -> float:
-    """The mesh check of :func:`design.plant.build_model` at every corner of ``box`` in the
-    parameters that move the frequencies; returns the largest relative error.
+    """The mesh check of :func:`design.plant.build_model` at the nominal plant and at every corner
+    of ``box`` in the parameters that move the frequencies; returns the largest relative error.
 
     The search builds thousands of plants inside the box and skips the check for each (it is
     most of a model's cost). The FE error of the highest kept mode is a smooth function of the
@@ -126,8 +126,12 @@ def check_box_resolution(study: Study, box: Box) -> float:
     """
     disc = study.discretisation
     moving = [i for i, n in enumerate(box.names) if n in _MESH_PARAMS]
+    build_model(study.plant, study.disturbance, disc)  # the nominal plant (the search's other point)
     worst = resolution_error(study.plant, disc.n_elements, disc.n_modes, disc.basis) if disc.n_modes else 0.0
-    for corner in itertools.product(*[(box.lo[i], box.hi[i]) for i in moving]):
+    # the hull of the box and the nominal plant: a one-direction scan holds the others nominal
+    nominal = [float(getattr(study.plant, box.names[i])) for i in moving]
+    ranges = [(min(box.lo[i], v), max(box.hi[i], v)) for i, v in zip(moving, nominal, strict=True)]
+    for corner in itertools.product(*ranges):
         plant = replace(study.plant, **{box.names[i]: float(v) for i, v in zip(moving, corner, strict=True)})
         build_model(plant, study.disturbance, disc)  # raises the documented ConfigError
         if disc.n_modes:
@@ -136,9 +140,10 @@ def check_box_resolution(study: Study, box: Box) -> float:
 
 
 @functools.lru_cache(maxsize=256)
-def _affine(plant, study: Study, ctrl: Controller) -> tuple[np.ndarray, np.ndarray]:
-    # inside the box: checked at its corners (check_box_resolution, called by worstcase_table)
-    model = build_model(plant, study.disturbance, study.discretisation, check_resolution=False)
+def _affine(plant, study: Study, ctrl: Controller, checked: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    # ``checked``: the plant lies in a box whose corners check_box_resolution has checked (the
+    # search's own points); any other plant gets the model's own mesh check
+    model = build_model(plant, study.disturbance, study.discretisation, check_resolution=not checked)
     return closed_loop_affine(model, ctrl)
 
 
@@ -146,12 +151,16 @@ def _abscissa_of(A: np.ndarray) -> float:
     return float(np.max(np.linalg.eigvals(A).real))
 
 
-def abscissa(study: Study, ctrl: Controller, point: dict[str, float]) -> float:
-    """Spectral abscissa [1/s] of the linearised loop at ``point`` (alpha and plant fields)."""
+def abscissa(study: Study, ctrl: Controller, point: dict[str, float], *, in_checked_box: bool = False) -> float:
+    """Spectral abscissa [1/s] of the linearised loop at ``point`` (alpha and plant fields).
+
+    ``in_checked_box``: the point lies in a box :func:`check_box_resolution` has checked, so the
+    model skips its own (costly) mesh check.
+    """
     plant_part = {k: float(v) for k, v in point.items() if k != "alpha"}
     plant = replace(study.plant, **plant_part) if plant_part else study.plant
     alpha = float(point.get("alpha", _nominal_alpha(study)))
-    A0, A1 = _affine(plant, study, ctrl)
+    A0, A1 = _affine(plant, study, ctrl, in_checked_box)
     return _abscissa_of(A0 + alpha * A1)
 
 
@@ -164,13 +173,14 @@ def _worst_alpha(study: Study, ctrl: Controller, plant_point: dict[str, float], 
                  ) -> tuple[float, float]:
     """(max abscissa over alpha in [lo, hi], its alpha): grid, then bounded refinement."""
     grid = np.linspace(lo, hi, ALPHA_GRID)
-    vals = [abscissa(study, ctrl, {**plant_point, "alpha": a}) for a in grid]
+    vals = [abscissa(study, ctrl, {**plant_point, "alpha": a}, in_checked_box=True) for a in grid]
     k = int(np.argmax(vals))
     best, a_best = vals[k], float(grid[k])
     a, b = grid[max(k - 1, 0)], grid[min(k + 1, grid.size - 1)]
     if b > a:
-        r = scipy.optimize.minimize_scalar(lambda x: -abscissa(study, ctrl, {**plant_point, "alpha": x}),
-                                           bounds=(a, b), method="bounded", options={"xatol": 1e-6})
+        r = scipy.optimize.minimize_scalar(
+            lambda x: -abscissa(study, ctrl, {**plant_point, "alpha": x}, in_checked_box=True),
+            bounds=(a, b), method="bounded", options={"xatol": 1e-6})
         if -r.fun > best:
             best, a_best = float(-r.fun), float(r.x)
     return best, a_best
@@ -275,7 +285,7 @@ def worst_joint(study: Study, ctrl: Controller, box: Box, starts: Sequence[dict[
         return {n: float(v) for n, v in zip(names, x, strict=True)}
 
     def f(z: np.ndarray) -> float:
-        return -abscissa(study, ctrl, point_of(z))
+        return -abscissa(study, ctrl, point_of(z), in_checked_box=True)
 
     z0s = [np.full(len(names), 0.5)]
     sampled = [abscissa(study, ctrl, dict(s)) for s in starts]

@@ -142,6 +142,7 @@ HEADERS = {
     "the_paper": "the paper", "issue": "issue / our reading",
     "csv_column": "CSV column", "report_header": "header in this report", "csv_label": "label in the CSV files",
     "csv_columns": "as reading, controller", "report_name": "name in this report",
+    "csv_value": "value in the CSV files", "report_value": "shown in this report",
     "worst_metric_sim": "worst metric, simulated [rad]", "worst_metric_model": "worst metric, design model [rad]",
     "worst_torque_rel_diff": "worst rms torque, model vs simulation",
 }
@@ -212,10 +213,13 @@ def _link(key: str, text: str | None = None) -> str:
 
 
 #: Typography for rule and value texts written in ASCII in the CSV (whole words only; meaning unchanged).
-_PRETTY = [(r"\btheta_dot\b", "θ̇"), (r"\bd_hat\b", "d̂"), (r"\balpha\b", "α"), (r"\btheta\b", "θ"),
-           (r"\btau\b", "τ"), (r"\btau_(k\+1|k|noise|clean)\b", r"τ_\1"), (r"\btheta_(ref|m|d)\b", r"θ_\1"),
-           (r"\bH-infinity\b", "H∞"), (r"\bzeta\b", "ζ"), (r"\btau_f\b", "τ_f"), (r"<=", "≤"), (r">=", "≥"),
-           (r"\+-", "±"),
+_ID = r"(?<![.'\w])"  # a symbol, not part of a dotted name or a quoted option value
+_PRETTY = [(_ID + r"theta_ddot\b(?!')", "θ̈"), (_ID + r"theta_dot\b(?!')", "θ̇"), (_ID + r"d_hat\b(?!')", "d̂"),
+           (_ID + r"alpha\b(?!')", "α"),
+           (_ID + r"theta\b(?!')", "θ"), (_ID + r"tau\b(?!')", "τ"),
+           (_ID + r"tau_(k\+1|k|noise|clean)\b(?!')", r"τ_\1"), (_ID + r"theta_(ref|m|d)\b(?!')", r"θ_\1"),
+           (r"\bH-infinity\b", "H∞"), (_ID + r"zeta\b(?!')", "ζ"), (_ID + r"tau_f\b(?!')", "τ_f"), (r"<=", "≤"),
+           (r">=", "≥"), (r"\+-", "±"),
            (r"\|\|K\|\|", "‖K‖"), (r"\binf\)", "∞)")]
 
 
@@ -228,44 +232,59 @@ def _pretty(text) -> str:
     return text
 
 
-#: A table cell that is exactly one of these code names shows the words instead (CSV keeps the name).
+#: Per column: a cell that is exactly one of these code names shows the words instead (the CSV
+#: keeps the name; Appendix E lists them).
 _CELL_WORDS = {
-    # controller kinds and families (the "controller" column beside "reading")
-    **registry.KIND_WORDS,
-    # fuzzy estimator variants (tables/fuzzy_estimator.csv)
-    "intuitive_sigma2": "intuitive (variance read as σ²)", "intuitive_sigma": "intuitive (variance read as σ)",
-    "mse_optimal": "least-squares consequents", "minimax_optimal": "minimax consequents",
-    "mse_widths": "least-squares consequents and widths", "minimax_widths": "minimax consequents and widths",
-    "not_optimised": "not optimised",
-    # noise readings
-    "theta": "θ", "torque": "τ",
+    "controller": dict(registry.KIND_WORDS),  # beside "reading"; a whole label is reworded by _words
+    "variant": {
+        "intuitive_sigma2": "intuitive (variance read as σ²)", "intuitive_sigma": "intuitive (variance read as σ)",
+        "mse_optimal": "least-squares consequents", "minimax_optimal": "minimax consequents",
+        "mse_widths": "least-squares consequents and widths", "minimax_widths": "minimax consequents and widths"},
+    "solver_status": {"not_optimised": "not optimised"},
+    "noise": {"theta": "θ", "torque": "τ"},
+    "noise_on": {"theta": "θ", "torque": "τ"},
 }
+#: Columns whose cells are names to look up (a design variable, a config key): shown as written.
+_VERBATIM_COLUMNS = ("quantity", "parameter", "csv_column", "csv_label", "csv_columns", "csv_value")
 
 _LABEL = re.compile(r"\b(?:" + "|".join(sorted({s.reading for s in registry.REGISTRY.values()})) + r")/\w+")
+_CLAIM_RANGE = re.compile(r"\bC(\d\d)\s*[–-]\s*C(\d\d)\b")
 _CLAIMS = re.compile(r"\bC(\d\d)((?:, C\d\d)*)(?:,? and C(\d\d))?\b")
 
 
-def _claims_words(m: re.Match) -> str:
+def _claims_words(m: re.Match, capitalise: bool) -> str:
     ids = [m[1]] + re.findall(r"C(\d\d)", m[2] or "") + ([m[3]] if m[3] else [])
     nums = [str(int(i)) for i in ids]
     words = f"claim {nums[0]}" if len(nums) == 1 else "claims " + ", ".join(nums[:-1]) + " and " + nums[-1]
-    return _at_start(m, words)
+    return _at_start(m, words) if capitalise else words
 
 
 def _at_start(m: re.Match, words: str) -> str:
-    """``words`` capitalised where the match ``m`` begins a sentence."""
+    """``words`` capitalised where the match ``m`` begins a sentence (the text's start, or after
+    a full stop, question or exclamation mark)."""
     before = m.string[: m.start()]
-    return _capital(words) if not before.strip() or re.search(r"[.!?:]\s+$", before) else words
+    return _capital(words) if not before.strip() or re.search(r"[.!?]\s+$", before) else words
 
 
-def _words(text: str) -> str:
+def _label_words(m: re.Match, capitalise: bool) -> str:
+    shown = registry.display(m[0])
+    return _at_start(m, shown) if capitalise and shown != m[0] else shown
+
+
+def _words(text: str, capitalise: bool = True) -> str:
     """The report's prose without code names: a controller label is what a reader calls it
-    (:func:`design.registry.display`), a claim id is "claim 8", a cell that is a code name is
-    its words (:data:`_CELL_WORDS`), ASCII maths is typeset (:func:`_pretty`)."""
-    if text in _CELL_WORDS:
-        return _CELL_WORDS[text]
-    text = _LABEL.sub(lambda m: _at_start(m, registry.display(m[0])), text)
-    return _pretty(_CLAIMS.sub(_claims_words, text))
+    (:func:`design.registry.display`), a claim id is "claim 8", ASCII maths is typeset
+    (:func:`_pretty`); with ``capitalise`` a replacement that starts a sentence starts with a
+    capital."""
+    text = _CLAIM_RANGE.sub(lambda m: f"claims {int(m[1])}–{int(m[2])}", text)
+    text = _LABEL.sub(lambda m: _label_words(m, capitalise), text)
+    return _pretty(_CLAIMS.sub(lambda m: _claims_words(m, capitalise), text))
+
+
+def _cell_words(column: str, text: str) -> str:
+    """A table cell in words: the column's own names (:data:`_CELL_WORDS`), else :func:`_words`
+    without capitals (a cell is not a sentence)."""
+    return _CELL_WORDS.get(column, {}).get(text) or _words(text, capitalise=False)
 
 
 def _alphas(values) -> str:
@@ -290,10 +309,11 @@ class _Tables:
         for c in df.columns:
             if c in HEADERS and HEADERS[c] != c:
                 self.used[c] = HEADERS[c]
+        keep = tuple(c for c in df.columns if c in _VERBATIM_COLUMNS)
         if aside:
-            _aside(self, "table", caption, lambda: self.doc.table(df, caption, digits, headers=HEADERS))
+            _aside(self, "table", caption, lambda: self.doc.table(df, caption, digits, headers=HEADERS, verbatim=keep))
         else:
-            self.doc.table(df, caption, digits, headers=HEADERS)
+            self.doc.table(df, caption, digits, headers=HEADERS, verbatim=keep)
 
 
 #: Drawn plant parameters of a Monte Carlo run (tables/montecarlo_worst_runs.csv).
@@ -828,6 +848,8 @@ def _paper_hybrid_item(ctx: StageContext) -> str | None:
     if mine.empty or paper.empty:
         return None
     ok = paper[~paper.diverged.astype(bool)]
+    if ok.empty:
+        return f"The paper's own hybrid diverges in every one of its {len(paper)} Monte Carlo runs."
     e_rec, e_pap = float(mine.metric.median()), float(ok.metric.median())
     t_rec, t_pap = float(mine.rms_torque.median()), float(ok.rms_torque.median())
     text = (f"The paper's own hybrid, on the {len(ok)} of {len(paper)} Monte Carlo runs where it does not "
@@ -1532,6 +1554,9 @@ def _appendices(doc: Document, ctx: StageContext, table: _Tables) -> None:
     used = sorted((f"`{c}`", h) for c, h in table.used.items())
     table(pd.DataFrame(used, columns=["csv_column", "report_header"]),
           "Every CSV column the report shows under another header.")
+    values = [(f"`{col}`", f"`{v}`", w) for col, m in _CELL_WORDS.items() for v, w in m.items() if v != w]
+    table(pd.DataFrame(values, columns=["csv_column", "csv_value", "report_value"]),
+          "Every CSV value the report shows in words, by column (as a whole cell).")
     names = [(f"`{k}`", f"`{s.reading}`, `{s.name}`", registry.display(k)) for k, s in registry.REGISTRY.items()]
     table(pd.DataFrame(names, columns=["csv_label", "csv_columns", "report_name"]),
           "Every controller by the label the CSV files use (one `controller` column, or `reading` and "
@@ -1544,7 +1569,7 @@ def build(ctx: StageContext) -> Document:
     report.html) and the appendix page (appendix.md, appendix.html)."""
     s = ctx.study
     doc = Document(f"Hybrid sliding-mode / H∞ control of an uncertain flexible manipulator — study “{s.name}”",
-                   words=_words)
+                   words=_words, cell_words=_cell_words)
     doc.page(APPENDIX, APPENDIX_TITLE, "appendix.md", "appendix.html")
     table = _Tables(doc)
     doc.p(
