@@ -72,6 +72,10 @@ def _agree(k, n, what: str) -> dict[str, float]:
             for f in ("theta", "theta_dot", "theta_m", "theta_dot_m", "tau", "tip", "x_final")}
 
 
+#: (noise_on, noise): without noise where it would enter makes no difference, so once.
+_NOISE_CASES = [("theta", False), ("theta", True), ("torque", True)]
+
+
 def _groups(study: Study):
     """The registered controllers grouped by the plant they run on: [(model, [(label, ctrl)])]."""
     out: dict[int, tuple] = {}
@@ -82,9 +86,8 @@ def _groups(study: Study):
     return list(out.values())
 
 
-@pytest.mark.parametrize("noise_on", ["theta", "torque"])
+@pytest.mark.parametrize("noise_on, noise", _NOISE_CASES)
 @pytest.mark.parametrize("ref", ["sine", "square"])
-@pytest.mark.parametrize("noise", [False, True])
 def test_every_registered_controller_agrees_with_the_numpy_loop(noise_on, ref, noise):
     study = Study()
     sim = dataclasses.replace(study.simulation, horizon_s=3.0, noise_on=noise_on)
@@ -355,9 +358,8 @@ def _issue18_controllers(study: Study, sim: SimulationParams) -> list:
             AdaptiveController(pd, inv.D, dist, ekf, name="pd+adaptive+inverse", inverse=inv)]
 
 
-@pytest.mark.parametrize("noise_on", ["theta", "torque"])
+@pytest.mark.parametrize("noise_on, noise", _NOISE_CASES)
 @pytest.mark.parametrize("ref", ["sine", "square"])
-@pytest.mark.parametrize("noise", [False, True])
 def test_tracking_and_adaptive_designs_agree_with_the_numpy_loop(noise_on, ref, noise):
     from design.plant import build_model
 
