@@ -124,7 +124,7 @@ verify: $(VENV_OK)
 	$(PY) -m verify check --config $(CONFIG) --out $(REPORTS)
 
 test: $(VENV_OK)
-	FLEXSTUDY_TEST_PREBUILD=1 $(PY) -m pytest -q -n 2
+	$(PY) -m pytest -q -n 2
 
 bench: $(VENV_OK)
 	$(PY) bench/run.py

@@ -9,11 +9,6 @@ count of ``make golden`` so the build is the one the golden tables were made fro
 
 ``FLEXSTUDY_TEST_CONFIG`` selects another study TOML, and ``FLEXSTUDY_TEST_REPORTS``
 names a build to use instead (for a quick local check; still brought up to date).
-
-``FLEXSTUDY_TEST_PREBUILD=1`` (``make test`` sets it) starts that build in a background
-process when the session starts, so that it runs beside the unit tests instead of after
-them with a core idle (:func:`pytest_configure`); the fixture then waits for it and checks
-it is complete, building whatever it left undone.
 """
 
 from __future__ import annotations
@@ -21,13 +16,8 @@ from __future__ import annotations
 import fcntl
 import os
 import platform
-import shlex
 import shutil
-import signal
-import subprocess
 import sys
-import tempfile
-import warnings
 from pathlib import Path
 
 import pytest
@@ -49,54 +39,6 @@ if "numpy" not in sys.modules and _has_avx2():
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 REDUCED = Path(os.environ.get("FLEXSTUDY_TEST_CONFIG", ROOT / "tests" / "data" / "reduced.toml"))
-
-
-#: The background build of the session (:func:`pytest_configure`): where, and its lock file.
-_PREBUILD_DIR = "FLEXSTUDY_TEST_PREBUILT"
-
-
-def pytest_configure(config):
-    """With ``FLEXSTUDY_TEST_PREBUILD=1``, start the reduced study's build in a background process.
-
-    Only the controlling process does it (not an xdist worker), before the workers start: it
-    takes the build's lock and hands it to the child, which holds it until the build ends, so a
-    worker that needs the build waits for it there (:func:`reduced_build`).
-    """
-    if hasattr(config, "workerinput") or os.environ.get("FLEXSTUDY_TEST_PREBUILD") != "1" \
-            or os.environ.get("FLEXSTUDY_TEST_REPORTS"):
-        return
-    root = Path(tempfile.mkdtemp(prefix="flexstudy-prebuild-"))
-    lock = open(root / "build.lock", "w")  # noqa: SIM115 -- handed to the child, closed here after
-    fcntl.flock(lock, fcntl.LOCK_EX)
-    log = open(root / "build.log", "w")  # noqa: SIM115
-    # the shell writes the build's exit code where the fixture can read it (and keeps the lock,
-    # as its child does, until both have exited)
-    cmd = (f"{shlex.quote(sys.executable)} -m verify all --config {shlex.quote(str(REDUCED))} "
-           f"--out {shlex.quote(str(root / 'reports'))}; echo $? > {shlex.quote(str(root / 'build.rc'))}")
-    config._flexstudy_prebuild = subprocess.Popen(
-        ["/bin/sh", "-c", cmd], cwd=ROOT, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-        pass_fds=(lock.fileno(),), env={**os.environ, "FLEXSTUDY_PROGRESS": "off"}, start_new_session=True)
-    lock.close()  # the child's copy of the descriptor keeps the lock until it exits
-    log.close()
-    os.environ[_PREBUILD_DIR] = str(root)  # the workers, started after this, inherit it
-
-
-def pytest_unconfigure(config):
-    proc = getattr(config, "_flexstudy_prebuild", None)
-    if proc is None:
-        return
-    try:
-        if proc.poll() is None:  # a session ended early: do not leave the build running
-            os.killpg(proc.pid, signal.SIGTERM)
-            try:
-                proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                os.killpg(proc.pid, signal.SIGKILL)
-                proc.wait()
-    finally:
-        root = os.environ.pop(_PREBUILD_DIR, None)
-        if root:
-            shutil.rmtree(root, ignore_errors=True)
 
 
 def pytest_collection_modifyitems(config, items):
@@ -122,29 +64,12 @@ def reduced_build(tmp_path_factory) -> Path:
     from verify.pipeline import runner as pipeline
 
     root = _shared_root(tmp_path_factory)
-    lock = root / "reduced_shared.lock"
-    out = root / "reduced_shared"
-    if os.environ.get("FLEXSTUDY_TEST_REPORTS"):
-        out = Path(os.environ["FLEXSTUDY_TEST_REPORTS"])
-    elif os.environ.get(_PREBUILD_DIR):
-        pre = Path(os.environ[_PREBUILD_DIR])
-        out, lock = pre / "reports", pre / "build.lock"
-    with open(lock, "a") as fh:
-        fcntl.flock(fh, fcntl.LOCK_EX)  # the background build, if any, holds it until it ends
-        if os.environ.get(_PREBUILD_DIR) and lock.parent == Path(os.environ[_PREBUILD_DIR]):
-            _prebuild_outcome(lock.parent)
+    out = Path(os.environ["FLEXSTUDY_TEST_REPORTS"]) if os.environ.get("FLEXSTUDY_TEST_REPORTS") \
+        else root / "reduced_shared"
+    with open(root / "reduced_shared.lock", "w") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
         pipeline.run_all(load_config(REDUCED), out)
     return out
-
-
-def _prebuild_outcome(pre: Path) -> None:
-    """Say so (a warning in the summary, the log's tail) when the background build failed; the
-    fixture then builds what it left undone, and fails as any build would."""
-    rc = (pre / "build.rc").read_text().strip() if (pre / "build.rc").exists() else "none (killed?)"
-    if rc != "0":
-        tail = (pre / "build.log").read_text(errors="replace")[-3000:] if (pre / "build.log").exists() else ""
-        warnings.warn(f"the background build of the reduced study exited {rc}; rebuilding here. Its log "
-                      f"ends:\n{tail}", stacklevel=2)
 
 
 @pytest.fixture(scope="session")
