@@ -44,6 +44,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import functools
 import hashlib
 import hmac
 import importlib
@@ -227,8 +228,6 @@ def _project_imports(modname: str) -> dict[str, Path]:
     Static, so the closure does not depend on what else happens to be imported
     in the process (a key computed after another stage ran is the same).
     """
-    import ast
-
     seen: dict[str, Path] = {}
     todo = [modname]
     while todo:
@@ -237,12 +236,24 @@ def _project_imports(modname: str) -> dict[str, Path]:
         if name in seen or f is None:
             continue
         seen[name] = f
-        for node in ast.walk(ast.parse(f.read_text(encoding="utf-8"))):
-            if isinstance(node, ast.Import):
-                todo += [a.name for a in node.names]
-            elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-                todo += [node.module] + [f"{node.module}.{a.name}" for a in node.names]
+        todo += _imported_names(f.read_bytes())
     return seen
+
+
+@functools.lru_cache(maxsize=1024)
+def _imported_names(source: bytes) -> tuple[str, ...]:
+    """The absolute imports of a module's source (keyed by the source itself: an edited file is
+    parsed again). Every stage key walks most of the project; parsing each file once per
+    process instead of once per key is most of a key's cost."""
+    import ast
+
+    out: list[str] = []
+    for node in ast.walk(ast.parse(source.decode("utf-8"))):
+        if isinstance(node, ast.Import):
+            out += [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            out += [node.module] + [f"{node.module}.{a.name}" for a in node.names]
+    return tuple(out)
 
 
 def _code_hash(modname: str) -> str:
