@@ -89,48 +89,48 @@ class ControllerSpec:
         return self.label.split("/", 1)[1]
 
 
+#: The part of a label after the reading, in words: a legend under a panel titled by the reading,
+#: and with the reading's word, the controller's short name ("paper's sliding mode", "tuned PID").
+KIND_WORDS = MappingProxyType({"smc": "sliding mode", "hinf": "H∞ alone", "hybrid": "hybrid",
+                               "hybrid_K2": "hybrid, K = 2", "pid": "PID", "lqg": "LQG",
+                               "mixsyn": "H∞ mixed-sensitivity"})
+
+
 def _specs() -> dict[str, ControllerSpec]:
     out = {}
     for reading in ("paper", "corrected"):
         k2 = {"K_hinf": K_OUT} if reading == "paper" else {"hinf_scale": K_OUT / K_PAPER}
         who = "paper's" if reading == "paper" else "corrected"
-        for name, kind, over, title, short in (
-            ("smc", "smc", {}, "sliding mode", "sliding mode"),
-            ("hinf", "hinf", {}, "H∞ alone", "H∞ alone"),
-            ("hybrid", "hybrid", {}, "hybrid", "hybrid"),
-            ("hybrid_K2", "hybrid", k2, "hybrid, gain outside the paper's range (Fig. 6c)",
-             "hybrid, K = 2"),
+        for name, kind, over, title in (
+            ("smc", "smc", {}, "sliding mode"),
+            ("hinf", "hinf", {}, "H∞ alone"),
+            ("hybrid", "hybrid", {}, "hybrid"),
+            ("hybrid_K2", "hybrid", k2, "hybrid, gain outside the paper's range (Fig. 6c)"),
         ):
             lab = f"{reading}/{name}"
             out[lab] = ControllerSpec(lab, reading, kind, MappingProxyType(dict(over)),
-                                      f"{reading} {title}", f"{who} {short}")
+                                      f"{reading} {title}", f"{who} {KIND_WORDS[name]}")
     return out
 
 
 def _all_specs() -> dict[str, ControllerSpec]:
     out = _specs()
-    for kind, title, short in (("smc", "optimised sliding mode + rate observer", "optimised sliding mode"),
-                               ("hybrid", "optimised hybrid + rate observer", "optimised hybrid")):
+    for kind in ("smc", "hybrid"):
         lab = f"optimised/{kind}"
-        out[lab] = ControllerSpec(lab, "optimised", kind, MappingProxyType({}), title, short)
+        out[lab] = ControllerSpec(lab, "optimised", kind, MappingProxyType({}),
+                                  f"optimised {KIND_WORDS[kind]} + rate observer", f"optimised {KIND_WORDS[kind]}")
     for fam in ("pid", "lqg", "mixsyn"):
         lab = f"baseline/{fam}"
         out[lab] = ControllerSpec(lab, "baseline", fam, MappingProxyType({}),
                                   f"{FAMILIES[fam].what} + midrange feedforward",
-                                  f"tuned {_FAMILY_SHORT[fam]}")
+                                  f"tuned {KIND_WORDS[fam]}")
     for fam in ("pid", "lqg"):
         lab = f"adaptive/{fam}"
         out[lab] = ControllerSpec(lab, "adaptive", fam, MappingProxyType({}),
                                   f"{FAMILIES[fam].what} + feedforward of the estimated α",
-                                  f"adaptive {_FAMILY_SHORT[fam]}")
+                                  f"adaptive {KIND_WORDS[fam]}")
     return out
 
-
-#: A linear family in a sentence ("tuned PID", "adaptive LQG").
-_FAMILY_SHORT = {"pid": "PID", "lqg": "LQG", "mixsyn": "H∞ mixed-sensitivity"}
-#: The part of a label after the reading, in words (a legend under a panel titled by the reading).
-KIND_WORDS = MappingProxyType({"smc": "sliding mode", "hinf": "H∞ alone", "hybrid": "hybrid",
-                               "hybrid_K2": "hybrid, K = 2", **_FAMILY_SHORT})
 
 
 def kind_words(name: str) -> str:

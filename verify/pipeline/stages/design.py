@@ -239,15 +239,14 @@ def design_rows(study: Study, designs: dict[str, Design | str]) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=DESIGN_COLUMNS)
 
 
-def _simulated(study: Study, label: str, designs: dict, alphas: np.ndarray) -> dict:
-    """Per (reference, reading): metric, noise torque and rate per run, diverged, run alphas."""
+def _simulated(study: Study, model, ctrl, alphas: np.ndarray) -> tuple[dict, dict]:
+    """Per (reference, reading): metric, noise torque and rate per run, diverged, run alphas;
+    and the noisy runs themselves (the estimator's replay reads them, :func:`_alpha_hat_one`)."""
     spec = study.design
-    model = registry.model_for(study, label)
-    ctrl = registry.build(study, label, designs)
     run_alpha = np.repeat(alphas, spec.check_seeds)
     seeds = CHECK_SEED0 + np.arange(run_alpha.size)
     w = metric_window(study.simulation)
-    out = {}
+    out, runs = {}, {}
     for ref in ("sine", "square"):
         with warnings.catch_warnings(), np.errstate(all="ignore"):
             warnings.simplefilter("ignore", RuntimeWarning)
@@ -257,6 +256,7 @@ def _simulated(study: Study, label: str, designs: dict, alphas: np.ndarray) -> d
             with warnings.catch_warnings(), np.errstate(all="ignore"):
                 warnings.simplefilter("ignore", RuntimeWarning)
                 r = simulate(model, ctrl, run_alpha, ref, sim, noise=True, seeds=seeds)
+            runs[(ref, non)] = r
             e = (r.theta_ref[None, :] - r.theta)[:, w]
             out[(ref, non)] = {
                 "metric": np.mean(np.abs(e), axis=1),
@@ -264,7 +264,7 @@ def _simulated(study: Study, label: str, designs: dict, alphas: np.ndarray) -> d
                 "rate": np.sqrt(np.mean((r.theta_dot - clean.theta_dot)[:, w] ** 2, axis=1)),
                 "diverged": r.diverged | clean.diverged, "alpha": run_alpha,
             }
-    return out
+    return out, runs
 
 
 def _model_predictions(study: Study, label: str, values: dict, alphas: np.ndarray) -> dict | None:
@@ -279,24 +279,31 @@ def _check_alphas(study: Study) -> np.ndarray:
 
 def _check_one(study: Study, label: str, values: dict) -> tuple:
     """One design's re-check: the simulation and the model's predictions at the check alphas,
-    and for an adaptive design its estimate's history (:func:`_alpha_hat_one`)."""
-    designs = {"designs": {label: values}}
+    and for an adaptive design its estimate's history (:func:`_alpha_hat_one`) on the same runs."""
+    ctrl = registry.build(study, label, {"designs": {label: values}})
     alphas = _check_alphas(study)
-    ahat = _alpha_hat_one(study, label, designs) if registry.spec(label).reading == "adaptive" else None
-    return (_simulated(study, label, designs, alphas), _model_predictions(study, label, values, alphas), ahat)
+    sims, runs = _simulated(study, registry.model_for(study, label), ctrl, alphas)
+    ahat = _alpha_hat_one(study, label, ctrl, runs) if registry.spec(label).reading == "adaptive" else None
+    return sims, _model_predictions(study, label, values, alphas), ahat
+
+
+def _checks(study: Study, designs: dict, done: dict | None) -> dict:
+    """:func:`_check_one` of every design, those in ``done`` (made already) taken from it."""
+    done = dict(done or {})
+    for label, values in designs["designs"].items():
+        if label not in done:
+            done[label] = _check_one(study, label, values)
+    return done
 
 
 def check_rows(study: Study, designs: dict, done: dict | None = None) -> tuple[pd.DataFrame, dict]:
     """tables/design_check.csv and the simulated numbers per design (for :func:`recommend`);
     ``done`` holds re-checks already made (:func:`_check_one`, label -> its result)."""
     alphas = _check_alphas(study)
+    done = _checks(study, designs, done)
     rows, sims = [], {}
     for label in designs["designs"]:
-        if done and label in done:
-            s, pred = done[label][0], done[label][1]
-        else:
-            s = _simulated(study, label, designs, alphas)
-            pred = _model_predictions(study, label, designs["designs"][label], alphas)
+        s, pred = done[label][0], done[label][1]
         sims[label] = s
         for (ref, non), v in s.items():
             for a in alphas:
@@ -330,40 +337,31 @@ def alpha_hat_rows(study: Study, designs: dict, done: dict | None = None) -> tup
     """How the adaptive designs' estimate alpha_hat converges (fresh seeds, the check grid):
     table rows and the mean alpha_hat(t) per (design, reference, reading, alpha) for the figure;
     ``done`` as for :func:`check_rows`."""
+    done = _checks(study, designs, done)
     rows, curves = [], {}
     for label in designs["designs"]:
         if registry.spec(label).reading != "adaptive":
             continue
-        r, c = done[label][2] if done and label in done else _alpha_hat_one(study, label, designs)
+        r, c = done[label][2]
         rows += r
         curves.update(c)
     return pd.DataFrame(rows, columns=ALPHA_HAT_COLUMNS), curves
 
 
-def _alpha_hat_one(study: Study, label: str, designs: dict) -> tuple[list[dict], dict]:
-    """:func:`alpha_hat_rows` of one adaptive design: its rows and curves."""
+def _alpha_hat_one(study: Study, label: str, ctrl, runs: dict) -> tuple[list[dict], dict]:
+    """:func:`alpha_hat_rows` of one adaptive design, its estimator replayed on the re-check's noisy
+    ``runs`` ((reference, reading) -> result, :func:`_simulated`): its rows and curves."""
     from design.adaptive import ekf_history
 
-    spec = study.design
     alphas = _check_alphas(study)
-    run_alpha = np.repeat(alphas, spec.check_seeds)
-    seeds = CHECK_SEED0 + np.arange(run_alpha.size)
-    cells = [(ref, non) for ref in ("sine", "square") for non in ("theta", "torque")]
-    model = registry.model_for(study, label)
-    ctrl = registry.build(study, label, designs)
-    runs = []
-    for ref, non in cells:
-        sim = replace(study.simulation, noise_on=non)
-        with warnings.catch_warnings(), np.errstate(all="ignore"):
-            warnings.simplefilter("ignore", RuntimeWarning)
-            r = simulate(model, ctrl, run_alpha, ref, sim, noise=True, seeds=seeds)
-        runs.append((r, r.tau - (r.noise if non == "torque" else 0.0)))
+    run_alpha = np.repeat(alphas, study.design.check_seeds)
+    tau_cmd = [r.tau - (r.noise if non == "torque" else 0.0) for (_, non), r in runs.items()]
     # one replay of the estimator for every cell's runs at once: its loop over the samples
     # is the cost, the runs are a vector
-    hist = ekf_history(ctrl, np.vstack([r.theta_m for r, _ in runs]), np.vstack([tau for _, tau in runs]))
+    hist = ekf_history(ctrl, np.vstack([r.theta_m for r in runs.values()]), np.vstack(tau_cmd))
     nb, k5 = run_alpha.size, int(round(5.0 * study.simulation.sample_rate_hz))
     rows, curves = [], {}
-    for c, ((ref, non), (r, _)) in enumerate(zip(cells, runs, strict=True)):
+    for c, ((ref, non), r) in enumerate(runs.items()):
         h = {k: v[c * nb:(c + 1) * nb] for k, v in hist.items()}
         for a in alphas:
             sel = run_alpha == a
@@ -423,6 +421,7 @@ def run(ctx: StageContext) -> dict:
     values = {k: _round(d.values) for k, d in solved.items() if isinstance(d, Design)}
     designs = {"designs": values}
     solved = {k: (replace(d, values=values[k]) if isinstance(d, Design) else d) for k, d in solved.items()}
+    done = _checks(study, designs, done)  # the re-checks the pool did not make (a serial run)
     check, _ = check_rows(study, designs, done)
     best, _scores = recommend(check)
     designs["recommended"] = best
