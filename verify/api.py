@@ -556,8 +556,8 @@ _TRUNCATION_BOUND = {"robust_stability": "nu_star", "bounded_real": "gamma", "qs
 
 
 def _certificate(kind: str, model: Any, ctrl: Any, study: Study, lo: float, hi: float,
-                 solvers: tuple[str, ...]) -> LoopCertificate:
-    head = dict(kind=kind, alpha_lo=lo, alpha_hi=hi, controller=ctrl.name, model=_model_name(model),
+                 solvers: tuple[str, ...], name: str | None = None) -> LoopCertificate:
+    head = dict(kind=kind, alpha_lo=lo, alpha_hi=hi, controller=name or ctrl.name, model=_model_name(model),
                 eps=float(study.certificates.eps))
 
     def refused(why: str) -> LoopCertificate:
@@ -668,6 +668,10 @@ def certify(controller: Any, plant: Any = None, *, study: Study | Mapping | str 
     if unknown:
         raise ValueError(f"unknown certificate kind(s) {unknown}; known: {', '.join(KINDS)}")
     ctrl = as_controller(controller, st, name=name, designs=designs)
+    # a tracking design (baseline/*, adaptive/*) closes the loop through its LTI feedback alone:
+    # its reference feedforward is an exogenous, bounded torque (design.registry.build_loop),
+    # and only the feedback has the exact one-sample map the sampled kinds need
+    loop = getattr(ctrl, "feedback", ctrl)
     lo, hi = alpha if alpha is not None else (model.disturbance.alpha_min, model.disturbance.alpha_max)
     lo, hi = float(lo), float(hi)
     if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
@@ -678,7 +682,7 @@ def certify(controller: Any, plant: Any = None, *, study: Study | Mapping | str 
     with bar(len(kinds), "certify", progress=progress, unit="kind") as pbar:
         for k in kinds:
             pbar.set_postfix_str(k)
-            out.append(_certificate(k, model, ctrl, st, lo, hi, solvers))
+            out.append(_certificate(k, model, loop, st, lo, hi, solvers, name=ctrl.name))
             pbar.update()
     hint = ""
     if isinstance(controller, (control.StateSpace, control.TransferFunction)) and not all(c.holds for c in out):

@@ -277,3 +277,27 @@ def test_study_controller_and_its_lti_linearisation_get_the_same_certificate():
     a, b = (api.certify(c, RIGID, kinds=("bounded_real",))[0] for c in ("corrected/hybrid", K))
     assert a.holds and b.holds and a.controller == "corrected/hybrid"
     assert a.bound == pytest.approx(b.bound, rel=1e-6)
+
+
+def test_a_tracking_design_is_certified_through_its_feedback_as_the_stage_does():
+    # baseline/* and adaptive/* feed the reference forward: the loop is closed by their LTI
+    # feedback alone. certify() must pose the sampled kind on that feedback -- the stage's
+    # certificates.csv row (design.registry.build_loop) and the API must agree
+    import json
+
+    import pandas as pd
+
+    from design import registry
+    from design.params import load_config
+
+    study = load_config(ROOT / "configs" / "paper.toml")
+    designs = json.loads((ROOT / "reports" / "tables" / "design.json").read_text())
+    label = designs["recommended"]
+    c = api.certify(label, api.build_plant(study), study=study, kinds=("sampled_robust_stability",),
+                    designs=designs)[0]
+    rows = pd.read_csv(ROOT / "reports" / "tables" / "certificates.csv", dtype=str, keep_default_na=False)
+    row = rows[(rows["kind"] == "sampled_robust_stability") & (rows["controller"] == label.split("/")[1])
+               & (rows["reading"] == label.split("/")[0])]
+    assert len(row) == 1 and row["holds"].iloc[0] == "yes"
+    assert c.holds, c.reason
+    assert c.controller == registry.build(study, label, designs).name

@@ -197,13 +197,6 @@ def test_discrete_pid_recipe_continuous_kinds_say_why_they_cannot_be_posed():
         assert not c.holds and "no continuous-time ZOH equivalent" in c.reason
 
 
-ISSUE_19 = ("issue 19: on the rigid arm the sampled-data certificate refuses this PID near alpha = -1 "
-            "(no cell can be certified: the cell's perturbation bound exceeds its Lyapunov decrease at the "
-            "slow integrator pole); the flexible-arm PID with an exact integrator holds "
-            "(test_sampled_certificate.py)")
-
-
-@pytest.mark.xfail(strict=True, reason=ISSUE_19)
 def test_discrete_pid_recipe_sampled_certificate_holds():
     K = _discrete_pid_recipe()
     assert _sampled_loop_stable(K)
@@ -218,7 +211,7 @@ def _tustin_pid() -> control.TransferFunction:
 
 @pytest.mark.parametrize("kind", [
     "robust_stability", "bounded_real",
-    pytest.param("sampled_robust_stability", marks=pytest.mark.xfail(strict=True, reason=ISSUE_19)),
+    "sampled_robust_stability",
 ])
 def test_a_stable_tustin_pid_is_certified(kind):
     K = _tustin_pid()

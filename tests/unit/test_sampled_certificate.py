@@ -372,6 +372,34 @@ def test_a_discrete_pid_with_an_exact_integrator_holds_where_stable(arm):
     assert not res.holds and "spectral radius" in res.reason and "alpha = " in res.reason
 
 
+def test_a_slow_integrator_beside_the_rigid_pole_is_certified_in_its_modal_basis():
+    # the backward-difference PID of the API's recipe on the rigid arm: its loop has three poles
+    # within 2e-3 of z = 1 (the integrator's and the arm's), so the modal basis has condition
+    # ~7e5, while in the plant's own basis T is so far from normal that its Lyapunov matrix has
+    # norm ~1e14 and no cell can be proved; the certificate must pick the modal basis anyway
+    import control
+
+    from design.lti import LTIController
+
+    h = 1.0 / STUDY.simulation.sample_rate_hz
+    rigid = build_model(STUDY.plant, STUDY.disturbance, replace(STUDY.discretisation, n_modes=0))
+    z = control.tf([1, 0], [1], dt=h)
+    pid = LTIController(-(1.5 + 1.0 * h * z / (z - 1) + 1.5 * (z - 1) / (h * z)), STUDY.simulation)
+    res = sc.certify_sampled_loop(rigid, pid, STUDY.simulation)
+    assert res.holds, res.reason
+    assert _exact_cover_gaps(res.cells, -1.0, 1.0) == []
+    proof, _ = sampled_proof.proof_of(res, res.plant_coords)
+    assert proofs.check_cells(proof).passed
+    sampled_proof.recheck(sampled_proof.KIND, STUDY, rigid, pid, proof)
+    # a second method: the float spectral radius on a grid finer than the cells, below one
+    fam = sc.LoopFamily(rigid, pid, STUDY.simulation)
+    radii = [float(np.max(np.abs(np.linalg.eigvals(fam.matrix(a))))) for a in np.linspace(-1, 1, 401)]
+    assert 0.999 < max(radii) < 1.0
+    # the identity basis: the Lyapunov budget it leaves is below 1e-12 (what refused it before)
+    T = fam.matrix(-1.0)
+    assert sc._coords_score(T, np.eye(T.shape[0])) < 1e-12 < sc._coords_score(T, fam.coords(-1.0, T))
+
+
 @pytest.fixture(scope="module")
 def every_mode(loop):
     model, ctrl, _ = loop

@@ -68,6 +68,7 @@ comparison matrix has spectral radius < 1): checked exactly per cell.
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass, field, replace
 from typing import Any, Protocol
 
@@ -356,10 +357,18 @@ class SampledLoop:
             return self._embed(_sub(E, 0, self.n, 0, self.n + 1))
 
     def coords(self, alpha: float, T: np.ndarray) -> np.ndarray:
-        """Real modal basis of T; near a defective T (merging eigenvalues) the last good one."""
+        """Real modal basis of T; when it is ill-conditioned (merging eigenvalues), whichever of
+        it, the last good basis and the identity lets the widest cell be proved (:func:`_coords_score`).
+
+        A slow pole next to a faster real one (a discrete integrator beside the rigid arm's pole)
+        makes the modal basis ill-conditioned (cond ~1e6) while T in any near-orthogonal basis
+        is so far from normal that its Lyapunov matrix has norm ~1e14: the modal basis, for all
+        its condition number, is then the one that leaves room for a cell.
+        """
         S = _real_modal_basis(T)
         if S is None or np.linalg.cond(S) > self.COND_MAX:
-            S = self._last_S if self._last_S is not None else np.eye(T.shape[0])
+            cands = [X for X in (S, self._last_S, np.eye(T.shape[0])) if X is not None]
+            S = max(cands, key=lambda X: _coords_score(T, X))
         self._last_S = S
         return S
 
@@ -809,6 +818,23 @@ def _lyapunov(Tt: np.ndarray, rho: float, spend: float = _SPEND) -> tuple[np.nda
     c = spend * m / (rho * rho)
     dmax = (-nPT + math.sqrt(nPT * nPT + nP * c)) / nP if nP > 0 else math.inf
     return P, m, dmax
+
+
+def _coords_score(T: np.ndarray, S: np.ndarray) -> float:
+    """How wide a cell the coordinates S let :func:`cover` prove (floats; larger is better).
+
+    A cell's perturbation budget is the largest delta the Lyapunov margin of ``S^-1 T S``
+    absorbs; the curvature bound it must cover grows with the condition number of S (the
+    bounds carry ``||S^-1||`` and ``||S||``). So the score is budget over condition number."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # an ill-conditioned Lyapunov solve scores low, by design
+        try:
+            Tt = np.linalg.solve(S, T @ S)
+            P, m, dmax = _lyapunov(Tt, 1.0)
+        except (np.linalg.LinAlgError, ValueError):
+            return -math.inf
+    score = dmax / float(np.linalg.cond(S))
+    return score if math.isfinite(score) and m > 0 else -math.inf
 
 
 def _norms(Pq, Tq) -> tuple[fmpq, fmpq]:
