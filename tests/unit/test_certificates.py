@@ -369,6 +369,34 @@ def test_ldl_and_sylvester_agree_on_integer_matrices(entries, shift):
         assert all(m > 0 for m in minors) is want
 
 
+def test_the_charpoly_pd_test_agrees_with_bareiss_and_with_eigenvalues():
+    # three methods on the same integer matrices: the sign pattern of the exact characteristic
+    # polynomial, Sylvester's criterion by fraction-free elimination, and float eigenvalues (on
+    # matrices whose smallest eigenvalue is far from 0 in relative terms)
+    from flint import fmpz_mat
+
+    rng = np.random.default_rng(7)
+    seen = {True: 0, False: 0}
+    for trial in range(300):
+        n = int(rng.integers(1, 30))
+        X = rng.integers(-2**20, 2**20, size=(n, n))
+        S = X @ X.T  # PSD, PD when X has full rank
+        shift = int(rng.integers(-2**38, 2**38)) if trial % 3 else 0
+        A = [[int(S[i, j]) + (shift if i == j else 0) for j in range(n)] for i in range(n)]
+        got = exact.symmetric_integer_pd(A)
+        assert got == (exact._integer_bareiss_count([r[:] for r in A]) == n)
+        lam = np.linalg.eigvalsh(np.array(A, dtype=float))
+        if abs(lam[0]) > 1e-6 * abs(lam).max():
+            assert got == (lam[0] > 0)
+        seen[got] += 1
+    assert min(seen.values()) > 50  # both verdicts exercised
+    # singular positive semidefinite and one zero eigenvalue: not definite
+    assert not exact.symmetric_integer_pd([[1, 1], [1, 1]])
+    assert not exact.symmetric_integer_pd(fmpz_mat([[0, 0], [0, 3]]))
+    assert exact.symmetric_integer_pd([[2, -1, 0], [-1, 2, -1], [0, -1, 2]])
+    assert exact.symmetric_integer_pd([])
+
+
 def test_is_positive_definite_rejects_an_asymmetric_matrix():
     Q = fmpq_mat([[2, 1], [0, 2]])
     ok, why = exact.is_positive_definite(Q)

@@ -50,6 +50,7 @@ __all__ = [
     "ldl_pivots",
     "is_positive_definite",
     "bareiss_minors_positive",
+    "symmetric_integer_pd",
     "leading_minors",
     "ExactCheck",
     "exact_check",
@@ -327,13 +328,17 @@ def bareiss_minors_positive(M: fmpq_mat) -> int:
     minors (no gcds, as the rational LDL' needs): the same verdict as :func:`ldl_pivots`,
     about 50 times faster on the 35-state cells of the sampled proofs.
     """
-    n = M.nrows()
+    return _integer_bareiss_count(_scaled_integers(M))
+
+
+def _scaled_integers(M: fmpq_mat) -> list[list[int]]:
+    """``c M`` as integers, c > 0 the least common denominator of the entries."""
+    n, m = M.nrows(), M.ncols()
     den = 1
     for i in range(n):
-        for j in range(n):
+        for j in range(m):
             den = math.lcm(den, int(M[i, j].q))
-    A = [[int(M[i, j].p) * (den // int(M[i, j].q)) for j in range(n)] for i in range(n)]
-    return _integer_bareiss_count(A)
+    return [[int(M[i, j].p) * (den // int(M[i, j].q)) for j in range(m)] for i in range(n)]
 
 
 def _integer_bareiss_count(A: list[list[int]]) -> int:
@@ -355,8 +360,25 @@ def _integer_bareiss_count(A: list[list[int]]) -> int:
     return n
 
 
-def _integer_bareiss_positive(A: list[list[int]]) -> bool:
-    return _integer_bareiss_count(A) == len(A)
+def symmetric_integer_pd(A) -> bool:
+    """Is the *symmetric* integer matrix ``A`` positive definite? By its characteristic polynomial.
+
+    A symmetric matrix has only real eigenvalues, so they are all > 0 exactly when the
+    coefficients c_k of ``det(x I - A) = sum c_k x^k`` alternate strictly in sign
+    (``(-1)^(n - k) c_k > 0``): the c_k are then the elementary symmetric functions of the
+    eigenvalues with alternating signs, and conversely ``p(-x)`` has coefficients of one sign,
+    so no root <= 0. FLINT's exact integer charpoly (C) is about ten times faster than the
+    Python Bareiss elimination on the sampled proofs' 30-60-state cells; the caller checks
+    symmetry.
+    """
+    from flint import fmpz_mat
+
+    M = A if isinstance(A, fmpz_mat) else fmpz_mat([[int(v) for v in row] for row in A])
+    n = M.nrows()
+    if n == 0:
+        return True
+    c = M.charpoly().coeffs()
+    return len(c) == n + 1 and all((ck > 0) if (n - k) % 2 == 0 else (ck < 0) for k, ck in enumerate(c))
 
 
 #: Bits kept by the rounded fast path of :func:`is_positive_definite`.
@@ -388,7 +410,7 @@ def _rounded_pd(M: fmpq_mat) -> bool:
                 v = (2 * num * 2 ** (-e) + den) // (2 * den)
             row.append(v - sh if i == j else v)
         A.append(row)
-    return _integer_bareiss_positive(A)
+    return symmetric_integer_pd(A)  # M is exactly symmetric (checked first), so is A
 
 
 def is_positive_definite(M: fmpq_mat) -> tuple[bool, str]:
@@ -417,7 +439,9 @@ def is_positive_definite(M: fmpq_mat) -> tuple[bool, str]:
                     return False, f"not exactly symmetric at ({i}, {j})"
     if n >= 6 and _rounded_pd(M):
         return True, ""
-    k = bareiss_minors_positive(M)
+    if symmetric_integer_pd(_scaled_integers(M)):
+        return True, ""
+    k = bareiss_minors_positive(M)  # which leading minor fails: the message
     if k < n:
         # the pivot's value is a diagnostic of the solver's point, not reproducible: not printed
         return False, f"LDL' pivot {k + 1} of {n} is not > 0"
