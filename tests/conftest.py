@@ -41,12 +41,21 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 REDUCED = Path(os.environ.get("FLEXSTUDY_TEST_CONFIG", ROOT / "tests" / "data" / "reduced.toml"))
 
 
+def pytest_configure(config):
+    config.addinivalue_line("markers", "build_first: runs first, starting the shared reduced build "
+                            "(tests/conftest.py)")
+
+
 def pytest_collection_modifyitems(config, items):
-    """Tests using ``reduced_report`` run after every other test, so that a build exists to copy."""
+    """The test marked ``build_first`` runs first, so that one worker builds the shared study while
+    the other runs the unit tests; the other tests using a build run after every other test, so
+    that the build exists to copy (before, the second worker finished its share and then waited
+    idle for the build: about 100 s of a 390 s suite)."""
     uses = ("reduced_report", "reduced_build")
-    late = [it for it in items if any(u in getattr(it, "fixturenames", ()) for u in uses)]
-    if late:
-        items[:] = [it for it in items if it not in late] + late
+    first = [it for it in items if it.get_closest_marker("build_first")]
+    late = [it for it in items if it not in first and any(u in getattr(it, "fixturenames", ()) for u in uses)]
+    if first or late:
+        items[:] = first + [it for it in items if it not in late and it not in first] + late
 
 
 def _shared_root(tmp_path_factory) -> Path:

@@ -60,6 +60,7 @@ def _tables(d: Path) -> list[str]:
     return sorted(p.name for p in d.iterdir() if p.is_file() and p.suffix in (".csv", ".json"))
 
 
+@pytest.mark.build_first
 def test_tables_are_the_committed_ones(fresh):
     want = _tables(GOLDEN)
     assert want, f"no golden tables in {GOLDEN}: run `make golden`"
