@@ -129,15 +129,13 @@ def split(study, nb: int, steps: int = 2000) -> dict[str, float]:
 
 def plant_construction(study, n: int) -> float:
     """CPU seconds per sample to build the plants of the first ``n`` samples (what a task does
-    before it simulates: :func:`verify.study.montecarlo._model`, no simulation)."""
-    from dataclasses import replace
-
+    before it simulates: :func:`verify.study.montecarlo.sample_models`, no simulation; the
+    box's one mesh check per process included)."""
     s = M.draw_samples(study.montecarlo, range(n))
-    names = [k for k in s.values if k != "alpha"]
+    M._checked_box.cache_clear()
+    M._model.cache_clear()
     c0 = time.process_time()
-    for j in range(n):
-        p = replace(study.plant, **{k: float(s.values[k][j]) for k in names}) if names else study.plant
-        M._model(p, study)
+    M.sample_models(study, s)
     return (time.process_time() - c0) / n
 
 
@@ -176,7 +174,7 @@ def main(argv: list[str] | None = None) -> int:
           f"cores, caches and the other load); task overhead {1e3 * overhead:.0f} ms per task of {task_s:.2f} s "
           f"({100 * overhead / task_s:.1f} %); load average after: {load:.2f}")
     t_plant = plant_construction(study, min(100, study.montecarlo.n_samples))
-    print(f"plant construction (FE model, modes, resolution check; no simulation): {1e3 * t_plant:.2f} ms CPU per "
+    print(f"plant construction (FE model, modes, mesh check per box; no simulation): {1e3 * t_plant:.2f} ms CPU per "
           f"sample = {1e3 * t_plant / n_ctrl:.2f} ms per run ({n_ctrl} controllers per sample), "
           f"{100 * t_plant * study.montecarlo.n_samples / t_serial:.0f} % of the serial wall time; alone it caps "
           f"a worker at {n_ctrl / t_plant:.0f} runs/s")

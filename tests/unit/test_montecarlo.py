@@ -321,3 +321,31 @@ def test_the_worst_case_search_checks_the_mesh_at_the_corners_of_its_box():
     coarse = dataclasses.replace(study, discretisation=dataclasses.replace(study.discretisation, n_elements=5))
     with pytest.raises(ConfigError, match="resolves mode"):
         check_box_resolution(coarse, box)
+
+
+def test_a_task_builds_the_plants_the_model_would_with_the_mesh_checked_once_for_the_box(monkeypatch):
+    import design.plant as plantmod
+    import verify.study.montecarlo as mcmod
+    from verify.study.box import box_of, in_box
+
+    study = Study()
+    s = mcmod.draw_samples(study.montecarlo, range(40))
+    mcmod._checked_box.cache_clear()
+    mcmod._model.cache_clear()
+    assert mcmod._checked_box(study) is not None  # the box's check, once per process
+    checks = []
+    real = plantmod.resolution_error
+    monkeypatch.setattr(plantmod, "resolution_error", lambda *a, **k: checks.append(a) or real(*a, **k))
+    got = mcmod.sample_models(study, s)
+    assert checks == []  # no sample's own mesh check: the box's stands for them
+    names = [n for n in s.values if n != "alpha"]
+    want = [build_model(dataclasses.replace(study.plant, **{n: float(s.values[n][j]) for n in names}),
+                        study.disturbance, study.discretisation) for j in range(40)]
+    for g, w in zip(got, want, strict=True):  # the same model, to the bit
+        assert np.array_equal(g.M, w.M) and np.array_equal(g.K, w.K) and np.array_equal(g.D, w.D)
+    # the uniform box of the default study holds every sample: no per-sample mesh check
+    box = box_of(study)
+    assert all(in_box(box, g.plant, study.plant) for g in got)
+    # a plant outside the box is not in it (it gets the model's own check)
+    far = dataclasses.replace(study.plant, EI=2.0 * float(box.hi[box.names.index("EI")]))
+    assert not in_box(box, far, study.plant)

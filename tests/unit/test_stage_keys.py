@@ -49,3 +49,25 @@ def test_a_stage_the_cli_ran_is_up_to_date_for_the_stamp_check(tmp_path):
     again = subprocess.run([sys.executable, "-m", "verify", "run", "model", "--config", cfg, "--out", str(tmp_path)],
                            env=env, cwd=root, capture_output=True, text=True, timeout=300)
     assert "up to date" in again.stderr, again.stderr
+
+
+def test_an_edited_c_kernel_reruns_the_stages_that_simulate(monkeypatch):
+    # the compiled simulator is design/kernels/kernel.c: its source is part of the code hash of
+    # every stage whose code imports design.kernels, and of no other (the model stage does not
+    # simulate); a stage's key includes its code hash (pipeline.stage_key)
+    from pathlib import Path
+
+    kernel = Path(pipeline._PROJECT_ROOT) / "design" / "kernels" / "kernel.c"
+    mods = {n: s.target.split(":")[0] for n, s in pipeline.STAGES.items()}
+    before = {n: pipeline._code_hash(m) for n, m in mods.items()}
+    real = Path.read_bytes
+
+    def edited(self):
+        data = real(self)
+        return data + b"\n/* edited */\n" if self == kernel else data
+
+    monkeypatch.setattr(Path, "read_bytes", edited)
+    after = {n: pipeline._code_hash(m) for n, m in mods.items()}
+    uses = {n for n, m in mods.items() if "design.kernels.build" in pipeline._project_imports(m)}
+    assert "simulate" in uses and "montecarlo" in uses and "model" not in uses
+    assert {n for n in mods if before[n] != after[n]} == uses

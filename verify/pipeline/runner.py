@@ -256,12 +256,25 @@ def _imported_names(source: bytes) -> tuple[str, ...]:
     return tuple(out)
 
 
+#: Sources beside a project module that it compiles or loads at run time (the compiled
+#: simulator's C kernel, design/kernels/kernel.c): hashed with the module's own source.
+NATIVE_SOURCES = ("*.c", "*.h")
+
+
 def _code_hash(modname: str) -> str:
-    """Hash of the source of ``modname`` and every project module it imports."""
+    """Hash of the source of ``modname``, every project module it imports, and the native
+    sources (:data:`NATIVE_SOURCES`) in those modules' directories: an edited kernel.c changes
+    every result the compiled simulator computes, so it must re-run the stages that use it."""
     h = hashlib.sha256()
-    for name, f in sorted(_project_imports(modname).items()):
+    mods = sorted(_project_imports(modname).items())
+    for name, f in mods:
         h.update(name.encode())
         h.update(f.read_bytes())
+    dirs = sorted({f.parent for _, f in mods})
+    for d in dirs:
+        for native in sorted(p for pat in NATIVE_SOURCES for p in d.glob(pat)):
+            h.update(str(native.relative_to(_PROJECT_ROOT)).encode())
+            h.update(native.read_bytes())
     return h.hexdigest()
 
 

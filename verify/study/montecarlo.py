@@ -45,6 +45,7 @@ from design.controllers import Controller
 from design.params import ConfigError, MonteCarloParams, PlantParams, Study, UncertainParam
 from design.plant import FlexibleLink, build_model
 from design.simulate import reference, simulate_plants
+from verify.study.box import Box, box_of, check_box_resolution, in_box
 
 __all__ = [
     "SCHEDULER_ENV",
@@ -246,8 +247,23 @@ def task_ranges(mc: MonteCarloParams) -> list[tuple[int, int]]:
 
 # --------------------------------------------------------------------------- one task
 @functools.lru_cache(maxsize=64)
-def _model(plant: PlantParams, study: Study) -> FlexibleLink:
-    return build_model(plant, study.disturbance, study.discretisation)
+def _model(plant: PlantParams, study: Study, checked: bool = False) -> FlexibleLink:
+    # ``checked``: the plant lies in the box whose mesh :func:`_checked_box` checked: the
+    # model's own check (a second eigenproblem on a twice finer mesh) would repeat it
+    return build_model(plant, study.disturbance, study.discretisation, check_resolution=not checked)
+
+
+@functools.lru_cache(maxsize=4)
+def _checked_box(study: Study) -> Box | None:
+    """The study's uncertainty box with its mesh checked at the corners
+    (:func:`verify.study.box.check_box_resolution`), once per process; None if a corner fails
+    the check (then every sample gets the model's own check, and fails as it would have)."""
+    try:
+        box = box_of(study)
+        check_box_resolution(study, box)
+    except ConfigError:
+        return None
+    return box
 
 
 class _Accumulator:
@@ -300,6 +316,20 @@ class _Accumulator:
         return {k: np.where(diverged, np.nan, v) for k, v in vals.items()}
 
 
+def sample_models(study: Study, s: Samples) -> list[FlexibleLink]:
+    """The plant of each drawn sample (what a task builds before it simulates): the FE model of
+    its parameters, the mesh checked once for the whole box (:func:`_checked_box`) instead of
+    once per sample, unless the sample lies outside it (a normal's tail)."""
+    plant_names = [n for n in s.values if n != "alpha"]
+    box = _checked_box(study) if plant_names else None
+    models = []
+    for j in range(s.index.size):
+        p = replace(study.plant, **{n: float(s.values[n][j]) for n in plant_names}) if plant_names \
+            else study.plant
+        models.append(_model(p, study, box is not None and in_box(box, p, study.plant)))
+    return models
+
+
 def run_task(study: Study, start: int, stop: int, designs: tuple = ()) -> pd.DataFrame:
     """Simulate samples ``[start, stop)`` under every controller in one batched call.
 
@@ -327,12 +357,7 @@ def run_task(study: Study, start: int, stop: int, designs: tuple = ()) -> pd.Dat
         raise ValueError(f"task range [{start}, {stop}) must lie in [0, {mc.n_samples}) and be non-empty")
     s = draw_samples(mc, range(start, stop))
     ctrls = cached_controllers(study, designs)
-    plant_names = [n for n in s.values if n != "alpha"]
-    models = []
-    for j in range(s.index.size):
-        p = replace(study.plant, **{n: float(s.values[n][j]) for n in plant_names}) if plant_names \
-            else study.plant
-        models.append(_model(p, study))
+    models = sample_models(study, s)
     nominal_alpha = 0.5 * (study.disturbance.alpha_min + study.disturbance.alpha_max)
     alphas = s.values.get("alpha", np.full(s.index.size, nominal_alpha))
     sim = replace(study.simulation, horizon_s=mc.horizon_s)
