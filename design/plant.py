@@ -481,7 +481,7 @@ def build_model(
 
     ``check_resolution=False`` skips the mesh check below (it solves the eigenproblem of a
     twice finer mesh, most of the cost of a model): for a caller that builds many plants of a
-    box it has checked itself (:func:`verify.study.worstcase.check_box_resolution`).
+    box it has checked itself (:func:`verify.study.box.check_box_resolution`).
 
     Raises
     ------

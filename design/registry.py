@@ -223,10 +223,14 @@ def build(study: Study, label: str, designs: Mapping[str, Mapping[str, float]] |
 
 
 def build_loop(study: Study, label: str, designs: Mapping | None = None) -> Controller:
-    """What closes the loop of ``label``: :func:`build`, or for a tracking design (baseline/*,
+    """What closes the loop of ``label``: :func:`loop_of` of :func:`build`."""
+    return loop_of(build(study, label, designs))
+
+
+def loop_of(ctrl: Controller) -> Controller:
+    """What closes the loop of ``ctrl``: the controller, or for a tracking design (baseline/*,
     adaptive/*) its LTI feedback -- the reference feedforward is an exogenous, bounded torque,
     so the certificates are posed on the feedback."""
-    ctrl = build(study, label, designs)
     return getattr(ctrl, "feedback", ctrl)
 
 

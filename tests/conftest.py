@@ -3,8 +3,9 @@
 ``reduced_build`` is ``tests/data/reduced.toml`` built from scratch once for the whole
 session (every xdist worker shares it, under a lock): the end-to-end, golden and gate tests
 all read it, so the suite pays for one build (about 100 s on 2 cores). ``reduced_report`` is
-a worker's own copy that tests may change; the tests using either run last
-(:func:`pytest_collection_modifyitems`). The session pins OpenBLAS to the kernel and thread
+a worker's own copy that tests may change. One test (marked ``build_first``) runs first and
+starts the build on its worker while the other worker runs the unit tests; the other tests
+using either run last (:func:`pytest_collection_modifyitems`). The session pins OpenBLAS to the kernel and thread
 count of ``make golden`` so the build is the one the golden tables were made from.
 
 ``FLEXSTUDY_TEST_CONFIG`` selects another study TOML, and ``FLEXSTUDY_TEST_REPORTS``

@@ -630,7 +630,10 @@ def certify(controller: Any, plant: Any = None, *, study: Study | Mapping | str 
         A python-control LTI controller (continuous, or discrete with ``dt`` the sample
         period; one input theta_m - theta_d [rad], or two, [theta_m - theta_d, theta_dot_m -
         theta_d_dot], taken by name when named: :class:`design.lti.LTIController`), a label
-        of the study's registry (``"corrected/hybrid"``) or a controller of the study.
+        of the study's registry (``"corrected/hybrid"``) or a controller of the study. A tracking
+        design (``baseline/*``, ``adaptive/*``) is certified on its LTI feedback, as the study's
+        certificates stage does (:func:`design.registry.loop_of`): its reference feedforward is an
+        exogenous torque.
     plant : Arm, FlexibleLink, LinearArm or None
         The arm: the study's model (default :func:`build_plant` of ``study``) or an
         alpha-family of your own (:class:`design.lti.LinearArm`; LMI kinds only).
@@ -668,10 +671,9 @@ def certify(controller: Any, plant: Any = None, *, study: Study | Mapping | str 
     if unknown:
         raise ValueError(f"unknown certificate kind(s) {unknown}; known: {', '.join(KINDS)}")
     ctrl = as_controller(controller, st, name=name, designs=designs)
-    # a tracking design (baseline/*, adaptive/*) closes the loop through its LTI feedback alone:
-    # its reference feedforward is an exogenous, bounded torque (design.registry.build_loop),
-    # and only the feedback has the exact one-sample map the sampled kinds need
-    loop = getattr(ctrl, "feedback", ctrl)
+    # a tracking design (baseline/*, adaptive/*) closes the loop through its LTI feedback alone,
+    # as the stage certifies it; only the feedback has the exact one-sample map the sampled kinds need
+    loop = registry.loop_of(ctrl)
     lo, hi = alpha if alpha is not None else (model.disturbance.alpha_min, model.disturbance.alpha_max)
     lo, hi = float(lo), float(hi)
     if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):

@@ -279,10 +279,12 @@ def test_study_controller_and_its_lti_linearisation_get_the_same_certificate():
     assert a.bound == pytest.approx(b.bound, rel=1e-6)
 
 
-def test_a_tracking_design_is_certified_through_its_feedback_as_the_stage_does():
+@pytest.mark.parametrize("label", ["adaptive/pid", "baseline/pid"])
+def test_a_tracking_design_is_certified_through_its_feedback_as_the_stage_does(label):
     # baseline/* and adaptive/* feed the reference forward: the loop is closed by their LTI
-    # feedback alone. certify() must pose the sampled kind on that feedback -- the stage's
-    # certificates.csv row (design.registry.build_loop) and the API must agree
+    # feedback alone. certify() must pose the sampled kind on that feedback, as the stage
+    # does (design.registry.build_loop): the API's certificate is the committed table's row,
+    # cell for cell
     import json
 
     import pandas as pd
@@ -292,12 +294,16 @@ def test_a_tracking_design_is_certified_through_its_feedback_as_the_stage_does()
 
     study = load_config(ROOT / "configs" / "paper.toml")
     designs = json.loads((ROOT / "reports" / "tables" / "design.json").read_text())
-    label = designs["recommended"]
-    c = api.certify(label, api.build_plant(study), study=study, kinds=("sampled_robust_stability",),
-                    designs=designs)[0]
-    rows = pd.read_csv(ROOT / "reports" / "tables" / "certificates.csv", dtype=str, keep_default_na=False)
-    row = rows[(rows["kind"] == "sampled_robust_stability") & (rows["controller"] == label.split("/")[1])
-               & (rows["reading"] == label.split("/")[0])]
+    kind = "sampled_robust_stability"
+    c = api.certify(label, api.build_plant(study), study=study, kinds=(kind,), designs=designs)[0]
+    reading, name = label.split("/")
+    tables = ROOT / "reports" / "tables"
+    rows = pd.read_csv(tables / "certificates.csv", dtype=str, keep_default_na=False)
+    row = rows[(rows["kind"] == kind) & (rows["controller"] == name) & (rows["reading"] == reading)]
+    cells = pd.read_csv(tables / "sampled_cells.csv")
+    cells = cells[(cells["kind"] == kind) & (cells["controller"] == name) & (cells["reading"] == reading)]
     assert len(row) == 1 and row["holds"].iloc[0] == "yes"
     assert c.holds, c.reason
+    assert c.detail.n_cells == len(cells) and c.margin == pytest.approx(float(row["margin"].iloc[0]), rel=1e-9)
+    assert [x.margin for x in c.detail.cells] == pytest.approx(list(cells["margin"]), rel=1e-9)
     assert c.controller == registry.build(study, label, designs).name

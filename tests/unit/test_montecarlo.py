@@ -349,3 +349,33 @@ def test_a_task_builds_the_plants_the_model_would_with_the_mesh_checked_once_for
     # a plant outside the box is not in it (it gets the model's own check)
     far = dataclasses.replace(study.plant, EI=2.0 * float(box.hi[box.names.index("EI")]))
     assert not in_box(box, far, study.plant)
+
+
+def test_a_sample_outside_the_checked_box_and_a_box_that_fails_get_the_models_own_check(monkeypatch):
+    import design.plant as plantmod
+    import verify.study.montecarlo as mcmod
+    from verify.study.box import Box, box_of, in_box
+
+    study = Study()
+    s = mcmod.draw_samples(study.montecarlo, range(40))
+    wide = box_of(study)
+    i = wide.names.index("EI")
+    lo, hi = wide.lo.copy(), wide.hi.copy()
+    lo[i], hi[i] = 1.95, 2.05  # a narrower box than the draws: some samples leave it
+    narrow = Box(wide.names, lo, hi)
+    mcmod._model.cache_clear()
+    monkeypatch.setattr(mcmod, "_checked_box", lambda st: narrow)
+    checked = []
+    real = plantmod.resolution_error
+    monkeypatch.setattr(plantmod, "resolution_error", lambda p, *a, **k: checked.append(p) or real(p, *a, **k))
+    got = mcmod.sample_models(study, s)
+    outside = [g.plant for g in got if not in_box(narrow, g.plant, study.plant)]
+    assert 5 < len(outside) < 40 and checked == outside  # exactly those, in order
+    # a mesh too coarse for the box: no box (every sample checked), and the first sample raises
+    coarse = dataclasses.replace(study, discretisation=dataclasses.replace(study.discretisation, n_elements=5))
+    monkeypatch.undo()
+    mcmod._checked_box.cache_clear()
+    mcmod._model.cache_clear()
+    assert mcmod._checked_box(coarse) is None
+    with pytest.raises(ConfigError, match="resolves mode"):
+        mcmod.sample_models(coarse, s)

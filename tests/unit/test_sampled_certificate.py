@@ -395,9 +395,14 @@ def test_a_slow_integrator_beside_the_rigid_pole_is_certified_in_its_modal_basis
     fam = sc.LoopFamily(rigid, pid, STUDY.simulation)
     radii = [float(np.max(np.abs(np.linalg.eigvals(fam.matrix(a))))) for a in np.linspace(-1, 1, 401)]
     assert 0.999 < max(radii) < 1.0
-    # the identity basis: the Lyapunov budget it leaves is below 1e-12 (what refused it before)
+    # the basis chosen is the ill-conditioned modal one, not the identity the old rule fell back
+    # to: in the identity the Lyapunov budget is below 1e-12 (what refused the PID before)
+    from verify.certify.lmi.family import _real_modal_basis
+
     T = fam.matrix(-1.0)
-    assert sc._coords_score(T, np.eye(T.shape[0])) < 1e-12 < sc._coords_score(T, fam.coords(-1.0, T))
+    modal = _real_modal_basis(T)
+    assert np.linalg.cond(modal) > fam.COND_MAX and np.array_equal(fam.coords(-1.0, T), modal)
+    assert sc._coords_score(T, np.eye(T.shape[0])) < 1e-12 < sc._coords_score(T, modal)
 
 
 @pytest.fixture(scope="module")

@@ -11,9 +11,11 @@ the solver's tolerances. This module turns it into a proof:
    posed the cvxpy problem (:data:`verify.certify.lmi.CONDITIONS`), with an exact
    backend (:class:`ExactOps`: ``flint.fmpq_mat``; the coordinate change
    T^-1 is the exact rational inverse);
-3. each matrix is checked to be exactly symmetric and positive definite by an
-   LDL^T factorisation without pivoting in rationals: M > 0 iff every pivot
-   d_k = det(M_k) / det(M_{k-1}) is > 0 (Sylvester's criterion).
+3. each matrix is checked to be exactly symmetric and positive definite: by the
+   sign pattern of its exact characteristic polynomial (:func:`symmetric_integer_pd`,
+   on the matrix scaled to integers, or first on a 64-bit rounding of it minus the
+   rounding's bound), and when that fails, Sylvester's criterion by fraction-free
+   elimination names the first leading minor that is not > 0.
 
 Parameters whose float value is a rounding of an exact one (the sector product
 k1 k2) are taken exactly (``Certificate.exact``); a printed bound can replace the
@@ -387,8 +389,8 @@ _FAST_BITS = 64
 
 def _rounded_pd(M: fmpq_mat) -> bool:
     """A sufficient test: M rounded to the grid q = 2^(floor(log2 max|M|) - 64), minus n q / 2 I,
-    is positive definite (then so is M: ||M - round(M)||_2 <= ||.||_F <= n q / 2), by integer
-    Bareiss on 65-bit entries."""
+    is positive definite (then so is M: ||M - round(M)||_2 <= ||.||_F <= n q / 2), by the
+    characteristic polynomial of its 65-bit integer entries (:func:`symmetric_integer_pd`)."""
     n = M.nrows()
     m = max(abs(M[i, j]) for i in range(n) for j in range(n))
     if m == 0:
@@ -416,10 +418,13 @@ def _rounded_pd(M: fmpq_mat) -> bool:
 def is_positive_definite(M: fmpq_mat) -> tuple[bool, str]:
     """Exact test of symmetry and positive definiteness.
 
-    Sylvester's criterion by fraction-free elimination (:func:`bareiss_minors_positive`);
-    first, for a matrix with room, the same on M rounded to 64 bits minus the rounding's
-    bound (:func:`_rounded_pd`, a sufficient test on short integers): the verdict is exact
-    either way.
+    The sign pattern of the characteristic polynomial of ``c M`` (integers, c > 0 the common
+    denominator; :func:`symmetric_integer_pd`); first, for a matrix with room, the same on M
+    rounded to 64 bits minus the rounding's bound (:func:`_rounded_pd`, a sufficient test on
+    short integers): the verdict is exact either way. A matrix that fails gets Sylvester's
+    criterion by fraction-free elimination (:func:`bareiss_minors_positive`) for the message: which
+    leading minor is not > 0. Should the two exact tests ever disagree (a bug), the matrix is
+    refused, saying so.
 
     Returns
     -------
@@ -439,13 +444,14 @@ def is_positive_definite(M: fmpq_mat) -> tuple[bool, str]:
                     return False, f"not exactly symmetric at ({i}, {j})"
     if n >= 6 and _rounded_pd(M):
         return True, ""
-    if symmetric_integer_pd(_scaled_integers(M)):
+    A = _scaled_integers(M)
+    if symmetric_integer_pd(A):
         return True, ""
-    k = bareiss_minors_positive(M)  # which leading minor fails: the message
+    k = _integer_bareiss_count(A)  # which leading minor fails: the message
     if k < n:
         # the pivot's value is a diagnostic of the solver's point, not reproducible: not printed
         return False, f"LDL' pivot {k + 1} of {n} is not > 0"
-    return True, ""
+    return False, "the characteristic polynomial and the leading minors disagree (a bug): not certified"
 
 
 @dataclass(frozen=True)

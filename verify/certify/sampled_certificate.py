@@ -239,9 +239,6 @@ class Family(Protocol):
 
 
 class SampledLoop:
-    #: Largest condition number of a cell's modal coordinates (else the last good ones).
-    COND_MAX = 1e4
-
     """The one-sample map of a sampled loop (module docstring): ``T = T_0 + [I; 0] E R``.
 
     Parameters
@@ -252,6 +249,10 @@ class SampledLoop:
     sim : SimulationParams
         Sample rate and derivative filter (the simulator's).
     """
+
+    #: Condition number up to which a cell's modal coordinates are taken as they are (above it,
+    #: the best scoring of them, the previous cell's and the identity: :meth:`coords`).
+    COND_MAX = 1e4
 
     def __init__(self, plant: LoopPlant, lin: DiscreteLinear, sim: SimulationParams):
         self.plant, self.lin, self.sim = plant, lin, sim
@@ -358,7 +359,8 @@ class SampledLoop:
 
     def coords(self, alpha: float, T: np.ndarray) -> np.ndarray:
         """Real modal basis of T; when it is ill-conditioned (merging eigenvalues), whichever of
-        it, the last good basis and the identity lets the widest cell be proved (:func:`_coords_score`).
+        it, the previous cell's basis and the identity lets the widest cell be proved
+        (:func:`_coords_score`, a float heuristic: any invertible basis gives a valid proof).
 
         A slow pole next to a faster real one (a discrete integrator beside the rigid arm's pole)
         makes the modal basis ill-conditioned (cond ~1e6) while T in any near-orthogonal basis
@@ -368,7 +370,8 @@ class SampledLoop:
         S = _real_modal_basis(T)
         if S is None or np.linalg.cond(S) > self.COND_MAX:
             cands = [X for X in (S, self._last_S, np.eye(T.shape[0])) if X is not None]
-            S = max(cands, key=lambda X: _coords_score(T, X))
+            spend = float(getattr(self, "SPEND", _SPEND))
+            S = max(cands, key=lambda X: _coords_score(T, X, spend))
         self._last_S = S
         return S
 
@@ -820,7 +823,7 @@ def _lyapunov(Tt: np.ndarray, rho: float, spend: float = _SPEND) -> tuple[np.nda
     return P, m, dmax
 
 
-def _coords_score(T: np.ndarray, S: np.ndarray) -> float:
+def _coords_score(T: np.ndarray, S: np.ndarray, spend: float = _SPEND) -> float:
     """How wide a cell the coordinates S let :func:`cover` prove (floats; larger is better).
 
     A cell's perturbation budget is the largest delta the Lyapunov margin of ``S^-1 T S``
@@ -830,7 +833,7 @@ def _coords_score(T: np.ndarray, S: np.ndarray) -> float:
         warnings.simplefilter("ignore")  # an ill-conditioned Lyapunov solve scores low, by design
         try:
             Tt = np.linalg.solve(S, T @ S)
-            P, m, dmax = _lyapunov(Tt, 1.0)
+            P, m, dmax = _lyapunov(Tt, 1.0, spend)
         except (np.linalg.LinAlgError, ValueError):
             return -math.inf
     score = dmax / float(np.linalg.cond(S))

@@ -272,7 +272,9 @@ def _code_hash(modname: str) -> str:
         h.update(f.read_bytes())
     dirs = sorted({f.parent for _, f in mods})
     for d in dirs:
-        for native in sorted(p for pat in NATIVE_SOURCES for p in d.glob(pat)):
+        # not an editor's lock or backup file (".#kernel.c"), not a dangling link
+        for native in sorted(p for pat in NATIVE_SOURCES for p in d.glob(pat)
+                             if not p.name.startswith(".") and p.is_file()):
             h.update(str(native.relative_to(_PROJECT_ROOT)).encode())
             h.update(native.read_bytes())
     return h.hexdigest()

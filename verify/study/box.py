@@ -76,8 +76,9 @@ def check_box_resolution(study: Study, box: Box) -> float:
     """The mesh check of :func:`design.plant.build_model` at the nominal plant and at every corner
     of ``box`` in the parameters that move the frequencies; returns the largest relative error.
 
-    The search builds thousands of plants inside the box and skips the check for each (it is
-    most of a model's cost). The FE error of the highest kept mode is a smooth function of the
+    The worst-case search and the Monte Carlo tasks (:func:`verify.study.montecarlo.sample_models`)
+    build thousands of plants inside the box and skip the check for each (it is most of a
+    model's cost). The FE error of the highest kept mode is a smooth function of the
     plant, and nearly constant over a box (at the defaults it varies by 1e-9 relative over
     the Monte Carlo box, 2.26e-5 against the tolerance 1e-3), so its corners stand for it.
 

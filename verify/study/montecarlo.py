@@ -318,8 +318,10 @@ class _Accumulator:
 
 def sample_models(study: Study, s: Samples) -> list[FlexibleLink]:
     """The plant of each drawn sample (what a task builds before it simulates): the FE model of
-    its parameters, the mesh checked once for the whole box (:func:`_checked_box`) instead of
-    once per sample, unless the sample lies outside it (a normal's tail)."""
+    its parameters, the mesh checked once at the corners of the box (:func:`_checked_box`)
+    instead of once per sample -- the FE error is smooth and nearly constant over the box, so
+    the corners stand for its inside (:func:`verify.study.box.check_box_resolution`) -- unless
+    the sample lies outside the box (a normal's tail) or a corner fails: then its own check."""
     plant_names = [n for n in s.values if n != "alpha"]
     box = _checked_box(study) if plant_names else None
     models = []
