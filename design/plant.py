@@ -202,10 +202,20 @@ def clamped_frequencies(plant: PlantParams, n_elements: int, k: int = 5) -> np.n
     return np.sqrt(np.maximum(w2, 0.0))
 
 
+def _after_zero(B: np.ndarray) -> np.ndarray:
+    """``block_diag(0, B)``: the hub's zero row and column before ``B`` (scipy's block_diag
+    costs ~0.25 ms a call through its array-API layer, a tenth of a plant built in the
+    worst-case search and the Monte Carlo tasks)."""
+    n = B.shape[0]
+    out = np.zeros((n + 1, n + 1), dtype=float)
+    out[1:, 1:] = B
+    return out
+
+
 def _hub_beam(fe: FEMatrices) -> tuple[np.ndarray, np.ndarray]:
     """Mass and stiffness of the whole system, DOFs ``[theta, beam nodal DOFs]``."""
     M = np.block([[np.array([[fe.J]]), fe.coupling[None, :]], [fe.coupling[:, None], fe.M]])
-    K = scipy.linalg.block_diag(0.0, fe.K)
+    K = _after_zero(fe.K)
     return M, K
 
 
@@ -517,9 +527,9 @@ def build_model(
     Mbb = Phi.T @ fe.M @ Phi
     M = np.block([[np.array([[fe.J]]), c[None, :]], [c[:, None], 0.5 * (Mbb + Mbb.T)]])
     # both bases diagonalise the beam stiffness: Phi' K Phi = diag(omega^2)
-    K = scipy.linalg.block_diag(0.0, np.diag(omega**2))
+    K = _after_zero(np.diag(omega**2))
     zeta = modal_damping(plant, omega)
-    D = scipy.linalg.block_diag(0.0, np.diag(2.0 * zeta * omega))
+    D = _after_zero(np.diag(2.0 * zeta * omega))
     tip_row = np.concatenate([[0.0], fe.tip @ Phi])
     moment_row = np.concatenate([[0.0], plant.EI * (fe.root_curvature @ Phi)])
     return FlexibleLink(

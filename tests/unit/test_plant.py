@@ -288,3 +288,17 @@ def test_a_model_built_without_the_mesh_check_is_the_checked_model():
     with pytest.raises(ConfigError, match="resolves mode 4"):
         build_model(PAPER, DIST, DiscretisationParams(n_elements=5, n_modes=4))
     build_model(PAPER, DIST, DiscretisationParams(n_elements=5, n_modes=4), check_resolution=False)
+
+
+def test_the_hub_row_and_column_are_scipys_block_diag():
+    import scipy.linalg
+
+    from design.plant import _after_zero
+
+    rng = np.random.default_rng(3)
+    for n in (0, 1, 4, 49):
+        B = rng.standard_normal((n, n))
+        got = _after_zero(B)
+        want = scipy.linalg.block_diag(0.0, B)
+        assert got.shape == want.shape == (n + 1, n + 1) and got.dtype == want.dtype
+        assert np.array_equal(got, want)
