@@ -46,7 +46,7 @@ from design.tune import build_tuned
 
 __all__ = ["ControllerSpec", "REGISTRY", "RECOMMENDED", "K_OUT", "K_PAPER", "spec", "build",
            "plant_for", "model_for", "labels", "recommended", "design_values", "TUNED_READINGS",
-           "LINEAR_READINGS", "tuned_labels", "build_loop", "display", "KIND_WORDS", "kind_words"]
+           "LINEAR_READINGS", "tuned_labels", "build_loop", "loop_of", "display", "KIND_WORDS", "kind_words"]
 
 #: Readings whose controllers are tuned by the design stage (values in tables/design.json).
 TUNED_READINGS = ("optimised", "baseline", "adaptive")
@@ -130,7 +130,6 @@ def _all_specs() -> dict[str, ControllerSpec]:
                                   f"{FAMILIES[fam].what} + feedforward of the estimated α",
                                   f"adaptive {KIND_WORDS[fam]}")
     return out
-
 
 
 def kind_words(name: str) -> str:

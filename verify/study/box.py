@@ -88,29 +88,35 @@ def check_box_resolution(study: Study, box: Box) -> float:
         If the mesh does not resolve the kept modes at a corner (as :func:`build_model`).
     """
     disc = study.discretisation
-    moving = [i for i, n in enumerate(box.names) if n in _MESH_PARAMS]
     build_model(study.plant, study.disturbance, disc)  # the nominal plant (the search's other point)
     worst = resolution_error(study.plant, disc.n_elements, disc.n_modes, disc.basis) if disc.n_modes else 0.0
-    # the hull of the box and the nominal plant: a one-direction scan holds the others nominal
-    nominal = [float(getattr(study.plant, box.names[i])) for i in moving]
-    ranges = [(min(box.lo[i], v), max(box.hi[i], v)) for i, v in zip(moving, nominal, strict=True)]
-    for corner in itertools.product(*ranges):
-        plant = replace(study.plant, **{box.names[i]: float(v) for i, v in zip(moving, corner, strict=True)})
+    hull = _mesh_hull(box, study.plant)
+    for corner in itertools.product(*hull.values()):
+        plant = replace(study.plant, **{n: float(v) for n, v in zip(hull, corner, strict=True)})
         build_model(plant, study.disturbance, disc)  # raises the documented ConfigError
         if disc.n_modes:
             worst = max(worst, resolution_error(plant, disc.n_elements, disc.n_modes, disc.basis))
     return worst
 
 
+def _mesh_hull(box: Box, nominal: PlantParams) -> dict[str, tuple[float, float]]:
+    """The hull of ``box`` and the ``nominal`` plant in each boxed parameter that moves the link's
+    frequencies (a one-direction scan of the search holds the others nominal)."""
+    out = {}
+    for i, n in enumerate(box.names):
+        if n in _MESH_PARAMS:
+            v0 = float(getattr(nominal, n))
+            out[n] = (min(float(box.lo[i]), v0), max(float(box.hi[i]), v0))
+    return out
+
+
 def in_box(box: Box, plant: PlantParams, nominal: PlantParams) -> bool:
     """Does ``plant`` lie in the hull of ``box`` and the ``nominal`` plant, in every parameter
     that moves the link's frequencies (what :func:`check_box_resolution` checks)?"""
+    hull = _mesh_hull(box, nominal)
     for n in _MESH_PARAMS:
-        v, v0 = float(getattr(plant, n)), float(getattr(nominal, n))
-        if n in box.names:
-            i = box.names.index(n)
-            if not (min(box.lo[i], v0) <= v <= max(box.hi[i], v0)):
-                return False
-        elif v != v0:
+        v = float(getattr(plant, n))
+        lo, hi = hull.get(n, (float(getattr(nominal, n)),) * 2)
+        if not lo <= v <= hi:
             return False
     return True
