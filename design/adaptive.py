@@ -8,7 +8,11 @@ LTI controller (:mod:`design.families`) that is never scheduled.
 Estimator
     An extended Kalman filter on the rigid link, states ``s = [theta, omega, alpha]``,
     ``J theta'' = tau + d(omega; alpha)``, input the commanded torque ``tau_k`` (held over the
-    period; Euler step), measurement ``theta_m``. Noise model from what the study states: the
+    period; Euler step) -- with a model-inverse feedforward, the torque the rigid feedforward
+    ``J r'' - d(r'; alpha_hat)`` would have commanded instead: the inverse's extra torque moves
+    the beam, which the rigid model does not have, and read as the hub's it would be taken for
+    d's (measured: with the start-up of :mod:`design.startup`, alpha_hat ran to the interval's
+    end within 2 s at every alpha) -- measurement ``theta_m``. Noise model from what the study states: the
     angle noise of power P has the white-equivalent variance ``P / h`` per sample; the torque
     noise of power P and the unmodelled dynamics (flexible modes, linearisation) enter as a
     white hub torque of intensity ``P + model_power`` (per-step variance ``(P + model_power)
@@ -45,9 +49,19 @@ import numpy as np
 
 from design.lti import LTIController
 from design.params import DisturbanceParams
-from design.tracking import FeedbackDesign, _checked_inverse, _filter_blocks, _n_filter
+from design.startup import StartUp
+from design.tracking import (
+    FeedbackDesign,
+    _checked_inverse,
+    _checked_startup,
+    _filter_blocks,
+    _n_filter,
+    _n_start,
+    _start_blocks,
+    _started,
+)
 
-__all__ = ["EKFParams", "AdaptiveController", "ekf_history", "EKF_STATES"]
+__all__ = ["EKFParams", "AdaptiveController", "ekf_history", "estimator_torque_offset", "EKF_STATES"]
 
 #: EKF states appended to the feedback's: theta, omega, alpha, P11, P12, P13, P22, P23, P33.
 EKF_STATES = 9
@@ -178,7 +192,7 @@ class AdaptiveController(FeedbackDesign):
 
     def __init__(self, feedback: LTIController, J_ff: float, disturbance: DisturbanceParams,
                  ekf: EKFParams, *, name: str, kind: str = "adaptive", gains: dict | None = None,
-                 inverse=None) -> None:
+                 inverse=None, startup: StartUp | None = None) -> None:
         if not isinstance(feedback, LTIController):
             raise TypeError(f"feedback must be an LTIController, got {type(feedback).__name__}")
         if not math.isclose(ekf.h, feedback.sample_period, rel_tol=1e-12):
@@ -194,14 +208,16 @@ class AdaptiveController(FeedbackDesign):
         self.gains = dict(gains or {})
         self.gains.setdefault("J_ff", self.J_ff)
         self.inverse = _checked_inverse(inverse, feedback, self.J_ff)
+        self.startup = _checked_startup(startup, feedback)
 
     @property
     def n_states(self) -> int:
-        return self.feedback.n_states + EKF_STATES + _n_filter(self.inverse)
+        return _n_start(self.startup) + self.feedback.n_states + EKF_STATES + _n_filter(self.inverse)
 
     def initial_state(self, nb: int) -> np.ndarray:
         z = np.zeros((int(nb), self.n_states))
-        nf = self.feedback.n_states
+        nf = _n_start(self.startup) + self.feedback.n_states
+        z[:, nf - self.feedback.n_states:nf] = self.feedback.initial_state(int(nb))
         z[:, nf:nf + EKF_STATES] = _initial(int(nb), self.disturbance)
         return z
 
@@ -215,12 +231,17 @@ class AdaptiveController(FeedbackDesign):
         from design.kernels import blocks as kb
 
         ekf = kb.Ekf(self.ekf, self.disturbance)
-        return self.feedback.kernel_blocks(output="u") + (
-            kb.EkfUpdate(ekf), kb.Feedforward(self.J_ff, self.disturbance, alpha_from="alpha_hat"),
-            *_filter_blocks(self.inverse), kb.Add("u", "ff"), kb.EkfStep(ekf))
+        rigid = ()
+        if _n_filter(self.inverse):  # the estimator's torque: the rigid feedforward's (class docstring)
+            rigid = (kb.Feedforward(self.ekf.J, self.disturbance, alpha_from="alpha_hat", output="tau_s"),
+                     kb.Add("u", "tau_s", output="tau_s"))
+        return _start_blocks(self.startup) + self.feedback.kernel_blocks(output="u") + (
+            kb.EkfUpdate(ekf), *rigid, kb.Feedforward(self.J_ff, self.disturbance, alpha_from="alpha_hat"),
+            *_filter_blocks(self.inverse), kb.Add("u", "ff"), kb.EkfStep(ekf, torque="tau_s" if rigid else "tau"))
 
     def __call__(self, t: float, theta_m: np.ndarray, theta_dot_m: np.ndarray, ref: Any,
                  z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        ref, zs, z = _started(self.startup, ref, z)
         nf = self.feedback.n_states
         ne = nf + EKF_STATES
         s = z[:, nf:ne]
@@ -228,11 +249,13 @@ class AdaptiveController(FeedbackDesign):
         tau_fb, zf = self.feedback(t, theta_m, theta_dot_m, ref, z[:, :nf])
         s_upd = _update_only(s, theta_m, self.ekf, self.disturbance)
         ff = self.torque_feedforward(ref, s_upd[:, 2])
-        parts = [zf]
+        parts = [zf] if zs is None else [zs, zf]
+        tau_rigid = None
         if _n_filter(self.inverse):
+            tau_rigid = tau_fb + (self.ekf.J * ref.r_ddot - self.disturbance.torque(ref.r_dot, s_upd[:, 2]))
             ff, w = self.inverse.step(z[:, ne:], ff, ref.r_ddot)
         tau = tau_fb + ff
-        s_next, _, _ = _ekf_step(s, tau, theta_m, self.ekf, self.disturbance)
+        s_next, _, _ = _ekf_step(s, tau if tau_rigid is None else tau_rigid, theta_m, self.ekf, self.disturbance)
         parts.append(s_next)
         if _n_filter(self.inverse):
             parts.append(w)
@@ -252,13 +275,36 @@ def _update_only(s: np.ndarray, theta_m: np.ndarray, p: EKFParams, dist: Disturb
     return out
 
 
-def ekf_history(ctrl: AdaptiveController, theta_m: np.ndarray, tau_cmd: np.ndarray) -> dict:
+def estimator_torque_offset(ctrl: AdaptiveController, reference: str, nt: int, fs: float) -> np.ndarray:
+    """(nt,) what the commanded torque has beyond the estimator's input: the model inverse's
+    feedforward on the tracked r'' minus the rigid ``J r''`` [N m] (0 without the inverse). A
+    function of the reference alone (the d terms are the same in both)."""
+    if _n_filter(ctrl.inverse) == 0:
+        return np.zeros(int(nt))
+    from design.simulate import reference as ref_of
+
+    t = np.arange(int(nt)) / float(fs)
+    ref = ref_of(reference, t)
+    rdd = np.asarray(ref.r_ddot, float)
+    if ctrl.startup is not None:
+        r0 = ref_of(reference, 0.0)
+        rdd = rdd - ctrl.startup.delta(np.arange(int(nt)) * ctrl.startup.h, r0.r, r0.r_dot)[2]
+    return ctrl.inverse.run(rdd) - ctrl.ekf.J * rdd
+
+
+def ekf_history(ctrl: AdaptiveController, theta_m: np.ndarray, tau_cmd: np.ndarray,
+                reference=None, fs: float | None = None) -> dict:
     """Re-run the estimator of ``ctrl`` on recorded signals (every sample).
 
     Parameters
     ----------
     theta_m, tau_cmd : ndarray, (nb, nt)
         The measured angle and the commanded torque (without torque noise) of recorded runs.
+    reference : str or sequence of str, optional
+        The runs' reference (a name of :data:`design.simulate.REFERENCES`, or one per run), and
+        ``fs`` [Hz] their sample rate: needed when ``ctrl`` has a model-inverse feedforward, whose
+        flexible part the estimator's rigid model does not see
+        (:func:`estimator_torque_offset`; to rounding, the estimator's input in the run).
 
     Returns
     -------
@@ -267,6 +313,15 @@ def ekf_history(ctrl: AdaptiveController, theta_m: np.ndarray, tau_cmd: np.ndarr
         ``projected`` and ``reset`` (nb,) counts of samples.
     """
     nb, nt = theta_m.shape
+    if _n_filter(ctrl.inverse):
+        if reference is None or fs is None:
+            raise ValueError("ekf_history: a controller with a model-inverse feedforward needs the runs' "
+                             "reference and fs (the estimator's input is the rigid feedforward's torque)")
+        names = [reference] * nb if isinstance(reference, str) else list(reference)
+        if len(names) != nb:
+            raise ValueError(f"ekf_history: {len(names)} references for {nb} runs")
+        offsets = {n: estimator_torque_offset(ctrl, n, nt, fs) for n in dict.fromkeys(names)}
+        tau_cmd = tau_cmd - np.stack([offsets[n] for n in names])
     s = _initial(nb, ctrl.disturbance)
     ah = np.empty((nb, nt))
     sig = np.empty((nb, nt))

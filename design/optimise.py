@@ -94,6 +94,8 @@ class DesignProblem:
         ``"inverse"``: the reference is fed forward through the inverse of the model the problem
         is solved on (:mod:`design.inverse`, built with the design model's sampling); ``"rigid"``:
         ``J theta_d''`` (``design.feedforward_model``; the paper's structure has its own).
+    startup : design.startup.StartUp or None
+        The controller's start-up trajectory (:mod:`design.startup`; the linear designs').
     """
 
     label: str
@@ -111,6 +113,7 @@ class DesignProblem:
     constants: tuple = ()
     estimator: object = None
     feedforward_model: str = "rigid"
+    startup: object = None
 
 
 @dataclass(frozen=True)
@@ -170,6 +173,7 @@ class _Context:
     estimator: object = None
     predictors: dict = field(default_factory=dict)
     inverse: object = None
+    startup: object = None
 
     def predictor(self, alpha: float, feedforward: str, shapes: tuple) -> ca.Function:
         """(Ak, Bk, Ck, Dk) -> (predictions, peak torque, peak rate) at ``alpha``, built once."""
@@ -188,7 +192,7 @@ class _Context:
         if key not in self.samplings:
             ffs = ("midrange", "known") + (("fuzzy",) if self.estimator is not None else ())
             self.samplings[key] = plant_sampling(self.model, key, self.grid.h, self.J, ffs, self.estimator,
-                                                 self.inverse)
+                                                 self.inverse, self.startup)
         return self.samplings[key]
 
 
@@ -257,7 +261,8 @@ def _make_context(problem: DesignProblem, model: FlexibleLink, sim: SimulationPa
     fctx = FamilyContext.of(model, alpha0, sim.power_of("theta"), grid.h, J)
     fctx = replace(fctx, constants=tuple(problem.constants))
     inverse = inverse_feedforward(model, grid.h) if problem.feedforward_model == "inverse" else None
-    return _Context(model, sim, grid, fctx, J, estimator=problem.estimator, inverse=inverse)
+    return _Context(model, sim, grid, fctx, J, estimator=problem.estimator, inverse=inverse,
+                    startup=problem.startup)
 
 
 # --------------------------------------------------------------------------- constraints
@@ -267,7 +272,7 @@ def _constraint_rows(vec, pt, prate, t, lim: Limits, h: float):
     g, lb, ub = [], [], []
     for i, c in enumerate(CELLS):
         g.append(vec[idx[f"metric_{c[0]}_{c[1]}"]] / t[i] - 1.0)
-    g.append(ca.log(vec[idx["radius"]]) / h / lim.decay_margin + 1.0)
+    g.append(ca.log(vec[idx["radius"]]) / h / _decay_scale(lim) + (1.0 if lim.decay_margin > 0 else 0.0))
     for n in ("theta", "torque"):
         g.append(vec[idx[f"rms_tau_{n}"]] / lim.torque_rms_max - 1.0)
         g.append(vec[idx[f"rms_rate_{n}"]] / lim.rate_rms_max - 1.0)
@@ -281,10 +286,18 @@ def _constraint_rows(vec, pt, prate, t, lim: Limits, h: float):
     return g, lb, ub
 
 
+def _decay_scale(lim: Limits) -> float:
+    """The decay constraint's scale [1/s]: its margin, or 1 when the margin is 0 (then the
+    constraint is ln(radius) / h <= 0, Schur stability)."""
+    return lim.decay_margin if lim.decay_margin > 0 else 1.0
+
+
 def _violations(pred: dict, lim: Limits, h: float) -> dict:
     """Relative violation (> 0) of each constraint at one alpha's predictions."""
+    decay = (math.log(pred["radius"]) / h / _decay_scale(lim) + (1.0 if lim.decay_margin > 0 else 0.0)
+             if pred["radius"] > 0 else -1.0)  # radius 0: every mode dies in finitely many samples
     return {
-        "decay_margin": (math.log(pred["radius"]) / h / lim.decay_margin + 1.0) if pred["radius"] > 0 else 1.0,
+        "decay_margin": decay,
         "torque_rms_theta": pred["rms_tau_theta"] / lim.torque_rms_max - 1.0,
         "torque_rms_torque": pred["rms_tau_torque"] / lim.torque_rms_max - 1.0,
         "rate_rms_theta": pred["rms_rate_theta"] / lim.rate_rms_max - 1.0,
@@ -508,6 +521,7 @@ def problem_for(study, label: str, start: dict | None = None) -> DesignProblem:
     ``optimised/<kind>`` for ``study`` (its ``[design]`` limits, grids and the family's bounds and
     start; ``start`` overrides the start, e.g. with a related design's optimum)."""
     from design.families import family
+    from design.startup import start_up
 
     reading, fam = label.split("/", 1)
     if reading not in ("baseline", "adaptive", "optimised"):
@@ -540,4 +554,5 @@ def problem_for(study, label: str, start: dict | None = None) -> DesignProblem:
     return DesignProblem(label, family(fam), ff, bounds, start, alphas, check, lim,
                          float(study.simulation.metric_start), max_iter=int(spec.max_iter),
                          tol=float(spec.tol), weights=w, constants=constants, estimator=estimator,
-                         feedforward_model="rigid" if reading == "optimised" else spec.feedforward_model)
+                         feedforward_model="rigid" if reading == "optimised" else spec.feedforward_model,
+                         startup=None if reading == "optimised" else start_up(study))

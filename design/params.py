@@ -979,6 +979,13 @@ class DesignParams:
         The reference feedforward of the linear designs (baseline and adaptive alike):
         ``"inverse"`` (default), the kept-mode link inverted along theta_d'' (the clamped
         link's zero dynamics, :mod:`design.inverse`); ``"rigid"``, ``J theta_d''``.
+    start_blend_s : float
+        Duration of the start-up trajectory of the linear designs (baseline and adaptive alike,
+        :mod:`design.startup`): they track and feed forward a trajectory that leaves the hub's
+        rest and is theta_d from this time on [s]; 0 (the default): theta_d from t = 0. At most
+        the metric's start (``simulation.metric_start_s``). Off by default: measured, it does not
+        help the study's designs (the note of issue 18; the EKF's rigid model misreads the beam
+        the start-up excites).
     """
 
     n_alpha: int = 3
@@ -1007,9 +1014,11 @@ class DesignParams:
     exchange_alphas: int = 11
     designs: tuple = ()
     feedforward_model: str = "inverse"
+    start_blend_s: float = 0.0
 
     def __post_init__(self) -> None:
         check_choice("design.feedforward_model", self.feedforward_model, ("rigid", "inverse"))
+        check_range("design.start_blend_s", self.start_blend_s, 0, 1000, unit="s")
         for fam in ("pid", "lqg", "mixsyn"):
             object.__setattr__(self, fam, _sub_table(FamilyParams, fam, getattr(self, fam), family=fam))
         object.__setattr__(self, "adaptive", _sub_table(AdaptiveParams, "adaptive", self.adaptive))
@@ -1336,6 +1345,11 @@ class Study:
                     "keep fewer modes or a softer link"
                 )
         self._check_feasible()
+        if self.design.start_blend_s > self.simulation.metric_start:
+            raise ConfigError(
+                f"design.start_blend_s = {self.design.start_blend_s:g} s must be at most the metric's start "
+                f"simulation.metric_start_s = {self.simulation.metric_start:g} s (the start-up is not measured: "
+                "it must be over when the metric begins)")
         if self.simulation.metric_start_s is not None and \
                 not self.montecarlo.horizon_s > self.simulation.metric_start_s:
             raise ConfigError(

@@ -41,6 +41,7 @@ from design.lti import LTIController
 from design.params import DiscretisationParams, PlantParams, Study
 from design.plant import FlexibleLink, build_model
 from design.readings import reading_plant
+from design.startup import start_up
 from design.tracking import TrackingController
 from design.tune import build_tuned
 
@@ -254,14 +255,16 @@ def build_linear(study: Study, label: str, values: Mapping[str, float]):
            if study.design.feedforward_model == "inverse" else None)
     J_ff = J if inv is None else inv.D
     gains = {k: float(v) for k, v in values.items()}
+    startup = start_up(study)
     if s.reading == "baseline":
         return TrackingController(fb, "midrange", J_ff, study.disturbance, name=label, kind=s.kind,
-                                  gains=gains, inverse=inv)
+                                  gains=gains, inverse=inv, startup=startup)
     ad = study.design.adaptive
     ekf = EKFParams(J, 1.0 / float(sim.sample_rate_hz), sim.power_of("theta"), sim.power_of("torque"),
                     ad.model_power, ad.alpha_drift)
     return AdaptiveController(fb, J_ff, study.disturbance, ekf, name=label, kind=s.kind, gains=gains,
-                              inverse=inv)
+                              inverse=inv, startup=startup)
+
 
 
 def plant_for(study: Study, label: str) -> PlantParams:

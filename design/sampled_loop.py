@@ -24,6 +24,16 @@ Disturbance along the reference
     the loop's A(alpha) carries the second term, so the sine drives the plant with the known
     periodic torque ``d(theta_d'; alpha) - (c - b alpha) theta_d'`` (harmonics 0..8 of 1 rad/s,
     exact integrals over each period) besides tau_ff.
+Start-up (:mod:`design.startup`)
+    A controller with a start-up trajectory sees ``r = theta_d - delta`` on [0, T] and adds
+    the torque ``-J delta''``; its feedforward is taken along r' and so is the disturbance the
+    plant meets (the hub follows r, not theta_d). By superposition the deterministic e is that of
+    theta_d plus the loop's response to the differences ``(-delta, -delta', dq)`` entering as
+    the reference, its rate and a held torque, with ``dq = -J delta'' + tau_ff(r') - tau_ff(theta_d')
+    + d_lin(r') - d_lin(theta_d')`` (d_lin the part of d the loop's A does not carry; within a
+    period at its midpoint: an O(h^2) quadrature, the only one). They vanish from T on, so from
+    there the response is ``c_e A^(k - K) xi_K``, xi_K the state they leave at sample K (exact, in
+    blocks of :data:`START_BLOCK` samples).
 Noise
     Simulink's band-limited white noise as the simulator draws it: one Gaussian value of
     variance P / Ts held over Ts = M h (M = 100 samples at the defaults), on theta_m or added to
@@ -66,6 +76,8 @@ __all__ = ["METRIC", "LoopGrid", "PlantSampling", "Forcing", "plant_sampling", "
 METRIC = "mean |e| over t in [{start:g}, {end:g}] s of a run from rest (e = theta_d - theta)"
 #: Feedforward readings of :func:`feedforward_torque`.
 FEEDFORWARDS = ("midrange", "known", "fuzzy", "none")
+#: Samples per block of the start-up's input sum (:func:`_start_response`).
+START_BLOCK = 25
 #: Harmonics of the sine's 1 rad/s kept in the periodic forcing (the disturbance along
 #: cos t has harmonic k of size b I_k(alpha) ~ b / (2^k k!): 8 leave < 1e-7 N m).
 REFERENCE_HARMONICS = 8
@@ -204,6 +216,9 @@ class PlantSampling:
     square_offset : dict of float
         Per feedforward reading: tau_ff(0, 0) + d(0; alpha), the constant torque the square
         pulse leaves on the plant [N m].
+    startup : dict
+        Per feedforward reading and reference: the start-up's inputs (3, K) -- the reference's,
+        its rate's and the held torque's differences (module docstring); empty without one.
     """
 
     alpha: float
@@ -214,6 +229,62 @@ class PlantSampling:
     c_tip: np.ndarray
     forcing: dict
     square_offset: dict
+    startup: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class StartInputs:
+    """What the start-up adds to the loop's inputs (module docstring).
+
+    Attributes
+    ----------
+    u : ndarray, (3, K)
+        Differences of the reference, its rate and the held torque on samples 0..K-1.
+    poles, amplitudes : ndarray, complex (n_w,)
+        From sample K on, the model inverse's filter still rings: the held torque has
+        ``sum_l amplitudes_l poles_l^(k - K)`` (real in sum); empty without the filter.
+    """
+
+    u: np.ndarray
+    poles: np.ndarray
+    amplitudes: np.ndarray
+
+
+def _start_inputs(startup, kind: str, ref: str, J_ff: float, dist: DisturbanceParams, alpha: float,
+                  slope: float, estimator=None, inverse=None) -> StartInputs:
+    """:class:`StartInputs` of ``ref`` for the feedforward reading ``kind``."""
+    from design.simulate import reference
+
+    h = startup.h
+    K = int(math.ceil(startup.T / h)) + 1
+    t = np.arange(K) * h
+    ref0 = reference(ref, 0.0)
+    d0, d1, d2 = startup.delta(t, ref0.r, ref0.r_dot)
+    rd = np.asarray(reference(ref, t).r_dot, float)
+    _, d1m, _ = startup.delta(t + 0.5 * h, ref0.r, ref0.r_dot)
+    rdm = np.asarray(reference(ref, t + 0.5 * h).r_dot, float)
+
+    def ff(w):
+        return np.asarray(feedforward_torque(kind, 0.0, dist, alpha, np.zeros_like(w), w, estimator=estimator),
+                          float)
+
+    def lin(w):
+        return dist.torque(w, alpha) - slope * w
+
+    poles = amps = np.zeros(0, complex)
+    if inverse is None:
+        inertia = -J_ff * d2
+    else:
+        inertia = np.empty(K)
+        w = np.zeros(inverse.n_states)
+        for k in range(K):
+            inertia[k] = inverse.D * (-d2[k]) + inverse.C @ w
+            w = inverse.Ad @ w + inverse.Bd * (-d2[k])
+        if inverse.n_states:
+            poles, V = np.linalg.eig(inverse.Ad)
+            amps = (np.asarray(inverse.C, float) @ V) * np.linalg.solve(V, w)
+    dq = inertia + (ff(rd - d1) - ff(rd)) + (lin(rdm - d1m) - lin(rdm))
+    return StartInputs(np.stack([-d0, -d1, dq]), poles, amps)
 
 
 def feedforward_torque(kind: str, J: float, dist: DisturbanceParams, alpha: float | None,
@@ -263,13 +334,16 @@ def _within_period(A: np.ndarray, G: np.ndarray, h: float, m: int) -> np.ndarray
 
 def plant_sampling(model: FlexibleLink, alpha: float, h: float, J_ff: float,
                    feedforwards: tuple[str, ...] = ("midrange", "known"), estimator=None,
-                   inverse=None) -> PlantSampling:
+                   inverse=None, startup=None) -> PlantSampling:
     """:class:`PlantSampling` of ``model`` at ``alpha`` with sample period ``h`` [s].
 
     ``J_ff`` [kg m^2] is the feedforward's inertia; with ``inverse`` (a
     :class:`design.inverse.InverseFeedforward`, period ``h``) the feedforward's ``J theta_d''``
-    is that filter instead (``J_ff`` unused), its start from rest included.
+    is that filter instead (``J_ff`` unused), its start from rest included. ``startup`` (a
+    :class:`design.startup.StartUp`, period ``h``): the controller's start-up trajectory.
     """
+    if startup is not None and not math.isclose(startup.h, h, rel_tol=1e-12):
+        raise ValueError(f"the start-up's h = {startup.h!r} s differs from h = {h!r} s")
     if inverse is not None and not math.isclose(inverse.h, h, rel_tol=1e-12):
         raise ValueError(f"the inverse feedforward's h = {inverse.h!r} s differs from h = {h!r} s")
     A = model.A(float(alpha))
@@ -298,8 +372,12 @@ def plant_sampling(model: FlexibleLink, alpha: float, h: float, J_ff: float,
                                                                 -np.sin(t), np.cos(t), estimator=estimator), K)
         forcing[kind] = Forcing(ref=ref, ref_rate=ref_rate, torque=tq + inv_tq, plant=plant, poles=poles,
                                 residues=residues)
+    start = {}
+    if startup is not None:
+        start = {kind: {r: _start_inputs(startup, kind, r, J_ff, dist, float(alpha), slope, estimator, inverse)
+                        for r in ("sine", "square")} for kind in feedforwards}
     C = model.C
-    return PlantSampling(float(alpha), Ad, Bd, C[0].copy(), C[1].copy(), C[2].copy(), forcing, offset)
+    return PlantSampling(float(alpha), Ad, Bd, C[0].copy(), C[1].copy(), C[2].copy(), forcing, offset, start)
 
 
 # --------------------------------------------------------------------------- the closed loop
@@ -579,16 +657,63 @@ def _sine_mean(loop: _Loop, fc: Forcing, ks: np.ndarray, h: float):
         xi0 = xi0 + w * Xr
     for lam, g in zip(fc.poles.tolist(), fc.residues.tolist(), strict=True):
         # the feedforward filter's start from rest, g lam^k: forced response X lam^k (real in sum)
-        c, s = lam.real, lam.imag
-        big = ca.vertcat(ca.horzcat(c * eye - A, -s * eye), ca.horzcat(s * eye, c * eye - A))
-        X = ca.solve(big, ca.vertcat(loop.b_torque * g.real, loop.b_torque * g.imag))
-        Xr, Xi = X[:n], X[n:]
-        lk = np.power(complex(lam), ks.astype(float))
-        coef += [ca.mtimes(loop.c_e, Xr), ca.mtimes(loop.c_e, Xi)]
-        basis += [lk.real, -lk.imag]
+        Xr, cf, bs = _geometric_torque(loop, lam, g, ks)
+        coef += cf
+        basis += bs
         xi0 = xi0 + Xr
     m_ss = ca.mtimes(ca.DM(np.stack(basis, axis=1)), ca.vertcat(*coef))
     return m_ss - ca.mtimes(_rows_at(loop.c_e, A, ks), xi0)
+
+
+def _geometric_torque(loop: _Loop, lam: complex, g: complex, ks: np.ndarray):
+    """The forced response to the held torque ``g lam^k`` (real part in a conjugate sum):
+    (Re X, the output coefficients [c_e Re X, c_e Im X], their basis [Re lam^k, -Im lam^k] at
+    ``ks``), ``X = (lam I - A)^-1 b g``."""
+    n = loop.n
+    eye = ca.DM.eye(n)
+    c, s = lam.real, lam.imag
+    big = ca.vertcat(ca.horzcat(c * eye - loop.A, -s * eye), ca.horzcat(s * eye, c * eye - loop.A))
+    X = ca.solve(big, ca.vertcat(loop.b_torque * g.real, loop.b_torque * g.imag))
+    Xr, Xi = X[:n], X[n:]
+    lk = np.power(complex(lam), np.asarray(ks).astype(float))
+    return Xr, [ca.mtimes(loop.c_e, Xr), ca.mtimes(loop.c_e, Xi)], [lk.real, -lk.imag]
+
+
+def _start_response(loop: _Loop, si: StartInputs, ks: np.ndarray):
+    """c_e xi_k at the samples ``ks`` (all >= K) of the loop driven from rest by the start-up's
+    inputs ``si``: ``xi_K = sum_k A^(K-1-k) B u_k`` in blocks of L samples, ``W = [B, A B, ...,
+    A^(L-1) B] U`` (one product for every block), then ``xi <- A^L xi + W_j`` over the blocks;
+    from K on the filter's ringing ``g lam^j`` adds the forced ``X lam^j``, ``X = (lam - A)^-1 b g``,
+    and ``xi_(K+j) = A^j (xi_K - sum X) + sum X lam^j``."""
+    A = loop.A
+    L = START_BLOCK
+    K = int(si.u.shape[1])
+    if np.any(ks < K):
+        raise ValueError(f"the metric's samples must follow the start-up's {K} samples")
+    q = -(-K // L)
+    u = np.zeros((q * L, 3))
+    u[q * L - K:] = np.asarray(si.u, float).T  # zeros in front: no input before the run
+    B = ca.horzcat(loop.b_ref, loop.b_refdot, loop.b_torque)
+    pw = [B]
+    for _ in range(L - 1):
+        pw.append(ca.mtimes(A, pw[-1]))
+    U = u.reshape(q, L, 3)[:, ::-1, :].reshape(q, 3 * L).T  # block j: u of its samples, last first
+    W = ca.mtimes(ca.horzcat(*pw), ca.DM(U))
+    AL = matrix_power(A, L)
+    xi = W[:, 0]
+    for j in range(1, q):
+        xi = ca.mtimes(AL, xi) + W[:, j]
+    lags = ks - K
+    coef, basis = [], []
+    for lam, g in zip(si.poles.tolist(), si.amplitudes.tolist(), strict=True):
+        Xr, cf, bs = _geometric_torque(loop, lam, g, lags)
+        coef += cf
+        basis += bs
+        xi = xi - Xr
+    out = ca.mtimes(_rows_at(loop.c_e, A, lags), xi)
+    if coef:
+        out = out + ca.mtimes(ca.DM(np.stack(basis, axis=1)), ca.vertcat(*coef))
+    return out
 
 
 def _step_parts(loop: _Loop, b, C, lags: np.ndarray):
@@ -690,6 +815,9 @@ def loop_prediction(ps: PlantSampling, controller, grid: LoopGrid, sim: Simulati
         edges, jumps = square_edges(fs, grid.end)
         ks, w = grid.points(tuple(edges.tolist()))
         det["square"] = (ks, w, _square_mean(loop, ks, fs, ps.square_offset[feedforward], edges, jumps))
+    for ref, (ks, w, m) in list(det.items()):
+        if ps.startup:
+            det[ref] = (ks, w, m + _start_response(loop, ps.startup[feedforward][ref], ks))
     metric, noise = {}, {}
     for reading in readings:
         s2 = sim.power_of(reading) / float(sim.noise_sample_time)

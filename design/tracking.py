@@ -25,6 +25,8 @@ import numpy as np
 from design.lti import LTIController
 from design.params import DisturbanceParams
 from design.sampled_loop import FEEDFORWARDS, feedforward_torque
+from design.startup import STATES as START_STATES
+from design.startup import StartUp
 
 __all__ = ["FeedbackDesign", "TrackingController"]
 
@@ -46,6 +48,37 @@ def _checked_inverse(inverse, feedback: LTIController, J_ff: float):
     return inverse
 
 
+def _checked_startup(startup, feedback: LTIController):
+    """``startup`` (a :class:`design.startup.StartUp` or None) if it fits the feedback's period."""
+    if startup is None:
+        return None
+    if not isinstance(startup, StartUp):
+        raise TypeError(f"startup must be a design.startup.StartUp or None, got {type(startup).__name__}")
+    if not math.isclose(startup.h, feedback.sample_period, rel_tol=1e-12):
+        raise ValueError(f"the start-up's h = {startup.h!r} s differs from the feedback's sample period "
+                         f"{feedback.sample_period!r} s")
+    return startup
+
+
+def _n_start(startup) -> int:
+    return 0 if startup is None else START_STATES
+
+
+def _start_blocks(startup) -> tuple:
+    return () if startup is None else (startup.kernel_block(),)
+
+
+def _started(startup, ref: Any, z: np.ndarray):
+    """(the reference the controller tracks, the start-up's next states or None, the other
+    states) at one sample (:mod:`design.startup`)."""
+    if startup is None:
+        return ref, None, z
+    from design.simulate import RefSample
+
+    r, rd, rdd, zs = startup.step(z[:, :START_STATES], ref.r, ref.r_dot, ref.r_ddot)
+    return RefSample(r, rd, rdd), zs, z[:, START_STATES:]
+
+
 def _filter_blocks(inverse) -> tuple:
     from design.kernels import blocks as kb
 
@@ -61,6 +94,8 @@ class FeedbackDesign:
 
     label: str
     feedback: LTIController
+    #: The start-up trajectory (:mod:`design.startup`), or None: theta_d tracked from t = 0.
+    startup: StartUp | None = None
 
     @property
     def name(self) -> str:
@@ -109,6 +144,9 @@ class TrackingController(FeedbackDesign):
     inverse : design.inverse.InverseFeedforward, optional
         The model-inverse filter on theta_d'' (its direct term is ``J_ff``): the feedforward is
         then ``inverse(theta_d'') - d_ff(theta_d')``; states appended to the feedback's.
+    startup : design.startup.StartUp, optional
+        Track the start-up trajectory that leaves rest and joins theta_d (its three states come
+        first); None: theta_d from t = 0.
 
     Attributes
     ----------
@@ -122,7 +160,7 @@ class TrackingController(FeedbackDesign):
 
     def __init__(self, feedback: LTIController, feedforward: str, J_ff: float,
                  disturbance: DisturbanceParams, *, name: str, kind: str = "lti",
-                 gains: dict | None = None, inverse=None) -> None:
+                 gains: dict | None = None, inverse=None, startup: StartUp | None = None) -> None:
         if not isinstance(feedback, LTIController):
             raise TypeError(f"feedback must be an LTIController, got {type(feedback).__name__}")
         if feedforward not in FEEDFORWARDS or feedforward == "known":
@@ -138,39 +176,48 @@ class TrackingController(FeedbackDesign):
         self.gains = dict(gains or {})
         self.gains.setdefault("J_ff", self.J_ff)
         self.inverse = _checked_inverse(inverse, feedback, self.J_ff)
+        self.startup = _checked_startup(startup, feedback)
 
     @property
     def n_states(self) -> int:
-        return self.feedback.n_states + _n_filter(self.inverse)
+        return _n_start(self.startup) + self.feedback.n_states + _n_filter(self.inverse)
 
     def initial_state(self, nb: int) -> np.ndarray:
         z = np.zeros((int(nb), self.n_states))
-        z[:, :self.feedback.n_states] = self.feedback.initial_state(nb)
+        ns = _n_start(self.startup)
+        z[:, ns:ns + self.feedback.n_states] = self.feedback.initial_state(nb)
         return z
 
-    def torque_feedforward(self, ref: Any) -> float:
-        """tau_ff at one sample [N m] (a float: the same for every run)."""
-        return float(feedforward_torque(self.feedforward, self.J_ff, self.disturbance, None,
-                                        ref.r_ddot, ref.r_dot))
+    def torque_feedforward(self, ref: Any):
+        """tau_ff at one sample [N m]: a float (the same for every run), or per run when the
+        reference is (the start-up's, :mod:`design.startup`)."""
+        ff = feedforward_torque(self.feedforward, self.J_ff, self.disturbance, None, ref.r_ddot, ref.r_dot)
+        return float(ff) if np.ndim(ff) == 0 else ff
 
     def kernel_blocks(self) -> tuple:
         """The same law as blocks of the compiled simulator (:mod:`design.kernels.blocks`)."""
         from design.kernels import blocks as kb
 
+        head = _start_blocks(self.startup)
         if self.feedforward == "none":
-            return self.feedback.kernel_blocks()
-        return self.feedback.kernel_blocks(output="u") + (
-            kb.FeedforwardMidrange(self.J_ff, self.disturbance), *_filter_blocks(self.inverse), kb.Add("u", "ff"))
+            return head + self.feedback.kernel_blocks()
+        return head + self.feedback.kernel_blocks(output="u") + (
+            kb.FeedforwardMidrange(self.J_ff, self.disturbance), *_filter_blocks(self.inverse),
+            kb.Add("u", "ff"))
 
     def __call__(self, t: float, theta_m: np.ndarray, theta_dot_m: np.ndarray, ref: Any,
                  z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        ref, zs, z = _started(self.startup, ref, z)
         nf = self.feedback.n_states
         tau, z_next = self.feedback(t, theta_m, theta_dot_m, ref, z[:, :nf])
-        ff = np.full(theta_m.shape, self.torque_feedforward(ref))
+        ff = np.broadcast_to(self.torque_feedforward(ref), theta_m.shape)
+        parts = [] if zs is None else [zs]
         if _n_filter(self.inverse) == 0:
-            return tau + ff, z_next
-        ff, w = self.inverse.step(z[:, nf:], ff, ref.r_ddot)
-        return tau + ff, np.concatenate([z_next, w], axis=1)
+            parts.append(z_next)
+        else:
+            ff, w = self.inverse.step(z[:, nf:], ff, ref.r_ddot)
+            parts += [z_next, w]
+        return tau + ff, (parts[0] if len(parts) == 1 else np.concatenate(parts, axis=1))
 
     def __repr__(self) -> str:
         return f"TrackingController({self.label!r}, feedforward={self.feedforward!r}, {self.feedback!r})"

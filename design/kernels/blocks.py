@@ -44,7 +44,7 @@ import numpy as np
 __all__ = ["REGISTERS", "OPS", "Program", "assemble", "kernel_blocks", "Surface", "Estimate",
            "FusedWeights", "Weights", "SmcPrinted", "SmcEquivalent", "HinfStatic",
            "HinfSynthesised", "Hybrid", "Copy", "Add", "Observer", "LTI", "Feedforward",
-           "FeedforwardMidrange", "Ekf", "EkfUpdate", "EkfStep", "ReferenceFilter"]
+           "FeedforwardMidrange", "Ekf", "EkfUpdate", "EkfStep", "ReferenceFilter", "StartShape"]
 
 #: Per-run registers of the kernel's interpreter, in index order.
 REGISTERS = ("theta_m", "theta_dot_m", "r", "r_dot", "r_ddot", "e", "e_dot", "S", "d_hat", "k_s",
@@ -55,7 +55,8 @@ _REG = {name: i for i, name in enumerate(REGISTERS)}
 OPS = {"surface": 1, "estimate": 2, "fused": 3, "weights": 4, "smc_printed": 5, "smc_equivalent": 6,
        "hinf_static": 7, "hinf_synthesised": 8, "hybrid": 9, "copy": 10, "add": 11,
        "observer_begin": 12, "observer_end": 13, "lti": 14, "feedforward": 15,
-       "feedforward_midrange": 16, "ekf_update": 17, "ekf_step": 18, "ref_filter": 19}
+       "feedforward_midrange": 16, "ekf_update": 17, "ekf_step": 18, "ref_filter": 19,
+       "start_shape": 20}
 
 #: Columns of a code row: opcode, three register indices, parameter offset, state offset, two ints.
 CODE_WIDTH = 8
@@ -399,6 +400,21 @@ class ReferenceFilter:
 
 
 @dataclass(frozen=True)
+class StartShape:
+    """The start-up trajectory (:class:`design.startup.StartUp`), first in a program: its three
+    states are [count, theta_d(0), theta_d'(0)] (the reference captured at count 0); it replaces
+    ``r``, ``r_dot``, ``r_ddot`` by ``r - delta``, ``r_dot - delta'``, ``r_ddot - delta''``, in the
+    order of :meth:`design.startup.StartUp.delta`."""
+
+    T: float
+    h: float
+
+    def emit(self, asm: _Asm) -> None:
+        asm.clobber(_reg("r"), _reg("r_dot"), _reg("r_ddot"))
+        asm.op("start_shape", [self.T, self.h], states=3)
+
+
+@dataclass(frozen=True)
 class FeedforwardMidrange:
     """``output = J r_ddot - d_mid(r_dot)``, ``d_mid = (a + c r_dot) + (0.5 b) (exp(-alpha_min r_dot)
     + exp(-alpha_max r_dot))`` (:func:`design.sampled_loop.feedforward_torque`, ``"midrange"``)."""
@@ -452,12 +468,13 @@ class EkfUpdate:
 @dataclass(frozen=True, eq=False)
 class EkfStep:
     """One sample of the estimator (:func:`design.adaptive._ekf_step`): the update with
-    ``theta_m``, projection, the Euler prediction with the torque in ``tau``, the reset of a
-    non-finite state to the prior."""
+    ``theta_m``, projection, the Euler prediction with the torque in register ``torque``, the
+    reset of a non-finite state to the prior."""
 
     ekf: Ekf
+    torque: str = "tau"
 
     def emit(self, asm: _Asm) -> None:
         if id(self.ekf) not in asm.owners:
             raise ValueError("EkfStep needs the EkfUpdate of the same Ekf before it")
-        asm.op("ekf_step", self.ekf.constants(), i0=asm.owners[id(self.ekf)])
+        asm.op("ekf_step", self.ekf.constants(), r0=_reg(self.torque), i0=asm.owners[id(self.ekf)])

@@ -368,6 +368,43 @@ static void op_feedforward_midrange(RowsR reg, int n, const double *par, int dst
 
 /* dst += sum_l C_l w_l; w+_i = sum_l Ad_il w_l + Bd_i r_ddot (design.inverse, the model-inverse
    feedforward's filter on r_ddot; sums left to right) */
+/* the start-up trajectory (design.startup.StartUp.step): Z[st] the sample count, Z[st + 1],
+   Z[st + 2] theta_d(0), theta_d'(0) captured at count 0 */
+static void op_start_shape(RowsR reg, int n, const double *par, RowsR Z, int st)
+{
+    double T = par[0], h = par[1];
+    double inv = 1.0 / T;
+    double *r = RD(r), *rd = RD(r_dot), *rdd = RD(r_ddot);
+    for (int j = 0; j < TILE; j++) {
+        double count = Z[st][j];
+        int first = count == 0.0;
+        double r0 = first ? r[j] : Z[st + 1][j];
+        double rd0 = first ? rd[j] : Z[st + 2][j];
+        double t = count * h;
+        double s = t * inv;
+        int on = s < 1.0;
+        s = on ? s : 1.0;
+        double s2 = s * s;
+        double sig = s2 * s * (10.0 + s * (-15.0 + 6.0 * s));
+        double dsig = s2 * (30.0 + s * (-60.0 + 30.0 * s));
+        double ddsig = s * (60.0 + s * (-180.0 + 120.0 * s));
+        double p = r0 + rd0 * t;
+        double one = 1.0 - sig;
+        double d0 = one * p;
+        double d1 = one * rd0 - (dsig * inv) * p;
+        double d2 = -((ddsig * inv * inv) * p) - 2.0 * ((dsig * inv) * rd0);
+        d0 = on ? d0 : 0.0;
+        d1 = on ? d1 : 0.0;
+        d2 = on ? d2 : 0.0;
+        r[j] = r[j] - d0;
+        rd[j] = rd[j] - d1;
+        rdd[j] = rdd[j] - d2;
+        Z[st][j] = count + 1.0;
+        Z[st + 1][j] = r0;
+        Z[st + 2][j] = rd0;
+    }
+}
+
 static void op_ref_filter(RowsR reg, int n, const double *par, RowsR Z, int st, int nw, int dst, RowsR acc)
 {
     const double *C = par, *A = par + nw, *B = par + nw + nw * nw;
@@ -415,8 +452,9 @@ static void op_ekf_update(RowsR reg, int n, const double *par, RowsR Z, int st, 
 }
 
 /* one sample of the alpha estimator with the held torque (design.adaptive._ekf_step) */
-static void op_ekf_step(RowsR reg, int n, const double *par, RowsR Z, int st)
+static void op_ekf_step(RowsR reg, int n, const double *par, RowsR Z, int st, int src)
 {
+    const double *tq = reg[src >= 0 ? src : REG_tau];
     double R = par[0], lo = par[1], hi = par[2], a0 = par[3], v0 = par[4];
     double h = par[5], J = par[6], a = par[7], b = par[8], c = par[9], q22 = par[10], q33 = par[11];
     double h2 = 2.0 * h, hh = h * h, nb = -b;
@@ -442,7 +480,7 @@ static void op_ekf_step(RowsR reg, int n, const double *par, RowsR Z, int st)
         double f22 = 1.0 + h * d_om / J;
         double f23 = h * d_al / J;
         double o0 = th + h * om;
-        double o1 = om + h * (RD(tau)[j] + d) / J;
+        double o1 = om + h * (tq[j] + d) / J;
         double o3 = Q11 + h2 * Q12 + hh * Q22;
         double o4 = f22 * (Q12 + h * Q22) + f23 * (Q13 + h * Q23);
         double o5 = Q13 + h * Q23;
@@ -492,8 +530,9 @@ static void program(const i64 *code, i64 p0, i64 p1, const double *par, Rows reg
         case OP_feedforward: op_feedforward(reg, n, pp, r0, r2); break;
         case OP_feedforward_midrange: op_feedforward_midrange(reg, n, pp, r2); break;
         case OP_ekf_update: op_ekf_update(reg, n, pp, Z, i0, r2); break;
-        case OP_ekf_step: op_ekf_step(reg, n, pp, Z, i0); break;
+        case OP_ekf_step: op_ekf_step(reg, n, pp, Z, i0, r0); break;
         case OP_ref_filter: op_ref_filter(reg, n, pp, Z, st, i0, r2, acc); break;
+        case OP_start_shape: op_start_shape(reg, n, pp, Z, st); break;
         default: break;
         }
     }

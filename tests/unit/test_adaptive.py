@@ -82,3 +82,30 @@ def test_history_reproduces_the_policy_feedforward(adaptive):
         tau_k, z = ctrl.feedback(0.0, r.theta_m[:1, k], r.theta_dot_m[:1, k], rk, z)
         out.append(tau_k[0])
     assert np.max(np.abs(np.array(out) - fb_only)) < 1e-9
+
+
+def test_with_the_model_inverse_the_estimator_sees_the_rigid_feedforwards_torque(adaptive):
+    """With the model-inverse feedforward the estimator's input is the torque the rigid
+    feedforward would have commanded (module docstring of design.adaptive): the replay, given the
+    reference, must reproduce the run's own alpha_hat -- read back from the recorded torque, which
+    is feedback + inverse(r'') - d(r'; alpha_hat) -- and without the reference it is refused."""
+    from design.inverse import inverse_feedforward
+    from design.simulate import reference
+
+    st, sim, model, base = adaptive
+    inv = inverse_feedforward(model, 1e-3)
+    ctrl = AdaptiveController(base.feedback, inv.D, st.disturbance, base.ekf, name="adaptive/pid", inverse=inv)
+    r = simulate(model, ctrl, [-0.7, -0.7], "sine", SimulationParams(horizon_s=4.0))
+    with pytest.raises(ValueError, match="needs the runs' reference"):
+        ekf_history(ctrl, r.theta_m, r.tau)
+    h = ekf_history(ctrl, r.theta_m, r.tau, reference="sine", fs=1000.0)
+    ref = reference("sine", r.t)
+    z = np.zeros((1, ctrl.feedback.n_states))
+    fb = []
+    for k in range(r.t.size):
+        tau_k, z = ctrl.feedback(0.0, r.theta_m[:1, k], r.theta_dot_m[:1, k], reference("sine", r.t[k]), z)
+        fb.append(tau_k[0])
+    minus_d = r.tau[0] - np.array(fb) - inv.run(np.asarray(ref.r_ddot))
+    assert np.max(np.abs(minus_d + st.disturbance.torque(ref.r_dot, h["alpha_hat"][0]))) < 1e-9
+    # and the estimate moved towards alpha (the rigid model reads the hub consistently)
+    assert abs(h["alpha_hat"][0, -1] + 0.7) < abs(h["alpha_hat"][0, 0] + 0.7)

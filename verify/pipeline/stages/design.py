@@ -358,7 +358,9 @@ def _alpha_hat_one(study: Study, label: str, ctrl, runs: dict) -> tuple[list[dic
     tau_cmd = [r.tau - (r.noise if non == "torque" else 0.0) for (_, non), r in runs.items()]
     # one replay of the estimator for every cell's runs at once: its loop over the samples
     # is the cost, the runs are a vector
-    hist = ekf_history(ctrl, np.vstack([r.theta_m for r in runs.values()]), np.vstack(tau_cmd))
+    refs = [ref for (ref, _), r in runs.items() for _ in range(r.theta_m.shape[0])]
+    hist = ekf_history(ctrl, np.vstack([r.theta_m for r in runs.values()]), np.vstack(tau_cmd),
+                       reference=refs, fs=float(study.simulation.sample_rate_hz))
     nb, k5 = run_alpha.size, int(round(5.0 * study.simulation.sample_rate_hz))
     rows, curves = [], {}
     for c, ((ref, non), r) in enumerate(runs.items()):
