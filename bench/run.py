@@ -5,7 +5,9 @@
    compiled simulator's cold compile.
 2. ``bench/bench_montecarlo.py``: Monte Carlo runs per second serially, on 1 and
    on 2 Dask workers, scaling efficiency, task overhead, where a step's time goes.
-3. The whole job: wall time of a cold ``make report`` (outputs removed, .venv in
+3. ``bench/bench_designs.py``: the design issue's acceptance runs (every tuned design on seeds
+   the study never uses; the recommended design against each baseline, the sine's target).
+4. The whole job: wall time of a cold ``make report`` (outputs removed, .venv in
    place) and of a warm one (nothing changed), with the per-stage breakdown
    taken from the stage runner's log, and the time per sweep point.
 """
@@ -54,6 +56,15 @@ def bench_montecarlo() -> dict[str, str]:
     return kv
 
 
+def bench_designs() -> dict[str, str]:
+    script = ROOT / "bench" / "bench_designs.py"
+    out = subprocess.run([sys.executable, str(script)], cwd=ROOT, capture_output=True, text=True, check=True)
+    print()
+    print(out.stdout, end="")
+    last = [ln for ln in out.stdout.splitlines() if ln.startswith("designs_")]
+    return _kv(last[-1]) if last else {}
+
+
 def bench_report(config: str = "configs/paper.toml") -> dict[str, str]:
     tmp = Path(tempfile.mkdtemp(prefix="bench_report_"))
     try:
@@ -90,6 +101,7 @@ def main() -> int:
     kv: dict[str, str] = {}
     kv.update(bench_simulator())
     kv.update(bench_montecarlo())
+    kv.update(bench_designs())
     kv.update(bench_report())
     print("\n" + " ".join(f"{k}={v}" for k, v in kv.items()))
     return 0
