@@ -42,7 +42,7 @@ from design.plant import FlexibleLink
 from design.sampled_loop import LoopGrid, loop_prediction, plant_sampling
 
 __all__ = ["Limits", "DesignProblem", "Design", "DesignError", "CELLS", "solve", "predict",
-           "MAX_EXCHANGES", "ipopt_minimise", "problem_for"]
+           "MAX_EXCHANGES", "ipopt_minimise", "problem_for", "worst_noise"]
 
 #: The (reference, noise reading) cells of the objective, in order.
 CELLS = (("sine", "theta"), ("sine", "torque"), ("square", "theta"), ("square", "torque"))
@@ -198,7 +198,10 @@ class _Context:
 
 _OUTPUTS = ("radius",) + tuple(f"metric_{r}_{n}" for r, n in CELLS) + tuple(
     f"{q}_{n}" for n in ("theta", "torque") for q in ("rms_tau", "rms_rate", "rms_e")) + (
-    "clean_sine", "clean_square")
+    "clean_sine", "clean_square") + tuple(
+    f"{q}_sine_{n}" for n in ("theta", "torque") for q in ("rms_tau", "rms_rate", "rms_e"))
+# The rms noise quantities: ``<q>_<reading>`` in the loop at rest (the square pulse's),
+# ``<q>_sine_<reading>`` in the loop along the sine (design.sampled_loop); a budget holds for both.
 
 
 def _predict_expr(ctx: _Context, alpha: float, mats, feedforward: str, extra_rows=None):
@@ -209,6 +212,9 @@ def _predict_expr(ctx: _Context, alpha: float, mats, feedforward: str, extra_row
     for n in ("theta", "torque"):
         vals += [pr.noise[n]["rms_tau"], pr.noise[n]["rms_rate"], pr.noise[n]["rms_e"]]
     vals += [pr.clean["sine"], pr.clean["square"]]
+    for n in ("theta", "torque"):
+        ns = pr.noise_sine.get(n, pr.noise[n])
+        vals += [ns["rms_tau"], ns["rms_rate"], ns["rms_e"]]
     return ca.vertcat(*vals), pr.peak_tau, pr.peak_rate, pr
 
 
@@ -227,6 +233,12 @@ def _numeric_discrete(fam: Family, values: dict, ctx: _Context):
     M[:n, :n], M[:n, n:] = Ac * ctx.grid.h, Bc * ctx.grid.h
     E = scipy.linalg.expm(M)
     return E[:n, :n], E[:n, n:], Cc, Dc
+
+
+def worst_noise(pred: dict, q: str, reading: str) -> float:
+    """The larger of ``q`` (``"rms_tau"`` or ``"rms_rate"``) in the loop at rest and along the
+    sine: what the budget is held to."""
+    return max(pred[f"{q}_{reading}"], pred[f"{q}_sine_{reading}"])
 
 
 def _named(vec: np.ndarray, pt: np.ndarray, prate: np.ndarray) -> dict:
@@ -274,8 +286,9 @@ def _constraint_rows(vec, pt, prate, t, lim: Limits, h: float):
         g.append(vec[idx[f"metric_{c[0]}_{c[1]}"]] / t[i] - 1.0)
     g.append(ca.log(vec[idx["radius"]]) / h / _decay_scale(lim) + (1.0 if lim.decay_margin > 0 else 0.0))
     for n in ("theta", "torque"):
-        g.append(vec[idx[f"rms_tau_{n}"]] / lim.torque_rms_max - 1.0)
-        g.append(vec[idx[f"rms_rate_{n}"]] / lim.rate_rms_max - 1.0)
+        for where in ("", "sine_"):
+            g.append(vec[idx[f"rms_tau_{where}{n}"]] / lim.torque_rms_max - 1.0)
+            g.append(vec[idx[f"rms_rate_{where}{n}"]] / lim.rate_rms_max - 1.0)
     lb += [-math.inf] * len(g)
     ub += [0.0] * len(g)
     g.append(pt / lim.torque_peak_max)
@@ -298,10 +311,10 @@ def _violations(pred: dict, lim: Limits, h: float) -> dict:
              if pred["radius"] > 0 else -1.0)  # radius 0: every mode dies in finitely many samples
     return {
         "decay_margin": decay,
-        "torque_rms_theta": pred["rms_tau_theta"] / lim.torque_rms_max - 1.0,
-        "torque_rms_torque": pred["rms_tau_torque"] / lim.torque_rms_max - 1.0,
-        "rate_rms_theta": pred["rms_rate_theta"] / lim.rate_rms_max - 1.0,
-        "rate_rms_torque": pred["rms_rate_torque"] / lim.rate_rms_max - 1.0,
+        "torque_rms_theta": worst_noise(pred, "rms_tau", "theta") / lim.torque_rms_max - 1.0,
+        "torque_rms_torque": worst_noise(pred, "rms_tau", "torque") / lim.torque_rms_max - 1.0,
+        "rate_rms_theta": worst_noise(pred, "rms_rate", "theta") / lim.rate_rms_max - 1.0,
+        "rate_rms_torque": worst_noise(pred, "rms_rate", "torque") / lim.rate_rms_max - 1.0,
         "torque_peak": pred["peak_tau"] / lim.torque_peak_max - 1.0,
         "rate_peak": pred["peak_rate"] / lim.rate_peak_max - 1.0,
     }

@@ -42,6 +42,15 @@ Noise
     discrete Lyapunov equation; within a hold, offset i adds ``A^i`` and ``Gamma_i``; from rest
     the covariance at block j is ``S - Phi^j S Phi'^j`` (the transient). The rms noise torque and
     rate are means over the metric window's holds of that covariance from rest, as measured.
+    The loop the noise meets is linearised about the hub's motion: at rest for the square pulse
+    (the hub rests between its edges), and for the sine with d's slope averaged along it,
+    ``mean over t of d'(cos t) = c - b alpha I_0(alpha)`` (the loop's A with that slope): d's
+    slope varies by a factor e^2 over the sine's period at |alpha| = 1, and the slope at rest
+    misstates the rms noise rate there by up to 20 % (an LQG under the torque noise at alpha = -1,
+    64 seeds; tests/unit/test_sampled_loop.py); the averaged slope halves that (-9 %): the slope's
+    variation within the period is not modelled. The decay margin holds for both loops. What is
+    averaged is the slope only; the sine's deterministic response keeps the exact periodic
+    forcing above.
 Metric (:data:`METRIC`)
     The study's tracking metric, the mean of |e| over the samples t in [start, horizon]
     (defaults 2 s and 20 s) of a run from rest, e = theta_d - theta. The linear loop makes e_k
@@ -58,7 +67,7 @@ of predictions beside the simulation's measurements).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import casadi as ca
 import numpy as np
@@ -219,6 +228,9 @@ class PlantSampling:
     startup : dict
         Per feedforward reading and reference: the start-up's inputs (3, K) -- the reference's,
         its rate's and the held torque's differences (module docstring); empty without one.
+    Ad_sine, Bd_sine : ndarray or None
+        The ZOH of the loop the noise meets along the sine (d's slope averaged along it; module
+        docstring); None: that at rest.
     """
 
     alpha: float
@@ -230,6 +242,8 @@ class PlantSampling:
     forcing: dict
     square_offset: dict
     startup: dict = field(default_factory=dict)
+    Ad_sine: np.ndarray | None = None
+    Bd_sine: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -352,6 +366,12 @@ def plant_sampling(model: FlexibleLink, alpha: float, h: float, J_ff: float,
     E = scipy.linalg.expm(np.block([[A * h, G[:, None] * h], [np.zeros((1, n + 1))]]))
     Ad, Bd = E[:n, :n], E[:n, n]
     dist = model.disturbance
+    a_ = float(alpha)
+    mean_slope = float(_harmonics(lambda t: dist.c - dist.b * a_ * np.exp(-a_ * np.cos(t)), 0)[0].real)
+    A_s = A.copy()
+    A_s[:, model.theta_dot_index] += G * (mean_slope - dist.slope(a_))
+    E = scipy.linalg.expm(np.block([[A_s * h, G[:, None] * h], [np.zeros((1, n + 1))]]))
+    Ad_s, Bd_s = E[:n, :n], E[:n, n]
     K = REFERENCE_HARMONICS
     ref = _harmonics(np.sin, K)
     ref_rate = _harmonics(np.cos, K)
@@ -377,7 +397,8 @@ def plant_sampling(model: FlexibleLink, alpha: float, h: float, J_ff: float,
         start = {kind: {r: _start_inputs(startup, kind, r, J_ff, dist, float(alpha), slope, estimator, inverse)
                         for r in ("sine", "square")} for kind in feedforwards}
     C = model.C
-    return PlantSampling(float(alpha), Ad, Bd, C[0].copy(), C[1].copy(), C[2].copy(), forcing, offset, start)
+    return PlantSampling(float(alpha), Ad, Bd, C[0].copy(), C[1].copy(), C[2].copy(), forcing, offset, start,
+                         Ad_s, Bd_s)
 
 
 # --------------------------------------------------------------------------- the closed loop
@@ -780,7 +801,10 @@ class LoopPrediction:
     metric : dict
         (reference, reading) -> expected metric [rad] (:data:`METRIC`).
     noise : dict
-        reading -> dict(rms_e, rms_tau, rms_rate) of the noise alone, time-averaged [rad, N m, rad/s].
+        reading -> dict(rms_e, rms_tau, rms_rate) of the noise alone, time-averaged [rad, N m, rad/s],
+        in the loop at rest (the square pulse's).
+    noise_sine : dict
+        The same in the loop along the sine (module docstring); empty without the sine.
     clean : dict
         reference -> mean |m_k| of the deterministic error alone over the window [rad].
     peak_tau, peak_rate : MX
@@ -793,6 +817,7 @@ class LoopPrediction:
     clean: dict
     peak_tau: ca.MX
     peak_rate: ca.MX
+    noise_sine: dict = field(default_factory=dict)
 
 
 def loop_prediction(ps: PlantSampling, controller, grid: LoopGrid, sim: SimulationParams,
@@ -818,17 +843,30 @@ def loop_prediction(ps: PlantSampling, controller, grid: LoopGrid, sim: Simulati
     for ref, (ks, w, m) in list(det.items()):
         if ps.startup:
             det[ref] = (ks, w, m + _start_response(loop, ps.startup[feedforward][ref], ks))
-    metric, noise = {}, {}
+    loop_sine = None
+    if "sine" in references and ps.Ad_sine is not None:
+        loop_sine = _loop(replace(ps, Ad=ps.Ad_sine, Bd=ps.Bd_sine), Ak, Bk, Ck, Dk, float(sim.derivative_tau),
+                          grid.h)
+    if loop_sine is not None:
+        # the decay margin holds for both linearisations (the noise covariance along the sine
+        # exists only where its loop is stable)
+        radius = ca.fmax(radius, spectral_radius(loop_sine.A))
+    metric, noise, noise_sine = {}, {}, {}
     for reading in readings:
         s2 = sim.power_of(reading) / float(sim.noise_sample_time)
         ns = _noise(loop, reading, s2, grid, doublings, extra_rows)
         noise[reading] = {"rms_e": ns.rms_e, "rms_tau": ns.rms_tau, "rms_rate": ns.rms_rate, **ns.extra}
+        by_ref = {ref: ns for ref in det}
+        if loop_sine is not None:
+            nss = _noise(loop_sine, reading, s2, grid, doublings, None)
+            noise_sine[reading] = {"rms_e": nss.rms_e, "rms_tau": nss.rms_tau, "rms_rate": nss.rms_rate}
+            by_ref["sine"] = nss
         for ref, (ks, w, m) in det.items():
-            var = ca.fmax(_noise_var_at(ns, grid, ks), 1e-30)
+            var = ca.fmax(_noise_var_at(by_ref[ref], grid, ks), 1e-30)
             metric[(ref, reading)] = ca.dot(ca.DM(w), _folded_mean(m, var))
     clean = {ref: ca.dot(ca.DM(w), ca.fabs(m)) for ref, (ks, w, m) in det.items()}
     if peaks:
         pt, pr = _step_peaks(loop, fs)
     else:
         pt = pr = ca.MX.zeros(0, 1)
-    return LoopPrediction(radius, metric, noise, clean, pt, pr)
+    return LoopPrediction(radius, metric, noise, clean, pt, pr, noise_sine)

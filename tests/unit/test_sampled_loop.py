@@ -112,3 +112,57 @@ def test_grid_weights_sum_to_one_and_refine_after_jumps():
     f = np.where(k < 10000, 1.0 + 1e-4 * k, 3.0)
     exact = np.mean(np.where(np.arange(2000, 20001) < 10000, 1.0 + 1e-4 * np.arange(2000, 20001), 3.0))
     assert float(np.dot(w, f)) == pytest.approx(exact, rel=1e-12)
+
+
+def test_the_sines_noise_loop_takes_ds_slope_averaged_along_the_sine():
+    """Closed form: along theta_d' = cos t the mean of d'(theta_d') = c - b alpha exp(-alpha cos t)
+    is c - b alpha I_0(alpha) (scipy's Bessel function, an independent computation)."""
+    import scipy.linalg
+    import scipy.special
+
+    st = Study()
+    model = build_model(st.plant, st.disturbance, replace(st.discretisation, n_modes=2, n_elements=12))
+    d, h = st.disturbance, 1e-3
+    for alpha in (-1.0, -0.3, 0.0, 0.8):
+        ps = plant_sampling(model, alpha, h, st.plant.J_rigid)
+        A = model.A(alpha)
+        A[:, model.theta_dot_index] += model.G * (d.c - d.b * alpha * scipy.special.i0(alpha) - d.slope(alpha))
+        n = A.shape[0]
+        E = scipy.linalg.expm(np.block([[A * h, model.G[:, None] * h], [np.zeros((1, n + 1))]]))
+        np.testing.assert_allclose(ps.Ad_sine, E[:n, :n], rtol=0, atol=1e-13)
+        np.testing.assert_allclose(ps.Bd_sine, E[:n, n], rtol=0, atol=1e-13)
+    # at alpha = 0 the slope is c along any motion: the two loops are one
+    ps0 = plant_sampling(model, 0.0, h, st.plant.J_rigid)
+    np.testing.assert_array_equal(ps0.Ad_sine, ps0.Ad)
+
+
+def test_the_sines_noise_rate_is_predicted_where_the_slope_at_rest_misses_it():
+    """An LQG of the study's family at alpha = -1 under the torque noise along the sine (d's slope
+    varies by e^2 over the period): the nonlinear simulation's rms noise rate (64 seeds, noisy
+    minus noise-free runs) against the design model's. Measured: 0.0800 rad/s simulated (standard
+    error 3.7 %), 0.0730 with the slope averaged along the sine (-8.8 %), 0.0639 with the loop at
+    rest (-20 %): the average halves the error, it does not remove it (the slope's variation
+    within the period is not in the model)."""
+    from design import registry
+    from design.optimise import predict, problem_for
+
+    st = Study()
+    sim = replace(st.simulation, noise_on="torque")
+    st = replace(st, simulation=sim)
+    lab = "baseline/lqg"
+    values = {"q_i": 4.0e-4, "rho": 1.6e-4, "w": 4.1e-3}
+    ctrl = registry.build(st, lab, {"designs": {lab: values}})
+    model = registry.model_for(st, lab)
+    p = predict(problem_for(st, lab, values), values, model, sim, [-1.0], st.plant.J_rigid)[-1.0]
+    n = 64
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        clean = simulate(model, ctrl, np.full(n, -1.0), "sine", sim)
+        noisy = simulate(model, ctrl, np.full(n, -1.0), "sine", sim, noise=True, seeds=4100 + np.arange(n))
+    k0 = sim.metric_start_index
+    ms = np.mean((noisy.theta_dot - clean.theta_dot)[:, k0:] ** 2, axis=1)
+    est = math.sqrt(float(np.mean(ms)))
+    se = 0.5 * float(np.std(ms)) / math.sqrt(n) / float(np.mean(ms))
+    avg, rest = p["rms_rate_sine_torque"], p["rms_rate_torque"]
+    assert abs(avg / est - 1.0) < abs(rest / est - 1.0) - 0.05  # closer than the loop at rest, clearly
+    assert abs(avg / est - 1.0) < 0.09 + 2 * se

@@ -121,12 +121,12 @@ def _csv_rows(study: Study, label: str, values: Mapping[str, float], tables) -> 
 
 
 #: design_check.csv model column -> the prediction's key (with the reading substituted).
-_MODEL_COLUMNS = {"metric_model": "metric_{ref}_{non}", "rms_noise_torque_model": "rms_tau_{non}",
-                  "rms_noise_rate_model": "rms_rate_{non}"}
+_MODEL_COLUMNS = {"metric_model": "metric_{ref}_{non}", "rms_noise_torque_model": "rms_tau_{where}{non}",
+                  "rms_noise_rate_model": "rms_rate_{where}{non}"}
 
 
 def _model(study: Study, label: str, values: Mapping[str, float], tables) -> list[str]:
-    from design.optimise import predict
+    from design.optimise import predict, worst_noise
 
     chk = tables["design_check.csv"]
     mine = chk[chk["design"] == label]
@@ -143,7 +143,8 @@ def _model(study: Study, label: str, values: Mapping[str, float], tables) -> lis
     for _, r in mine.iterrows():
         p = pred[float(r["alpha"])]
         for col, key in _MODEL_COLUMNS.items():
-            want = p[key.format(ref=r["reference"], non=r["noise_on"])]
+            want = p[key.format(ref=r["reference"], non=r["noise_on"],
+                                where="sine_" if r["reference"] == "sine" else "")]
             if not _close(float(r[col]), want):
                 out.append(f"tables/design_check.csv: {label} {col} at alpha = {r['alpha']}, "
                            f"{r['reference']}, noise on {r['noise_on']} is {r[col]}, but the design model "
@@ -154,10 +155,10 @@ def _model(study: Study, label: str, values: Mapping[str, float], tables) -> lis
     for a, p in sorted(pred.items()):
         decay = -math.log(p["radius"]) / h if p["radius"] > 0 else math.inf
         worst = [("decay rate", lim.decay_margin, decay, "min"),
-                 ("rms noise torque (angle noise)", lim.torque_rms_max, p["rms_tau_theta"], "max"),
-                 ("rms noise torque (torque noise)", lim.torque_rms_max, p["rms_tau_torque"], "max"),
-                 ("rms noise rate (angle noise)", lim.rate_rms_max, p["rms_rate_theta"], "max"),
-                 ("rms noise rate (torque noise)", lim.rate_rms_max, p["rms_rate_torque"], "max"),
+                 ("rms noise torque (angle noise)", lim.torque_rms_max, worst_noise(p, "rms_tau", "theta"), "max"),
+                 ("rms noise torque (torque noise)", lim.torque_rms_max, worst_noise(p, "rms_tau", "torque"), "max"),
+                 ("rms noise rate (angle noise)", lim.rate_rms_max, worst_noise(p, "rms_rate", "theta"), "max"),
+                 ("rms noise rate (torque noise)", lim.rate_rms_max, worst_noise(p, "rms_rate", "torque"), "max"),
                  ("step peak torque", lim.torque_peak_max, p["peak_tau"], "max"),
                  ("step peak rate", lim.rate_peak_max, p["peak_rate"], "max")]
         for what, bound, v, side in worst:

@@ -55,7 +55,7 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
 from design import interrupts, registry  # noqa: E402
-from design.optimise import CELLS, Design, DesignError, predict, problem_for, solve  # noqa: E402
+from design.optimise import CELLS, Design, DesignError, predict, problem_for, solve, worst_noise  # noqa: E402
 from design.params import Study  # noqa: E402
 from design.simulate import simulate  # noqa: E402
 from verify.pipeline.runner import StageContext  # noqa: E402
@@ -214,9 +214,9 @@ def design_rows(study: Study, designs: dict[str, Design | str]) -> pd.DataFrame:
             rows.append({"design": label, "quantity": f"metric_{ref}_{rd}", "value": d.cells[(ref, rd)],
                          "note": f"predicted worst-alpha metric [rad], {ref}, noise on {rd}"})
         lim = p.limits
-        worst = {q: max(v[q] for v in d.predictions.values()) for q in
-                 ("rms_tau_theta", "rms_tau_torque", "rms_rate_theta", "rms_rate_torque", "peak_tau",
-                  "peak_rate", "radius")}
+        worst = {q: max(v[q] for v in d.predictions.values()) for q in ("peak_tau", "peak_rate", "radius")}
+        worst.update({f"{q}_{n}": max(worst_noise(v, q, n) for v in d.predictions.values())
+                      for q in ("rms_tau", "rms_rate") for n in ("theta", "torque")})
         h = 1.0 / float(study.simulation.sample_rate_hz)
         cons = [("decay_rate", -math.log(worst["radius"]) / h, lim.decay_margin, math.inf, "1/s",
                  "slowest decay of the sampled loop, -ln(spectral radius)/h", "decay_margin"),
@@ -235,7 +235,10 @@ def design_rows(study: Study, designs: dict[str, Design | str]) -> pd.DataFrame:
         for q, v, lo, hi, unit, what, tag in cons:
             rows.append({"design": label, "quantity": q, "value": v, "lower_bound": lo, "upper_bound": hi,
                          "active": "yes" if tag in d.active else "no",
-                         "note": f"constraint [{unit}]: {what}, worst over the alpha grid"})
+                         "note": f"constraint [{unit}]: {what}, worst over the alpha grid"
+                                 + (" and the loop at rest and along the sine" if q.startswith(("torque_rms",
+                                                                                               "rate_rms"))
+                                    else "")})
     return pd.DataFrame(rows, columns=DESIGN_COLUMNS)
 
 
@@ -314,8 +317,9 @@ def check_rows(study: Study, designs: dict, done: dict | None = None) -> tuple[p
                 sim_r = float(np.sqrt(np.mean(v["rate"][ok] ** 2))) if ok.any() else math.nan
                 p = pred[float(a)] if pred is not None else None
                 mod_m = p[f"metric_{ref}_{non}"] if p else math.nan
-                mod_t = p[f"rms_tau_{non}"] if p else math.nan
-                mod_r = p[f"rms_rate_{non}"] if p else math.nan
+                where = "sine_" if ref == "sine" else ""
+                mod_t = p[f"rms_tau_{where}{non}"] if p else math.nan
+                mod_r = p[f"rms_rate_{where}{non}"] if p else math.nan
                 rows.append({
                     "design": label, "reference": ref, "noise_on": non, "alpha": float(a),
                     "n_runs": int(sel.sum()), "diverged": int((sel & v["diverged"]).sum()),

@@ -1194,8 +1194,9 @@ def _design_comparison(doc: Document, dz: pd.DataFrame, chk: pd.DataFrame, table
         text.append(f"The design model against the simulation (linear designs but the mixed-sensitivity one): the "
                     f"rms noise torque within {_n(100 * t, 2)} %, the rms noise rate within {_n(100 * r, 2)} %"
                     + (f" ({_n(100 * a0.rate_rel_diff.abs().max(), 2)} % at α = 0, where d is linear in θ̇: the "
-                       "model takes d's slope at rest, and at |α| = 1 the slope varies along the sine and with "
-                       "the noise)" if len(a0) else "")
+                       "model takes d's slope at rest for the square pulse and its average along the sine for the "
+                       "sine, while at |α| = 1 the slope varies within the sine's period and with the noise)"
+                       if len(a0) else "")
                     + f"; the metric within {_n(100 * lin.metric_rel_diff.abs().max(), 2)} % (the adaptive "
                     "designs' estimate of α converges during the run; the model assumes it known).")
     rec = chk[(chk.design == best) & (chk.diverged == 0)]
