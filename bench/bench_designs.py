@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import os
 import sys
 import time
@@ -59,7 +60,8 @@ def run(seeds: int, first_seed: int) -> dict:
             e = np.asarray(reference(ref, t).r) - res.theta
             m = np.mean(np.abs(e[:, t >= sim.metric_start]), axis=1)
             ok = ~res.diverged
-            worst = max(float(np.mean(m[ok & (a == x)])) for x in ALPHAS if np.any(ok & (a == x)))
+            # an alpha whose every run diverged has no metric: the cell's worst is then infinite
+            worst = max(float(np.mean(m[ok & (a == x)])) if np.any(ok & (a == x)) else math.inf for x in ALPHAS)
             out[(lab, ref, non)] = (worst, int(res.diverged.sum()))
     return {"labels": labels, "cells": out, "recommended": designs["recommended"]}
 
@@ -84,8 +86,9 @@ def main() -> None:
             row += f"{w:.4f} ({d})".rjust(20)
         print(row)
     rec = r["recommended"]
-    base = [lab for lab in r["labels"] if lab.startswith("baseline/")]
-    below = all(r["cells"][(rec, *c)][0] < min(r["cells"][(b, *c)][0] for b in base) for c in CELLS)
+    base = [lab for lab in r["labels"] if lab.startswith("baseline/") and lab != rec]
+    below = bool(base) and all(r["cells"][(rec, *c)][0] < min(r["cells"][(b, *c)][0] for b in base)
+                               for c in CELLS)
     sine = max(r["cells"][(rec, "sine", n_)][0] for n_ in ("theta", "torque"))
     div = sum(r["cells"][(rec, *c)][1] for c in CELLS)
     met = "met" if sine <= SINE_TARGET else "NOT met"

@@ -4,7 +4,8 @@ The problem, the same for every family (:mod:`design.families`):
 
     minimise   mean over the (reference, noise reading) cells of  max over alpha of  metric
     subject to, at every alpha of the grid and under each noise reading:
-               spectral radius of the sampled loop <= exp(-decay_margin h)
+               spectral radius of the sampled loop <= exp(-decay_margin h)  (at rest and along the
+                                                          sine: design.sampled_loop)
                rms torque the noise causes <= torque_rms_max,  rms hub rate <= rate_rms_max
                |tau_fb| <= torque_peak_max and |theta_dot| <= rate_peak_max along a unit step
     over       the family's variables in their bounds (log scale)
@@ -479,7 +480,8 @@ def solve(problem: DesignProblem, model: FlexibleLink, sim: SimulationParams, J:
     if not all(p["radius"] < 1.0 for p in start_pred.values()):
         bad = [a for a, p in start_pred.items() if not p["radius"] < 1.0]
         raise DesignError(f"{problem.label}: the start {problem.start} is not stabilising at alpha = "
-                          f"{bad} (spectral radius >= 1): choose a stabilising design.{fam.name}.start")
+                          f"{bad} (spectral radius >= 1 of the loop at rest or of the loop along the sine, "
+                          f"d's slope averaged along it): choose a stabilising design.{fam.name}.start")
     t0 = np.array([max(p[f"metric_{r}_{n}"] for p in start_pred.values()) for r, n in CELLS]) * 1.05
     status, iters, kkt, exchanges, notes = "", 0, {}, 0, []
     for rnd in range(MAX_EXCHANGES + 1):

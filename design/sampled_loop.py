@@ -31,9 +31,11 @@ Start-up (:mod:`design.startup`)
     theta_d plus the loop's response to the differences ``(-delta, -delta', dq)`` entering as
     the reference, its rate and a held torque, with ``dq = -J delta'' + tau_ff(r') - tau_ff(theta_d')
     + d_lin(r') - d_lin(theta_d')`` (d_lin the part of d the loop's A does not carry; within a
-    period at its midpoint: an O(h^2) quadrature, the only one). They vanish from T on, so from
-    there the response is ``c_e A^(k - K) xi_K``, xi_K the state they leave at sample K (exact, in
-    blocks of :data:`START_BLOCK` samples).
+    period at its midpoint: an O(h^2) quadrature, the only one). From T on they vanish but for
+    the model inverse's response to -delta'', which rings on (its lightly damped clamped modes:
+    3-5 N m after T for T = 1 s, still ~3 N m at 20 s), a sum of its poles' powers carried in
+    closed form; so from sample K the response is ``c_e A^(k - K) xi_K`` plus that ringing's,
+    xi_K the state the inputs leave at K (exact, in blocks of :data:`START_BLOCK` samples).
 Noise
     Simulink's band-limited white noise as the simulator draws it: one Gaussian value of
     variance P / Ts held over Ts = M h (M = 100 samples at the defaults), on theta_m or added to
@@ -270,9 +272,11 @@ def _start_inputs(startup, kind: str, ref: str, J_ff: float, dist: DisturbancePa
     from design.simulate import reference
 
     h = startup.h
-    K = int(math.ceil(startup.T / h)) + 1
-    t = np.arange(K) * h
     ref0 = reference(ref, 0.0)
+    K = int(math.ceil(startup.T / h))  # the first sample where delta is 0 (its own arithmetic says)
+    while any(np.any(np.asarray(x) != 0) for x in startup.delta(K * h, ref0.r, ref0.r_dot)):
+        K += 1
+    t = np.arange(K) * h
     d0, d1, d2 = startup.delta(t, ref0.r, ref0.r_dot)
     rd = np.asarray(reference(ref, t).r_dot, float)
     _, d1m, _ = startup.delta(t + 0.5 * h, ref0.r, ref0.r_dot)

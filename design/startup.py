@@ -19,8 +19,11 @@ fast beside T). The study's metric still measures theta_d - theta, from
 ``simulation.metric_start_s`` on, which must not precede T.
 
 Why this is not tuning to the metric: it changes no gain and no loop (the certificates are the
-feedback's, and the start-up adds a bounded torque over [0, T]); it is what a tracking
-controller does when its reference does not start at the plant's state. ``T = 0`` turns it off.
+feedback's; the start-up adds a bounded exogenous torque: -J delta'' on [0, T], and with the model
+inverse that filter's response to it, which rings on after T -- measured 3-5 N m after T = 1 s and
+still ~3 N m at 20 s on the default arm, the clamped modes being lightly damped); it is what a
+tracking controller does when its reference does not start at the plant's state. ``T = 0`` (the
+default) turns it off.
 """
 
 from __future__ import annotations

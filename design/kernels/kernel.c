@@ -366,8 +366,6 @@ static void op_feedforward_midrange(RowsR reg, int n, const double *par, int dst
     }
 }
 
-/* dst += sum_l C_l w_l; w+_i = sum_l Ad_il w_l + Bd_i r_ddot (design.inverse, the model-inverse
-   feedforward's filter on r_ddot; sums left to right) */
 /* the start-up trajectory (design.startup.StartUp.step): Z[st] the sample count, Z[st + 1],
    Z[st + 2] theta_d(0), theta_d'(0) captured at count 0 */
 static void op_start_shape(RowsR reg, int n, const double *par, RowsR Z, int st)
@@ -405,6 +403,8 @@ static void op_start_shape(RowsR reg, int n, const double *par, RowsR Z, int st)
     }
 }
 
+/* dst += sum_l C_l w_l; w+_i = sum_l Ad_il w_l + Bd_i r_ddot (design.inverse, the model-inverse
+   feedforward's filter on r_ddot; sums left to right) */
 static void op_ref_filter(RowsR reg, int n, const double *par, RowsR Z, int st, int nw, int dst, RowsR acc)
 {
     const double *C = par, *A = par + nw, *B = par + nw + nw * nw;

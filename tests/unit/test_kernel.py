@@ -30,7 +30,9 @@ from design.simulate import ENGINE_ENV, simulate, simulate_blocks, simulate_plan
 # Issue 20 asks for 1e-12; measured worst 1.05e-12 (corrected/hybrid_K2's torque, torque noise,
 # square reference: the loop of largest gain, which amplifies the last-bit differences of exp
 # and tanh), every other controller and signal below 1e-12. The bound is what was measured.
-RTOL = 1e-10
+# (The start-up trajectory, off in every registered controller, has its own comparison in
+# tests/unit/test_startup.py.)
+RTOL = 2e-12
 DESIGNS = json.loads((Path(__file__).resolve().parents[1] / "data" / "reduced_tables" / "design.json")
                      .read_text())
 

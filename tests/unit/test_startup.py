@@ -93,7 +93,8 @@ def test_the_hub_follows_the_start_up_not_theta_d_before_T():
 def test_the_design_model_predicts_the_noise_free_metric_with_the_start_up(ref):
     """The design model (design/sampled_loop.py, start-up by superposition) against the nonlinear
     simulation at alpha = 0, where the linearisation is exact to first order along the reference:
-    measured agreement 1e-4 relative (baseline/pid, the committed design)."""
+    measured agreement 4e-5 relative on the sine, 2e-4 on the square (baseline/pid, the committed
+    design)."""
     study = _study(1.0)
     lab = "baseline/pid"
     values = DESIGNS["designs"][lab]
@@ -111,3 +112,14 @@ def test_the_design_model_predicts_the_noise_free_metric_with_the_start_up(ref):
     pred0 = predict(p0, values, model, study.simulation, [0.0], study.plant.J_rigid)[0.0][f"clean_{ref}"]
     assert abs(pred - sim) <= 0.01 * sim
     assert abs(pred0 - sim) > 0.03 * sim
+
+
+def test_a_start_up_as_long_as_the_metrics_start_is_modelled():
+    """The config allows T up to the metric's start (2 s): the design model must take it (its
+    inputs end at the first sample where delta is 0, here the metric's first)."""
+    study = _study(2.0)
+    lab = "baseline/pid"
+    values = DESIGNS["designs"][lab]
+    p = problem_for(study, lab, values)
+    pred = predict(p, values, registry.model_for(study, lab), study.simulation, [0.0], study.plant.J_rigid)
+    assert np.isfinite(pred[0.0]["clean_sine"]) and np.isfinite(pred[0.0]["clean_square"])

@@ -219,7 +219,8 @@ def design_rows(study: Study, designs: dict[str, Design | str]) -> pd.DataFrame:
                       for q in ("rms_tau", "rms_rate") for n in ("theta", "torque")})
         h = 1.0 / float(study.simulation.sample_rate_hz)
         cons = [("decay_rate", -math.log(worst["radius"]) / h, lim.decay_margin, math.inf, "1/s",
-                 "slowest decay of the sampled loop, -ln(spectral radius)/h", "decay_margin"),
+                 "slowest decay of the sampled loop (the worse of the loop at rest and along the sine), "
+                 "-ln(spectral radius)/h", "decay_margin"),
                 ("torque_rms_theta", worst["rms_tau_theta"], 0.0, lim.torque_rms_max, "N m",
                  "rms torque the angle noise causes", "torque_rms_theta"),
                 ("torque_rms_torque", worst["rms_tau_torque"], 0.0, lim.torque_rms_max, "N m",
