@@ -29,6 +29,17 @@ def _kv(line: str) -> dict[str, str]:
     return dict(tok.split("=", 1) for tok in line.split() if "=" in tok)
 
 
+def _script(name: str, prefix: str) -> dict[str, str]:
+    """Run bench/<name>, print what it prints, return the key=value pairs of its last line that
+    starts with ``prefix``."""
+    out = subprocess.run([sys.executable, str(ROOT / "bench" / name)], cwd=ROOT, capture_output=True, text=True,
+                         check=True)
+    print()
+    print(out.stdout, end="")
+    last = [ln for ln in out.stdout.splitlines() if ln.startswith(prefix)]
+    return _kv(last[-1]) if last else {}
+
+
 def bench_simulator() -> dict[str, str]:
     script = ROOT / "bench" / "bench_simulate.py"
     if not script.exists():
@@ -42,12 +53,7 @@ def bench_simulator() -> dict[str, str]:
 
 
 def bench_montecarlo() -> dict[str, str]:
-    script = ROOT / "bench" / "bench_montecarlo.py"
-    out = subprocess.run([sys.executable, str(script)], cwd=ROOT, capture_output=True, text=True, check=True)
-    print()
-    print(out.stdout, end="")
-    last = [ln for ln in out.stdout.splitlines() if ln.startswith("mc_")]
-    kv = _kv(last[-1]) if last else {}
+    kv = _script("bench_montecarlo.py", "mc_")
     if kv:
         print(f"montecarlo: serial {kv['mc_runs_per_s_serial']} runs/s, 1 worker {kv['mc_runs_per_s_1w']}, "
               f"2 workers {kv['mc_runs_per_s_2w']} (efficiency {float(kv['mc_efficiency_2w']):.0%}, "
@@ -57,12 +63,7 @@ def bench_montecarlo() -> dict[str, str]:
 
 
 def bench_designs() -> dict[str, str]:
-    script = ROOT / "bench" / "bench_designs.py"
-    out = subprocess.run([sys.executable, str(script)], cwd=ROOT, capture_output=True, text=True, check=True)
-    print()
-    print(out.stdout, end="")
-    last = [ln for ln in out.stdout.splitlines() if ln.startswith("designs_")]
-    return _kv(last[-1]) if last else {}
+    return _script("bench_designs.py", "designs_")
 
 
 def bench_report(config: str = "configs/paper.toml") -> dict[str, str]:

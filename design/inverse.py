@@ -98,15 +98,16 @@ class InverseFeedforward:
             nxt[:, i] = acc + r_ddot * self.Bd[i]
         return out, nxt
 
-    def run(self, r_ddot: np.ndarray) -> np.ndarray:
-        """tau_k for samples ``r_ddot`` (nt,) from rest [N m] (the reference implementation)."""
+    def run(self, r_ddot: np.ndarray, *, final_state: bool = False):
+        """tau_k for samples ``r_ddot`` (nt,) from rest [N m] (the reference implementation); with
+        ``final_state``, also the filter's state after the last sample, (tau, w)."""
         r_ddot = np.asarray(r_ddot, dtype=float)
         w = np.zeros(self.n_states)
         out = np.empty_like(r_ddot)
         for k, a in enumerate(r_ddot):
             out[k] = self.D * a + self.C @ w
             w = self.Ad @ w + self.Bd * a
-        return out
+        return (out, w) if final_state else out
 
     def response(self, harmonics: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Output for the periodic input ``theta_d''_k = sum_m V_m exp(j m t_k)`` (m = -K..K, stored

@@ -25,15 +25,17 @@ Disturbance along the reference
     periodic torque ``d(theta_d'; alpha) - (c - b alpha) theta_d'`` (harmonics 0..8 of 1 rad/s,
     exact integrals over each period) besides tau_ff.
 Start-up (:mod:`design.startup`)
-    A controller with a start-up trajectory sees ``r = theta_d - delta`` on [0, T] and adds
-    the torque ``-J delta''``; its feedforward is taken along r' and so is the disturbance the
-    plant meets (the hub follows r, not theta_d). By superposition the deterministic e is that of
-    theta_d plus the loop's response to the differences ``(-delta, -delta', dq)`` entering as
-    the reference, its rate and a held torque, with ``dq = -J delta'' + tau_ff(r') - tau_ff(theta_d')
-    + d_lin(r') - d_lin(theta_d')`` (d_lin the part of d the loop's A does not carry; within a
+    A controller with a start-up trajectory sees ``r = theta_d - delta`` on [0, T] in place of
+    theta_d, r' and r'' included: its feedforward's inertia term (``J`` or the model inverse) acts
+    on r'' and its d_ff on r', and the plant meets d along r' (the hub follows r, not theta_d). By
+    superposition the deterministic e is that of theta_d plus the loop's response to the
+    differences ``(-delta, -delta', dq)`` entering as the reference, its rate and a held torque,
+    with ``dq = inertia(-delta'') + tau_ff(r') - tau_ff(theta_d') + d_lin(r') - d_lin(theta_d')``
+    (d_lin the part of d the loop's A does not carry; within a
     period at its midpoint: an O(h^2) quadrature, the only one). From T on they vanish but for
     the model inverse's response to -delta'', which rings on (its lightly damped clamped modes:
-    3-5 N m after T for T = 1 s, still ~3 N m at 20 s), a sum of its poles' powers carried in
+    up to 3.4-5.1 N m after T for T = 1 s, 2.9-4.3 N m in a 20 s run's last second), a sum of its
+    poles' powers carried in
     closed form; so from sample K the response is ``c_e A^(k - K) xi_K`` plus that ringing's,
     xi_K the state the inputs leave at K (exact, in blocks of :data:`START_BLOCK` samples).
 Noise
@@ -293,11 +295,7 @@ def _start_inputs(startup, kind: str, ref: str, J_ff: float, dist: DisturbancePa
     if inverse is None:
         inertia = -J_ff * d2
     else:
-        inertia = np.empty(K)
-        w = np.zeros(inverse.n_states)
-        for k in range(K):
-            inertia[k] = inverse.D * (-d2[k]) + inverse.C @ w
-            w = inverse.Ad @ w + inverse.Bd * (-d2[k])
+        inertia, w = inverse.run(-d2, final_state=True)
         if inverse.n_states:
             poles, V = np.linalg.eig(inverse.Ad)
             amps = (np.asarray(inverse.C, float) @ V) * np.linalg.solve(V, w)
@@ -350,6 +348,13 @@ def _within_period(A: np.ndarray, G: np.ndarray, h: float, m: int) -> np.ndarray
     return scipy.linalg.expm(M)[:n, n]
 
 
+def _zoh(A: np.ndarray, G: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """(Ad, Bd) of x' = A x + G u with u held over h."""
+    n = A.shape[0]
+    E = scipy.linalg.expm(np.block([[A * h, G[:, None] * h], [np.zeros((1, n + 1))]]))
+    return E[:n, :n], E[:n, n]
+
+
 def plant_sampling(model: FlexibleLink, alpha: float, h: float, J_ff: float,
                    feedforwards: tuple[str, ...] = ("midrange", "known"), estimator=None,
                    inverse=None, startup=None) -> PlantSampling:
@@ -366,16 +371,13 @@ def plant_sampling(model: FlexibleLink, alpha: float, h: float, J_ff: float,
         raise ValueError(f"the inverse feedforward's h = {inverse.h!r} s differs from h = {h!r} s")
     A = model.A(float(alpha))
     G = model.G
-    n = A.shape[0]
-    E = scipy.linalg.expm(np.block([[A * h, G[:, None] * h], [np.zeros((1, n + 1))]]))
-    Ad, Bd = E[:n, :n], E[:n, n]
+    Ad, Bd = _zoh(A, G, h)
     dist = model.disturbance
     a_ = float(alpha)
     mean_slope = float(_harmonics(lambda t: dist.c - dist.b * a_ * np.exp(-a_ * np.cos(t)), 0)[0].real)
     A_s = A.copy()
     A_s[:, model.theta_dot_index] += G * (mean_slope - dist.slope(a_))
-    E = scipy.linalg.expm(np.block([[A_s * h, G[:, None] * h], [np.zeros((1, n + 1))]]))
-    Ad_s, Bd_s = E[:n, :n], E[:n, n]
+    Ad_s, Bd_s = _zoh(A_s, G, h)
     K = REFERENCE_HARMONICS
     ref = _harmonics(np.sin, K)
     ref_rate = _harmonics(np.cos, K)

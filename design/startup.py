@@ -20,8 +20,9 @@ fast beside T). The study's metric still measures theta_d - theta, from
 
 Why this is not tuning to the metric: it changes no gain and no loop (the certificates are the
 feedback's; the start-up adds a bounded exogenous torque: -J delta'' on [0, T], and with the model
-inverse that filter's response to it, which rings on after T -- measured 3-5 N m after T = 1 s and
-still ~3 N m at 20 s on the default arm, the clamped modes being lightly damped); it is what a
+inverse that filter's response to it, which rings on after T -- for T = 1 s on the default arm
+up to 3.4 (sine) and 5.1 N m (square) after T, still 2.9 and 4.3 N m in the run's last second, the
+clamped modes being lightly damped); it is what a
 tracking controller does when its reference does not start at the plant's state. ``T = 0`` (the
 default) turns it off.
 """

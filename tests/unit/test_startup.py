@@ -72,7 +72,7 @@ def test_the_kernel_runs_the_start_up_as_the_numpy_loop_does(ref):
             w = getattr(want, f)
             scale = np.sqrt(np.nanmean(w * w, axis=-1, keepdims=True))
             err = np.nanmax(np.abs(getattr(got, f) - w) / (np.abs(w) + scale))
-            assert err < 1e-10, (lab, f, err)
+            assert err < 2e-12, (lab, f, err)  # test_kernel.py's bound (measured here ~2e-15)
 
 
 def test_the_hub_follows_the_start_up_not_theta_d_before_T():
@@ -110,7 +110,7 @@ def test_the_design_model_predicts_the_noise_free_metric_with_the_start_up(ref):
     # without the start-up the model gives a different number: the test can tell
     p0 = dataclasses.replace(p, startup=None)
     pred0 = predict(p0, values, model, study.simulation, [0.0], study.plant.J_rigid)[0.0][f"clean_{ref}"]
-    assert abs(pred - sim) <= 0.01 * sim
+    assert abs(pred - sim) <= 1e-3 * sim
     assert abs(pred0 - sim) > 0.03 * sim
 
 
