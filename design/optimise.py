@@ -424,6 +424,10 @@ def _penalised(problem: DesignProblem, ctx: _Context, alphas):
         vals = dict(zip(names, np.exp(z), strict=True))
         try:
             mats = _numeric_discrete(fam, vals, ctx)
+            if not all(np.all(np.isfinite(m)) for m in mats):
+                # a synthesis that returns a non-finite controller (mixsyn near a singular
+                # weighting): no design there, as a stabilisation failure is
+                raise ArithmeticError("non-finite controller")
             preds = _evaluate(ctx, problem, mats, alphas)
         except (ValueError, np.linalg.LinAlgError, ArithmeticError):
             cache[key] = (1e6, None)

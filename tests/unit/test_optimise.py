@@ -27,3 +27,29 @@ def test_ipopt_through_the_lyapunov_machinery_finds_the_lqr_gain():
     assert status == "Solve_Succeeded"
     assert np.allclose(x, np.ravel(K_ref), rtol=1e-6)
     assert kkt["dual_infeasibility"] < 1e-8
+
+
+def test_a_synthesis_that_returns_a_non_finite_controller_is_no_design_not_a_crash(monkeypatch):
+    # mixsyn near a singular weighting returned a controller with NaN entries; the derivative-free
+    # search evaluated the design model on it and the eigenvalue callback raised (a casadi
+    # RuntimeError), ending the design stage. Such a point must score as infeasible.
+    import dataclasses
+    import math
+
+    from design import families, optimise, registry
+    from design.params import Study
+
+    def builder(v, ctx):
+        k = float(v[0])
+        gain = math.nan if k > 3.0 else -k
+        return np.array([[-50.0]]), np.array([[50.0]]), np.array([[gain]]), np.array([[-0.5]])
+
+    monkeypatch.setitem(families._BUILDERS, "nanfam", builder)
+    fam = families.Family("nanfam", ("k",), ("N m/rad",), 1, False, "test family")
+    st = Study()
+    base = optimise.problem_for(st, "baseline/mixsyn")
+    problem = dataclasses.replace(base, family=fam, bounds={"k": (0.1, 10.0)}, start={"k": 1.0})
+    ctx = optimise._make_context(problem, registry.model_for(st, "baseline/mixsyn"), st.simulation, st.plant.J_rigid)
+    f = optimise._penalised(problem, ctx, (-1.0, 0.0, 1.0))
+    assert f(np.log([5.0])) == 1e6
+    assert math.isfinite(f(np.log([1.0])))
