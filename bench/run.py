@@ -7,7 +7,9 @@
    on 2 Dask workers, scaling efficiency, task overhead, where a step's time goes.
 3. ``bench/bench_designs.py``: the design issue's acceptance runs (every tuned design on seeds
    the study never uses; the recommended design against each baseline, the sine's target).
-4. The whole job: wall time of a cold ``make report`` (outputs removed, .venv in
+4. ``bench/bench_sine_floor.py``: whether any tuned linear family reaches the sine's target in
+   the design model, the problem relaxed step by step, beside the alpha-known limit.
+5. The whole job: wall time of a cold ``make report`` (outputs removed, .venv in
    place) and of a warm one (nothing changed), with the per-stage breakdown
    taken from the stage runner's log, and the time per sweep point.
 """
@@ -66,6 +68,10 @@ def bench_designs() -> dict[str, str]:
     return _script("bench_designs.py", "designs_")
 
 
+def bench_sine_floor() -> dict[str, str]:
+    return _script("bench_sine_floor.py", "sinefloor_")
+
+
 def bench_report(config: str = "configs/paper.toml") -> dict[str, str]:
     tmp = Path(tempfile.mkdtemp(prefix="bench_report_"))
     try:
@@ -103,6 +109,7 @@ def main() -> int:
     kv.update(bench_simulator())
     kv.update(bench_montecarlo())
     kv.update(bench_designs())
+    kv.update(bench_sine_floor())
     kv.update(bench_report())
     print("\n" + " ".join(f"{k}={v}" for k, v in kv.items()))
     return 0
