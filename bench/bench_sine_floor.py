@@ -67,9 +67,9 @@ def main() -> dict:
     study = load_config(ROOT / "configs" / "paper.toml")
     committed = json.loads((ROOT / "reports" / "tables" / "design.json").read_text())["designs"]
     print("worst-alpha sine metric of the design model (alpha known to the feedforward) [rad]; "
-          f"target {SINE_TARGET:g}")
+          f"target {SINE_TARGET:g}; noise rms: the angle noise's part of e alone at that alpha [rad]")
     print(f"{'design':<14} {'problem':<40} {'sine/theta':>10} {'sine/torque':>11} {'worst alpha':>11} "
-          f"{'status':<16} {'s':>6}")
+          f"{'noise rms':>9} {'status':<16} {'s':>6}")
     floor = math.inf
     worst_alpha = -1.0
     out: dict = {}
@@ -90,7 +90,8 @@ def main() -> dict:
             start = dict(d.values)
             s_theta, s_tau = d.cells[("sine", "theta")], d.cells[("sine", "torque")]
             a_w = max(d.predictions, key=lambda a: d.predictions[a]["metric_sine_theta"])
-            print(f"{label:<14} {name:<40} {s_theta:>10.4f} {s_tau:>11.4f} {a_w:>11g} {d.status[:16]:<16} "
+            rms = d.predictions[a_w]["rms_e_sine_theta"]  # the angle noise's part of e alone, rms
+            print(f"{label:<14} {name:<40} {s_theta:>10.4f} {s_tau:>11.4f} {a_w:>11g} {rms:>9.4f} {d.status[:16]:<16} "
                   f"{time.perf_counter() - t0:>6.1f}")
             if name.endswith("alone"):
                 out[f"one_alpha_{fam}"] = s_theta
@@ -105,7 +106,7 @@ def main() -> dict:
     lim_r = budget_limit(model, worst_alpha, P, RELAX * d.torque_rms_max, RELAX * d.rate_rms_max, "theta")
     print(f"alpha-known limit at alpha = {worst_alpha:g} (any LTI order, that alpha alone, stationary): "
           f"{MEAN_ABS_PER_RMS * lim.rms_e:.4f} rad with the study's budgets, "
-          f"{MEAN_ABS_PER_RMS * lim_r.rms_e:.4f} with budgets x{RELAX:g}")
+          f"{MEAN_ABS_PER_RMS * lim_r.rms_e:.4f} with budgets x{RELAX:g} (noise rms {lim.rms_e:.4f})")
     verdict = "reachable" if floor <= SINE_TARGET else "not reachable"
     print(f"sine target {SINE_TARGET:g} rad by the tuned families in the design model: {verdict} "
           f"(best relaxed {floor:.4f}, ratio {floor / SINE_TARGET:.2f})")
