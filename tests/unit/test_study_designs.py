@@ -77,3 +77,24 @@ def test_mixsyn_family_gives_a_loop_that_decays_faster_than_its_shift():
     Acl = np.block([[Ap + G @ D @ ct, G @ C], [B @ ct, A]])
     # the nominal rigid loop: every pole left of -shift (the synthesis shifted the plant by it)
     assert np.max(np.linalg.eigvals(Acl).real) < -0.99 * MIXSYN_SHIFT
+
+
+def test_the_rechecks_standard_error_is_the_spread_of_repeated_rechecks():
+    # design_check.csv's *_rel_se columns: the standard error of a re-check's estimate from its own runs.
+    # Independent reference: the spread of that estimate over many repeated re-checks of n runs.
+    from verify.pipeline.stages.design import relative_standard_error
+
+    rng = np.random.default_rng(5)
+    n, reps = 16, 20000
+    # per-run rms of a noise signal with ~20 independent values per run (its mean square is chi^2_20 / 20)
+    rms_runs = 0.03 * np.sqrt(rng.chisquare(20, size=(reps, n)) / 20)
+    est = np.sqrt(np.mean(rms_runs**2, axis=1))
+    spread = est.std() / est.mean()
+    se = np.array([relative_standard_error(r, rms=True) for r in rms_runs[:2000]])
+    assert np.mean(se) == pytest.approx(spread, rel=0.05)
+    # the mean of per-run metrics (folded-normal-like, positive and skewed)
+    metric_runs = np.abs(rng.normal(0.02, 0.05, size=(reps, n)))
+    est = metric_runs.mean(axis=1)
+    se = np.array([relative_standard_error(r, rms=False) for r in metric_runs[:2000]])
+    assert np.mean(se) == pytest.approx(est.std() / est.mean(), rel=0.05)
+    assert np.isnan(relative_standard_error(np.array([0.1]), rms=True))

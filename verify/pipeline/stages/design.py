@@ -63,14 +63,16 @@ from verify.report.figstyle import FIGURE_WIDTH_IN, MIN_FONT_PT, legible  # noqa
 from verify.study.design_check import recommend  # noqa: E402
 from verify.study.metrics import metric_window  # noqa: E402
 
-__all__ = ["CHECK_SEED0", "DESIGN_COLUMNS", "CHECK_COLUMNS", "design_rows", "check_rows", "recommend", "run"]
+__all__ = ["CHECK_SEED0", "DESIGN_COLUMNS", "CHECK_COLUMNS", "design_rows", "check_rows", "recommend", "run",
+           "relative_standard_error"]
 
 #: First noise seed of the re-check (fresh: the simulate and sweep stages use SeedSequence spawns).
 CHECK_SEED0 = 10_000
 DESIGN_COLUMNS = ["design", "quantity", "value", "lower_bound", "upper_bound", "active", "note"]
 CHECK_COLUMNS = ["design", "reference", "noise_on", "alpha", "n_runs", "diverged", "metric_sim",
                  "metric_model", "metric_rel_diff", "rms_noise_torque_sim", "rms_noise_torque_model",
-                 "torque_rel_diff", "rms_noise_rate_sim", "rms_noise_rate_model", "rate_rel_diff"]
+                 "torque_rel_diff", "rms_noise_rate_sim", "rms_noise_rate_model", "rate_rel_diff",
+                 "metric_rel_se", "torque_rel_se", "rate_rel_se"]
 
 
 def _worker_init() -> None:
@@ -300,6 +302,24 @@ def _checks(study: Study, designs: dict, done: dict | None) -> dict:
     return done
 
 
+def relative_standard_error(per_run: np.ndarray, rms: bool) -> float:
+    """Standard error of the re-check's estimate relative to it, from the spread over its runs
+    (independent seeds): for the mean of the per-run values ``m = mean(x)``, ``sd(x) / (sqrt(n) m)``;
+    for the rms over the runs ``sqrt(mean(x^2))`` (``rms``, x the per-run rms), by the delta method
+    ``sd(x^2) / (2 sqrt(n) mean(x^2))``. NaN with fewer than 2 runs. It says how far the simulation's
+    own sampling lets a model-against-simulation difference be resolved: the rel_diff columns are
+    differences from an estimate with this error."""
+    x = np.asarray(per_run, dtype=float)
+    n = x.size
+    if n < 2:
+        return math.nan
+    y = x**2 if rms else x
+    mean = float(np.mean(y))
+    if mean == 0.0:
+        return math.nan
+    return float(np.std(y, ddof=1) / (math.sqrt(n) * mean) / (2.0 if rms else 1.0))
+
+
 def check_rows(study: Study, designs: dict, done: dict | None = None) -> tuple[pd.DataFrame, dict]:
     """tables/design_check.csv and the simulated numbers per design (for :func:`recommend`);
     ``done`` holds re-checks already made (:func:`_check_one`, label -> its result)."""
@@ -316,6 +336,8 @@ def check_rows(study: Study, designs: dict, done: dict | None = None) -> tuple[p
                 sim_m = float(np.mean(v["metric"][ok])) if ok.any() else math.nan
                 sim_t = float(np.sqrt(np.mean(v["torque"][ok] ** 2))) if ok.any() else math.nan
                 sim_r = float(np.sqrt(np.mean(v["rate"][ok] ** 2))) if ok.any() else math.nan
+                se_m, se_t, se_r = (relative_standard_error(v[k][ok], rms=k != "metric")
+                                    for k in ("metric", "torque", "rate"))
                 p = pred[float(a)] if pred is not None else None
                 mod_m = p[f"metric_{ref}_{non}"] if p else math.nan
                 where = "sine_" if ref == "sine" else ""
@@ -329,6 +351,7 @@ def check_rows(study: Study, designs: dict, done: dict | None = None) -> tuple[p
                     "torque_rel_diff": mod_t / sim_t - 1.0,
                     "rms_noise_rate_sim": sim_r, "rms_noise_rate_model": mod_r,
                     "rate_rel_diff": mod_r / sim_r - 1.0,
+                    "metric_rel_se": se_m, "torque_rel_se": se_t, "rate_rel_se": se_r,
                 })
     return pd.DataFrame(rows, columns=CHECK_COLUMNS), sims
 

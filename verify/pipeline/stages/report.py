@@ -1124,6 +1124,31 @@ def _design_section(doc: Document, ctx: StageContext, table: _Tables) -> None:
           f"seeds at {s.design.check_alphas} values of α) beside the design model's prediction.", aside=True)
 
 
+def _in_standard_errors(lin: pd.DataFrame) -> str:
+    """How many torque and rate differences exceed two of the re-check's own standard errors
+    (design_check.csv's ``*_rel_se``), and the largest in those units; nothing for a table without them."""
+    if not {"torque_rel_se", "rate_rel_se"} <= set(lin.columns):
+        return ""
+    noise = {"theta": "θ", "torque": "τ"}
+    parts = []
+    for q in ("rate", "torque"):
+        z = (lin[f"{q}_rel_diff"].abs() / lin[f"{q}_rel_se"]).astype(float)
+        if not z.notna().any():
+            continue
+        i = z.idxmax()
+        r = lin.loc[i]
+        parts.append(f"the rms noise {q} in {int((z > 2).sum())} of {int(z.notna().sum())} cells (at most "
+                     f"{_n(float(z.max()), 2)}: {r['design']}, {r['reference']}, noise on "
+                     f"{noise.get(r['noise_on'], r['noise_on'])}, α = {_n(r['alpha'])}, "
+                     f"{_n(100 * float(r[f'{q}_rel_diff']), 2)} % against a standard error of "
+                     f"{_n(100 * float(r[f'{q}_rel_se']), 2)} %)")
+    if not parts:
+        return ""
+    return (" The model differs from the simulation by more than two of the re-check's own standard errors "
+            "(`*_rel_se` in `tables/design_check.csv`, from the spread over its seeds) in " + "; ".join(parts)
+            + ": a difference below that is not resolved by the re-check.")
+
+
 def _design_verdict(ctx: StageContext, rec: str) -> str:
     """One sentence: the paper's structure against the recommended design and a tuned PID, all tuned
     by the same optimiser (``tables/design_check.csv``), or nothing without that table."""
@@ -1198,7 +1223,8 @@ def _design_comparison(doc: Document, dz: pd.DataFrame, chk: pd.DataFrame, table
                        "sine, while at |α| = 1 the slope varies within the sine's period and with the noise)"
                        if len(a0) else "")
                     + f"; the metric within {_n(100 * lin.metric_rel_diff.abs().max(), 2)} % (the adaptive "
-                    "designs' estimate of α converges during the run; the model assumes it known).")
+                    "designs' estimate of α converges during the run; the model assumes it known)."
+                    + _in_standard_errors(lin))
     rec = chk[(chk.design == best) & (chk.diverged == 0)]
     lim = dz[(dz.design == best) & dz.quantity.isin(["rate_rms_theta", "torque_rms_theta"])]
     if len(rec) and len(lim):
