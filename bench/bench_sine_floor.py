@@ -15,7 +15,9 @@ step by step:
    decay margin 0.001 1/s: in effect only stability and the noise stay;
 4. as 3, on the worst alpha alone (grid and check grid that alpha): what a feedback scheduled on
    a converged estimate could reach there at best -- if it is no better than 3, scheduling the
-   feedback on alpha cannot lower the worst alpha's error.
+   feedback on alpha cannot lower the worst alpha's error;
+5. as 3, with a 1 s start-up trajectory from rest onto theta_d (``design.start_blend_s = 1``,
+   design/startup.py; off in the study, where the estimate of alpha then limits the simulation).
 
 Beside them, the alpha-known limit at the worst alpha of the sine row (verify.study.limit: the
 best LTI controller of any order for that alpha alone, stationary noise, the reference cancelled
@@ -49,7 +51,13 @@ from verify.study.limit import MEAN_ABS_PER_RMS, budget_limit  # noqa: E402
 SINE_TARGET = 0.04
 #: Factor on every budget of the relaxed problem, and its decay margin [1/s].
 RELAX, RELAXED_DECAY = 20.0, 1e-3
+#: The start-up trajectory of the last row [s].
+START_UP_S = 1.0
 FAMILIES = ("pid", "lqg")
+
+
+def _verdict(x: float) -> str:
+    return ("reachable" if x <= SINE_TARGET else "not reachable") + f" ({x:.4f}, ratio {x / SINE_TARGET:.2f})"
 
 
 def _problems(study):
@@ -76,7 +84,10 @@ def main() -> dict:
     for fam in FAMILIES:
         label = f"adaptive/{fam}"
         problems = list(_problems(study))
-        problems.append(("as above, the worst alpha alone", problems[-1][1]))
+        relaxed = problems[-1][1]
+        problems.append(("as above, the worst alpha alone", relaxed))
+        problems.append((f"row 3 with a {START_UP_S:g} s start-up",
+                         dataclasses.replace(relaxed, start_blend_s=START_UP_S)))
         a_w, start = -1.0, committed.get(label)
         for name, spec in problems:
             st = dataclasses.replace(study, design=spec)
@@ -95,6 +106,8 @@ def main() -> dict:
                   f"{time.perf_counter() - t0:>6.1f}")
             if name.endswith("alone"):
                 out[f"one_alpha_{fam}"] = s_theta
+            if name.endswith("start-up"):
+                out[f"start_up_{fam}"] = s_theta
             if name.startswith("sine only, budgets"):
                 out[f"floor_{fam}"] = s_theta
                 if s_theta < floor:
@@ -107,9 +120,9 @@ def main() -> dict:
     print(f"alpha-known limit at alpha = {worst_alpha:g} (any LTI order, that alpha alone, stationary): "
           f"{MEAN_ABS_PER_RMS * lim.rms_e:.4f} rad with the study's budgets, "
           f"{MEAN_ABS_PER_RMS * lim_r.rms_e:.4f} with budgets x{RELAX:g} (noise rms {lim.rms_e:.4f})")
-    verdict = "reachable" if floor <= SINE_TARGET else "not reachable"
-    print(f"sine target {SINE_TARGET:g} rad by the tuned families in the design model: {verdict} "
-          f"(best relaxed {floor:.4f}, ratio {floor / SINE_TARGET:.2f})")
+    best_start = min(out[f"start_up_{fam}"] for fam in FAMILIES)
+    print(f"sine target {SINE_TARGET:g} rad by the tuned families in the design model, relaxed: from rest "
+          f"{_verdict(floor)}; with the {START_UP_S:g} s start-up {_verdict(best_start)}")
     out.update(floor=floor, limit=MEAN_ABS_PER_RMS * lim.rms_e, limit_relaxed=MEAN_ABS_PER_RMS * lim_r.rms_e)
     print("sinefloor_" + " sinefloor_".join(f"{k}={v:.5g}" for k, v in out.items()))
     return out
