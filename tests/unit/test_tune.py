@@ -100,7 +100,9 @@ def test_constraints_no_design_meets_are_a_named_error(paper):
     # every pole faster than 5 1/s with a step's peak torque under 0.5 N m: no PID does both
     # (an rms bound below what any controller can reach is refused earlier, by the config's own
     # check), and the error names the constraints the best point found still violates
-    st = paper.replace(design=replace(paper.design, torque_peak_max=0.5, decay_margin=5.0, max_iter=4))
+    # (the check grid = the grid: one solve, no exchange rounds; the error is the same)
+    st = paper.replace(design=replace(paper.design, torque_peak_max=0.5, decay_margin=5.0, max_iter=4,
+                                      exchange_alphas=paper.design.n_alpha))
     model = build_model(reading_plant(st, "corrected"), st.disturbance, st.discretisation)
     with pytest.raises(DesignError, match=r"no point meets the constraints.*violated: .*decay_margin by"):
         solve(problem_for(st, "baseline/pid"), model, st.simulation, st.plant.J_rigid)
