@@ -43,7 +43,7 @@ from design.plant import FlexibleLink
 from design.sampled_loop import LoopGrid, loop_prediction, plant_sampling
 
 __all__ = ["Limits", "DesignProblem", "Design", "DesignError", "CELLS", "solve", "predict",
-           "MAX_EXCHANGES", "ipopt_minimise", "problem_for", "worst_noise"]
+           "MAX_EXCHANGES", "ipopt_minimise", "problem_for", "worst_noise", "noise_key"]
 
 #: The (reference, noise reading) cells of the objective, in order.
 CELLS = (("sine", "theta"), ("sine", "torque"), ("square", "theta"), ("square", "torque"))
@@ -236,10 +236,16 @@ def _numeric_discrete(fam: Family, values: dict, ctx: _Context):
     return E[:n, :n], E[:n, n:], Cc, Dc
 
 
+def noise_key(q: str, reference: str, reading: str) -> str:
+    """The prediction's key of ``q`` (``"rms_tau"``, ``"rms_rate"`` or ``"rms_e"``) in the loop the
+    noise meets on ``reference``: along the sine for the sine, at rest for the square pulse."""
+    return f"{q}_sine_{reading}" if reference == "sine" else f"{q}_{reading}"
+
+
 def worst_noise(pred: dict, q: str, reading: str) -> float:
     """The larger of ``q`` (``"rms_tau"`` or ``"rms_rate"``) in the loop at rest and along the
     sine: what the budget is held to."""
-    return max(pred[f"{q}_{reading}"], pred[f"{q}_sine_{reading}"])
+    return max(pred[noise_key(q, "square", reading)], pred[noise_key(q, "sine", reading)])
 
 
 def _named(vec: np.ndarray, pt: np.ndarray, prate: np.ndarray) -> dict:

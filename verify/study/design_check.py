@@ -120,13 +120,13 @@ def _csv_rows(study: Study, label: str, values: Mapping[str, float], tables) -> 
     return out
 
 
-#: design_check.csv model column -> the prediction's key (with the reading substituted).
-_MODEL_COLUMNS = {"metric_model": "metric_{ref}_{non}", "rms_noise_torque_model": "rms_tau_{where}{non}",
-                  "rms_noise_rate_model": "rms_rate_{where}{non}"}
+#: design_check.csv model column -> the prediction's quantity (design.optimise.noise_key; the metric's
+#: key is per cell).
+_MODEL_COLUMNS = {"metric_model": "metric", "rms_noise_torque_model": "rms_tau", "rms_noise_rate_model": "rms_rate"}
 
 
 def _model(study: Study, label: str, values: Mapping[str, float], tables) -> list[str]:
-    from design.optimise import predict, worst_noise
+    from design.optimise import noise_key, predict, worst_noise
 
     chk = tables["design_check.csv"]
     mine = chk[chk["design"] == label]
@@ -142,9 +142,9 @@ def _model(study: Study, label: str, values: Mapping[str, float], tables) -> lis
     out = []
     for _, r in mine.iterrows():
         p = pred[float(r["alpha"])]
-        for col, key in _MODEL_COLUMNS.items():
-            want = p[key.format(ref=r["reference"], non=r["noise_on"],
-                                where="sine_" if r["reference"] == "sine" else "")]
+        for col, q in _MODEL_COLUMNS.items():
+            ref, non = r["reference"], r["noise_on"]
+            want = p[f"metric_{ref}_{non}" if q == "metric" else noise_key(q, ref, non)]
             if not _close(float(r[col]), want):
                 out.append(f"tables/design_check.csv: {label} {col} at alpha = {r['alpha']}, "
                            f"{r['reference']}, noise on {r['noise_on']} is {r[col]}, but the design model "

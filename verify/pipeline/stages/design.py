@@ -55,7 +55,16 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
 from design import interrupts, registry  # noqa: E402
-from design.optimise import CELLS, Design, DesignError, predict, problem_for, solve, worst_noise  # noqa: E402
+from design.optimise import (  # noqa: E402
+    CELLS,
+    Design,
+    DesignError,
+    noise_key,
+    predict,
+    problem_for,
+    solve,
+    worst_noise,
+)
 from design.params import Study  # noqa: E402
 from design.simulate import simulate  # noqa: E402
 from verify.pipeline.runner import StageContext  # noqa: E402
@@ -340,9 +349,8 @@ def check_rows(study: Study, designs: dict, done: dict | None = None) -> tuple[p
                                     for k in ("metric", "torque", "rate"))
                 p = pred[float(a)] if pred is not None else None
                 mod_m = p[f"metric_{ref}_{non}"] if p else math.nan
-                where = "sine_" if ref == "sine" else ""
-                mod_t = p[f"rms_tau_{where}{non}"] if p else math.nan
-                mod_r = p[f"rms_rate_{where}{non}"] if p else math.nan
+                mod_t = p[noise_key("rms_tau", ref, non)] if p else math.nan
+                mod_r = p[noise_key("rms_rate", ref, non)] if p else math.nan
                 rows.append({
                     "design": label, "reference": ref, "noise_on": non, "alpha": float(a),
                     "n_runs": int(sel.sum()), "diverged": int((sel & v["diverged"]).sum()),
