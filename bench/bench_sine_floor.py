@@ -8,7 +8,8 @@ what the tracking families can reach there at best, with the estimate of alpha c
 adaptive designs' "known" feedforward: their most optimistic reading), by relaxing the problem
 step by step:
 
-1. the study's problem (``configs/paper.toml``): mean of the four cells' worst-alpha metric;
+1. the study's problem (``configs/paper.toml``) from rest (its start-up trajectory off): mean of the
+   four cells' worst-alpha metric;
 2. the objective on the sine alone (``weight_square = 0``: the mean of its two noise readings'
    worst-alpha metrics, so one reading may rise as the other falls), the same limits;
 3. the sine alone with every budget 20x the study's (rms torque and rate, step peaks) and the
@@ -16,8 +17,9 @@ step by step:
 4. as 3, on the worst alpha alone (grid and check grid that alpha): what a feedback scheduled on
    a converged estimate could reach there at best -- if it is no better than 3, scheduling the
    feedback on alpha cannot lower the worst alpha's error;
-5. as 3, with a 1 s start-up trajectory from rest onto theta_d (``design.start_blend_s = 1``,
-   design/startup.py; off in the study, where the estimate of alpha then limits the simulation).
+5. as 3, with the study's start-up trajectory from rest onto theta_d (``design.start_blend_s``, 2 s,
+   design/startup.py; 2 s where the config has none). bench/bench_estimator_cost.py measures what
+   the estimate of alpha then costs in simulation.
 
 Beside them, the alpha-known limit at the worst alpha of the sine row (verify.study.limit: the
 best LTI controller of any order for that alpha alone, stationary noise, the reference cancelled
@@ -51,8 +53,8 @@ from verify.study.limit import MEAN_ABS_PER_RMS, budget_limit  # noqa: E402
 SINE_TARGET = 0.04
 #: Factor on every budget of the relaxed problem, and its decay margin [1/s].
 RELAX, RELAXED_DECAY = 20.0, 1e-3
-#: The start-up trajectory of the last row [s].
-START_UP_S = 1.0
+#: The start-up trajectory of the last row where the config has none [s].
+START_UP_S = 2.0
 FAMILIES = ("pid", "lqg")
 
 
@@ -66,13 +68,15 @@ def _problems(study):
         d, weight_square=0.0, torque_rms_max=RELAX * d.torque_rms_max, rate_rms_max=RELAX * d.rate_rms_max,
         torque_peak_max=RELAX * d.torque_peak_max, rate_peak_max=RELAX * d.rate_peak_max,
         decay_margin=RELAXED_DECAY)
-    return (("study's problem", d), ("sine only", dataclasses.replace(d, weight_square=0.0)),
+    return (("study's problem, from rest", d), ("sine only", dataclasses.replace(d, weight_square=0.0)),
             (f"sine only, budgets x{RELAX:g}, decay {RELAXED_DECAY:g}", relaxed))
 
 
 def main() -> dict:
     warnings.simplefilter("ignore")
     study = load_config(ROOT / "configs" / "paper.toml")
+    start_s = study.design.start_blend_s or START_UP_S
+    study = dataclasses.replace(study, design=dataclasses.replace(study.design, start_blend_s=0.0))
     committed = json.loads((ROOT / "reports" / "tables" / "design.json").read_text())["designs"]
     print("worst-alpha sine metric of the design model (alpha known to the feedforward) [rad]; "
           f"target {SINE_TARGET:g}; noise rms: the angle noise's part of e alone at that alpha [rad]")
@@ -86,8 +90,8 @@ def main() -> dict:
         problems = list(_problems(study))
         relaxed = problems[-1][1]
         problems.append(("as above, the worst alpha alone", relaxed))
-        problems.append((f"row 3 with a {START_UP_S:g} s start-up",
-                         dataclasses.replace(relaxed, start_blend_s=START_UP_S)))
+        problems.append((f"row 3 with a {start_s:g} s start-up",
+                         dataclasses.replace(relaxed, start_blend_s=start_s)))
         a_w, start = -1.0, committed.get(label)
         for name, spec in problems:
             st = dataclasses.replace(study, design=spec)
@@ -122,7 +126,7 @@ def main() -> dict:
           f"{MEAN_ABS_PER_RMS * lim_r.rms_e:.4f} with budgets x{RELAX:g} (noise rms {lim.rms_e:.4f})")
     best_start = min(out[f"start_up_{fam}"] for fam in FAMILIES)
     print(f"sine target {SINE_TARGET:g} rad by the tuned families in the design model, relaxed: from rest "
-          f"{_verdict(floor)}; with the {START_UP_S:g} s start-up {_verdict(best_start)}")
+          f"{_verdict(floor)}; with the {start_s:g} s start-up {_verdict(best_start)}")
     out.update(floor=floor, limit=MEAN_ABS_PER_RMS * lim.rms_e, limit_relaxed=MEAN_ABS_PER_RMS * lim_r.rms_e)
     print("sinefloor_" + " sinefloor_".join(f"{k}={v:.5g}" for k, v in out.items()))
     return out

@@ -9,7 +9,10 @@
    the study never uses; the recommended design against each baseline, the sine's target).
 4. ``bench/bench_sine_floor.py``: whether any tuned linear family reaches the sine's target in
    the design model, the problem relaxed step by step, beside the alpha-known limit.
-5. The whole job: wall time of a cold ``make report`` (outputs removed, .venv in
+5. ``bench/bench_estimator_cost.py``: what the estimate of alpha costs the adaptive designs in
+   simulation (as run against the estimator frozen at the true alpha), with and without the
+   start-up trajectory.
+6. The whole job: wall time of a cold ``make report`` (outputs removed, .venv in
    place) and of a warm one (nothing changed), with the per-stage breakdown
    taken from the stage runner's log, and the time per sweep point.
 """
@@ -72,6 +75,10 @@ def bench_sine_floor() -> dict[str, str]:
     return _script("bench_sine_floor.py", "sinefloor_")
 
 
+def bench_estimator_cost() -> dict[str, str]:
+    return _script("bench_estimator_cost.py", "estcost_")
+
+
 def bench_report(config: str = "configs/paper.toml") -> dict[str, str]:
     tmp = Path(tempfile.mkdtemp(prefix="bench_report_"))
     try:
@@ -110,6 +117,7 @@ def main() -> int:
     kv.update(bench_montecarlo())
     kv.update(bench_designs())
     kv.update(bench_sine_floor())
+    kv.update(bench_estimator_cost())
     kv.update(bench_report())
     print("\n" + " ".join(f"{k}={v}" for k, v in kv.items()))
     return 0

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -50,6 +52,61 @@ def test_the_recommendation_is_the_smallest_mean_worst_cell_among_designs_with_t
     best, _ = recommend(pd.DataFrame(rows))
     counts = pd.DataFrame(rows).groupby("design").diverged.sum()
     assert counts["a"] == counts["c"] == 8 and counts["b"] == 4 and best == "b"
+
+
+def test_a_design_that_fails_the_certificate_screen_is_not_recommended():
+    from verify.study.design_check import recommend
+
+    rows = []
+    for lab, base, screen in (("a", 0.05, "holds"), ("b", 0.04, "fails: QSR dissipativity w -> theta_dot"),
+                              ("c", 0.06, "holds")):
+        for ref in ("sine", "square"):
+            for non in ("theta", "torque"):
+                for i, al in enumerate((-1.0, 0.0, 1.0)):
+                    rows.append({"design": lab, "reference": ref, "noise_on": non, "alpha": al, "diverged": 0,
+                                 "metric_sim": base + 0.01 * i, "certificate_screen": screen})
+    best, scores = recommend(pd.DataFrame(rows))
+    # b scores best but fails the screen: a, the best of those that pass, is recommended
+    assert best == "a" and scores["b"] < scores["a"] < scores["c"]
+    # when no design passes, the screen decides nothing: the score does
+    best, _ = recommend(pd.DataFrame([{**r, "certificate_screen": "fails: circle criterion (regional)"}
+                                      for r in rows]))
+    assert best == "b"
+
+
+#: A tuned PID and LQG of the paper's config (the design stage's optimum with a 2 s start-up).
+SCREEN_PID = {"T": 0.0125394, "kd": 1.91292, "ki": 0.0423437, "kp": 2.14953, "zeta": 3.0}
+SCREEN_LQG = {"q_i": 0.000402808, "rho": 2.22682e-05, "w": 0.00292705}
+
+
+def _qsr_frequency_floor(model, ctrl, alpha: float) -> float:
+    """min over a frequency grid of Re T(jw) + nu for T = w -> theta_dot of the linearised loop (nu = 0.02,
+    the QSR supply's): negative means no rho > 0 makes Re T - rho |T|^2 + nu >= 0 (the KYP lemma's
+    frequency-domain form of the LMI), so no QSR certificate with rho > 0 can exist."""
+    import control
+
+    cl = closed_loop_linear(model, ctrl, alpha)
+    T = cl[cl.output_labels.index("theta_dot"), cl.input_labels.index("w")]
+    w = np.logspace(-3, 4, 4000)
+    return float(np.min(np.real(control.frequency_response(T, w).complex).ravel())) + 0.02
+
+
+def test_the_certificate_screen_agrees_with_the_frequency_domain_qsr_condition():
+    from design.params import load_config
+    from verify.pipeline.stages.certificates import kept_mode_screen
+
+    st = load_config(Path(__file__).resolve().parents[2] / "configs" / "paper.toml")
+    designs = {"designs": {"adaptive/pid": SCREEN_PID, "adaptive/lqg": SCREEN_LQG}, "recommended": "adaptive/pid"}
+    pid = registry.build(st, "adaptive/pid", designs)
+    lqg = registry.build(st, "adaptive/lqg", designs)
+    model = registry.model_for(st, "adaptive/lqg")
+    assert st.certificates.qsr_nu == 0.02
+    # the LQG's loop is not passive from w to theta_dot even with the allowance nu: the screen must refuse it
+    assert _qsr_frequency_floor(model, lqg, -1.0) < 0
+    assert kept_mode_screen(st, "adaptive/lqg", lqg).startswith("QSR dissipativity")
+    # the PID's (rate feedback) is, at both ends of the interval, and its screen holds
+    assert min(_qsr_frequency_floor(model, pid, a) for a in (-1.0, 1.0)) > 0
+    assert kept_mode_screen(st, "adaptive/pid", pid) == ""
 
 
 def test_two_budget_limit_is_the_torque_limit_when_the_rate_budget_is_slack():

@@ -174,9 +174,11 @@ CHECKS: tuple[Check, ...] = (_shape, _bounds, _csv_rows, _model)
 
 
 def recommend(check: pd.DataFrame) -> tuple[str, dict[str, float]]:
-    """The recommended design (``tables/design_check.csv``): among the designs with the fewest
-    diverged runs (none, unless every design diverged somewhere), the smallest mean over the
-    (reference, noise) cells of the worst-alpha measured metric over the runs that did not diverge.
+    """The recommended design (``tables/design_check.csv``): among the designs that pass the
+    certificate screen (column ``certificate_screen`` "holds"; every design when none does or the
+    column is absent), those with the fewest diverged runs (none, unless every design diverged
+    somewhere), the smallest mean over the (reference, noise) cells of the worst-alpha measured
+    metric over the runs that did not diverge.
 
     Returns
     -------
@@ -186,12 +188,16 @@ def recommend(check: pd.DataFrame) -> tuple[str, dict[str, float]]:
     """
     scores: dict[str, float] = {}
     diverged: dict[str, int] = {}
+    screened: dict[str, bool] = {}
     for label, g in check.groupby("design", sort=False):
         worst = g.groupby(["reference", "noise_on"])["metric_sim"].max()
         scores[str(label)] = float(worst.mean()) if worst.notna().all() else math.inf
         diverged[str(label)] = int(g["diverged"].sum())
+        screened[str(label)] = ("certificate_screen" not in g
+                                or bool((g["certificate_screen"].astype(str) == "holds").all()))
     order = list(scores)
-    best = min(scores, key=lambda k: (diverged[k], scores[k], order.index(k)))
+    fails = {k: not screened[k] and any(screened.values()) for k in scores}
+    best = min(scores, key=lambda k: (fails[k], diverged[k], scores[k], order.index(k)))
     return best, scores
 
 

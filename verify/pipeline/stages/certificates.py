@@ -94,7 +94,8 @@ from verify.report.figstyle import FIGURE_WIDTH_IN, legible  # noqa: E402
 from verify.study.metrics import substantiation_curve  # noqa: E402
 from verify.study.required import COLUMNS, required_set  # noqa: E402
 
-__all__ = ["COLUMNS", "CONTROLLERS", "FULL_SET", "SAMPLED_COLUMNS", "CELL_COLUMNS", "certificate_rows",
+__all__ = ["COLUMNS", "CONTROLLERS", "FULL_SET", "SAMPLED_COLUMNS", "CELL_COLUMNS", "SCREEN_KINDS",
+           "kept_mode_screen", "certificate_rows",
            "sampled_rows", "eq26_runs", "run", "LOG"]
 
 #: Controllers of the paper's readings whose kept-mode and truncation certificates are posed
@@ -362,6 +363,35 @@ def _kept_jobs(study: Study, model: FlexibleLink, ctrl_label: str, ctrl: Control
                      d.alpha_max if hi is None else hi)
     return {"robust_stability": jobs.stability, "bounded_real": jobs.bounded, "qsr_passivity": jobs.passivity,
             "circle_sector": jobs.sector}
+
+
+#: The kept-mode kinds every tuned design is screened with before it may be recommended
+#: (:func:`kept_mode_screen`): the required kinds a loop can fail while robustly stable.
+SCREEN_KINDS = ("qsr_passivity", "circle_sector")
+
+
+def kept_mode_screen(study: Study, label: str, ctrl: Controller) -> str:
+    """Whether the tuned design ``label`` can hold the required certificates: ``""`` if its
+    kept-mode QSR passivity and regional circle criterion (:data:`SCREEN_KINDS`) hold over the
+    study's interval -- posed, solved and proved exactly as their rows here -- else the title of
+    the first that does not.
+
+    The design stage recommends among the designs that pass (:func:`verify.study.design_check.
+    recommend`). Both kinds are required of the recommended design in their ``truncation_*``
+    form (the kept loop with every omitted mode, :mod:`verify.study.required`); these kept-mode
+    rows are their cheap form (seconds, not minutes), a screen, not the requirement: a design that
+    passes still has every required row posed and proved by this stage, and the gate checks them.
+    """
+    solvers, _ = _solvers()
+    jobs = _kept_jobs(study, registry.model_for(study, label), label, ctrl, solvers)
+    for kind in SCREEN_KINDS:
+        try:
+            oc = jobs[kind]()
+        except (ValueError, RuntimeError, ArithmeticError, np.linalg.LinAlgError) as exc:
+            return f"{TITLES[kind]} (not posed: {type(exc).__name__})"
+        if oc.reason:
+            return TITLES[kind]
+    return ""
 
 
 def _kept_mode_rows(study: Study, model: FlexibleLink, mlabel: str, ctrl_label: str,

@@ -73,7 +73,7 @@ from verify.study.design_check import recommend  # noqa: E402
 from verify.study.metrics import metric_window  # noqa: E402
 
 __all__ = ["CHECK_SEED0", "DESIGN_COLUMNS", "CHECK_COLUMNS", "design_rows", "check_rows", "recommend", "run",
-           "relative_standard_error"]
+           "relative_standard_error", "certificate_screens"]
 
 #: First noise seed of the re-check (fresh: the simulate and sweep stages use SeedSequence spawns).
 CHECK_SEED0 = 10_000
@@ -81,7 +81,7 @@ DESIGN_COLUMNS = ["design", "quantity", "value", "lower_bound", "upper_bound", "
 CHECK_COLUMNS = ["design", "reference", "noise_on", "alpha", "n_runs", "diverged", "metric_sim",
                  "metric_model", "metric_rel_diff", "rms_noise_torque_sim", "rms_noise_torque_model",
                  "torque_rel_diff", "rms_noise_rate_sim", "rms_noise_rate_model", "rate_rel_diff",
-                 "metric_rel_se", "torque_rel_se", "rate_rel_se"]
+                 "metric_rel_se", "torque_rel_se", "rate_rel_se", "certificate_screen"]
 
 
 def _worker_init() -> None:
@@ -329,15 +329,19 @@ def relative_standard_error(per_run: np.ndarray, rms: bool) -> float:
     return float(np.std(y, ddof=1) / (math.sqrt(n) * mean) / (2.0 if rms else 1.0))
 
 
-def check_rows(study: Study, designs: dict, done: dict | None = None) -> tuple[pd.DataFrame, dict]:
+def check_rows(study: Study, designs: dict, done: dict | None = None,
+               screens: dict | None = None) -> tuple[pd.DataFrame, dict]:
     """tables/design_check.csv and the simulated numbers per design (for :func:`recommend`);
-    ``done`` holds re-checks already made (:func:`_check_one`, label -> its result)."""
+    ``done`` holds re-checks already made (:func:`_check_one`, label -> its result), ``screens``
+    the certificate screen of each design (:func:`certificate_screens`; computed when absent)."""
     alphas = _check_alphas(study)
     done = _checks(study, designs, done)
+    screens = certificate_screens(study, designs) if screens is None else screens
     rows, sims = [], {}
     for label in designs["designs"]:
         s, pred = done[label][0], done[label][1]
         sims[label] = s
+        screen = "holds" if not screens[label] else f"fails: {screens[label]}"
         for (ref, non), v in s.items():
             for a in alphas:
                 sel = v["alpha"] == a
@@ -360,8 +364,18 @@ def check_rows(study: Study, designs: dict, done: dict | None = None) -> tuple[p
                     "rms_noise_rate_sim": sim_r, "rms_noise_rate_model": mod_r,
                     "rate_rel_diff": mod_r / sim_r - 1.0,
                     "metric_rel_se": se_m, "torque_rel_se": se_t, "rate_rel_se": se_r,
+                    "certificate_screen": screen,
                 })
     return pd.DataFrame(rows, columns=CHECK_COLUMNS), sims
+
+
+def certificate_screens(study: Study, designs: dict) -> dict[str, str]:
+    """label -> ``""`` if the tuned design passes the certificate screen of the certificates stage
+    (:func:`verify.pipeline.stages.certificates.kept_mode_screen`), else the certificate it fails."""
+    from verify.pipeline.stages.certificates import kept_mode_screen
+
+    return {label: kept_mode_screen(study, label, registry.build(study, label, designs))
+            for label in designs["designs"]}
 
 
 ALPHA_HAT_COLUMNS = ["design", "reference", "noise_on", "alpha", "n_runs", "alpha_hat_final_mean",

@@ -1177,6 +1177,14 @@ _CELL_HEADS = {("sine", "theta"): "sine, noise on θ [rad]", ("sine", "torque"):
 _LINEAR_PREFIXES = ("baseline/", "adaptive/")
 
 
+def _screen(chk: pd.DataFrame, label: str) -> str:
+    """The design's certificate screen as design_check.csv records it ("holds", "fails: ..." or "")."""
+    if "certificate_screen" not in chk:
+        return ""
+    v = chk.loc[chk.design == label, "certificate_screen"].astype(str)
+    return v.iloc[0] if len(v) else ""
+
+
 def _design_comparison(doc: Document, dz: pd.DataFrame, chk: pd.DataFrame, table: _Tables) -> None:
     """Which design wins, by how much, and how well the design model predicted the simulation."""
     from verify.study.design_check import recommend
@@ -1192,14 +1200,21 @@ def _design_comparison(doc: Document, dz: pd.DataFrame, chk: pd.DataFrame, table
             r[head] = worst.get((lab, *cell), math.nan)
         r["score [rad]"] = raw[lab]
         r["diverged runs"] = int(chk[chk.design == lab].diverged.sum())
+        r["certificate screen"] = _screen(chk, lab)
         r["solver"] = status.get(lab, "").split(" after ")[0]
         rows.append(r)
     cmp = pd.DataFrame(rows).sort_values("score [rad]", kind="stable")
     text = [f"**Which design wins.** Each design's worst-α simulated metric per (reference, noise) cell on the "
             f"re-check's fresh seeds (over the runs that did not diverge); the score is their mean, and the "
-            f"recommended design is the smallest score among the designs with the fewest diverged runs: "
+            f"recommended design is the smallest score among the designs with the fewest diverged runs that "
+            f"pass the certificate screen (their kept-mode QSR passivity w → θ̇ and regional circle "
+            f"criterion hold: two of the kinds required of the recommended design, in their cheap form): "
             f"**{best}** ({_n(raw[best], 3)} rad"
             + (f"; every design diverged in some run, {best} in {nd_best}" if nd_best else "") + ")."]
+    beaten = [k for k in raw if raw[k] < raw[best] and _screen(chk, k) != "holds"]
+    if beaten:
+        text.append("Better scores that fail the screen, so not recommended: "
+                    + "; ".join(f"{k} {_n(raw[k], 3)} rad ({_screen(chk, k)})" for k in beaten) + ".")
     paper = [k for k in ("optimised/hybrid", "optimised/smc") if k in raw]
     if paper:
         def one(k: str) -> str:
