@@ -3,14 +3,16 @@
     .venv/bin/python bench/bench_estimator_cost.py [--seeds 8] [--first-seed 900001]
 
 The adaptive designs feed forward d(theta_d'; alpha_hat) with alpha_hat from the EKF of
-design/adaptive.py; their design model assumes alpha_hat = alpha (the "known" feedforward). This
-bench simulates each committed adaptive design (``reports/tables/design.json``; ``make report``
-first) on the acceptance grid of bench/bench_designs.py (alpha in {-1, -0.5, 0, 0.5, 1},
+design/adaptive.py; their design model takes alpha as known (the "known" feedforward) plus, with
+the start-up, the torque error of the estimator's learning along the start-up's trajectory
+(design.adaptive.learning_torque), not the estimate's noise. This bench simulates each committed
+adaptive design (``reports/tables/design.json``; ``make report`` first) on the acceptance grid of
+bench/bench_designs.py (alpha in {-1, -0.5, 0, 0.5, 1},
 ``--seeds`` noise seeds each from ``--first-seed``, noise on theta or on tau, sine and square
 pulse, the study's metric: mean |e| for t >= 2 s) twice: as the study runs it, and with the
 estimator frozen at the true alpha (its alpha state set to alpha, alpha's covariance and
 cross-covariances 0, random walk 0: the update gain of alpha is then exactly 0, so alpha_hat = alpha
-at every sample -- the feedforward the design model assumes). The difference is the estimator's
+at every sample: the "known" feedforward). The difference is the estimator's
 cost: its learning transient from the prior (the interval's midpoint) and its noise. Then the same
 without the start-up trajectory of design/startup.py and with it (``design.start_blend_s``, 2 s in the
 study: it ends where the metric's window starts; ``--start-up`` for another), the designs not re-tuned.

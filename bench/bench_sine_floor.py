@@ -18,8 +18,9 @@ step by step:
    a converged estimate could reach there at best -- if it is no better than 3, scheduling the
    feedback on alpha cannot lower the worst alpha's error;
 5. as 3, with the study's start-up trajectory from rest onto theta_d (``design.start_blend_s``, 2 s,
-   design/startup.py; 2 s where the config has none). bench/bench_estimator_cost.py measures what
-   the estimate of alpha then costs in simulation.
+   design/startup.py; 2 s where the config has none); with it the design model also carries the
+   torque error of the estimator's learning (design.adaptive.learning_torque).
+   bench/bench_estimator_cost.py measures what the estimate of alpha costs in simulation.
 
 Beside them, the alpha-known limit at the worst alpha of the sine row (verify.study.limit: the
 best LTI controller of any order for that alpha alone, stationary noise, the reference cancelled
@@ -78,7 +79,8 @@ def main() -> dict:
     start_s = study.design.start_blend_s or START_UP_S
     study = dataclasses.replace(study, design=dataclasses.replace(study.design, start_blend_s=0.0))
     committed = json.loads((ROOT / "reports" / "tables" / "design.json").read_text())["designs"]
-    print("worst-alpha sine metric of the design model (alpha known to the feedforward) [rad]; "
+    print("worst-alpha sine metric of the design model (alpha known to the feedforward; with the start-up, "
+          "plus the torque error of the estimator's learning) [rad]; "
           f"target {SINE_TARGET:g}; noise rms: the angle noise's part of e alone at that alpha [rad]")
     print(f"{'design':<14} {'problem':<40} {'sine/theta':>10} {'sine/torque':>11} {'worst alpha':>11} "
           f"{'noise rms':>9} {'status':<16} {'s':>6}")

@@ -61,7 +61,8 @@ from design.tracking import (
     _started,
 )
 
-__all__ = ["EKFParams", "AdaptiveController", "ekf_history", "estimator_torque_offset", "EKF_STATES"]
+__all__ = ["EKFParams", "AdaptiveController", "ekf_history", "estimator_torque_offset", "EKF_STATES",
+           "ekf_params", "learning_torque"]
 
 #: EKF states appended to the feedback's: theta, omega, alpha, P11, P12, P13, P22, P23, P33.
 EKF_STATES = 9
@@ -101,6 +102,15 @@ class EKFParams:
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"adaptive.{name} must be >= 0 and finite, got {v!r}")
+
+
+def ekf_params(study) -> EKFParams:
+    """The estimator of the study's adaptive designs (a :class:`design.params.Study`): its rigid
+    inertia and sample period, the noise powers it states and ``design.adaptive``'s model noise."""
+    sim = study.simulation
+    ad = study.design.adaptive
+    return EKFParams(float(study.plant.J_rigid), 1.0 / float(sim.sample_rate_hz), sim.power_of("theta"),
+                     sim.power_of("torque"), ad.model_power, ad.alpha_drift)
 
 
 def _prior(dist: DisturbanceParams) -> tuple[float, float]:
@@ -335,3 +345,46 @@ def ekf_history(ctrl: AdaptiveController, theta_m: np.ndarray, tau_cmd: np.ndarr
         n_proj += proj
         n_reset += bad
     return {"alpha_hat": ah, "sigma": sig, "projected": n_proj, "reset": n_reset}
+
+
+def learning_torque(ekf: EKFParams, dist: DisturbanceParams, alphas, references, startup: StartUp,
+                    n: int) -> np.ndarray:
+    """The feedforward's torque error while the estimator learns alpha [N m], (len(alphas),
+    len(references), n): ``d(r'_k; alpha) - d(r'_k; alpha_hat_k)`` on samples 0..n-1, for the
+    design model (:mod:`design.sampled_loop`: an exogenous torque on the loop whose feedforward
+    knows alpha).
+
+    alpha_hat_k is the estimator of :class:`AdaptiveController` started from its prior and run on
+    the start-up's trajectory r (:mod:`design.startup`) of each reference (names of
+    :data:`design.simulate.REFERENCES`) as if the hub followed it exactly: measured angle r_k, and
+    as its torque input the one a rigid hub on r takes, ``J r''_k - d(r'_k; alpha)`` (in the loop it
+    is the rigid feedforward's torque plus the feedback's, which is that when the hub follows r).
+    The assumption is the start-up's: without one the hub does not start on its reference, and
+    this model of the learning does not apply (measured: from rest it moved the model's sine
+    metric away from the simulation's). Where the reference rests, d(0; .) is the same for every
+    alpha and the error is 0.
+    """
+    from design.simulate import reference
+
+    a = np.asarray(alphas, dtype=float).ravel()
+    names = list(references)
+    t = np.arange(int(n)) * ekf.h
+    r, rd, rdd = [], [], []
+    for name in names:
+        ref, ref0 = reference(name, t), reference(name, 0.0)
+        d0, d1, d2 = startup.delta(t, ref0.r, ref0.r_dot)
+        r.append(np.asarray(ref.r, float) - d0)
+        rd.append(np.asarray(ref.r_dot, float) - d1)
+        rdd.append(np.asarray(ref.r_ddot, float) - d2)
+    # one run per (alpha, reference), alpha-major
+    al = np.repeat(a, len(names))
+    R, RD, RDD = (np.tile(np.stack(x), (a.size, 1)) for x in (r, rd, rdd))
+    tau = ekf.J * RDD - dist.torque(RD, al[:, None])
+    s = _initial(al.size, dist)
+    ah = np.empty_like(R)
+    for k in range(R.shape[1]):
+        ah[:, k] = _update_only(s, R[:, k], ekf, dist)[:, 2]
+        s, _, _ = _ekf_step(s, tau[:, k], R[:, k], ekf, dist)
+    err = dist.torque(RD, al[:, None]) - dist.torque(RD, ah)
+    return err.reshape(a.size, len(names), -1)
+

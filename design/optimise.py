@@ -25,6 +25,7 @@ point (at most :data:`MAX_EXCHANGES` times).
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from dataclasses import dataclass, field, replace
@@ -35,6 +36,7 @@ import scipy.linalg
 import scipy.optimize
 
 from design import interrupts
+from design.adaptive import learning_torque
 from design.casadi_linalg import zoh
 from design.families import Family, FamilyContext, describing_gain, numeric_matrices
 from design.inverse import inverse_feedforward
@@ -97,6 +99,9 @@ class DesignProblem:
         ``J theta_d''`` (``design.feedforward_model``; the paper's structure has its own).
     startup : design.startup.StartUp or None
         The controller's start-up trajectory (:mod:`design.startup`; the linear designs').
+    learning : design.adaptive.EKFParams or None
+        The adaptive designs' estimator: with a start-up, the model carries the feedforward's
+        torque error while it learns alpha (:func:`design.adaptive.learning_torque`).
     """
 
     label: str
@@ -115,6 +120,7 @@ class DesignProblem:
     estimator: object = None
     feedforward_model: str = "rigid"
     startup: object = None
+    learning: object = None
 
 
 @dataclass(frozen=True)
@@ -161,6 +167,19 @@ class Design:
         return float(np.mean([self.cells[c] for c in CELLS]))
 
 
+#: The references the learning model runs the estimator on (design.adaptive.learning_torque).
+LEARNING_REFERENCES = ("sine", "square")
+
+
+@functools.lru_cache(maxsize=64)
+def _learned(ekf, dist, alphas: tuple, startup, n: int) -> np.ndarray:
+    # the estimator's run is a pure function of its arguments and costs seconds (a Python loop
+    # over the horizon): the designs of one process share it
+    err = learning_torque(ekf, dist, alphas, LEARNING_REFERENCES, startup, n)
+    err.flags.writeable = False
+    return err
+
+
 # --------------------------------------------------------------------------- the model per alpha
 @dataclass
 class _Context:
@@ -175,6 +194,9 @@ class _Context:
     predictors: dict = field(default_factory=dict)
     inverse: object = None
     startup: object = None
+    learning: object = None
+    alphas: tuple = ()
+    learned: dict = field(default_factory=dict)
 
     def predictor(self, alpha: float, feedforward: str, shapes: tuple) -> ca.Function:
         """(Ak, Bk, Ck, Dk) -> (predictions, peak torque, peak rate) at ``alpha``, built once."""
@@ -193,8 +215,20 @@ class _Context:
         if key not in self.samplings:
             ffs = ("midrange", "known") + (("fuzzy",) if self.estimator is not None else ())
             self.samplings[key] = plant_sampling(self.model, key, self.grid.h, self.J, ffs, self.estimator,
-                                                 self.inverse, self.startup)
+                                                 self.inverse, self.startup, self.learning_at(key))
         return self.samplings[key]
+
+    def learning_at(self, alpha: float) -> dict | None:
+        """reference -> the torque error of learning alpha (None without the learning model); the
+        problem's alphas in one batch of the estimator the first time."""
+        if self.learning is None or self.startup is None:
+            return None
+        if alpha not in self.learned:
+            batch = tuple(sorted({alpha, *(round(float(a), 12) for a in self.alphas)} - set(self.learned)))
+            err = _learned(self.learning, self.model.disturbance, batch, self.startup, self.grid.end + 1)
+            for a, e in zip(batch, err, strict=True):
+                self.learned[a] = dict(zip(LEARNING_REFERENCES, e, strict=True))
+        return self.learned[alpha]
 
 
 _OUTPUTS = ("radius",) + tuple(f"metric_{r}_{n}" for r, n in CELLS) + tuple(
@@ -281,7 +315,8 @@ def _make_context(problem: DesignProblem, model: FlexibleLink, sim: SimulationPa
     fctx = replace(fctx, constants=tuple(problem.constants))
     inverse = inverse_feedforward(model, grid.h) if problem.feedforward_model == "inverse" else None
     return _Context(model, sim, grid, fctx, J, estimator=problem.estimator, inverse=inverse,
-                    startup=problem.startup)
+                    startup=problem.startup, learning=problem.learning,
+                    alphas=tuple(problem.alphas) + tuple(problem.check_alphas))
 
 
 # --------------------------------------------------------------------------- constraints
@@ -545,6 +580,7 @@ def problem_for(study, label: str, start: dict | None = None) -> DesignProblem:
     """The tuning problem of the registry label ``baseline/<family>``, ``adaptive/<family>`` or
     ``optimised/<kind>`` for ``study`` (its ``[design]`` limits, grids and the family's bounds and
     start; ``start`` overrides the start, e.g. with a related design's optimum)."""
+    from design.adaptive import ekf_params
     from design.families import family
     from design.startup import start_up
 
@@ -576,8 +612,10 @@ def problem_for(study, label: str, start: dict | None = None) -> DesignProblem:
         start = {k: float(warm.get(k, start[k])) for k in bounds}
     start = {k: min(max(float(start[k]), bounds[k][0]), bounds[k][1]) for k in bounds}
     ff = {"baseline": "midrange", "adaptive": "known", "optimised": "fuzzy"}[reading]
+    startup = None if reading == "optimised" else start_up(study)
     return DesignProblem(label, family(fam), ff, bounds, start, alphas, check, lim,
                          float(study.simulation.metric_start), max_iter=int(spec.max_iter),
                          tol=float(spec.tol), weights=w, constants=constants, estimator=estimator,
                          feedforward_model="rigid" if reading == "optimised" else spec.feedforward_model,
-                         startup=None if reading == "optimised" else start_up(study))
+                         startup=startup,
+                         learning=ekf_params(study) if reading == "adaptive" and startup is not None else None)

@@ -33,7 +33,7 @@ from typing import Any
 
 import control
 
-from design.adaptive import AdaptiveController, EKFParams
+from design.adaptive import AdaptiveController, ekf_params
 from design.controllers import Controller, make_controller
 from design.families import FAMILIES, FamilyContext, numeric_matrices
 from design.inverse import inverse_feedforward
@@ -259,9 +259,7 @@ def build_linear(study: Study, label: str, values: Mapping[str, float]):
     if s.reading == "baseline":
         return TrackingController(fb, "midrange", J_ff, study.disturbance, name=label, kind=s.kind,
                                   gains=gains, inverse=inv, startup=startup)
-    ad = study.design.adaptive
-    ekf = EKFParams(J, 1.0 / float(sim.sample_rate_hz), sim.power_of("theta"), sim.power_of("torque"),
-                    ad.model_power, ad.alpha_drift)
+    ekf = ekf_params(study)
     return AdaptiveController(fb, J_ff, study.disturbance, ekf, name=label, kind=s.kind, gains=gains,
                               inverse=inv, startup=startup)
 

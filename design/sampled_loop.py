@@ -38,6 +38,13 @@ Start-up (:mod:`design.startup`)
     poles' powers carried in
     closed form; so from sample K the response is ``c_e A^(k - K) xi_K`` plus that ringing's,
     xi_K the state the inputs leave at K (exact, in blocks of :data:`START_BLOCK` samples).
+Learning alpha (:func:`design.adaptive.learning_torque`)
+    An adaptive design's feedforward uses the estimate alpha_hat, not alpha: while the estimator
+    learns, the "known" feedforward is off by ``d(r'; alpha) - d(r'; alpha_hat)``. With a start-up
+    that torque error, alpha_hat from the estimator run along the start-up's trajectory, enters as
+    one more held torque: on [0, K) with the start-up's inputs, from K on (the sine: alpha_hat
+    still converging) as a tail whose response is carried from each metric point to the next
+    (exact, one block per gap). The estimate's own noise is not modelled.
 Noise
     Simulink's band-limited white noise as the simulator draws it: one Gaussian value of
     variance P / Ts held over Ts = M h (M = 100 samples at the defaults), on theta_m or added to
@@ -261,16 +268,21 @@ class StartInputs:
     poles, amplitudes : ndarray, complex (n_w,)
         From sample K on, the model inverse's filter still rings: the held torque has
         ``sum_l amplitudes_l poles_l^(k - K)`` (real in sum); empty without the filter.
+    tail : ndarray, (n_t,)
+        More held torque on samples K, K + 1, ... (the estimate of alpha still learning, module
+        docstring); empty for none.
     """
 
     u: np.ndarray
     poles: np.ndarray
     amplitudes: np.ndarray
+    tail: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
 def _start_inputs(startup, kind: str, ref: str, J_ff: float, dist: DisturbanceParams, alpha: float,
-                  slope: float, estimator=None, inverse=None) -> StartInputs:
-    """:class:`StartInputs` of ``ref`` for the feedforward reading ``kind``."""
+                  slope: float, estimator=None, inverse=None, learning=None) -> StartInputs:
+    """:class:`StartInputs` of ``ref`` for the feedforward reading ``kind``; ``learning`` the torque
+    error of learning alpha on samples 0, 1, ... (module docstring), or None."""
     from design.simulate import reference
 
     h = startup.h
@@ -300,7 +312,14 @@ def _start_inputs(startup, kind: str, ref: str, J_ff: float, dist: DisturbancePa
             poles, V = np.linalg.eig(inverse.Ad)
             amps = (np.asarray(inverse.C, float) @ V) * np.linalg.solve(V, w)
     dq = inertia + (ff(rd - d1) - ff(rd)) + (lin(rdm - d1m) - lin(rdm))
-    return StartInputs(np.stack([-d0, -d1, dq]), poles, amps)
+    tail = np.zeros(0)
+    if learning is not None:
+        learning = np.asarray(learning, dtype=float)
+        dq = dq + learning[:K]
+        tail = learning[K:]
+        nz = np.flatnonzero(tail)
+        tail = tail[:nz[-1] + 1] if nz.size else np.zeros(0)
+    return StartInputs(np.stack([-d0, -d1, dq]), poles, amps, tail)
 
 
 def feedforward_torque(kind: str, J: float, dist: DisturbanceParams, alpha: float | None,
@@ -357,14 +376,18 @@ def _zoh(A: np.ndarray, G: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray
 
 def plant_sampling(model: FlexibleLink, alpha: float, h: float, J_ff: float,
                    feedforwards: tuple[str, ...] = ("midrange", "known"), estimator=None,
-                   inverse=None, startup=None) -> PlantSampling:
+                   inverse=None, startup=None, learning: dict | None = None) -> PlantSampling:
     """:class:`PlantSampling` of ``model`` at ``alpha`` with sample period ``h`` [s].
 
     ``J_ff`` [kg m^2] is the feedforward's inertia; with ``inverse`` (a
     :class:`design.inverse.InverseFeedforward`, period ``h``) the feedforward's ``J theta_d''``
     is that filter instead (``J_ff`` unused), its start from rest included. ``startup`` (a
     :class:`design.startup.StartUp`, period ``h``): the controller's start-up trajectory.
+    ``learning`` (reference -> torque error on samples 0, 1, ..., with a start-up only): the
+    "known" feedforward's error while alpha is learnt (module docstring).
     """
+    if learning is not None and startup is None:
+        raise ValueError("the learning model needs a start-up trajectory (module docstring)")
     if startup is not None and not math.isclose(startup.h, h, rel_tol=1e-12):
         raise ValueError(f"the start-up's h = {startup.h!r} s differs from h = {h!r} s")
     if inverse is not None and not math.isclose(inverse.h, h, rel_tol=1e-12):
@@ -400,7 +423,8 @@ def plant_sampling(model: FlexibleLink, alpha: float, h: float, J_ff: float,
                                 residues=residues)
     start = {}
     if startup is not None:
-        start = {kind: {r: _start_inputs(startup, kind, r, J_ff, dist, float(alpha), slope, estimator, inverse)
+        start = {kind: {r: _start_inputs(startup, kind, r, J_ff, dist, float(alpha), slope, estimator, inverse,
+                                         (learning or {}).get(r) if kind == "known" else None)
                         for r in ("sine", "square")} for kind in feedforwards}
     C = model.C
     return PlantSampling(float(alpha), Ad, Bd, C[0].copy(), C[1].copy(), C[2].copy(), forcing, offset, start,
@@ -740,7 +764,35 @@ def _start_response(loop: _Loop, si: StartInputs, ks: np.ndarray):
     out = ca.mtimes(_rows_at(loop.c_e, A, lags), xi)
     if coef:
         out = out + ca.mtimes(ca.DM(np.stack(basis, axis=1)), ca.vertcat(*coef))
+    if si.tail.size:
+        out = out + _tail_response(loop, si.tail, K, ks)
     return out
+
+
+def _tail_response(loop: _Loop, tail: np.ndarray, K: int, ks: np.ndarray):
+    """c_e xi_k at the samples ``ks`` (sorted, all >= K) of the loop at rest at K driven by the held
+    torque ``tail[j]`` on sample K + j (0 past its end): from one point to the next, xi <- A^g xi +
+    [b, A b, ..., A^(g-1) b] u over the gap's g inputs, last first (one product per gap length)."""
+    A, b = loop.A, loop.b_torque
+    powers: dict[int, tuple] = {}
+    xi = ca.DM.zeros(loop.n, 1)
+    out, prev = [], K
+    for k in np.asarray(ks, dtype=int).tolist():
+        g = k - prev
+        if g > 0:
+            u = np.zeros(g)
+            seg = tail[prev - K:k - K]
+            u[:seg.size] = seg
+            if g not in powers:
+                cols = [b]
+                for _ in range(g - 1):
+                    cols.append(ca.mtimes(A, cols[-1]))
+                powers[g] = (matrix_power(A, g), ca.horzcat(*cols))
+            Ag, Pg = powers[g]
+            xi = ca.mtimes(Ag, xi) + (ca.mtimes(Pg, ca.DM(u[::-1])) if seg.size else 0)
+            prev = k
+        out.append(ca.mtimes(loop.c_e, xi))
+    return ca.vertcat(*out)
 
 
 def _step_parts(loop: _Loop, b, C, lags: np.ndarray):

@@ -55,26 +55,28 @@ def test_the_recommendation_is_the_smallest_mean_worst_cell_among_designs_with_t
 
 
 def test_a_design_that_fails_the_certificate_screen_is_not_recommended():
-    from verify.study.design_check import recommend
+    from verify.study.design_check import ranked, recommend
 
     rows = []
-    for lab, base, screen in (("a", 0.05, "holds"), ("b", 0.04, "fails: QSR dissipativity w -> theta_dot"),
-                              ("c", 0.06, "holds")):
+    for lab, base, screen in (("a", 0.05, "holds"), ("b", 0.04, "fails: truncation_qsr_passivity"),
+                              ("c", 0.06, "not screened")):
         for ref in ("sine", "square"):
             for non in ("theta", "torque"):
                 for i, al in enumerate((-1.0, 0.0, 1.0)):
                     rows.append({"design": lab, "reference": ref, "noise_on": non, "alpha": al, "diverged": 0,
                                  "metric_sim": base + 0.01 * i, "certificate_screen": screen})
+    assert ranked(pd.DataFrame(rows)) == ["b", "a", "c"]
     best, scores = recommend(pd.DataFrame(rows))
-    # b scores best but fails the screen: a, the best of those that pass, is recommended
+    # b scores best but fails the screen: a, the next, passes it and is recommended
     assert best == "a" and scores["b"] < scores["a"] < scores["c"]
-    # when no design passes, the screen decides nothing: the score does
-    best, _ = recommend(pd.DataFrame([{**r, "certificate_screen": "fails: circle criterion (regional)"}
+    # when no design passes, the screen decides nothing: the ranking does
+    best, _ = recommend(pd.DataFrame([{**r, "certificate_screen": "fails: truncation_circle_sector"}
                                       for r in rows]))
     assert best == "b"
 
 
-#: A tuned PID and LQG of the paper's config (the design stage's optimum with a 2 s start-up).
+#: A tuned PID and LQG of the paper's config (optima of a design-stage run with the 2 s start-up;
+#: the LQG's are baseline/lqg's in the committed study).
 SCREEN_PID = {"T": 0.0125394, "kd": 1.91292, "ki": 0.0423437, "kp": 2.14953, "zeta": 3.0}
 SCREEN_LQG = {"q_i": 0.000402808, "rho": 2.22682e-05, "w": 0.00292705}
 
@@ -93,20 +95,22 @@ def _qsr_frequency_floor(model, ctrl, alpha: float) -> float:
 
 def test_the_certificate_screen_agrees_with_the_frequency_domain_qsr_condition():
     from design.params import load_config
-    from verify.pipeline.stages.certificates import kept_mode_screen
+    from verify.pipeline.stages.certificates import certificate_screen
 
     st = load_config(Path(__file__).resolve().parents[2] / "configs" / "paper.toml")
     designs = {"designs": {"adaptive/pid": SCREEN_PID, "adaptive/lqg": SCREEN_LQG}, "recommended": "adaptive/pid"}
     pid = registry.build(st, "adaptive/pid", designs)
     lqg = registry.build(st, "adaptive/lqg", designs)
-    model = registry.model_for(st, "adaptive/lqg")
     assert st.certificates.qsr_nu == 0.02
-    # the LQG's loop is not passive from w to theta_dot even with the allowance nu: the screen must refuse it
-    assert _qsr_frequency_floor(model, lqg, -1.0) < 0
-    assert kept_mode_screen(st, "adaptive/lqg", lqg).startswith("QSR dissipativity")
+    # the LQG's loop is not passive from w to theta_dot even with the allowance nu, with the kept modes
+    # or with twice as many: the screen (the link with every omitted mode) must refuse it
+    for n in (st.discretisation.n_modes, 2 * st.discretisation.n_modes):
+        assert _qsr_frequency_floor(registry.model_for(st, "adaptive/lqg", n_modes=n), lqg, -1.0) < 0
+    assert certificate_screen(st, "adaptive/lqg", lqg) == "truncation_qsr_passivity"
     # the PID's (rate feedback) is, at both ends of the interval, and its screen holds
+    model = registry.model_for(st, "adaptive/pid")
     assert min(_qsr_frequency_floor(model, pid, a) for a in (-1.0, 1.0)) > 0
-    assert kept_mode_screen(st, "adaptive/pid", pid) == ""
+    assert certificate_screen(st, "adaptive/pid", pid) == ""
 
 
 def test_two_budget_limit_is_the_torque_limit_when_the_rate_budget_is_slack():

@@ -41,7 +41,7 @@ import pandas as pd
 from design import registry
 from design.params import Study
 
-__all__ = ["design_problems", "recommend", "CHECKS", "DESIGN_RTOL", "ROUNDING_RTOL", "LIMIT_RTOL"]
+__all__ = ["design_problems", "recommend", "ranked", "CHECKS", "DESIGN_RTOL", "ROUNDING_RTOL", "LIMIT_RTOL"]
 
 #: Relative agreement asked of design_check.csv's model columns with the model rebuilt at
 #: design.json's values (the csv holds 6 significant digits; the model is deterministic).
@@ -173,31 +173,43 @@ def _model(study: Study, label: str, values: Mapping[str, float], tables) -> lis
 CHECKS: tuple[Check, ...] = (_shape, _bounds, _csv_rows, _model)
 
 
+def _scores(check: pd.DataFrame) -> tuple[dict[str, float], dict[str, int]]:
+    scores: dict[str, float] = {}
+    diverged: dict[str, int] = {}
+    for label, g in check.groupby("design", sort=False):
+        worst = g.groupby(["reference", "noise_on"])["metric_sim"].max()
+        scores[str(label)] = float(worst.mean()) if worst.notna().all() else math.inf
+        diverged[str(label)] = int(g["diverged"].sum())
+    return scores, diverged
+
+
+def ranked(check: pd.DataFrame) -> list[str]:
+    """The designs of ``tables/design_check.csv`` best first: the fewest diverged runs, then the
+    smallest mean over the (reference, noise) cells of the worst-alpha measured metric over the
+    runs that did not diverge, then the order listed."""
+    scores, diverged = _scores(check)
+    order = list(scores)
+    return sorted(scores, key=lambda k: (diverged[k], scores[k], order.index(k)))
+
+
 def recommend(check: pd.DataFrame) -> tuple[str, dict[str, float]]:
-    """The recommended design (``tables/design_check.csv``): among the designs that pass the
-    certificate screen (column ``certificate_screen`` "holds"; every design when none does or the
-    column is absent), those with the fewest diverged runs (none, unless every design diverged
-    somewhere), the smallest mean over the (reference, noise) cells of the worst-alpha measured
-    metric over the runs that did not diverge.
+    """The recommended design (``tables/design_check.csv``): the first of :func:`ranked` whose
+    certificate screen holds (column ``certificate_screen``: the required certificates a robustly
+    stable loop can fail, :func:`verify.pipeline.stages.certificates.certificate_screen`); the first
+    of :func:`ranked` when none holds or the column is absent.
 
     Returns
     -------
     (label, scores)
         The label, and each design's score [rad] (a design whose every run of a cell diverged
-        scores inf). Ties go to the design listed first.
+        scores inf).
     """
-    scores: dict[str, float] = {}
-    diverged: dict[str, int] = {}
-    screened: dict[str, bool] = {}
-    for label, g in check.groupby("design", sort=False):
-        worst = g.groupby(["reference", "noise_on"])["metric_sim"].max()
-        scores[str(label)] = float(worst.mean()) if worst.notna().all() else math.inf
-        diverged[str(label)] = int(g["diverged"].sum())
-        screened[str(label)] = ("certificate_screen" not in g
-                                or bool((g["certificate_screen"].astype(str) == "holds").all()))
-    order = list(scores)
-    fails = {k: not screened[k] and any(screened.values()) for k in scores}
-    best = min(scores, key=lambda k: (fails[k], diverged[k], scores[k], order.index(k)))
+    scores, _ = _scores(check)
+    order = ranked(check)
+    best = order[0]
+    if "certificate_screen" in check:
+        screen = check.groupby("design", sort=False)["certificate_screen"].first().astype(str)
+        best = next((k for k in order if screen[k] == "holds"), best)
     return best, scores
 
 

@@ -95,7 +95,7 @@ from verify.study.metrics import substantiation_curve  # noqa: E402
 from verify.study.required import COLUMNS, required_set  # noqa: E402
 
 __all__ = ["COLUMNS", "CONTROLLERS", "FULL_SET", "SAMPLED_COLUMNS", "CELL_COLUMNS", "SCREEN_KINDS",
-           "kept_mode_screen", "certificate_rows",
+           "certificate_screen", "certificate_rows",
            "sampled_rows", "eq26_runs", "run", "LOG"]
 
 #: Controllers of the paper's readings whose kept-mode and truncation certificates are posed
@@ -365,32 +365,34 @@ def _kept_jobs(study: Study, model: FlexibleLink, ctrl_label: str, ctrl: Control
             "circle_sector": jobs.sector}
 
 
-#: The kept-mode kinds every tuned design is screened with before it may be recommended
-#: (:func:`kept_mode_screen`): the required kinds a loop can fail while robustly stable.
+#: The required kinds a robustly stable loop can still fail, with which the design stage screens
+#: the tuned designs before it recommends one (:func:`certificate_screen`): QSR passivity w ->
+#: theta_dot and the regional circle criterion, for the link with every omitted mode.
 SCREEN_KINDS = ("qsr_passivity", "circle_sector")
 
 
-def kept_mode_screen(study: Study, label: str, ctrl: Controller) -> str:
-    """Whether the tuned design ``label`` can hold the required certificates: ``""`` if its
-    kept-mode QSR passivity and regional circle criterion (:data:`SCREEN_KINDS`) hold over the
-    study's interval -- posed, solved and proved exactly as their rows here -- else the title of
-    the first that does not.
+def certificate_screen(study: Study, label: str, ctrl: Controller) -> str:
+    """Whether the tuned design ``label`` holds ``truncation_qsr_passivity`` and
+    ``truncation_circle_sector`` (:data:`SCREEN_KINDS`) over the study's interval -- posed, solved
+    and proved exactly as their rows here: ``""`` if both hold, else the first that does not.
 
-    The design stage recommends among the designs that pass (:func:`verify.study.design_check.
-    recommend`). Both kinds are required of the recommended design in their ``truncation_*``
-    form (the kept loop with every omitted mode, :mod:`verify.study.required`); these kept-mode
-    rows are their cheap form (seconds, not minutes), a screen, not the requirement: a design that
-    passes still has every required row posed and proved by this stage, and the gate checks them.
+    The design stage recommends the best design that passes (:func:`verify.study.design_check.
+    recommend`). These are two of the six kinds required of the recommended design
+    (:mod:`verify.study.required`), the two the design problem does not constrain (its decay
+    margin aims at the robust-stability kinds). This stage still poses and proves every required
+    row of the recommended design, and the gate checks them.
     """
+    cfg = study.certificates
     solvers, _ = _solvers()
-    jobs = _kept_jobs(study, registry.model_for(study, label), label, ctrl, solvers)
-    for kind in SCREEN_KINDS:
-        try:
-            oc = jobs[kind]()
-        except (ValueError, RuntimeError, ArithmeticError, np.linalg.LinAlgError) as exc:
-            return f"{TITLES[kind]} (not posed: {type(exc).__name__})"
-        if oc.reason:
-            return TITLES[kind]
+    try:
+        found = certify_truncation(registry.model_for(study, label), ctrl, SCREEN_KINDS, eps=cfg.eps,
+                                   qsr_nu=cfg.qsr_nu, sector=rows.circle_sector(study),
+                                   theta_dot_region=cfg.theta_dot_region, solvers=solvers)
+    except (ValueError, RuntimeError, ArithmeticError, np.linalg.LinAlgError) as exc:
+        return f"truncation_{SCREEN_KINDS[0]} (not posed: {type(exc).__name__})"
+    for tc in found:
+        if not tc.holds:
+            return f"truncation_{tc.kind}"
     return ""
 
 

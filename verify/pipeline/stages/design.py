@@ -333,15 +333,17 @@ def check_rows(study: Study, designs: dict, done: dict | None = None,
                screens: dict | None = None) -> tuple[pd.DataFrame, dict]:
     """tables/design_check.csv and the simulated numbers per design (for :func:`recommend`);
     ``done`` holds re-checks already made (:func:`_check_one`, label -> its result), ``screens``
-    the certificate screen of each design (:func:`certificate_screens`; computed when absent)."""
+    the certificate screen of the designs screened (:func:`certificate_screens`; the others'
+    column reads "not screened")."""
     alphas = _check_alphas(study)
     done = _checks(study, designs, done)
-    screens = certificate_screens(study, designs) if screens is None else screens
+    screens = {} if screens is None else screens
     rows, sims = [], {}
     for label in designs["designs"]:
         s, pred = done[label][0], done[label][1]
         sims[label] = s
-        screen = "holds" if not screens[label] else f"fails: {screens[label]}"
+        screen = ("not screened" if label not in screens else
+                  "holds" if not screens[label] else f"fails: {screens[label]}")
         for (ref, non), v in s.items():
             for a in alphas:
                 sel = v["alpha"] == a
@@ -369,13 +371,20 @@ def check_rows(study: Study, designs: dict, done: dict | None = None,
     return pd.DataFrame(rows, columns=CHECK_COLUMNS), sims
 
 
-def certificate_screens(study: Study, designs: dict) -> dict[str, str]:
-    """label -> ``""`` if the tuned design passes the certificate screen of the certificates stage
-    (:func:`verify.pipeline.stages.certificates.kept_mode_screen`), else the certificate it fails."""
-    from verify.pipeline.stages.certificates import kept_mode_screen
+def certificate_screens(study: Study, designs: dict, check: pd.DataFrame) -> dict[str, str]:
+    """label -> ``""`` or the required certificate it fails
+    (:func:`verify.pipeline.stages.certificates.certificate_screen`), for the designs in the order
+    :func:`verify.study.design_check.recommend` ranks them (``check``: their re-check rows), up to
+    the first that passes; the rest are not screened (absent)."""
+    from verify.pipeline.stages.certificates import certificate_screen
+    from verify.study.design_check import ranked
 
-    return {label: kept_mode_screen(study, label, registry.build(study, label, designs))
-            for label in designs["designs"]}
+    out: dict[str, str] = {}
+    for label in ranked(check):
+        out[label] = certificate_screen(study, label, registry.build(study, label, designs))
+        if not out[label]:
+            break
+    return out
 
 
 ALPHA_HAT_COLUMNS = ["design", "reference", "noise_on", "alpha", "n_runs", "alpha_hat_final_mean",
@@ -475,6 +484,7 @@ def run(ctx: StageContext) -> dict:
     solved = {k: (replace(d, values=values[k]) if isinstance(d, Design) else d) for k, d in solved.items()}
     done = _checks(study, designs, done)  # the re-checks the pool did not make (a serial run)
     check, _ = check_rows(study, designs, done)
+    check, _ = check_rows(study, designs, done, certificate_screens(study, designs, check))
     best, _scores = recommend(check)
     designs["recommended"] = best
     ahat, curves = alpha_hat_rows(study, designs, done)

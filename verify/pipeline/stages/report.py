@@ -1113,7 +1113,7 @@ def _design_section(doc: Document, ctx: StageContext, table: _Tables) -> None:
         "of the sampled loop that runs (exact held-noise covariance, the discrete controller as run, the metric "
         "as the study measures it) with the same constraints (`design/optimise.py`, `design/sampled_loop.py`)."
     )
-    _design_comparison(doc, dz, chk, table)
+    _design_comparison(doc, dz, chk, table, learning=ctx.study.design.start_blend_s > 0)
     table(dz, "`tables/design.csv`: every design variable (with its bounds and whether active), the solver, "
           "each cell's predicted worst-α metric and each constraint", aside=True)
     g = (chk.groupby(["design", "reference", "noise_on"], sort=False)
@@ -1185,8 +1185,10 @@ def _screen(chk: pd.DataFrame, label: str) -> str:
     return v.iloc[0] if len(v) else ""
 
 
-def _design_comparison(doc: Document, dz: pd.DataFrame, chk: pd.DataFrame, table: _Tables) -> None:
-    """Which design wins, by how much, and how well the design model predicted the simulation."""
+def _design_comparison(doc: Document, dz: pd.DataFrame, chk: pd.DataFrame, table: _Tables, *,
+                       learning: bool = False) -> None:
+    """Which design wins, by how much, and how well the design model predicted the simulation
+    (``learning``: whether the model carries the adaptive designs' learning of alpha)."""
     from verify.study.design_check import recommend
 
     best, raw = recommend(chk)
@@ -1206,12 +1208,13 @@ def _design_comparison(doc: Document, dz: pd.DataFrame, chk: pd.DataFrame, table
     cmp = pd.DataFrame(rows).sort_values("score [rad]", kind="stable")
     text = [f"**Which design wins.** Each design's worst-α simulated metric per (reference, noise) cell on the "
             f"re-check's fresh seeds (over the runs that did not diverge); the score is their mean, and the "
-            f"recommended design is the smallest score among the designs with the fewest diverged runs that "
-            f"pass the certificate screen (their kept-mode QSR passivity w → θ̇ and regional circle "
-            f"criterion hold: two of the kinds required of the recommended design, in their cheap form): "
-            f"**{best}** ({_n(raw[best], 3)} rad"
+            f"recommended design is, of the designs with the fewest diverged runs, the smallest score "
+            f"whose certificate screen holds (QSR passivity w → θ̇ and the regional circle criterion for the "
+            f"link with every omitted mode: the two of the six kinds required of the recommended design "
+            f"that the design problem does not constrain; screened best first, up to the first that "
+            f"passes): **{best}** ({_n(raw[best], 3)} rad"
             + (f"; every design diverged in some run, {best} in {nd_best}" if nd_best else "") + ")."]
-    beaten = [k for k in raw if raw[k] < raw[best] and _screen(chk, k) != "holds"]
+    beaten = [k for k in raw if raw[k] < raw[best] and _screen(chk, k).startswith("fails")]
     if beaten:
         text.append("Better scores that fail the screen, so not recommended: "
                     + "; ".join(f"{k} {_n(raw[k], 3)} rad ({_screen(chk, k)})" for k in beaten) + ".")
@@ -1237,8 +1240,11 @@ def _design_comparison(doc: Document, dz: pd.DataFrame, chk: pd.DataFrame, table
                        "model takes d's slope at rest for the square pulse and its average along the sine for the "
                        "sine, while at |α| = 1 the slope varies within the sine's period and with the noise)"
                        if len(a0) else "")
-                    + f"; the metric within {_n(100 * lin.metric_rel_diff.abs().max(), 2)} % (the adaptive "
-                    "designs' estimate of α converges during the run; the model assumes it known)."
+                    + f"; the metric within {_n(100 * lin.metric_rel_diff.abs().max(), 2)} % ("
+                    + ("the model carries the adaptive designs' learning of α along their start-up "
+                       "trajectory, not the noise of the estimate" if learning else
+                       "the adaptive designs' estimate of α converges during the run; the model assumes it known")
+                    + ")."
                     + _in_standard_errors(lin))
     rec = chk[(chk.design == best) & (chk.diverged == 0)]
     lim = dz[(dz.design == best) & dz.quantity.isin(["rate_rms_theta", "torque_rms_theta"])]
