@@ -543,6 +543,75 @@ static void program(const i64 *code, i64 p0, i64 p1, const double *par, Rows reg
    entry sum_l P_il X_lj summed l = 0, 1, ... with one fused multiply-add per term (OpenBLAS's
    order); two rows and four terms per pass over the tile (fewer loads and stores, the same
    operations). */
+#if defined(__AVX512F__) && TILE % 32 == 0
+#include <immintrin.h>
+/* linear with the sums in registers: four vectors of eight runs per row, every term of a row
+   before its store (the same fused multiply-adds in the same order as the loop below) */
+static void linear(const double *P, int rows, int nx, RowsR X, RowsR Y, int n)
+{
+    int i = 0;
+    for (; i + 1 < rows; i += 2) {
+        const double *p = P + i * nx, *q = p + nx;
+        for (int c = 0; c < TILE; c += 32) {
+            __m512d p0 = _mm512_set1_pd(p[0]), q0 = _mm512_set1_pd(q[0]);
+            const double *x = X[0] + c;
+            __m512d x0 = _mm512_loadu_pd(x), x1 = _mm512_loadu_pd(x + 8), x2 = _mm512_loadu_pd(x + 16),
+                    x3 = _mm512_loadu_pd(x + 24);
+            __m512d y0 = _mm512_mul_pd(p0, x0), y1 = _mm512_mul_pd(p0, x1), y2 = _mm512_mul_pd(p0, x2),
+                    y3 = _mm512_mul_pd(p0, x3);
+            __m512d z0 = _mm512_mul_pd(q0, x0), z1 = _mm512_mul_pd(q0, x1), z2 = _mm512_mul_pd(q0, x2),
+                    z3 = _mm512_mul_pd(q0, x3);
+            for (int l = 1; l < nx; l++) {
+                __m512d pl = _mm512_set1_pd(p[l]), ql = _mm512_set1_pd(q[l]);
+                x = X[l] + c;
+                x0 = _mm512_loadu_pd(x);
+                x1 = _mm512_loadu_pd(x + 8);
+                x2 = _mm512_loadu_pd(x + 16);
+                x3 = _mm512_loadu_pd(x + 24);
+                y0 = _mm512_fmadd_pd(pl, x0, y0);
+                y1 = _mm512_fmadd_pd(pl, x1, y1);
+                y2 = _mm512_fmadd_pd(pl, x2, y2);
+                y3 = _mm512_fmadd_pd(pl, x3, y3);
+                z0 = _mm512_fmadd_pd(ql, x0, z0);
+                z1 = _mm512_fmadd_pd(ql, x1, z1);
+                z2 = _mm512_fmadd_pd(ql, x2, z2);
+                z3 = _mm512_fmadd_pd(ql, x3, z3);
+            }
+            double *y = Y[i] + c, *z = Y[i + 1] + c;
+            _mm512_storeu_pd(y, y0);
+            _mm512_storeu_pd(y + 8, y1);
+            _mm512_storeu_pd(y + 16, y2);
+            _mm512_storeu_pd(y + 24, y3);
+            _mm512_storeu_pd(z, z0);
+            _mm512_storeu_pd(z + 8, z1);
+            _mm512_storeu_pd(z + 16, z2);
+            _mm512_storeu_pd(z + 24, z3);
+        }
+    }
+    for (; i < rows; i++) {
+        const double *p = P + i * nx;
+        for (int c = 0; c < TILE; c += 32) {
+            __m512d p0 = _mm512_set1_pd(p[0]);
+            const double *x = X[0] + c;
+            __m512d y0 = _mm512_mul_pd(p0, _mm512_loadu_pd(x)), y1 = _mm512_mul_pd(p0, _mm512_loadu_pd(x + 8)),
+                    y2 = _mm512_mul_pd(p0, _mm512_loadu_pd(x + 16)), y3 = _mm512_mul_pd(p0, _mm512_loadu_pd(x + 24));
+            for (int l = 1; l < nx; l++) {
+                __m512d pl = _mm512_set1_pd(p[l]);
+                x = X[l] + c;
+                y0 = _mm512_fmadd_pd(pl, _mm512_loadu_pd(x), y0);
+                y1 = _mm512_fmadd_pd(pl, _mm512_loadu_pd(x + 8), y1);
+                y2 = _mm512_fmadd_pd(pl, _mm512_loadu_pd(x + 16), y2);
+                y3 = _mm512_fmadd_pd(pl, _mm512_loadu_pd(x + 24), y3);
+            }
+            double *y = Y[i] + c;
+            _mm512_storeu_pd(y, y0);
+            _mm512_storeu_pd(y + 8, y1);
+            _mm512_storeu_pd(y + 16, y2);
+            _mm512_storeu_pd(y + 24, y3);
+        }
+    }
+}
+#else
 static void linear(const double *P, int rows, int nx, RowsR X, RowsR Y, int n)
 {
     int i = 0;
@@ -585,6 +654,8 @@ static void linear(const double *P, int rows, int nx, RowsR X, RowsR Y, int n)
         }
     }
 }
+
+#endif
 
 /* Y = P X with each run's own P (Pt rows i * nx + l), the same order */
 static void linear_per_run(RowsR Pt, int rows, int nx, RowsR X, RowsR Y, int n)
