@@ -278,6 +278,14 @@ def _better_metric(x):
     x.loc[x.design == other, "metric_sim"] *= 0.1
 
 
+def _screen_passes(x):
+    # the best-ranked design other than the recommended one marked as passing the screen, and ranked first
+    rec = json.loads((GOLDEN / "design.json").read_text())["recommended"]
+    other = sorted(k for k in set(x.design) if k != rec)[0]
+    x.loc[x.design == other, "metric_sim"] *= 0.1
+    x.loc[x.design == other, "certificate_screen"] = "holds"
+
+
 def test_the_committed_design_is_re_derived_without_problems(study, tmp_path):
     from verify.study.design_check import design_problems
 
@@ -299,7 +307,9 @@ DESIGN_FORGERIES = [
     ("another design recommended", {"json_edit": _recommend_other}, None,
      r"tables/design\.json recommends .* but the re-check by simulation"),
     ("the re-check edited so that another design wins", {"check_edit": _better_metric}, None,
-     r"the design model rebuilt|but the re-check by simulation"),
+     r"the design model rebuilt|but the re-check by simulation|ranks before the recommended"),
+    ("the certificate screen edited so that another design passes", {"check_edit": _screen_passes}, None,
+     r"but the re-check by simulation"),
     ("a design the study does not tune", {"json_edit": lambda x: x["designs"].update(
         {"baseline/lqg": {"q_i": 1.0, "rho": 1.0, "w": 1.0}})}, None, r"'baseline/lqg' is not a design this study tunes"),
 ]

@@ -202,7 +202,9 @@ def test_growth_tends_to_the_continuous_abscissa_as_the_rate_grows(alpha):
     rates = (1e3, 4e3, 16e3, 64e3)
     sims = [replace(STUDY.simulation, sample_rate_hz=f, horizon_s=1.0) for f in rates]
     # the controller is built for each rate (the sample period has one owner, the simulation)
-    g = np.array([sampled_growth(FLEX, make_controller(STUDY.replace(simulation=sim), "corrected", "smc"),
+    # (a 1 s horizon starts the metric at 0.1 s: no start-up trajectory, which must end before it)
+    nostart = replace(STUDY.design, start_blend_s=0.0)
+    g = np.array([sampled_growth(FLEX, make_controller(STUDY.replace(simulation=sim, design=nostart), "corrected", "smc"),
                                  [alpha], sim)[0] for sim in sims])
     dev = g - ct
     assert abs(dev[0]) > 1e-4  # the effect is not negligible at the study's rate

@@ -95,7 +95,7 @@ def _qsr_frequency_floor(model, ctrl, alpha: float) -> float:
 
 def test_the_certificate_screen_agrees_with_the_frequency_domain_qsr_condition():
     from design.params import load_config
-    from verify.pipeline.stages.certificates import certificate_screen
+    from verify.study.screen import certificate_screen
 
     st = load_config(Path(__file__).resolve().parents[2] / "configs" / "paper.toml")
     designs = {"designs": {"adaptive/pid": SCREEN_PID, "adaptive/lqg": SCREEN_LQG}, "recommended": "adaptive/pid"}

@@ -108,6 +108,18 @@ def every_mode_label(study: Study, model: FlexibleLink, tau_f: float) -> str:
             f"tau_f={tau_f:g}, {sampled_label(study)}")
 
 
+def installed_solvers() -> tuple[tuple[str, ...], str]:
+    """Installed solvers of :data:`verify.certify.lmi.SOLVERS` in order, and a note on missing ones."""
+    import cvxpy as cp
+
+    have = set(cp.installed_solvers())
+    if lmi.SOLVERS[0] not in have:
+        return lmi.SOLVERS, ""
+    missing = [s for s in lmi.SOLVERS[1:] if s not in have]
+    return (tuple(s for s in lmi.SOLVERS if s in have),
+            "; ".join(f"solver {s}: not installed" for s in missing))
+
+
 def kept_polytope(model: FlexibleLink, ctrl: Controller, lo: float, hi: float, output: str,
                   name: str = "") -> lmi.Polytope:
     """The linearised closed loop w -> ``output`` over [lo, hi] (:func:`closed_loop_linear`)."""

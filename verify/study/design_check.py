@@ -192,10 +192,27 @@ def ranked(check: pd.DataFrame) -> list[str]:
     return sorted(scores, key=lambda k: (diverged[k], scores[k], order.index(k)))
 
 
+def _screen_problems(check: pd.DataFrame, best: str) -> list[str]:
+    """The screen as the design stage runs it: every design ranked before the recommended one
+    screened and failed, the recommended one passed (when any did)."""
+    if "certificate_screen" not in check:
+        return []
+    screen = check.groupby("design", sort=False)["certificate_screen"].first().astype(str)
+    out = []
+    for label in ranked(check):
+        if label == best:
+            break
+        if not screen[label].startswith("fails"):
+            out.append(f"tables/design_check.csv: {label} ranks before the recommended {best} but its "
+                       f"certificate screen reads {screen[label]!r}: the design stage screens best first "
+                       "and recommends the first that holds")
+    return out
+
+
 def recommend(check: pd.DataFrame) -> tuple[str, dict[str, float]]:
     """The recommended design (``tables/design_check.csv``): the first of :func:`ranked` whose
     certificate screen holds (column ``certificate_screen``: the required certificates a robustly
-    stable loop can fail, :func:`verify.pipeline.stages.certificates.certificate_screen`); the first
+    stable loop can fail, :func:`verify.study.screen.certificate_screen`); the first
     of :func:`ranked` when none holds or the column is absent.
 
     Returns
@@ -267,6 +284,7 @@ def design_problems(study: Study, out: str | Path, designs: Any) -> list[str]:
                 problems.append(f"tables/design.json recommends {designs['recommended']}, but the re-check "
                                 f"by simulation (tables/design_check.csv) makes {best} the best "
                                 f"({scores[best]:.6g} rad against {scores.get(designs['recommended'], math.nan):.6g})")
+            problems += _screen_problems(chk, best)
     except (KeyError, TypeError, ValueError) as exc:
         problems.append(f"tables/design_check.csv cannot be read: {type(exc).__name__}: {exc}")
     return problems

@@ -94,8 +94,7 @@ from verify.report.figstyle import FIGURE_WIDTH_IN, legible  # noqa: E402
 from verify.study.metrics import substantiation_curve  # noqa: E402
 from verify.study.required import COLUMNS, required_set  # noqa: E402
 
-__all__ = ["COLUMNS", "CONTROLLERS", "FULL_SET", "SAMPLED_COLUMNS", "CELL_COLUMNS", "SCREEN_KINDS",
-           "certificate_screen", "certificate_rows",
+__all__ = ["COLUMNS", "CONTROLLERS", "FULL_SET", "SAMPLED_COLUMNS", "CELL_COLUMNS", "certificate_rows",
            "sampled_rows", "eq26_runs", "run", "LOG"]
 
 #: Controllers of the paper's readings whose kept-mode and truncation certificates are posed
@@ -223,14 +222,7 @@ def _sup_norm(poly: lmi.Polytope, n: int = NORM_GRID) -> float:
 
 def _solvers() -> tuple[tuple[str, ...], str]:
     """Installed solvers of :data:`verify.certify.lmi.SOLVERS` in order, and a note on missing ones."""
-    import cvxpy as cp
-
-    have = set(cp.installed_solvers())
-    if lmi.SOLVERS[0] not in have:
-        return lmi.SOLVERS, ""
-    missing = [s for s in lmi.SOLVERS[1:] if s not in have]
-    return (tuple(s for s in lmi.SOLVERS if s in have),
-            "; ".join(f"solver {s}: not installed" for s in missing))
+    return rows.installed_solvers()
 
 
 def model_label(model: FlexibleLink, tau_f: float, *, omitted: bool = False, sampled: str = "") -> str:
@@ -363,37 +355,6 @@ def _kept_jobs(study: Study, model: FlexibleLink, ctrl_label: str, ctrl: Control
                      d.alpha_max if hi is None else hi)
     return {"robust_stability": jobs.stability, "bounded_real": jobs.bounded, "qsr_passivity": jobs.passivity,
             "circle_sector": jobs.sector}
-
-
-#: The required kinds a robustly stable loop can still fail, with which the design stage screens
-#: the tuned designs before it recommends one (:func:`certificate_screen`): QSR passivity w ->
-#: theta_dot and the regional circle criterion, for the link with every omitted mode.
-SCREEN_KINDS = ("qsr_passivity", "circle_sector")
-
-
-def certificate_screen(study: Study, label: str, ctrl: Controller) -> str:
-    """Whether the tuned design ``label`` holds ``truncation_qsr_passivity`` and
-    ``truncation_circle_sector`` (:data:`SCREEN_KINDS`) over the study's interval -- posed, solved
-    and proved exactly as their rows here: ``""`` if both hold, else the first that does not.
-
-    The design stage recommends the best design that passes (:func:`verify.study.design_check.
-    recommend`). These are two of the six kinds required of the recommended design
-    (:mod:`verify.study.required`), the two the design problem does not constrain (its decay
-    margin aims at the robust-stability kinds). This stage still poses and proves every required
-    row of the recommended design, and the gate checks them.
-    """
-    cfg = study.certificates
-    solvers, _ = _solvers()
-    try:
-        found = certify_truncation(registry.model_for(study, label), ctrl, SCREEN_KINDS, eps=cfg.eps,
-                                   qsr_nu=cfg.qsr_nu, sector=rows.circle_sector(study),
-                                   theta_dot_region=cfg.theta_dot_region, solvers=solvers)
-    except (ValueError, RuntimeError, ArithmeticError, np.linalg.LinAlgError) as exc:
-        return f"truncation_{SCREEN_KINDS[0]} (not posed: {type(exc).__name__})"
-    for tc in found:
-        if not tc.holds:
-            return f"truncation_{tc.kind}"
-    return ""
 
 
 def _kept_mode_rows(study: Study, model: FlexibleLink, mlabel: str, ctrl_label: str,

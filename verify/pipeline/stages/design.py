@@ -373,11 +373,11 @@ def check_rows(study: Study, designs: dict, done: dict | None = None,
 
 def certificate_screens(study: Study, designs: dict, check: pd.DataFrame) -> dict[str, str]:
     """label -> ``""`` or the required certificate it fails
-    (:func:`verify.pipeline.stages.certificates.certificate_screen`), for the designs in the order
+    (:func:`verify.study.screen.certificate_screen`), for the designs in the order
     :func:`verify.study.design_check.recommend` ranks them (``check``: their re-check rows), up to
     the first that passes; the rest are not screened (absent)."""
-    from verify.pipeline.stages.certificates import certificate_screen
     from verify.study.design_check import ranked
+    from verify.study.screen import certificate_screen
 
     out: dict[str, str] = {}
     for label in ranked(check):
