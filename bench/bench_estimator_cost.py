@@ -37,18 +37,18 @@ from pathlib import Path
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "bench"))
 
 import numpy as np  # noqa: E402
+from bench_designs import ALPHAS, CELLS  # noqa: E402  (the acceptance grid, the same runs)
 
 from design import registry  # noqa: E402
 from design.adaptive import AdaptiveController  # noqa: E402
 from design.params import load_config  # noqa: E402
-from design.simulate import reference, simulate  # noqa: E402
+from design.simulate import simulate  # noqa: E402
 from design.tracking import _n_start  # noqa: E402
+from verify.study.metrics import study_metric  # noqa: E402
 
-ALPHAS = (-1.0, -0.5, 0.0, 0.5, 1.0)
-CELLS = (("sine", "theta"), ("sine", "torque"), ("square", "theta"), ("square", "torque"))
-SINE_TARGET = 0.04
 #: The start-up of the rows with one [s]: the study's default (configs/paper.toml).
 START_UP_S = 2.0
 #: Offsets in the EKF's states (design.adaptive.EKF_STATES order) of alpha, P13, P23, P33.
@@ -77,9 +77,7 @@ def _metric(model, ctrl, alpha, ref, sim, noise, seeds):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         res = simulate(model, ctrl, np.full(seeds.size, alpha), ref, sim, noise=noise, seeds=seeds)
-    t = np.arange(res.theta.shape[1]) / sim.sample_rate_hz
-    e = np.asarray(reference(ref, t).r) - res.theta
-    m = np.mean(np.abs(e[:, t >= sim.metric_start]), axis=1)
+    m = study_metric(res.error, sim)
     ok = ~res.diverged
     return (float(np.mean(m[ok])) if ok.any() else math.inf), int(res.diverged.sum())
 

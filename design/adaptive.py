@@ -332,15 +332,21 @@ def ekf_history(ctrl: AdaptiveController, theta_m: np.ndarray, tau_cmd: np.ndarr
             raise ValueError(f"ekf_history: {len(names)} references for {nb} runs")
         offsets = {n: estimator_torque_offset(ctrl, n, nt, fs) for n in dict.fromkeys(names)}
         tau_cmd = tau_cmd - np.stack([offsets[n] for n in names])
-    s = _initial(nb, ctrl.disturbance)
+    return _replay(ctrl.ekf, ctrl.disturbance, theta_m, tau_cmd)
+
+
+def _replay(ekf: EKFParams, dist: DisturbanceParams, theta_m: np.ndarray, tau: np.ndarray) -> dict:
+    """The estimator from its prior on the (nb, nt) signals: :func:`ekf_history`'s dict."""
+    nb, nt = theta_m.shape
+    s = _initial(nb, dist)
     ah = np.empty((nb, nt))
     sig = np.empty((nb, nt))
     n_proj = np.zeros(nb, dtype=np.int64)
     n_reset = np.zeros(nb, dtype=np.int64)
     for k in range(nt):
-        u = _update_only(s, theta_m[:, k], ctrl.ekf, ctrl.disturbance)
+        u = _update_only(s, theta_m[:, k], ekf, dist)
         ah[:, k] = u[:, 2]
-        s, proj, bad = _ekf_step(s, tau_cmd[:, k], theta_m[:, k], ctrl.ekf, ctrl.disturbance)
+        s, proj, bad = _ekf_step(s, tau[:, k], theta_m[:, k], ekf, dist)
         sig[:, k] = np.sqrt(np.maximum(s[:, 8], 0.0))
         n_proj += proj
         n_reset += bad
@@ -380,11 +386,7 @@ def learning_torque(ekf: EKFParams, dist: DisturbanceParams, alphas, references,
     al = np.repeat(a, len(names))
     R, RD, RDD = (np.tile(np.stack(x), (a.size, 1)) for x in (r, rd, rdd))
     tau = ekf.J * RDD - dist.torque(RD, al[:, None])
-    s = _initial(al.size, dist)
-    ah = np.empty_like(R)
-    for k in range(R.shape[1]):
-        ah[:, k] = _update_only(s, R[:, k], ekf, dist)[:, 2]
-        s, _, _ = _ekf_step(s, tau[:, k], R[:, k], ekf, dist)
+    ah = _replay(ekf, dist, R, tau)["alpha_hat"]
     err = dist.torque(RD, al[:, None]) - dist.torque(RD, ah)
     return err.reshape(a.size, len(names), -1)
 

@@ -18,8 +18,9 @@ from design import registry
 from design.adaptive import ekf_params, learning_torque
 from design.optimise import predict, problem_for
 from design.params import load_config
-from design.simulate import reference, simulate
+from design.simulate import simulate
 from design.startup import start_up
+from verify.study.metrics import study_metric
 
 ROOT = Path(__file__).resolve().parents[2]
 #: A tuned adaptive PID of the paper config (the optimum of a design-stage run with the 2 s start-up).
@@ -45,8 +46,7 @@ def test_the_model_with_the_estimators_learning_predicts_the_noise_free_simulati
                     study.plant.J_rigid)
     for ref in ("sine", "square"):
         res = simulate(model, ctrl, np.array(ALPHAS), ref, study.simulation, noise=False)
-        e = np.asarray(reference(ref, res.t).r) - res.theta
-        sim = np.mean(np.abs(e[:, res.t >= study.simulation.metric_start]), axis=1)
+        sim = study_metric(res.error, study.simulation)
         for i, a in enumerate(ALPHAS):
             assert learnt[a][f"clean_{ref}"] == pytest.approx(sim[i], rel=0.03), (ref, a)
         if ref == "sine":  # alpha_hat still converging after the start-up: known alpha misses it

@@ -41,7 +41,7 @@ import pandas as pd
 from design import registry
 from design.params import Study
 
-__all__ = ["design_problems", "recommend", "ranked", "CHECKS", "DESIGN_RTOL", "ROUNDING_RTOL", "LIMIT_RTOL"]
+__all__ = ["design_problems", "recommend", "ranked", "screens", "CHECKS", "DESIGN_RTOL", "ROUNDING_RTOL", "LIMIT_RTOL"]
 
 #: Relative agreement asked of design_check.csv's model columns with the model rebuilt at
 #: design.json's values (the csv holds 6 significant digits; the model is deterministic).
@@ -192,12 +192,20 @@ def ranked(check: pd.DataFrame) -> list[str]:
     return sorted(scores, key=lambda k: (diverged[k], scores[k], order.index(k)))
 
 
+def screens(check: pd.DataFrame) -> dict[str, str]:
+    """design -> its ``certificate_screen`` entry ("holds", "fails: <kind>" or "not screened");
+    empty for a table without the column."""
+    if "certificate_screen" not in check:
+        return {}
+    return {str(k): str(v) for k, v in check.groupby("design", sort=False)["certificate_screen"].first().items()}
+
+
 def _screen_problems(check: pd.DataFrame, best: str) -> list[str]:
     """The screen as the design stage runs it: every design ranked before the recommended one
     screened and failed, the recommended one passed (when any did)."""
-    if "certificate_screen" not in check:
+    screen = screens(check)
+    if not screen:
         return []
-    screen = check.groupby("design", sort=False)["certificate_screen"].first().astype(str)
     out = []
     for label in ranked(check):
         if label == best:
@@ -223,11 +231,8 @@ def recommend(check: pd.DataFrame) -> tuple[str, dict[str, float]]:
     """
     scores, _ = _scores(check)
     order = ranked(check)
-    best = order[0]
-    if "certificate_screen" in check:
-        screen = check.groupby("design", sort=False)["certificate_screen"].first().astype(str)
-        best = next((k for k in order if screen[k] == "holds"), best)
-    return best, scores
+    screen = screens(check)
+    return next((k for k in order if screen.get(k) == "holds"), order[0]), scores
 
 
 def _file_shape(study: Study, designs: Any) -> list[str]:

@@ -73,7 +73,7 @@ from verify.study.design_check import recommend  # noqa: E402
 from verify.study.metrics import metric_window  # noqa: E402
 
 __all__ = ["CHECK_SEED0", "DESIGN_COLUMNS", "CHECK_COLUMNS", "design_rows", "check_rows", "recommend", "run",
-           "relative_standard_error", "certificate_screens"]
+           "relative_standard_error", "screened"]
 
 #: First noise seed of the re-check (fresh: the simulate and sweep stages use SeedSequence spawns).
 CHECK_SEED0 = 10_000
@@ -329,21 +329,16 @@ def relative_standard_error(per_run: np.ndarray, rms: bool) -> float:
     return float(np.std(y, ddof=1) / (math.sqrt(n) * mean) / (2.0 if rms else 1.0))
 
 
-def check_rows(study: Study, designs: dict, done: dict | None = None,
-               screens: dict | None = None) -> tuple[pd.DataFrame, dict]:
+def check_rows(study: Study, designs: dict, done: dict | None = None) -> tuple[pd.DataFrame, dict]:
     """tables/design_check.csv and the simulated numbers per design (for :func:`recommend`);
-    ``done`` holds re-checks already made (:func:`_check_one`, label -> its result), ``screens``
-    the certificate screen of the designs screened (:func:`certificate_screens`; the others'
-    column reads "not screened")."""
+    ``done`` holds re-checks already made (:func:`_check_one`, label -> its result). The
+    ``certificate_screen`` column reads "not screened" (:func:`screened` fills it in)."""
     alphas = _check_alphas(study)
     done = _checks(study, designs, done)
-    screens = {} if screens is None else screens
     rows, sims = [], {}
     for label in designs["designs"]:
         s, pred = done[label][0], done[label][1]
         sims[label] = s
-        screen = ("not screened" if label not in screens else
-                  "holds" if not screens[label] else f"fails: {screens[label]}")
         for (ref, non), v in s.items():
             for a in alphas:
                 sel = v["alpha"] == a
@@ -366,23 +361,24 @@ def check_rows(study: Study, designs: dict, done: dict | None = None,
                     "rms_noise_rate_sim": sim_r, "rms_noise_rate_model": mod_r,
                     "rate_rel_diff": mod_r / sim_r - 1.0,
                     "metric_rel_se": se_m, "torque_rel_se": se_t, "rate_rel_se": se_r,
-                    "certificate_screen": screen,
+                    "certificate_screen": "not screened",
                 })
     return pd.DataFrame(rows, columns=CHECK_COLUMNS), sims
 
 
-def certificate_screens(study: Study, designs: dict, check: pd.DataFrame) -> dict[str, str]:
-    """label -> ``""`` or the required certificate it fails
-    (:func:`verify.study.screen.certificate_screen`), for the designs in the order
-    :func:`verify.study.design_check.recommend` ranks them (``check``: their re-check rows), up to
-    the first that passes; the rest are not screened (absent)."""
+def screened(study: Study, designs: dict, check: pd.DataFrame) -> pd.DataFrame:
+    """``check`` with its ``certificate_screen`` column filled in: the designs in the order
+    :func:`verify.study.design_check.recommend` ranks them, each screened
+    (:func:`verify.study.screen.certificate_screen`: "holds" or "fails: <kind>") up to the first
+    that holds; the rest stay "not screened"."""
     from verify.study.design_check import ranked
     from verify.study.screen import certificate_screen
 
-    out: dict[str, str] = {}
+    out = check.copy()
     for label in ranked(check):
-        out[label] = certificate_screen(study, label, registry.build(study, label, designs))
-        if not out[label]:
+        fails = certificate_screen(study, label, registry.build(study, label, designs))
+        out.loc[out.design == label, "certificate_screen"] = f"fails: {fails}" if fails else "holds"
+        if not fails:
             break
     return out
 
@@ -483,8 +479,7 @@ def run(ctx: StageContext) -> dict:
     designs = {"designs": values}
     solved = {k: (replace(d, values=values[k]) if isinstance(d, Design) else d) for k, d in solved.items()}
     done = _checks(study, designs, done)  # the re-checks the pool did not make (a serial run)
-    check, _ = check_rows(study, designs, done)
-    check, _ = check_rows(study, designs, done, certificate_screens(study, designs, check))
+    check = screened(study, designs, check_rows(study, designs, done)[0])
     best, _scores = recommend(check)
     designs["recommended"] = best
     ahat, curves = alpha_hat_rows(study, designs, done)

@@ -1177,21 +1177,14 @@ _CELL_HEADS = {("sine", "theta"): "sine, noise on θ [rad]", ("sine", "torque"):
 _LINEAR_PREFIXES = ("baseline/", "adaptive/")
 
 
-def _screen(chk: pd.DataFrame, label: str) -> str:
-    """The design's certificate screen as design_check.csv records it ("holds", "fails: ..." or "")."""
-    if "certificate_screen" not in chk:
-        return ""
-    v = chk.loc[chk.design == label, "certificate_screen"].astype(str)
-    return v.iloc[0] if len(v) else ""
-
-
 def _design_comparison(doc: Document, dz: pd.DataFrame, chk: pd.DataFrame, table: _Tables, *,
                        learning: bool = False) -> None:
     """Which design wins, by how much, and how well the design model predicted the simulation
     (``learning``: whether the model carries the adaptive designs' learning of alpha)."""
-    from verify.study.design_check import recommend
+    from verify.study.design_check import recommend, screens
 
     best, raw = recommend(chk)
+    screen = screens(chk)
     nd_best = int(chk[chk.design == best].diverged.sum())
     worst = chk.groupby(["design", "reference", "noise_on"], sort=False)["metric_sim"].max()
     status = dz[dz.quantity == "solver_status"].set_index("design")["note"].astype(str)
@@ -1202,7 +1195,7 @@ def _design_comparison(doc: Document, dz: pd.DataFrame, chk: pd.DataFrame, table
             r[head] = worst.get((lab, *cell), math.nan)
         r["score [rad]"] = raw[lab]
         r["diverged runs"] = int(chk[chk.design == lab].diverged.sum())
-        r["certificate screen"] = _screen(chk, lab)
+        r["certificate screen"] = screen.get(lab, "")
         r["solver"] = status.get(lab, "").split(" after ")[0]
         rows.append(r)
     cmp = pd.DataFrame(rows).sort_values("score [rad]", kind="stable")
@@ -1214,10 +1207,10 @@ def _design_comparison(doc: Document, dz: pd.DataFrame, chk: pd.DataFrame, table
             f"that the design problem does not constrain; screened best first, up to the first that "
             f"passes): **{best}** ({_n(raw[best], 3)} rad"
             + (f"; every design diverged in some run, {best} in {nd_best}" if nd_best else "") + ")."]
-    beaten = [k for k in raw if raw[k] < raw[best] and _screen(chk, k).startswith("fails")]
+    beaten = [k for k in raw if raw[k] < raw[best] and screen.get(k, "").startswith("fails")]
     if beaten:
         text.append("Better scores that fail the screen, so not recommended: "
-                    + "; ".join(f"{k} {_n(raw[k], 3)} rad ({_screen(chk, k)})" for k in beaten) + ".")
+                    + "; ".join(f"{k} {_n(raw[k], 3)} rad ({screen[k]})" for k in beaten) + ".")
     paper = [k for k in ("optimised/hybrid", "optimised/smc") if k in raw]
     if paper:
         def one(k: str) -> str:
