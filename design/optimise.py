@@ -8,6 +8,8 @@ The problem, the same for every family (:mod:`design.families`):
                                                           sine: design.sampled_loop)
                rms torque the noise causes <= torque_rms_max,  rms hub rate <= rate_rms_max
                |tau_fb| <= torque_peak_max and |theta_dot| <= rate_peak_max along a unit step
+               Re T(j w) - rho_min |T(j w)|^2 + nu >= 0 on a frequency grid, T = w -> theta_dot
+                                                         (the linear families: design.passivity)
     over       the family's variables in their bounds (log scale)
 
 with the metric and every constraint value from :mod:`design.sampled_loop` (exact for the
@@ -20,7 +22,9 @@ objective with the constraints as an exact penalty (scipy; its status says so).
 The alpha grid is refined by exchange (as in semi-infinite programming): the optimum on the
 grid is checked on ``check_alphas``; where a constraint or a cell's metric there is worse
 than on the grid, that alpha joins the grid and the problem is solved again from the last
-point (at most :data:`MAX_EXCHANGES` times).
+point (at most :data:`MAX_EXCHANGES` times). The QSR condition's frequency grid is refined the
+same way: the optimum is checked on a dense grid, and the frequency of a dip below zero joins
+the design grid.
 """
 
 from __future__ import annotations
@@ -41,6 +45,7 @@ from design.casadi_linalg import zoh
 from design.families import Family, FamilyContext, describing_gain, numeric_matrices
 from design.inverse import inverse_feedforward
 from design.params import SimulationParams
+from design.passivity import FREQUENCIES, loop_rate_matrices, qsr_floor, qsr_rows
 from design.plant import FlexibleLink
 from design.sampled_loop import LoopGrid, loop_prediction, plant_sampling
 
@@ -102,6 +107,12 @@ class DesignProblem:
     learning : design.adaptive.EKFParams or None
         The adaptive designs' estimator: with a start-up, the model carries the feedforward's
         torque error while it learns alpha (:func:`design.adaptive.learning_torque`).
+    qsr : tuple
+        ``(rho_min, nu)`` of the QSR condition of :mod:`design.passivity` (``design.qsr_rho_min``
+        [N m s/rad], ``certificates.qsr_nu`` [rad/(N m s)]): its floor is predicted; empty: not
+        evaluated (the paper structure, whose certified loop is not the family's linearisation).
+    qsr_imposed : bool
+        Whether the design must meet it (``design.<family>.qsr``).
     """
 
     label: str
@@ -121,6 +132,8 @@ class DesignProblem:
     feedforward_model: str = "rigid"
     startup: object = None
     learning: object = None
+    qsr: tuple = ()
+    qsr_imposed: bool = False
 
 
 @dataclass(frozen=True)
@@ -254,11 +267,30 @@ def _predict_expr(ctx: _Context, alpha: float, mats, feedforward: str, extra_row
 
 
 def _discrete(fam: Family, v, ctx: _Context, problem: DesignProblem):
+    """(the ZOH discretisation (Ad, Bd, Cc, Dc), the continuous controller (Ac, Bc, Cc, Dc))."""
     Ac, Bc, Cc, Dc = fam.matrices(v, ctx.fctx)
     lo = {k: b[0] for k, b in problem.bounds.items()}
     hi = {k: b[1] for k, b in problem.bounds.items()}
     Ad, Bd = zoh(Ac, Bc, ctx.grid.h, fam.norm_bound(hi, lo, ctx.fctx))
-    return Ad, Bd, Cc, Dc
+    return (Ad, Bd, Cc, Dc), (Ac, Bc, Cc, Dc)
+
+
+def _rate_loop(ctx: _Context, alpha: float, cmats):
+    """The loop w -> theta_dot at ``alpha`` with the continuous controller ``cmats``."""
+    m = ctx.model
+    return loop_rate_matrices(m.A(float(alpha)), m.G, m.C[0], m.C[1], cmats, float(ctx.sim.derivative_tau))
+
+
+def _qsr_prediction(ctx: _Context, problem: DesignProblem, alpha: float, cmats) -> dict:
+    """The QSR condition's floor on the dense grid, its frequency, and (imposed) its violation in
+    units of nu."""
+    rho, nu = problem.qsr
+    Acl, Bcl, Ccl = _rate_loop(ctx, alpha, tuple(np.atleast_2d(np.asarray(m, float)) for m in cmats))
+    floor, w = qsr_floor(np.array(ca.evalf(Acl)), Bcl, Ccl, rho, nu)
+    out = {"qsr_floor": floor, "qsr_omega": w}
+    if problem.qsr_imposed:
+        out["qsr_violation"] = -floor / nu
+    return out
 
 
 def _numeric_discrete(fam: Family, values: dict, ctx: _Context):
@@ -294,16 +326,20 @@ def predict(problem: DesignProblem, values: dict, model: FlexibleLink, sim: Simu
     """The design model's predictions for ``values`` at each alpha: alpha -> dict."""
     ctx = _make_context(problem, model, sim, J)
     mats = _numeric_discrete(problem.family, values, ctx)
-    return _evaluate(ctx, problem, mats, alphas)
+    return _evaluate(ctx, problem, mats, alphas, numeric_matrices(problem.family, values, ctx.fctx))
 
 
-def _evaluate(ctx: _Context, problem: DesignProblem, mats, alphas) -> dict:
+def _evaluate(ctx: _Context, problem: DesignProblem, mats, alphas, cmats=None) -> dict:
+    """alpha -> predictions of the discrete controller ``mats`` (and, given the continuous
+    ``cmats`` of a problem with the QSR condition, its floor: :func:`_qsr_prediction`)."""
     out = {}
     mats = tuple(np.atleast_2d(np.asarray(m, dtype=float)) for m in mats)
     shapes = tuple(m.shape for m in mats)
     for a in alphas:
         vec, pt, prate = ctx.predictor(float(a), problem.feedforward, shapes)(*mats)
         out[float(a)] = _named(np.array(vec).ravel(), np.array(pt).ravel(), np.array(prate).ravel())
+        if problem.qsr and cmats is not None:
+            out[float(a)].update(_qsr_prediction(ctx, problem, float(a), cmats))
     return out
 
 
@@ -359,6 +395,7 @@ def _violations(pred: dict, lim: Limits, h: float) -> dict:
         "rate_rms_torque": worst_noise(pred, "rms_rate", "torque") / lim.rate_rms_max - 1.0,
         "torque_peak": pred["peak_tau"] / lim.torque_peak_max - 1.0,
         "rate_peak": pred["peak_rate"] / lim.rate_peak_max - 1.0,
+        **({"qsr_passivity": pred["qsr_violation"]} if "qsr_violation" in pred else {}),
     }
 
 
@@ -384,13 +421,14 @@ def _from_z(name, z, xp=np):
 def _to_z(name, x):
     return math.log(x + LINEAR[name]) if name in LINEAR else math.log(x)
 
-def _solve_ipopt(problem: DesignProblem, ctx: _Context, alphas, z0: np.ndarray, t0: np.ndarray):
+def _solve_ipopt(problem: DesignProblem, ctx: _Context, alphas, z0: np.ndarray, t0: np.ndarray,
+                 frequencies=FREQUENCIES):
     fam = problem.family
     names = fam.variables
     z = ca.MX.sym("z", len(names))
     t = ca.MX.sym("t", len(CELLS))
     v = [_from_z(k, z[i], ca) for i, k in enumerate(names)]
-    mats = _discrete(fam, v, ctx, problem)
+    mats, cmats = _discrete(fam, v, ctx, problem)
     extra = _sliding_row(fam, v)
     g, lbg, ubg, s2 = [], [], [], []
     for a in alphas:
@@ -401,6 +439,12 @@ def _solve_ipopt(problem: DesignProblem, ctx: _Context, alphas, z0: np.ndarray, 
         ubg += ub
         if extra:
             s2.append(pr.noise["theta"]["S"] ** 2)
+        if problem.qsr and problem.qsr_imposed:  # floor / nu >= 0 at each frequency
+            rho, nu = problem.qsr
+            rows = qsr_rows(*_rate_loop(ctx, a, cmats), rho, nu, frequencies)
+            g.append(-rows / nu)
+            lbg += [-math.inf] * int(rows.numel())
+            ubg += [0.0] * int(rows.numel())
     if extra:
         # the describing-function fixed point: g_eq is the gain the switching term shows at the
         # rms sliding variable the angle noise causes (mean square over the alpha grid)
@@ -469,7 +513,7 @@ def _penalised(problem: DesignProblem, ctx: _Context, alphas):
                 # a synthesis that returns a non-finite controller (mixsyn near a singular
                 # weighting): no design there, as a stabilisation failure is
                 raise ArithmeticError("non-finite controller")
-            preds = _evaluate(ctx, problem, mats, alphas)
+            preds = _evaluate(ctx, problem, mats, alphas, numeric_matrices(fam, vals, ctx.fctx))
         except (ValueError, np.linalg.LinAlgError, ArithmeticError):
             cache[key] = (1e6, None)
             return 1e6
@@ -529,17 +573,22 @@ def solve(problem: DesignProblem, model: FlexibleLink, sim: SimulationParams, J:
                           f"d's slope averaged along it): choose a stabilising design.{fam.name}.start")
     t0 = np.array([max(p[f"metric_{r}_{n}"] for p in start_pred.values()) for r, n in CELLS]) * 1.05
     status, iters, kkt, exchanges, notes = "", 0, {}, 0, []
+    freqs = list(FREQUENCIES)
     for rnd in range(MAX_EXCHANGES + 1):
         if fam.differentiable:
-            z, tt, status, it, kkt = _solve_ipopt(problem, ctx, alphas, z, t0)
+            z, tt, status, it, kkt = _solve_ipopt(problem, ctx, alphas, z, t0, tuple(freqs))
         else:
             z, status, it, kkt = _solve_free(problem, ctx, alphas, z)
         iters += max(it, 0)
         values = {k: float(_from_z(k, zi)) for k, zi in zip(names, z, strict=True)}
         mats = _numeric_discrete(fam, values, ctx)
-        grid_pred = _evaluate(ctx, problem, mats, alphas)
+        cmats = numeric_matrices(fam, values, ctx.fctx)
+        grid_pred = _evaluate(ctx, problem, mats, alphas, cmats)
         extra = [a for a in problem.check_alphas if float(a) not in alphas]
-        check_pred = _evaluate(ctx, problem, mats, extra)
+        check_pred = _evaluate(ctx, problem, mats, extra, cmats)
+        # a dip of the QSR condition between the design grid's frequencies (at a grid alpha)
+        dips = sorted(((p["qsr_violation"], p["qsr_omega"]) for p in grid_pred.values()
+                       if p.get("qsr_violation", -1.0) > 1e-4 and fam.differentiable), reverse=True)
         worst_grid = {c: max(p[f"metric_{c[0]}_{c[1]}"] for p in grid_pred.values()) for c in CELLS}
         bad = None
         for a, p in check_pred.items():
@@ -549,11 +598,17 @@ def solve(problem: DesignProblem, model: FlexibleLink, sim: SimulationParams, J:
                 score = max(v, worse)
                 if bad is None or score > bad[1]:
                     bad = (a, score)
-        if bad is None or rnd == MAX_EXCHANGES:
+        if (bad is None and not dips) or rnd == MAX_EXCHANGES:
             if bad is not None:
                 notes.append(f"alpha = {bad[0]:g} still worse than the grid after {MAX_EXCHANGES} exchanges")
+            if dips:
+                notes.append(f"the QSR condition dips below 0 at {dips[0][1]:.4g} rad/s after "
+                             f"{MAX_EXCHANGES} exchanges")
             break
-        alphas = sorted({*alphas, float(bad[0])})
+        if bad is not None:
+            alphas = sorted({*alphas, float(bad[0])})
+        if dips:
+            freqs = sorted({*freqs, dips[0][1]})
         exchanges += 1
         t0 = np.array([worst_grid[c] for c in CELLS]) * 1.02
     preds = {**grid_pred, **check_pred}
@@ -613,9 +668,12 @@ def problem_for(study, label: str, start: dict | None = None) -> DesignProblem:
     start = {k: min(max(float(start[k]), bounds[k][0]), bounds[k][1]) for k in bounds}
     ff = {"baseline": "midrange", "adaptive": "known", "optimised": "fuzzy"}[reading]
     startup = None if reading == "optimised" else start_up(study)
+    qsr = () if reading == "optimised" else (float(spec.qsr_rho_min), float(study.certificates.qsr_nu))
+    qsr_imposed = bool(qsr) and bool(getattr(spec, fam).qsr)
     return DesignProblem(label, family(fam), ff, bounds, start, alphas, check, lim,
                          float(study.simulation.metric_start), max_iter=int(spec.max_iter),
                          tol=float(spec.tol), weights=w, constants=constants, estimator=estimator,
                          feedforward_model="rigid" if reading == "optimised" else spec.feedforward_model,
                          startup=startup,
-                         learning=ekf_params(study) if reading == "adaptive" and startup is not None else None)
+                         learning=ekf_params(study) if reading == "adaptive" and startup is not None else None,
+                         qsr=qsr, qsr_imposed=qsr_imposed)

@@ -805,6 +805,15 @@ def _pairs(name: str, value: Any, *, pair: bool) -> tuple:
     return tuple(out)
 
 
+#: Whether the design problem imposes the QSR condition on each linear family by default. The LQG
+#: family's three weights cannot meet it (IPOPT from the committed optimum: Infeasible_Problem_Detected
+#: after 346 s, the floor violated by 586 % of nu at the best point): its Kalman filter lags near
+#: crossover, where the hub's anti-damping at alpha < c/b needs phase lead. With a hub-rate weight
+#: in the LQR (tried, not kept) feasible points exist but the baseline's solve did not converge
+#: (966 iterations, 676 s). So the LQG is designed without it, its floor is reported, and the
+#: design stage's certificate screen refuses it.
+FAMILY_QSR: dict[str, bool] = {"pid": True, "lqg": False, "mixsyn": True}
+
 #: Variables, units, default bounds and starts of the linear families (design/families.py).
 FAMILY_VARIABLES: dict[str, dict[str, tuple[str, tuple[float, float], float]]] = {
     "pid": {"kp": ("N m/rad", (0.05, 1000.0), 5.0), "ki": ("N m/(rad s)", (1e-3, 1000.0), 1.0),
@@ -829,11 +838,16 @@ class FamilyParams:
         ``variable = [lo, hi]`` (positive; the optimiser works in log scale).
     start : table
         ``variable = value``, inside the bounds; must stabilise the loop at every alpha.
+    qsr : bool or None
+        Whether the design problem imposes the QSR condition (``design.qsr_rho_min``;
+        :mod:`design.passivity`) on this family; None: :data:`FAMILY_QSR`'s default. Its floor is
+        reported either way (tables/design.csv).
     """
 
     family: str
     bounds: tuple = ()
     start: tuple = ()
+    qsr: bool | None = None
 
     def __post_init__(self) -> None:
         check_choice("design family", self.family, tuple(FAMILY_VARIABLES))
@@ -858,6 +872,10 @@ class FamilyParams:
             start.append((var, x))
         object.__setattr__(self, "bounds", tuple(bounds))
         object.__setattr__(self, "start", tuple(start))
+        q = FAMILY_QSR[self.family] if self.qsr is None else self.qsr
+        if not isinstance(q, bool):
+            raise ConfigError(f"{key}.qsr must be true or false, got {self.qsr!r}")
+        object.__setattr__(self, "qsr", q)
 
     @property
     def bounds_map(self) -> dict[str, tuple[float, float]]:

@@ -286,6 +286,14 @@ def _screen_passes(x):
     x.loc[x.design == other, "certificate_screen"] = "holds"
 
 
+def _screen_fails(x):
+    # another design ranked first and its screen said to fail (it holds): the recommendation stays
+    rec = json.loads((GOLDEN / "design.json").read_text())["recommended"]
+    other = next(k for k in ("baseline/pid", "adaptive/pid") if k != rec)
+    x.loc[x.design == other, "metric_sim"] *= 0.1
+    x.loc[x.design == other, "certificate_screen"] = "fails: truncation_qsr_passivity"
+
+
 def test_the_committed_design_is_re_derived_without_problems(study, tmp_path):
     from verify.study.design_check import design_problems
 
@@ -310,6 +318,10 @@ DESIGN_FORGERIES = [
      r"the design model rebuilt|but the re-check by simulation|ranks before the recommended"),
     ("the certificate screen edited so that another design passes", {"check_edit": _screen_passes}, None,
      r"but the re-check by simulation"),
+    ("another design ranked first and its screen forged to fail", {"check_edit": _screen_fails}, None,
+     r"the certificate screen of .* reads 'fails: truncation_qsr_passivity', but posed and proved again"),
+    ("qsr_rho_min raised, old design kept", {}, {"design": {"qsr_rho_min": 1000.0}},
+     r"breaks the QSR condition at alpha = "),
     ("a design the study does not tune", {"json_edit": lambda x: x["designs"].update(
         {"baseline/lqg": {"q_i": 1.0, "rho": 1.0, "w": 1.0}})}, None, r"'baseline/lqg' is not a design this study tunes"),
 ]

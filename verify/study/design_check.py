@@ -166,6 +166,10 @@ def _model(study: Study, label: str, values: Mapping[str, float], tables) -> lis
             if not ok:
                 out.append(f"the {label} design breaks its limit on the {what} at alpha = {a:g}: "
                            f"{v:.6g} against {bound:g} on this study's design model")
+        if "qsr_violation" in p and p["qsr_violation"] > LIMIT_RTOL:  # imposed: floor >= -1 % of nu
+            out.append(f"the {label} design breaks the QSR condition at alpha = {a:g}: Re T - rho |T|^2 + nu "
+                       f"= {p['qsr_floor']:.6g} at {p['qsr_omega']:.4g} rad/s on this study's design model "
+                       "(design.passivity)")
     return out
 
 
@@ -200,9 +204,13 @@ def screens(check: pd.DataFrame) -> dict[str, str]:
     return {str(k): str(v) for k, v in check.groupby("design", sort=False)["certificate_screen"].first().items()}
 
 
-def _screen_problems(check: pd.DataFrame, best: str) -> list[str]:
+def _screen_problems(check: pd.DataFrame, best: str, study: Study | None = None,
+                     designs: Mapping | None = None) -> list[str]:
     """The screen as the design stage runs it: every design ranked before the recommended one
-    screened and failed, the recommended one passed (when any did)."""
+    screened and failed, the recommended one passed (when any did). Given the study and its
+    designs, each "fails" entry is re-posed (:func:`verify.study.screen.certificate_screen`): an
+    entry that says a design fails a certificate it holds would hand the recommendation to a
+    worse design."""
     screen = screens(check)
     if not screen:
         return []
@@ -214,6 +222,14 @@ def _screen_problems(check: pd.DataFrame, best: str) -> list[str]:
             out.append(f"tables/design_check.csv: {label} ranks before the recommended {best} but its "
                        f"certificate screen reads {screen[label]!r}: the design stage screens best first "
                        "and recommends the first that holds")
+        elif study is not None and designs is not None:
+            from verify.study.screen import certificate_screen
+
+            found = certificate_screen(study, label, registry.build(study, label, designs))
+            want = f"fails: {found}" if found else "holds"
+            if want != screen[label]:
+                out.append(f"tables/design_check.csv: the certificate screen of {label} reads "
+                           f"{screen[label]!r}, but posed and proved again on this study it {want}")
     return out
 
 
@@ -289,7 +305,7 @@ def design_problems(study: Study, out: str | Path, designs: Any) -> list[str]:
                 problems.append(f"tables/design.json recommends {designs['recommended']}, but the re-check "
                                 f"by simulation (tables/design_check.csv) makes {best} the best "
                                 f"({scores[best]:.6g} rad against {scores.get(designs['recommended'], math.nan):.6g})")
-            problems += _screen_problems(chk, best)
+            problems += _screen_problems(chk, best, study, designs)
     except (KeyError, TypeError, ValueError) as exc:
         problems.append(f"tables/design_check.csv cannot be read: {type(exc).__name__}: {exc}")
     return problems

@@ -1,9 +1,10 @@
 """The certificate screen of the design stage: may a tuned design be recommended?
 
 The recommended design must hold the certificates :mod:`verify.study.required` names. Two of them
-the design problem does not constrain (its decay margin aims at the robust-stability kinds), and
-a robustly stable loop can fail them: QSR passivity w -> theta_dot and the regional circle
-criterion, for the link with every omitted mode (:mod:`verify.certify.truncation`). The design
+a robustly stable loop can fail: QSR passivity w -> theta_dot and the regional circle criterion,
+for the link with every omitted mode (:mod:`verify.certify.truncation`). The design problem
+imposes only a necessary condition of the first (its frequency form on the kept-mode loop,
+:mod:`design.passivity`, and not on the LQG family) and none of the second. The design
 stage screens the designs with these two, best first, and recommends the first that holds them
 (:func:`verify.study.design_check.recommend`); the certificates stage still poses and proves every
 required row of the recommended design, and the gate checks them.

@@ -26,7 +26,9 @@ tables/design.json
     build the designs from.
 tables/design.csv
     One row per (design, quantity): variables with bounds and activity, solver status, KKT
-    residuals, the worst-alpha metric per cell, each constraint's predicted worst value.
+    residuals, the worst-alpha metric per cell, each constraint's predicted worst value (for the
+    linear families also ``qsr_floor``, the QSR condition of :mod:`design.passivity` on a dense
+    frequency grid: imposed on the PID and mixsyn, reported for the LQG, ``design.<family>.qsr``).
 tables/design_check.csv
     Per (design, reference, noise reading, alpha): runs, diverged, the measured metric beside
     the model's, the rms noise torque and rate beside the model's, and their relative
@@ -244,6 +246,14 @@ def design_rows(study: Study, designs: dict[str, Design | str]) -> pd.DataFrame:
                  "peak feedback torque along a unit step", "torque_peak"),
                 ("step_peak_rate", worst["peak_rate"], 0.0, lim.rate_peak_max, "rad/s",
                  "peak hub rate along a unit step", "rate_peak")]
+        floors = [v["qsr_floor"] for v in d.predictions.values() if "qsr_floor" in v]
+        if floors:  # the linear families (design.passivity); imposed or only reported
+            rho, nu = p.qsr
+            cons.append(("qsr_floor", min(floors), 0.0, math.inf, "rad/(N m s)",
+                         f"min over frequency of Re T - rho |T|^2 + nu, T = w -> theta_dot (rho = "
+                         f"design.qsr_rho_min = {rho:g}, nu = {nu:g}; "
+                         + ("imposed" if p.qsr_imposed else "not imposed: design.<family>.qsr = false")
+                         + ")", "qsr_passivity"))
         for q, v, lo, hi, unit, what, tag in cons:
             rows.append({"design": label, "quantity": q, "value": v, "lower_bound": lo, "upper_bound": hi,
                          "active": "yes" if tag in d.active else "no",

@@ -1204,13 +1204,25 @@ def _design_comparison(doc: Document, dz: pd.DataFrame, chk: pd.DataFrame, table
             f"recommended design is, of the designs with the fewest diverged runs, the smallest score "
             f"whose certificate screen holds (QSR passivity w → θ̇ and the regional circle criterion for the "
             f"link with every omitted mode: the two of the six kinds required of the recommended design "
-            f"that the design problem does not constrain; screened best first, up to the first that "
+            f"that a robustly stable loop can fail; screened best first, up to the first that "
             f"passes): **{best}** ({_n(raw[best], 3)} rad"
             + (f"; every design diverged in some run, {best} in {nd_best}" if nd_best else "") + ")."]
     beaten = [k for k in raw if raw[k] < raw[best] and screen.get(k, "").startswith("fails")]
     if beaten:
         text.append("Better scores that fail the screen, so not recommended: "
                     + "; ".join(f"{k} {_n(raw[k], 3)} rad ({screen[k]})" for k in beaten) + ".")
+    floors = dz[dz.quantity == "qsr_floor"].set_index("design")
+    if len(floors):
+        imposed = [k for k in floors.index if "; imposed)" in str(floors.note[k])]
+        free = [k for k in floors.index if k not in imposed]
+        text.append("The design problem imposes the QSR condition's frequency form on the kept-mode loop "
+                    "(Re T(jω) − ρ_min |T(jω)|² + ν ≥ 0 for T = w → θ̇, ρ_min = design.qsr_rho_min; a necessary "
+                    "condition of the certificate, not the certificate)"
+                    + (f" on {', '.join(imposed)}" if imposed else "")
+                    + (f"; not on {', '.join(free)} (the floor the design reaches: "
+                       + ", ".join(f"{k} {_n(float(floors.value[k]), 3)}" for k in free)
+                       + " rad/(N m s), designed without it: design.<family>.qsr = false)" if free else "")
+                    + ".")
     paper = [k for k in ("optimised/hybrid", "optimised/smc") if k in raw]
     if paper:
         def one(k: str) -> str:
