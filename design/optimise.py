@@ -45,7 +45,7 @@ from design.casadi_linalg import zoh
 from design.families import Family, FamilyContext, describing_gain, numeric_matrices
 from design.inverse import inverse_feedforward
 from design.params import SimulationParams
-from design.passivity import FREQUENCIES, loop_rate_matrices, qsr_floor, qsr_rows
+from design.passivity import CHECK_FREQUENCIES, FREQUENCIES, loop_rate_matrices, qsr_floor, qsr_rows
 from design.plant import FlexibleLink
 from design.sampled_loop import LoopGrid, loop_prediction, plant_sampling
 
@@ -300,6 +300,28 @@ def _numeric_discrete(fam: Family, values: dict, ctx: _Context):
     M[:n, :n], M[:n, n:] = Ac * ctx.grid.h, Bc * ctx.grid.h
     E = scipy.linalg.expm(M)
     return E[:n, :n], E[:n, n:], Cc, Dc
+
+
+def _windows(ws: list[float]) -> list[tuple[float, float]]:
+    """Sorted frequencies grouped into runs of neighbours (ratio < 1.05): (first, last) of each."""
+    out: list[list[float]] = []
+    for w in sorted(ws):
+        if out and w / out[-1][1] < 1.05:
+            out[-1][1] = w
+        else:
+            out.append([w, w])
+    return [(a, b) for a, b in out]
+
+
+#: Points of the dense grid on each side of a dip that join the design grid.
+DIP_WINDOW = 3
+
+
+def _around(w: float) -> list[float]:
+    """The dense check grid's frequencies within :data:`DIP_WINDOW` points of ``w``."""
+    grid = np.asarray(CHECK_FREQUENCIES)
+    k = int(np.argmin(np.abs(grid - w)))
+    return [float(x) for x in grid[max(0, k - DIP_WINDOW): k + DIP_WINDOW + 1]]
 
 
 def noise_key(q: str, reference: str, reading: str) -> str:
@@ -586,9 +608,12 @@ def solve(problem: DesignProblem, model: FlexibleLink, sim: SimulationParams, J:
         grid_pred = _evaluate(ctx, problem, mats, alphas, cmats)
         extra = [a for a in problem.check_alphas if float(a) not in alphas]
         check_pred = _evaluate(ctx, problem, mats, extra, cmats)
-        # a dip of the QSR condition between the design grid's frequencies (at a grid alpha)
-        dips = sorted(((p["qsr_violation"], p["qsr_omega"]) for p in grid_pred.values()
-                       if p.get("qsr_violation", -1.0) > 1e-4 and fam.differentiable), reverse=True)
+        # dips of the QSR condition between the design grid's frequencies, at any alpha checked:
+        # the dense grid's points around each join the design grid (the frequency alone is not
+        # enough: held there, the dip moves to a neighbour)
+        new_w = sorted({w for p in (*grid_pred.values(), *check_pred.values())
+                        if p.get("qsr_violation", -1.0) > 1e-4 for w in _around(p["qsr_omega"])}
+                       - set(freqs)) if fam.differentiable else []
         worst_grid = {c: max(p[f"metric_{c[0]}_{c[1]}"] for p in grid_pred.values()) for c in CELLS}
         bad = None
         for a, p in check_pred.items():
@@ -598,17 +623,13 @@ def solve(problem: DesignProblem, model: FlexibleLink, sim: SimulationParams, J:
                 score = max(v, worse)
                 if bad is None or score > bad[1]:
                     bad = (a, score)
-        if (bad is None and not dips) or rnd == MAX_EXCHANGES:
+        if (bad is None and not new_w) or rnd == MAX_EXCHANGES:
             if bad is not None:
                 notes.append(f"alpha = {bad[0]:g} still worse than the grid after {MAX_EXCHANGES} exchanges")
-            if dips:
-                notes.append(f"the QSR condition dips below 0 at {dips[0][1]:.4g} rad/s after "
-                             f"{MAX_EXCHANGES} exchanges")
             break
         if bad is not None:
             alphas = sorted({*alphas, float(bad[0])})
-        if dips:
-            freqs = sorted({*freqs, dips[0][1]})
+        freqs = sorted({*freqs, *new_w})
         exchanges += 1
         t0 = np.array([worst_grid[c] for c in CELLS]) * 1.02
     preds = {**grid_pred, **check_pred}
@@ -627,6 +648,10 @@ def solve(problem: DesignProblem, model: FlexibleLink, sim: SimulationParams, J:
         if values[k] >= hi_ * (1 - 1e-6):
             active.append(f"{k} <= {hi_:g}")
     cells = {c: max(p[f"metric_{c[0]}_{c[1]}"] for p in preds.values()) for c in CELLS}
+    added = sorted(set(freqs) - set(FREQUENCIES))
+    if added:
+        notes.append(f"QSR frequency grid + {len(added)} point(s) in " + ", ".join(
+            f"[{lo:.4g}, {hi:.4g}]" for lo, hi in _windows(added)) + " rad/s")
     return Design(problem, values, status, iters, kkt, cells, preds, tuple(alphas), tuple(active),
                   time.perf_counter() - t_start, exchanges, tuple(notes))
 

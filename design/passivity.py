@@ -2,17 +2,20 @@
 
 The certificates stage requires ``truncation_qsr_passivity``: a storage function that proves the
 supply ``theta_dot w - rho theta_dot^2 + nu w^2`` with some ``rho > 0`` for the link with every
-omitted mode (:mod:`verify.certify.truncation`). By the KYP lemma, for the kept-mode linearised
-loop with transfer function ``T(s)`` from the hub torque ``w`` [N m] to the hub rate
-``theta_dot`` [rad/s] that LMI is feasible with index ``rho`` exactly when
+omitted mode (:mod:`verify.certify.truncation`). For the kept-mode linearised loop with transfer
+function ``T(s)`` from the hub torque ``w`` [N m] to the hub rate ``theta_dot`` [rad/s], the
+certificate's LMI with index ``rho`` (its part without the omitted modes' port) implies, by the
+KYP lemma,
 
-    Re T(j w) - rho |T(j w)|^2 + nu >= 0        for every frequency w >= 0
+    Re T(j w) - rho |T(j w)|^2 + nu >= 0        for every frequency w >= 0.
 
-(and the loop is stable). The design problem holds this on a frequency grid with ``rho`` the
-config's ``design.qsr_rho_min``: a necessary condition of the certificate with the index the design
-keeps in hand for the omitted modes and the grid's gaps. It is not the certificate -- the grid may
-miss a dip and the omitted modes are absent -- so the design stage's screen still poses and proves
-the certificate itself (:mod:`verify.study.screen`).
+The design problem holds this on a frequency grid with ``rho`` the config's
+``design.qsr_rho_min``: necessary for the certificate to prove an index ``rho >= qsr_rho_min``,
+so a design margin (the certificate itself asks only ``rho > 0``, so the condition can refuse a
+design that would be certified with a smaller index). It is not the certificate -- the grid may
+miss a dip, the omitted modes are absent and the certificate's storage is one per alpha piece --
+so the design stage's screen still poses and proves the certificate itself
+(:mod:`verify.study.screen`).
 
 The loop is :func:`design.controllers.closed_loop_linear`'s, built from the family's continuous
 controller: the kept-mode link at ``alpha`` (eq. 18), the derivative filter ``theta_dot_m = s /

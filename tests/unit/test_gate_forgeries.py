@@ -294,6 +294,12 @@ def _screen_fails(x):
     x.loc[x.design == other, "certificate_screen"] = "fails: truncation_qsr_passivity"
 
 
+def _broken_other(x):
+    # the design _screen_fails forges, with a roll-off time constant of 0 (no controller)
+    other = next(k for k in ("baseline/pid", "adaptive/pid") if k != x["recommended"])
+    x["designs"][other]["T"] = 0.0
+
+
 def test_the_committed_design_is_re_derived_without_problems(study, tmp_path):
     from verify.study.design_check import design_problems
 
@@ -320,6 +326,8 @@ DESIGN_FORGERIES = [
      r"but the re-check by simulation"),
     ("another design ranked first and its screen forged to fail", {"check_edit": _screen_fails}, None,
      r"the certificate screen of .* reads 'fails: truncation_qsr_passivity', but posed and proved again"),
+    ("a forged 'fails' entry whose design cannot be built", {"check_edit": _screen_fails, "json_edit": _broken_other},
+     None, r"the certificate screen of .* but its design cannot be built or screened again"),
     ("qsr_rho_min raised, old design kept", {}, {"design": {"qsr_rho_min": 1000.0}},
      r"breaks the QSR condition at alpha = "),
     ("a design the study does not tune", {"json_edit": lambda x: x["designs"].update(

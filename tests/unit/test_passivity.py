@@ -51,11 +51,67 @@ def test_the_casadi_condition_is_python_controls_on_the_certified_loop(label, al
 
 def test_the_condition_separates_the_passive_pid_from_the_lqg():
     """The PID's rate feedback keeps Re T above -nu; the LQG's Kalman filter lags near crossover
-    (the screen's finding, tests/unit/test_study_designs.py), so its floor is negative there."""
+    (the screen's finding, tests/unit/test_study_designs.py), so its floor is negative there:
+    python-control and design.passivity's dense floor say so alike."""
     st = load_config(CONFIG)
     w = np.logspace(-3, 4, 2801)
-    assert _python_control(st, "adaptive/pid", -1.0, w).min() > 0
-    assert _python_control(st, "baseline/lqg", -1.0, w).min() < -0.05
+    for label, sign in (("adaptive/pid", 1.0), ("baseline/lqg", -1.0)):
+        ref = _python_control(st, label, -1.0, w)
+        model = registry.model_for(st, label)
+        mats = numeric_matrices(FAMILIES[label.split("/")[1]], VALUES[label], registry.family_context(st, label))
+        Acl, Bcl, Ccl = loop_rate_matrices(model.A(-1.0), model.G, model.C[0], model.C[1], mats,
+                                           st.simulation.derivative_tau)
+        floor, _ = qsr_floor(np.array(ca.evalf(Acl)), Bcl, Ccl, RHO, NU)
+        assert floor == pytest.approx(ref.min(), rel=1e-8)
+        assert sign * floor > (0.0 if sign > 0 else 0.05)
+
+
+def test_the_loop_is_the_certified_one_without_the_derivative_filter_and_for_mixsyn():
+    """tau_f = 0 (the rate measured directly) and a one-input numeric family (mixsyn)."""
+    from dataclasses import replace
+
+    st = load_config(CONFIG)
+    st0 = replace(st, simulation=replace(st.simulation, derivative_tau=0.0))
+    mix = {"w_b": 1.0, "w_u": 0.1, "w_t": 30.0}
+    w = np.logspace(-2, 3, 41)
+    for study, label, values in ((st0, "adaptive/pid", VALUES["adaptive/pid"]), (st0, "baseline/lqg",
+                                 VALUES["baseline/lqg"]), (st, "baseline/mixsyn", mix)):
+        ctrl = registry.loop_of(registry.build(study, label, {"designs": {label: values}}))
+        model = registry.model_for(study, label)
+        cl = closed_loop_linear(model, ctrl, -1.0)
+        T = cl[cl.output_labels.index("theta_dot"), cl.input_labels.index("w")]
+        t = control.frequency_response(T, w).complex.ravel()
+        mats = numeric_matrices(FAMILIES[label.split("/")[1]], values, registry.family_context(study, label))
+        Acl, Bcl, Ccl = loop_rate_matrices(model.A(-1.0), model.G, model.C[0], model.C[1], mats,
+                                           study.simulation.derivative_tau)
+        rows = np.array(ca.evalf(qsr_rows(Acl, Bcl, Ccl, RHO, NU, tuple(w)))).ravel()
+        np.testing.assert_allclose(rows, t.real - RHO * np.abs(t) ** 2 + NU, rtol=1e-9, atol=1e-12)
+
+
+def test_a_dip_between_the_design_frequencies_is_exchanged_in_until_the_dense_check_holds(monkeypatch):
+    """With rho_min = 0.8 the reduced study's PID must lower its |T| peak near 6 rad/s; on a
+    3-frequency design grid that misses it, the optimum dips there, the dense check finds it and
+    its neighbourhood joins the grid. The result holds on python-control's dense grid too."""
+    import tomllib
+
+    import design.optimise as opt
+    from design.params import study_from_dict
+
+    raw = tomllib.loads((CONFIG.parents[1] / "tests" / "data" / "reduced.toml").read_text())
+    raw["design"]["qsr_rho_min"] = 0.8
+    st = study_from_dict(raw)
+    lab = "baseline/pid"
+    monkeypatch.setattr(opt, "FREQUENCIES", (0.01, 1.0, 100.0))
+    d = opt.solve(opt.problem_for(st, lab), registry.model_for(st, lab), st.simulation, st.plant.J_rigid)
+    assert d.status == "Solve_Succeeded" and "qsr_passivity" in d.active and d.exchanges >= 1
+    assert any(n.startswith("QSR frequency grid + ") for n in d.notes)
+    nu = st.certificates.qsr_nu
+    assert min(p["qsr_floor"] for p in d.predictions.values()) >= -1e-4 * nu
+    ctrl = registry.loop_of(registry.build(st, lab, {"designs": {lab: d.values}}))
+    cl = closed_loop_linear(registry.model_for(st, lab), ctrl, st.disturbance.alpha_min)
+    T = cl[cl.output_labels.index("theta_dot"), cl.input_labels.index("w")]
+    t = control.frequency_response(T, np.logspace(-3, 4, 2801)).complex.ravel()
+    assert np.min(t.real - 0.8 * np.abs(t) ** 2 + nu) >= -1e-4 * nu
 
 
 def test_the_designs_of_the_reduced_study_meet_the_condition_python_control_measures(reduced_build, reduced_study):

@@ -225,7 +225,12 @@ def _screen_problems(check: pd.DataFrame, best: str, study: Study | None = None,
         elif study is not None and designs is not None:
             from verify.study.screen import certificate_screen
 
-            found = certificate_screen(study, label, registry.build(study, label, designs))
+            try:
+                found = certificate_screen(study, label, registry.build(study, label, designs))
+            except (ValueError, KeyError, TypeError, RuntimeError, ArithmeticError) as exc:
+                out.append(f"tables/design_check.csv: the certificate screen of {label} reads {screen[label]!r}, "
+                           f"but its design cannot be built or screened again: {type(exc).__name__}: {exc}")
+                continue
             want = f"fails: {found}" if found else "holds"
             if want != screen[label]:
                 out.append(f"tables/design_check.csv: the certificate screen of {label} reads "

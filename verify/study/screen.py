@@ -3,8 +3,8 @@
 The recommended design must hold the certificates :mod:`verify.study.required` names. Two of them
 a robustly stable loop can fail: QSR passivity w -> theta_dot and the regional circle criterion,
 for the link with every omitted mode (:mod:`verify.certify.truncation`). The design problem
-imposes only a necessary condition of the first (its frequency form on the kept-mode loop,
-:mod:`design.passivity`, and not on the LQG family) and none of the second. The design
+imposes only a frequency condition of the first on the kept-mode loop (necessary for an index
+rho >= design.qsr_rho_min, :mod:`design.passivity`; not on the LQG family) and none of the second. The design
 stage screens the designs with these two, best first, and recommends the first that holds them
 (:func:`verify.study.design_check.recommend`); the certificates stage still poses and proves every
 required row of the recommended design, and the gate checks them.

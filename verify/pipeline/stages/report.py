@@ -1216,8 +1216,8 @@ def _design_comparison(doc: Document, dz: pd.DataFrame, chk: pd.DataFrame, table
         imposed = [k for k in floors.index if "; imposed)" in str(floors.note[k])]
         free = [k for k in floors.index if k not in imposed]
         text.append("The design problem imposes the QSR condition's frequency form on the kept-mode loop "
-                    "(Re T(jω) − ρ_min |T(jω)|² + ν ≥ 0 for T = w → θ̇, ρ_min = design.qsr_rho_min; a necessary "
-                    "condition of the certificate, not the certificate)"
+                    "(Re T(jω) − ρ_min |T(jω)|² + ν ≥ 0 for T = w → θ̇, ρ_min = design.qsr_rho_min: necessary for "
+                    "the certificate to prove an index ρ ≥ ρ_min, a design margin, not the certificate)"
                     + (f" on {', '.join(imposed)}" if imposed else "")
                     + (f"; not on {', '.join(free)} (the floor the design reaches: "
                        + ", ".join(f"{k} {_n(float(floors.value[k]), 3)}" for k in free)
