@@ -12,7 +12,9 @@
 5. ``bench/bench_estimator_cost.py``: what the estimate of alpha costs the adaptive designs in
    simulation (as run against the estimator frozen at the true alpha), with and without the
    start-up trajectory.
-6. The whole job: wall time of a cold ``make report`` (outputs removed, .venv in
+6. ``bench/bench_qsr_cost.py``: what the QSR condition costs a design solve (with and without
+   it, alternated in one process).
+7. The whole job: wall time of a cold ``make report`` (outputs removed, .venv in
    place) and of a warm one (nothing changed), with the per-stage breakdown
    taken from the stage runner's log, and the time per sweep point.
 """
@@ -79,6 +81,10 @@ def bench_estimator_cost() -> dict[str, str]:
     return _script("bench_estimator_cost.py", "estcost_")
 
 
+def bench_qsr_cost() -> dict[str, str]:
+    return _script("bench_qsr_cost.py", "qsrcost_")
+
+
 def bench_report(config: str = "configs/paper.toml") -> dict[str, str]:
     tmp = Path(tempfile.mkdtemp(prefix="bench_report_"))
     try:
@@ -118,6 +124,7 @@ def main() -> int:
     kv.update(bench_designs())
     kv.update(bench_sine_floor())
     kv.update(bench_estimator_cost())
+    kv.update(bench_qsr_cost())
     kv.update(bench_report())
     print("\n" + " ".join(f"{k}={v}" for k, v in kv.items()))
     return 0
