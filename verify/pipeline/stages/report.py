@@ -1113,7 +1113,8 @@ def _design_section(doc: Document, ctx: StageContext, table: _Tables) -> None:
         "of the sampled loop that runs (exact held-noise covariance, the discrete controller as run, the metric "
         "as the study measures it) with the same constraints (`design/optimise.py`, `design/sampled_loop.py`)."
     )
-    _design_comparison(doc, dz, chk, table, learning=ctx.study.design.start_blend_s > 0)
+    _design_comparison(doc, dz, chk, table, learning=ctx.study.design.start_blend_s > 0,
+                       qsr_imposed=lambda lab: bool(getattr(ctx.study.design, lab.split("/", 1)[1]).qsr))
     table(dz, "`tables/design.csv`: every design variable (with its bounds and whether active), the solver, "
           "each cell's predicted worst-α metric and each constraint", aside=True)
     g = (chk.groupby(["design", "reference", "noise_on"], sort=False)
@@ -1178,9 +1179,10 @@ _LINEAR_PREFIXES = ("baseline/", "adaptive/")
 
 
 def _design_comparison(doc: Document, dz: pd.DataFrame, chk: pd.DataFrame, table: _Tables, *,
-                       learning: bool = False) -> None:
+                       learning: bool = False, qsr_imposed=lambda lab: True) -> None:
     """Which design wins, by how much, and how well the design model predicted the simulation
-    (``learning``: whether the model carries the adaptive designs' learning of alpha)."""
+    (``learning``: whether the model carries the adaptive designs' learning of alpha; ``qsr_imposed``:
+    label -> whether its family is held to the QSR condition, ``design.<family>.qsr``)."""
     from verify.study.design_check import recommend, screens
 
     best, raw = recommend(chk)
@@ -1213,7 +1215,7 @@ def _design_comparison(doc: Document, dz: pd.DataFrame, chk: pd.DataFrame, table
                     + "; ".join(f"{k} {_n(raw[k], 3)} rad ({screen[k]})" for k in beaten) + ".")
     floors = dz[dz.quantity == "qsr_floor"].set_index("design")
     if len(floors):
-        imposed = [k for k in floors.index if "; imposed)" in str(floors.note[k])]
+        imposed = [k for k in floors.index if qsr_imposed(k)]
         free = [k for k in floors.index if k not in imposed]
         text.append("The design problem imposes the QSR condition's frequency form on the kept-mode loop "
                     "(Re T(jω) − ρ_min |T(jω)|² + ν ≥ 0 for T = w → θ̇, ρ_min = design.qsr_rho_min: necessary for "
