@@ -14,7 +14,9 @@
    start-up trajectory.
 6. ``bench/bench_qsr_cost.py``: what the QSR condition costs a design solve (with and without
    it, alternated in one process).
-7. The whole job: wall time of a cold ``make report`` (outputs removed, .venv in
+7. ``bench/bench_square_smoother.py``: what a jump smoother in the reference path would buy the
+   committed linear designs on the square pulse (shaped against unshaped, the same seeds).
+8. The whole job: wall time of a cold ``make report`` (outputs removed, .venv in
    place) and of a warm one (nothing changed), with the per-stage breakdown
    taken from the stage runner's log, and the time per sweep point.
 """
@@ -85,6 +87,10 @@ def bench_qsr_cost() -> dict[str, str]:
     return _script("bench_qsr_cost.py", "qsrcost_")
 
 
+def bench_square_smoother() -> dict[str, str]:
+    return _script("bench_square_smoother.py", "smoother_")
+
+
 def bench_report(config: str = "configs/paper.toml") -> dict[str, str]:
     tmp = Path(tempfile.mkdtemp(prefix="bench_report_"))
     try:
@@ -125,6 +131,7 @@ def main() -> int:
     kv.update(bench_sine_floor())
     kv.update(bench_estimator_cost())
     kv.update(bench_qsr_cost())
+    kv.update(bench_square_smoother())
     kv.update(bench_report())
     print("\n" + " ".join(f"{k}={v}" for k, v in kv.items()))
     return 0

@@ -23,8 +23,8 @@ The alpha grid is refined by exchange (as in semi-infinite programming): the opt
 grid is checked on ``check_alphas``; where a constraint or a cell's metric there is worse
 than on the grid, that alpha joins the grid and the problem is solved again from the last
 point (at most :data:`MAX_EXCHANGES` times). The QSR condition's frequency grid is refined the
-same way: the optimum is checked on a dense grid, and the frequency of a dip below zero joins
-the design grid.
+same way: the optimum is checked on a dense grid, and the dense grid's points around a dip below
+zero (:data:`DIP_WINDOW` on each side) join the design grid.
 """
 
 from __future__ import annotations

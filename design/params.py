@@ -979,7 +979,8 @@ class DesignParams:
     extra_starts : int
         IPOPT runs besides the one from ``start``: from the best stable Sobol points.
     check_seeds : int
-        Fresh noise seeds per alpha of the simulation re-check.
+        Fresh noise seeds per alpha of the simulation re-check (default 64: the rms noise rate's
+        relative standard error is then about 1.3 %, so that a 5 % model error is resolved).
     check_alphas : int
         alpha values of the re-check.
     pid, lqg, mixsyn : FamilyParams
@@ -1023,7 +1024,7 @@ class DesignParams:
     tol: float = 1e-6
     sobol_points: int = 16
     extra_starts: int = 1
-    check_seeds: int = 6
+    check_seeds: int = 64
     check_alphas: int = 3
     pid: Any = None
     lqg: Any = None

@@ -34,7 +34,8 @@ __all__ = ["FREQUENCIES", "CHECK_FREQUENCIES", "loop_rate_matrices", "qsr_rows",
 #: (the plant's kept modes lie inside; beyond, the collocated link is positive real).
 FREQUENCIES = tuple(float(w) for w in np.logspace(-2, np.log10(3000.0), 67))
 #: The dense grid the optimum is checked on [rad/s]: 1e-3 to 1e4 rad/s, 400 points per decade; a
-#: dip between the design grid's points brings its frequency into that grid (design.optimise).
+#: dip between the design grid's points brings its neighbourhood on this grid into that grid
+#: (design.optimise).
 CHECK_FREQUENCIES = tuple(float(w) for w in np.logspace(-3, 4, 2801))
 
 

@@ -300,6 +300,18 @@ def _broken_other(x):
     x["designs"][other]["T"] = 0.0
 
 
+def _csv_row(quantity, column, f=None, drop=False):
+    """An edit of design.csv's ``quantity`` row of the PID: ``column`` scaled by ``f``, or the row dropped."""
+    def edit(x):
+        i = x.index[(x.design == PID) & (x.quantity == quantity)]
+        assert len(i) == 1, quantity
+        if drop:  # renamed, so that the row is absent under its name
+            x.loc[i, "quantity"] = f"{quantity}_was_here"
+        else:
+            x.loc[i, column] = float(f"{float(x.loc[i[0], column]) * f:.10g}")
+    return edit
+
+
 def test_the_committed_design_is_re_derived_without_problems(study, tmp_path):
     from verify.study.design_check import design_problems
 
@@ -330,6 +342,17 @@ DESIGN_FORGERIES = [
      None, r"the certificate screen of .* but its design cannot be built or screened again"),
     ("qsr_rho_min raised, old design kept", {}, {"design": {"qsr_rho_min": 1000.0}},
      r"breaks the QSR condition at alpha = "),
+    ("design.csv's rms noise rate row lowered", {"csv_edit": _csv_row("rate_rms_theta", "value", 0.8)}, None,
+     r"tables/design\.csv: baseline/pid\.rate_rms_theta = .* but the design model rebuilt from this config at "
+     r"tables/design\.json's values gives .*: not this design's prediction"),
+    ("design.csv's worst sine metric lowered by 1 %", {"csv_edit": _csv_row("metric_sine_theta", "value", 0.99)},
+     None, r"baseline/pid\.metric_sine_theta = .* not this design's prediction"),
+    ("design.csv's torque budget widened", {"csv_edit": _csv_row("torque_rms_theta", "upper_bound", 10.0)}, None,
+     r"baseline/pid\.torque_rms_theta has limits \[0, 20\], this config's are \[0, 2\]"),
+    ("design.csv's QSR floor row dropped", {"csv_edit": _csv_row("qsr_floor", "value", drop=True)}, None,
+     r"tables/design\.csv has no row baseline/pid\.qsr_floor"),
+    ("rate budget raised in the config, design.csv kept", {}, {"design": {"rate_rms_max": 0.5}},
+     r"baseline/pid\.rate_rms_(theta|torque) has limits \[0, 0\.35\], this config's are \[0, 0\.5\]"),
     ("a design the study does not tune", {"json_edit": lambda x: x["designs"].update(
         {"baseline/lqg": {"q_i": 1.0, "rho": 1.0, "w": 1.0}})}, None, r"'baseline/lqg' is not a design this study tunes"),
 ]

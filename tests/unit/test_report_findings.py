@@ -81,6 +81,17 @@ def test_an_unstable_sampled_loop_is_reported_with_where(tmp_path):
     assert "1.96 × 10⁻⁵ 1/s" in s and "does not hold" in s
 
 
+def test_the_worst_rate_cell_is_placed_only_when_it_is_on_the_sine():
+    def table(sine_diff, square_diff):
+        return pd.DataFrame({"design": ["baseline/pid"] * 4, "reference": ["sine", "square", "sine", "square"],
+                             "alpha": [-1.0, -1.0, 0.0, 0.0],
+                             "rate_rel_diff": [sine_diff, square_diff, 0.01, -0.02]})
+    text = report._rate_worst_cell(table(-0.22, 0.045))
+    assert text.startswith(", the largest on the sine at α = −1 against 4.5 % on the square pulse there")
+    assert "not modelled" in text
+    assert report._rate_worst_cell(table(0.01, 0.06)) == ""  # worst on the square: nothing to place
+
+
 def test_grammar_and_numbers():
     assert report._tally_text({"yes": 1, "partly": 0, "no": 1, "n/a": 0}) == "1 holds, 0 partly, 1 does not"
     assert report._tally_text({"yes": 2, "partly": 1, "no": 3, "n/a": 2}) == "2 hold, 1 partly, 3 do not, 2 n/a"

@@ -18,6 +18,9 @@ the design stage's recorded outputs, everything the file must agree with --
    this config's limits there (:data:`LIMIT_RTOL`). The predictions depend on the noise
    power, the plant, the metric window and the sample rate: a design table written for
    another study is refused here;
+   ``tables/design.csv``'s predicted rows -- the worst-alpha metric of each cell, every
+   constraint's value and limits, the QSR floor -- are what it gives over the optimiser's
+   alphas (:data:`CSV_RTOL`);
 5. the recommendation: ``recommended`` is what :func:`recommend` gives on
    ``tables/design_check.csv`` (the simulated re-check), and that table is about exactly
    the designs of the file.
@@ -41,7 +44,8 @@ import pandas as pd
 from design import registry
 from design.params import Study
 
-__all__ = ["design_problems", "recommend", "ranked", "screens", "CHECKS", "DESIGN_RTOL", "ROUNDING_RTOL", "LIMIT_RTOL"]
+__all__ = ["design_problems", "recommend", "ranked", "screens", "CHECKS", "CSV_RTOL", "DESIGN_RTOL", "ROUNDING_RTOL",
+           "LIMIT_RTOL"]
 
 #: Relative agreement asked of design_check.csv's model columns with the model rebuilt at
 #: design.json's values (the csv holds 6 significant digits; the model is deterministic).
@@ -68,6 +72,30 @@ def _problem(study: Study, label: str):
     from design.optimise import problem_for
 
     return problem_for(study, label)
+
+
+def _design_alphas(study: Study, label: str) -> list[float]:
+    """The alphas design.csv's predicted rows are the worst over: the objective's grid and the
+    exchange grid (every alpha the optimiser may add is on the second)."""
+    p = _problem(study, label)
+    return sorted({*map(float, p.alphas), *map(float, p.check_alphas)})
+
+
+def _predictions(study: Study, label: str, values: Mapping[str, float], tables) -> dict:
+    """The design model rebuilt at ``values``, at design_check.csv's alphas for ``label`` and the
+    optimiser's (:func:`_design_alphas`), in one evaluation shared by the checks that read it."""
+    chk = tables["design_check.csv"]
+    mine = {float(a) for a in chk.loc[chk["design"] == label, "alpha"]}
+    return _predicted(study, label, tuple(sorted(values.items())), tuple(sorted(mine | set(_design_alphas(
+        study, label)))))
+
+
+@functools.lru_cache(maxsize=16)
+def _predicted(study: Study, label: str, values: tuple, alphas: tuple) -> dict:
+    from design.optimise import predict
+
+    return predict(_problem(study, label), dict(values), registry.model_for(study, label), study.simulation,
+                   list(alphas), study.plant.J_rigid)
 
 
 def _as_written(x: float) -> float:
@@ -126,17 +154,15 @@ _MODEL_COLUMNS = {"metric_model": "metric", "rms_noise_torque_model": "rms_tau",
 
 
 def _model(study: Study, label: str, values: Mapping[str, float], tables) -> list[str]:
-    from design.optimise import noise_key, predict, worst_noise
+    from design.optimise import noise_key, worst_noise
 
     chk = tables["design_check.csv"]
     mine = chk[chk["design"] == label]
     if mine.empty:
         return [f"tables/design_check.csv has no rows for {label}"]
-    alphas = sorted({float(a) for a in mine["alpha"]})
     problem = _problem(study, label)
     try:
-        pred = predict(problem, dict(values), registry.model_for(study, label), study.simulation, alphas,
-                       study.plant.J_rigid)
+        pred = _predictions(study, label, values, tables)
     except (ValueError, RuntimeError, ArithmeticError, np.linalg.LinAlgError) as exc:
         return [f"the {label} design cannot be evaluated on this study's model: {type(exc).__name__}: {exc}"]
     out = []
@@ -153,6 +179,8 @@ def _model(study: Study, label: str, values: Mapping[str, float], tables) -> lis
     lim = problem.limits
     h = 1.0 / float(study.simulation.sample_rate_hz)
     for a, p in sorted(pred.items()):
+        if a not in {float(x) for x in mine["alpha"]}:
+            continue
         decay = -math.log(p["radius"]) / h if p["radius"] > 0 else math.inf
         worst = [("decay rate", lim.decay_margin, decay, "min"),
                  ("rms noise torque (angle noise)", lim.torque_rms_max, worst_noise(p, "rms_tau", "theta"), "max"),
@@ -173,8 +201,63 @@ def _model(study: Study, label: str, values: Mapping[str, float], tables) -> lis
     return out
 
 
+#: Relative agreement asked of design.csv's predicted rows with the model rebuilt at design.json's
+#: values. The rows are the optimiser's, at its unrounded optimum; design.json holds that optimum to
+#: 6 significant digits, which moves a prediction a little: on the paper study by at most 3.5e-6
+#: relative for the tuned PIDs, LQGs and the paper structure, 6.8e-5 for the mixed-sensitivity
+#: design's decay rate (its synthesis amplifies the weights' last digits). A row off by more than
+#: 1e-3 is not this design's prediction on this model.
+CSV_RTOL = 1e-3
+
+
+def _csv_predictions(study: Study, label: str, values: Mapping[str, float], tables) -> list[str]:
+    """design.csv's predicted rows (the metric cells, the constraints with their limits, the QSR
+    floor) against the model rebuilt at design.json's values, each the worst over the alphas the
+    optimiser reports on: the objective's grid and the exchange grid (every alpha it may add is on
+    the second)."""
+    from design.optimise import worst_noise
+
+    problem = _problem(study, label)
+    alphas = _design_alphas(study, label)
+    try:
+        pred = _predictions(study, label, values, tables)
+    except (ValueError, RuntimeError, ArithmeticError, np.linalg.LinAlgError) as exc:
+        return [f"the {label} design cannot be evaluated on this study's model: {type(exc).__name__}: {exc}"]
+    ps = [pred[a] for a in alphas]
+    lim = problem.limits
+    radius = max(p["radius"] for p in ps)
+    want = {f"metric_{ref}_{non}": (max(p[f"metric_{ref}_{non}"] for p in ps), None)
+            for ref in ("sine", "square") for non in ("theta", "torque")}
+    want["decay_rate"] = (-math.log(radius) * float(study.simulation.sample_rate_hz) if radius > 0 else math.inf,
+                          (lim.decay_margin, math.inf))
+    for q, name, hi in (("rms_tau", "torque_rms", lim.torque_rms_max), ("rms_rate", "rate_rms", lim.rate_rms_max)):
+        for non in ("theta", "torque"):
+            want[f"{name}_{non}"] = (max(worst_noise(p, q, non) for p in ps), (0.0, hi))
+    want["step_peak_torque"] = (max(p["peak_tau"] for p in ps), (0.0, lim.torque_peak_max))
+    want["step_peak_rate"] = (max(p["peak_rate"] for p in ps), (0.0, lim.rate_peak_max))
+    if all("qsr_floor" in p for p in ps):
+        want["qsr_floor"] = (min(p["qsr_floor"] for p in ps), (0.0, math.inf))
+    csv = tables["design.csv"]
+    rows = csv[csv["design"] == label].set_index("quantity")
+    out = []
+    for q, (v, bounds) in want.items():
+        if q not in rows.index:
+            out.append(f"tables/design.csv has no row {label}.{q} (the design model gives {v:.8g})")
+            continue
+        r = rows.loc[q]
+        if not _close(float(r["value"]), v, CSV_RTOL):
+            out.append(f"tables/design.csv: {label}.{q} = {r['value']}, but the design model rebuilt from this "
+                       f"config at tables/design.json's values gives {v:.8g} (worst over alpha "
+                       f"{', '.join(f'{a:g}' for a in alphas)}): not this design's prediction")
+        if bounds is not None and (float(r["lower_bound"]), float(r["upper_bound"])) != tuple(map(float, bounds)):
+            out.append(f"tables/design.csv: {label}.{q} has limits [{float(r['lower_bound']):g}, "
+                       f"{float(r['upper_bound']):g}], "
+                       f"this config's are [{bounds[0]:g}, {bounds[1]:g}]")
+    return out
+
+
 #: The checks, in order; each returns its problems (a later one is skipped once one fails).
-CHECKS: tuple[Check, ...] = (_shape, _bounds, _csv_rows, _model)
+CHECKS: tuple[Check, ...] = (_shape, _bounds, _csv_rows, _model, _csv_predictions)
 
 
 def _scores(check: pd.DataFrame) -> tuple[dict[str, float], dict[str, int]]:

@@ -1125,6 +1125,21 @@ def _design_section(doc: Document, ctx: StageContext, table: _Tables) -> None:
           f"seeds at {s.design.check_alphas} values of α) beside the design model's prediction.", aside=True)
 
 
+def _rate_worst_cell(lin: pd.DataFrame) -> str:
+    """Where the rms noise rate's largest model error is: on the sine, beside the square's at the same
+    alpha (the two loops the model linearises, design/sampled_loop.py), or nothing."""
+    i = lin.rate_rel_diff.abs().idxmax()
+    r = lin.loc[i]
+    if r["reference"] != "sine":
+        return ""
+    sq = lin[(lin.alpha == r["alpha"]) & (lin.reference == "square")]
+    if not len(sq):
+        return ""
+    return (f", the largest on the sine at α = {_n(r['alpha'])} against {_n(100 * sq.rate_rel_diff.abs().max(), 2)} % "
+            "on the square pulse there: along the sine the model takes d's slope averaged over the period, and "
+            "the slope's variation within it (a factor e^(2|α|)) is not modelled")
+
+
 def _in_standard_errors(lin: pd.DataFrame) -> str:
     """How many torque and rate differences exceed two of the re-check's own standard errors
     (design_check.csv's ``*_rel_se``), and the largest in those units; nothing for a table without them."""
@@ -1243,10 +1258,8 @@ def _design_comparison(doc: Document, dz: pd.DataFrame, chk: pd.DataFrame, table
         a0 = lin[lin.alpha == 0.0]
         text.append(f"The design model against the simulation (linear designs but the mixed-sensitivity one): the "
                     f"rms noise torque within {_n(100 * t, 2)} %, the rms noise rate within {_n(100 * r, 2)} %"
-                    + (f" ({_n(100 * a0.rate_rel_diff.abs().max(), 2)} % at α = 0, where d is linear in θ̇: the "
-                       "model takes d's slope at rest for the square pulse and its average along the sine for the "
-                       "sine, while at |α| = 1 the slope varies within the sine's period and with the noise)"
-                       if len(a0) else "")
+                    + (f" ({_n(100 * a0.rate_rel_diff.abs().max(), 2)} % at α = 0, where d is linear in θ̇)"
+                       if len(a0) else "") + _rate_worst_cell(lin)
                     + f"; the metric within {_n(100 * lin.metric_rel_diff.abs().max(), 2)} % ("
                     + ("the model carries the adaptive designs' learning of α along their start-up "
                        "trajectory, not the noise of the estimate" if learning else
@@ -1257,18 +1270,25 @@ def _design_comparison(doc: Document, dz: pd.DataFrame, chk: pd.DataFrame, table
     lim = dz[(dz.design == best) & dz.quantity.isin(["rate_rms_theta", "torque_rms_theta"])]
     if len(rec) and len(lim):
         budget = dict(zip(lim.quantity, lim.upper_bound.astype(float), strict=True))
-        over = []
-        for col, q, unit in (("rms_noise_rate_sim", "rate_rms_theta", "rad/s"),
-                             ("rms_noise_torque_sim", "torque_rms_theta", "N m")):
+        over, resolved = [], False
+        for col, q, unit, se_col in (("rms_noise_rate_sim", "rate_rms_theta", "rad/s", "rate_rel_se"),
+                                     ("rms_noise_torque_sim", "torque_rms_theta", "N m", "torque_rel_se")):
             i = rec[col].astype(float).idxmax()
             v, bud = float(rec.loc[i, col]), budget.get(q, math.nan)
+            se = float(rec.loc[i, se_col]) if se_col in rec.columns else math.nan
             if math.isfinite(bud) and v > bud:
-                over.append(f"{'rate' if 'rate' in col else 'torque'} {_n(v, 3)} {unit} against the "
-                            f"{_n(bud, 3)} {unit} budget at α = {_n(rec.loc[i, 'alpha'])} "
-                            f"({rec.loc[i, 'reference']}, noise on "
+                excess = v / bud - 1.0
+                # resolved: more than two of the re-check's standard errors over (else sampling error)
+                resolved |= not math.isfinite(se) or excess > 2.0 * se
+                over.append(f"{'rate' if 'rate' in col else 'torque'} {_n(v, 4)} {unit} against the "
+                            f"{_n(bud, 3)} {unit} budget, {_n(100 * excess, 2)} % over"
+                            + (f" (standard error {_n(100 * se, 2)} %)" if math.isfinite(se) else "")
+                            + f" at α = {_n(rec.loc[i, 'alpha'])} ({rec.loc[i, 'reference']}, noise on "
                             f"{ {'theta': 'θ', 'torque': 'τ'}.get(rec.loc[i, 'noise_on'], rec.loc[i, 'noise_on'])})")
         if over:
-            text.append(f"Measured, {best} exceeds a budget the model says it meets: rms noise "
+            text.append((f"Measured, {best} exceeds a budget the model says it meets: rms noise " if resolved else
+                         f"Measured, {best} is over a budget by less than two of the re-check's standard errors "
+                         "(sampling error, not resolved): rms noise ")
                         + "; ".join(over) + ".")
     opt = chk[chk.design.astype(str).str.startswith("optimised/")]
     if len(opt):
