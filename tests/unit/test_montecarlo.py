@@ -379,3 +379,48 @@ def test_a_sample_outside_the_checked_box_and_a_box_that_fails_get_the_models_ow
     assert mcmod._checked_box(coarse) is None
     with pytest.raises(ConfigError, match="resolves mode"):
         mcmod.sample_models(coarse, s)
+
+
+# --------------------------------------------------------------------------- interrupts
+class _SlowToClose:
+    """Stands for a Dask client or local cluster whose close joins a busy event loop (distributed's
+    LoopRunner.stop waits up to 10 s, whatever timeout close is given)."""
+
+    def __init__(self, seconds: float) -> None:
+        import threading
+
+        self.seconds, self.closed, self.workers = seconds, threading.Event(), {}
+
+    def close(self, *args, **kwargs) -> None:
+        import time
+
+        time.sleep(self.seconds)
+        self.closed.set()
+
+
+def _fake_cluster(monkeypatch, seconds: float):
+    import distributed
+
+    cluster, client = _SlowToClose(seconds), _SlowToClose(seconds)
+    monkeypatch.setattr(mcmod, "local_cluster", lambda n: cluster)
+    monkeypatch.setattr(distributed, "Client", lambda *a, **k: client)
+    return cluster, client
+
+
+def test_an_interrupt_does_not_wait_for_the_local_cluster_to_close(monkeypatch):
+    import time
+
+    cluster, client = _fake_cluster(monkeypatch, 3.0)
+    t0 = time.monotonic()
+    with pytest.raises(KeyboardInterrupt), mcmod._client(Study(), "", "test"):
+        raise KeyboardInterrupt
+    assert time.monotonic() - t0 < 1.0  # the 2 s budget of an interrupt is not spent on closing
+    # ... and both are still closed, in the background
+    assert client.closed.wait(10.0) and cluster.closed.wait(10.0)
+
+
+def test_without_an_interrupt_the_local_cluster_is_closed_before_the_block_returns(monkeypatch):
+    cluster, client = _fake_cluster(monkeypatch, 0.2)
+    with mcmod._client(Study(), "", "test"):
+        pass
+    assert client.closed.is_set() and cluster.closed.is_set()

@@ -31,6 +31,7 @@ import functools
 import math
 import os
 import sys
+import threading
 import warnings
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, fields, replace
@@ -465,15 +466,23 @@ def _client(study: Study, scheduler: str, source: str) -> Iterator:
         raise
     finally:
         if interrupted:
-            # the workers are gone: do not wait for the scheduler's own shutdown handshakes (measured:
-            # up to 26 s on a loaded machine), the 2 s budget of an interrupt is the parent's
-            with contextlib.suppress(Exception):
-                client.close(timeout=0.5)
-            with contextlib.suppress(Exception):
-                cluster.close(timeout=0.5)
+            # The workers are gone. Closing the client and the cluster is left to a daemon thread, not
+            # waited for: each close joins its event loop's thread (distributed's LoopRunner.stop, up
+            # to 10 s) whatever timeout it is given, and a blocked loop ignores that timeout too; closed
+            # in this thread with timeout=0.5 the interrupt took 23 and 39 s in 1 run of 8 on a loaded
+            # machine (tests/e2e/test_interrupt_solves.py). The CLI exits at once after an interrupt
+            # (os._exit), which ends the thread; in a library call it finishes in the background.
+            threading.Thread(target=_close_quietly, args=(client, cluster), name="flexstudy-dask-close",
+                             daemon=True).start()
         else:
             client.close()
             cluster.close()
+
+
+def _close_quietly(client, cluster) -> None:
+    for obj in (client, cluster):
+        with contextlib.suppress(Exception):
+            obj.close()
 
 
 def _kill_workers(cluster) -> None:
