@@ -424,3 +424,39 @@ def test_without_an_interrupt_the_local_cluster_is_closed_before_the_block_retur
     with mcmod._client(Study(), "", "test"):
         pass
     assert client.closed.is_set() and cluster.closed.is_set()
+
+
+def test_a_signal_another_thread_takes_during_the_cluster_start_ends_it_at_once(monkeypatch):
+    # distributed's sync() waits for the cluster's start in slices of 10 s, and a process-directed
+    # signal may be taken by any of Dask's threads, which does not wake the main thread's wait: the
+    # start must run where the main thread polls (a 5 s start stands for it here)
+    import signal
+    import threading
+    import time
+
+    started = threading.Event()
+
+    def slow_start(n):
+        started.set()
+        threading.Event().wait(5.0)
+        return _SlowToClose(0.0)
+
+    monkeypatch.setattr(mcmod, "local_cluster", slow_start)
+    old = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        other = threading.Thread(target=time.sleep, args=(3.0,), daemon=True)
+        other.start()
+
+        def fire():
+            started.wait(5.0)
+            time.sleep(0.2)
+            signal.pthread_kill(other.ident, signal.SIGINT)  # taken by that thread, not the main one
+
+        threading.Thread(target=fire, daemon=True).start()
+        t0 = time.monotonic()
+        with pytest.raises(KeyboardInterrupt), mcmod._client(Study(), "", "test"):
+            pass
+        took = time.monotonic() - t0
+    finally:
+        signal.signal(signal.SIGINT, old)
+    assert took < 1.5, f"the interrupt took {took:.2f} s"

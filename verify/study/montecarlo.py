@@ -439,10 +439,15 @@ def _client(study: Study, scheduler: str, source: str) -> Iterator:
     """A ``distributed.Client`` on ``scheduler`` (a new LocalCluster for ``""``), closed on exit."""
     from distributed import Client
 
+    # Starting a cluster or a client waits in distributed's sync() in slices of 10 s, and a signal
+    # that one of Dask's threads takes does not wake that wait: measured, a SIGINT during a local
+    # cluster's start-up ended the stage after 39 s (a thread dump 3 s after the signal: the main
+    # thread still in LocalCluster.__init__). In a worker thread (design.interrupts.call: signals
+    # blocked there and in every thread it starts) the main thread polls, and raises within 0.05 s.
     if scheduler:
         timeout = study.cluster.connect_timeout_s
         try:
-            client = Client(scheduler, timeout=f"{timeout}s", set_as_default=False)
+            client = interrupts.call(Client, scheduler, timeout=f"{timeout}s", set_as_default=False)
         except (OSError, TimeoutError, ValueError) as exc:
             raise SchedulerError(f"cannot reach the Dask scheduler {scheduler!r} (from {source}) within "
                                  f"{timeout:g} s: {type(exc).__name__}: {exc}".splitlines()[0]) from None
@@ -453,10 +458,10 @@ def _client(study: Study, scheduler: str, source: str) -> Iterator:
         return
     n = study.cluster.n_workers or os.cpu_count() or 1
     try:
-        cluster = local_cluster(n)
+        cluster = interrupts.call(local_cluster, n)
     except (OSError, RuntimeError) as exc:
         raise SchedulerError(f"cannot start a local Dask cluster of {n} workers: {exc}") from None
-    client = Client(cluster, set_as_default=False)
+    client = interrupts.call(Client, cluster, set_as_default=False)
     interrupted = False
     try:
         yield client
@@ -468,9 +473,7 @@ def _client(study: Study, scheduler: str, source: str) -> Iterator:
         if interrupted:
             # The workers are gone. Closing the client and the cluster is left to a daemon thread, not
             # waited for: each close joins its event loop's thread (distributed's LoopRunner.stop, up
-            # to 10 s) whatever timeout it is given, and a blocked loop ignores that timeout too; closed
-            # in this thread with timeout=0.5 the interrupt took 23 and 39 s in 1 run of 8 on a loaded
-            # machine (tests/e2e/test_interrupt_solves.py). The CLI exits at once after an interrupt
+            # to 10 s) whatever timeout it is given. The CLI exits at once after an interrupt
             # (os._exit), which ends the thread; in a library call it finishes in the background.
             threading.Thread(target=_close_quietly, args=(client, cluster), name="flexstudy-dask-close",
                              daemon=True).start()
