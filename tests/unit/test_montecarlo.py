@@ -460,3 +460,42 @@ def test_a_signal_another_thread_takes_during_the_cluster_start_ends_it_at_once(
     finally:
         signal.signal(signal.SIGINT, old)
     assert took < 1.5, f"the interrupt took {took:.2f} s"
+
+
+def test_casadi_turns_an_interrupt_during_argument_conversion_into_an_error():
+    # why the controllers are built off the main thread: a KeyboardInterrupt raised while casadi's
+    # SWIG layer converts an argument comes out as "Wrong number or type of arguments"
+    # (NotImplementedError, a RuntimeError), which the fuzzy estimator's guard turns into a status
+    import casadi as ca
+
+    class Interrupting:
+        def __array__(self, *args, **kwargs):
+            raise KeyboardInterrupt
+
+    with pytest.raises(NotImplementedError, match="Wrong number or type of arguments"):
+        ca.repmat(Interrupting(), 1, 2)
+
+
+def test_the_controllers_are_built_where_the_main_thread_polls_for_signals(monkeypatch):
+    import pandas as pd
+
+    called = []
+    real = mcmod.interrupts.call
+
+    def spy(fn, *args, **kwargs):
+        called.append(getattr(fn, "__name__", repr(fn)))
+        return real(fn, *args, **kwargs)
+
+    def cached_controllers(study, designs):
+        return {"a": None}
+
+    def run_task(study, a, b, designs):
+        return pd.DataFrame({"sample": range(a, b)})
+
+    monkeypatch.setattr(mcmod.interrupts, "call", spy)
+    monkeypatch.setattr(mcmod, "cached_controllers", cached_controllers)
+    monkeypatch.setattr(mcmod, "run_task", run_task)
+    study = study_from_dict({"montecarlo": {"n_samples": 4, "samples_per_task": 2}})
+    out = run_montecarlo(study, scheduler="serial")
+    assert called[0] == "cached_controllers" and called.count("run_task") == 2
+    assert out["sample"].tolist() == [0, 1, 2, 3]

@@ -534,7 +534,12 @@ def run_montecarlo(study: Study, *, scheduler: str | None = None, progress: bool
     check_samples(study, draw_samples(mc, range(mc.n_samples)))  # every draw, before any work
     ranges = task_ranges(mc)
     where, source = resolve_scheduler(study, scheduler)
-    n_ctrl = len(cached_controllers(study, designs))
+    # in a worker thread (design.interrupts.call): building the controllers runs the fuzzy
+    # estimator's IPOPT solves and casadi graph code, and a KeyboardInterrupt raised while casadi's
+    # SWIG layer converts an argument is swallowed there (its overload resolution tries the next
+    # one). Measured: a SIGINT taken in ca.repmat's DM_from_array ended the stage 18 s later, at the
+    # end of its run (design.interrupts.watch re-raised it). The main thread polls instead.
+    n_ctrl = len(interrupts.call(cached_controllers, study, designs))
     bar = None
     if progress:
         from tqdm import tqdm
