@@ -440,10 +440,10 @@ def _client(study: Study, scheduler: str, source: str) -> Iterator:
     from distributed import Client
 
     # Starting a cluster or a client waits in distributed's sync() in slices of 10 s, and a signal
-    # that one of Dask's threads takes does not wake that wait: measured, a SIGINT during a local
-    # cluster's start-up ended the stage after 39 s (a thread dump 3 s after the signal: the main
-    # thread still in LocalCluster.__init__). In a worker thread (design.interrupts.call: signals
-    # blocked there and in every thread it starts) the main thread polls, and raises within 0.05 s.
+    # that another thread takes does not wake that wait (a 5 s start with SIGINT sent to another
+    # thread: 5.9 s to the interrupt, tests/unit/test_montecarlo.py). In a worker thread
+    # (design.interrupts.call: signals blocked there and in every thread it starts) the main thread
+    # polls, and raises within 0.05 s.
     if scheduler:
         timeout = study.cluster.connect_timeout_s
         try:
