@@ -15,7 +15,8 @@ cross-covariances 0, random walk 0: the update gain of alpha is then exactly 0, 
 at every sample: the "known" feedforward). The difference is the estimator's
 cost: its learning transient from the prior (the interval's midpoint) and its noise. Then the same
 without the start-up trajectory of design/startup.py and with it (``design.start_blend_s``, 2 s in the
-study: it ends where the metric's window starts; ``--start-up`` for another), the designs not re-tuned.
+study: it ends where the metric's window starts; ``--start-up`` for another), the designs not re-tuned;
+without the start-up there is no jump blend either (``design.jump_blend_s`` rides on its block).
 
 Printed per design and reading: the worst-alpha cells, the sine under angle noise at every alpha,
 the noise-free sine's metric at alpha = -1 (the deterministic part alone), and the diverged runs.
@@ -116,7 +117,10 @@ def main() -> None:
     designs = json.loads((ROOT / "reports" / "tables" / "design.json").read_text())
     labels = sorted(k for k in designs["designs"] if k.startswith("adaptive/"))
     def with_start(T: float):
-        return dataclasses.replace(study, design=dataclasses.replace(study.design, start_blend_s=T))
+        # without the start-up there is no jump blend either (it rides on the start-up's block)
+        jump = study.design.jump_blend_s if T > 0 else 0.0
+        return dataclasses.replace(study, design=dataclasses.replace(study.design, start_blend_s=T,
+                                                                      jump_blend_s=jump))
     n = len(ALPHAS) * args.seeds
     print(f"worst-alpha mean |e| for t >= 2 s [rad] (diverged runs) on {n} runs per cell, seeds "
           f"{args.first_seed}..{args.first_seed + n - 1}; 'sine/theta at alpha' per alpha "

@@ -77,7 +77,8 @@ def main() -> dict:
     warnings.simplefilter("ignore")
     study = load_config(ROOT / "configs" / "paper.toml")
     start_s = study.design.start_blend_s or START_UP_S
-    study = dataclasses.replace(study, design=dataclasses.replace(study.design, start_blend_s=0.0))
+    study = dataclasses.replace(study, design=dataclasses.replace(study.design, start_blend_s=0.0,
+                                                                          jump_blend_s=0.0))
     committed = json.loads((ROOT / "reports" / "tables" / "design.json").read_text())["designs"]
     print("worst-alpha sine metric of the design model (alpha known to the feedforward; with the start-up, "
           "plus the torque error of the estimator's learning) [rad]; "

@@ -14,8 +14,8 @@
    start-up trajectory.
 6. ``bench/bench_qsr_cost.py``: what the QSR condition costs a design solve (with and without
    it, alternated in one process).
-7. ``bench/bench_square_smoother.py``: what a jump smoother in the reference path would buy the
-   committed linear designs on the square pulse (shaped against unshaped, the same seeds).
+7. ``bench/bench_square_smoother.py``: what the linear designs' jump blend buys on the square
+   pulse, and the torque it asks, for several durations (against the jump as a step, the same seeds).
 8. The whole job: wall time of a cold ``make report`` (outputs removed, .venv in
    place) and of a warm one (nothing changed), with the per-stage breakdown
    taken from the stage runner's log, and the time per sweep point.
@@ -88,7 +88,7 @@ def bench_qsr_cost() -> dict[str, str]:
 
 
 def bench_square_smoother() -> dict[str, str]:
-    return _script("bench_square_smoother.py", "smoother_")
+    return _script("bench_square_smoother.py", "blend_")
 
 
 def bench_report(config: str = "configs/paper.toml") -> dict[str, str]:

@@ -297,8 +297,7 @@ def estimator_torque_offset(ctrl: AdaptiveController, reference: str, nt: int, f
     ref = ref_of(reference, t)
     rdd = np.asarray(ref.r_ddot, float)
     if ctrl.startup is not None:
-        r0 = ref_of(reference, 0.0)
-        rdd = rdd - ctrl.startup.delta(np.arange(int(nt)) * ctrl.startup.h, r0.r, r0.r_dot)[2]
+        rdd = rdd - ctrl.startup.offsets(ref.r, ref.r_dot)[2]
     return ctrl.inverse.run(rdd) - ctrl.ekf.J * rdd
 
 
@@ -361,7 +360,7 @@ def learning_torque(ekf: EKFParams, dist: DisturbanceParams, alphas, references,
     knows alpha).
 
     alpha_hat_k is the estimator of :class:`AdaptiveController` started from its prior and run on
-    the start-up's trajectory r (:mod:`design.startup`) of each reference (names of
+    the start-up's trajectory r (:mod:`design.startup`, its jumps' blend included) of each reference (names of
     :data:`design.simulate.REFERENCES`) as if the hub followed it exactly: measured angle r_k, and
     as its torque input the one a rigid hub on r takes, ``J r''_k - d(r'_k; alpha)`` (in the loop it
     is the rigid feedforward's torque plus the feedback's, which is that when the hub follows r).
@@ -377,8 +376,8 @@ def learning_torque(ekf: EKFParams, dist: DisturbanceParams, alphas, references,
     t = np.arange(int(n)) * ekf.h
     r, rd, rdd = [], [], []
     for name in names:
-        ref, ref0 = reference(name, t), reference(name, 0.0)
-        d0, d1, d2 = startup.delta(t, ref0.r, ref0.r_dot)
+        ref = reference(name, t)
+        d0, d1, d2 = startup.offsets(ref.r, ref.r_dot)
         r.append(np.asarray(ref.r, float) - d0)
         rd.append(np.asarray(ref.r_dot, float) - d1)
         rdd.append(np.asarray(ref.r_ddot, float) - d2)

@@ -754,6 +754,7 @@ def _guarded(kind: str, widths: bool, start: FuzzyEstimator, fuzzy: FuzzyParams,
         y, s, status, success, f = _ipopt(kind, widths, start, fuzzy, td, d, cap)
         return start.with_(consequents=y, sigmas=s), status, success, f
     except (RuntimeError, ValueError) as exc:
+        interrupts.raise_if_signalled()  # a signal a library turned into an error
         return start, "exception: " + str(exc).strip().splitlines()[-1][:200], False, np.nan
 
 

@@ -23,7 +23,9 @@ solver's Python callbacks (casadi ``Callback`` evaluations) ask :func:`cancelled
 while a block runs, so that a signal some library swallowed (caught the
 exception and carried on) is still raised when the block ends -- the stage
 runner wraps every stage in it, so a swallowed signal can never let a stage
-write its outputs.
+write its outputs. Every ``except`` clause of ours that turns a failure into a
+status or a row calls :func:`raise_if_signalled` first, so a signal a library
+turned into an error of its own stops the stage there, not at its end.
 
 Only the standard library is imported here (casadi only by
 :class:`IpoptSolver`): the module is cheap for every solver site to use.
@@ -39,7 +41,7 @@ from contextlib import contextmanager
 from typing import Any, TypeVar
 
 __all__ = ["POLL_S", "SIGNALS", "Terminated", "call", "call_masked", "cancelled",
-           "IpoptSolver", "abandoned", "watch", "exception_for"]
+           "IpoptSolver", "abandoned", "watch", "exception_for", "raise_if_signalled"]
 
 #: How long the main thread waits for a worker between two looks at the signals [s].
 POLL_S = 0.05
@@ -49,6 +51,8 @@ SIGNALS = (signal.SIGINT, signal.SIGTERM)
 T = TypeVar("T")
 _local = threading.local()
 _abandoned: list[threading.Thread] = []
+#: The signal lists of the :func:`watch` blocks now open (outermost first).
+_open: list[list[int]] = []
 
 
 class Terminated(KeyboardInterrupt):
@@ -60,6 +64,20 @@ class Terminated(KeyboardInterrupt):
 def exception_for(signum: int) -> KeyboardInterrupt:
     """The exception a run raises for signal ``signum`` (SIGTERM: :class:`Terminated`)."""
     return Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
+
+
+def raise_if_signalled() -> None:
+    """Raise the signal an open :func:`watch` block has recorded, if one has.
+
+    For the ``except`` clauses that turn a failure into a status or a row: a library may turn
+    the ``KeyboardInterrupt`` a signal raised inside it into an error of its own (casadi raises
+    ``NotImplementedError``, "Wrong number or type of arguments", for one raised while it
+    converts an argument), which such a clause would take for a failed solve, and the stage would
+    run on to its end before :func:`watch` raised the signal. Called first in the clause, it
+    stops the stage there instead. Safe in any thread (it only reads)."""
+    for seen in list(_open):
+        if seen:
+            raise exception_for(seen[0])
 
 
 def _in_main_thread() -> bool:
@@ -272,9 +290,14 @@ def watch() -> Iterator[list[int]]:
 
     for s in SIGNALS:
         signal.signal(s, handler)
+    _open.append(seen)
     try:
         yield seen
     finally:
+        for i in range(len(_open) - 1, -1, -1):  # by identity: two empty lists are equal
+            if _open[i] is seen:
+                del _open[i]
+                break
         for s, h in old.items():
             signal.signal(s, h if h is not None else signal.SIG_DFL)
     if seen:

@@ -228,7 +228,8 @@ class _Context:
         if key not in self.samplings:
             ffs = ("midrange", "known") + (("fuzzy",) if self.estimator is not None else ())
             self.samplings[key] = plant_sampling(self.model, key, self.grid.h, self.J, ffs, self.estimator,
-                                                 self.inverse, self.startup, self.learning_at(key))
+                                                 self.inverse, self.startup, self.learning_at(key),
+                                                 self.grid.end + 1)
         return self.samplings[key]
 
     def learning_at(self, alpha: float) -> dict | None:

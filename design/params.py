@@ -1005,6 +1005,12 @@ class DesignParams:
         the metric's start (``simulation.metric_start_s``). Off by default: measured, it does not
         help the study's designs (the note of issue 18; the EKF's rigid model misreads the beam
         the start-up excites).
+    jump_blend_s : float
+        Duration of the blend of the reference's jumps (the square pulse's edges) of the linear
+        designs (:mod:`design.startup`, "Jumps"): at a jump they track a trajectory from where
+        their reference was onto theta_d over this time [s], fed forward, instead of feeding the
+        jump to the feedback as a step; 0 (the default): off. Needs the start-up
+        (``start_blend_s > 0``), whose block it rides on.
     """
 
     n_alpha: int = 3
@@ -1034,10 +1040,16 @@ class DesignParams:
     designs: tuple = ()
     feedforward_model: str = "inverse"
     start_blend_s: float = 0.0
+    jump_blend_s: float = 0.0
 
     def __post_init__(self) -> None:
         check_choice("design.feedforward_model", self.feedforward_model, ("rigid", "inverse"))
         check_range("design.start_blend_s", self.start_blend_s, 0, 1000, unit="s")
+        check_range("design.jump_blend_s", self.jump_blend_s, 0, 1000, unit="s")
+        if self.jump_blend_s > 0 and not self.start_blend_s > 0:
+            raise ConfigError(f"design.jump_blend_s = {self.jump_blend_s:g} s needs design.start_blend_s > 0 "
+                              "(the jumps' blend is part of the start-up's block, design/startup.py); got "
+                              f"start_blend_s = {self.start_blend_s:g} s")
         for fam in ("pid", "lqg", "mixsyn"):
             object.__setattr__(self, fam, _sub_table(FamilyParams, fam, getattr(self, fam), family=fam))
         object.__setattr__(self, "adaptive", _sub_table(AdaptiveParams, "adaptive", self.adaptive))

@@ -38,6 +38,11 @@ Start-up (:mod:`design.startup`)
     poles' powers carried in
     closed form; so from sample K the response is ``c_e A^(k - K) xi_K`` plus that ringing's,
     xi_K the state the inputs leave at K (exact, in blocks of :data:`START_BLOCK` samples).
+    A jump blend (the square pulse's edge, :mod:`design.startup` "Jumps") is the same
+    superposition later in the run: its differences (its own model-inverse ringing included,
+    filtered from rest) are a tail of the three inputs from K on, carried from each metric
+    point to the next (exact). The unit-step peak constraints stay those of the unblended step
+    (the feedback's torque): a bound on the feedback, not the torque the blended square takes.
 Learning alpha (:func:`design.adaptive.learning_torque`)
     An adaptive design's feedforward uses the estimate alpha_hat, not alpha: while the estimator
     learns, the "known" feedforward is off by ``d(r'; alpha) - d(r'; alpha_hat)``. With a start-up
@@ -268,21 +273,23 @@ class StartInputs:
     poles, amplitudes : ndarray, complex (n_w,)
         From sample K on, the model inverse's filter still rings: the held torque has
         ``sum_l amplitudes_l poles_l^(k - K)`` (real in sum); empty without the filter.
-    tail : ndarray, (n_t,)
-        More held torque on samples K, K + 1, ... (the estimate of alpha still learning, module
-        docstring); empty for none.
+    tail : ndarray, (3, n_t)
+        More of the three inputs on samples K, K + 1, ...: the held torque of the estimate of alpha
+        still learning (module docstring), and a jump blend's reference, rate and torque
+        (:mod:`design.startup`, "Jumps"; its model inverse's ringing included); n_t = 0 for none.
     """
 
     u: np.ndarray
     poles: np.ndarray
     amplitudes: np.ndarray
-    tail: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    tail: np.ndarray = field(default_factory=lambda: np.zeros((3, 0)))
 
 
 def _start_inputs(startup, kind: str, ref: str, J_ff: float, dist: DisturbanceParams, alpha: float,
-                  slope: float, estimator=None, inverse=None, learning=None) -> StartInputs:
+                  slope: float, estimator=None, inverse=None, learning=None, n: int | None = None) -> StartInputs:
     """:class:`StartInputs` of ``ref`` for the feedforward reading ``kind``; ``learning`` the torque
-    error of learning alpha on samples 0, 1, ... (module docstring), or None."""
+    error of learning alpha on samples 0, 1, ... (module docstring), or None; ``n`` the run's
+    samples (needed with a jump blend, whose inputs come later in the run: the tail)."""
     from design.simulate import reference
 
     h = startup.h
@@ -290,10 +297,15 @@ def _start_inputs(startup, kind: str, ref: str, J_ff: float, dist: DisturbancePa
     K = int(math.ceil(startup.T / h))  # the first sample where delta is 0 (its own arithmetic says)
     while any(np.any(np.asarray(x) != 0) for x in startup.delta(K * h, ref0.r, ref0.r_dot)):
         K += 1
-    t = np.arange(K) * h
-    d0, d1, d2 = startup.delta(t, ref0.r, ref0.r_dot)
-    rd = np.asarray(reference(ref, t).r_dot, float)
-    _, d1m, _ = startup.delta(t + 0.5 * h, ref0.r, ref0.r_dot)
+    jumps = startup.jump_T > 0
+    if jumps and n is None:
+        raise ValueError("a start-up with a jump blend needs the run's sample count n")
+    N = max(K, int(n)) if jumps else K
+    t = np.arange(N) * h
+    rs = reference(ref, t)
+    rd = np.asarray(rs.r_dot, float)
+    d0, d1, d2 = startup.offsets(rs.r, rd)
+    _, d1m, _ = startup.offsets(rs.r, rd, mid=True)
     rdm = np.asarray(reference(ref, t + 0.5 * h).r_dot, float)
 
     def ff(w):
@@ -307,19 +319,26 @@ def _start_inputs(startup, kind: str, ref: str, J_ff: float, dist: DisturbancePa
     if inverse is None:
         inertia = -J_ff * d2
     else:
-        inertia, w = inverse.run(-d2, final_state=True)
+        # the start-up's part [0, K) rings on from K in closed form; the rest (a jump's blend) is
+        # filtered from rest at K and joins the tail (superposition: the filter is linear)
+        head, w = inverse.run(-d2[:K], final_state=True)
+        inertia = np.concatenate([head, inverse.run(-d2[K:]) if N > K else np.zeros(0)])
         if inverse.n_states:
             poles, V = np.linalg.eig(inverse.Ad)
             amps = (np.asarray(inverse.C, float) @ V) * np.linalg.solve(V, w)
     dq = inertia + (ff(rd - d1) - ff(rd)) + (lin(rdm - d1m) - lin(rdm))
-    tail = np.zeros(0)
+    u = np.stack([-d0, -d1, dq])
+    tail = u[:, K:]
     if learning is not None:
         learning = np.asarray(learning, dtype=float)
-        dq = dq + learning[:K]
-        tail = learning[K:]
-        nz = np.flatnonzero(tail)
-        tail = tail[:nz[-1] + 1] if nz.size else np.zeros(0)
-    return StartInputs(np.stack([-d0, -d1, dq]), poles, amps, tail)
+        u[2, :K] = u[2, :K] + learning[:K]
+        extra = learning[K:]
+        if extra.size > tail.shape[1]:
+            tail = np.concatenate([tail, np.zeros((3, extra.size - tail.shape[1]))], axis=1)
+        tail[2, :extra.size] = tail[2, :extra.size] + extra
+    nz = np.flatnonzero(np.any(tail != 0, axis=0))
+    tail = tail[:, :nz[-1] + 1] if nz.size else np.zeros((3, 0))
+    return StartInputs(u[:, :K], poles, amps, tail)
 
 
 def feedforward_torque(kind: str, J: float, dist: DisturbanceParams, alpha: float | None,
@@ -376,7 +395,8 @@ def _zoh(A: np.ndarray, G: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray
 
 def plant_sampling(model: FlexibleLink, alpha: float, h: float, J_ff: float,
                    feedforwards: tuple[str, ...] = ("midrange", "known"), estimator=None,
-                   inverse=None, startup=None, learning: dict | None = None) -> PlantSampling:
+                   inverse=None, startup=None, learning: dict | None = None,
+                   n_samples: int | None = None) -> PlantSampling:
     """:class:`PlantSampling` of ``model`` at ``alpha`` with sample period ``h`` [s].
 
     ``J_ff`` [kg m^2] is the feedforward's inertia; with ``inverse`` (a
@@ -384,7 +404,8 @@ def plant_sampling(model: FlexibleLink, alpha: float, h: float, J_ff: float,
     is that filter instead (``J_ff`` unused), its start from rest included. ``startup`` (a
     :class:`design.startup.StartUp`, period ``h``): the controller's start-up trajectory.
     ``learning`` (reference -> torque error on samples 0, 1, ..., with a start-up only): the
-    "known" feedforward's error while alpha is learnt (module docstring).
+    "known" feedforward's error while alpha is learnt (module docstring). ``n_samples``: the run's
+    sample count, needed with a start-up that blends jumps.
     """
     if learning is not None and startup is None:
         raise ValueError("the learning model needs a start-up trajectory (module docstring)")
@@ -424,7 +445,7 @@ def plant_sampling(model: FlexibleLink, alpha: float, h: float, J_ff: float,
     start = {}
     if startup is not None:
         start = {kind: {r: _start_inputs(startup, kind, r, J_ff, dist, float(alpha), slope, estimator, inverse,
-                                         (learning or {}).get(r) if kind == "known" else None)
+                                         (learning or {}).get(r) if kind == "known" else None, n_samples)
                         for r in ("sine", "square")} for kind in feedforwards}
     C = model.C
     return PlantSampling(float(alpha), Ad, Bd, C[0].copy(), C[1].copy(), C[2].copy(), forcing, offset, start,
@@ -764,32 +785,37 @@ def _start_response(loop: _Loop, si: StartInputs, ks: np.ndarray):
     out = ca.mtimes(_rows_at(loop.c_e, A, lags), xi)
     if coef:
         out = out + ca.mtimes(ca.DM(np.stack(basis, axis=1)), ca.vertcat(*coef))
-    if si.tail.size:
+    if si.tail.shape[1]:
         out = out + _tail_response(loop, si.tail, K, ks)
     return out
 
 
 def _tail_response(loop: _Loop, tail: np.ndarray, K: int, ks: np.ndarray):
-    """c_e xi_k at the samples ``ks`` (sorted, all >= K) of the loop at rest at K driven by the held
-    torque ``tail[j]`` on sample K + j (0 past its end): from one point to the next, xi <- A^g xi +
-    [b, A b, ..., A^(g-1) b] u over the gap's g inputs, last first (one product per gap length)."""
-    A, b = loop.A, loop.b_torque
+    """c_e xi_k at the samples ``ks`` (sorted, all >= K) of the loop at rest at K driven by the
+    inputs ``tail[:, j]`` (reference, its rate, held torque; 0 past its end) on sample K + j: from
+    one point to the next, xi <- A^g xi + [B, A B, ..., A^(g-1) B] u over the gap's g inputs, last
+    first (one product per gap length), B the columns of the inputs that are ever nonzero."""
+    A = loop.A
+    used = [i for i in range(3) if np.any(tail[i] != 0)]
+    B = ca.horzcat(*[(loop.b_ref, loop.b_refdot, loop.b_torque)[i] for i in used])
+    tail = tail[used]
     powers: dict[int, tuple] = {}
     xi = ca.DM.zeros(loop.n, 1)
     out, prev = [], K
     for k in np.asarray(ks, dtype=int).tolist():
         g = k - prev
         if g > 0:
-            u = np.zeros(g)
-            seg = tail[prev - K:k - K]
-            u[:seg.size] = seg
+            u = np.zeros((len(used), g))
+            seg = tail[:, prev - K:k - K]
+            u[:, :seg.shape[1]] = seg
             if g not in powers:
-                cols = [b]
+                cols = [B]
                 for _ in range(g - 1):
                     cols.append(ca.mtimes(A, cols[-1]))
                 powers[g] = (matrix_power(A, g), ca.horzcat(*cols))
             Ag, Pg = powers[g]
-            xi = ca.mtimes(Ag, xi) + (ca.mtimes(Pg, ca.DM(u[::-1])) if seg.size else 0)
+            # columns of Pg: A^m B for m = 0..g-1, each of len(used) inputs; input g-1-m meets A^m
+            xi = ca.mtimes(Ag, xi) + (ca.mtimes(Pg, ca.DM(u[:, ::-1].T.reshape(-1))) if seg.shape[1] else 0)
             prev = k
         out.append(ca.mtimes(loop.c_e, xi))
     return ca.vertcat(*out)

@@ -25,7 +25,6 @@ import numpy as np
 from design.lti import LTIController
 from design.params import DisturbanceParams
 from design.sampled_loop import FEEDFORWARDS, feedforward_torque
-from design.startup import STATES as START_STATES
 from design.startup import StartUp
 
 __all__ = ["FeedbackDesign", "TrackingController"]
@@ -61,11 +60,11 @@ def _checked_startup(startup, feedback: LTIController):
 
 
 def _n_start(startup) -> int:
-    return 0 if startup is None else START_STATES
+    return 0 if startup is None else startup.n_states
 
 
 def _start_blocks(startup) -> tuple:
-    return () if startup is None else (startup.kernel_block(),)
+    return () if startup is None else startup.kernel_block()
 
 
 def _started(startup, ref: Any, z: np.ndarray):
@@ -75,8 +74,9 @@ def _started(startup, ref: Any, z: np.ndarray):
         return ref, None, z
     from design.simulate import RefSample
 
-    r, rd, rdd, zs = startup.step(z[:, :START_STATES], ref.r, ref.r_dot, ref.r_ddot)
-    return RefSample(r, rd, rdd), zs, z[:, START_STATES:]
+    ns = startup.n_states
+    r, rd, rdd, zs = startup.step(z[:, :ns], ref.r, ref.r_dot, ref.r_ddot)
+    return RefSample(r, rd, rdd), zs, z[:, ns:]
 
 
 def _filter_blocks(inverse) -> tuple:

@@ -44,7 +44,7 @@ import numpy as np
 __all__ = ["REGISTERS", "OPS", "Program", "assemble", "kernel_blocks", "Surface", "Estimate",
            "FusedWeights", "Weights", "SmcPrinted", "SmcEquivalent", "HinfStatic",
            "HinfSynthesised", "Hybrid", "Copy", "Add", "Observer", "LTI", "Feedforward",
-           "FeedforwardMidrange", "Ekf", "EkfUpdate", "EkfStep", "ReferenceFilter", "StartShape"]
+           "FeedforwardMidrange", "Ekf", "EkfUpdate", "EkfStep", "ReferenceFilter", "StartShape", "JumpShape"]
 
 #: Per-run registers of the kernel's interpreter, in index order.
 REGISTERS = ("theta_m", "theta_dot_m", "r", "r_dot", "r_ddot", "e", "e_dot", "S", "d_hat", "k_s",
@@ -56,7 +56,7 @@ OPS = {"surface": 1, "estimate": 2, "fused": 3, "weights": 4, "smc_printed": 5, 
        "hinf_static": 7, "hinf_synthesised": 8, "hybrid": 9, "copy": 10, "add": 11,
        "observer_begin": 12, "observer_end": 13, "lti": 14, "feedforward": 15,
        "feedforward_midrange": 16, "ekf_update": 17, "ekf_step": 18, "ref_filter": 19,
-       "start_shape": 20}
+       "start_shape": 20, "jump_shape": 21}
 
 #: Columns of a code row: opcode, three register indices, parameter offset, state offset, two ints.
 CODE_WIDTH = 8
@@ -412,6 +412,22 @@ class StartShape:
     def emit(self, asm: _Asm) -> None:
         asm.clobber(_reg("r"), _reg("r_dot"), _reg("r_ddot"))
         asm.op("start_shape", [self.T, self.h], states=3)
+
+
+@dataclass(frozen=True)
+class JumpShape:
+    """The blend of the reference's jumps (:meth:`design.startup.StartUp.step` with ``jump_T > 0``),
+    first in a program, before :class:`StartShape`: its six states are [seen, count, p, q, r and
+    r_dot of the sample before]; it replaces ``r``, ``r_dot``, ``r_ddot`` by the blended
+    reference's, in the order of ``design.startup.StartUp._jump_step``."""
+
+    T: float
+    h: float
+    tol: float
+
+    def emit(self, asm: _Asm) -> None:
+        asm.clobber(_reg("r"), _reg("r_dot"), _reg("r_ddot"))
+        asm.op("jump_shape", [self.T, self.h, self.tol], states=6)
 
 
 @dataclass(frozen=True)

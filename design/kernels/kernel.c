@@ -366,6 +366,27 @@ static void op_feedforward_midrange(RowsR reg, int n, const double *par, int dst
     }
 }
 
+/* (delta, delta', delta'') of (1 - sigma(t inv)) (p + q t), 0 for t inv >= 1
+   (design.startup._blend, in its order) */
+static inline void blend(double t, double inv, double p, double q, double *d0, double *d1, double *d2)
+{
+    double s = t * inv;
+    int on = s < 1.0;
+    s = on ? s : 1.0;
+    double s2 = s * s;
+    double sig = s2 * s * (10.0 + s * (-15.0 + 6.0 * s));
+    double dsig = s2 * (30.0 + s * (-60.0 + 30.0 * s));
+    double ddsig = s * (60.0 + s * (-180.0 + 120.0 * s));
+    double P = p + q * t;
+    double one = 1.0 - sig;
+    double a0 = one * P;
+    double a1 = one * q - (dsig * inv) * P;
+    double a2 = -((ddsig * inv * inv) * P) - 2.0 * ((dsig * inv) * q);
+    *d0 = on ? a0 : 0.0;
+    *d1 = on ? a1 : 0.0;
+    *d2 = on ? a2 : 0.0;
+}
+
 /* the start-up trajectory (design.startup.StartUp.step): Z[st] the sample count, Z[st + 1],
    Z[st + 2] theta_d(0), theta_d'(0) captured at count 0 */
 static void op_start_shape(RowsR reg, int n, const double *par, RowsR Z, int st)
@@ -378,28 +399,47 @@ static void op_start_shape(RowsR reg, int n, const double *par, RowsR Z, int st)
         int first = count == 0.0;
         double r0 = first ? r[j] : Z[st + 1][j];
         double rd0 = first ? rd[j] : Z[st + 2][j];
-        double t = count * h;
-        double s = t * inv;
-        int on = s < 1.0;
-        s = on ? s : 1.0;
-        double s2 = s * s;
-        double sig = s2 * s * (10.0 + s * (-15.0 + 6.0 * s));
-        double dsig = s2 * (30.0 + s * (-60.0 + 30.0 * s));
-        double ddsig = s * (60.0 + s * (-180.0 + 120.0 * s));
-        double p = r0 + rd0 * t;
-        double one = 1.0 - sig;
-        double d0 = one * p;
-        double d1 = one * rd0 - (dsig * inv) * p;
-        double d2 = -((ddsig * inv * inv) * p) - 2.0 * ((dsig * inv) * rd0);
-        d0 = on ? d0 : 0.0;
-        d1 = on ? d1 : 0.0;
-        d2 = on ? d2 : 0.0;
+        double d0, d1, d2;
+        blend(count * h, inv, r0, rd0, &d0, &d1, &d2);
         r[j] = r[j] - d0;
         rd[j] = rd[j] - d1;
         rdd[j] = rdd[j] - d2;
         Z[st][j] = count + 1.0;
         Z[st + 1][j] = r0;
         Z[st + 2][j] = rd0;
+    }
+}
+
+/* the blend of the reference's jumps (design.startup.StartUp._jump_step): Z[st..st+5] = seen,
+   the count since the jump, p, q, r and r_dot of the sample before */
+static void op_jump_shape(RowsR reg, int n, const double *par, RowsR Z, int st)
+{
+    double T = par[0], h = par[1], tol = par[2];
+    double inv = 1.0 / T;
+    double half = 0.5 * h;
+    double *r = RD(r), *rd = RD(r_dot), *rdd = RD(r_ddot);
+    for (int j = 0; j < TILE; j++) {
+        double seen = Z[st][j], count = Z[st + 1][j], p = Z[st + 2][j], q = Z[st + 3][j];
+        double rj = r[j], rdj = rd[j];
+        double pred = Z[st + 4][j] + half * (Z[st + 5][j] + rdj);
+        double jump = seen != 0.0 ? rj - pred : 0.0;
+        int isnew = fabs(jump) > tol;
+        double c0, c1, c2;
+        blend(count * h, inv, p, q, &c0, &c1, &c2);
+        p = isnew ? c0 + jump : p;
+        q = isnew ? c1 : q;
+        count = isnew ? 0.0 : count;
+        double d0, d1, d2;
+        blend(count * h, inv, p, q, &d0, &d1, &d2);
+        r[j] = rj - d0;
+        rd[j] = rdj - d1;
+        rdd[j] = rdd[j] - d2;
+        Z[st][j] = 1.0;
+        Z[st + 1][j] = count + 1.0;
+        Z[st + 2][j] = p;
+        Z[st + 3][j] = q;
+        Z[st + 4][j] = rj;
+        Z[st + 5][j] = rdj;
     }
 }
 
@@ -533,6 +573,7 @@ static void program(const i64 *code, i64 p0, i64 p1, const double *par, Rows reg
         case OP_ekf_step: op_ekf_step(reg, n, pp, Z, i0, r0); break;
         case OP_ref_filter: op_ref_filter(reg, n, pp, Z, st, i0, r2, acc); break;
         case OP_start_shape: op_start_shape(reg, n, pp, Z, st); break;
+        case OP_jump_shape: op_jump_shape(reg, n, pp, Z, st); break;
         default: break;
         }
     }

@@ -98,6 +98,52 @@ def test_watch_raises_a_signal_that_the_block_swallowed(sig, exc):
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
 
 
+def _casadi_like(sig: int):
+    """What casadi does with a KeyboardInterrupt raised while it converts an argument (measured:
+    tests/unit/test_montecarlo.py): it raises NotImplementedError instead."""
+    def solve(*args, **kwargs):
+        try:
+            signal.pthread_kill(threading.main_thread().ident, sig)
+            time.sleep(1)
+        except KeyboardInterrupt:
+            raise NotImplementedError("Wrong number or type of arguments for overloaded function") from None
+        raise AssertionError("the signal did not arrive")
+    return solve
+
+
+@main_only
+@pytest.mark.parametrize(("sig", "exc"), [(signal.SIGINT, KeyboardInterrupt),
+                                          (signal.SIGTERM, interrupts.Terminated)])
+def test_a_clause_that_turns_errors_into_a_status_raises_a_signal_a_library_converted(sig, exc, monkeypatch):
+    """The fuzzy estimator's guard turns a solver's RuntimeError into a status; NotImplementedError
+    is one. Inside a stage (watch) a signal converted so must stop it there, not at the stage's end."""
+    from design import fuzzy
+
+    monkeypatch.setattr(fuzzy, "_ipopt", _casadi_like(sig))
+    after = []
+    t0 = time.monotonic()
+    with pytest.raises(exc):
+        with interrupts.watch():
+            fuzzy._guarded("mse", False, None, None, None, None, None)
+            after.append(True)  # the stage carrying on: must not happen
+    assert after == [] and time.monotonic() - t0 < 2.0
+    # without a signal the same error is still a status (a failed solve is a row, not a crash)
+    def fails(*args, **kwargs):
+        raise NotImplementedError("Wrong number or type of arguments")
+    monkeypatch.setattr(fuzzy, "_ipopt", fails)
+    with interrupts.watch():
+        _, status, ok, _ = fuzzy._guarded("mse", False, None, None, None, None, None)
+    assert status.startswith("exception: ") and not ok
+
+
+def test_raise_if_signalled_is_quiet_with_no_signal_and_outside_a_stage():
+    interrupts.raise_if_signalled()
+    with interrupts.watch():
+        with interrupts.watch():
+            interrupts.raise_if_signalled()
+    assert interrupts._open == []
+
+
 @main_only
 def test_watch_passes_a_quiet_block_and_leaves_the_handlers():
     before = {s: signal.getsignal(s) for s in interrupts.SIGNALS}

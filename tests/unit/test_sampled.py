@@ -203,7 +203,7 @@ def test_growth_tends_to_the_continuous_abscissa_as_the_rate_grows(alpha):
     sims = [replace(STUDY.simulation, sample_rate_hz=f, horizon_s=1.0) for f in rates]
     # the controller is built for each rate (the sample period has one owner, the simulation)
     # (a 1 s horizon starts the metric at 0.1 s: no start-up trajectory, which must end before it)
-    nostart = replace(STUDY.design, start_blend_s=0.0)
+    nostart = replace(STUDY.design, start_blend_s=0.0, jump_blend_s=0.0)
     g = np.array([sampled_growth(FLEX, make_controller(STUDY.replace(simulation=sim, design=nostart), "corrected", "smc"),
                                  [alpha], sim)[0] for sim in sims])
     dev = g - ct

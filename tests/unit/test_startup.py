@@ -123,3 +123,114 @@ def test_a_start_up_as_long_as_the_metrics_start_is_modelled():
     p = problem_for(study, lab, values)
     pred = predict(p, values, registry.model_for(study, lab), study.simulation, [0.0], study.plant.J_rigid)
     assert np.isfinite(pred[0.0]["clean_sine"]) and np.isfinite(pred[0.0]["clean_square"])
+
+
+def _jump_study(T: float = 1.0, jump: float = 1.0) -> Study:
+    st = Study()
+    return dataclasses.replace(st, design=dataclasses.replace(st.design, start_blend_s=T, jump_blend_s=jump))
+
+
+def _stepped(su: StartUp, r: np.ndarray, rd: np.ndarray, rdd: np.ndarray) -> np.ndarray:
+    """(3, n) what StartUp.step subtracts from (r, r', r''), one sample at a time."""
+    z = np.zeros((1, su.n_states))
+    out = np.empty((3, r.size))
+    for k in range(r.size):
+        a, b, c, z = su.step(z, r[k:k + 1], rd[k:k + 1], rdd[k:k + 1])
+        out[:, k] = r[k] - a[0], rd[k] - b[0], rdd[k] - c[0]
+    return out
+
+
+@pytest.mark.parametrize("ref", ["sine", "square", "square_wave"])
+def test_the_jump_blend_is_its_vectorised_offsets_and_leaves_a_smooth_sine_alone(ref):
+    su = StartUp(1.0, 1e-3, 1.0)
+    t = np.arange(12001) * 1e-3
+    rs = reference(ref, t)
+    got = _stepped(su, np.asarray(rs.r, float), np.asarray(rs.r_dot, float), np.asarray(rs.r_ddot, float))
+    want = np.stack(su.offsets(rs.r, rs.r_dot))
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+    start = np.stack(StartUp(1.0, 1e-3).delta(t, float(rs.r[0]), float(rs.r_dot[0])))
+    if ref == "sine":  # no jump: the start-up alone, to the bit
+        assert np.array_equal(want, start)
+        return
+    # the square's edge at 10 s: the tracked reference r - delta stays continuous (no step left)
+    # and is theta_d again 1 s later; before the edge only the start-up acted
+    k = 10000
+    tracked = rs.r - want[0]
+    assert np.max(np.abs(np.diff(tracked))) < 5e-3  # 1 rad over 1 s: at most 1.875e-3 per sample
+    assert abs(want[0, k] - (rs.r[k] - rs.r[k - 1])) < 1e-15  # delta starts at the jump
+    assert np.all(want[:, k + 1000:] == 0) and np.array_equal(want[:, :k], start[:, :k])
+
+
+def test_a_jump_inside_a_blend_continues_from_where_the_blend_was():
+    """Two jumps 0.3 s apart: the second blend starts from the first one's value and rate, so the
+    tracked reference keeps a continuous value and rate (a closed form: the sum of the first blend
+    frozen at the second jump, both continued)."""
+    h, T = 1e-3, 1.0
+    su = StartUp(0.5, h, T)
+    n = 3000
+    t = np.arange(n) * h
+    r = np.where(t >= 1.0, 1.0, 0.0) + np.where(t >= 1.3, -0.5, 0.0)
+    zero = np.zeros(n)
+    got = _stepped(su, r, zero, zero)
+    np.testing.assert_allclose(got, np.stack(su.offsets(r, zero)), rtol=0, atol=1e-12)
+    tracked_r, tracked_rd = r - got[0], -got[1]
+    assert np.max(np.abs(np.diff(tracked_r))) < 3e-3
+    assert np.max(np.abs(np.diff(tracked_rd))) < 2e-2
+    # at the second jump delta = (first blend's value there) - 0.5, delta' = its rate
+    s = 0.3 / T
+    sig = s**3 * (10 - 15 * s + 6 * s * s)
+    dsig = 30 * s * s * (1 - s) ** 2 / T
+    assert got[0, 1300] == pytest.approx((1 - sig) * 1.0 - 0.5, abs=1e-12)
+    assert got[1, 1300] == pytest.approx(-dsig * 1.0, abs=1e-12)
+    assert np.all(got[:, 2300:] == 0)
+
+
+def test_the_kernel_runs_the_jump_blend_as_the_numpy_loop_does():
+    study = _jump_study()
+    sim = dataclasses.replace(study.simulation, horizon_s=11.5)  # past the square's edge at 10 s
+    alphas = np.array([-1.0, 0.0, 1.0])
+    for lab in ("baseline/pid", "adaptive/pid"):
+        ctrl = registry.build(study, lab, DESIGNS)
+        assert ctrl.startup.n_states == 9
+        model = registry.model_for(study, lab)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            got = simulate_blocks(model, [ctrl], [alphas], "square", sim, noise=True, engine="kernel")[0]
+            want = simulate_blocks(model, [ctrl], [alphas], "square", sim, noise=True, engine="numpy")[0]
+        for f in ("theta", "tau"):
+            w = getattr(want, f)
+            scale = np.sqrt(np.nanmean(w * w, axis=-1, keepdims=True))
+            err = np.nanmax(np.abs(getattr(got, f) - w) / (np.abs(w) + scale))
+            assert err < 2e-12, (lab, f, err)  # measured ~4e-15
+
+
+@pytest.mark.parametrize("lab", ["baseline/pid", "adaptive/pid"])
+def test_the_design_model_predicts_the_noise_free_square_with_the_jump_blend(lab):
+    """The design model (the blend's inputs as a tail after the start-up) against the nonlinear
+    simulation at alpha = 0: measured 3.8e-4 (baseline/pid) and 4.6e-4 (adaptive/pid) relative;
+    the model without the blend is off by more than 50 % (the blend halves the square's error)."""
+    study = _jump_study()
+    values = DESIGNS["designs"][lab]
+    p = problem_for(study, lab, values)
+    assert p.startup is not None and p.startup.jump_T == 1.0
+    model = registry.model_for(study, lab)
+    pred = predict(p, values, model, study.simulation, [0.0], study.plant.J_rigid)[0.0]["clean_square"]
+    ctrl = registry.build(study, lab, DESIGNS)
+    res = simulate_blocks(model, [ctrl], [np.array([0.0])], "square", study.simulation, noise=False)[0]
+    t = np.arange(res.theta.shape[1]) / study.simulation.sample_rate_hz
+    e = reference("square", t).r - res.theta[0]
+    sim = float(np.mean(np.abs(e[t >= study.simulation.metric_start])))
+    p0 = dataclasses.replace(p, startup=StartUp(p.startup.T, p.startup.h))
+    pred0 = predict(p0, values, model, study.simulation, [0.0], study.plant.J_rigid)[0.0]["clean_square"]
+    assert abs(pred - sim) <= 1e-3 * sim
+    assert pred0 > 1.5 * sim
+
+
+def test_a_jump_blend_without_a_start_up_is_refused():
+    with pytest.raises(ConfigError, match="design.jump_blend_s = 1 s needs design.start_blend_s > 0"):
+        _jump_study(0.0, 1.0)
+    with pytest.raises(ConfigError, match="design.jump_blend_s"):
+        _jump_study(1.0, -0.5)
+    with pytest.raises(ValueError, match="startup.jump_T must be >= 0"):
+        StartUp(1.0, 1e-3, float("nan"))
+    assert start_up(_jump_study(1.0, 0.0)).n_states == 3

@@ -20,6 +20,8 @@ from collections.abc import Callable
 
 import numpy as np
 
+from design import interrupts
+
 __all__ = ["unstable_alpha", "pointwise", "explain", "SINGLE_ALPHAS"]
 
 #: Points (fractions of the interval) where a failing condition is posed alone.
@@ -52,6 +54,7 @@ def pointwise(holds_at: Callable[[float], tuple[bool, str]], lo: float, hi: floa
         try:
             ok, why = holds_at(a)
         except (ValueError, RuntimeError, ArithmeticError, np.linalg.LinAlgError) as exc:
+            interrupts.raise_if_signalled()  # a signal a library turned into an error
             ok, why = False, f"{type(exc).__name__}: {exc}"
         if not ok:
             return f"it fails at alpha = {a:.6g} alone ({why})"

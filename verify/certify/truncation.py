@@ -66,6 +66,7 @@ from fractions import Fraction
 import numpy as np
 import pandas as pd
 
+from design import interrupts
 from design.controllers import RESIDUAL_OUTPUT, Controller, closed_loop_linear, closed_loop_state_matrix
 from design.params import DiscretisationParams, PlantParams, Study
 from design.plant import (
@@ -487,6 +488,7 @@ def certify(model: FlexibleLink, ctrl: Controller, kinds: tuple[str, ...] = KIND
             out.append(_certify_one(model, ctrl, kind, res, head, eps=eps, qsr_nu=qsr_nu,
                                     sector=sector, r=theta_dot_region, solvers=solvers))
         except (ValueError, RuntimeError, ArithmeticError, np.linalg.LinAlgError) as exc:
+            interrupts.raise_if_signalled()  # a signal a library turned into an error
             out.append(TruncationCertificate(kind, None, False, None,
                                              f"{head}{claims.NOT_HOLD}{type(exc).__name__}: {exc}",
                                              res))

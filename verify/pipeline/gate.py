@@ -68,7 +68,7 @@ from typing import Any, TextIO
 import numpy as np
 import pandas as pd
 
-from design import registry
+from design import interrupts, registry
 from design.params import Study
 
 __all__ = ["check", "judge", "evaluate", "verify_report", "verify_proofs", "stale_stages", "Findings",
@@ -118,6 +118,7 @@ def check(study: Study, out: str | Path, *, progress: bool = False,
     try:
         run_all(study, out, progress=progress, stages=["certificates"])
     except Exception as exc:  # any failure to produce the table is a failed gate
+        interrupts.raise_if_signalled()  # a signal a library turned into an error
         return _fail(f"the certificates stage did not run: {type(exc).__name__}: {exc}", stream)
     # judged under shared locks: no other run replaces what is being judged meanwhile
     with stage_locks(out, shared=("design", "certificates")):

@@ -41,7 +41,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from design import registry
+from design import interrupts, registry
 from design.params import Study
 
 __all__ = ["design_problems", "recommend", "ranked", "screens", "CHECKS", "CSV_RTOL", "DESIGN_RTOL", "ROUNDING_RTOL",
@@ -164,6 +164,7 @@ def _model(study: Study, label: str, values: Mapping[str, float], tables) -> lis
     try:
         pred = _predictions(study, label, values, tables)
     except (ValueError, RuntimeError, ArithmeticError, np.linalg.LinAlgError) as exc:
+        interrupts.raise_if_signalled()  # a signal a library turned into an error
         return [f"the {label} design cannot be evaluated on this study's model: {type(exc).__name__}: {exc}"]
     out = []
     for _, r in mine.iterrows():
@@ -222,6 +223,7 @@ def _csv_predictions(study: Study, label: str, values: Mapping[str, float], tabl
     try:
         pred = _predictions(study, label, values, tables)
     except (ValueError, RuntimeError, ArithmeticError, np.linalg.LinAlgError) as exc:
+        interrupts.raise_if_signalled()  # a signal a library turned into an error
         return [f"the {label} design cannot be evaluated on this study's model: {type(exc).__name__}: {exc}"]
     ps = [pred[a] for a in alphas]
     lim = problem.limits

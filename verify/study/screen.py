@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from design import registry
+from design import interrupts, registry
 from design.controllers import Controller
 from design.params import Study
 from verify.certify import rows
@@ -37,6 +37,7 @@ def certificate_screen(study: Study, label: str, ctrl: Controller) -> str:
                                    qsr_nu=cfg.qsr_nu, sector=rows.circle_sector(study),
                                    theta_dot_region=cfg.theta_dot_region, solvers=solvers)
     except (ValueError, RuntimeError, ArithmeticError, np.linalg.LinAlgError) as exc:
+        interrupts.raise_if_signalled()  # a signal a library turned into an error
         return f"truncation_{SCREEN_KINDS[0]} (not posed: {type(exc).__name__})"
     for tc in found:
         if not tc.holds:

@@ -76,7 +76,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from design import registry  # noqa: E402
+from design import interrupts, registry  # noqa: E402
 from design.controllers import Controller, closed_loop_state_matrix  # noqa: E402
 from design.params import Study  # noqa: E402
 from design.plant import FlexibleLink  # noqa: E402
@@ -375,6 +375,7 @@ def _kept_mode_rows(study: Study, model: FlexibleLink, mlabel: str, ctrl_label: 
         try:
             oc = jobs[k]()
         except (ValueError, RuntimeError, ArithmeticError, np.linalg.LinAlgError) as exc:
+            interrupts.raise_if_signalled()  # a signal a library turned into an error
             log.append(f"  not posed: {type(exc).__name__}: {exc}")
             result.append(_error_row(kind, TITLES[kind], mlabel, ctrl_label, exc, rng))
             continue
@@ -457,6 +458,7 @@ def certificate_rows(study: Study, designs: dict | None = None, *, progress: boo
         try:
             ctrl = registry.build(study, label, designs)
         except (ValueError, RuntimeError, ArithmeticError, np.linalg.LinAlgError) as exc:
+            interrupts.raise_if_signalled()  # a signal a library turned into an error
             kinds = (["robust_stability", "bounded_real", "qsr_passivity", "circle_sector"] if full
                      else ["robust_stability"])
             for k in kinds:
@@ -492,6 +494,7 @@ def _sampled_row(kind: str, study: Study, label: str, model: FlexibleLink, ctrl,
         sc = (certify_sampled_loop(model, ctrl, sim) if kind == "sampled_robust_stability"
               else certify_sampled_truncation(model, ctrl, sim))
     except (ValueError, RuntimeError, ArithmeticError, np.linalg.LinAlgError) as exc:
+        interrupts.raise_if_signalled()  # a signal a library turned into an error
         log.append(f"  not posed: {type(exc).__name__}: {exc}")
         return _error_row(kind, title, mlabel, label, exc, rng)
     log.append(f"  {sc.n_cells} cells in {time.perf_counter() - t0:.1f} s; controller map: {sc.source}; "
@@ -561,6 +564,7 @@ def sampled_rows(study: Study, designs: dict | None = None, *, progress: bool = 
             ct = np.round([float(np.max(np.linalg.eigvals(closed_loop_state_matrix(model, ctrl, a)).real))
                            for a in grid], 10)
         except (ValueError, RuntimeError, ArithmeticError, np.linalg.LinAlgError) as exc:
+            interrupts.raise_if_signalled()  # a signal a library turned into an error
             for kind in kinds:
                 log.append(f"[{rows.row_id(kind, reading, name)}]")
                 log.append(f"  not posed: {type(exc).__name__}: {exc}")

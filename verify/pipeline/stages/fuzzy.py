@@ -35,6 +35,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
+from design import interrupts
 from design.fuzzy import (  # noqa: E402
     FuzzyEstimator,
     design_grid,
@@ -85,6 +86,7 @@ def build_variants(fuzzy: FuzzyParams, disturbance: DisturbanceParams) -> list[d
         try:
             res = optimal_estimator(fuzzy, disturbance, objective, opt)
         except Exception as exc:  # a failure is a row, never a dead pipeline
+            interrupts.raise_if_signalled()  # a signal a library turned into an error
             out.append({"variant": name, "estimator": None, "result": None,
                         "status": f"error: {type(exc).__name__}: {exc}"[:200]})
             continue

@@ -1104,14 +1104,24 @@ def _design_section(doc: Document, ctx: StageContext, table: _Tables) -> None:
                f"{_n(ch.mean_abs_error.min(), 3)}–{_n(ch.mean_abs_error.max(), 3)} rad over α.")
     else:
         why = ""
+    dz_ = ctx.study.design
+    shaping = ""
+    if dz_.start_blend_s > 0:
+        shaping = (f"; it tracks a start-up trajectory from the hub's rest onto θ_d over {_n(dz_.start_blend_s)} s "
+                   "(`design.start_blend_s`)")
+        if dz_.jump_blend_s > 0:
+            shaping += (f" and blends each jump of θ_d over {_n(dz_.jump_blend_s)} s, fed forward, so that its "
+                        "feedback never meets the square pulse's edge as a step (`design.jump_blend_s`)")
+        shaping += ", `design/startup.py`"
     doc.p(
         why + " Every tuned design -- the paper's structure (sliding mode and hybrid behind a rate observer), "
         "three linear baselines (a 2-DOF PID with roll-off, an LQG with integral action, an H∞ mixed-sensitivity "
         "design) with the midrange feedforward of d, and the same linear feedbacks with the feedforward of an "
         "online estimate of α (every linear design's reference feedforward inverts the kept-mode link, "
-        "`design.feedforward_model`, `design/inverse.py`) -- is tuned by the same optimiser on the same model "
-        "of the sampled loop that runs (exact held-noise covariance, the discrete controller as run, the metric "
-        "as the study measures it) with the same constraints (`design/optimise.py`, `design/sampled_loop.py`)."
+        f"`design.feedforward_model`, `design/inverse.py`{shaping}) -- is tuned by the same optimiser on the "
+        "same model of the sampled loop that runs (exact held-noise covariance, the discrete controller as run, "
+        "the metric as the study measures it) with the same constraints (`design/optimise.py`, "
+        "`design/sampled_loop.py`)."
     )
     _design_comparison(doc, dz, chk, table, learning=ctx.study.design.start_blend_s > 0,
                        qsr_imposed=lambda lab: bool(getattr(ctx.study.design, lab.split("/", 1)[1]).qsr))

@@ -56,7 +56,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from design import registry  # noqa: E402
+from design import interrupts, registry  # noqa: E402
 from design.controllers import Controller, closed_loop_linear  # noqa: E402
 from design.fuzzy import intuitive_estimator, optimal_estimator  # noqa: E402
 from design.params import Study  # noqa: E402
@@ -126,6 +126,7 @@ def _simulate(study: Study, model: FlexibleLink, ctrl: Controller, reading: str,
             res = simulate(model, ctrl, alphas, reference, study.simulation, noise=noise)
         return Batch(reading, label, reference, noise, alphas, res, "ok", n_seeds)
     except Exception as exc:  # a failed batch becomes rows with a status
+        interrupts.raise_if_signalled()  # a signal a library turned into an error
         return Batch(reading, label, reference, noise, alphas, None,
                      f"error: {type(exc).__name__}: {exc}".splitlines()[0][:200], n_seeds)
 
@@ -150,6 +151,7 @@ def _simulate_together(study: Study, model: FlexibleLink, ctrls: dict[tuple[str,
             res = simulate_blocks(model, list(ctrls.values()), [alphas] * len(ctrls), reference,
                                   study.simulation, noise=noise)
     except Exception:  # noqa: BLE001 - re-run one by one, which reports it
+        interrupts.raise_if_signalled()  # a signal a library turned into an error
         return {}
     return {(reading, label): Batch(reading, label, reference, noise, alphas, r, "ok", n_seeds)
             for (reading, label), r in zip(ctrls, res, strict=True)}
@@ -167,6 +169,7 @@ def run_all(study: Study, models: dict[str, FlexibleLink], designs: dict | None 
             try:
                 ctrls[(reading, label)] = _controller(study, reading, label, designs)
             except Exception as exc:
+                interrupts.raise_if_signalled()  # a signal a library turned into an error
                 ctrls[(reading, label)] = f"error: {type(exc).__name__}: {exc}".splitlines()[0][:200]
     # the batches of one (reference, noise), all readings and controllers, are simulated together
     together = {}
@@ -765,6 +768,7 @@ def claims_table(ctx: dict) -> pd.DataFrame:
             try:
                 val, holds = c.evaluate(ctx, reading, c)
             except Exception as exc:  # a claim that cannot be evaluated is a row, not a crash
+                interrupts.raise_if_signalled()  # a signal a library turned into an error
                 val, holds = f"error: {type(exc).__name__}: {exc}".splitlines()[0][:200], "n/a"
             if c.paper_gain and reading != "paper":
                 val = f"stand-in, not K = {K_PAPER:g} ({STAND_IN[reading]}): {val}; as a test of it: {holds}"

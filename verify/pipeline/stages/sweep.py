@@ -26,7 +26,7 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
-from design import registry  # noqa: E402
+from design import interrupts, registry  # noqa: E402
 from design.controllers import closed_loop_linear, make_controller  # noqa: E402
 from design.plant import build_model  # noqa: E402
 from design.readings import reading_plant  # noqa: E402
@@ -187,6 +187,7 @@ def sweep_table(study, progress: bool = False) -> pd.DataFrame:
         try:
             built[(reading, kind)] = make_controller(study, reading, kind)
         except (ValueError, RuntimeError) as exc:  # e.g. an uncertified synthesis: rows, not a crash
+            interrupts.raise_if_signalled()  # a signal a library turned into an error
             nan = np.full(len(grid), np.nan)
             parts[(reading, kind)] = [pd.DataFrame({
                 "reading": reading, "controller": kind, "reference": ref, "noise": "none", "alpha": grid,
