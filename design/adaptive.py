@@ -371,6 +371,8 @@ def learning_torque(ekf: EKFParams, dist: DisturbanceParams, alphas, references,
     """
     from design.simulate import reference
 
+    if not math.isclose(ekf.h, startup.h, rel_tol=1e-12):
+        raise ValueError(f"the estimator's h = {ekf.h!r} s differs from the start-up's {startup.h!r} s")
     a = np.asarray(alphas, dtype=float).ravel()
     names = list(references)
     t = np.arange(int(n)) * ekf.h

@@ -77,7 +77,7 @@ def raise_if_signalled() -> None:
     stops the stage there instead. Safe in any thread (it only reads)."""
     for seen in list(_open):
         if seen:
-            raise exception_for(seen[0])
+            raise exception_for(seen[0]) from None  # not "during handling of" the library's error
 
 
 def _in_main_thread() -> bool:
@@ -288,10 +288,10 @@ def watch() -> Iterator[list[int]]:
             prev(signum, frame)
         raise exception_for(signum)  # SIG_DFL, None (set from C), or a handler that returned
 
-    for s in SIGNALS:
-        signal.signal(s, handler)
-    _open.append(seen)
     try:
+        for s in SIGNALS:
+            signal.signal(s, handler)
+        _open.append(seen)
         yield seen
     finally:
         for i in range(len(_open) - 1, -1, -1):  # by identity: two empty lists are equal

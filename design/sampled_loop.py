@@ -322,13 +322,14 @@ def _start_inputs(startup, kind: str, ref: str, J_ff: float, dist: DisturbancePa
         # the start-up's part [0, K) rings on from K in closed form; the rest (a jump's blend) is
         # filtered from rest at K and joins the tail (superposition: the filter is linear)
         head, w = inverse.run(-d2[:K], final_state=True)
-        inertia = np.concatenate([head, inverse.run(-d2[K:]) if N > K else np.zeros(0)])
+        rest = -d2[K:]
+        inertia = np.concatenate([head, inverse.run(rest) if np.any(rest) else np.zeros(rest.size)])
         if inverse.n_states:
             poles, V = np.linalg.eig(inverse.Ad)
             amps = (np.asarray(inverse.C, float) @ V) * np.linalg.solve(V, w)
     dq = inertia + (ff(rd - d1) - ff(rd)) + (lin(rdm - d1m) - lin(rdm))
     u = np.stack([-d0, -d1, dq])
-    tail = u[:, K:]
+    tail = u[:, K:].copy()
     if learning is not None:
         learning = np.asarray(learning, dtype=float)
         u[2, :K] = u[2, :K] + learning[:K]
@@ -801,7 +802,7 @@ def _tail_response(loop: _Loop, tail: np.ndarray, K: int, ks: np.ndarray):
     tail = tail[used]
     powers: dict[int, tuple] = {}
     xi = ca.DM.zeros(loop.n, 1)
-    out, prev = [], K
+    out, prev, live = [], K, False
     for k in np.asarray(ks, dtype=int).tolist():
         g = k - prev
         if g > 0:
@@ -815,7 +816,11 @@ def _tail_response(loop: _Loop, tail: np.ndarray, K: int, ks: np.ndarray):
                 powers[g] = (matrix_power(A, g), ca.horzcat(*cols))
             Ag, Pg = powers[g]
             # columns of Pg: A^m B for m = 0..g-1, each of len(used) inputs; input g-1-m meets A^m
-            xi = ca.mtimes(Ag, xi) + (ca.mtimes(Pg, ca.DM(u[:, ::-1].T.reshape(-1))) if seg.shape[1] else 0)
+            if np.any(seg):
+                xi = ca.mtimes(Ag, xi) + ca.mtimes(Pg, ca.DM(u[:, ::-1].T.reshape(-1)))
+                live = True
+            elif live:  # no input over the gap: the state only evolves (before any input it is 0)
+                xi = ca.mtimes(Ag, xi)
             prev = k
         out.append(ca.mtimes(loop.c_e, xi))
     return ca.vertcat(*out)

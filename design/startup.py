@@ -31,8 +31,9 @@ Jumps (``jump_T > 0``; issue 18)
     rests. The controller sees a jump as a change of r its rate does not explain,
     ``j_k = r_k - r_(k-1) - (h/2)(r'_(k-1) + r'_k)`` (the trapezoid rule: for a smooth reference
     ``|j_k| <= h^3 max|r^(3)| / 12``, 8e-11 rad for the sine at 1 kHz), and a jump when
-    ``|j_k| >`` :data:`JUMP_TOL`. It then blends from where its tracked reference was onto the new
-    theta_d over ``jump_T``, ``delta_j(s) = (1 - sigma(s / jump_T)) (p + q s)`` from the jump on,
+    ``|j_k| >`` :attr:`StartUp.jump_tol` (1e-6 rad; 100 h^3 at sample rates below ~46 Hz). It
+    then blends from where its tracked reference was onto the new theta_d over ``jump_T``,
+    ``delta_j(s) = (1 - sigma(s / jump_T)) (p + q s)`` from the jump on,
     with ``p`` the jump plus the value of a blend still under way and ``q`` that blend's rate (so
     the tracked reference stays continuous with its rate). The feedback then never sees a step;
     the feedforward (J or the model inverse on r'', d_ff on r') moves the hub along the blend.
@@ -59,7 +60,8 @@ STATES = 3
 #: States of the jump blend: [seen, count since the jump, p, q, r and r' of the sample before].
 JUMP_STATES = 6
 #: The smallest change of r its rate does not explain that counts as a jump [rad] (module
-#: docstring; 1e4 times the sine's trapezoid residual at 1 kHz).
+#: docstring; 1e4 times the sine's trapezoid residual at 1 kHz); at low sample rates the
+#: threshold is ``100 h^3`` instead (:attr:`StartUp.jump_tol`: the sine's residual is h^3 / 12).
 JUMP_TOL = 1e-6
 
 
@@ -111,6 +113,13 @@ class StartUp:
             raise ValueError(f"startup.jump_T must be >= 0 and finite, got {self.jump_T!r}")
 
     @property
+    def jump_tol(self) -> float:
+        """The jump threshold at this sample period [rad]: :data:`JUMP_TOL`, or ``100 h^3`` where
+        that is larger (below ~46 Hz), so that a smooth reference (``|r^(3)| <= 1``, the sine's
+        residual ``h^3 / 12``) is never taken for one that jumps."""
+        return max(JUMP_TOL, 100.0 * self.h**3)
+
+    @property
     def n_states(self) -> int:
         """Controller states: the jump blend's :data:`JUMP_STATES` (with ``jump_T > 0``), then the
         start-up's :data:`STATES`."""
@@ -129,7 +138,7 @@ class StartUp:
         seen, count, p, q = z[:, 0], z[:, 1], z[:, 2], z[:, 3]
         pred = z[:, 4] + half * (z[:, 5] + r_dot)
         jump = np.where(seen != 0.0, r - pred, 0.0)
-        new = np.abs(jump) > JUMP_TOL
+        new = np.abs(jump) > self.jump_tol
         c0, c1, _ = _blend(count * self.h, inv, p, q)
         p = np.where(new, c0 + jump, p)
         q = np.where(new, c1, q)
@@ -168,30 +177,33 @@ class StartUp:
         r = np.asarray(r, dtype=float)
         rd = np.asarray(r_dot, dtype=float)
         n = r.size
-        k = np.arange(n, dtype=float) + (0.5 if mid else 0.0)
-        d = [np.array(x, dtype=float) for x in self.delta(k * self.h, r[0], rd[0])]
+        h = self.h
+        half = 0.5 * h if mid else 0.0
+        k = np.arange(n)
+        # the start-up at t + h/2 as the design model evaluates the reference there (t = k h)
+        d = [np.array(x, dtype=float) for x in self.delta(k * h + half if mid else k * h, r[0], rd[0])]
         if self.jump_T <= 0 or n < 2:
             return tuple(d)
         inv = 1.0 / self.jump_T
         res = np.zeros(n)
-        res[1:] = r[1:] - (r[:-1] + (0.5 * self.h) * (rd[:-1] + rd[1:]))
-        jumps = np.flatnonzero(np.abs(res) > JUMP_TOL).tolist()
+        res[1:] = r[1:] - (r[:-1] + (0.5 * h) * (rd[:-1] + rd[1:]))
+        jumps = np.flatnonzero(np.abs(res) > self.jump_tol).tolist()
         p = q = 0.0
         k0 = 0
         for i, kj in enumerate(jumps):
-            c0, c1, _ = _blend(np.float64((kj - k0) * self.h), inv, p, q)
+            c0, c1, _ = _blend(np.float64((kj - k0) * h), inv, p, q)
             p, q, k0 = float(c0) + float(res[kj]), float(c1), kj
             seg = slice(kj, jumps[i + 1] if i + 1 < len(jumps) else n)
-            for di, x in zip(d, _blend((k[seg] - kj) * self.h, inv, p, q), strict=True):
+            for di, x in zip(d, _blend((k[seg] - kj) * h + half, inv, p, q), strict=True):
                 di[seg] = di[seg] + x
         return tuple(d)
 
-    def kernel_block(self) -> tuple:
+    def kernel_blocks(self) -> tuple:
         """The same as blocks of the compiled simulator (:class:`design.kernels.blocks.JumpShape`
         with ``jump_T > 0``, then :class:`design.kernels.blocks.StartShape`)."""
         from design.kernels import blocks as kb
 
-        head = (kb.JumpShape(self.jump_T, self.h, JUMP_TOL),) if self.jump_T > 0 else ()
+        head = (kb.JumpShape(self.jump_T, self.h, self.jump_tol),) if self.jump_T > 0 else ()
         return head + (kb.StartShape(self.T, self.h),)
 
 

@@ -64,7 +64,7 @@ def _n_start(startup) -> int:
 
 
 def _start_blocks(startup) -> tuple:
-    return () if startup is None else startup.kernel_block()
+    return () if startup is None else startup.kernel_blocks()
 
 
 def _started(startup, ref: Any, z: np.ndarray):

@@ -158,9 +158,11 @@ def _main(argv: list[str] | None) -> int:
             with stage_output("check", out):
                 return check(study, out, progress=progress)
     except (OSError, RuntimeError, ValueError) as exc:
+        interrupts.raise_if_signalled()  # an interrupt a library turned into an error: exit 130/143
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_ERROR
     except Exception as exc:  # a bug or an unexpected library error: still one clear line, exit 2
+        interrupts.raise_if_signalled()
         print(f"error: unexpected {type(exc).__name__}: {exc} (nothing half-written: outputs are atomic)",
               file=sys.stderr)
         return EXIT_ERROR

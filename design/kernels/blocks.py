@@ -401,7 +401,8 @@ class ReferenceFilter:
 
 @dataclass(frozen=True)
 class StartShape:
-    """The start-up trajectory (:class:`design.startup.StartUp`), first in a program: its three
+    """The start-up trajectory (:class:`design.startup.StartUp`), first in a program (after a
+    :class:`JumpShape`, if there is one): its three
     states are [count, theta_d(0), theta_d'(0)] (the reference captured at count 0); it replaces
     ``r``, ``r_dot``, ``r_ddot`` by ``r - delta``, ``r_dot - delta'``, ``r_ddot - delta''``, in the
     order of :meth:`design.startup.StartUp.delta`."""

@@ -138,10 +138,14 @@ def test_a_clause_that_turns_errors_into_a_status_raises_a_signal_a_library_conv
 
 def test_raise_if_signalled_is_quiet_with_no_signal_and_outside_a_stage():
     interrupts.raise_if_signalled()
-    with interrupts.watch():
-        with interrupts.watch():
+    before = len(interrupts._open)
+    with interrupts.watch() as outer:
+        with interrupts.watch() as inner:
             interrupts.raise_if_signalled()
-    assert interrupts._open == []
+            assert interrupts._open[-1] is inner and interrupts._open[-2] is outer
+        # the inner block's list left by identity (the two are equal, both empty)
+        assert interrupts._open[-1] is outer and len(interrupts._open) == before + 1
+    assert len(interrupts._open) == before
 
 
 @main_only

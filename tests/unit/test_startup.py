@@ -234,3 +234,75 @@ def test_a_jump_blend_without_a_start_up_is_refused():
     with pytest.raises(ValueError, match="startup.jump_T must be >= 0"):
         StartUp(1.0, 1e-3, float("nan"))
     assert start_up(_jump_study(1.0, 0.0)).n_states == 3
+
+
+def test_the_offsets_at_mid_period_are_the_blend_between_its_samples():
+    """``offsets(mid=True)`` (the design model's quadrature points): the sine's is the start-up at
+    t + h/2 to the bit; on the square each mid-period rate lies between its samples' to O(h^2)
+    (|delta^(3)| <= 60 / T^3, so 60 h^2 / 8 = 7.5e-6 here), except the period that ends at the
+    jump, whose mid point belongs to the blend before it."""
+    h = 1e-3
+    su = StartUp(1.0, h, 1.0)
+    t = np.arange(12001) * h
+    sine = reference("sine", t)
+    mid = su.offsets(sine.r, sine.r_dot, mid=True)
+    want = StartUp(1.0, h).delta(t + 0.5 * h, 0.0, 1.0)
+    assert all(np.array_equal(a, b) for a, b in zip(mid, want, strict=True))
+    sq = reference("square", t)
+    d1 = su.offsets(sq.r, sq.r_dot)[1]
+    d1m = su.offsets(sq.r, sq.r_dot, mid=True)[1]
+    avg = 0.5 * (d1[:-1] + d1[1:])
+    gap = np.abs(d1m[:-1] - avg)
+    k_jump = 10000
+    assert gap[k_jump - 1] == pytest.approx(abs(avg[k_jump - 1]), abs=1e-12)  # the blend starts at k_jump
+    gap[k_jump - 1] = 0.0
+    assert np.max(gap) < 7.5e-6
+    assert np.max(np.abs(d1m[k_jump:k_jump + 1000])) > 1.0  # the blend moves at up to 1.875 rad/s
+
+
+def test_the_tail_response_is_the_loop_run_sample_by_sample():
+    """design.sampled_loop._tail_response (the blend's and the learning's inputs after the
+    start-up) against x_(k+1) = A x_k + B u_k run from rest at K, with all three inputs in use,
+    a stretch of zero input before the first (skipped) and after the last, and uneven gaps."""
+    import casadi as ca
+
+    from design.sampled_loop import _tail_response
+
+    rng = np.random.default_rng(7)
+    n, K = 6, 40
+    A = rng.normal(size=(n, n))
+    A *= 0.97 / max(abs(np.linalg.eigvals(A)))
+    B = rng.normal(size=(n, 3))
+    c = rng.normal(size=(1, n))
+    tail = np.zeros((3, 300))
+    tail[:, 120:260] = rng.normal(size=(3, 140))
+    tail[1, 200:] = 0.0  # the rate input ends earlier
+    ks = np.unique(np.concatenate([[K, K + 1], K + np.sort(rng.choice(np.arange(2, 420), 60, replace=False))]))
+
+    class Loop:
+        pass
+
+    loop = Loop()
+    loop.A, loop.c_e, loop.n = ca.DM(A), ca.DM(c), n
+    loop.b_ref, loop.b_refdot, loop.b_torque = (ca.DM(B[:, [i]]) for i in range(3))
+    got = np.asarray(ca.evalf(_tail_response(loop, tail, K, ks))).ravel()
+    x = np.zeros(n)
+    want = {}
+    for k in range(K, int(ks.max()) + 1):
+        want[k] = float((c @ x)[0])
+        j = k - K
+        u = tail[:, j] if j < tail.shape[1] else np.zeros(3)
+        x = A @ x + B @ u
+    np.testing.assert_allclose(got, [want[k] for k in ks.tolist()], rtol=1e-10, atol=1e-12)
+    assert np.max(np.abs(got)) > 0.1
+
+
+def test_a_sample_rate_too_low_for_the_absolute_threshold_does_not_see_the_sine_jump():
+    # at 20 Hz the sine's trapezoid residual (h^3 / 12 = 1e-5 rad) exceeds 1e-6 rad
+    su = StartUp(1.0, 0.05, 1.0)
+    assert su.jump_tol == pytest.approx(100 * 0.05**3)
+    t = np.arange(400) * 0.05
+    sine = reference("sine", t)
+    start = StartUp(1.0, 0.05).delta(t, 0.0, 1.0)
+    assert all(np.array_equal(a, b) for a, b in zip(su.offsets(sine.r, sine.r_dot), start, strict=True))
+    assert StartUp(1.0, 1e-3, 1.0).jump_tol == 1e-6

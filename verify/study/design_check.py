@@ -313,6 +313,7 @@ def _screen_problems(check: pd.DataFrame, best: str, study: Study | None = None,
             try:
                 found = certificate_screen(study, label, registry.build(study, label, designs))
             except (ValueError, KeyError, TypeError, RuntimeError, ArithmeticError) as exc:
+                interrupts.raise_if_signalled()  # a signal a library turned into an error
                 out.append(f"tables/design_check.csv: the certificate screen of {label} reads {screen[label]!r}, "
                            f"but its design cannot be built or screened again: {type(exc).__name__}: {exc}")
                 continue
