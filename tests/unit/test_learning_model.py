@@ -35,7 +35,13 @@ def study():
     return st
 
 
-def test_the_model_with_the_estimators_learning_predicts_the_noise_free_simulation(study):
+@pytest.mark.parametrize("jump_blend_s", [0.0, 1.0])
+def test_the_model_with_the_estimators_learning_predicts_the_noise_free_simulation(study, jump_blend_s):
+    """Within 3 % (measured: sine +1.0 % / -1.4 %; square +0.5 % / -0.08 % without the jump blend,
+    -0.7 % / +3.7 % with it, at alpha = -1 / +1). The one cell allowed 4 %: the blended square at
+    alpha = +1, where the estimator learns again along the blend and the model runs it as if the
+    hub followed the blend exactly."""
+    study = dataclasses.replace(study, design=dataclasses.replace(study.design, jump_blend_s=jump_blend_s))
     label = "adaptive/pid"
     problem = problem_for(study, label, PID)
     assert problem.learning is not None
@@ -48,14 +54,14 @@ def test_the_model_with_the_estimators_learning_predicts_the_noise_free_simulati
         res = simulate(model, ctrl, np.array(ALPHAS), ref, study.simulation, noise=False)
         sim = study_metric(res.error, study.simulation)
         for i, a in enumerate(ALPHAS):
-            # measured (paper config, jump blend 1 s): sine +1.0 % / -1.4 %, square -0.7 % / +3.7 %
-            # at alpha = -1 / +1; the square's +3.7 % is the learning along the jump's blend, which
-            # the model runs as if the hub followed it exactly (0.08 % at alpha = +1 without the blend)
-            assert learnt[a][f"clean_{ref}"] == pytest.approx(sim[i], rel=0.05), (ref, a)
-        # alpha_hat still converging after the start-up (the sine) and learning again along the
-        # square's blended jump: known alpha misses both (by 46-61 % and 18-27 %)
-        for i, a in enumerate(ALPHAS):
-            assert known[a][f"clean_{ref}"] < 0.85 * sim[i], (ref, a)
+            rel = 0.04 if (jump_blend_s > 0 and ref == "square" and a == 1.0) else 0.03
+            assert learnt[a][f"clean_{ref}"] == pytest.approx(sim[i], rel=rel), (ref, a)
+        if ref == "sine":  # alpha_hat still converging after the start-up: known alpha misses it
+            for i, a in enumerate(ALPHAS):
+                assert known[a]["clean_sine"] < 0.7 * sim[i], a
+        elif jump_blend_s > 0:  # learning again along the blended jump: known alpha misses it (18-27 %)
+            for i, a in enumerate(ALPHAS):
+                assert known[a]["clean_square"] < 0.85 * sim[i], a
 
 
 def test_an_estimator_that_starts_at_the_true_alpha_leaves_no_torque_error(study):
