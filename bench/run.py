@@ -16,7 +16,10 @@
    it, alternated in one process).
 7. ``bench/bench_square_smoother.py``: what the linear designs' jump blend buys on the square
    pulse, and the torque it asks, for several durations (against the jump as a step, the same seeds).
-8. The whole job: wall time of a cold ``make report`` (outputs removed, .venv in
+8. ``bench/bench_predict.py``: the design model's one-off predictions (the design stage's
+   exchange grid, the gate's re-derivation), the code before its speed-up against now,
+   alternated in one process, with a check that both give the same numbers to the bit.
+9. The whole job: wall time of a cold ``make report`` (outputs removed, .venv in
    place) and of a warm one (nothing changed), with the per-stage breakdown
    taken from the stage runner's log, and the time per sweep point.
 """
@@ -91,6 +94,10 @@ def bench_square_smoother() -> dict[str, str]:
     return _script("bench_square_smoother.py", "blend_")
 
 
+def bench_predict() -> dict[str, str]:
+    return _script("bench_predict.py", "predict_")
+
+
 def bench_report(config: str = "configs/paper.toml") -> dict[str, str]:
     tmp = Path(tempfile.mkdtemp(prefix="bench_report_"))
     try:
@@ -132,6 +139,7 @@ def main() -> int:
     kv.update(bench_estimator_cost())
     kv.update(bench_qsr_cost())
     kv.update(bench_square_smoother())
+    kv.update(bench_predict())
     kv.update(bench_report())
     print("\n" + " ".join(f"{k}={v}" for k, v in kv.items()))
     return 0

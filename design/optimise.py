@@ -211,17 +211,26 @@ class _Context:
     alphas: tuple = ()
     learned: dict = field(default_factory=dict)
 
-    def predictor(self, alpha: float, feedforward: str, shapes: tuple) -> ca.Function:
-        """(Ak, Bk, Ck, Dk) -> (predictions, peak torque, peak rate) at ``alpha``, built once."""
+    def predictor(self, alpha: float, feedforward: str, shapes: tuple, repeated: bool = False) -> ca.Function:
+        """(Ak, Bk, Ck, Dk) -> (predictions, peak torque, peak rate) at ``alpha``, built once.
+
+        ``repeated``: the function will be evaluated many times (the derivative-free search), so
+        its repeated loop pieces are shared first (casadi's common-subexpression elimination).
+        That costs more than it saves for the few evaluations of a gradient-based design
+        (0.16-0.28 s against ~2 ms per evaluation on the paper study) and gives the same numbers
+        to the bit: it only merges identical subexpressions."""
         key = (round(float(alpha), 12), feedforward, shapes)
-        if key not in self.predictors:
+        cached = self.predictors.get(key)
+        if cached is None or (repeated and not cached[1]):
             syms = [ca.MX.sym(n, *sh) for n, sh in zip(("Ak", "Bk", "Ck", "Dk"), shapes, strict=True)]
             vec, pt, prate, _ = _predict_expr(self, float(alpha), tuple(syms), feedforward)
             sizes = [int(vec.numel()), int(pt.numel()), int(prate.numel())]
-            shared = ca.cse(ca.vertcat(vec, pt, prate))  # repeated loop pieces evaluated once
-            parts = ca.vertsplit(shared, [0, sizes[0], sizes[0] + sizes[1], sum(sizes)])
-            self.predictors[key] = ca.Function("predict", syms, parts)
-        return self.predictors[key]
+            out = ca.vertcat(vec, pt, prate)
+            if repeated:
+                out = ca.cse(out)
+            parts = ca.vertsplit(out, [0, sizes[0], sizes[0] + sizes[1], sum(sizes)])
+            self.predictors[key] = (ca.Function("predict", syms, parts), repeated)
+        return self.predictors[key][0]
 
     def sampling(self, alpha: float):
         key = round(float(alpha), 12)
@@ -352,14 +361,15 @@ def predict(problem: DesignProblem, values: dict, model: FlexibleLink, sim: Simu
     return _evaluate(ctx, problem, mats, alphas, numeric_matrices(problem.family, values, ctx.fctx))
 
 
-def _evaluate(ctx: _Context, problem: DesignProblem, mats, alphas, cmats=None) -> dict:
+def _evaluate(ctx: _Context, problem: DesignProblem, mats, alphas, cmats=None, repeated: bool = False) -> dict:
     """alpha -> predictions of the discrete controller ``mats`` (and, given the continuous
-    ``cmats`` of a problem with the QSR condition, its floor: :func:`_qsr_prediction`)."""
+    ``cmats`` of a problem with the QSR condition, its floor: :func:`_qsr_prediction`);
+    ``repeated``: :meth:`_Context.predictor`'s."""
     out = {}
     mats = tuple(np.atleast_2d(np.asarray(m, dtype=float)) for m in mats)
     shapes = tuple(m.shape for m in mats)
     for a in alphas:
-        vec, pt, prate = ctx.predictor(float(a), problem.feedforward, shapes)(*mats)
+        vec, pt, prate = ctx.predictor(float(a), problem.feedforward, shapes, repeated)(*mats)
         out[float(a)] = _named(np.array(vec).ravel(), np.array(pt).ravel(), np.array(prate).ravel())
         if problem.qsr and cmats is not None:
             out[float(a)].update(_qsr_prediction(ctx, problem, float(a), cmats))
@@ -536,7 +546,7 @@ def _penalised(problem: DesignProblem, ctx: _Context, alphas):
                 # a synthesis that returns a non-finite controller (mixsyn near a singular
                 # weighting): no design there, as a stabilisation failure is
                 raise ArithmeticError("non-finite controller")
-            preds = _evaluate(ctx, problem, mats, alphas, numeric_matrices(fam, vals, ctx.fctx))
+            preds = _evaluate(ctx, problem, mats, alphas, numeric_matrices(fam, vals, ctx.fctx), repeated=True)
         except (ValueError, np.linalg.LinAlgError, ArithmeticError):
             cache[key] = (1e6, None)
             return 1e6
@@ -588,7 +598,8 @@ def solve(problem: DesignProblem, model: FlexibleLink, sim: SimulationParams, J:
     ctx = _make_context(problem, model, sim, J)
     z = np.array([_to_z(k, problem.start[k]) for k in names])
     alphas = sorted({float(a) for a in problem.alphas})
-    start_pred = predict(problem, dict(problem.start), model, sim, alphas, J)
+    # in the solve's own context: the grid's predictors built here serve the optimum's check
+    start_pred = _evaluate(ctx, problem, _numeric_discrete(fam, dict(problem.start), ctx), alphas)
     if not all(p["radius"] < 1.0 for p in start_pred.values()):
         bad = [a for a, p in start_pred.items() if not p["radius"] < 1.0]
         raise DesignError(f"{problem.label}: the start {problem.start} is not stabilising at alpha = "

@@ -285,6 +285,31 @@ class StartInputs:
     tail: np.ndarray = field(default_factory=lambda: np.zeros((3, 0)))
 
 
+#: (id of the filter, input bytes, final_state) -> (filter, output): the inverse's runs along the
+#: start-up, which depend on the reference alone, not on alpha or the feedforward reading (a
+#: plant sampling asks for the same few runs at every alpha; each is a Python loop over the run)
+_INVERSE_RUNS: dict = {}
+_INVERSE_RUNS_MAX = 32
+
+
+def _inverse_run(inverse, r_ddot: np.ndarray, final_state: bool):
+    """``inverse.run(r_ddot, final_state=...)``, remembered (the same numbers: the run is a pure
+    function of the filter and its input). The entry holds the filter itself, so its id is not
+    reused while the entry lives; read-only outputs, so no caller can change a shared one."""
+    x = np.ascontiguousarray(r_ddot, dtype=float)
+    key = (id(inverse), x.shape, x.tobytes(), bool(final_state))
+    hit = _INVERSE_RUNS.get(key)
+    if hit is not None and hit[0] is inverse:
+        return hit[1]
+    out = inverse.run(x, final_state=final_state)
+    for a in (out if final_state else (out,)):
+        a.flags.writeable = False
+    if len(_INVERSE_RUNS) >= _INVERSE_RUNS_MAX:
+        _INVERSE_RUNS.pop(next(iter(_INVERSE_RUNS)))
+    _INVERSE_RUNS[key] = (inverse, out)
+    return out
+
+
 def _start_inputs(startup, kind: str, ref: str, J_ff: float, dist: DisturbanceParams, alpha: float,
                   slope: float, estimator=None, inverse=None, learning=None, n: int | None = None) -> StartInputs:
     """:class:`StartInputs` of ``ref`` for the feedforward reading ``kind``; ``learning`` the torque
@@ -321,9 +346,9 @@ def _start_inputs(startup, kind: str, ref: str, J_ff: float, dist: DisturbancePa
     else:
         # the start-up's part [0, K) rings on from K in closed form; the rest (a jump's blend) is
         # filtered from rest at K and joins the tail (superposition: the filter is linear)
-        head, w = inverse.run(-d2[:K], final_state=True)
+        head, w = _inverse_run(inverse, -d2[:K], True)
         rest = -d2[K:]
-        inertia = np.concatenate([head, inverse.run(rest) if np.any(rest) else np.zeros(rest.size)])
+        inertia = np.concatenate([head, _inverse_run(inverse, rest, False) if np.any(rest) else np.zeros(rest.size)])
         if inverse.n_states:
             poles, V = np.linalg.eig(inverse.Ad)
             amps = (np.asarray(inverse.C, float) @ V) * np.linalg.solve(V, w)

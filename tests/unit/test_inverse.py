@@ -147,3 +147,27 @@ def test_design_model_with_the_inverse_matches_the_simulator():
     r2 = simulate(mdl, rigid, [0.0], "sine", sim)
     rigid_mean = float(np.mean(np.abs((r2.theta_ref[None, :] - r2.theta)[0, sim.metric_start_index:])))
     assert sim_mean < 0.8 * rigid_mean
+
+
+def test_remembered_runs_are_the_runs_and_not_another_filters(model):
+    # the design model's plant sampling asks for the inverse's run along the start-up at every
+    # alpha and feedforward reading; it is remembered (design.sampled_loop._inverse_run), and
+    # must be the run itself, read-only, and never another filter's
+    from design.sampled_loop import _INVERSE_RUNS, _inverse_run
+
+    inv = inverse_feedforward(model, H)
+    other = inverse_feedforward(model, 2 * H)
+    x = np.sin(np.arange(300) * 0.05)
+    _INVERSE_RUNS.clear()
+    out = _inverse_run(inv, x, False)
+    assert np.array_equal(out, inv.run(x))
+    assert _inverse_run(inv, x.copy(), False) is out  # remembered: equal input, not the same array
+    assert not out.flags.writeable
+    head, w = _inverse_run(inv, x, True)
+    ref_head, ref_w = inv.run(x, final_state=True)
+    assert np.array_equal(head, ref_head) and np.array_equal(w, ref_w)
+    assert np.array_equal(_inverse_run(other, x, False), other.run(x))
+    assert not np.array_equal(other.run(x), out)
+    shorter = _inverse_run(inv, x[:-1], False)  # another input: its own entry
+    assert shorter is not out and np.array_equal(shorter, inv.run(x[:-1]))
+

@@ -53,3 +53,25 @@ def test_a_synthesis_that_returns_a_non_finite_controller_is_no_design_not_a_cra
     f = optimise._penalised(problem, ctx, (-1.0, 0.0, 1.0))
     assert f(np.log([5.0])) == 1e6
     assert math.isfinite(f(np.log([1.0])))
+
+
+def test_a_one_off_prediction_is_the_eliminated_graphs_to_the_bit():
+    # the design stage and the gate evaluate each predictor once, without casadi's common-
+    # subexpression elimination (it costs more than it saves there); the derivative-free search
+    # evaluates it hundreds of times, with it. Elimination only merges identical subexpressions,
+    # so both must give the same numbers exactly, and a repeated request upgrades the cached one.
+    from design import optimise, registry
+    from design.params import Study
+
+    st = Study()
+    problem = optimise.problem_for(st, "baseline/pid")
+    model = registry.model_for(st, "baseline/pid")
+    ctx = optimise._make_context(problem, model, st.simulation, st.plant.J_rigid)
+    mats = optimise._numeric_discrete(problem.family, dict(problem.start), ctx)
+    once = optimise._evaluate(ctx, problem, mats, [0.5])
+    assert not next(iter(ctx.predictors.values()))[1]
+    again = optimise._evaluate(ctx, problem, mats, [0.5], repeated=True)
+    assert next(iter(ctx.predictors.values()))[1]  # rebuilt with the elimination
+    assert len(ctx.predictors) == 1
+    assert once == again
+    assert all(np.isfinite(v) for v in once[0.5].values())
