@@ -43,6 +43,7 @@ from design.params import load_config  # noqa: E402
 @contextmanager
 def _before():
     """The code path before: elimination on every predictor, no memory of the inverse's runs."""
+    # (mixsyn's one synthesis per point came with this change too: a mixsyn label would not see it)
     predictor, run = optimise._Context.predictor, sampled_loop._inverse_run
 
     def eliminated(self, alpha, feedforward, shapes, repeated=False):
@@ -78,10 +79,11 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"not a committed design: {unknown}; known: {', '.join(sorted(values))}")
     d = st.disturbance
     alphas = [float(a) for a in np.linspace(d.alpha_min, d.alpha_max, args.alphas)]
-    # warm-up: imports, the estimator's learning runs (cached per process either way)
+    # warm-up: imports, and the estimator's learning runs at every alpha (cached per process
+    # either way: a first round that ran them would be charged to the way that went first)
     for lab in labels:
         optimise.predict(optimise.problem_for(st, lab), values[lab], registry.model_for(st, lab), st.simulation,
-                         alphas[:1], st.plant.J_rigid)
+                         alphas, st.plant.J_rigid)
     times: dict[str, list[float]] = {"before": [], "now": []}
     digests: dict[str, set] = {"before": set(), "now": set()}
     print(f"design.optimise.predict at {len(alphas)} alphas, configs/paper.toml, designs {', '.join(labels)}")

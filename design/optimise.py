@@ -216,9 +216,9 @@ class _Context:
 
         ``repeated``: the function will be evaluated many times (the derivative-free search), so
         its repeated loop pieces are shared first (casadi's common-subexpression elimination).
-        That costs more than it saves for the few evaluations of a gradient-based design
-        (0.16-0.28 s against ~2 ms per evaluation on the paper study) and gives the same numbers
-        to the bit: it only merges identical subexpressions."""
+        The elimination costs 0.12-0.28 s per predictor on the paper study and saves 3-5 ms per
+        evaluation, so it pays from some 50-100 evaluations on: not for the few of a gradient-based
+        design. It gives the same numbers to the bit: it only merges identical subexpressions."""
         key = (round(float(alpha), 12), feedforward, shapes)
         cached = self.predictors.get(key)
         if cached is None or (repeated and not cached[1]):
@@ -303,8 +303,12 @@ def _qsr_prediction(ctx: _Context, problem: DesignProblem, alpha: float, cmats) 
     return out
 
 
-def _numeric_discrete(fam: Family, values: dict, ctx: _Context):
-    Ac, Bc, Cc, Dc = numeric_matrices(fam, values, ctx.fctx)
+def _numeric_discrete(fam: Family, values: dict, ctx: _Context, cmats=None):
+    """The ZOH discretisation (Ad, Bd, Cc, Dc) of the design ``values``; ``cmats``: their
+    continuous controller (Ac, Bc, Cc, Dc) when already built -- it must be that of ``values``
+    (not checked). A synthesis such as mixsyn's is the cost of a derivative-free step: built
+    once per point, not once for each use."""
+    Ac, Bc, Cc, Dc = numeric_matrices(fam, values, ctx.fctx) if cmats is None else cmats
     n, m = Bc.shape
     M = np.zeros((n + m, n + m))
     M[:n, :n], M[:n, n:] = Ac * ctx.grid.h, Bc * ctx.grid.h
@@ -357,8 +361,8 @@ def predict(problem: DesignProblem, values: dict, model: FlexibleLink, sim: Simu
             alphas, J: float) -> dict:
     """The design model's predictions for ``values`` at each alpha: alpha -> dict."""
     ctx = _make_context(problem, model, sim, J)
-    mats = _numeric_discrete(problem.family, values, ctx)
-    return _evaluate(ctx, problem, mats, alphas, numeric_matrices(problem.family, values, ctx.fctx))
+    cmats = numeric_matrices(problem.family, values, ctx.fctx)
+    return _evaluate(ctx, problem, _numeric_discrete(problem.family, values, ctx, cmats), alphas, cmats)
 
 
 def _evaluate(ctx: _Context, problem: DesignProblem, mats, alphas, cmats=None, repeated: bool = False) -> dict:
@@ -541,12 +545,13 @@ def _penalised(problem: DesignProblem, ctx: _Context, alphas):
             return cache[key][0]
         vals = dict(zip(names, np.exp(z), strict=True))
         try:
-            mats = _numeric_discrete(fam, vals, ctx)
+            cmats = numeric_matrices(fam, vals, ctx.fctx)
+            mats = _numeric_discrete(fam, vals, ctx, cmats)
             if not all(np.all(np.isfinite(m)) for m in mats):
                 # a synthesis that returns a non-finite controller (mixsyn near a singular
                 # weighting): no design there, as a stabilisation failure is
                 raise ArithmeticError("non-finite controller")
-            preds = _evaluate(ctx, problem, mats, alphas, numeric_matrices(fam, vals, ctx.fctx), repeated=True)
+            preds = _evaluate(ctx, problem, mats, alphas, cmats, repeated=True)
         except (ValueError, np.linalg.LinAlgError, ArithmeticError):
             cache[key] = (1e6, None)
             return 1e6
@@ -598,8 +603,10 @@ def solve(problem: DesignProblem, model: FlexibleLink, sim: SimulationParams, J:
     ctx = _make_context(problem, model, sim, J)
     z = np.array([_to_z(k, problem.start[k]) for k in names])
     alphas = sorted({float(a) for a in problem.alphas})
-    # in the solve's own context: the grid's predictors built here serve the optimum's check
-    start_pred = _evaluate(ctx, problem, _numeric_discrete(fam, dict(problem.start), ctx), alphas)
+    # in the solve's own context: the grid's predictors built here serve the search (a
+    # derivative-free one evaluates them many times: eliminated) and the optimum's check
+    start_pred = _evaluate(ctx, problem, _numeric_discrete(fam, dict(problem.start), ctx), alphas,
+                           repeated=not fam.differentiable)
     if not all(p["radius"] < 1.0 for p in start_pred.values()):
         bad = [a for a, p in start_pred.items() if not p["radius"] < 1.0]
         raise DesignError(f"{problem.label}: the start {problem.start} is not stabilising at alpha = "
@@ -615,8 +622,8 @@ def solve(problem: DesignProblem, model: FlexibleLink, sim: SimulationParams, J:
             z, status, it, kkt = _solve_free(problem, ctx, alphas, z)
         iters += max(it, 0)
         values = {k: float(_from_z(k, zi)) for k, zi in zip(names, z, strict=True)}
-        mats = _numeric_discrete(fam, values, ctx)
         cmats = numeric_matrices(fam, values, ctx.fctx)
+        mats = _numeric_discrete(fam, values, ctx, cmats)
         grid_pred = _evaluate(ctx, problem, mats, alphas, cmats)
         extra = [a for a in problem.check_alphas if float(a) not in alphas]
         check_pred = _evaluate(ctx, problem, mats, extra, cmats)

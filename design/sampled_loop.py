@@ -83,6 +83,7 @@ of predictions beside the simulation's measurements).
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import dataclass, field, replace
 
 import casadi as ca
@@ -285,28 +286,36 @@ class StartInputs:
     tail: np.ndarray = field(default_factory=lambda: np.zeros((3, 0)))
 
 
-#: (id of the filter, input bytes, final_state) -> (filter, output): the inverse's runs along the
-#: start-up, which depend on the reference alone, not on alpha or the feedforward reading (a
-#: plant sampling asks for the same few runs at every alpha; each is a Python loop over the run)
+#: (the filter's numbers, the input's shape and bytes, final_state) -> output: the inverse's runs
+#: along the start-up, which depend on the reference alone, not on alpha or the feedforward
+#: reading (a plant sampling asks for the same few runs at every alpha, and every design of a
+#: process for the same ones; each is a Python loop over the run). Per process; at most
+#: _INVERSE_RUNS_MAX entries (~300 kB each at the paper study's 20 001 samples).
 _INVERSE_RUNS: dict = {}
 _INVERSE_RUNS_MAX = 32
+_INVERSE_RUNS_LOCK = threading.Lock()
 
 
 def _inverse_run(inverse, r_ddot: np.ndarray, final_state: bool):
-    """``inverse.run(r_ddot, final_state=...)``, remembered (the same numbers: the run is a pure
-    function of the filter and its input). The entry holds the filter itself, so its id is not
-    reused while the entry lives; read-only outputs, so no caller can change a shared one."""
+    """``inverse.run(r_ddot, final_state=...)``, remembered: the same numbers, since the run is a
+    pure function of the filter's matrices and its input, and both are in the key (by value: a
+    filter changed in place, or a new filter with another's id, is a new key). The outputs are
+    read-only, so no caller can change a shared one."""
     x = np.ascontiguousarray(r_ddot, dtype=float)
-    key = (id(inverse), x.shape, x.tobytes(), bool(final_state))
-    hit = _INVERSE_RUNS.get(key)
-    if hit is not None and hit[0] is inverse:
-        return hit[1]
+    key = (type(inverse).__qualname__,
+           *(np.ascontiguousarray(m, dtype=float).tobytes() for m in (inverse.Ad, inverse.Bd, inverse.C)),
+           np.shape(inverse.Ad), float(inverse.D), float(inverse.h), x.shape, x.tobytes(), bool(final_state))
+    with _INVERSE_RUNS_LOCK:
+        hit = _INVERSE_RUNS.get(key)
+    if hit is not None:
+        return hit
     out = inverse.run(x, final_state=final_state)
     for a in (out if final_state else (out,)):
         a.flags.writeable = False
-    if len(_INVERSE_RUNS) >= _INVERSE_RUNS_MAX:
-        _INVERSE_RUNS.pop(next(iter(_INVERSE_RUNS)))
-    _INVERSE_RUNS[key] = (inverse, out)
+    with _INVERSE_RUNS_LOCK:
+        while len(_INVERSE_RUNS) >= _INVERSE_RUNS_MAX:
+            _INVERSE_RUNS.pop(next(iter(_INVERSE_RUNS)))
+        _INVERSE_RUNS[key] = out
     return out
 
 

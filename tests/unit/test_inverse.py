@@ -152,11 +152,11 @@ def test_design_model_with_the_inverse_matches_the_simulator():
 def test_remembered_runs_are_the_runs_and_not_another_filters(model):
     # the design model's plant sampling asks for the inverse's run along the start-up at every
     # alpha and feedforward reading; it is remembered (design.sampled_loop._inverse_run), and
-    # must be the run itself, read-only, and never another filter's
+    # must be the run itself, read-only, and never another filter's or another input's
+    from design import sampled_loop
     from design.sampled_loop import _INVERSE_RUNS, _inverse_run
 
     inv = inverse_feedforward(model, H)
-    other = inverse_feedforward(model, 2 * H)
     x = np.sin(np.arange(300) * 0.05)
     _INVERSE_RUNS.clear()
     out = _inverse_run(inv, x, False)
@@ -166,8 +166,23 @@ def test_remembered_runs_are_the_runs_and_not_another_filters(model):
     head, w = _inverse_run(inv, x, True)
     ref_head, ref_w = inv.run(x, final_state=True)
     assert np.array_equal(head, ref_head) and np.array_equal(w, ref_w)
-    assert np.array_equal(_inverse_run(other, x, False), other.run(x))
-    assert not np.array_equal(other.run(x), out)
+    assert not head.flags.writeable and not w.flags.writeable
     shorter = _inverse_run(inv, x[:-1], False)  # another input: its own entry
     assert shorter is not out and np.array_equal(shorter, inv.run(x[:-1]))
-
+    # inputs of another dtype or layout are the same numbers
+    assert np.array_equal(_inverse_run(inv, x.astype(np.float32), False), inv.run(x.astype(np.float32)))
+    strided = np.repeat(x, 2)[::2]
+    assert _inverse_run(inv, strided, False) is out
+    # filters made and dropped in a loop (CPython reuses the ids of freed objects): each its own run
+    for k in range(12):
+        f = inverse_feedforward(model, H * (1.0 + 0.1 * k))
+        assert np.array_equal(_inverse_run(f, x, False), f.run(x))
+        del f
+    # a filter changed in place is a new key, not the old run
+    changed = inverse_feedforward(model, H)
+    before = _inverse_run(changed, x, False)
+    changed.C[...] = 2.0 * changed.C
+    assert np.array_equal(_inverse_run(changed, x, False), changed.run(x))
+    assert not np.array_equal(changed.run(x), before)
+    # bounded
+    assert len(_INVERSE_RUNS) <= sampled_loop._INVERSE_RUNS_MAX

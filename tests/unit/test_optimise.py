@@ -69,9 +69,12 @@ def test_a_one_off_prediction_is_the_eliminated_graphs_to_the_bit():
     ctx = optimise._make_context(problem, model, st.simulation, st.plant.J_rigid)
     mats = optimise._numeric_discrete(problem.family, dict(problem.start), ctx)
     once = optimise._evaluate(ctx, problem, mats, [0.5])
-    assert not next(iter(ctx.predictors.values()))[1]
+    plain, flag = next(iter(ctx.predictors.values()))
+    assert not flag
     again = optimise._evaluate(ctx, problem, mats, [0.5], repeated=True)
-    assert next(iter(ctx.predictors.values()))[1]  # rebuilt with the elimination
+    eliminated, flag = next(iter(ctx.predictors.values()))
+    assert flag and eliminated is not plain  # rebuilt with the elimination
+    assert eliminated.n_nodes() < 0.8 * plain.n_nodes()  # and it did eliminate
     assert len(ctx.predictors) == 1
     assert once == again
     assert all(np.isfinite(v) for v in once[0.5].values())
