@@ -569,6 +569,11 @@ def _penalised(problem: DesignProblem, ctx: _Context, alphas):
 #: Derivative-free tuning: points of a scrambled Sobol sample of the log box (fixed seed) scored
 #: before Nelder-Mead starts from the best of them and from the configured start.
 FREE_SOBOL_POINTS = 16
+#: Nelder-Mead's evaluations per variable before it gives up. At 100 the paper study's mixsyn
+#: stopped on the budget (300 evaluations); run on, it meets its tolerances after 418
+#: (xatol 1e-3 in log scale, fatol 1e-5), so that the H-infinity baseline is tuned to
+#: convergence like the gradient-based designs.
+FREE_EVALUATIONS_PER_VARIABLE = 400
 
 
 def _solve_free(problem: DesignProblem, ctx: _Context, alphas, z0: np.ndarray):
@@ -582,7 +587,8 @@ def _solve_free(problem: DesignProblem, ctx: _Context, alphas, z0: np.ndarray):
     cands = [np.clip(z0, lo, hi)] + [lo + u * (hi - lo) for u in pts]
     best = min(cands, key=f)
     res = scipy.optimize.minimize(f, best, method="Nelder-Mead", bounds=list(zip(lo, hi, strict=True)),
-                                  options={"maxfev": 100 * len(names), "xatol": 1e-3, "fatol": 1e-5})
+                                  options={"maxfev": FREE_EVALUATIONS_PER_VARIABLE * len(names), "xatol": 1e-3,
+                                           "fatol": 1e-5})
     status = ("Nelder-Mead converged" if res.success else f"Nelder-Mead: {res.message}") + \
         f" (from the best of {len(cands)} points)"
     return res.x, status, int(res.nit), {"dual_infeasibility": math.nan, "constraint_violation": math.nan}

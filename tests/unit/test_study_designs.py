@@ -159,3 +159,17 @@ def test_the_rechecks_standard_error_is_the_spread_of_repeated_rechecks():
     se = np.array([relative_standard_error(r, rms=False) for r in metric_runs[:2000]])
     assert np.mean(se) == pytest.approx(est.std() / est.mean(), rel=0.05)
     assert np.isnan(relative_standard_error(np.array([0.1]), rms=True))
+
+
+@pytest.mark.parametrize("report", ["reports", "reports/quanser_rfl"])
+def test_every_committed_design_ran_its_optimiser_to_its_tolerances(report):
+    # issue 18: "IPOPT run to its tolerance (Solve_Succeeded) -- or the KKT residual and the
+    # reason in design.csv". The committed studies' designs each end converged (IPOPT's
+    # Solve_Succeeded, or Nelder-Mead's own tolerances for the derivative-free mixsyn), or they
+    # are no design at all, with the reason (the Quanser hybrid meets no point of its constraints)
+    df = pd.read_csv(Path(__file__).resolve().parents[2] / report / "tables" / "design.csv")
+    status = df[df["quantity"] == "solver_status"]
+    assert len(status) >= 3
+    for _, row in status.iterrows():
+        assert row["note"].startswith(("Solve_Succeeded", "Nelder-Mead converged", "no design: ")), \
+            (row["design"], row["note"])
