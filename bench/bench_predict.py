@@ -27,7 +27,7 @@ import json
 import os
 import sys
 import time
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 from pathlib import Path
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
@@ -94,8 +94,7 @@ def main(argv: list[str] | None = None) -> int:
             t0 = time.perf_counter()
             dig = []
             for lab in labels:
-                ctx_manager = _before() if way == "before" else _nothing()
-                with ctx_manager:
+                with _before() if way == "before" else nullcontext():
                     pred = optimise.predict(optimise.problem_for(st, lab), values[lab], registry.model_for(st, lab),
                                             st.simulation, alphas, st.plant.J_rigid)
                 dig.append(_digest(pred))
@@ -110,11 +109,6 @@ def main(argv: list[str] | None = None) -> int:
     print(f"predict_before_s={b:.2f} predict_now_s={n:.2f} predict_speedup={b / n:.3f} "
           f"predict_identical={int(same)}")
     return 0 if same else 1
-
-
-@contextmanager
-def _nothing():
-    yield
 
 
 if __name__ == "__main__":

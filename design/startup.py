@@ -181,7 +181,7 @@ class StartUp:
         half = 0.5 * h if mid else 0.0
         k = np.arange(n)
         # the start-up at t + h/2 as the design model evaluates the reference there (t = k h)
-        d = [np.array(x, dtype=float) for x in self.delta(k * h + half if mid else k * h, r[0], rd[0])]
+        d = [np.array(x, dtype=float) for x in self.delta(k * h + half, r[0], rd[0])]
         if self.jump_T <= 0 or n < 2:
             return tuple(d)
         inv = 1.0 / self.jump_T
